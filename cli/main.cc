@@ -1,0 +1,58 @@
+// The vabs binary: git-style subcommands, each implemented by the folder that owns it.
+#include <cstdio>
+#include <cstring>
+#include <string>
+
+#include "bench/commands.h"
+#include "coordinator/commands.h"
+#include "results/commands.h"
+#include "sim/commands.h"
+#include "worker/commands.h"
+
+namespace {
+
+struct Subcommand {
+  const char* name;
+  int (*run)(int argc, char** argv);
+  const char* help;
+};
+
+constexpr Subcommand kSubcommands[] = {
+    {"local", vabs::coordinator::RunLocalCommand,
+     "run a study on this machine: a coordinator and N workers on loopback"},
+    {"coordinator", vabs::coordinator::RunCoordinatorCommand,
+     "serve a study's jobs to workers over ZeroMQ"},
+    {"worker", vabs::worker::RunWorkerCommand, "connect to a coordinator and run jobs"},
+    {"status", vabs::coordinator::RunStatusCommand, "print where a study stands (DB)"},
+    {"report", vabs::results::RunReportCommand, "print the study's tables (md, latex, csv, html)"},
+    {"dashboard", vabs::results::RunDashboardCommand, "serve the dashboard of a study file"},
+    {"sim", vabs::sim::RunSimCommand, "simulator tools: episode, nocrash, map, render, video"},
+    {"keygen", vabs::coordinator::RunKeygenCommand, "write a CURVE key pair"},
+    {"bench", vabs::bench::RunBenchCommand, "benchmarks (JSON lines): dispatch, sim, render"},
+};
+
+void PrintUsage(FILE* out) {
+  std::fprintf(out, "usage: vabs <command> [options]   (vabs <command> --help)\n\ncommands:\n");
+  for (const auto& c : kSubcommands) std::fprintf(out, "  %-12s %s\n", c.name, c.help);
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  if (argc < 2) {
+    PrintUsage(stderr);
+    return 2;
+  }
+  const std::string name = argv[1];
+  if (name == "--help" || name == "-h" || name == "help") {
+    PrintUsage(stdout);
+    return 0;
+  }
+  for (const auto& c : kSubcommands) {
+    // The subcommand sees argv[0] = "vabs <command>" style: its own name first.
+    if (name == c.name) return c.run(argc - 1, argv + 1);
+  }
+  std::fprintf(stderr, "vabs: unknown command \"%s\"\n\n", name.c_str());
+  PrintUsage(stderr);
+  return 2;
+}

@@ -1,0 +1,11 @@
+// Subcommands of the vabs binary owned by results/: reports and the dashboard
+#pragma once
+
+namespace vabs::results {
+
+// `vabs report ...`: returns the process exit code (0 ok, 2 bad usage or input, 1 failure).
+int RunReportCommand(int argc, char** argv);
+// `vabs dashboard ...`: returns the process exit code (0 ok, 2 bad usage or input, 1 failure).
+int RunDashboardCommand(int argc, char** argv);
+
+}  // namespace vabs::results

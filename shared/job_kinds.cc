@@ -1,0 +1,41 @@
+// Job kind names and versions. Changing a kind's behaviour means bumping its version here,
+// which changes every key of that kind, so stale results are never reused.
+#include "shared/job_kinds.h"
+
+namespace vabs {
+
+const std::vector<JobKindInfo>& AllJobKinds() {
+  static const std::vector<JobKindInfo> kKinds = {
+      {proto::NOOP, "noop", 1},
+      {proto::SLEEP, "sleep", 1},
+      {proto::FAIL, "fail", 1},
+      {proto::CRASH, "crash", 1},
+      {proto::HASH_CHAIN, "hash_chain", 1},
+      {proto::COLLECT, "collect", 1},
+      {proto::TRAIN_PERCEPTION, "train_perception", 1},
+      {proto::ABSTRACT, "abstract", 1},
+      {proto::TRAIN_POLICY, "train_policy", 1},
+      {proto::EVALUATE, "evaluate", 1},
+  };
+  return kKinds;
+}
+
+const JobKindInfo& GetJobKind(proto::JobKind kind) {
+  for (const auto& info : AllJobKinds()) {
+    if (info.kind == kind) return info;
+  }
+  VABS_CHECK(false && "unregistered job kind");
+  return AllJobKinds().front();
+}
+
+Result<proto::JobKind> JobKindFromName(const std::string& name) {
+  std::string names;
+  for (const auto& info : AllJobKinds()) {
+    if (name == info.name) return info.kind;
+    names += names.empty() ? "" : ", ";
+    names += info.name;
+  }
+  return Status::InvalidArgument("unknown job kind \"" + name + "\"; known kinds: " + names);
+}
+
+}  // namespace vabs

@@ -1,0 +1,8 @@
+#!/usr/bin/env bash
+# One command: installs what the tests need, builds vabs and runs the whole test suite.
+set -euo pipefail
+cd "$(dirname "$0")"
+deploy/install_deps.sh test
+deploy/build.sh
+cd build
+ctest --output-on-failure -j "$(nproc)" --timeout 600

@@ -1,0 +1,5 @@
+# vabs_worker: the ZeroMQ client loop, heartbeat thread and job runner.
+add_library(vabs_worker STATIC
+  commands.cc)
+add_library(vabs::worker ALIAS vabs_worker)
+target_link_libraries(vabs_worker PUBLIC vabs_shared PRIVATE vabs_jobs PkgConfig::ZMQ)
