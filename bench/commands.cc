@@ -2,10 +2,14 @@
 #include "bench/commands.h"
 
 #include <cstdio>
+#include <string>
+
+#include "bench/bench_sim.h"
 
 namespace vabs::bench {
 
 int RunBenchCommand(int argc, char** argv) {
+  if (argc >= 2 && std::string(argv[1]) == "sim") return RunBenchSim(argc - 1, argv + 1);
   std::fprintf(stderr, "vabs bench: not built yet\n");
   return 1;
 }

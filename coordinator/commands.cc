@@ -1,28 +1,117 @@
-// Placeholder implementations until the owning issue lands.
+// `vabs local`, `vabs coordinator`, `vabs status`, `vabs keygen`: flags -> options -> library.
 #include "coordinator/commands.h"
 
+#include <csignal>
 #include <cstdio>
 
+#include <CLI/CLI.hpp>
+
+#include "coordinator/curve_auth.h"
+#include "coordinator/serve.h"
+#include "coordinator/study_status.h"
+#include "shared/log.h"
+
 namespace vabs::coordinator {
+namespace {
+
+// The one piece of process state a signal handler may touch.
+std::atomic<bool> g_stop{false};
+
+void OnSignal(int) { g_stop = true; }
+
+void InstallSignalHandlers() {
+  struct sigaction sa = {};
+  sa.sa_handler = OnSignal;
+  sigaction(SIGTERM, &sa, nullptr);
+  sigaction(SIGINT, &sa, nullptr);
+}
+
+// Flags shared by `local` and `coordinator`.
+void AddServeFlags(CLI::App& app, ServeOptions& o, bool& verbose) {
+  app.add_option("--db", o.db_path, "study file (SQLite); resumed if it exists");
+  app.add_option("--store", o.store_root, "artifact store root (finished keys are reused)");
+  app.add_option("--heartbeat-ms", o.heartbeat_ms, "heartbeat interval")->check(CLI::Range(10, 60000));
+  app.add_option("--liveness", o.liveness, "missed heartbeats before a worker is lost")
+      ->check(CLI::Range(1, 100));
+  app.add_option("--prefetch", o.prefetch, "jobs queued on a worker beyond its threads")
+      ->check(CLI::Range(0, 64));
+  app.add_option("--http", o.http, "serve the dashboard on ADDR (host:port), e.g. 127.0.0.1:8080");
+  app.add_option("--endpoint-file", o.endpoint_file, "write the bound endpoint to this file");
+  app.add_flag("--json", o.json, "print the summary as one JSON line");
+  app.add_flag("-v,--verbose", verbose, "debug logging");
+}
+
+int Parse(CLI::App& app, int argc, char** argv) {
+  try {
+    app.parse(argc, argv);
+  } catch (const CLI::ParseError& e) {
+    return app.exit(e) == 0 ? 0 : 2;
+  }
+  return -1;
+}
+
+}  // namespace
 
 int RunLocalCommand(int argc, char** argv) {
-  std::fprintf(stderr, "vabs local: not built yet\n");
-  return 1;
+  CLI::App app{"Run a study on this machine: a coordinator and N one-thread workers on loopback."};
+  ServeOptions o;
+  bool verbose = false;
+  o.workers = 2;
+  o.db_path = "study.db";
+  app.add_option("study", o.spec_path, "study spec (.textproto)")->required();
+  app.add_option("--workers", o.workers, "worker processes")->check(CLI::Range(1, 256));
+  AddServeFlags(app, o, verbose);
+  bool no_progress = false;
+  app.add_flag("--no-progress", no_progress, "no progress bar on stderr");
+  if (int rc = Parse(app, argc, argv); rc >= 0) return rc;
+  SetLogTag("local");
+  SetLogLevel(verbose ? LogLevel::kDebug : LogLevel::kWarning);
+  o.progress = !no_progress;
+  o.stop = &g_stop;
+  InstallSignalHandlers();
+  return ServeStudy(o);
 }
 
 int RunCoordinatorCommand(int argc, char** argv) {
-  std::fprintf(stderr, "vabs coordinator: not built yet\n");
-  return 1;
+  CLI::App app{"Serve a study's jobs to workers over ZeroMQ until every job is done or failed."};
+  ServeOptions o;
+  bool verbose = false;
+  o.bind = "tcp://0.0.0.0:5555";
+  app.add_option("study", o.spec_path, "study spec (.textproto)");
+  app.add_option("--bind", o.bind, "ZeroMQ address to bind (tcp://HOST:PORT, PORT may be *)");
+  app.add_option("--noop-jobs", o.noop_jobs, "instead of a study: N noop jobs (benchmarks)");
+  app.add_flag("--progress", o.progress, "progress bar on stderr");
+  AddServeFlags(app, o, verbose);
+  if (int rc = Parse(app, argc, argv); rc >= 0) return rc;
+  if (o.spec_path.empty() == (o.noop_jobs == 0)) {
+    std::fprintf(stderr, "vabs coordinator: give a study spec or --noop-jobs N (one of them)\n");
+    return 2;
+  }
+  if (o.db_path.empty()) o.db_path = "study.db";
+  SetLogTag("coordinator");
+  if (verbose) SetLogLevel(LogLevel::kDebug);
+  o.stop = &g_stop;
+  InstallSignalHandlers();
+  return ServeStudy(o);
 }
 
 int RunStatusCommand(int argc, char** argv) {
-  std::fprintf(stderr, "vabs status: not built yet\n");
-  return 1;
+  CLI::App app{"Print where the studies of a study file stand."};
+  std::string db;
+  bool json = false;
+  app.add_option("db", db, "study file (SQLite)")->required();
+  app.add_flag("--json", json, "one JSON object");
+  if (int rc = Parse(app, argc, argv); rc >= 0) return rc;
+  auto status = ReadStudyStatus(db);
+  if (!status.ok()) {
+    std::fprintf(stderr, "vabs status: %s\n", status.status().ToString().c_str());
+    return status.status().code() == StatusCode::kNotFound ? 2 : 1;
+  }
+  if (json) std::printf("%s\n", status->dump().c_str());
+  else std::printf("%s", FormatStudyStatus(*status).c_str());
+  return 0;
 }
 
-int RunKeygenCommand(int argc, char** argv) {
-  std::fprintf(stderr, "vabs keygen: not built yet\n");
-  return 1;
-}
+int RunKeygenCommand(int argc, char** argv) { return RunKeygen(argc, argv); }
 
 }  // namespace vabs::coordinator

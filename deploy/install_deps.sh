@@ -12,7 +12,7 @@ packages=(
   libopenblas0-pthread
 )
 if [ "$mode" = "test" ]; then
-  packages+=(libgtest-dev parallel)
+  packages+=(libgtest-dev parallel python3-yaml)
 fi
 
 missing=()

@@ -2,6 +2,18 @@
 add_library(vabs_results STATIC
   db.cc
   schema.cc
+  statistics.cc
+  report.cc
+  dashboard.cc
   commands.cc)
 add_library(vabs::results ALIAS vabs_results)
-target_link_libraries(vabs_results PUBLIC vabs_shared PRIVATE SQLite::SQLite3 nlohmann_json::nlohmann_json)
+target_link_libraries(vabs_results PUBLIC vabs_shared nlohmann_json::nlohmann_json
+                      PRIVATE SQLite::SQLite3 Threads::Threads)
+# cpp-httplib (dashboard): Debian ships it as a compiled library with a pkg-config file and
+# no CMake package.
+if(TARGET httplib::httplib)
+  target_link_libraries(vabs_results PRIVATE httplib::httplib)
+else()
+  pkg_check_modules(HTTPLIB REQUIRED IMPORTED_TARGET GLOBAL cpp-httplib)
+  target_link_libraries(vabs_results PRIVATE PkgConfig::HTTPLIB)
+endif()

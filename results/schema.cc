@@ -51,20 +51,21 @@ CREATE TABLE jobs (
   town          TEXT NOT NULL DEFAULT '',
   weather_split TEXT NOT NULL DEFAULT ''
 );
-CREATE INDEX jobs_state ON jobs(state);
+-- No index on state: the coordinator keeps states in memory, and an index would cost a
+-- page write on every state change.
 
 CREATE TABLE study_jobs (
   study_id INTEGER NOT NULL REFERENCES studies(id),
   job_key  TEXT NOT NULL REFERENCES jobs(key),
   PRIMARY KEY (study_id, job_key)
-);
+) WITHOUT ROWID;
 
 -- DAG edges: job_key reads the artifacts of input_key.
 CREATE TABLE job_inputs (
   job_key   TEXT NOT NULL REFERENCES jobs(key),
   input_key TEXT NOT NULL REFERENCES jobs(key),
   PRIMARY KEY (job_key, input_key)
-);
+) WITHOUT ROWID;
 CREATE INDEX job_inputs_input ON job_inputs(input_key);
 
 -- The accepted result of a finished job (exactly one per done key).
@@ -78,7 +79,7 @@ CREATE TABLE job_results (
   worker       TEXT,
   wall_s       REAL,
   result       BLOB NOT NULL          -- serialized vabs.proto.JobResult
-);
+) WITHOUT ROWID;
 
 -- Every attempt of every job, for the record (who ran it, how it ended).
 CREATE TABLE job_attempts (
@@ -91,14 +92,14 @@ CREATE TABLE job_attempts (
   outcome     TEXT,                   -- done | failed | lost | preempted
   error       TEXT,
   PRIMARY KEY (job_key, attempt)
-);
+) WITHOUT ROWID;
 
 CREATE TABLE job_metrics (
   job_key TEXT NOT NULL REFERENCES jobs(key),
   name    TEXT NOT NULL,
   value   REAL NOT NULL,
   PRIMARY KEY (job_key, name)
-);
+) WITHOUT ROWID;
 
 CREATE TABLE artifacts (
   job_key TEXT NOT NULL REFERENCES jobs(key),
@@ -106,7 +107,7 @@ CREATE TABLE artifacts (
   sha256  TEXT NOT NULL,
   size    INTEGER NOT NULL,
   PRIMARY KEY (job_key, path)
-);
+) WITHOUT ROWID;
 
 -- One row per evaluated episode (DESIGN §6).
 CREATE TABLE episodes (
@@ -181,13 +182,149 @@ CREATE TABLE protocol_events (
   count INTEGER NOT NULL
 );
 
--- Who holds the file: one coordinator at a time.
-CREATE TABLE coordinator_lock (
-  id         INTEGER PRIMARY KEY CHECK (id = 1),
-  pid        INTEGER NOT NULL,
-  hostname   TEXT NOT NULL,
-  started_at TEXT NOT NULL
-);
+-- One coordinator at a time holds the file: an flock on <db>.lock (coordinator/state_store.h).
+)sql",
+      // v2: statistics views (DESIGN §6). Plain SQL plus sqrt(), so the sqlite3 shell can query
+      // them too; rates are percentages; std is the sample std (n - 1). docs/schema.md.
+      R"sql(
+-- Two-sided 95 % Student t quantiles t(0.975, df); a df between rows uses the row below it
+-- (a slightly wider, conservative interval).
+CREATE TABLE t_quantiles (df INTEGER PRIMARY KEY, t975 REAL NOT NULL);
+INSERT INTO t_quantiles(df, t975) VALUES
+  (1, 12.7062), (2, 4.3027), (3, 3.1824), (4, 2.7764), (5, 2.5706), (6, 2.4469), (7, 2.3646),
+  (8, 2.3060), (9, 2.2622), (10, 2.2281), (11, 2.2010), (12, 2.1788), (13, 2.1604),
+  (14, 2.1448), (15, 2.1314), (16, 2.1199), (17, 2.1098), (18, 2.1009), (19, 2.0930),
+  (20, 2.0860), (25, 2.0595), (30, 2.0423), (40, 2.0211), (60, 2.0003), (120, 1.9799),
+  (1000000, 1.9600);
+
+-- NoCrash densities in the paper's order, with the letters of its tables (O = overall).
+CREATE TABLE densities (name TEXT PRIMARY KEY, ord INTEGER NOT NULL, letter TEXT NOT NULL);
+INSERT INTO densities(name, ord, letter) VALUES
+  ('empty', 1, 'E'), ('regular', 2, 'R'), ('dense', 3, 'D'), ('overall', 4, 'O');
+
+-- One evaluation run: one model, one condition, one repetition.
+CREATE VIEW run_rates AS
+SELECT variant, training_seed, town, weather_split, lower(density) AS density, repetition,
+       count(*) AS episodes,
+       100.0 * sum(outcome = 'success') / count(*) AS success,
+       100.0 * sum(outcome LIKE 'collision%') / count(*) AS collision,
+       100.0 * sum(outcome = 'collision_vehicle') / count(*) AS collision_vehicle,
+       100.0 * sum(outcome = 'collision_pedestrian') / count(*) AS collision_pedestrian,
+       100.0 * sum(outcome = 'collision_static') / count(*) AS collision_static,
+       100.0 * sum(outcome = 'timeout') / count(*) AS timeout
+FROM episodes
+GROUP BY variant, training_seed, town, weather_split, lower(density), repetition;
+
+-- One trained model in one condition: the mean over its evaluation repetitions.
+CREATE VIEW seed_rates AS
+SELECT variant, training_seed, town, weather_split, density,
+       count(*) AS repetitions, sum(episodes) AS episodes,
+       avg(success) AS success, avg(collision) AS collision,
+       avg(collision_vehicle) AS collision_vehicle,
+       avg(collision_pedestrian) AS collision_pedestrian,
+       avg(collision_static) AS collision_static, avg(timeout) AS timeout
+FROM run_rates
+GROUP BY variant, training_seed, town, weather_split, density;
+
+-- Every (model, condition) the study planned: its evaluate jobs in any state, plus any cell
+-- that has episodes. state is the job's, 'done' for episodes.
+CREATE VIEW planned_cells AS
+SELECT variant, training_seed, town, weather_split, lower(density) AS density, state
+FROM jobs WHERE stage = 'evaluate' AND training_seed IS NOT NULL
+UNION
+SELECT DISTINCT variant, training_seed, town, weather_split, lower(density), 'done'
+FROM episodes;
+
+-- The paper's "O": per model, the mean of its densities. A model that lacks a density the
+-- study evaluates (for that variant, town and split) has no overall row rather than a
+-- biased one.
+CREATE VIEW seed_rates_overall AS
+WITH planned AS (
+  SELECT variant, town, weather_split, count(DISTINCT density) AS densities
+  FROM planned_cells GROUP BY variant, town, weather_split),
+per_model AS (
+  SELECT variant, training_seed, town, weather_split, count(*) AS densities,
+         sum(repetitions) AS repetitions, sum(episodes) AS episodes,
+         avg(success) AS success, avg(collision) AS collision,
+         avg(collision_vehicle) AS collision_vehicle,
+         avg(collision_pedestrian) AS collision_pedestrian,
+         avg(collision_static) AS collision_static, avg(timeout) AS timeout
+  FROM seed_rates GROUP BY variant, training_seed, town, weather_split)
+SELECT m.variant, m.training_seed, m.town, m.weather_split, 'overall' AS density,
+       m.repetitions, m.episodes, m.success, m.collision, m.collision_vehicle,
+       m.collision_pedestrian, m.collision_static, m.timeout
+FROM per_model m
+JOIN planned p ON p.variant = m.variant AND p.town = m.town
+  AND p.weather_split = m.weather_split
+WHERE m.densities = p.densities;
+
+CREATE VIEW seed_rates_all AS
+SELECT * FROM seed_rates UNION ALL SELECT * FROM seed_rates_overall;
+
+-- Planned / finished / failed training seeds per cell (overall: over all densities), so a
+-- table with a missing seed says so instead of quietly reporting a smaller std.
+CREATE VIEW seed_counts AS
+WITH cells AS (
+  SELECT variant, training_seed, town, weather_split, density, state FROM planned_cells
+  UNION ALL
+  SELECT variant, training_seed, town, weather_split, 'overall', state FROM planned_cells),
+finished AS (
+  SELECT variant, town, weather_split, density, count(*) AS n
+  FROM seed_rates_all GROUP BY variant, town, weather_split, density)
+SELECT c.variant, c.town, c.weather_split, c.density,
+       count(DISTINCT c.training_seed) AS planned_seeds,
+       coalesce(max(f.n), 0) AS finished_seeds,
+       count(DISTINCT CASE WHEN c.state = 'failed' THEN c.training_seed END) AS failed_seeds
+FROM cells c
+LEFT JOIN finished f ON f.variant = c.variant AND f.town = c.town
+  AND f.weather_split = c.weather_split AND f.density = c.density
+GROUP BY c.variant, c.town, c.weather_split, c.density;
+
+-- Paper Table III: across training seeds, per (variant, town, weather split, density).
+-- std = sqrt((sum x^2 - (sum x)^2 / n) / (n - 1)); cv = std / mean; ci95 is the half-width
+-- of the 95 % t interval of the mean. NULL where undefined (n < 2, mean 0).
+CREATE VIEW seed_stats AS
+WITH sums AS (
+  SELECT variant, town, weather_split, density, count(*) AS n,
+         sum(success) AS s1, sum(success * success) AS s2,
+         min(success) AS min_success, max(success) AS max_success,
+         sum(collision) AS c1, sum(collision * collision) AS c2,
+         sum(timeout) AS o1, sum(timeout * timeout) AS o2,
+         avg(collision_vehicle) AS collision_vehicle,
+         avg(collision_pedestrian) AS collision_pedestrian,
+         avg(collision_static) AS collision_static
+  FROM seed_rates_all GROUP BY variant, town, weather_split, density),
+moments AS (
+  SELECT *, s1 / n AS mean,
+         CASE WHEN n > 1 THEN sqrt(max(0.0, (s2 - s1 * s1 / n) / (n - 1))) END AS std,
+         c1 / n AS collision,
+         CASE WHEN n > 1 THEN sqrt(max(0.0, (c2 - c1 * c1 / n) / (n - 1))) END AS collision_std,
+         o1 / n AS timeout,
+         CASE WHEN n > 1 THEN sqrt(max(0.0, (o2 - o1 * o1 / n) / (n - 1))) END AS timeout_std
+  FROM sums)
+SELECT m.variant, m.town, m.weather_split, m.density, m.n AS seeds,
+       k.planned_seeds, k.failed_seeds,
+       m.mean, m.std, CASE WHEN m.mean > 0 THEN m.std / m.mean END AS cv,
+       (SELECT t.t975 FROM t_quantiles t WHERE t.df <= m.n - 1 ORDER BY t.df DESC LIMIT 1)
+         * m.std / sqrt(m.n) AS ci95,
+       m.min_success, m.max_success,
+       m.collision, m.collision_std, m.timeout, m.timeout_std,
+       m.collision_vehicle, m.collision_pedestrian, m.collision_static
+FROM moments m
+LEFT JOIN seed_counts k ON k.variant = m.variant AND k.town = m.town
+  AND k.weather_split = m.weather_split AND k.density = m.density;
+
+-- Paper Table IV: the spread over evaluation repetitions of one model, kept apart from the
+-- spread over training seeds.
+CREATE VIEW repetition_stats AS
+WITH sums AS (
+  SELECT variant, training_seed, town, weather_split, density, count(*) AS n,
+         sum(success) AS s1, sum(success * success) AS s2
+  FROM run_rates GROUP BY variant, training_seed, town, weather_split, density)
+SELECT variant, training_seed, town, weather_split, density, n AS repetitions,
+       s1 / n AS mean,
+       CASE WHEN n > 1 THEN sqrt(max(0.0, (s2 - s1 * s1 / n) / (n - 1))) END AS std
+FROM sums;
 )sql",
   };
   return kMigrations;

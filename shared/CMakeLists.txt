@@ -32,10 +32,13 @@ add_library(vabs_shared STATIC
   log.cc
   textproto.cc
   job_kinds.cc
-  job_key.cc)
+  job_key.cc
+  curve_keys.cc)
 add_library(vabs::shared ALIAS vabs_shared)
 target_include_directories(vabs_shared PUBLIC ${CMAKE_SOURCE_DIR})
 target_link_libraries(vabs_shared PUBLIC vabs_proto Threads::Threads)
+# Orchestrator (issue 2): wire codec and artifact store.
+target_sources(vabs_shared PRIVATE wire.cc artifact_store.cc)
 
 
 configure_file(version.cc.in ${CMAKE_BINARY_DIR}/shared/version.cc @ONLY)

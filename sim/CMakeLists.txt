@@ -1,6 +1,33 @@
 # vabs_sim: the embedded driving simulator and the NoCrash protocol.
+# The data files are compiled in: the binary reads nothing from sim/data at run time.
+file(READ ${CMAKE_CURRENT_SOURCE_DIR}/data/towns.json VABS_TOWNS_JSON)
+file(READ ${CMAKE_CURRENT_SOURCE_DIR}/data/routes.json VABS_ROUTES_JSON)
+configure_file(data/embedded_data.cc.in ${CMAKE_CURRENT_BINARY_DIR}/embedded_data.cc @ONLY)
+
 add_library(vabs_sim STATIC
-  commands.cc)
+  commands.cc
+  classes.cc
+  geometry.cc
+  town.cc
+  planner.cc
+  world.cc
+  expert.cc
+  nocrash.cc
+  map_draw.cc
+  render_commands.cc
+  ${CMAKE_CURRENT_BINARY_DIR}/embedded_data.cc)
 add_library(vabs::sim ALIAS vabs_sim)
 target_link_libraries(vabs_sim PUBLIC vabs_shared Eigen3::Eigen PRIVATE ${OpenCV_LIBS} nlohmann_json::nlohmann_json)
 target_include_directories(vabs_sim PRIVATE ${OpenCV_INCLUDE_DIRS})
+
+# The camera renderer (issue 4): scene primitives, rasteriser, reference ray caster, shading.
+target_sources(vabs_sim PRIVATE
+  scene.cc
+  weather.cc
+  render.cc
+  render_reference.cc
+  render_shade.cc
+  render_scenes.cc)
+# The per-pixel loops gain ~10% from -O3 (vectorised colour conversion); measured with
+# `vabs bench render`.
+set_source_files_properties(render.cc render_shade.cc PROPERTIES COMPILE_OPTIONS "-O3")

@@ -1,13 +1,216 @@
-// Placeholder implementations until the owning issue lands.
+// `vabs sim <episode|nocrash|map|routes|render|video>`: the simulator's tools.
 #include "sim/commands.h"
 
 #include <cstdio>
+#include <cmath>
+#include <fstream>
+#include <string>
+
+#include <CLI/CLI.hpp>
+#include <nlohmann/json.hpp>
+
+#include "sim/map_draw.h"
+#include "sim/nocrash.h"
+#include "sim/render_commands.h"
 
 namespace vabs::sim {
+namespace {
+
+int Fail(const Status& s) {
+  std::fprintf(stderr, "vabs sim: %s\n", s.ToString().c_str());
+  return s.code() == StatusCode::kInvalidArgument || s.code() == StatusCode::kNotFound ? 2 : 1;
+}
+
+int RunEpisodeCommand(int argc, char** argv) {
+  CLI::App app{"Run one NoCrash episode and print a JSON line with its outcome"};
+  std::string town_name = "Town02", density_name = "regular", agent = "expert";
+  int route_id = 0;
+  uint64_t seed = 0;
+  app.add_option("--town", town_name, "Town01 or Town02");
+  app.add_option("--density", density_name, "empty, regular or dense");
+  app.add_option("--route", route_id, "route index, 0..24");
+  app.add_option("--seed", seed, "episode seed (traffic and lights)");
+  app.add_option("--agent", agent, "expert, expert_noisy or straight");
+  bool json_flag = false;
+  app.add_flag("--json", json_flag, "(the output is always one JSON line)");
+  CLI11_PARSE(app, argc, argv);
+  auto town = LoadTown(town_name);
+  if (!town.ok()) return Fail(town.status());
+  auto density = ParseDensity(density_name);
+  if (!density.ok()) return Fail(density.status());
+  auto routes = LoadRoutes(**town);
+  if (!routes.ok()) return Fail(routes.status());
+  if (route_id < 0 || route_id >= static_cast<int>(routes->size()))
+    return Fail(Status::InvalidArgument("--route " + std::to_string(route_id) + " is out of range; " + town_name +
+                                        " has routes 0.." + std::to_string(routes->size() - 1)));
+  auto agent_fn = MakeAgent(agent, seed);
+  if (!agent_fn.ok()) return Fail(agent_fn.status());
+  auto r = RunEpisode(*town, (*routes)[route_id], *density, seed, *agent_fn);
+  if (!r.ok()) return Fail(r.status());
+  nlohmann::json j;
+  j["town"] = r->town;
+  j["route"] = r->route;
+  j["density"] = DensityName(r->density);
+  j["seed"] = r->seed;
+  j["agent"] = agent;
+  j["outcome"] = OutcomeName(r->outcome);
+  j["steps"] = r->steps;
+  j["distance_m"] = std::round(r->distance_m * 100) / 100;
+  j["route_length_m"] = std::round(r->route_length_m * 100) / 100;
+  j["red_lights"] = r->red_lights;
+  j["state_hash"] = r->state_hash;
+  std::printf("%s\n", j.dump().c_str());
+  return 0;
+}
+
+int RunNoCrashCommand(int argc, char** argv) {
+  CLI::App app{"Run the NoCrash benchmark: all routes x densities, success / collision / timeout per density"};
+  std::string town_name = "Town02", agent = "expert";
+  std::vector<std::string> density_names = {"empty", "regular", "dense"};
+  uint64_t seed = 0;
+  int threads = 2;
+  bool json = false, episodes = false;
+  app.add_option("--town", town_name, "Town01 or Town02");
+  app.add_option("--agent", agent, "expert, expert_noisy or straight");
+  app.add_option("--densities", density_names, "densities to run");
+  app.add_option("--seed", seed, "base seed; episode seeds derive from it, the route and the density");
+  app.add_option("--threads", threads, "episodes in parallel (results do not depend on it)");
+  app.add_flag("--json", json, "one JSON line per density");
+  app.add_flag("--episodes", episodes, "also print one JSON line per episode");
+  CLI11_PARSE(app, argc, argv);
+  auto town = LoadTown(town_name);
+  if (!town.ok()) return Fail(town.status());
+  std::vector<Density> densities;
+  for (const auto& n : density_names) {
+    auto d = ParseDensity(n);
+    if (!d.ok()) return Fail(d.status());
+    densities.push_back(*d);
+  }
+  std::vector<EpisodeResult> eps;
+  auto rows = RunNoCrash(*town, densities, agent, seed, threads, &eps);
+  if (!rows.ok()) return Fail(rows.status());
+  if (episodes) {
+    for (const auto& e : eps) {
+      nlohmann::json j = {{"town", e.town},       {"route", e.route},   {"density", DensityName(e.density)},
+                          {"outcome", OutcomeName(e.outcome)}, {"steps", e.steps},
+                          {"distance_m", std::round(e.distance_m * 10) / 10}, {"red_lights", e.red_lights}};
+      std::printf("%s\n", j.dump().c_str());
+    }
+  }
+  if (json) {
+    for (const NoCrashRow& r : *rows) {
+      nlohmann::json j = {{"town", town_name},
+                          {"agent", agent},
+                          {"density", DensityName(r.density)},
+                          {"episodes", r.episodes},
+                          {"success_rate", r.success_rate()},
+                          {"collision_rate", r.collision_rate()},
+                          {"timeout_rate", r.timeout_rate()},
+                          {"collision_vehicle", r.collision_vehicle},
+                          {"collision_pedestrian", r.collision_pedestrian},
+                          {"collision_static", r.collision_static}};
+      std::printf("%s\n", j.dump().c_str());
+    }
+    return 0;
+  }
+  std::printf("NoCrash %s, agent %s, seed %llu\n", town_name.c_str(), agent.c_str(),
+              static_cast<unsigned long long>(seed));
+  std::printf("%-8s %9s %9s %9s   %s\n", "density", "success", "collision", "timeout", "collisions (veh/ped/static)");
+  for (const NoCrashRow& r : *rows)
+    std::printf("%-8s %8.0f%% %8.0f%% %8.0f%%   %d/%d/%d of %d\n", DensityName(r.density), 100 * r.success_rate(),
+                100 * r.collision_rate(), 100 * r.timeout_rate(), r.collision_vehicle, r.collision_pedestrian,
+                r.collision_static, r.episodes);
+  return 0;
+}
+
+int RunMapCommand(int argc, char** argv) {
+  CLI::App app{"Draw a top-down picture of a town with its routes, lights and a traffic snapshot"};
+  std::string town_name = "Town01", out = "map.png", density_name = "regular";
+  uint64_t seed = 0;
+  int steps = 100;
+  double px_per_m = 2.0;
+  app.add_option("--town", town_name, "Town01 or Town02");
+  app.add_option("--out", out, "image file (.png)");
+  app.add_option("--density", density_name, "traffic of the snapshot: empty, regular or dense");
+  app.add_option("--seed", seed, "seed of the snapshot");
+  app.add_option("--steps", steps, "steps to run (expert on route 0) before the snapshot");
+  app.add_option("--px-per-m", px_per_m, "scale");
+  CLI11_PARSE(app, argc, argv);
+  auto town = LoadTown(town_name);
+  if (!town.ok()) return Fail(town.status());
+  auto density = ParseDensity(density_name);
+  if (!density.ok()) return Fail(density.status());
+  auto routes = LoadRoutes(**town);
+  if (!routes.ok()) return Fail(routes.status());
+  auto world = World::Create(*town, *density, seed, routes->front());
+  if (!world.ok()) return Fail(world.status());
+  auto agent = MakeAgent("expert", seed);
+  for (int i = 0; i < steps && !world->done(); ++i) world->Step((*agent)(*world));
+  const Status s = DrawMap(**town, *routes, &*world, out, px_per_m);
+  if (!s.ok()) return Fail(s);
+  std::printf("{\"town\":\"%s\",\"out\":\"%s\",\"routes\":%zu,\"lights\":%zu,\"objects\":%zu}\n", town_name.c_str(),
+              out.c_str(), routes->size(), (*town)->light_heads.size(), (*town)->objects.size());
+  return 0;
+}
+
+int RunRoutesCommand(int argc, char** argv) {
+  CLI::App app{"Generate the NoCrash routes of both towns (what sim/data/routes.json stores)"};
+  uint64_t seed = kRouteSeed;
+  std::string out;
+  app.add_option("--seed", seed, "generator seed (the stored routes use 2020)");
+  app.add_option("--out", out, "write here instead of stdout");
+  CLI11_PARSE(app, argc, argv);
+  std::vector<std::shared_ptr<const Town>> towns;
+  std::vector<std::pair<const Town*, std::vector<Route>>> all;
+  for (const auto& name : TownNames()) {
+    auto town = LoadTown(name);
+    if (!town.ok()) return Fail(town.status());
+    towns.push_back(*town);
+    all.push_back({towns.back().get(), GenerateRoutes(**town, seed)});
+  }
+  const std::string text = RoutesJson(all);
+  if (out.empty()) {
+    std::fputs(text.c_str(), stdout);
+    return 0;
+  }
+  std::ofstream f(out);
+  f << text;
+  if (!f) return Fail(Status::Unavailable("could not write " + out));
+  return 0;
+}
+
+void PrintUsage(FILE* out) {
+  std::fprintf(out,
+               "usage: vabs sim <command> [options]\n\n"
+               "  episode   run one NoCrash episode, print a JSON line\n"
+               "  nocrash   run all routes x densities, print the success/collision/timeout table\n"
+               "  map       draw a top-down picture of a town\n"
+               "  routes    generate the NoCrash routes (sim/data/routes.json)\n"
+               "  render    render camera frames (renderer)\n"
+               "  video     render an episode video (renderer)\n");
+}
+
+}  // namespace
 
 int RunSimCommand(int argc, char** argv) {
-  std::fprintf(stderr, "vabs sim: not built yet\n");
-  return 1;
+  if (argc < 2) {
+    PrintUsage(stderr);
+    return 2;
+  }
+  const std::string sub = argv[1];
+  if (sub == "--help" || sub == "-h" || sub == "help") {
+    PrintUsage(stdout);
+    return 0;
+  }
+  if (sub == "episode") return RunEpisodeCommand(argc - 1, argv + 1);
+  if (sub == "nocrash") return RunNoCrashCommand(argc - 1, argv + 1);
+  if (sub == "map") return RunMapCommand(argc - 1, argv + 1);
+  if (sub == "routes") return RunRoutesCommand(argc - 1, argv + 1);
+  if (sub == "render") return RunSimRenderCommand(argc - 1, argv + 1);
+  if (sub == "video") return RunSimVideoCommand(argc - 1, argv + 1);
+  std::fprintf(stderr, "vabs sim: unknown command \"%s\"\n\n", sub.c_str());
+  PrintUsage(stderr);
+  return 2;
 }
 
 }  // namespace vabs::sim

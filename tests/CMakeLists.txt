@@ -1,3 +1,7 @@
 # Test suites, one gtest binary per module, all through CTest. Slow end-to-end tests carry
 # the label "e2e" (ctest -L e2e / -LE e2e).
 add_subdirectory(shared)
+add_subdirectory(sim)
+add_subdirectory(results)
+add_subdirectory(curve)
+add_subdirectory(deploy)

@@ -1,13 +1,62 @@
-// Placeholder implementations until the owning issue lands.
+// `vabs worker`: flags -> WorkerOptions -> RunWorker.
 #include "worker/commands.h"
 
+#include <csignal>
 #include <cstdio>
 
+#include <CLI/CLI.hpp>
+
+#include "shared/log.h"
+#include "worker/worker.h"
+
 namespace vabs::worker {
+namespace {
+
+// The one piece of process state a signal handler may touch.
+std::atomic<bool> g_terminate{false};
+
+void OnSignal(int) { g_terminate = true; }
+
+}  // namespace
 
 int RunWorkerCommand(int argc, char** argv) {
-  std::fprintf(stderr, "vabs worker: not built yet\n");
-  return 1;
+  CLI::App app{"Connect to a coordinator and run jobs until it says the study is over."};
+  WorkerOptions options;
+  int heartbeat_ms = 1000, reconnect_max_ms = 32000;
+  bool verbose = false;
+  app.add_option("--connect", options.connect, "coordinator endpoint, e.g. tcp://127.0.0.1:5555")
+      ->required();
+  app.add_option("--id", options.worker_id, "worker id (default <hostname>-<pid>)");
+  app.add_option("--store", options.store_root,
+                 "artifact store root (default: the one the coordinator names)");
+  app.add_option("--threads", options.threads, "compute threads per job")->check(CLI::Range(1, 256));
+  app.add_option("--heartbeat-ms", heartbeat_ms, "heartbeat interval")->check(CLI::Range(10, 60000));
+  app.add_option("--liveness", options.liveness, "missed heartbeats before reconnecting")
+      ->check(CLI::Range(1, 100));
+  app.add_option("--reconnect-max-ms", reconnect_max_ms, "longest reconnect backoff")
+      ->check(CLI::Range(10, 600000));
+  app.add_flag("-v,--verbose", verbose, "debug logging");
+  try {
+    app.parse(argc, argv);
+  } catch (const CLI::ParseError& e) {
+    return app.exit(e) == 0 ? 0 : 2;
+  }
+  SetLogTag("worker");
+  if (verbose) SetLogLevel(LogLevel::kDebug);
+  options.heartbeat_interval = std::chrono::milliseconds(heartbeat_ms);
+  options.reconnect_min = std::min(std::chrono::milliseconds(1000), options.heartbeat_interval);
+  options.reconnect_max = std::chrono::milliseconds(reconnect_max_ms);
+  options.terminate = &g_terminate;
+  struct sigaction sa = {};
+  sa.sa_handler = OnSignal;
+  sigaction(SIGTERM, &sa, nullptr);
+  sigaction(SIGINT, &sa, nullptr);
+  const Status s = RunWorker(options);
+  if (!s.ok()) {
+    VABS_LOG(Error) << s.ToString();
+    return 1;
+  }
+  return 0;
 }
 
 }  // namespace vabs::worker

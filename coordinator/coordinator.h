@@ -1,0 +1,93 @@
+// The coordinator (DESIGN §5): serves a study's job DAG to workers over a ZeroMQ ROUTER
+// socket, with leases, heartbeats, retries and the study's durable state in SQLite.
+// The loop reads top to bottom in coordinator.cc (Impl::Run); Paranoid Pirate on the wire.
+#pragma once
+
+#include <atomic>
+#include <chrono>
+#include <cstdint>
+#include <functional>
+#include <map>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "shared/proto/job.pb.h"
+#include "shared/status.h"
+
+namespace vabs::coordinator {
+
+// Jobs of one state, overall or of one stage.
+struct StateCounts {
+  int64_t pending = 0;
+  int64_t running = 0;
+  int64_t done = 0;
+  int64_t failed = 0;
+  int64_t total() const { return pending + running + done + failed; }
+};
+
+// Where a study stands: what the progress bar, `vabs status` and the dashboard show.
+struct Snapshot {
+  std::string study;
+  StateCounts jobs;
+  std::map<std::string, StateCounts> by_stage;
+  int64_t imported = 0;             // done without running: found in the artifact store
+  int64_t workers_alive = 0;
+  int64_t protocol_errors = 0;      // refused frames (garbage, bad version, stale results)
+  double jobs_per_s = 0.0;          // over the last few seconds
+  double eta_s = -1.0;              // -1 while unknown
+  double elapsed_s = 0.0;
+  bool finished = false;
+};
+
+struct CoordinatorOptions {
+  std::string db_path;
+  std::string store_root;           // artifact store; empty = none (no reuse, no artifacts)
+  std::string bind = "tcp://127.0.0.1:*";
+  std::chrono::milliseconds heartbeat_interval{1000};
+  int liveness = 3;                 // heartbeats missed before a worker is lost
+  // Jobs queued on a worker beyond its threads, so the next one is there when one ends
+  // (hides the round trip of short jobs; costs some tail latency for long ones).
+  int prefetch = 1;
+  std::chrono::milliseconds tick_interval{250};
+  // Called on the loop thread every tick_interval, and once at the end.
+  std::function<void(const Snapshot&)> on_tick;
+  // Set from another thread or a signal handler to stop serving (Run returns Cancelled).
+  const std::atomic<bool>* stop = nullptr;
+};
+
+// What to run: a planned study (coordinator/study_plan.h) or a benchmark plan.
+struct StudyInput {
+  std::string name;
+  uint64_t seed = 0;
+  std::string spec_text;            // stored in the file; a restart must bring the same text
+  std::vector<proto::JobSpec> jobs; // inputs before dependents
+  int max_attempts = 3;             // failed or lost attempts before a job is failed
+};
+
+// Not thread safe except snapshot(). One per study file at a time (flock, see StateStore).
+class Coordinator {
+ public:
+  // Opens the study file (FailedPrecondition if another coordinator holds it), registers the
+  // study, resumes from its rows, imports results found in the artifact store, and binds the
+  // socket (Unavailable naming the address on failure).
+  static Result<std::unique_ptr<Coordinator>> Create(CoordinatorOptions options, StudyInput study);
+  ~Coordinator();
+
+  // The bound endpoint, with the real port ("tcp://127.0.0.1:40123").
+  std::string endpoint() const;
+  // Serves until every job is done or failed (then tells the workers to shut down and returns
+  // OK), or until options.stop is set (Cancelled; the file resumes on the next start).
+  Status Run();
+  // Thread safe: the latest state (refreshed every tick).
+  Snapshot snapshot() const;
+  // Peak resident memory of this process, MiB.
+  static double PeakRssMb();
+
+ private:
+  struct Impl;
+  explicit Coordinator(std::unique_ptr<Impl> impl);
+  std::unique_ptr<Impl> impl_;
+};
+
+}  // namespace vabs::coordinator

@@ -1,0 +1,265 @@
+// CURVE key generation, socket setup and the ZAP allow-list handler (RFC 27), plus
+// `vabs keygen`. The only file of the coordinator that makes raw zmq_* calls.
+#include "coordinator/curve_auth.h"
+
+#include <cstdio>
+#include <vector>
+
+#include <CLI/CLI.hpp>
+#include <nlohmann/json.hpp>
+#include <zmq_addon.hpp>
+
+#include "shared/log.h"
+
+namespace vabs::coordinator {
+namespace {
+
+constexpr char kZapEndpoint[] = "inproc://zeromq.zap.01";
+constexpr char kZapVersion[] = "1.0";
+constexpr std::chrono::milliseconds kZapPollInterval(100);
+
+std::string Printable(const std::string& s) {
+  std::string out;
+  for (char c : s) out.push_back(std::isprint(static_cast<unsigned char>(c)) ? c : '?');
+  return out;
+}
+
+}  // namespace
+
+Result<KeyPair> GenerateKeyPair() {
+  if (!zmq_has("curve")) {
+    return Status::Unavailable("this libzmq has no CURVE support; install Debian's libzmq5");
+  }
+  char public_key[41];
+  char secret_key[41];
+  if (zmq_curve_keypair(public_key, secret_key) != 0) {
+    return Status::Internal(std::string("zmq_curve_keypair failed: ") + zmq_strerror(zmq_errno()));
+  }
+  return KeyPair{std::string(public_key, 40), std::string(secret_key, 40)};
+}
+
+Result<std::string> DerivePublicKey(const std::string& secret_key) {
+  if (!IsValidZ85Key(secret_key)) {
+    return Status::InvalidArgument("secret key is not 40 Z85 characters");
+  }
+  char public_key[41];
+  if (zmq_curve_public(public_key, secret_key.c_str()) != 0) {
+    return Status::Internal(std::string("zmq_curve_public failed: ") + zmq_strerror(zmq_errno()));
+  }
+  return std::string(public_key, 40);
+}
+
+Result<KeyPair> LoadKeyPairFromSecret(const std::string& secret_path) {
+  KeyPair keys;
+  VABS_ASSIGN_OR_RETURN(keys.secret_key, LoadSecretKey(secret_path));
+  VABS_ASSIGN_OR_RETURN(keys.public_key, DerivePublicKey(keys.secret_key));
+  return keys;
+}
+
+Status CheckKeyPair(const KeyPair& keys) {
+  if (!IsValidZ85Key(keys.public_key)) {
+    return Status::InvalidArgument("public key is not 40 Z85 characters");
+  }
+  VABS_ASSIGN_OR_RETURN(std::string derived, DerivePublicKey(keys.secret_key));
+  if (derived != keys.public_key) {
+    return Status::InvalidArgument(
+        "the public key does not belong to the secret key; regenerate both with `vabs keygen`");
+  }
+  return Status::Ok();
+}
+
+Status ConfigureCurveServer(zmq::socket_t& socket, const KeyPair& server) {
+  VABS_RETURN_IF_ERROR(CheckKeyPair(server).WithContext("coordinator CURVE keys"));
+  try {
+    socket.set(zmq::sockopt::curve_server, true);
+    socket.set(zmq::sockopt::curve_secretkey, server.secret_key);
+    socket.set(zmq::sockopt::zap_domain, kZapDomain);
+  } catch (const zmq::error_t& e) {
+    return Status::Internal(std::string("setting CURVE server options: ") + e.what());
+  }
+  return Status::Ok();
+}
+
+Status ConfigureCurveClient(zmq::socket_t& socket, const KeyPair& client,
+                            const std::string& server_public) {
+  VABS_RETURN_IF_ERROR(CheckKeyPair(client).WithContext("worker CURVE keys"));
+  if (!IsValidZ85Key(server_public)) {
+    return Status::InvalidArgument(
+        "the coordinator's public key is not 40 Z85 characters; pass its .pub file");
+  }
+  try {
+    socket.set(zmq::sockopt::curve_serverkey, server_public);
+    socket.set(zmq::sockopt::curve_publickey, client.public_key);
+    socket.set(zmq::sockopt::curve_secretkey, client.secret_key);
+  } catch (const zmq::error_t& e) {
+    return Status::Internal(std::string("setting CURVE client options: ") + e.what());
+  }
+  return Status::Ok();
+}
+
+Result<std::unique_ptr<ZapHandler>> ZapHandler::Start(zmq::context_t& context,
+                                                      AllowList allowed, Options options) {
+  try {
+    zmq::socket_t socket(context, zmq::socket_type::rep);
+    socket.set(zmq::sockopt::linger, 0);
+    socket.bind(kZapEndpoint);
+    return std::unique_ptr<ZapHandler>(
+        new ZapHandler(std::move(socket), std::move(allowed), options));
+  } catch (const zmq::error_t& e) {
+    if (e.num() == EADDRINUSE) {
+      return Status::AlreadyExists("a ZAP handler is already bound on this context");
+    }
+    return Status::Internal(std::string("starting the ZAP handler: ") + e.what());
+  }
+}
+
+ZapHandler::ZapHandler(zmq::socket_t socket, AllowList allowed, Options options)
+    : socket_(std::move(socket)), options_(options), allowed_(std::move(allowed)) {
+  thread_ = std::thread([this] { Loop(); });
+}
+
+ZapHandler::~ZapHandler() {
+  stop_ = true;
+  thread_.join();
+  socket_.close();
+}
+
+void ZapHandler::SetAllowList(AllowList allowed) {
+  std::lock_guard<std::mutex> lock(mu_);
+  allowed_ = std::move(allowed);
+}
+
+bool ZapHandler::IsAllowed(const std::string& public_key_z85, std::string* name) const {
+  std::lock_guard<std::mutex> lock(mu_);
+  auto it = allowed_.names_by_key.find(public_key_z85);
+  if (it == allowed_.names_by_key.end()) return false;
+  *name = it->second;
+  return true;
+}
+
+void ZapHandler::Loop() {
+  while (!stop_) {
+    try {
+      zmq::pollitem_t items[] = {{socket_.handle(), 0, ZMQ_POLLIN, 0}};
+      zmq::poll(items, 1, kZapPollInterval);
+      if ((items[0].revents & ZMQ_POLLIN) && !HandleRequest()) ++malformed_;
+    } catch (const zmq::error_t& e) {
+      if (e.num() == ETERM) break;  // context shutting down: let it finish
+      VABS_LOG(Error) << "ZAP handler: " << e.what();
+    }
+  }
+  // Closing here, on the owning thread, lets a terminating context complete.
+  socket_.close();
+}
+
+bool ZapHandler::HandleRequest() {
+  std::vector<zmq::message_t> request;
+  if (!zmq::recv_multipart(socket_, std::back_inserter(request), zmq::recv_flags::dontwait)) {
+    return true;  // spurious wake-up
+  }
+  // RFC 27: version, request id, domain, address, identity, mechanism, credentials...
+  std::string request_id = request.size() > 1 ? request[1].to_string() : "";
+  auto reply = [&](const char* code, const std::string& text, const std::string& user_id) {
+    std::vector<zmq::message_t> frames;
+    frames.emplace_back(std::string(kZapVersion));
+    frames.emplace_back(request_id);
+    frames.emplace_back(std::string(code));
+    frames.emplace_back(text);
+    frames.emplace_back(user_id);
+    frames.emplace_back();  // metadata: none
+    zmq::send_multipart(socket_, frames);
+  };
+  if (request.size() < 6 || request[0].to_string() != kZapVersion) {
+    VABS_LOG(Error) << "ZAP handler: malformed request with " << request.size() << " frames";
+    reply("500", "malformed ZAP request", "");
+    return false;
+  }
+  const std::string address = request[3].to_string();
+  const std::string mechanism = request[5].to_string();
+  if (mechanism == "CURVE") {
+    if (request.size() != 7 || request[6].size() != 32) {
+      reply("500", "malformed CURVE credentials", "");
+      return false;
+    }
+    auto key = EncodeZ85Key(request[6].to_string());
+    VABS_CHECK(key.ok());  // 32 bytes always encode
+    std::string name;
+    if (IsAllowed(*key, &name)) {
+      ++accepted_;
+      VABS_LOG(Debug) << "accepted CURVE worker key " << *key << " (" << name << ") from "
+                      << address;
+      reply("200", "OK", *key);
+      return true;
+    }
+    ++refused_;
+    VABS_LOG(Warning) << "refused a worker from " << address << ": CURVE public key " << *key
+                      << " is not on the allow-list (add it with `vabs keygen --allow-list` or "
+                         "append its .pub line)";
+    reply("400", "public key not on the allow-list", "");
+    return true;
+  }
+  if (options_.require_curve) {
+    ++refused_;
+    VABS_LOG(Warning) << "refused a peer from " << address << ": mechanism "
+                      << Printable(mechanism) << ", but this socket requires CURVE";
+    reply("400", "CURVE required", "");
+    return true;
+  }
+  ++accepted_;
+  reply("200", "OK", "");
+  return true;
+}
+
+int RunKeygen(int argc, char** argv) {
+  CLI::App app("Write a CURVE key pair: DIR/NAME.pub and DIR/NAME.secret (mode 0600).\n"
+               "The coordinator uses its pair as the server; each worker key's .pub line goes "
+               "on the coordinator's allow-list.",
+               "vabs keygen");
+  std::string out_dir;
+  std::string name = "vabs";
+  std::string allow_list;
+  bool force = false;
+  bool json = false;
+  app.add_option("--out", out_dir, "directory for the key files (created 0700)")->required();
+  app.add_option("--name", name, "file name stem, e.g. coordinator or worker-0")
+      ->capture_default_str();
+  app.add_option("--allow-list", allow_list,
+                 "also append the public key to this allow-list file (created if missing)");
+  app.add_flag("--force", force, "replace existing key files of that name");
+  app.add_flag("--json", json, "print one JSON object instead of text");
+  try {
+    app.parse(argc, argv);
+  } catch (const CLI::ParseError& e) {
+    return app.exit(e) == 0 ? 0 : 2;
+  }
+  auto keys = GenerateKeyPair();
+  Status status = keys.status();
+  if (keys.ok()) status = WriteKeyPair(out_dir, name, *keys, force);
+  if (status.ok() && !allow_list.empty()) {
+    status = AppendToAllowList(allow_list, keys->public_key, name);
+  }
+  if (!status.ok()) {
+    std::fprintf(stderr, "vabs keygen: %s\n", status.ToString().c_str());
+    return status.code() == StatusCode::kInvalidArgument ||
+                   status.code() == StatusCode::kAlreadyExists
+               ? 2
+               : 1;
+  }
+  const std::string pub = PublicKeyPath(out_dir, name);
+  const std::string sec = SecretKeyPath(out_dir, name);
+  if (json) {
+    nlohmann::json j = {{"name", name},
+                        {"public_key", keys->public_key},
+                        {"public_file", pub},
+                        {"secret_file", sec}};
+    if (!allow_list.empty()) j["allow_list"] = allow_list;
+    std::printf("%s\n", j.dump().c_str());
+  } else {
+    std::printf("public key %s\nwrote %s\nwrote %s (keep it private)\n", keys->public_key.c_str(),
+                pub.c_str(), sec.c_str());
+    if (!allow_list.empty()) std::printf("allowed in %s\n", allow_list.c_str());
+  }
+  return 0;
+}
+
+}  // namespace vabs::coordinator

@@ -1,0 +1,114 @@
+// CURVE security for the coordinator socket (DESIGN §5): key generation, socket setup, and a
+// ZAP handler (ZeroMQ RFC 27) that admits only workers whose public key is on an allow-list.
+// This file is the adapter where raw zmq_* calls are allowed.
+//
+// Order matters: start the ZapHandler on a context *before* binding a CURVE server socket of
+// that context. Without a ZAP handler libzmq admits every CURVE client.
+//
+//   zmq::context_t ctx;
+//   auto zap = ZapHandler::Start(ctx, allow_list);        // binds inproc://zeromq.zap.01
+//   zmq::socket_t router(ctx, zmq::socket_type::router);
+//   VABS_RETURN_IF_ERROR(ConfigureCurveServer(router, server_keys));
+//   router.bind("tcp://0.0.0.0:5555");
+#pragma once
+
+#include <atomic>
+#include <cstdint>
+#include <memory>
+#include <mutex>
+#include <string>
+#include <thread>
+
+#include <zmq.hpp>
+
+#include "shared/curve_keys.h"
+#include "shared/status.h"
+
+namespace vabs::coordinator {
+
+// The ZAP domain ConfigureCurveServer sets; the handler answers requests of any domain.
+inline constexpr char kZapDomain[] = "vabs";
+
+// A fresh key pair from libzmq's CSPRNG (zmq_curve_keypair). Unavailable if libzmq was built
+// without CURVE support.
+Result<KeyPair> GenerateKeyPair();
+
+// The public key that belongs to a Z85 secret key (zmq_curve_public).
+Result<std::string> DerivePublicKey(const std::string& secret_key);
+
+// Loads a key pair from its secret key file alone (the public half is derived), which is all
+// a worker or coordinator needs to be given: `--curve-secret keys/worker.secret`. NotFound /
+// Corruption as LoadSecretKey.
+Result<KeyPair> LoadKeyPairFromSecret(const std::string& secret_path);
+
+// InvalidArgument unless both halves are valid Z85 and the public key matches the secret.
+Status CheckKeyPair(const KeyPair& keys);
+
+// Makes `socket` a CURVE server with `server` keys and the ZAP domain kZapDomain. Call before
+// bind. InvalidArgument on a malformed key pair; Internal if libzmq refuses the options.
+Status ConfigureCurveServer(zmq::socket_t& socket, const KeyPair& server);
+
+// Makes `socket` a CURVE client with its own `client` keys that trusts only a server whose
+// public key is `server_public` (Z85). Call before connect.
+Status ConfigureCurveClient(zmq::socket_t& socket, const KeyPair& client,
+                            const std::string& server_public);
+
+// Answers ZAP requests on a context from its own thread: mechanism CURVE with a public key on
+// the allow-list gets 200 (user id = the Z85 key), everything else gets 400 and one warning
+// log line naming the peer address and why; NULL and PLAIN are refused when CURVE is
+// required (the default). The handler is thread-safe: the counters and the allow-list may be
+// read or replaced from any thread while it runs.
+class ZapHandler {
+ public:
+  struct Options {
+    // Refuse NULL and PLAIN (a socket with a ZAP domain but no CURVE). Local mode, which
+    // stays on plain loopback, does not start a handler at all.
+    bool require_curve = true;
+  };
+
+  // Binds inproc://zeromq.zap.01 on `context` and starts the thread. AlreadyExists if another
+  // handler is bound on that context; Internal on other ZeroMQ errors. `context` must outlive
+  // the handler.
+  static Result<std::unique_ptr<ZapHandler>> Start(zmq::context_t& context, AllowList allowed,
+                                                   Options options);
+  static Result<std::unique_ptr<ZapHandler>> Start(zmq::context_t& context, AllowList allowed) {
+    return Start(context, std::move(allowed), Options());
+  }
+
+  // Stops the thread (within one poll interval, 100 ms) and unbinds.
+  ~ZapHandler();
+  ZapHandler(const ZapHandler&) = delete;
+  ZapHandler& operator=(const ZapHandler&) = delete;
+
+  // Requests answered 200 / answered 400 / malformed (not RFC 27, answered 500 if possible).
+  uint64_t accepted() const { return accepted_.load(); }
+  uint64_t refused() const { return refused_.load(); }
+  uint64_t malformed() const { return malformed_.load(); }
+
+  // Replaces the allow-list (e.g. after the file was edited); later handshakes see it.
+  void SetAllowList(AllowList allowed);
+
+ private:
+  ZapHandler(zmq::socket_t socket, AllowList allowed, Options options);
+  void Loop();
+  // Handles one request; returns false if the request was not RFC 27 ZAP.
+  bool HandleRequest();
+  bool IsAllowed(const std::string& public_key_z85, std::string* name) const;
+
+  zmq::socket_t socket_;  // REP, owned by the thread once it runs
+  const Options options_;
+  mutable std::mutex mu_;
+  AllowList allowed_;  // guarded by mu_
+  std::atomic<bool> stop_{false};
+  std::atomic<uint64_t> accepted_{0};
+  std::atomic<uint64_t> refused_{0};
+  std::atomic<uint64_t> malformed_{0};
+  std::thread thread_;
+};
+
+// `vabs keygen --out DIR [--name NAME] [--allow-list FILE] [--force] [--json]`: writes
+// DIR/NAME.pub and DIR/NAME.secret (0600); with --allow-list also appends the public key to
+// FILE. Returns the process exit code (0 ok, 2 bad usage, 1 failure).
+int RunKeygen(int argc, char** argv);
+
+}  // namespace vabs::coordinator

@@ -1,0 +1,292 @@
+// Study setup, local worker processes (spawned from /proc/self/exe: this library does not
+// link the worker), progress bar and summary.
+#include "coordinator/serve.h"
+
+#include <fcntl.h>
+#include <signal.h>
+#include <spawn.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <chrono>
+#include <cstdio>
+#include <memory>
+#include <thread>
+#include <vector>
+
+#include <google/protobuf/text_format.h>
+#include <nlohmann/json.hpp>
+
+#include "coordinator/coordinator.h"
+#include "coordinator/study_plan.h"
+#include "coordinator/study_status.h"
+#include "shared/log.h"
+#include "shared/textproto.h"
+
+#if __has_include("results/dashboard.h")
+#include "results/dashboard.h"
+#define VABS_HAVE_DASHBOARD 1
+#endif
+
+extern char** environ;
+
+namespace vabs::coordinator {
+namespace {
+
+// Worker processes of local mode, respawned when one dies (a crash job takes its worker down).
+class WorkerPool {
+ public:
+  WorkerPool(std::string endpoint, const ServeOptions& options)
+      : endpoint_(std::move(endpoint)), options_(options),
+        log_path_(options.db_path + ".workers.log") {}
+  ~WorkerPool() { Stop(); }
+
+  Status Start(int n) {
+    for (int i = 0; i < n; ++i) VABS_RETURN_IF_ERROR(Spawn(i));
+    return Status::Ok();
+  }
+
+  // Reaps dead workers and starts replacements while the study runs.
+  void Supervise() {
+    for (size_t i = 0; i < pids_.size(); ++i) {
+      if (pids_[i] <= 0) continue;
+      int status = 0;
+      if (::waitpid(pids_[i], &status, WNOHANG) != pids_[i]) continue;
+      pids_[i] = -1;
+      if (WIFEXITED(status) && WEXITSTATUS(status) == 0) continue;
+      if (++restarts_ > kMaxRestarts) {
+        VABS_LOG(Error) << "workers died " << restarts_ << " times; not restarting (see " << log_path_ << ")";
+        continue;
+      }
+      VABS_LOG(Warning) << "worker " << i << " died ("
+                        << (WIFSIGNALED(status) ? "signal " + std::to_string(WTERMSIG(status))
+                                                : "exit " + std::to_string(WEXITSTATUS(status)))
+                        << "); starting another (log: " << log_path_ << ")";
+      (void)Spawn(static_cast<int>(i));
+    }
+  }
+
+  // The coordinator told them to shut down; give them a moment, then make sure.
+  void Stop() {
+    const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(5);
+    for (pid_t& pid : pids_) {
+      if (pid <= 0) continue;
+      while (::waitpid(pid, nullptr, WNOHANG) == 0) {
+        if (std::chrono::steady_clock::now() > deadline) {
+          ::kill(pid, SIGTERM);
+          ::waitpid(pid, nullptr, 0);
+          break;
+        }
+        std::this_thread::sleep_for(std::chrono::milliseconds(10));
+      }
+      pid = -1;
+    }
+  }
+
+ private:
+  static constexpr int kMaxRestarts = 100;
+
+  Status Spawn(int slot) {
+    std::vector<std::string> args = {"vabs", "worker", "--connect", endpoint_,
+                                     "--id", "local-" + std::to_string(slot) + "-" +
+                                                 std::to_string(restarts_),
+                                     "--heartbeat-ms", std::to_string(options_.heartbeat_ms),
+                                     "--liveness", std::to_string(options_.liveness)};
+    std::vector<char*> argv;
+    for (auto& a : args) argv.push_back(a.data());
+    argv.push_back(nullptr);
+    posix_spawn_file_actions_t actions;
+    posix_spawn_file_actions_init(&actions);
+    posix_spawn_file_actions_addopen(&actions, 1, log_path_.c_str(), O_WRONLY | O_CREAT | O_APPEND, 0644);
+    posix_spawn_file_actions_adddup2(&actions, 1, 2);
+    pid_t pid = -1;
+    const int rc = posix_spawn(&pid, "/proc/self/exe", &actions, nullptr, argv.data(), environ);
+    posix_spawn_file_actions_destroy(&actions);
+    if (rc != 0) return Status::Unavailable("cannot start a worker process from /proc/self/exe");
+    if (static_cast<size_t>(slot) >= pids_.size()) pids_.resize(slot + 1, -1);
+    pids_[slot] = pid;
+    return Status::Ok();
+  }
+
+  std::string endpoint_;
+  const ServeOptions& options_;
+  std::string log_path_;
+  std::vector<pid_t> pids_;
+  int restarts_ = 0;
+};
+
+std::string FormatDuration(double s) {
+  if (s < 0) return "?";
+  char buf[32];
+  if (s < 60) std::snprintf(buf, sizeof(buf), "%.0fs", s);
+  else if (s < 3600) std::snprintf(buf, sizeof(buf), "%dm%02ds", int(s) / 60, int(s) % 60);
+  else std::snprintf(buf, sizeof(buf), "%dh%02dm", int(s) / 3600, (int(s) / 60) % 60);
+  return buf;
+}
+
+class ProgressBar {
+ public:
+  ProgressBar() : tty_(::isatty(2)) {}
+  void Show(const Snapshot& s) {
+    const auto now = std::chrono::steady_clock::now();
+    if (!tty_ && !s.finished && now - last_ < std::chrono::seconds(2)) return;
+    last_ = now;
+    const int64_t total = std::max<int64_t>(1, s.jobs.total());
+    const int width = 30;
+    const int filled = static_cast<int>(width * (s.jobs.done + s.jobs.failed) / total);
+    std::string bar(filled, '#');
+    bar.resize(width, '.');
+    std::fprintf(stderr, "%s[%s] %lld done / %lld running / %lld failed / %lld total  %.1f jobs/s  ETA %s   %s",
+                 tty_ ? "\r" : "", bar.c_str(), static_cast<long long>(s.jobs.done),
+                 static_cast<long long>(s.jobs.running), static_cast<long long>(s.jobs.failed),
+                 static_cast<long long>(s.jobs.total()), s.jobs_per_s,
+                 FormatDuration(s.eta_s).c_str(), tty_ ? "" : "\n");
+    if (tty_ && s.finished) std::fprintf(stderr, "\n");
+    std::fflush(stderr);
+  }
+
+ private:
+  bool tty_;
+  std::chrono::steady_clock::time_point last_{};
+};
+
+Result<StudyInput> BuildStudy(const ServeOptions& options) {
+  StudyInput study;
+  if (options.noop_jobs > 0) {
+    study.name = "noop_" + std::to_string(options.noop_jobs);
+    study.seed = 1;
+    study.spec_text = "noop jobs: " + std::to_string(options.noop_jobs);
+    study.jobs = NoopPlan(options.noop_jobs, study.seed);
+    return study;
+  }
+  VABS_ASSIGN_OR_RETURN(proto::StudySpec spec, LoadStudySpec(options.spec_path));
+  std::vector<proto::JobSpec> jobs = PlanStudy(spec);
+  VABS_RETURN_IF_ERROR(CheckRunnable(jobs, options.spec_path));
+  study.name = spec.name();
+  study.seed = spec.seed();
+  google::protobuf::TextFormat::PrintToString(spec, &study.spec_text);
+  study.jobs = std::move(jobs);
+  study.max_attempts = spec.retry().max_attempts() > 0 ? spec.retry().max_attempts() : 3;
+  return study;
+}
+
+nlohmann::json SnapshotJson(const Snapshot& s) {
+  nlohmann::json stages = nlohmann::json::object();
+  for (const auto& [name, c] : s.by_stage) {
+    stages[name] = {{"pending", c.pending}, {"running", c.running}, {"done", c.done}, {"failed", c.failed}};
+  }
+  return {{"study", s.study},
+          {"jobs", {{"pending", s.jobs.pending}, {"running", s.jobs.running},
+                    {"done", s.jobs.done}, {"failed", s.jobs.failed}, {"total", s.jobs.total()}}},
+          {"stages", stages}, {"imported", s.imported}, {"workers_alive", s.workers_alive},
+          {"protocol_errors", s.protocol_errors}, {"jobs_per_s", s.jobs_per_s},
+          {"eta_s", s.eta_s}, {"elapsed_s", s.elapsed_s}, {"finished", s.finished}};
+}
+
+}  // namespace
+
+int ServeStudy(const ServeOptions& options) {
+  // Everything about the spec is checked before the study file is touched.
+  auto study = BuildStudy(options);
+  if (!study.ok()) {
+    std::fprintf(stderr, "%s\n", study.status().message().c_str());
+    return 2;
+  }
+  const int64_t planned = static_cast<int64_t>(study->jobs.size());
+  const auto setup_start = std::chrono::steady_clock::now();
+  CoordinatorOptions copts;
+  copts.db_path = options.db_path;
+  copts.store_root = options.store_root;
+  copts.bind = options.bind;
+  copts.heartbeat_interval = std::chrono::milliseconds(options.heartbeat_ms);
+  copts.liveness = options.liveness;
+  copts.prefetch = options.prefetch;
+  copts.stop = options.stop;
+  ProgressBar bar;
+  std::unique_ptr<WorkerPool> pool;
+  copts.on_tick = [&](const Snapshot& s) {
+    if (pool) pool->Supervise();
+    if (options.progress) bar.Show(s);
+  };
+  auto coordinator = Coordinator::Create(std::move(copts), std::move(study).value());
+  if (!coordinator.ok()) {
+    std::fprintf(stderr, "vabs: %s\n", coordinator.status().ToString().c_str());
+    return 1;
+  }
+  const Coordinator& c = **coordinator;
+  const double setup_s =
+      std::chrono::duration<double>(std::chrono::steady_clock::now() - setup_start).count();
+  const int64_t done_before = c.snapshot().jobs.done;
+  VABS_LOG(Info) << "serving on " << c.endpoint() << " (" << planned << " jobs, "
+                 << done_before << " already done)";
+  if (!options.endpoint_file.empty()) {
+    Status s = WriteFileAtomic(options.endpoint_file, c.endpoint() + "\n");
+    if (!s.ok()) {
+      std::fprintf(stderr, "vabs: %s\n", s.ToString().c_str());
+      return 1;
+    }
+  }
+#ifdef VABS_HAVE_DASHBOARD
+  std::unique_ptr<results::DashboardServer> dashboard;
+  if (!options.http.empty()) {
+    results::DashboardOptions d;
+    const auto colon = options.http.rfind(':');
+    d.host = colon == std::string::npos ? options.http : options.http.substr(0, colon);
+    d.port = colon == std::string::npos ? 0 : std::atoi(options.http.c_str() + colon + 1);
+    d.live_status = [&c] { return SnapshotJson(c.snapshot()).dump(); };
+    dashboard = std::make_unique<results::DashboardServer>(options.db_path, d);
+    auto port = dashboard->Start();
+    if (!port.ok()) {
+      std::fprintf(stderr, "vabs: %s\n", port.status().ToString().c_str());
+      return 1;
+    }
+    VABS_LOG(Info) << "dashboard on " << dashboard->url();
+  }
+#else
+  if (!options.http.empty()) VABS_LOG(Warning) << "--http: this build has no dashboard";
+#endif
+  if (options.workers > 0) {
+    pool = std::make_unique<WorkerPool>(c.endpoint(), options);
+    Status s = pool->Start(options.workers);
+    if (!s.ok()) {
+      std::fprintf(stderr, "vabs: %s\n", s.ToString().c_str());
+      return 1;
+    }
+  }
+  const auto run_start = std::chrono::steady_clock::now();
+  const Status run = (*coordinator)->Run();
+  const double run_s =
+      std::chrono::duration<double>(std::chrono::steady_clock::now() - run_start).count();
+  if (pool) pool->Stop();
+  const Snapshot s = c.snapshot();
+  if (!run.ok()) {
+    std::fprintf(stderr, "vabs: %s\n", run.ToString().c_str());
+    return 1;
+  }
+  const int64_t ran = s.jobs.done - done_before;
+  nlohmann::json summary = SnapshotJson(s);
+  summary["db"] = options.db_path;
+  summary["setup_s"] = setup_s;
+  summary["run_s"] = run_s;
+  summary["jobs_run"] = ran;
+  summary["run_jobs_per_s"] = run_s > 0 ? ran / run_s : 0.0;
+  summary["peak_rss_mb"] = Coordinator::PeakRssMb();
+#ifdef VABS_HAVE_DASHBOARD
+  dashboard.reset();  // it reads the coordinator's snapshot
+#endif
+  coordinator.value().reset();  // releases the file before reading it back
+  if (options.json) {
+    std::printf("%s\n", summary.dump().c_str());
+  } else {
+    auto status = ReadStudyStatus(options.db_path);
+    if (status.ok()) std::printf("%s", FormatStudyStatus(*status).c_str());
+    std::printf("%lld jobs run in %.2f s (%.0f jobs/s), %lld imported from the artifact store; "
+                "coordinator peak RSS %.1f MB\n",
+                static_cast<long long>(ran), run_s, ran / std::max(run_s, 1e-9),
+                static_cast<long long>(s.imported), summary["peak_rss_mb"].get<double>());
+  }
+  std::fflush(stdout);
+  return s.jobs.failed > 0 ? 1 : 0;
+}
+
+}  // namespace vabs::coordinator

@@ -1,0 +1,33 @@
+// Running a study from the command line: `vabs coordinator` serves it to workers that
+// connect on their own; `vabs local` also starts N worker processes on loopback and shows a
+// progress bar. Both end with a summary (a table, or one JSON line with --json).
+#pragma once
+
+#include <atomic>
+#include <cstdint>
+#include <string>
+
+namespace vabs::coordinator {
+
+struct ServeOptions {
+  std::string spec_path;            // the study spec (.textproto)
+  int64_t noop_jobs = 0;            // instead of a spec: N independent noop jobs (benchmarks)
+  std::string db_path;
+  std::string store_root;
+  std::string bind = "tcp://127.0.0.1:*";
+  std::string endpoint_file;        // if set, the bound endpoint is written there
+  std::string http;                 // dashboard address "127.0.0.1:8080" (if built in)
+  int heartbeat_ms = 1000;
+  int liveness = 3;
+  int prefetch = 1;                 // jobs queued on a worker beyond its threads
+  int workers = 0;                  // > 0: spawn this many `vabs worker` processes (local mode)
+  bool progress = false;            // progress bar on stderr
+  bool json = false;                // summary as one JSON line on stdout
+  const std::atomic<bool>* stop = nullptr;
+};
+
+// Returns the process exit code: 0 when every job is done, 1 when some failed or the
+// coordinator could not run (message on stderr), 2 for a bad spec (nothing is written).
+int ServeStudy(const ServeOptions& options);
+
+}  // namespace vabs::coordinator

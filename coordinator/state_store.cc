@@ -1,0 +1,343 @@
+// SQLite state of the coordinator: prepared statements, one batch transaction at a time.
+#include "coordinator/state_store.h"
+
+#include <fcntl.h>
+#include <sys/file.h>
+#include <unistd.h>
+
+#include <chrono>
+#include <ctime>
+
+#include "results/db.h"
+#include "shared/hash.h"
+#include "shared/job_kinds.h"
+#include "shared/textproto.h"
+
+namespace vabs::coordinator {
+
+using results::Statement;
+
+const char* JobStateName(JobState state) {
+  switch (state) {
+    case JobState::kPending: return "pending";
+    case JobState::kRunning: return "running";
+    case JobState::kDone: return "done";
+    case JobState::kFailed: return "failed";
+  }
+  return "?";
+}
+
+std::string NowIso() {
+  const auto now = std::chrono::system_clock::now();
+  const std::time_t t = std::chrono::system_clock::to_time_t(now);
+  const int ms = static_cast<int>(
+      std::chrono::duration_cast<std::chrono::milliseconds>(now.time_since_epoch()).count() % 1000);
+  std::tm tm;
+  gmtime_r(&t, &tm);
+  char buf[40];
+  std::strftime(buf, sizeof(buf), "%Y-%m-%dT%H:%M:%S", &tm);
+  char out[48];
+  std::snprintf(out, sizeof(out), "%s.%03dZ", buf, ms);
+  return out;
+}
+
+struct StateStore::Statements {
+  Statement running, attempt;
+  Statement done, result, metric, artifact;
+  Statement end_pending, end_failed;
+  Statement blocked, imported, worker, event, spec;
+};
+
+namespace {
+
+Result<Statement> Prep(results::Db& db, const char* sql) { return db.Prepare(sql); }
+
+}  // namespace
+
+Result<std::unique_ptr<StateStore>> StateStore::Open(const std::string& db_path) {
+  std::unique_ptr<StateStore> store(new StateStore());
+  const std::string lock_path = db_path + ".lock";
+  store->lock_fd_ = ::open(lock_path.c_str(), O_RDWR | O_CREAT | O_CLOEXEC, 0644);
+  if (store->lock_fd_ < 0) {
+    return Status::Unavailable(lock_path + ": cannot create the coordinator lock file; check "
+                               "that the folder of --db exists and is writable");
+  }
+  if (::flock(store->lock_fd_, LOCK_EX | LOCK_NB) != 0) {
+    auto holder = ReadFile(lock_path);
+    return Status::FailedPrecondition(
+        db_path + ": another coordinator (pid " + (holder.ok() ? *holder : std::string("?")) +
+        ") is serving this study file (lock " + lock_path +
+        "); stop it first or use another --db");
+  }
+  const std::string pid = std::to_string(::getpid());
+  if (::ftruncate(store->lock_fd_, 0) == 0) {
+    (void)!::pwrite(store->lock_fd_, pid.data(), pid.size(), 0);
+  }
+  VABS_ASSIGN_OR_RETURN(store->db_, results::Db::Open(db_path));
+  auto& db = *store->db_;
+  // A bigger page cache saves re-reading index pages; rarer checkpoints batch their fsyncs.
+  VABS_RETURN_IF_ERROR(db.Exec("PRAGMA cache_size=-32768; PRAGMA wal_autocheckpoint=4000;"));
+  auto st = std::make_unique<Statements>();
+#define VABS_PREP(field, sql) VABS_ASSIGN_OR_RETURN(st->field, Prep(db, sql))
+  VABS_PREP(running,
+            "UPDATE jobs SET state='running', attempts=?2, worker=?3, lease_token=?4, "
+            "started_at=?5 WHERE key=?1");
+  VABS_PREP(attempt,
+            "INSERT OR REPLACE INTO job_attempts(job_key, attempt, worker, lease_token, started_at,"
+            " ended_at, outcome, error) VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8)");
+  VABS_PREP(done,
+            "UPDATE jobs SET state='done', worker=?2, lease_token=NULL, finished_at=?3, wall_s=?4,"
+            " error=NULL WHERE key=?1");
+  VABS_PREP(result,
+            "INSERT OR REPLACE INTO job_results(job_key, ok, digest, applied_seed, code_version,"
+            " attempt, worker, wall_s, result) VALUES (?1, 1, ?2, ?3, ?4, ?5, ?6, ?7, ?8)");
+  VABS_PREP(metric, "INSERT OR REPLACE INTO job_metrics(job_key, name, value) VALUES (?1, ?2, ?3)");
+  VABS_PREP(artifact,
+            "INSERT OR REPLACE INTO artifacts(job_key, path, sha256, size) VALUES (?1, ?2, ?3, ?4)");
+  VABS_PREP(end_pending,
+            "UPDATE jobs SET state='pending', lease_token=NULL, worker=NULL, error=?2,"
+            " failures=failures+?3, preemptions=preemptions+?4 WHERE key=?1");
+  VABS_PREP(end_failed,
+            "UPDATE jobs SET state='failed', lease_token=NULL, error=?2, finished_at=?5,"
+            " failures=failures+?3, preemptions=preemptions+?4 WHERE key=?1");
+  VABS_PREP(blocked,
+            "UPDATE jobs SET state='failed', error=?2, finished_at=?3 WHERE key=?1");
+  VABS_PREP(imported,
+            "UPDATE jobs SET state='done', finished_at=?2, wall_s=?3, error=NULL, "
+            "worker='artifact-store' WHERE key=?1");
+  VABS_PREP(worker,
+            "INSERT INTO workers(id, hostname, threads, first_seen, last_seen, state, jobs_done)"
+            " VALUES (?1, ?2, ?3, ?4, ?4, ?5, ?6) ON CONFLICT(id) DO UPDATE SET"
+            " last_seen=excluded.last_seen, state=excluded.state,"
+            " jobs_done=max(workers.jobs_done, excluded.jobs_done)");
+  VABS_PREP(event,
+            "INSERT INTO protocol_events(kind, count) VALUES (?1, ?2) ON CONFLICT(kind) DO UPDATE"
+            " SET count=count+excluded.count");
+  VABS_PREP(spec, "SELECT spec FROM jobs WHERE key=?1");
+#undef VABS_PREP
+  store->st_ = std::move(st);
+  store->Tick();
+  return store;
+}
+
+StateStore::~StateStore() {
+  if (in_transaction_) (void)db_->Rollback();
+  st_.reset();
+  db_.reset();
+  if (lock_fd_ >= 0) ::close(lock_fd_);  // releases the flock
+}
+
+void StateStore::Tick() { now_ = NowIso(); }
+
+Result<int64_t> StateStore::RegisterStudy(const std::string& name, uint64_t seed,
+                                          const std::string& spec_text,
+                                          const std::vector<proto::JobSpec>& jobs) {
+  const std::string sha = Sha256Hex(spec_text);
+  {
+    VABS_ASSIGN_OR_RETURN(Statement q, db_->Prepare("SELECT id, spec_sha256 FROM studies WHERE name=?1"));
+    q.Bind(1, name);
+    VABS_ASSIGN_OR_RETURN(bool row, q.Step());
+    if (row) {
+      if (q.ColumnText(1) != sha) {
+        return Status::FailedPrecondition(
+            db_->path() + ": study \"" + name +
+            "\" was planned here from a different spec; resume it with its original spec, or "
+            "give the changed study a new name or a new --db");
+      }
+      return q.ColumnInt(0);
+    }
+  }
+  VABS_RETURN_IF_ERROR(Begin());
+  VABS_ASSIGN_OR_RETURN(Statement study,
+                        db_->Prepare("INSERT INTO studies(name, seed, spec_text, spec_sha256, "
+                                     "created_at) VALUES (?1, ?2, ?3, ?4, ?5)"));
+  VABS_RETURN_IF_ERROR(study.Bind(1, name).Bind(2, seed).Bind(3, spec_text).Bind(4, sha)
+                           .Bind(5, now_).Run());
+  const int64_t id = db_->LastInsertRowId();
+  VABS_ASSIGN_OR_RETURN(
+      Statement job,
+      db_->Prepare("INSERT OR IGNORE INTO jobs(key, kind, kind_version, seed, spec, created_at,"
+                   " stage, variant, training_seed, density, repetition, town, weather_split)"
+                   " VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, ?13)"));
+  VABS_ASSIGN_OR_RETURN(Statement member,
+                        db_->Prepare("INSERT OR IGNORE INTO study_jobs(study_id, job_key) VALUES (?1, ?2)"));
+  VABS_ASSIGN_OR_RETURN(Statement edge,
+                        db_->Prepare("INSERT OR IGNORE INTO job_inputs(job_key, input_key) VALUES (?1, ?2)"));
+  for (const auto& spec : jobs) {
+    const auto& l = spec.labels();
+    job.Bind(1, spec.key()).Bind(2, GetJobKind(spec.kind()).name)
+        .Bind(3, static_cast<int64_t>(spec.kind_version())).Bind(4, spec.seed())
+        .BindBlob(5, spec.SerializeAsString()).Bind(6, now_).Bind(7, l.stage())
+        .Bind(8, l.variant());
+    if (l.has_training_seed()) job.Bind(9, l.training_seed()); else job.BindNull(9);
+    std::string density = proto::Density_Name(l.density());
+    for (auto& c : density) c = static_cast<char>(std::tolower(c));
+    if (l.density() == proto::DENSITY_UNSPECIFIED) density.clear();
+    job.Bind(10, density).Bind(11, l.repetition()).Bind(12, l.town()).Bind(13, l.weather_split());
+    Status s = job.Run();
+    if (s.ok()) s = member.Bind(1, id).Bind(2, spec.key()).Run();
+    for (const auto& input : spec.input_keys()) {
+      if (s.ok()) s = edge.Bind(1, spec.key()).Bind(2, input).Run();
+    }
+    if (!s.ok()) {
+      (void)db_->Rollback();
+      in_transaction_ = false;
+      return s.WithContext("registering the jobs of study " + name);
+    }
+  }
+  VABS_RETURN_IF_ERROR(Commit());
+  return id;
+}
+
+Result<std::vector<StoredJob>> StateStore::LoadJobs(int64_t study_id) {
+  VABS_ASSIGN_OR_RETURN(
+      Statement q, db_->Prepare("SELECT j.key, j.state, j.attempts, j.failures, j.preemptions,"
+                                " coalesce(j.lease_token, ''), coalesce(j.worker, ''),"
+                                " coalesce(j.started_at, '')"
+                                " FROM jobs j JOIN study_jobs s ON s.job_key = j.key"
+                                " WHERE s.study_id = ?1"));
+  q.Bind(1, study_id);
+  std::vector<StoredJob> out;
+  while (true) {
+    VABS_ASSIGN_OR_RETURN(bool row, q.Step());
+    if (!row) break;
+    StoredJob j;
+    j.key = q.ColumnText(0);
+    const std::string state = q.ColumnText(1);
+    j.state = state == "running" ? JobState::kRunning
+              : state == "done"  ? JobState::kDone
+              : state == "failed" ? JobState::kFailed
+                                  : JobState::kPending;
+    j.attempts = static_cast<int>(q.ColumnInt(2));
+    j.failures = static_cast<int>(q.ColumnInt(3));
+    j.preemptions = static_cast<int>(q.ColumnInt(4));
+    j.lease_token = q.ColumnText(5);
+    j.worker = q.ColumnText(6);
+    j.started_at = q.ColumnText(7);
+    out.push_back(std::move(j));
+  }
+  return out;
+}
+
+Result<std::string> StateStore::LoadSpecBytes(const std::string& key) {
+  Statement& q = st_->spec;
+  q.Bind(1, key);
+  auto row = q.Step();
+  if (!row.ok()) {
+    q.Reset();
+    return row.status();
+  }
+  if (!*row) {
+    q.Reset();
+    return Status::NotFound("job " + key + " is not in " + db_->path());
+  }
+  std::string bytes = q.ColumnBlob(0);
+  q.Reset();
+  return bytes;
+}
+
+Status StateStore::Begin() {
+  if (in_transaction_) return Status::Ok();
+  VABS_RETURN_IF_ERROR(db_->Begin());
+  in_transaction_ = true;
+  return Status::Ok();
+}
+
+Status StateStore::Commit() {
+  if (!in_transaction_) return Status::Ok();
+  in_transaction_ = false;
+  return db_->Commit();
+}
+
+Status StateStore::MarkRunning(const std::string& key, int attempt, const std::string& worker,
+                               const std::string& lease_token) {
+  VABS_RETURN_IF_ERROR(Begin());
+  return st_->running.Bind(1, key).Bind(2, attempt).Bind(3, worker).Bind(4, lease_token)
+      .Bind(5, now_).Run();
+}
+
+Status StateStore::MarkDone(const std::string& key, const Attempt& attempt,
+                            const proto::JobResult& result) {
+  VABS_RETURN_IF_ERROR(Begin());
+  VABS_RETURN_IF_ERROR(st_->done.Bind(1, key).Bind(2, attempt.worker).Bind(3, now_)
+                           .Bind(4, result.wall_s()).Run());
+  VABS_RETURN_IF_ERROR(st_->result.Bind(1, key).Bind(2, result.digest())
+                           .Bind(3, result.applied_seed()).Bind(4, result.code_version())
+                           .Bind(5, attempt.number).Bind(6, attempt.worker)
+                           .Bind(7, result.wall_s()).BindBlob(8, result.SerializeAsString()).Run());
+  VABS_RETURN_IF_ERROR(st_->attempt.Bind(1, key).Bind(2, attempt.number).Bind(3, attempt.worker)
+                           .Bind(4, attempt.lease_token).Bind(5, attempt.started_at)
+                           .Bind(6, now_).Bind(7, "done").BindNull(8).Run());
+  for (const auto& m : result.metrics()) {
+    VABS_RETURN_IF_ERROR(st_->metric.Bind(1, key).Bind(2, m.name()).Bind(3, m.value()).Run());
+  }
+  for (const auto& a : result.artifacts()) {
+    VABS_RETURN_IF_ERROR(st_->artifact.Bind(1, key).Bind(2, a.path()).Bind(3, a.sha256())
+                             .Bind(4, a.size()).Run());
+  }
+  return Status::Ok();
+}
+
+Status StateStore::EndAttempt(const std::string& key, const Attempt& attempt, AttemptEnd end,
+                              const std::string& error, bool final) {
+  VABS_RETURN_IF_ERROR(Begin());
+  const int failure = end == AttemptEnd::kPreempted ? 0 : 1;
+  const int preempt = end == AttemptEnd::kPreempted ? 1 : 0;
+  Statement& job = final ? st_->end_failed : st_->end_pending;
+  job.Bind(1, key).Bind(2, error).Bind(3, failure).Bind(4, preempt);
+  if (final) job.Bind(5, now_);
+  VABS_RETURN_IF_ERROR(job.Run());
+  const char* outcome = end == AttemptEnd::kFailed ? "failed"
+                        : end == AttemptEnd::kLost ? "lost"
+                                                   : "preempted";
+  return st_->attempt.Bind(1, key).Bind(2, attempt.number).Bind(3, attempt.worker)
+      .Bind(4, attempt.lease_token).Bind(5, attempt.started_at).Bind(6, now_).Bind(7, outcome)
+      .Bind(8, error).Run();
+}
+
+Status StateStore::MarkBlocked(const std::string& key, const std::string& error) {
+  VABS_RETURN_IF_ERROR(Begin());
+  return st_->blocked.Bind(1, key).Bind(2, error).Bind(3, now_).Run();
+}
+
+Status StateStore::ImportDone(const std::string& key, const proto::JobResult& result) {
+  VABS_RETURN_IF_ERROR(Begin());
+  VABS_RETURN_IF_ERROR(st_->imported.Bind(1, key).Bind(2, now_).Bind(3, result.wall_s()).Run());
+  VABS_RETURN_IF_ERROR(st_->result.Bind(1, key).Bind(2, result.digest())
+                           .Bind(3, result.applied_seed()).Bind(4, result.code_version())
+                           .Bind(5, 0).Bind(6, "artifact-store").Bind(7, result.wall_s())
+                           .BindBlob(8, result.SerializeAsString()).Run());
+  for (const auto& m : result.metrics()) {
+    VABS_RETURN_IF_ERROR(st_->metric.Bind(1, key).Bind(2, m.name()).Bind(3, m.value()).Run());
+  }
+  for (const auto& a : result.artifacts()) {
+    VABS_RETURN_IF_ERROR(st_->artifact.Bind(1, key).Bind(2, a.path()).Bind(3, a.sha256())
+                             .Bind(4, a.size()).Run());
+  }
+  return Status::Ok();
+}
+
+Status StateStore::UpsertWorker(const std::string& id, const std::string& hostname, int threads,
+                                const std::string& state, int64_t jobs_done) {
+  VABS_RETURN_IF_ERROR(Begin());
+  return st_->worker.Bind(1, id).Bind(2, hostname).Bind(3, threads).Bind(4, now_).Bind(5, state)
+      .Bind(6, jobs_done).Run();
+}
+
+Status StateStore::AddProtocolEvents(const std::map<std::string, int64_t>& counts) {
+  if (counts.empty()) return Status::Ok();
+  VABS_RETURN_IF_ERROR(Begin());
+  for (const auto& [kind, n] : counts) {
+    VABS_RETURN_IF_ERROR(st_->event.Bind(1, kind).Bind(2, n).Run());
+  }
+  return Status::Ok();
+}
+
+Status StateStore::FinishStudy(int64_t study_id) {
+  VABS_RETURN_IF_ERROR(Begin());
+  VABS_ASSIGN_OR_RETURN(Statement q,
+                        db_->Prepare("UPDATE studies SET finished_at=?2 WHERE id=?1"));
+  return q.Bind(1, study_id).Bind(2, now_).Run();
+}
+
+}  // namespace vabs::coordinator

@@ -1,0 +1,110 @@
+// The coordinator's durable state in the study's SQLite file (DESIGN §5): the coordinator is
+// the only writer; every state change goes through here, inside the caller's batch
+// transaction, and is committed before the message announcing it is sent.
+#pragma once
+
+#include <cstdint>
+#include <map>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "shared/proto/job.pb.h"
+#include "shared/status.h"
+
+namespace vabs::results {
+class Db;
+}
+
+namespace vabs::coordinator {
+
+enum class JobState : uint8_t { kPending = 0, kRunning = 1, kDone = 2, kFailed = 3 };
+const char* JobStateName(JobState state);
+
+// A job's row as the scheduler needs it on (re)start.
+struct StoredJob {
+  std::string key;
+  JobState state = JobState::kPending;
+  int attempts = 0;      // times handed out
+  int failures = 0;      // attempts that failed or were lost (not preemptions)
+  int preemptions = 0;
+  std::string lease_token;
+  std::string worker;
+  std::string started_at;
+};
+
+// One attempt of a job, written to job_attempts when it ends (one row write per attempt).
+struct Attempt {
+  int number = 0;
+  std::string worker;
+  std::string lease_token;
+  std::string started_at;
+};
+
+// How an attempt ended (job_attempts.outcome).
+enum class AttemptEnd { kFailed, kLost, kPreempted };
+
+// Not thread safe: the coordinator's loop thread owns it.
+class StateStore {
+ public:
+  // Opens (creating and migrating) the study file and takes an exclusive flock on
+  // `db_path + ".lock"` for the life of the object. FailedPrecondition if another coordinator
+  // holds it (naming its pid), so two coordinators never share one file. The kernel drops the
+  // lock when the process dies, so a kill -9 leaves nothing stale.
+  static Result<std::unique_ptr<StateStore>> Open(const std::string& db_path);
+  ~StateStore();
+
+  // Registers a study and its jobs; idempotent, so a restart finds its rows. Jobs already in
+  // the file (same key, from an earlier run or another study) keep their state.
+  // FailedPrecondition if a study of that name was planned from a different spec.
+  Result<int64_t> RegisterStudy(const std::string& name, uint64_t seed,
+                                const std::string& spec_text,
+                                const std::vector<proto::JobSpec>& jobs);
+  // The rows of every job of the study.
+  Result<std::vector<StoredJob>> LoadJobs(int64_t study_id);
+  // The serialized JobSpec of a key.
+  Result<std::string> LoadSpecBytes(const std::string& key);
+
+  // Batch transaction: Begin is a no-op if one is open; Commit is a no-op if none is.
+  Status Begin();
+  Status Commit();
+  bool InTransaction() const { return in_transaction_; }
+
+  Status MarkRunning(const std::string& key, int attempt, const std::string& worker,
+                     const std::string& lease_token);
+  // Stores the accepted result, its metrics and artifacts; the job becomes done.
+  Status MarkDone(const std::string& key, const Attempt& attempt,
+                  const proto::JobResult& result);
+  // Ends an attempt that did not succeed. `final` makes the job failed (with `error`),
+  // otherwise it goes back to pending.
+  Status EndAttempt(const std::string& key, const Attempt& attempt, AttemptEnd end,
+                    const std::string& error, bool final);
+  // A job that cannot run because an input failed.
+  Status MarkBlocked(const std::string& key, const std::string& error);
+  // A job whose result was found in the artifact store: done without running.
+  Status ImportDone(const std::string& key, const proto::JobResult& result);
+
+  Status UpsertWorker(const std::string& id, const std::string& hostname, int threads,
+                      const std::string& state, int64_t jobs_done);
+  Status AddProtocolEvents(const std::map<std::string, int64_t>& counts);
+  Status FinishStudy(int64_t study_id);
+
+  // Call once per loop iteration: refreshes the timestamp written into rows.
+  void Tick();
+  const std::string& now() const { return now_; }
+  results::Db& db() { return *db_; }
+
+ private:
+  StateStore() = default;
+  struct Statements;
+  std::unique_ptr<results::Db> db_;
+  std::unique_ptr<Statements> st_;
+  int lock_fd_ = -1;
+  bool in_transaction_ = false;
+  std::string now_;
+};
+
+// "2026-12-12T13:45:01.123Z".
+std::string NowIso();
+
+}  // namespace vabs::coordinator

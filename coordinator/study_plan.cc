@@ -1,0 +1,433 @@
+// Study validation with source locations, and the expansion of the grid into jobs.
+#include "coordinator/study_plan.h"
+
+#include <google/protobuf/text_format.h>
+
+#include <map>
+#include <regex>
+#include <set>
+#include <utility>
+
+#include "shared/job_key.h"
+#include "shared/job_kinds.h"
+#include "shared/rng.h"
+#include "shared/textproto.h"
+
+namespace vabs::coordinator {
+namespace {
+
+using google::protobuf::Descriptor;
+using google::protobuf::FieldDescriptor;
+using google::protobuf::TextFormat;
+
+// A path from StudySpec down to a field: {{"variant", 2}, {"name", -1}}.
+using FieldPath = std::vector<std::pair<std::string, int>>;
+
+// Turns field paths into "file:line:col: variant[2].name" using the parser's location tree.
+class Locator {
+ public:
+  Locator(std::string source, const TextFormat::ParseInfoTree* tree)
+      : source_(std::move(source)), tree_(tree) {}
+
+  std::string At(const FieldPath& path) const {
+    std::string name;
+    for (const auto& [field, index] : path) {
+      if (!name.empty()) name += ".";
+      name += field;
+      if (index >= 0) name += "[" + std::to_string(index) + "]";
+    }
+    // Walk down as far as the text goes; report the deepest location found.
+    const Descriptor* type = proto::StudySpec::descriptor();
+    const TextFormat::ParseInfoTree* tree = tree_;
+    int line = -1, col = -1;
+    for (size_t i = 0; i < path.size() && tree != nullptr && type != nullptr; ++i) {
+      const FieldDescriptor* f = type->FindFieldByName(path[i].first);
+      if (f == nullptr) break;
+      const int index = f->is_repeated() ? std::max(0, path[i].second) : -1;
+      const auto loc = tree->GetLocation(f, index);
+      if (loc.line >= 0) {
+        line = loc.line;
+        col = loc.column;
+      }
+      if (f->type() != FieldDescriptor::TYPE_MESSAGE) break;
+      tree = tree->GetTreeForNested(f, index);
+      type = f->message_type();
+    }
+    std::string where = source_;
+    if (line >= 0) where += ":" + std::to_string(line + 1) + ":" + std::to_string(col + 1);
+    return where + ": field " + name;
+  }
+
+ private:
+  std::string source_;
+  const TextFormat::ParseInfoTree* tree_;
+};
+
+class Validator {
+ public:
+  explicit Validator(const Locator& at) : at_(at) {}
+
+  void Require(bool ok, const FieldPath& path, const std::string& problem) {
+    if (!ok) errors_.push_back(at_.At(path) + ": " + problem);
+  }
+  Status ToStatus() const {
+    if (errors_.empty()) return Status::Ok();
+    std::string all;
+    for (const auto& e : errors_) all += (all.empty() ? "" : "\n") + e;
+    return Status::InvalidArgument(all);
+  }
+
+ private:
+  const Locator& at_;
+  std::vector<std::string> errors_;
+};
+
+bool NeedsPerception(const proto::Variant& v) { return v.has_standard() || v.has_hybrid(); }
+
+void ValidateWeathers(Validator& v, const google::protobuf::RepeatedField<int32_t>& weathers,
+                      const std::string& parent, const std::string& field, bool required) {
+  v.Require(!required || !weathers.empty(), {{parent, -1}, {field, -1}},
+            "is empty; list at least one CARLA weather id (0..14)");
+  for (int i = 0; i < weathers.size(); ++i) {
+    v.Require(weathers[i] >= 0 && weathers[i] <= 14, {{parent, -1}, {field, i}},
+              "weather " + std::to_string(weathers[i]) + " is not a CARLA weather id (0..14)");
+  }
+}
+
+Status Validate(const proto::StudySpec& s, const Locator& at) {
+  Validator v(at);
+  static const std::regex kStudyName("[a-z0-9_-]+");
+  static const std::regex kVariantName("[a-z0-9_]+");
+  static const std::set<std::string> kTowns = {"Town01", "Town02"};
+  v.Require(std::regex_match(s.name(), kStudyName), {{"name", -1}},
+            "\"" + s.name() + "\" must be non-empty [a-z0-9_-]+");
+
+  v.Require(s.has_collect(), {{"collect", -1}}, "is missing; add collect { town: \"Town01\" ... }");
+  v.Require(kTowns.count(s.collect().town()) > 0, {{"collect", -1}, {"town", -1}},
+            "\"" + s.collect().town() + "\" is not a town; use Town01 or Town02");
+  ValidateWeathers(v, s.collect().weathers(), "collect", "weathers", true);
+  v.Require(s.collect().control_frames() > 0, {{"collect", -1}, {"control_frames", -1}},
+            "must be > 0");
+  v.Require(s.collect().image_width() >= 0 && s.collect().image_height() >= 0,
+            {{"collect", -1}, {"image_width", -1}}, "image sizes must be >= 0 (0 = 200x88)");
+
+  v.Require(s.has_evaluate(), {{"evaluate", -1}}, "is missing; add evaluate { town: \"Town02\" ... }");
+  v.Require(kTowns.count(s.evaluate().town()) > 0, {{"evaluate", -1}, {"town", -1}},
+            "\"" + s.evaluate().town() + "\" is not a town; use Town01 or Town02");
+  ValidateWeathers(v, s.evaluate().weathers(), "evaluate", "weathers", true);
+  ValidateWeathers(v, s.evaluate().train_weathers(), "evaluate", "train_weathers", false);
+  v.Require(s.evaluate().routes() > 0 && s.evaluate().routes() <= 25,
+            {{"evaluate", -1}, {"routes", -1}}, "must be in 1..25 (NoCrash has 25 routes)");
+  v.Require(s.evaluate().repetitions() >= 1, {{"evaluate", -1}, {"repetitions", -1}},
+            "must be >= 1");
+
+  v.Require(!s.densities().empty(), {{"densities", -1}}, "is empty; use e.g. [EMPTY, REGULAR, DENSE]");
+  std::set<int> densities;
+  for (int i = 0; i < s.densities_size(); ++i) {
+    const auto d = s.densities(i);
+    v.Require(d == proto::EMPTY || d == proto::REGULAR || d == proto::DENSE, {{"densities", i}},
+              "unknown density; use EMPTY, REGULAR or DENSE");
+    v.Require(densities.insert(d).second, {{"densities", i}}, "is listed twice");
+  }
+
+  v.Require(!s.training_seeds().empty(), {{"training_seeds", -1}},
+            "is empty; list the training seeds, e.g. [1, 2, 3]");
+  std::set<uint64_t> seeds;
+  for (int i = 0; i < s.training_seeds_size(); ++i) {
+    v.Require(seeds.insert(s.training_seeds(i)).second, {{"training_seeds", i}},
+              "seed " + std::to_string(s.training_seeds(i)) + " is listed twice");
+  }
+
+  v.Require(s.policy().iterations() > 0, {{"policy", -1}, {"iterations", -1}}, "must be > 0");
+  v.Require(s.policy().batch() > 0, {{"policy", -1}, {"batch", -1}}, "must be > 0");
+  v.Require(s.policy().learning_rate() >= 0, {{"policy", -1}, {"learning_rate", -1}}, "must be >= 0");
+
+  v.Require(s.variant_size() > 0, {{"variant", -1}}, "no variant; add variant { name: \"rgb\" rgb {} }");
+  std::set<std::string> names;
+  bool perception = false;
+  for (int i = 0; i < s.variant_size(); ++i) {
+    const auto& var = s.variant(i);
+    v.Require(std::regex_match(var.name(), kVariantName), {{"variant", i}, {"name", -1}},
+              "\"" + var.name() + "\" must be non-empty [a-z0-9_]+");
+    v.Require(names.insert(var.name()).second, {{"variant", i}, {"name", -1}},
+              "\"" + var.name() + "\" is used by two variants; names must be unique");
+    v.Require(var.abstraction_case() != proto::Variant::ABSTRACTION_NOT_SET, {{"variant", i}},
+              "has no abstraction; add one of rgb {}, privileged {}, standard {}, hybrid {}");
+    if (var.has_privileged()) {
+      v.Require(var.privileged().classes() != proto::CLASS_SET_UNSPECIFIED,
+                {{"variant", i}, {"privileged", -1}, {"classes", -1}},
+                "is missing; use FIVE, SIX, SEVEN or FOURTEEN");
+    }
+    if (var.has_standard()) {
+      v.Require(var.standard().classes() != proto::CLASS_SET_UNSPECIFIED,
+                {{"variant", i}, {"standard", -1}, {"classes", -1}},
+                "is missing; use FIVE, SIX, SEVEN or FOURTEEN");
+      v.Require(var.standard().labelled_images() > 0 &&
+                    var.standard().labelled_images() <= s.collect().perception_images(),
+                {{"variant", i}, {"standard", -1}, {"labelled_images", -1}},
+                "must be in 1..collect.perception_images");
+    }
+    if (var.has_hybrid()) {
+      v.Require(var.hybrid().labelled_images() > 0 &&
+                    var.hybrid().labelled_images() <= s.collect().perception_images(),
+                {{"variant", i}, {"hybrid", -1}, {"labelled_images", -1}},
+                "must be in 1..collect.perception_images");
+      v.Require(var.hybrid().label_error_px() >= 0,
+                {{"variant", i}, {"hybrid", -1}, {"label_error_px", -1}}, "must be >= 0");
+    }
+    perception = perception || NeedsPerception(var);
+  }
+  if (perception) {
+    v.Require(s.collect().perception_images() > 0, {{"collect", -1}, {"perception_images", -1}},
+              "must be > 0: a standard or hybrid variant trains perception on these images");
+    v.Require(s.perception().iterations() > 0, {{"perception", -1}, {"iterations", -1}},
+              "must be > 0: a standard or hybrid variant trains perception");
+  }
+
+  if (s.has_synthetic()) {
+    const auto& syn = s.synthetic();
+    v.Require(syn.kind() == proto::NOOP || syn.kind() == proto::SLEEP ||
+                  syn.kind() == proto::HASH_CHAIN,
+              {{"synthetic", -1}, {"kind", -1}}, "must be NOOP, SLEEP or HASH_CHAIN");
+    v.Require(syn.sleep_ms() >= 0, {{"synthetic", -1}, {"sleep_ms", -1}}, "must be >= 0");
+    const auto& stages = StageNames();
+    for (int i = 0; i < syn.fail_stages_size(); ++i) {
+      v.Require(std::find(stages.begin(), stages.end(), syn.fail_stages(i)) != stages.end(),
+                {{"synthetic", -1}, {"fail_stages", i}},
+                "unknown stage \"" + syn.fail_stages(i) +
+                    "\"; stages are collect_control, collect_perception, train_perception, "
+                    "abstract, train_policy, evaluate");
+    }
+  }
+  v.Require(s.retry().max_attempts() >= 0 && s.retry().max_attempts() <= 100,
+            {{"retry", -1}, {"max_attempts", -1}}, "must be in 0..100 (0 = 3)");
+  return v.ToStatus();
+}
+
+const char* DensityName(proto::Density d) {
+  switch (d) {
+    case proto::EMPTY: return "empty";
+    case proto::REGULAR: return "regular";
+    case proto::DENSE: return "dense";
+    default: return "unspecified";
+  }
+}
+
+// Builds the DAG; `Add` finalizes each job as it is made so dependents can name its key.
+class Planner {
+ public:
+  explicit Planner(const proto::StudySpec& spec) : spec_(spec) {}
+
+  std::vector<proto::JobSpec> Run() {
+    const auto& c = spec_.collect();
+    const int width = c.image_width() > 0 ? c.image_width() : 200;
+    const int height = c.image_height() > 0 ? c.image_height() : 88;
+    auto collect = [&](const char* stage, int frames, bool perception) {
+      proto::JobSpec job;
+      job.set_kind(proto::COLLECT);
+      auto* p = job.mutable_collect();
+      p->set_town(c.town());
+      *p->mutable_weathers() = c.weathers();
+      p->set_frames(frames);
+      p->set_perception(perception);
+      p->set_image_width(width);
+      p->set_image_height(height);
+      job.mutable_labels()->set_stage(stage);
+      job.mutable_labels()->set_town(c.town());
+      return Add(std::move(job), DeriveSeed(spec_.seed(), HashName(stage)));
+    };
+    const std::string control = collect("collect_control", c.control_frames(), false);
+    std::string perception_set;
+    for (const auto& v : spec_.variant()) {
+      if (NeedsPerception(v) && perception_set.empty()) {
+        perception_set = collect("collect_perception", c.perception_images(), true);
+      }
+    }
+
+    for (const auto& v : spec_.variant()) {
+      // The paper trains perception once per variant; all training seeds share it.
+      std::string abstraction = control;
+      std::vector<std::string> abstract_inputs = {control};
+      if (NeedsPerception(v)) {
+        proto::JobSpec job;
+        job.set_kind(proto::TRAIN_PERCEPTION);
+        const uint64_t seed = DeriveSeed(spec_.seed(), HashName("train_perception/" + v.name()));
+        *job.mutable_train_perception()->mutable_variant() = v;
+        *job.mutable_train_perception()->mutable_perception() = spec_.perception();
+        job.mutable_train_perception()->set_training_seed(seed);
+        job.add_input_keys(perception_set);
+        SetLabels(&job, "train_perception", v.name());
+        abstract_inputs.push_back(Add(std::move(job), seed));
+      }
+      if (!v.has_rgb()) {
+        proto::JobSpec job;
+        job.set_kind(proto::ABSTRACT);
+        *job.mutable_abstract()->mutable_variant() = v;
+        for (const auto& k : abstract_inputs) job.add_input_keys(k);
+        SetLabels(&job, "abstract", v.name());
+        abstraction = Add(std::move(job), DeriveSeed(spec_.seed(), HashName("abstract/" + v.name())));
+      }
+      for (uint64_t training_seed : spec_.training_seeds()) {
+        proto::JobSpec job;
+        job.set_kind(proto::TRAIN_POLICY);
+        *job.mutable_train_policy()->mutable_variant() = v;
+        *job.mutable_train_policy()->mutable_policy() = spec_.policy();
+        job.mutable_train_policy()->set_training_seed(training_seed);
+        job.add_input_keys(abstraction);
+        SetLabels(&job, "train_policy", v.name());
+        job.mutable_labels()->set_training_seed(training_seed);
+        job.mutable_labels()->set_has_training_seed(true);
+        // Same training seed => same initialisation and minibatch order in every variant.
+        const std::string policy =
+            Add(std::move(job), DeriveSeed(DeriveSeed(spec_.seed(), HashName("train_policy")),
+                                           training_seed));
+        AddEvaluations(v, training_seed, policy);
+      }
+    }
+    return std::move(jobs_);
+  }
+
+ private:
+  void AddEvaluations(const proto::Variant& v, uint64_t training_seed, const std::string& policy) {
+    const auto& e = spec_.evaluate();
+    std::vector<std::pair<std::string, std::vector<int>>> splits = {
+        {"test", {e.weathers().begin(), e.weathers().end()}}};
+    if (!e.train_weathers().empty()) {
+      splits.push_back({"train", {e.train_weathers().begin(), e.train_weathers().end()}});
+    }
+    for (const auto& [split, weathers] : splits) {
+      for (int d : spec_.densities()) {
+        const auto density = static_cast<proto::Density>(d);
+        for (int rep = 0; rep < e.repetitions(); ++rep) {
+          proto::JobSpec job;
+          job.set_kind(proto::EVALUATE);
+          auto* p = job.mutable_evaluate();
+          p->set_town(e.town());
+          for (int w : weathers) p->add_weathers(w);
+          p->set_weather_split(split);
+          p->set_density(density);
+          p->set_routes(e.routes());
+          p->set_repetition(rep);
+          job.add_input_keys(policy);
+          SetLabels(&job, "evaluate", v.name());
+          auto* l = job.mutable_labels();
+          l->set_training_seed(training_seed);
+          l->set_has_training_seed(true);
+          l->set_density(density);
+          l->set_repetition(rep);
+          l->set_town(e.town());
+          l->set_weather_split(split);
+          // Evaluation seeds are shared by all variants and training seeds: paired comparisons.
+          const uint64_t seed = DeriveSeed(
+              DeriveSeed(spec_.seed(), HashName("evaluate/" + e.town() + "/" + split + "/" +
+                                                DensityName(density))),
+              static_cast<uint64_t>(rep));
+          Add(std::move(job), seed);
+        }
+      }
+    }
+  }
+
+  static void SetLabels(proto::JobSpec* job, const char* stage, const std::string& variant) {
+    job->mutable_labels()->set_stage(stage);
+    job->mutable_labels()->set_variant(variant);
+  }
+
+  std::string Add(proto::JobSpec job, uint64_t seed) {
+    job.set_seed(seed);
+    if (spec_.has_synthetic()) Substitute(&job);
+    FinalizeJobSpec(&job);
+    VABS_CHECK(keys_.insert(job.key()).second);  // two grid cells with one key: a planner bug
+    jobs_.push_back(std::move(job));
+    return jobs_.back().key();
+  }
+
+  void Substitute(proto::JobSpec* job) const {
+    const auto& syn = spec_.synthetic();
+    // The test kind's params cannot hold the real ones, so the real job's key salts the seed:
+    // distinct real jobs stay distinct keys.
+    proto::JobSpec real = *job;
+    FinalizeJobSpec(&real);
+    job->set_seed(DeriveSeed(job->seed(), HashName(real.key())));
+    const auto& fail = syn.fail_stages();
+    if (std::find(fail.begin(), fail.end(), job->labels().stage()) != fail.end()) {
+      job->set_kind(proto::FAIL);
+      job->mutable_fail()->set_message("synthetic failure of stage " + job->labels().stage());
+      return;
+    }
+    job->set_kind(syn.kind());
+    switch (syn.kind()) {
+      case proto::SLEEP: job->mutable_sleep()->set_ms(syn.sleep_ms()); break;
+      case proto::HASH_CHAIN: job->mutable_hash_chain()->set_iterations(syn.iterations()); break;
+      default: job->mutable_noop(); break;
+    }
+  }
+
+  const proto::StudySpec& spec_;
+  std::vector<proto::JobSpec> jobs_;
+  std::set<std::string> keys_;
+};
+
+}  // namespace
+
+const std::vector<std::string>& StageNames() {
+  static const std::vector<std::string> kStages = {"collect_control", "collect_perception",
+                                                   "train_perception", "abstract",
+                                                   "train_policy", "evaluate"};
+  return kStages;
+}
+
+Result<proto::StudySpec> ParseStudySpec(const std::string& text, const std::string& source_name) {
+  proto::StudySpec spec;
+  // First pass: syntax and unknown fields, with "did you mean" hints.
+  VABS_RETURN_IF_ERROR(ParseTextProto(text, source_name, &spec));
+  // Second pass only to learn where each field is written.
+  TextFormat::ParseInfoTree tree;
+  TextFormat::Parser parser;
+  parser.WriteLocationsTo(&tree);
+  proto::StudySpec located;
+  VABS_CHECK(parser.ParseFromString(text, &located));
+  VABS_RETURN_IF_ERROR(Validate(spec, Locator(source_name, &tree)));
+  return spec;
+}
+
+Result<proto::StudySpec> LoadStudySpec(const std::string& path) {
+  VABS_ASSIGN_OR_RETURN(std::string text, ReadFile(path));
+  return ParseStudySpec(text, path);
+}
+
+std::vector<proto::JobSpec> PlanStudy(const proto::StudySpec& spec) { return Planner(spec).Run(); }
+
+Status CheckRunnable(const std::vector<proto::JobSpec>& jobs, const std::string& source_name) {
+  for (const auto& job : jobs) {
+    switch (job.kind()) {
+      case proto::NOOP: case proto::SLEEP: case proto::FAIL: case proto::CRASH:
+      case proto::HASH_CHAIN:
+        continue;
+      default:
+        return Status::InvalidArgument(
+            source_name + ": job kind " + GetJobKind(job.kind()).name +
+            " (stage " + job.labels().stage() +
+            ") is not built yet; add synthetic { kind: HASH_CHAIN iterations: 1000 } to run the "
+            "study's DAG with a test kind");
+    }
+  }
+  return Status::Ok();
+}
+
+std::vector<proto::JobSpec> NoopPlan(int64_t n, uint64_t seed) {
+  std::vector<proto::JobSpec> jobs;
+  jobs.reserve(static_cast<size_t>(n));
+  for (int64_t i = 0; i < n; ++i) {
+    proto::JobSpec job;
+    job.set_kind(proto::NOOP);
+    job.mutable_noop();
+    job.set_seed(DeriveSeed(seed, static_cast<uint64_t>(i)));
+    job.mutable_labels()->set_stage("noop");
+    FinalizeJobSpec(&job);
+    jobs.push_back(std::move(job));
+  }
+  return jobs;
+}
+
+}  // namespace vabs::coordinator

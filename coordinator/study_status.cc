@@ -1,0 +1,128 @@
+// Status queries over the study file.
+#include "coordinator/study_status.h"
+
+#include <sys/stat.h>
+
+#include <cstdio>
+#include <sstream>
+
+#include "results/db.h"
+
+namespace vabs::coordinator {
+
+Result<nlohmann::json> ReadStudyStatus(const std::string& db_path) {
+  struct stat st;
+  if (::stat(db_path.c_str(), &st) != 0) {
+    return Status::NotFound(db_path + ": no such study file; pass the --db of a study run");
+  }
+  results::OpenOptions open;
+  open.read_only = true;
+  VABS_ASSIGN_OR_RETURN(auto db, results::Db::Open(db_path, open));
+  nlohmann::json out;
+  out["db"] = db_path;
+  out["studies"] = nlohmann::json::array();
+  VABS_ASSIGN_OR_RETURN(auto studies,
+                        db->Prepare("SELECT id, name, coalesce(finished_at, '') FROM studies ORDER BY id"));
+  while (true) {
+    VABS_ASSIGN_OR_RETURN(bool row, studies.Step());
+    if (!row) break;
+    nlohmann::json s;
+    const int64_t id = studies.ColumnInt(0);
+    s["name"] = studies.ColumnText(1);
+    s["finished"] = !studies.ColumnText(2).empty();
+    s["finished_at"] = studies.ColumnText(2);
+    nlohmann::json jobs = {{"pending", 0}, {"running", 0}, {"done", 0}, {"failed", 0}, {"total", 0}};
+    nlohmann::json stages = nlohmann::json::object();
+    VABS_ASSIGN_OR_RETURN(
+        auto q, db->Prepare("SELECT j.stage, j.state, count(*), sum(j.attempts) FROM jobs j"
+                            " JOIN study_jobs s ON s.job_key = j.key WHERE s.study_id = ?1"
+                            " GROUP BY j.stage, j.state ORDER BY min(j.rowid)"));
+    q.Bind(1, id);
+    int64_t attempts = 0;
+    while (true) {
+      VABS_ASSIGN_OR_RETURN(bool r, q.Step());
+      if (!r) break;
+      const std::string stage = q.ColumnText(0), state = q.ColumnText(1);
+      const int64_t n = q.ColumnInt(2);
+      attempts += q.ColumnInt(3);
+      jobs[state] = jobs[state].get<int64_t>() + n;
+      jobs["total"] = jobs["total"].get<int64_t>() + n;
+      if (!stages.contains(stage)) {
+        stages[stage] = {{"pending", 0}, {"running", 0}, {"done", 0}, {"failed", 0}};
+      }
+      stages[stage][state] = n;
+    }
+    jobs["attempts"] = attempts;
+    s["jobs"] = jobs;
+    s["stages"] = stages;
+    nlohmann::json failures = nlohmann::json::array();
+    VABS_ASSIGN_OR_RETURN(
+        auto f, db->Prepare("SELECT j.key, j.stage, coalesce(j.error, '') FROM jobs j"
+                            " JOIN study_jobs s ON s.job_key = j.key WHERE s.study_id = ?1"
+                            " AND j.state = 'failed' ORDER BY j.rowid LIMIT 10"));
+    f.Bind(1, id);
+    while (true) {
+      VABS_ASSIGN_OR_RETURN(bool r, f.Step());
+      if (!r) break;
+      failures.push_back({{"key", f.ColumnText(0)}, {"stage", f.ColumnText(1)},
+                          {"error", f.ColumnText(2)}});
+    }
+    s["failures"] = failures;
+    out["studies"].push_back(s);
+  }
+  auto counts = [&](const char* sql) -> Result<nlohmann::json> {
+    nlohmann::json j = nlohmann::json::object();
+    VABS_ASSIGN_OR_RETURN(auto q, db->Prepare(sql));
+    while (true) {
+      VABS_ASSIGN_OR_RETURN(bool r, q.Step());
+      if (!r) break;
+      j[q.ColumnText(0)] = q.ColumnInt(1);
+    }
+    return j;
+  };
+  VABS_ASSIGN_OR_RETURN(out["workers"], counts("SELECT state, count(*) FROM workers GROUP BY state"));
+  VABS_ASSIGN_OR_RETURN(out["protocol_events"], counts("SELECT kind, count FROM protocol_events"));
+  return out;
+}
+
+std::string FormatStudyStatus(const nlohmann::json& status) {
+  std::ostringstream out;
+  char line[256];
+  for (const auto& s : status["studies"]) {
+    out << "study " << s["name"].get<std::string>() << " ("
+        << (s["finished"].get<bool>() ? "finished " + s["finished_at"].get<std::string>()
+                                      : std::string("not finished"))
+        << ")\n";
+    std::snprintf(line, sizeof(line), "  %-20s %8s %8s %8s %8s\n", "stage", "pending", "running",
+                  "done", "failed");
+    out << line;
+    for (const auto& [stage, c] : s["stages"].items()) {
+      std::snprintf(line, sizeof(line), "  %-20s %8lld %8lld %8lld %8lld\n", stage.c_str(),
+                    static_cast<long long>(c["pending"].get<int64_t>()),
+                    static_cast<long long>(c["running"].get<int64_t>()),
+                    static_cast<long long>(c["done"].get<int64_t>()),
+                    static_cast<long long>(c["failed"].get<int64_t>()));
+      out << line;
+    }
+    const auto& j = s["jobs"];
+    std::snprintf(line, sizeof(line), "  %-20s %8lld %8lld %8lld %8lld   (%lld attempts)\n",
+                  "total", static_cast<long long>(j["pending"].get<int64_t>()),
+                  static_cast<long long>(j["running"].get<int64_t>()),
+                  static_cast<long long>(j["done"].get<int64_t>()),
+                  static_cast<long long>(j["failed"].get<int64_t>()),
+                  static_cast<long long>(j["attempts"].get<int64_t>()));
+    out << line;
+    for (const auto& f : s["failures"]) {
+      out << "  failed " << f["key"].get<std::string>().substr(0, 12) << " ("
+          << f["stage"].get<std::string>() << "): " << f["error"].get<std::string>() << "\n";
+    }
+  }
+  if (!status["protocol_events"].empty()) {
+    out << "refused input on the coordinator socket:";
+    for (const auto& [kind, n] : status["protocol_events"].items()) out << " " << kind << "=" << n;
+    out << "\n";
+  }
+  return out.str();
+}
+
+}  // namespace vabs::coordinator

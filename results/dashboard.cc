@@ -1,0 +1,258 @@
+// The dashboard's HTTP server. Every request opens its own read-only connection, so the
+// coordinator keeps writing while pages are served (WAL readers never block the writer).
+#include "results/dashboard.h"
+
+#include <httplib.h>
+
+#include <mutex>
+#include <thread>
+
+#include "results/report.h"
+
+namespace vabs::results {
+namespace {
+
+using nlohmann::json;
+
+// The page: polls /api/status and /api/fragment and swaps them in. No external resources.
+const char* kDashboardPage = R"html(<!DOCTYPE html>
+<html lang="en"><head><meta charset="utf-8"><title>vabs dashboard</title>
+<style>
+body { font-family: system-ui, sans-serif; margin: 1.5em; color: #222; }
+table.vabs { border-collapse: collapse; margin: 0.5em 0 1.5em; font-size: 13px; }
+table.vabs th, table.vabs td { border: 1px solid #ccc; padding: 2px 8px; }
+table.vabs td.num { text-align: right; font-variant-numeric: tabular-nums; }
+table.vabs th { background: #f3f3f3; }
+p.note { font-size: 12px; color: #555; margin-top: -1em; }
+.charts { display: flex; flex-wrap: wrap; gap: 1em; }
+.legend span { display: inline-block; width: 10px; height: 10px; margin: 0 4px 0 12px; }
+#progress { display: flex; gap: 1.5em; flex-wrap: wrap; padding: 0.6em 1em; background: #f6f8fa;
+            border: 1px solid #ddd; border-radius: 6px; }
+#progress div b { display: block; font-size: 20px; }
+#bar { height: 8px; background: #e0e0e0; border-radius: 4px; margin: 0.6em 0 1em; }
+#bar div { height: 8px; background: #2e7d32; border-radius: 4px; width: 0; }
+#updated { font-size: 12px; color: #777; }
+</style></head><body>
+<h1 id="title">vabs dashboard</h1>
+<div id="progress"></div><div id="bar"><div></div></div>
+<div id="updated">loading...</div>
+<div id="report"></div>
+<script>
+"use strict";
+const POLL_MS = __POLL_MS__;
+function fmtSeconds(s) {
+  if (s === null || s === undefined || !isFinite(s)) return "-";
+  s = Math.round(s);
+  if (s < 60) return s + " s";
+  if (s < 3600) return Math.floor(s / 60) + " min " + (s % 60) + " s";
+  return Math.floor(s / 3600) + " h " + Math.floor((s % 3600) / 60) + " min";
+}
+function stat(label, value, id) {
+  const d = document.createElement("div");
+  d.id = id;
+  const b = document.createElement("b");
+  b.textContent = value;
+  d.appendChild(b);
+  d.appendChild(document.createTextNode(label));
+  return d;
+}
+function showStatus(s) {
+  const p = document.getElementById("progress");
+  p.replaceChildren();
+  const jobs = s.jobs || {};
+  for (const state of ["pending", "running", "done", "failed"]) {
+    p.appendChild(stat(state, jobs[state] || 0, "jobs-" + state));
+  }
+  p.appendChild(stat("workers alive", s.workers_alive ?? "-", "workers"));
+  const rate = s.jobs_per_s;
+  p.appendChild(stat("jobs / s", rate === null || rate === undefined ? "-" : rate.toFixed(2), "rate"));
+  p.appendChild(stat(s.finished ? "finished" : "ETA", s.finished ? "done" : fmtSeconds(s.eta_s), "eta"));
+  const total = s.total || 0;
+  const fraction = total ? ((jobs.done || 0) + (jobs.failed || 0)) / total : 0;
+  document.querySelector("#bar div").style.width = (100 * fraction).toFixed(1) + "%";
+  if (s.study) document.getElementById("title").textContent = "vabs: " + s.study;
+}
+async function poll() {
+  try {
+    const [status, fragment] = await Promise.all([
+      fetch("/api/status", {cache: "no-store"}).then(r => r.json()),
+      fetch("/api/fragment", {cache: "no-store"}).then(r => r.text())]);
+    showStatus(status);
+    document.getElementById("report").innerHTML = fragment;
+    document.getElementById("updated").textContent = "updated " + new Date().toLocaleTimeString();
+    document.body.dataset.loaded = "true";
+  } catch (e) {
+    document.getElementById("updated").textContent = "cannot reach the coordinator: " + e;
+  }
+  setTimeout(poll, POLL_MS);
+}
+poll();
+</script></body></html>
+)html";
+
+std::string PageHtml(int poll_ms) {
+  std::string page = kDashboardPage;
+  const std::string marker = "__POLL_MS__";
+  page.replace(page.find(marker), marker.size(), std::to_string(poll_ms));
+  return page;
+}
+
+json TableJson(const Table& t) {
+  return {{"id", t.id}, {"title", t.title}, {"headers", t.headers}, {"rows", t.rows},
+          {"records", t.records}, {"note", t.note}};
+}
+
+void SendError(httplib::Response& res, const Status& status) {
+  res.status = status.code() == StatusCode::kNotFound ? 404 : 500;
+  res.set_content(json{{"error", status.ToString()}}.dump(), "application/json");
+}
+
+}  // namespace
+
+struct DashboardServer::Impl {
+  httplib::Server server;
+  std::thread thread;
+  std::mutex join_mu;
+};
+
+DashboardServer::DashboardServer(std::string db_path, DashboardOptions options)
+    : impl_(std::make_unique<Impl>()), db_path_(std::move(db_path)), options_(std::move(options)) {}
+
+DashboardServer::~DashboardServer() { Stop(); }
+
+std::string DashboardServer::url() const {
+  return "http://" + options_.host + ":" + std::to_string(port_) + "/";
+}
+
+Result<int> DashboardServer::Start() {
+  auto& server = impl_->server;
+  const std::string path = db_path_;
+  const std::string page = PageHtml(options_.poll_ms);
+  server.Get("/", [page](const httplib::Request&, httplib::Response& res) {
+    res.set_header("Cache-Control", "no-store");
+    res.set_content(page, "text/html; charset=utf-8");
+  });
+  auto live = options_.live_status;
+  server.Get("/api/status", [path, live](const httplib::Request&, httplib::Response& res) {
+    res.set_header("Cache-Control", "no-store");
+    if (live) {
+      res.set_content(live(), "application/json");
+      return;
+    }
+    auto db = OpenStudyForReading(path);
+    if (!db.ok()) return SendError(res, db.status());
+    auto status = StudyStatusFromDb(**db);
+    if (!status.ok()) return SendError(res, status.status());
+    res.set_content(status->dump(), "application/json");
+  });
+  server.Get("/api/tables", [path](const httplib::Request&, httplib::Response& res) {
+    res.set_header("Cache-Control", "no-store");
+    auto db = OpenStudyForReading(path);
+    if (!db.ok()) return SendError(res, db.status());
+    auto report = ReportJson(**db);
+    if (!report.ok()) return SendError(res, report.status());
+    res.set_content(report->dump(), "application/json");
+  });
+  server.Get("/api/fragment", [path](const httplib::Request&, httplib::Response& res) {
+    res.set_header("Cache-Control", "no-store");
+    auto db = OpenStudyForReading(path);
+    if (!db.ok()) return SendError(res, db.status());
+    auto report = BuildReport(**db);
+    if (!report.ok()) return SendError(res, report.status());
+    res.set_content(RenderHtmlFragment(*report), "text/html; charset=utf-8");
+  });
+
+  // SO_REUSEADDR only: httplib's default adds SO_REUSEPORT, which would let a second
+  // dashboard share a busy port silently instead of failing.
+  server.set_socket_options([](socket_t sock) {
+    int yes = 1;
+    setsockopt(sock, SOL_SOCKET, SO_REUSEADDR, &yes, sizeof yes);
+  });
+  if (options_.port == 0) {
+    port_ = server.bind_to_any_port(options_.host.c_str());
+  } else {
+    port_ = server.bind_to_port(options_.host.c_str(), options_.port) ? options_.port : -1;
+  }
+  if (port_ <= 0) {
+    return Status::Unavailable("dashboard: cannot listen on " + options_.host + ":" +
+                               std::to_string(options_.port) +
+                               " (in use, or not an address of this host); pick another "
+                               "--http HOST:PORT");
+  }
+  impl_->thread = std::thread([this] { impl_->server.listen_after_bind(); });
+  return port_;
+}
+
+void DashboardServer::Stop() {
+  impl_->server.stop();
+  std::lock_guard<std::mutex> lock(impl_->join_mu);
+  if (impl_->thread.joinable()) impl_->thread.join();
+}
+
+void DashboardServer::Wait() {
+  std::lock_guard<std::mutex> lock(impl_->join_mu);
+  if (impl_->thread.joinable()) impl_->thread.join();
+}
+
+Result<json> StudyStatusFromDb(Db& db) {
+  json status = {{"source", "db"}};
+  json jobs = {{"pending", 0}, {"running", 0}, {"done", 0}, {"failed", 0}};
+  int64_t total = 0;
+  {
+    VABS_ASSIGN_OR_RETURN(Statement st,
+                          db.Prepare("SELECT state, count(*) FROM jobs GROUP BY state"));
+    while (true) {
+      VABS_ASSIGN_OR_RETURN(bool row, st.Step());
+      if (!row) break;
+      jobs[st.ColumnText(0)] = st.ColumnInt(1);
+      total += st.ColumnInt(1);
+    }
+  }
+  status["jobs"] = jobs;
+  status["total"] = total;
+  VABS_ASSIGN_OR_RETURN(
+      int64_t alive, db.QueryInt("SELECT count(*) FROM workers WHERE state IN ('idle', 'busy')"));
+  status["workers_alive"] = alive;
+  // Throughput over the span of finished jobs; the ETA assumes it holds for the rest.
+  VABS_ASSIGN_OR_RETURN(
+      Statement span,
+      db.Prepare("SELECT count(*), (julianday(max(finished_at)) - julianday(min(started_at)))"
+                 " * 86400.0 FROM jobs WHERE state IN ('done', 'failed')"
+                 " AND started_at IS NOT NULL AND finished_at IS NOT NULL"));
+  VABS_ASSIGN_OR_RETURN(bool has_row, span.Step());
+  const int64_t finished = jobs["done"].get<int64_t>() + jobs["failed"].get<int64_t>();
+  status["jobs_per_s"] = nullptr;
+  status["eta_s"] = nullptr;
+  if (has_row && span.ColumnInt(0) > 0 && !span.ColumnIsNull(1) && span.ColumnDouble(1) > 0) {
+    const double rate = span.ColumnInt(0) / span.ColumnDouble(1);
+    status["jobs_per_s"] = rate;
+    status["eta_s"] = static_cast<double>(total - finished) / rate;
+  }
+  VABS_ASSIGN_OR_RETURN(Statement study,
+                        db.Prepare("SELECT name, finished_at IS NOT NULL FROM studies "
+                                   "ORDER BY id DESC LIMIT 1"));
+  VABS_ASSIGN_OR_RETURN(bool has_study, study.Step());
+  status["study"] = has_study ? study.ColumnText(0) : "";
+  status["finished"] = (has_study && study.ColumnInt(1) != 0) || (total > 0 && finished == total);
+  return status;
+}
+
+Result<json> ReportJson(Db& db) {
+  VABS_ASSIGN_OR_RETURN(Report report, BuildReport(db));
+  json out = {{"study", report.study}, {"tables", json::array()}, {"bars", json::array()},
+              {"curves", json::array()}};
+  for (const auto& t : report.tables) out["tables"].push_back(TableJson(t));
+  for (const auto& b : report.bars) {
+    out["bars"].push_back({{"variant", b.variant}, {"town", b.town},
+                           {"weather_split", b.weather_split}, {"density", b.density},
+                           {"success", b.success}, {"collision", b.collision},
+                           {"timeout", b.timeout}, {"seeds", b.seeds}});
+  }
+  for (const auto& c : report.curves) {
+    out["curves"].push_back(
+        {{"variant", c.variant}, {"training_seed", c.training_seed}, {"points", c.points}});
+  }
+  return out;
+}
+
+}  // namespace vabs::results

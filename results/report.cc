@@ -1,0 +1,761 @@
+// Builds the study's tables from the statistics views and renders them.
+#include "results/report.h"
+
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+#include <map>
+#include <optional>
+#include <set>
+#include <sstream>
+
+#include "results/statistics.h"
+#include "shared/proto/study.pb.h"
+#include "shared/textproto.h"
+
+namespace vabs::results {
+namespace {
+
+using nlohmann::json;
+
+std::optional<double> OptDouble(const Statement& st, int col) {
+  if (st.ColumnIsNull(col)) return std::nullopt;
+  return st.ColumnDouble(col);
+}
+
+json OptJson(const std::optional<double>& v) { return v ? json(*v) : json(nullptr); }
+std::string OptFixed2(const std::optional<double>& v) { return v ? Fixed2(*v) : "-"; }
+
+std::string DensityLetter(const std::string& density) {
+  if (density == "empty") return "E";
+  if (density == "regular") return "R";
+  if (density == "dense") return "D";
+  if (density == "overall") return "O";
+  return density;
+}
+
+int DensityOrder(const std::string& density) {
+  if (density == "empty") return 1;
+  if (density == "regular") return 2;
+  if (density == "dense") return 3;
+  if (density == "overall") return 4;
+  return 5;
+}
+
+std::string SplitLabel(const std::string& split) {
+  return split.empty() ? "all weathers" : split + " weather";
+}
+
+// (variant, town, weather split): one block of Table III.
+struct BlockKey {
+  std::string variant, town, split;
+  auto operator<=>(const BlockKey&) const = default;
+};
+
+// Variants in study order: the annotation_cost rows (written at registration), then jobs,
+// then episodes, so a table lists them as the spec does.
+Result<std::vector<std::string>> VariantOrder(Db& db) {
+  VABS_ASSIGN_OR_RETURN(
+      Statement st,
+      db.Prepare("SELECT variant FROM ("
+                 " SELECT variant, rowid AS o FROM annotation_cost"
+                 " UNION ALL SELECT variant, 1000000000 + rowid FROM jobs WHERE variant != ''"
+                 " UNION ALL SELECT variant, 2000000000 + rowid FROM episodes)"
+                 " GROUP BY variant ORDER BY min(o), variant"));
+  std::vector<std::string> order;
+  while (true) {
+    VABS_ASSIGN_OR_RETURN(bool row, st.Step());
+    if (!row) break;
+    order.push_back(st.ColumnText(0));
+  }
+  return order;
+}
+
+// Table I from the annotation_cost rows, or computed from the registered spec if the
+// coordinator has not written them.
+Result<Table> BuildTableI(Db& db) {
+  Table t;
+  t.id = "table1";
+  t.title = "Table I: annotation cost per variant";
+  t.headers = {"Variant", "Kind", "Classes", "Labeled images", "s / image / class",
+               "Cost (hours)"};
+  t.note = "Fine masks 300 s per image per class, boxes / coarse polygons 20 s (Zlateski et al.).";
+  std::vector<AnnotationCost> costs;
+  VABS_ASSIGN_OR_RETURN(Statement st,
+                        db.Prepare("SELECT variant, kind, classes, images, seconds_per_unit, "
+                                   "hours FROM annotation_cost ORDER BY study_id, rowid"));
+  while (true) {
+    VABS_ASSIGN_OR_RETURN(bool row, st.Step());
+    if (!row) break;
+    costs.push_back({st.ColumnText(0), st.ColumnText(1), static_cast<int>(st.ColumnInt(2)),
+                     static_cast<int>(st.ColumnInt(3)), st.ColumnDouble(4), st.ColumnDouble(5)});
+  }
+  if (costs.empty()) {
+    VABS_ASSIGN_OR_RETURN(Statement specs, db.Prepare("SELECT name, spec_text FROM studies"));
+    while (true) {
+      VABS_ASSIGN_OR_RETURN(bool row, specs.Step());
+      if (!row) break;
+      proto::StudySpec spec;
+      if (!ParseTextProto(specs.ColumnText(1), "studies[" + specs.ColumnText(0) + "]", &spec)
+               .ok()) {
+        continue;  // an unreadable spec leaves Table I empty rather than failing the report
+      }
+      for (const auto& v : spec.variant()) {
+        auto c = AnnotationCostOf(v);
+        if (c.ok()) costs.push_back(*c);
+      }
+    }
+  }
+  for (const auto& c : costs) {
+    char hours[32];
+    std::snprintf(hours, sizeof hours, "%.1f", c.hours);
+    t.rows.push_back({c.variant, c.kind, std::to_string(c.classes), std::to_string(c.images),
+                      FormatRate(c.seconds_per_unit), hours});
+    t.records.push_back({{"variant", c.variant}, {"kind", c.kind}, {"classes", c.classes},
+                         {"images", c.images}, {"seconds_per_image_class", c.seconds_per_unit},
+                         {"hours", c.hours}});
+  }
+  return t;
+}
+
+struct StatsRow {
+  std::string variant, town, split, density;
+  int seeds = 0, planned = 0, failed = 0;
+  double mean = 0;
+  std::optional<double> std, cv, ci95;
+  double collision = 0, timeout = 0, vehicle = 0, pedestrian = 0, static_ = 0;
+};
+
+Result<std::vector<StatsRow>> ReadSeedStats(Db& db) {
+  VABS_ASSIGN_OR_RETURN(
+      Statement st,
+      db.Prepare("SELECT variant, town, weather_split, density, seeds,"
+                 " coalesce(planned_seeds, seeds), coalesce(failed_seeds, 0), mean, std, cv,"
+                 " ci95, collision, timeout, collision_vehicle, collision_pedestrian,"
+                 " collision_static FROM seed_stats"));
+  std::vector<StatsRow> rows;
+  while (true) {
+    VABS_ASSIGN_OR_RETURN(bool row, st.Step());
+    if (!row) break;
+    StatsRow r;
+    r.variant = st.ColumnText(0);
+    r.town = st.ColumnText(1);
+    r.split = st.ColumnText(2);
+    r.density = st.ColumnText(3);
+    r.seeds = static_cast<int>(st.ColumnInt(4));
+    r.planned = static_cast<int>(st.ColumnInt(5));
+    r.failed = static_cast<int>(st.ColumnInt(6));
+    r.mean = st.ColumnDouble(7);
+    r.std = OptDouble(st, 8);
+    r.cv = OptDouble(st, 9);
+    r.ci95 = OptDouble(st, 10);
+    r.collision = st.ColumnDouble(11);
+    r.timeout = st.ColumnDouble(12);
+    r.vehicle = st.ColumnDouble(13);
+    r.pedestrian = st.ColumnDouble(14);
+    r.static_ = st.ColumnDouble(15);
+    rows.push_back(std::move(r));
+  }
+  return rows;
+}
+
+std::string SeedsCell(int finished, int planned, int failed) {
+  std::string s = std::to_string(finished) + "/" + std::to_string(planned) + " seeds";
+  if (failed > 0) s += " (" + std::to_string(failed) + " failed)";
+  return s;
+}
+
+// Table III: one block per (variant, town, weather split), rows E / R / D / O.
+Result<std::vector<Table>> BuildTableIII(Db& db, const std::vector<std::string>& variants,
+                                         const std::vector<StatsRow>& stats) {
+  // Planned seeds and densities per block, from the jobs and the episodes.
+  std::map<BlockKey, std::set<int64_t>> seeds;
+  std::map<BlockKey, std::set<std::string>> densities;
+  std::map<std::pair<BlockKey, std::string>, std::set<int64_t>> failed;
+  {
+    VABS_ASSIGN_OR_RETURN(Statement st,
+                          db.Prepare("SELECT variant, town, weather_split, density, "
+                                     "training_seed, state FROM planned_cells"));
+    while (true) {
+      VABS_ASSIGN_OR_RETURN(bool row, st.Step());
+      if (!row) break;
+      BlockKey key{st.ColumnText(0), st.ColumnText(1), st.ColumnText(2)};
+      seeds[key].insert(st.ColumnInt(4));
+      densities[key].insert(st.ColumnText(3));
+      if (st.ColumnText(5) == "failed") failed[{key, st.ColumnText(3)}].insert(st.ColumnInt(4));
+    }
+  }
+  std::map<std::pair<BlockKey, std::string>, std::map<int64_t, double>> per_seed;
+  {
+    VABS_ASSIGN_OR_RETURN(Statement st,
+                          db.Prepare("SELECT variant, town, weather_split, density, "
+                                     "training_seed, success FROM seed_rates_all"));
+    while (true) {
+      VABS_ASSIGN_OR_RETURN(bool row, st.Step());
+      if (!row) break;
+      BlockKey key{st.ColumnText(0), st.ColumnText(1), st.ColumnText(2)};
+      per_seed[{key, st.ColumnText(3)}][st.ColumnInt(4)] = st.ColumnDouble(5);
+    }
+  }
+  std::map<std::pair<BlockKey, std::string>, const StatsRow*> stats_by_cell;
+  for (const auto& r : stats) stats_by_cell[{{r.variant, r.town, r.split}, r.density}] = &r;
+
+  auto rank = [&](const std::string& v) {
+    return std::find(variants.begin(), variants.end(), v) - variants.begin();
+  };
+  std::vector<BlockKey> blocks;
+  for (const auto& [key, unused] : seeds) blocks.push_back(key);
+  std::sort(blocks.begin(), blocks.end(), [&](const BlockKey& a, const BlockKey& b) {
+    return std::tuple(rank(a.variant), a.town, a.split) <
+           std::tuple(rank(b.variant), b.town, b.split);
+  });
+
+  std::vector<Table> tables;
+  for (const auto& key : blocks) {
+    Table t;
+    t.id = "table3";
+    t.title = "Table III: " + key.variant + " - " + key.town + ", " + SplitLabel(key.split) +
+              " - success rate (%) per training seed";
+    t.headers = {"Task"};
+    for (int64_t s : seeds[key]) t.headers.push_back("Seed " + std::to_string(s));
+    for (const char* h : {"Mean", "Std", "CV", "95% CI", "Seeds"}) t.headers.push_back(h);
+    std::vector<std::string> rows(densities[key].begin(), densities[key].end());
+    std::sort(rows.begin(), rows.end(),
+              [](const auto& a, const auto& b) { return DensityOrder(a) < DensityOrder(b); });
+    rows.push_back("overall");
+    for (const auto& density : rows) {
+      const auto cell = std::make_pair(key, density);
+      std::vector<std::string> cells = {DensityLetter(density)};
+      json values = json::object();
+      for (int64_t s : seeds[key]) {
+        auto it = per_seed[cell].find(s);
+        const bool seed_failed =
+            density == "overall" ? false : failed[cell].count(s) > 0;
+        if (it != per_seed[cell].end()) {
+          cells.push_back(FormatRate(it->second));
+          values[std::to_string(s)] = it->second;
+        } else {
+          cells.push_back(seed_failed ? "failed" : "-");
+          values[std::to_string(s)] = nullptr;
+        }
+      }
+      json record = {{"variant", key.variant}, {"town", key.town},
+                     {"weather_split", key.split}, {"density", density},
+                     {"task", DensityLetter(density)}, {"per_seed", values}};
+      auto it = stats_by_cell.find(cell);
+      if (it != stats_by_cell.end()) {
+        const StatsRow& r = *it->second;
+        cells.push_back(Fixed2(r.mean));
+        cells.push_back(OptFixed2(r.std));
+        cells.push_back(OptFixed2(r.cv));
+        cells.push_back(r.ci95 ? "±" + Fixed2(*r.ci95) : "-");
+        cells.push_back(SeedsCell(r.seeds, r.planned, r.failed));
+        record.update({{"mean", r.mean}, {"std", OptJson(r.std)}, {"cv", OptJson(r.cv)},
+                       {"ci95", OptJson(r.ci95)}, {"seeds", r.seeds},
+                       {"planned_seeds", r.planned}, {"failed_seeds", r.failed}});
+      } else {
+        for (int i = 0; i < 4; ++i) cells.push_back("-");
+        const int n_failed = static_cast<int>(failed[cell].size());
+        cells.push_back(SeedsCell(0, static_cast<int>(seeds[key].size()), n_failed));
+        record.update({{"mean", nullptr}, {"std", nullptr}, {"cv", nullptr},
+                       {"ci95", nullptr}, {"seeds", 0},
+                       {"planned_seeds", seeds[key].size()}, {"failed_seeds", n_failed}});
+      }
+      t.rows.push_back(std::move(cells));
+      t.records.push_back(std::move(record));
+    }
+    t.note = "Std is the sample standard deviation (n - 1) across training seeds, CV = std / "
+             "mean, 95% CI the half-width of the t interval of the mean; O is the mean of the "
+             "densities of each seed.";
+    tables.push_back(std::move(t));
+  }
+  return tables;
+}
+
+// Table IV: per variant, its best model (highest mean success) over evaluation repetitions.
+Result<Table> BuildTableIV(Db& db, const std::vector<std::string>& variants) {
+  Table t;
+  t.id = "table4";
+  t.title = "Table IV: success rate (%) over evaluation repetitions of one model, mean ± std";
+  t.headers = {"Variant", "Model", "Town", "Weather", "E", "R", "D", "Repetitions"};
+  t.note = "Model: the variant's training seed with the highest mean success (the paper's "
+           "best model); this spread is evaluation noise only, not training-seed variance.";
+  struct Cell {
+    double mean;
+    std::optional<double> std;
+    int reps;
+  };
+  // variant -> seed -> (town, split) -> density -> cell
+  std::map<std::string, std::map<int64_t, std::map<std::pair<std::string, std::string>,
+                                                   std::map<std::string, Cell>>>>
+      cells;
+  VABS_ASSIGN_OR_RETURN(Statement st,
+                        db.Prepare("SELECT variant, training_seed, town, weather_split, density,"
+                                   " repetitions, mean, std FROM repetition_stats"));
+  while (true) {
+    VABS_ASSIGN_OR_RETURN(bool row, st.Step());
+    if (!row) break;
+    cells[st.ColumnText(0)][st.ColumnInt(1)][{st.ColumnText(2), st.ColumnText(3)}]
+         [st.ColumnText(4)] = {st.ColumnDouble(6), OptDouble(st, 7),
+                               static_cast<int>(st.ColumnInt(5))};
+  }
+  for (const auto& variant : variants) {
+    auto vit = cells.find(variant);
+    if (vit == cells.end()) continue;
+    // The best model: the highest mean over all its cells; ties go to the lowest seed.
+    int64_t best_seed = 0;
+    double best = -1;
+    for (const auto& [seed, conditions] : vit->second) {
+      double sum = 0;
+      int n = 0;
+      for (const auto& [cond, by_density] : conditions) {
+        for (const auto& [density, c] : by_density) {
+          sum += c.mean;
+          ++n;
+        }
+      }
+      if (n > 0 && sum / n > best) {
+        best = sum / n;
+        best_seed = seed;
+      }
+    }
+    for (const auto& [cond, by_density] : vit->second[best_seed]) {
+      std::vector<std::string> row = {variant, "seed " + std::to_string(best_seed), cond.first,
+                                      SplitLabel(cond.second)};
+      json record = {{"variant", variant}, {"training_seed", best_seed}, {"town", cond.first},
+                     {"weather_split", cond.second}};
+      int reps = 0;
+      for (const char* density : {"empty", "regular", "dense"}) {
+        auto it = by_density.find(density);
+        if (it == by_density.end()) {
+          row.push_back("-");
+          record[density] = nullptr;
+          continue;
+        }
+        const Cell& c = it->second;
+        reps = std::max(reps, c.reps);
+        row.push_back(c.std ? Fixed2(c.mean) + " ± " + Fixed2(*c.std) : Fixed2(c.mean));
+        record[density] = {{"mean", c.mean}, {"std", OptJson(c.std)}, {"repetitions", c.reps}};
+      }
+      row.push_back(std::to_string(reps));
+      record["repetitions"] = reps;
+      t.rows.push_back(std::move(row));
+      t.records.push_back(std::move(record));
+    }
+  }
+  return t;
+}
+
+// The success / collision / timeout breakdown (Figs. 3, 5, 6), mean over training seeds.
+Table BuildBreakdown(const std::vector<std::string>& variants, std::vector<StatsRow> stats,
+                     std::vector<Bar>* bars) {
+  Table t;
+  t.id = "breakdown";
+  t.title = "Success / collision / timeout (%), mean over training seeds (Figs. 3, 5, 6)";
+  t.headers = {"Variant", "Town", "Weather", "Task", "Success", "Collision", "Timeout",
+               "Vehicle", "Pedestrian", "Static", "Seeds"};
+  auto rank = [&](const std::string& v) {
+    return std::find(variants.begin(), variants.end(), v) - variants.begin();
+  };
+  std::sort(stats.begin(), stats.end(), [&](const StatsRow& a, const StatsRow& b) {
+    return std::tuple(a.town, a.split, rank(a.variant), DensityOrder(a.density)) <
+           std::tuple(b.town, b.split, rank(b.variant), DensityOrder(b.density));
+  });
+  for (const auto& r : stats) {
+    t.rows.push_back({r.variant, r.town, SplitLabel(r.split), DensityLetter(r.density),
+                      Fixed2(r.mean), Fixed2(r.collision), Fixed2(r.timeout), Fixed2(r.vehicle),
+                      Fixed2(r.pedestrian), Fixed2(r.static_),
+                      SeedsCell(r.seeds, r.planned, r.failed)});
+    t.records.push_back({{"variant", r.variant}, {"town", r.town}, {"weather_split", r.split},
+                         {"density", r.density}, {"success", r.mean},
+                         {"collision", r.collision}, {"timeout", r.timeout},
+                         {"collision_vehicle", r.vehicle},
+                         {"collision_pedestrian", r.pedestrian},
+                         {"collision_static", r.static_}, {"seeds", r.seeds},
+                         {"planned_seeds", r.planned}, {"failed_seeds", r.failed}});
+    bars->push_back({r.variant, r.town, r.split, r.density, r.mean, r.collision, r.timeout,
+                     r.seeds});
+  }
+  return t;
+}
+
+Result<std::vector<Curve>> ReadCurves(Db& db) {
+  VABS_ASSIGN_OR_RETURN(Statement st,
+                        db.Prepare("SELECT variant, training_seed, step, loss FROM "
+                                   "training_curves ORDER BY variant, training_seed, step"));
+  std::vector<Curve> curves;
+  while (true) {
+    VABS_ASSIGN_OR_RETURN(bool row, st.Step());
+    if (!row) break;
+    if (curves.empty() || curves.back().variant != st.ColumnText(0) ||
+        curves.back().training_seed != st.ColumnInt(1)) {
+      curves.push_back({st.ColumnText(0), st.ColumnInt(1), {}});
+    }
+    curves.back().points.emplace_back(st.ColumnInt(2), st.ColumnDouble(3));
+  }
+  // Keep at most ~200 points a curve (every k-th, and always the last).
+  for (auto& c : curves) {
+    const size_t k = c.points.size() / 200 + 1;
+    if (k == 1) continue;
+    std::vector<std::pair<int64_t, double>> kept;
+    for (size_t i = 0; i < c.points.size(); i += k) kept.push_back(c.points[i]);
+    if (kept.back() != c.points.back()) kept.push_back(c.points.back());
+    c.points = std::move(kept);
+  }
+  return curves;
+}
+
+std::string Escape(const std::string& s, const std::string& specials,
+                   const std::vector<std::string>& replacements) {
+  std::string out;
+  for (char ch : s) {
+    const auto pos = specials.find(ch);
+    if (pos == std::string::npos) {
+      out += ch;
+    } else {
+      out += replacements[pos];
+    }
+  }
+  return out;
+}
+
+std::string HtmlEscape(const std::string& s) {
+  return Escape(s, "<>&\"", {"&lt;", "&gt;", "&amp;", "&quot;"});
+}
+
+std::string LatexEscape(const std::string& s) {
+  std::string out = Escape(s, "_%&#$", {"\\_", "\\%", "\\&", "\\#", "\\$"});
+  size_t pos;
+  while ((pos = out.find("±")) != std::string::npos) out.replace(pos, 2, "$\\pm$");
+  return out;
+}
+
+std::string CsvField(const std::string& s) {
+  if (s.find_first_of(",\"\n") == std::string::npos) return s;
+  return "\"" + Escape(s, "\"", {"\"\""}) + "\"";
+}
+
+// Display width of UTF-8 text: its code points (the report's text has no wide characters).
+size_t Utf8Width(const std::string& s) {
+  size_t n = 0;
+  for (unsigned char ch : s) n += (ch & 0xC0) != 0x80;
+  return n;
+}
+
+bool LooksNumeric(const std::string& s) {
+  return !s.empty() && (std::isdigit(static_cast<unsigned char>(s[0])) ||
+                        s.rfind("±", 0) == 0);
+}
+
+// --- SVG charts ---------------------------------------------------------------------------
+
+const char* kSuccessColour = "#2e7d32";
+const char* kCollisionColour = "#c62828";
+const char* kTimeoutColour = "#8d6e63";
+
+// Stacked bars of one (town, weather split): one group per variant, one bar per density.
+std::string StackedBarsSvg(const std::vector<Bar>& bars, const std::string& title) {
+  const int bar_w = 22, gap = 4, group_gap = 18, height = 160, top = 24, left = 34;
+  std::vector<std::string> variants;
+  for (const auto& b : bars) {
+    if (std::find(variants.begin(), variants.end(), b.variant) == variants.end()) {
+      variants.push_back(b.variant);
+    }
+  }
+  int x = left;
+  std::ostringstream body;
+  for (const auto& v : variants) {
+    const int group_x = x;
+    for (const auto& b : bars) {
+      if (b.variant != v) continue;
+      double y = top + height;
+      const std::pair<double, const char*> parts[] = {
+          {b.success, kSuccessColour}, {b.collision, kCollisionColour},
+          {b.timeout, kTimeoutColour}};
+      const char* names[] = {"success", "collision", "timeout"};
+      for (int i = 0; i < 3; ++i) {
+        const double h = std::clamp(parts[i].first, 0.0, 100.0) / 100.0 * height;
+        y -= h;
+        char rect[256];
+        std::snprintf(rect, sizeof rect,
+                      "<rect class=\"bar-%s\" x=\"%d\" y=\"%.1f\" width=\"%d\" height=\"%.1f\" "
+                      "fill=\"%s\"><title>%s %s %s: %.1f%%</title></rect>",
+                      names[i], x, y, bar_w, h, parts[i].second, HtmlEscape(v).c_str(),
+                      DensityLetter(b.density).c_str(), names[i], parts[i].first);
+        body << rect;
+      }
+      body << "<text x=\"" << x + bar_w / 2 << "\" y=\"" << top + height + 12
+           << "\" font-size=\"10\" text-anchor=\"middle\">" << DensityLetter(b.density)
+           << "</text>";
+      x += bar_w + gap;
+    }
+    body << "<text x=\"" << (group_x + x - gap) / 2 << "\" y=\"" << top + height + 26
+         << "\" font-size=\"11\" text-anchor=\"middle\">" << HtmlEscape(v) << "</text>";
+    x += group_gap;
+  }
+  const int width = std::max(x + 10, 240);
+  std::ostringstream svg;
+  svg << "<svg class=\"stacked-bars\" xmlns=\"http://www.w3.org/2000/svg\" width=\"" << width
+      << "\" height=\"" << top + height + 34 << "\" role=\"img\">";
+  svg << "<text x=\"" << left << "\" y=\"14\" font-size=\"12\">" << HtmlEscape(title)
+      << "</text>";
+  for (int pct = 0; pct <= 100; pct += 50) {
+    const double y = top + height - pct / 100.0 * height;
+    svg << "<line x1=\"" << left - 4 << "\" x2=\"" << width - 6 << "\" y1=\"" << y
+        << "\" y2=\"" << y << "\" stroke=\"#ddd\"/><text x=\"" << left - 6 << "\" y=\"" << y + 3
+        << "\" font-size=\"9\" text-anchor=\"end\">" << pct << "</text>";
+  }
+  svg << body.str() << "</svg>";
+  return svg.str();
+}
+
+// Loss curves of one variant: one polyline per training seed.
+std::string LossCurvesSvg(const std::vector<const Curve*>& curves, const std::string& title) {
+  const int width = 360, height = 160, left = 44, top = 22, right = 10, bottom = 22;
+  int64_t max_step = 1;
+  double lo = 1e300, hi = -1e300;
+  for (const auto* c : curves) {
+    for (const auto& [step, loss] : c->points) {
+      max_step = std::max(max_step, step);
+      lo = std::min(lo, loss);
+      hi = std::max(hi, loss);
+    }
+  }
+  if (hi <= lo) hi = lo + 1;
+  const char* palette[] = {"#1565c0", "#ef6c00", "#6a1b9a", "#00838f", "#ad1457", "#558b2f"};
+  std::ostringstream svg;
+  svg << "<svg class=\"loss-curves\" xmlns=\"http://www.w3.org/2000/svg\" width=\"" << width
+      << "\" height=\"" << height << "\" role=\"img\"><text x=\"" << left
+      << "\" y=\"14\" font-size=\"12\">" << HtmlEscape(title) << "</text>";
+  char label[64];
+  std::snprintf(label, sizeof label, "%.3g", hi);
+  svg << "<text x=\"" << left - 4 << "\" y=\"" << top + 4
+      << "\" font-size=\"9\" text-anchor=\"end\">" << label << "</text>";
+  std::snprintf(label, sizeof label, "%.3g", lo);
+  svg << "<text x=\"" << left - 4 << "\" y=\"" << height - bottom
+      << "\" font-size=\"9\" text-anchor=\"end\">" << label << "</text>";
+  svg << "<text x=\"" << width - right << "\" y=\"" << height - 6
+      << "\" font-size=\"9\" text-anchor=\"end\">step " << max_step << "</text>";
+  int i = 0;
+  for (const auto* c : curves) {
+    svg << "<polyline fill=\"none\" stroke-width=\"1.5\" stroke=\"" << palette[i++ % 6]
+        << "\" points=\"";
+    for (const auto& [step, loss] : c->points) {
+      const double x = left + (width - left - right) * static_cast<double>(step) / max_step;
+      const double y = top + (height - top - bottom) * (hi - loss) / (hi - lo);
+      std::snprintf(label, sizeof label, "%.1f,%.1f ", x, y);
+      svg << label;
+    }
+    svg << "\"><title>seed " << c->training_seed << "</title></polyline>";
+  }
+  svg << "</svg>";
+  return svg.str();
+}
+
+const char* kPageCss = R"css(
+body { font-family: system-ui, sans-serif; margin: 1.5em; color: #222; }
+table.vabs { border-collapse: collapse; margin: 0.5em 0 1.5em; font-size: 13px; }
+table.vabs th, table.vabs td { border: 1px solid #ccc; padding: 2px 8px; }
+table.vabs td.num { text-align: right; font-variant-numeric: tabular-nums; }
+table.vabs th { background: #f3f3f3; }
+p.note { font-size: 12px; color: #555; margin-top: -1em; }
+.charts { display: flex; flex-wrap: wrap; gap: 1em; }
+.legend span { display: inline-block; width: 10px; height: 10px; margin: 0 4px 0 12px; }
+)css";
+
+}  // namespace
+
+std::string FormatRate(double value) {
+  char buf[32];
+  std::snprintf(buf, sizeof buf, "%.2f", value);
+  std::string s = buf;
+  while (!s.empty() && s.back() == '0') s.pop_back();
+  if (!s.empty() && s.back() == '.') s.pop_back();
+  return s == "-0" ? "0" : s;
+}
+
+std::string Fixed2(double value) {
+  char buf[32];
+  std::snprintf(buf, sizeof buf, "%.2f", value);
+  return std::string(buf) == "-0.00" ? "0.00" : buf;
+}
+
+Result<std::unique_ptr<Db>> OpenStudyForReading(const std::string& path) {
+  OpenOptions options;
+  options.read_only = true;
+  VABS_ASSIGN_OR_RETURN(std::unique_ptr<Db> db, Db::Open(path, options));
+  VABS_ASSIGN_OR_RETURN(int version, SchemaVersion(*db));
+  if (version == 0) {
+    return Status::FailedPrecondition(path + ": not a vabs study file (no schema_version "
+                                             "table); check the path");
+  }
+  if (version < kSchemaVersion) {
+    return Status::FailedPrecondition(
+        path + ": schema version " + std::to_string(version) + " is older than this vabs (" +
+        std::to_string(kSchemaVersion) + "); upgrade it with `vabs report --upgrade " + path +
+        "` (with no coordinator running on it)");
+  }
+  VABS_RETURN_IF_ERROR(RegisterStatisticsFunctions(*db));
+  return db;
+}
+
+Result<Report> BuildReport(Db& db) {
+  Report report;
+  {
+    VABS_ASSIGN_OR_RETURN(Statement st, db.Prepare("SELECT name FROM studies ORDER BY id"));
+    while (true) {
+      VABS_ASSIGN_OR_RETURN(bool row, st.Step());
+      if (!row) break;
+      if (!report.study.empty()) report.study += ", ";
+      report.study += st.ColumnText(0);
+    }
+  }
+  VABS_ASSIGN_OR_RETURN(std::vector<std::string> variants, VariantOrder(db));
+  VABS_ASSIGN_OR_RETURN(std::vector<StatsRow> stats, ReadSeedStats(db));
+  VABS_ASSIGN_OR_RETURN(Table table1, BuildTableI(db));
+  report.tables.push_back(std::move(table1));
+  VABS_ASSIGN_OR_RETURN(std::vector<Table> table3, BuildTableIII(db, variants, stats));
+  for (auto& t : table3) report.tables.push_back(std::move(t));
+  VABS_ASSIGN_OR_RETURN(Table table4, BuildTableIV(db, variants));
+  report.tables.push_back(std::move(table4));
+  report.tables.push_back(BuildBreakdown(variants, stats, &report.bars));
+  VABS_ASSIGN_OR_RETURN(report.curves, ReadCurves(db));
+  return report;
+}
+
+std::string RenderMarkdown(const Report& report) {
+  std::ostringstream out;
+  out << "# Study " << (report.study.empty() ? "(unnamed)" : report.study) << "\n";
+  for (const auto& t : report.tables) {
+    out << "\n## " << t.title << "\n\n";
+    std::vector<size_t> width(t.headers.size(), 3);
+    for (size_t c = 0; c < t.headers.size(); ++c) {
+      width[c] = std::max(width[c], Utf8Width(t.headers[c]));
+    }
+    for (const auto& row : t.rows) {
+      for (size_t c = 0; c < row.size() && c < width.size(); ++c) {
+        width[c] = std::max(width[c], Utf8Width(row[c]));
+      }
+    }
+    auto line = [&](const std::vector<std::string>& cells, bool header) {
+      out << "|";
+      for (size_t c = 0; c < width.size(); ++c) {
+        const std::string cell = c < cells.size() ? cells[c] : "";
+        const std::string pad(width[c] - Utf8Width(cell), ' ');
+        // Numbers right-aligned, text left-aligned.
+        out << " " << (!header && LooksNumeric(cell) ? pad + cell : cell + pad) << " |";
+      }
+      out << "\n";
+    };
+    line(t.headers, true);
+    out << "|";
+    for (size_t c = 0; c < width.size(); ++c) out << std::string(width[c] + 2, '-') << "|";
+    out << "\n";
+    for (const auto& row : t.rows) line(row, false);
+    if (t.rows.empty()) out << "\n(no rows yet)\n";
+    if (!t.note.empty()) out << "\n" << t.note << "\n";
+  }
+  return out.str();
+}
+
+std::string RenderLatex(const Report& report) {
+  std::ostringstream out;
+  out << "% vabs report: study " << report.study << "\n";
+  for (const auto& t : report.tables) {
+    out << "\n\\begin{table}[t]\n\\centering\n\\caption{" << LatexEscape(t.title) << "}\n";
+    out << "\\begin{tabular}{l" << std::string(t.headers.size() - 1, 'c') << "}\n";
+    for (size_t c = 0; c < t.headers.size(); ++c) {
+      out << (c ? " & " : "") << "\\textbf{" << LatexEscape(t.headers[c]) << "}";
+    }
+    out << " \\\\\n\\hline\n";
+    for (const auto& row : t.rows) {
+      for (size_t c = 0; c < row.size(); ++c) out << (c ? " & " : "") << LatexEscape(row[c]);
+      out << " \\\\\n";
+    }
+    out << "\\end{tabular}\n\\end{table}\n";
+  }
+  return out.str();
+}
+
+std::string RenderCsv(const Report& report) {
+  std::ostringstream out;
+  for (const auto& t : report.tables) {
+    out << "# " << t.title << "\n";
+    out << CsvField("table");
+    for (const auto& h : t.headers) out << "," << CsvField(h);
+    out << "\n";
+    for (const auto& row : t.rows) {
+      out << t.id;
+      for (const auto& cell : row) out << "," << CsvField(cell);
+      out << "\n";
+    }
+    out << "\n";
+  }
+  return out.str();
+}
+
+std::string RenderJsonLines(const Report& report) {
+  std::ostringstream out;
+  for (const auto& t : report.tables) {
+    for (const auto& r : t.records) {
+      json line = {{"table", t.id}};
+      line.update(r);
+      out << line.dump() << "\n";
+    }
+  }
+  return out.str();
+}
+
+std::string RenderHtmlFragment(const Report& report) {
+  std::ostringstream out;
+  for (const auto& t : report.tables) {
+    out << "<h2>" << HtmlEscape(t.title) << "</h2>\n<table class=\"vabs\" data-table=\""
+        << t.id << "\"><thead><tr>";
+    for (const auto& h : t.headers) out << "<th>" << HtmlEscape(h) << "</th>";
+    out << "</tr></thead><tbody>";
+    for (const auto& row : t.rows) {
+      out << "<tr>";
+      for (const auto& cell : row) {
+        out << (LooksNumeric(cell) ? "<td class=\"num\">" : "<td>") << HtmlEscape(cell)
+            << "</td>";
+      }
+      out << "</tr>";
+    }
+    if (t.rows.empty()) {
+      out << "<tr><td colspan=\"" << t.headers.size() << "\">no rows yet</td></tr>";
+    }
+    out << "</tbody></table>\n";
+    if (!t.note.empty()) out << "<p class=\"note\">" << HtmlEscape(t.note) << "</p>\n";
+  }
+  // Stacked bars: one chart per (town, weather split).
+  out << "<h2>Success / collision / timeout</h2>\n<div class=\"legend\"><span style=\"background:"
+      << kSuccessColour << "\"></span>success<span style=\"background:" << kCollisionColour
+      << "\"></span>collision<span style=\"background:" << kTimeoutColour
+      << "\"></span>timeout</div>\n<div class=\"charts\" id=\"bars\">";
+  std::map<std::pair<std::string, std::string>, std::vector<Bar>> groups;
+  for (const auto& b : report.bars) groups[{b.town, b.weather_split}].push_back(b);
+  for (const auto& [key, bars] : groups) {
+    out << StackedBarsSvg(bars, key.first + ", " + SplitLabel(key.second));
+  }
+  if (groups.empty()) out << "<p>no episodes yet</p>";
+  out << "</div>\n<h2>Training loss</h2>\n<div class=\"charts\" id=\"curves\">";
+  std::map<std::string, std::vector<const Curve*>> by_variant;
+  for (const auto& c : report.curves) by_variant[c.variant].push_back(&c);
+  for (const auto& [variant, curves] : by_variant) {
+    out << LossCurvesSvg(curves, variant + ": policy loss per seed");
+  }
+  if (by_variant.empty()) out << "<p>no training curves yet</p>";
+  out << "</div>\n";
+  return out.str();
+}
+
+std::string RenderHtmlPage(const Report& report) {
+  std::ostringstream out;
+  out << "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\"><title>vabs: "
+      << HtmlEscape(report.study) << "</title><style>" << kPageCss << "</style></head><body>\n"
+      << "<h1>Study " << HtmlEscape(report.study) << "</h1>\n"
+      << RenderHtmlFragment(report) << "</body></html>\n";
+  return out.str();
+}
+
+}  // namespace vabs::results

@@ -1,0 +1,77 @@
+// The study's tables, read from the statistics views of a study file (DESIGN §6): Table I
+// (annotation cost), Table III (success per training seed with mean / std / CV / 95 % CI and
+// planned vs finished seeds), Table IV (mean +- std over evaluation repetitions), the success /
+// collision / timeout breakdown behind Figs. 3, 5, 6 and the training-loss curves; rendered as
+// Markdown, LaTeX, CSV, JSON lines or HTML (tables + inline SVG charts).
+#pragma once
+
+#include <cstdint>
+#include <memory>
+#include <string>
+#include <utility>
+#include <vector>
+
+#include <nlohmann/json.hpp>
+
+#include "results/db.h"
+#include "shared/status.h"
+
+namespace vabs::results {
+
+// A table ready to print: cells are formatted text; `records` holds the same rows with typed
+// values (numbers as numbers, missing as null) for --json and the dashboard.
+struct Table {
+  std::string id;     // table1 | table3 | table4 | breakdown
+  std::string title;
+  std::vector<std::string> headers;
+  std::vector<std::vector<std::string>> rows;
+  std::vector<nlohmann::json> records;
+  std::string note;   // a footnote, may be empty
+};
+
+// One stacked bar (Figs. 3, 5, 6): mean percentages over the finished training seeds.
+struct Bar {
+  std::string variant, town, weather_split, density;
+  double success = 0, collision = 0, timeout = 0;
+  int seeds = 0;
+};
+
+// A training-loss curve of one trained model.
+struct Curve {
+  std::string variant;
+  int64_t training_seed = 0;
+  std::vector<std::pair<int64_t, double>> points;  // (step, loss), at most ~200
+};
+
+struct Report {
+  std::string study;  // the study names of the file, comma separated
+  std::vector<Table> tables;
+  std::vector<Bar> bars;
+  std::vector<Curve> curves;
+};
+
+// Opens a study file for reading: read-only, schema checked, statistics functions registered.
+// A file older than this binary is refused (FailedPrecondition) with the command that
+// upgrades it; a newer one is refused by Db::Open.
+Result<std::unique_ptr<Db>> OpenStudyForReading(const std::string& path);
+
+// Reads every table from `db`. Works on a study in progress (cells fill in as rows arrive)
+// and on an empty file (tables without rows).
+Result<Report> BuildReport(Db& db);
+
+std::string RenderMarkdown(const Report& report);
+std::string RenderLatex(const Report& report);
+std::string RenderCsv(const Report& report);
+// One JSON object per table row: {"table": id, ...typed record...}.
+std::string RenderJsonLines(const Report& report);
+// The tables and charts as an HTML fragment (no <html>), for the page and the dashboard.
+std::string RenderHtmlFragment(const Report& report);
+// A self-contained page (inline CSS, no scripts, no external resources).
+std::string RenderHtmlPage(const Report& report);
+
+// Formats a percentage as the paper prints per-seed values: "26", "16.67".
+std::string FormatRate(double value);
+// Fixed two decimals: "41.20".
+std::string Fixed2(double value);
+
+}  // namespace vabs::results

@@ -1,0 +1,72 @@
+// The expert autopilot (DESIGN §3, after CARLA 0.8.4's data collector) and the noise injected
+// into its controls for recovery data. Uses privileged world state only.
+#pragma once
+
+#include <cstdint>
+
+#include "shared/rng.h"
+#include "sim/world.h"
+
+namespace vabs::sim {
+
+struct ExpertParams {
+  double cruise_kmh = 36.0;       // straight
+  double turn_kmh = 20.0;         // in junction lanes
+  double sharp_turn_kmh = 15.0;   // tight turns (radius < 8 m)
+  double kp = 0.25, ki = 0.20, kd = 0.0;  // speed PID on m/s error
+  double max_throttle = 0.75;
+  double red_light_stop_m = 10.0;      // stop for a red light within this distance (+ braking room)
+  double pedestrian_stop_m = 12.0;     // stop for a pedestrian on the road in the path
+  double pedestrian_slow_m = 35.0;     // slow from here
+  double vehicle_stop_m = 7.5;         // stop behind a lead vehicle closer than this
+  double vehicle_follow_m = 30.0;      // follow (match speed) from here
+};
+
+// The expert's state (the PID integral). One per ego; deterministic.
+class Expert {
+ public:
+  explicit Expert(ExpertParams params = {}) : p_(params) {}
+  // The clean expert controls for the world's ego now.
+  Controls Act(const World& world);
+  // The target speed chosen by the last Act (m/s), for tools and tests.
+  double target_speed_mps() const { return target_mps_; }
+
+ private:
+  ExpertParams p_;
+  double integral_ = 0;
+  double target_mps_ = 0;
+};
+
+// Data-collection noise (DESIGN §3): ≈20% of episodes get steering noise, ≈20% throttle/brake
+// noise. Within a noisy episode, noise events start at a rate per second and last a random
+// duration, ramping up then down. The clean controls stay the label.
+struct NoiseParams {
+  double steer_episode_fraction = 0.2;
+  double steer_rate_per_s = 0.41;
+  double steer_min_s = 1.0, steer_max_s = 2.5;
+  double steer_max = 0.3;
+  double throttle_episode_fraction = 0.2;
+  double throttle_rate_per_s = 0.25;
+  double throttle_min_s = 2.5, throttle_max_s = 4.0;
+  double throttle_max = 0.55;
+};
+
+enum class NoiseKind : uint8_t { kNone = 0, kSteer = 1, kThrottle = 2 };
+
+class NoiseInjector {
+ public:
+  // Decides the episode's noise kind from the seed.
+  NoiseInjector(uint64_t seed, NoiseParams params = {});
+  // The executed controls for this step given the clean ones; advances by one step.
+  Controls Apply(const Controls& clean);
+  NoiseKind kind() const { return kind_; }
+  bool active() const { return remaining_s_ > 0; }
+
+ private:
+  NoiseParams p_;
+  Rng rng_;
+  NoiseKind kind_ = NoiseKind::kNone;
+  double duration_s_ = 0, remaining_s_ = 0, amplitude_ = 0;
+};
+
+}  // namespace vabs::sim

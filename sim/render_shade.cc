@@ -1,0 +1,537 @@
+// Shading: materials with procedural texture (hash noise in world coordinates, so the clutter
+// is deterministic and moves with the world), sun and sky light, then the weather's
+// post-process: wet-road reflections, fog by depth, rain streaks and sensor noise.
+#include <algorithm>
+#include <array>
+#include <cmath>
+
+#include "shared/rng.h"
+#include "sim/render.h"
+
+namespace vabs::sim::render {
+namespace {
+
+constexpr float kDegToRad = 0.017453292519943295f;
+
+struct Col {
+  float r = 0, g = 0, b = 0;
+};
+inline Col operator+(Col a, Col b) { return {a.r + b.r, a.g + b.g, a.b + b.b}; }
+inline Col operator*(Col a, Col b) { return {a.r * b.r, a.g * b.g, a.b * b.b}; }
+inline Col operator*(float s, Col a) { return {s * a.r, s * a.g, s * a.b}; }
+inline Col Mix(Col a, Col b, float t) {
+  return {a.r + (b.r - a.r) * t, a.g + (b.g - a.g) * t, a.b + (b.b - a.b) * t};
+}
+inline Col FromRgb3(Rgb3 c) { return {c.r, c.g, c.b}; }
+
+// Integer hash of a lattice point to [0, 1): the texture noise.
+inline uint32_t Hash3(int32_t x, int32_t y, uint32_t z) {
+  uint32_t h = static_cast<uint32_t>(x) * 0x8da6b343u ^ static_cast<uint32_t>(y) * 0xd8163841u ^
+               z * 0xcb1ab31fu;
+  h ^= h >> 13;
+  h *= 0x85ebca6bu;
+  h ^= h >> 16;
+  return h;
+}
+inline float Hash01(int32_t x, int32_t y, uint32_t z) {
+  return static_cast<float>(Hash3(x, y, z) >> 8) * (1.0f / 16777216.0f);
+}
+// Floor without a libm call (x86-64 baseline has no rounding instruction); |v| < 2^23.
+inline int32_t FloorI(float v) {
+  const int32_t i = static_cast<int32_t>(v);
+  return i - (v < static_cast<float>(i));
+}
+
+// Noise textures tiled over the world: 256 x 256 texels of white noise, and the same blurred
+// (smooth patches). Sampling a table is much cheaper than hashing per pixel.
+constexpr int kTile = 256;
+constexpr size_t kSensorNoise = 1 << 16;
+struct NoiseTables {
+  std::array<float, kTile * kTile> white;
+  std::array<float, kTile * kTile> smooth;
+  std::array<float, kSensorNoise> sensor;  // uniform, zero mean, unit std
+};
+
+NoiseTables MakeNoiseTables() {
+  NoiseTables t;
+  for (int j = 0; j < kTile; ++j)
+    for (int i = 0; i < kTile; ++i) t.white[j * kTile + i] = Hash01(i, j, 0x5eed);
+  for (size_t k = 0; k < kSensorNoise; ++k) {
+    t.sensor[k] = (Hash01(static_cast<int32_t>(k), 17, 0x0153) * 2.0f - 1.0f) * 1.7320508f;
+  }
+  // Box blur of radius 3 (twice) over the wrapped tile, then stretched back to [0, 1].
+  std::array<float, kTile * kTile> tmp;
+  auto blur = [](const std::array<float, kTile * kTile>& in, std::array<float, kTile * kTile>& out,
+                 bool horizontal) {
+    for (int j = 0; j < kTile; ++j)
+      for (int i = 0; i < kTile; ++i) {
+        float sum = 0;
+        for (int k = -3; k <= 3; ++k) {
+          const int ii = horizontal ? (i + k + kTile) % kTile : i;
+          const int jj = horizontal ? j : (j + k + kTile) % kTile;
+          sum += in[jj * kTile + ii];
+        }
+        out[j * kTile + i] = sum / 7.0f;
+      }
+  };
+  blur(t.white, tmp, true);
+  blur(tmp, t.smooth, false);
+  blur(t.smooth, tmp, true);
+  blur(tmp, t.smooth, false);
+  float lo = 1, hi = 0;
+  for (float v : t.smooth) {
+    lo = std::min(lo, v);
+    hi = std::max(hi, v);
+  }
+  for (float& v : t.smooth) v = (v - lo) / (hi - lo);
+  return t;
+}
+
+const NoiseTables& Tables() {
+  static const NoiseTables tables = MakeNoiseTables();  // immutable after first use
+  return tables;
+}
+
+inline int TileIndex(float x, float y, float freq, uint32_t salt) {
+  const int32_t ix = FloorI(x * freq) + static_cast<int32_t>(salt * 37u);
+  const int32_t iy = FloorI(y * freq) + static_cast<int32_t>(salt * 91u);
+  return (iy & (kTile - 1)) * kTile + (ix & (kTile - 1));
+}
+// Blocky white noise in [0, 1): one value per cell of size 1 / freq.
+inline float CellNoise(float x, float y, float freq, uint32_t salt) {
+  return Tables().white[TileIndex(x, y, freq, salt)];
+}
+// Smooth noise in [0, 1] with features about 4 / freq across.
+inline float ValueNoise(float x, float y, float freq, uint32_t salt) {
+  return Tables().smooth[TileIndex(x, y, freq * 4.0f, salt)];
+}
+inline float Frac(float v) { return v - static_cast<float>(FloorI(v)); }
+
+// A town's look: palettes and facade patterns (DESIGN §3: Town02 differs from Town01).
+struct Style {
+  std::array<Col, 6> facades;
+  Col roof, asphalt, pavement, grass, brick;
+  float window_period_m, window_width_m, window_z0_m, window_z1_m, floor_m;
+  bool floor_bands;
+};
+
+Style GetStyle(int style_id) {
+  Style s;
+  if (style_id % 2 == 0) {  // Town01: warm plaster and brick, square windows
+    s.facades = {Col{0.78f, 0.66f, 0.50f}, Col{0.70f, 0.45f, 0.35f}, Col{0.85f, 0.80f, 0.68f},
+                 Col{0.60f, 0.52f, 0.44f}, Col{0.75f, 0.58f, 0.40f}, Col{0.55f, 0.35f, 0.28f}};
+    s.roof = {0.45f, 0.22f, 0.18f};
+    s.asphalt = {0.31f, 0.30f, 0.30f};
+    s.pavement = {0.63f, 0.60f, 0.56f};
+    s.grass = {0.24f, 0.40f, 0.14f};
+    s.brick = {0.56f, 0.30f, 0.24f};
+    s.window_period_m = 3.2f;
+    s.window_width_m = 1.5f;
+    s.window_z0_m = 1.0f;
+    s.window_z1_m = 2.2f;
+    s.floor_m = 3.2f;
+    s.floor_bands = false;
+  } else {  // Town02: cool concrete and painted panels, tall narrow windows, floor bands
+    s.facades = {Col{0.72f, 0.74f, 0.78f}, Col{0.45f, 0.52f, 0.62f}, Col{0.88f, 0.88f, 0.86f},
+                 Col{0.38f, 0.42f, 0.45f}, Col{0.58f, 0.66f, 0.60f}, Col{0.80f, 0.76f, 0.82f}};
+    s.roof = {0.25f, 0.27f, 0.30f};
+    s.asphalt = {0.27f, 0.28f, 0.31f};
+    s.pavement = {0.56f, 0.45f, 0.40f};
+    s.grass = {0.42f, 0.43f, 0.22f};
+    s.brick = {0.40f, 0.40f, 0.44f};
+    s.window_period_m = 2.0f;
+    s.window_width_m = 0.8f;
+    s.window_z0_m = 0.5f;
+    s.window_z1_m = 2.6f;
+    s.floor_m = 3.5f;
+    s.floor_bands = true;
+  }
+  return s;
+}
+
+constexpr std::array<Col, 10> kCarPaints = {
+    Col{0.70f, 0.08f, 0.07f}, Col{0.10f, 0.15f, 0.45f}, Col{0.85f, 0.85f, 0.85f},
+    Col{0.08f, 0.08f, 0.09f}, Col{0.45f, 0.47f, 0.50f}, Col{0.15f, 0.35f, 0.18f},
+    Col{0.85f, 0.65f, 0.10f}, Col{0.55f, 0.30f, 0.12f}, Col{0.30f, 0.55f, 0.75f},
+    Col{0.60f, 0.60f, 0.55f}};
+constexpr std::array<Col, 8> kClothes = {
+    Col{0.15f, 0.20f, 0.45f}, Col{0.60f, 0.10f, 0.12f}, Col{0.20f, 0.20f, 0.20f},
+    Col{0.80f, 0.78f, 0.70f}, Col{0.25f, 0.45f, 0.25f}, Col{0.75f, 0.55f, 0.20f},
+    Col{0.50f, 0.30f, 0.55f}, Col{0.40f, 0.40f, 0.42f}};
+
+// Everything about a drawn face that does not vary per pixel.
+struct FaceShade {
+  Material material;
+  uint16_t colour;
+  Col light;       // ambient + direct sun on this face's normal
+  Col base;        // material base colour
+  float tx, ty;    // horizontal tangent (for u along the face)
+  float ox, oy;    // a corner of the face: u = (p - o) · t
+  float z0, z1;
+  float width_m;   // extent along u
+  bool vertical;
+  uint8_t face;
+};
+
+// The weather-dependent quantities computed once per frame.
+struct Lighting {
+  Vec3 sun;  // unit vector towards the sun
+  Col sun_colour, ambient, zenith, horizon, fog;
+  float cloudiness, wetness, puddles;
+  std::array<float, 1024> fog_lut;  // fog amount by depth, 0.25 m per entry
+};
+
+Lighting MakeLighting(const WeatherParams& w) {
+  Lighting l;
+  const float el = w.sun_elevation_deg * kDegToRad, az = w.sun_azimuth_deg * kDegToRad;
+  l.sun = {std::cos(el) * std::cos(az), std::cos(el) * std::sin(az), std::sin(el)};
+  l.sun_colour = FromRgb3(w.sun_colour);
+  l.ambient = FromRgb3(w.ambient);
+  l.zenith = FromRgb3(w.sky_zenith);
+  l.horizon = FromRgb3(w.sky_horizon);
+  l.fog = FromRgb3(w.fog_colour);
+  l.cloudiness = w.cloudiness;
+  l.wetness = w.wetness;
+  l.puddles = w.puddles;
+  for (size_t k = 0; k < l.fog_lut.size(); ++k) {
+    l.fog_lut[k] = 1.0f - std::exp(-w.fog_density * (k + 0.5f) * 0.25f);
+  }
+  return l;
+}
+
+float FogAmount(const Lighting& l, float depth_m) {
+  const int k = std::min(static_cast<int>(depth_m * 4.0f), static_cast<int>(l.fog_lut.size()) - 1);
+  return l.fog_lut[k];
+}
+
+// Sky colour in unit direction d (gradient, sun halo and disc, clouds on a plane 800 m up).
+Col SkyColour(const Lighting& l, Vec3 d, const Vec3& cam_pos, bool clouds) {
+  const float e = std::max(d.z, 0.0f);
+  Col c = Mix(l.horizon, l.zenith, std::min(1.0f, e * 2.2f));
+  const float cs = Dot(d, l.sun);
+  if (cs > 0) {
+    const float c2 = cs * cs, c4 = c2 * c2, c8 = c4 * c4;
+    c = c + (0.35f * c8 * (1.0f - l.cloudiness)) * l.sun_colour;
+    if (cs > 0.9992f) c = c + (2.0f * (1.0f - 0.9f * l.cloudiness)) * l.sun_colour;
+  }
+  if (clouds && d.z > 0.01f) {
+    const float k = 800.0f / d.z;
+    const float x = cam_pos.x + k * d.x, y = cam_pos.y + k * d.y;
+    const float n = 0.65f * ValueNoise(x, y, 1.0f / 400.0f, 71) +
+                    0.35f * ValueNoise(x, y, 1.0f / 120.0f, 72);
+    const float cover = std::clamp((n - (0.75f - 0.6f * l.cloudiness)) * 3.0f, 0.0f, 1.0f);
+    const Col cloud = 0.8f * (l.ambient + 0.6f * l.sun_colour);
+    c = Mix(c, cloud, cover * std::min(1.0f, 0.4f + l.cloudiness) * std::min(1.0f, d.z * 10.0f));
+  }
+  return c;
+}
+
+FaceShade MakeFaceShade(const FaceRef& ref, const Style& style, const Lighting& l) {
+  const Box& b = *ref.box;
+  FaceShade f{};
+  f.material = b.material;
+  f.colour = b.colour;
+  f.face = ref.face;
+  f.z0 = b.z0_m;
+  f.z1 = b.z1_m;
+  const float c = std::cos(b.yaw_rad), s = std::sin(b.yaw_rad);
+  Vec3 n;
+  switch (ref.face) {
+    case 0: n = {c, s, 0}; break;
+    case 1: n = {-c, -s, 0}; break;
+    case 2: n = {-s, c, 0}; break;
+    case 3: n = {s, -c, 0}; break;
+    case 4: n = {0, 0, 1}; break;
+    default: n = {0, 0, -1}; break;
+  }
+  f.vertical = ref.face < 4;
+  // Tangent along the face, origin at one vertical edge.
+  if (ref.face < 2) {
+    f.tx = -s;
+    f.ty = c;
+    f.width_m = 2 * b.half_width_m;
+    const float off = ref.face == 0 ? b.half_length_m : -b.half_length_m;
+    f.ox = b.cx_m + off * c + b.half_width_m * s;
+    f.oy = b.cy_m + off * s - b.half_width_m * c;
+  } else {
+    f.tx = c;
+    f.ty = s;
+    f.width_m = 2 * b.half_length_m;
+    const float off = ref.face == 2 ? b.half_width_m : -b.half_width_m;
+    f.ox = b.cx_m - off * s - b.half_length_m * c;
+    f.oy = b.cy_m + off * c - b.half_length_m * s;
+  }
+  // Vertical faces get half the sky light; a little bounce light from below.
+  const float sky_share = f.vertical ? 0.75f : (ref.face == 4 ? 1.0f : 0.45f);
+  f.light = sky_share * l.ambient + std::max(0.0f, Dot(n, l.sun)) * l.sun_colour;
+  const uint16_t k = b.colour;
+  switch (b.material) {
+    case Material::kFacade: f.base = style.facades[k % style.facades.size()]; break;
+    case Material::kRoof: f.base = style.roof; break;
+    case Material::kBrick: f.base = style.brick; break;
+    case Material::kFence: f.base = k % 2 ? Col{0.50f, 0.38f, 0.26f} : Col{0.55f, 0.56f, 0.55f}; break;
+    case Material::kMetal: f.base = {0.42f, 0.43f, 0.45f}; break;
+    case Material::kFoliage:
+      f.base = k % 3 == 0 ? Col{0.18f, 0.36f, 0.12f}
+                          : (k % 3 == 1 ? Col{0.26f, 0.42f, 0.16f} : Col{0.14f, 0.30f, 0.16f});
+      break;
+    case Material::kBark: f.base = {0.30f, 0.22f, 0.15f}; break;
+    case Material::kCarPaint:
+    case Material::kCarCabin: f.base = kCarPaints[k % kCarPaints.size()]; break;
+    case Material::kClothes: f.base = kClothes[k % kClothes.size()]; break;
+    case Material::kLightHead: f.base = {0.07f, 0.07f, 0.06f}; break;
+    case Material::kSignFace: f.base = k % 2 ? Col{0.10f, 0.25f, 0.65f} : Col{0.80f, 0.10f, 0.10f}; break;
+    case Material::kAsphalt: f.base = style.asphalt; break;
+    case Material::kLanePaint: f.base = {0.85f, 0.85f, 0.80f}; break;
+    case Material::kPavement: f.base = style.pavement; break;
+    case Material::kGrass: f.base = style.grass; break;
+    default: f.base = {0.5f, 0.5f, 0.5f}; break;
+  }
+  return f;
+}
+
+// Reflective dark glass: mostly the sky's colour.
+Col Glass(const Lighting& l) { return 0.12f * l.ambient + 0.35f * Mix(l.horizon, l.zenith, 0.3f); }
+
+// The colour of a point p on face f (u along the face, v = height above its bottom).
+Col ShadeFace(const FaceShade& f, const Style& style, const Lighting& l, Vec3 p) {
+  const float u = (p.x - f.ox) * f.tx + (p.y - f.oy) * f.ty;
+  const float z = p.z;
+  const float v = z - f.z0;
+  const float h = f.z1 - f.z0;
+  const uint32_t salt = f.colour;
+  Col base = f.base;
+  switch (f.material) {
+    case Material::kFacade: {
+      if (!f.vertical) {
+        base = (0.8f + 0.2f * CellNoise(p.x, p.y, 2.0f, 11)) * style.roof;
+        break;
+      }
+      const float grime = 0.85f + 0.15f * ValueNoise(u, z, 0.7f, 12 + salt) +
+                          0.08f * (CellNoise(u, z, 8.0f, 13) - 0.5f);
+      base = grime * base;
+      const float fu = Frac(u / style.window_period_m) * style.window_period_m;
+      const float fz = Frac(v / style.floor_m) * style.floor_m;
+      const float margin = 0.5f * (style.window_period_m - style.window_width_m);
+      if (style.floor_bands && fz < 0.25f && v > 1.0f) base = 0.6f * base;
+      if (v > 2.5f && fu > margin && fu < style.window_period_m - margin &&
+          fz > style.window_z0_m && fz < style.window_z1_m && u > 0.8f && u < f.width_m - 0.8f) {
+        const float lit = Hash01(FloorI(u / style.window_period_m), FloorI(v / style.floor_m), salt);
+        return Glass(l) + (lit > 0.85f ? Col{0.12f, 0.10f, 0.05f} : Col{});
+      }
+      if (v < 0.4f) base = 0.75f * base;  // plinth
+      break;
+    }
+    case Material::kBrick: {
+      const float row = FloorI(v / 0.25f);
+      const float bu = u / 0.55f + (static_cast<int32_t>(row) % 2 ? 0.5f : 0.0f);
+      const bool mortar = Frac(v / 0.25f) < 0.12f || Frac(bu) < 0.06f;
+      base = mortar ? Col{0.55f, 0.53f, 0.50f}
+                    : (0.8f + 0.35f * Hash01(FloorI(bu), static_cast<int32_t>(row), 21)) * base;
+      break;
+    }
+    case Material::kFence:
+      base = (Frac(u / 0.18f) < 0.3f ? 0.55f : 1.0f) * base;
+      break;
+    case Material::kFoliage:
+      base = (0.55f + 0.8f * CellNoise(u + p.z * 0.37f, z + u * 0.21f, 5.0f, 31 + salt)) * base;
+      break;
+    case Material::kBark:
+      base = (0.8f + 0.3f * CellNoise(u, z, 10.0f, 41)) * base;
+      break;
+    case Material::kCarPaint:
+      if (f.vertical && v < 0.4f * h) base = 0.3f * base;  // wheels and sills
+      break;
+    case Material::kCarCabin:
+      if (f.vertical && v > 0.08f * h && v < 0.92f * h) return Glass(l);
+      break;
+    case Material::kClothes:
+      if (v > 0.86f * h) base = {0.78f, 0.58f, 0.45f};                    // head
+      else if (v < 0.47f * h) base = Col{0.12f, 0.12f, 0.16f} + 0.3f * base;  // legs
+      break;
+    case Material::kLightHead: {
+      if (f.face != 0) break;
+      // Three lamps stacked on the front face (+length): red top, yellow, green bottom.
+      const float du = u - 0.5f * f.width_m;
+      for (int lamp = 0; lamp < 3; ++lamp) {
+        const float dz = v - h * (0.8f - 0.3f * lamp);
+        if (du * du + dz * dz > 0.015f) continue;
+        const LightState state = static_cast<LightState>(f.colour);
+        const bool on = (lamp == 0 && state == LightState::kRed) ||
+                        (lamp == 1 && state == LightState::kYellow) ||
+                        (lamp == 2 && state == LightState::kGreen);
+        static constexpr Col kLamp[3] = {{1.0f, 0.1f, 0.05f}, {1.0f, 0.75f, 0.05f},
+                                         {0.1f, 1.0f, 0.35f}};
+        return on ? 1.3f * kLamp[lamp] : 0.15f * kLamp[lamp];  // emissive: no sun term
+      }
+      break;
+    }
+    case Material::kSignFace:
+      if (f.vertical && (u < 0.06f || u > f.width_m - 0.06f || v < 0.06f || v > h - 0.06f))
+        base = {0.9f, 0.9f, 0.9f};
+      break;
+    default:
+      base = (0.9f + 0.2f * CellNoise(u, z, 4.0f, 51)) * base;
+      break;
+  }
+  return base * f.light;
+}
+
+// The ground's lit, dry colour for each (label, baked texture shade), and how reflective it
+// is when wet: computed once per frame, so a dry ground pixel is one table lookup.
+struct GroundTable {
+  std::array<Col, 256> lit;          // [label << 4 | shade]
+  std::array<float, 16> reflectivity;  // per label
+};
+
+GroundTable MakeGroundTable(const Style& style, const Lighting& l) {
+  GroundTable t;
+  const Col light = l.ambient + std::max(0.0f, l.sun.z) * l.sun_colour;
+  for (int cls = 0; cls < 16; ++cls) {
+    for (int shade = 0; shade < 16; ++shade) {
+      const float v = shade / 15.0f;
+      Col base;
+      switch (cls) {
+        case label::kRoad: base = (0.7f + 0.6f * v) * style.asphalt; break;
+        case label::kLaneMarking: base = (0.8f + 0.25f * v) * Col{0.85f, 0.85f, 0.78f}; break;
+        case label::kSidewalk: base = (0.55f + 0.7f * v) * style.pavement; break;
+        default: base = (0.45f + 1.0f * v) * style.grass; break;
+      }
+      t.lit[cls << 4 | shade] = base * light;
+    }
+    t.reflectivity[cls] = cls == label::kRoad          ? 1.0f
+                          : cls == label::kLaneMarking ? 0.8f
+                          : cls == label::kSidewalk    ? 0.5f
+                                                       : 0.15f;
+  }
+  return t;
+}
+
+// A wet ground point p of class `cls` with dry colour `dry`, seen along ray d: darker albedo
+// plus a Fresnel-weighted mirror image of the sky and the sun; puddles are near mirrors.
+Col WetGround(Col dry, float reflectivity, const Lighting& l, Vec3 p, Vec3 d,
+              const Vec3& cam_pos) {
+  const float wet = l.wetness * reflectivity;
+  const float puddle =
+      l.puddles > 0 ? std::clamp((ValueNoise(p.x, p.y, 0.4f, 8) - (1.0f - l.puddles)) * 6.0f,
+                                 0.0f, 1.0f)
+                    : 0.0f;
+  d = (1.0f / std::sqrt(Dot(d, d))) * d;
+  const float cos_i = std::max(0.0f, -d.z);
+  const float m = 1.0f - cos_i, m2 = m * m;
+  const float fresnel = 0.05f + 0.95f * m2 * m2 * m;
+  const float mirror =
+      std::min(1.0f, wet * (0.25f + 0.75f * fresnel) + 0.7f * puddle * reflectivity);
+  const Vec3 r{d.x, d.y, -d.z};
+  Col sky = SkyColour(l, r, cam_pos, false);
+  // Sun glint: a sharp specular lobe in the reflected direction.
+  const float cs = Dot(r, l.sun);
+  if (cs > 0.9f) {
+    float g = (cs - 0.9f) * 10.0f;
+    g = g * g * g * g;
+    sky = sky + (1.5f * g) * l.sun_colour;
+  }
+  return Mix((1.0f - 0.45f * wet) * dry, sky, mirror);
+}
+
+inline uint8_t ToByte(float v) {
+  return static_cast<uint8_t>(std::min(std::max(v * 255.0f + 0.5f, 0.0f), 255.0f));
+}
+
+}  // namespace
+
+void Shade(const GBuffer& g, const CameraModel& cam, int style_id, const WeatherParams& weather,
+           uint64_t seed, int64_t step, Frame* out, std::vector<float>* scratch) {
+  const int w = g.width, h = g.height;
+  const size_t n = static_cast<size_t>(w) * h;
+  const Style style = GetStyle(style_id);
+  const Lighting light = MakeLighting(weather);
+  const GroundTable ground = MakeGroundTable(style, light);
+  std::vector<FaceShade> faces;
+  faces.reserve(g.faces.size());
+  for (const FaceRef& f : g.faces) faces.push_back(MakeFaceShade(f, style, light));
+
+  std::vector<float> xn(w);
+  for (int i = 0; i < w; ++i) xn[i] = cam.Xn(i);
+  // Pass 1: linear colour per pixel into the scratch buffer.
+  std::vector<float>& colour = *scratch;
+  colour.resize(3 * n);
+  const float sky_fog = std::min(1.0f, weather.fog_density * 25.0f);
+  for (int j = 0; j < h; ++j) {
+    const Vec3 row_ray = cam.fwd + cam.Yn(j) * cam.up;
+    for (int i = 0; i < w; ++i) {
+      const size_t p = static_cast<size_t>(j) * w + i;
+      const Vec3 ray = row_ray + xn[i] * cam.right;
+      const uint16_t s = g.surface[p];
+      Col c;
+      if (s == kSurfaceSky) {
+        const Vec3 d = (1.0f / std::sqrt(Dot(ray, ray))) * ray;
+        c = Mix(SkyColour(light, d, cam.pos, true), light.fog, sky_fog);
+      } else {
+        const float depth = 1.0f / g.inv_depth[p];
+        const Vec3 pt = cam.pos + depth * ray;
+        if (s == kSurfaceGround) {
+          const uint8_t cls = g.label[p];
+          c = ground.lit[cls << 4 | g.ground_shade[p]];
+          if (light.wetness > 0) c = WetGround(c, ground.reflectivity[cls], light, pt, ray, cam.pos);
+        } else {
+          c = ShadeFace(faces[s - kSurfaceFirstFace], style, light, pt);
+        }
+        c = Mix(c, light.fog, FogAmount(light, depth));
+      }
+      colour[3 * p + 0] = c.r;
+      colour[3 * p + 1] = c.g;
+      colour[3 * p + 2] = c.b;
+    }
+  }
+
+  // Pass 2 (a plain loop the compiler vectorises): sensor noise from the noise table at an
+  // offset drawn from (seed, step), then 8-bit output.
+  out->rgb.resize(3 * n);
+  uint8_t* rgb = out->rgb.data();
+  const uint32_t offset = static_cast<uint32_t>(
+      DeriveSeed(DeriveSeed(seed, HashName("sensor_noise")), static_cast<uint64_t>(step)));
+  const float* noise = Tables().sensor.data();
+  const float amp = weather.noise_std;  // table values have unit std, in 8-bit levels
+  const size_t m = 3 * n;
+  size_t k = 0;
+  while (k < m) {
+    // Walk the table in chunks so that the inner loop has no wrap-around.
+    const size_t start = (offset + k * 7919u) & (kSensorNoise - 1);
+    const size_t len = std::min(m - k, kSensorNoise - start);
+    const float* src = &colour[k];
+    const float* nz = noise + start;
+    uint8_t* dst = rgb + k;
+    for (size_t q = 0; q < len; ++q) {
+      const float v = src[q] * 255.0f + amp * nz[q] + 0.5f;
+      dst[q] = static_cast<uint8_t>(static_cast<int32_t>(std::min(std::max(v, 0.0f), 255.0f)));
+    }
+    k += len;
+  }
+
+  // Rain: short bright slanted streaks, placed by an Rng seeded from the world seed and step.
+  if (weather.rain > 0) {
+    Rng rng(DeriveSeed(DeriveSeed(seed, HashName("rain")), static_cast<uint64_t>(step)));
+    const int streaks = static_cast<int>(weather.rain * n / 70.0f);
+    const float scale = h / 88.0f;
+    const Col sc = 0.5f * (light.ambient + light.fog) + Col{0.25f, 0.25f, 0.27f};
+    const float streak[3] = {std::min(sc.r, 1.0f) * 255, std::min(sc.g, 1.0f) * 255,
+                             std::min(sc.b, 1.0f) * 255};
+    for (int k = 0; k < streaks; ++k) {
+      const float x = static_cast<float>(rng.Uniform(0, w));
+      const float y = static_cast<float>(rng.Uniform(-8, h));
+      const int len = static_cast<int>((4 + rng.Below(8)) * scale);
+      const float alpha = static_cast<float>(0.15 + 0.25 * rng.Uniform());
+      for (int t = 0; t < len; ++t) {
+        const int px = static_cast<int>(x + 0.25f * t), py = static_cast<int>(y + t);
+        if (px < 0 || px >= w || py < 0 || py >= h) continue;
+        uint8_t* c = &rgb[3 * (static_cast<size_t>(py) * w + px)];
+        for (int ch = 0; ch < 3; ++ch) {
+          c[ch] = static_cast<uint8_t>(c[ch] + (streak[ch] - c[ch]) * alpha + 0.5f);
+        }
+      }
+    }
+  }
+}
+
+}  // namespace vabs::sim::render

@@ -1,0 +1,237 @@
+// The ZAP allow-list handler over real ZeroMQ sockets on tcp://127.0.0.1:* : an allowed worker
+// key gets through and gets a reply; an unknown key, a wrong server key or no CURVE gets
+// nothing; refusals are counted. Also `vabs keygen`.
+#include "coordinator/curve_auth.h"
+
+#include <stdlib.h>
+#include <sys/stat.h>
+
+#include <chrono>
+#include <filesystem>
+#include <functional>
+#include <thread>
+#include <vector>
+
+#include <gtest/gtest.h>
+#include <zmq_addon.hpp>
+
+namespace vabs::coordinator {
+namespace {
+
+using std::chrono::milliseconds;
+
+KeyPair NewKeys() {
+  auto keys = GenerateKeyPair();
+  VABS_CHECK(keys.ok());
+  return *keys;
+}
+
+// Polls `pred` until it holds or `timeout` passes (tests may read the clock).
+bool WaitFor(const std::function<bool()>& pred, milliseconds timeout) {
+  const auto deadline = std::chrono::steady_clock::now() + timeout;
+  while (std::chrono::steady_clock::now() < deadline) {
+    if (pred()) return true;
+    std::this_thread::sleep_for(milliseconds(10));
+  }
+  return pred();
+}
+
+// Receives one multipart message within `timeout`, or returns an empty vector.
+std::vector<zmq::message_t> RecvWithin(zmq::socket_t& socket, milliseconds timeout) {
+  std::vector<zmq::message_t> frames;
+  zmq::pollitem_t items[] = {{socket.handle(), 0, ZMQ_POLLIN, 0}};
+  zmq::poll(items, 1, timeout);
+  if (items[0].revents & ZMQ_POLLIN) {
+    (void)zmq::recv_multipart(socket, std::back_inserter(frames));
+  }
+  return frames;
+}
+
+// A coordinator-like ROUTER with CURVE and a ZAP handler allowing `allowed`.
+class CurveServer {
+ public:
+  explicit CurveServer(const AllowList& allowed) : keys_(NewKeys()) {
+    auto zap = ZapHandler::Start(context_, allowed);
+    VABS_CHECK(zap.ok());
+    zap_ = std::move(*zap);
+    VABS_CHECK(ConfigureCurveServer(router_, keys_).ok());
+    router_.set(zmq::sockopt::linger, 0);
+    router_.bind("tcp://127.0.0.1:*");
+    endpoint_ = router_.get(zmq::sockopt::last_endpoint);
+  }
+
+  const KeyPair& keys() const { return keys_; }
+  const std::string& endpoint() const { return endpoint_; }
+  zmq::socket_t& router() { return router_; }
+  ZapHandler& zap() { return *zap_; }
+
+ private:
+  zmq::context_t context_;
+  std::unique_ptr<ZapHandler> zap_;
+  KeyPair keys_;
+  zmq::socket_t router_{context_, zmq::socket_type::router};
+  std::string endpoint_;
+};
+
+class CurveAuthTest : public ::testing::Test {
+ protected:
+  zmq::socket_t Client(const KeyPair* keys, const std::string& server_public) {
+    zmq::socket_t dealer(client_context_, zmq::socket_type::dealer);
+    dealer.set(zmq::sockopt::linger, 0);
+    if (keys != nullptr) VABS_CHECK(ConfigureCurveClient(dealer, *keys, server_public).ok());
+    return dealer;
+  }
+
+  zmq::context_t client_context_;
+};
+
+TEST_F(CurveAuthTest, AllowedKeyGetsItsMessageThroughAndAReplyBack) {
+  const KeyPair worker = NewKeys();
+  AllowList allowed;
+  allowed.names_by_key[worker.public_key] = "worker-0";
+  CurveServer server(allowed);
+  zmq::socket_t dealer = Client(&worker, server.keys().public_key);
+  dealer.connect(server.endpoint());
+  dealer.send(zmq::str_buffer("READY"), zmq::send_flags::none);
+
+  auto frames = RecvWithin(server.router(), milliseconds(5000));
+  ASSERT_EQ(frames.size(), 2u);
+  EXPECT_EQ(frames[1].to_string(), "READY");
+  // The ZAP user id travels with every message: the coordinator knows which key spoke.
+  EXPECT_EQ(std::string(frames[1].gets("User-Id")), worker.public_key);
+  server.router().send(frames[0], zmq::send_flags::sndmore);
+  server.router().send(zmq::str_buffer("ASSIGN"), zmq::send_flags::none);
+
+  auto reply = RecvWithin(dealer, milliseconds(5000));
+  ASSERT_EQ(reply.size(), 1u);
+  EXPECT_EQ(reply[0].to_string(), "ASSIGN");
+  EXPECT_EQ(server.zap().accepted(), 1u);
+  EXPECT_EQ(server.zap().refused(), 0u);
+}
+
+TEST_F(CurveAuthTest, UnknownKeyGetsNothingAndTheRefusalIsCounted) {
+  const KeyPair worker = NewKeys();
+  const KeyPair stranger = NewKeys();
+  AllowList allowed;
+  allowed.names_by_key[worker.public_key] = "worker-0";
+  CurveServer server(allowed);
+  zmq::socket_t dealer = Client(&stranger, server.keys().public_key);
+  dealer.connect(server.endpoint());
+  dealer.send(zmq::str_buffer("READY"), zmq::send_flags::none);
+
+  EXPECT_TRUE(WaitFor([&] { return server.zap().refused() >= 1; }, milliseconds(5000)));
+  EXPECT_TRUE(RecvWithin(server.router(), milliseconds(300)).empty());
+  EXPECT_EQ(server.zap().accepted(), 0u);
+  EXPECT_TRUE(RecvWithin(dealer, milliseconds(100)).empty());
+
+  // The list can be changed while running: once allowed, the same key gets through.
+  allowed.names_by_key[stranger.public_key] = "late";
+  server.zap().SetAllowList(allowed);
+  zmq::socket_t retry = Client(&stranger, server.keys().public_key);
+  retry.connect(server.endpoint());
+  retry.send(zmq::str_buffer("READY"), zmq::send_flags::none);
+  auto frames = RecvWithin(server.router(), milliseconds(5000));
+  ASSERT_EQ(frames.size(), 2u);
+  EXPECT_EQ(frames[1].to_string(), "READY");
+}
+
+TEST_F(CurveAuthTest, ClientWithoutCurveGetsNothing) {
+  const KeyPair worker = NewKeys();
+  AllowList allowed;
+  allowed.names_by_key[worker.public_key] = "worker-0";
+  CurveServer server(allowed);
+  zmq::socket_t plain = Client(nullptr, "");
+  plain.connect(server.endpoint());
+  plain.send(zmq::str_buffer("READY"), zmq::send_flags::none);
+  // The mechanism mismatch ends the handshake before ZAP: the server never sees a message.
+  EXPECT_TRUE(RecvWithin(server.router(), milliseconds(1000)).empty());
+  EXPECT_EQ(server.zap().accepted(), 0u);
+}
+
+TEST_F(CurveAuthTest, ClientTrustingAnotherServerKeyGetsNothing) {
+  const KeyPair worker = NewKeys();
+  AllowList allowed;
+  allowed.names_by_key[worker.public_key] = "worker-0";
+  CurveServer server(allowed);
+  const KeyPair impostor = NewKeys();
+  zmq::socket_t dealer = Client(&worker, impostor.public_key);
+  dealer.connect(server.endpoint());
+  dealer.send(zmq::str_buffer("READY"), zmq::send_flags::none);
+  EXPECT_TRUE(RecvWithin(server.router(), milliseconds(1000)).empty());
+  EXPECT_EQ(server.zap().accepted(), 0u);
+}
+
+TEST_F(CurveAuthTest, NullMechanismIsRefusedWhenCurveIsRequired) {
+  // A socket of the handler's context with a ZAP domain but no CURVE: ZAP sees NULL.
+  zmq::context_t context;
+  auto zap = ZapHandler::Start(context, AllowList());
+  ASSERT_TRUE(zap.ok());
+  zmq::socket_t router(context, zmq::socket_type::router);
+  router.set(zmq::sockopt::linger, 0);
+  router.set(zmq::sockopt::zap_domain, kZapDomain);
+  router.bind("tcp://127.0.0.1:*");
+  zmq::socket_t plain = Client(nullptr, "");
+  plain.connect(router.get(zmq::sockopt::last_endpoint));
+  plain.send(zmq::str_buffer("READY"), zmq::send_flags::none);
+  EXPECT_TRUE(WaitFor([&] { return (*zap)->refused() >= 1; }, milliseconds(5000)));
+  EXPECT_TRUE(RecvWithin(router, milliseconds(300)).empty());
+}
+
+TEST(ZapHandlerTest, SecondHandlerOnOneContextIsAlreadyExists) {
+  zmq::context_t context;
+  auto first = ZapHandler::Start(context, AllowList());
+  ASSERT_TRUE(first.ok());
+  auto second = ZapHandler::Start(context, AllowList());
+  ASSERT_FALSE(second.ok());
+  EXPECT_EQ(second.status().code(), StatusCode::kAlreadyExists);
+}
+
+TEST(KeyPairTest, GeneratedPairsAreValidDistinctAndChecked) {
+  const KeyPair a = NewKeys();
+  const KeyPair b = NewKeys();
+  EXPECT_NE(a.public_key, b.public_key);
+  EXPECT_TRUE(CheckKeyPair(a).ok());
+  EXPECT_EQ(CheckKeyPair(KeyPair{a.public_key, b.secret_key}).code(),
+            StatusCode::kInvalidArgument);
+  zmq::context_t context;
+  zmq::socket_t socket(context, zmq::socket_type::router);
+  EXPECT_FALSE(ConfigureCurveServer(socket, KeyPair{a.public_key, "bad"}).ok());
+  EXPECT_FALSE(ConfigureCurveClient(socket, a, "not a key").ok());
+}
+
+TEST(KeygenCommandTest, WritesALoadablePairAndRefusesToOverwrite) {
+  char tmpl[] = "/tmp/vabs_keygen_XXXXXX";
+  ASSERT_NE(mkdtemp(tmpl), nullptr);
+  const std::string dir = tmpl;
+  const std::string out = dir + "/keys";
+  const std::string allow = dir + "/allowed_workers";
+  std::vector<std::string> args = {"vabs keygen", "--out", out, "--name", "worker-0",
+                                   "--allow-list", allow};
+  std::vector<char*> argv;
+  for (auto& a : args) argv.push_back(a.data());
+  EXPECT_EQ(RunKeygen(static_cast<int>(argv.size()), argv.data()), 0);
+
+  auto keys = LoadKeyPair(out, "worker-0");
+  ASSERT_TRUE(keys.ok()) << keys.status().ToString();
+  EXPECT_TRUE(CheckKeyPair(*keys).ok());
+  auto from_secret = LoadKeyPairFromSecret(SecretKeyPath(out, "worker-0"));
+  ASSERT_TRUE(from_secret.ok()) << from_secret.status().ToString();
+  EXPECT_EQ(from_secret->public_key, keys->public_key);
+  EXPECT_EQ(LoadKeyPairFromSecret(PublicKeyPath(out, "worker-0")).status().code(),
+            StatusCode::kCorruption);
+  auto list = LoadAllowList(allow);
+  ASSERT_TRUE(list.ok()) << list.status().ToString();
+  EXPECT_TRUE(list->Contains(keys->public_key));
+  struct stat st;
+  ASSERT_EQ(stat(SecretKeyPath(out, "worker-0").c_str(), &st), 0);
+  EXPECT_EQ(st.st_mode & 0777, 0600u);
+
+  EXPECT_EQ(RunKeygen(static_cast<int>(argv.size()), argv.data()), 2);  // exists, no --force
+  std::vector<std::string> missing = {"vabs keygen"};
+  std::vector<char*> argv2 = {missing[0].data()};
+  EXPECT_EQ(RunKeygen(1, argv2.data()), 2);  // --out is required
+  std::filesystem::remove_all(dir);
+}
+
+}  // namespace
+}  // namespace vabs::coordinator

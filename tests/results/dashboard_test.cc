@@ -1,0 +1,117 @@
+// The dashboard server over a real loopback socket (ephemeral port): page, status, tables.
+#include "results/dashboard.h"
+
+#include <gtest/gtest.h>
+#include <httplib.h>
+
+#include "study_fixture.h"
+
+namespace vabs::results {
+namespace {
+
+using nlohmann::json;
+
+class DashboardTest : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    path_ = testing::MakeTempDir() + "/study.db";
+    ASSERT_TRUE(testing::CreateFixtureStudy(path_).ok());
+  }
+  std::string path_;
+};
+
+TEST_F(DashboardTest, ServesThePageStatusAndTables) {
+  DashboardServer server(path_, {});
+  auto port = server.Start();
+  ASSERT_TRUE(port.ok()) << port.status().ToString();
+  EXPECT_GT(*port, 0);
+  EXPECT_EQ(server.url(), "http://127.0.0.1:" + std::to_string(*port) + "/");
+  httplib::Client client("127.0.0.1", *port);
+
+  auto page = client.Get("/");
+  ASSERT_TRUE(page);
+  EXPECT_EQ(page->status, 200);
+  EXPECT_NE(page->body.find("/api/fragment"), std::string::npos);
+  // Self-contained: nothing loaded from elsewhere.
+  EXPECT_EQ(page->body.find("src=\"http"), std::string::npos);
+  EXPECT_EQ(page->body.find("href=\"http"), std::string::npos);
+
+  auto status = client.Get("/api/status");
+  ASSERT_TRUE(status);
+  ASSERT_EQ(status->status, 200) << status->body;
+  const json s = json::parse(status->body);
+  EXPECT_EQ(s["source"], "db");
+  EXPECT_EQ(s["study"], "fixture");
+  EXPECT_EQ(s["jobs"]["failed"], 3);  // std6 seed 3, three densities
+  EXPECT_EQ(s["workers_alive"], 1);
+  // 3 + 5 x 3 x 2 + 2 x 3 + 3 evaluate-done ... every finished job in 600 s.
+  const int64_t finished = s["jobs"]["done"].get<int64_t>() + 3;
+  EXPECT_NEAR(s["jobs_per_s"].get<double>(), finished / 600.0, 1e-9);
+  EXPECT_TRUE(s["finished"].get<bool>());
+
+  auto tables = client.Get("/api/tables");
+  ASSERT_TRUE(tables);
+  ASSERT_EQ(tables->status, 200) << tables->body;
+  const json t = json::parse(tables->body);
+  bool found = false;
+  for (const auto& table : t["tables"]) {
+    for (const auto& r : table["records"]) {
+      if (table["id"] == "table3" && r["variant"] == "cilrs" && r["density"] == "empty") {
+        EXPECT_NEAR(r["mean"].get<double>(), 41.2, 1e-9);
+        EXPECT_NEAR(r["std"].get<double>(), 8.786353, 1e-6);
+        found = true;
+      }
+    }
+  }
+  EXPECT_TRUE(found);
+  EXPECT_FALSE(t["bars"].empty());
+  EXPECT_EQ(t["curves"].size(), 12u);  // 5 + 5 + 2 trained models
+
+  auto fragment = client.Get("/api/fragment");
+  ASSERT_TRUE(fragment);
+  EXPECT_NE(fragment->body.find("<svg class=\"stacked-bars\""), std::string::npos);
+  EXPECT_NE(fragment->body.find("<svg class=\"loss-curves\""), std::string::npos);
+  EXPECT_NE(fragment->body.find("41.20"), std::string::npos);
+  server.Stop();
+  server.Stop();  // idempotent
+  EXPECT_FALSE(client.Get("/api/status"));
+}
+
+TEST_F(DashboardTest, UsesTheLiveStatusCallback) {
+  DashboardOptions options;
+  options.live_status = [] { return std::string(R"({"jobs":{"running":2},"workers_alive":7})"); };
+  DashboardServer server(path_, options);
+  auto port = server.Start();
+  ASSERT_TRUE(port.ok());
+  httplib::Client client("127.0.0.1", *port);
+  auto status = client.Get("/api/status");
+  ASSERT_TRUE(status);
+  EXPECT_EQ(json::parse(status->body)["workers_alive"], 7);
+}
+
+TEST_F(DashboardTest, ABusyPortIsAClearError) {
+  DashboardServer first(path_, {});
+  auto port = first.Start();
+  ASSERT_TRUE(port.ok());
+  DashboardOptions options;
+  options.port = *port;
+  DashboardServer second(path_, options);
+  auto again = second.Start();
+  ASSERT_FALSE(again.ok());
+  EXPECT_EQ(again.status().code(), StatusCode::kUnavailable);
+  EXPECT_NE(again.status().message().find(std::to_string(*port)), std::string::npos);
+}
+
+TEST_F(DashboardTest, AMissingFileIsA404NotACrash) {
+  DashboardServer server(path_ + ".missing", {});
+  auto port = server.Start();
+  ASSERT_TRUE(port.ok());
+  httplib::Client client("127.0.0.1", *port);
+  auto tables = client.Get("/api/tables");
+  ASSERT_TRUE(tables);
+  EXPECT_EQ(tables->status, 404);
+  EXPECT_NE(tables->body.find("cannot open study database"), std::string::npos);
+}
+
+}  // namespace
+}  // namespace vabs::results

@@ -1,0 +1,202 @@
+// Statistics: the paper's Table III through our statistics (golden), the SQL aggregates and
+// views against the reference implementation, and annotation cost (Table I).
+#include "results/statistics.h"
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <map>
+
+#include "results/report.h"
+#include "study_fixture.h"
+
+namespace vabs::results {
+namespace {
+
+using testing::PaperRow;
+
+// The paper prints two decimals, mostly rounded but sometimes truncated (e.g. Hybrid R std
+// 3.5777 is printed 3.57, CILRS E std 8.786 is printed 8.79): a printed value must be one of
+// the two.
+void ExpectPrinted(double computed, double printed, const std::string& what) {
+  const double rounded = std::round(computed * 100.0) / 100.0;
+  const double truncated = std::floor(computed * 100.0 + 1e-9) / 100.0;
+  EXPECT_TRUE(std::abs(rounded - printed) < 1e-9 || std::abs(truncated - printed) < 1e-9)
+      << what << ": computed " << computed << ", paper prints " << printed;
+}
+
+std::unique_ptr<Db> OpenFixture(int cilrs_seeds = 5) {
+  auto db = Db::Open(":memory:");
+  VABS_CHECK(db.ok());
+  VABS_CHECK(RegisterStatisticsFunctions(**db).ok());
+  Status s = testing::WriteFixtureStudy(**db, cilrs_seeds);
+  if (!s.ok()) std::fprintf(stderr, "%s\n", s.ToString().c_str());
+  VABS_CHECK(s.ok());
+  return std::move(db).value();
+}
+
+TEST(Summarize, PaperTableIIIGolden) {
+  auto rows = testing::PaperTableIII();
+  for (const auto& r : testing::PaperTableIIIOverall()) rows.push_back(r);
+  for (const PaperRow& row : rows) {
+    const Summary s = Summarize(row.per_seed);
+    const std::string what = std::string(row.variant) + " " + row.density;
+    EXPECT_EQ(s.n, 5);
+    ExpectPrinted(s.mean, row.mean, what + " mean");
+    ASSERT_TRUE(s.std && s.cv) << what;
+    ExpectPrinted(*s.std, row.std, what + " std");
+    ExpectPrinted(*s.cv, row.cv, what + " cv");
+  }
+  // The design's example, exactly: CILRS Empty 26, 44, 42, 48, 46 -> 41.20, 8.79, 0.21.
+  const Summary s = Summarize({26, 44, 42, 48, 46});
+  EXPECT_EQ(Fixed2(s.mean), "41.20");
+  EXPECT_EQ(Fixed2(*s.std), "8.79");
+  EXPECT_EQ(Fixed2(*s.cv), "0.21");
+  // 95 % CI half-width: t(0.975, 4) * std / sqrt(5).
+  EXPECT_NEAR(*s.ci95, 2.7764 * 8.786353 / std::sqrt(5.0), 1e-4);
+}
+
+TEST(Summarize, EdgeCases) {
+  EXPECT_EQ(Summarize({}).n, 0);
+  const Summary one = Summarize({42});
+  EXPECT_EQ(one.mean, 42);
+  EXPECT_FALSE(one.std.has_value());
+  EXPECT_FALSE(one.ci95.has_value());
+  const Summary zeros = Summarize({0, 0, 0});
+  EXPECT_EQ(*zeros.std, 0.0);
+  EXPECT_FALSE(zeros.cv.has_value());  // CV of a zero mean is undefined, not inf
+}
+
+// The paper's E / R / D rows put through the study file's views give its printed figures.
+TEST(SeedStatsView, PaperTableIIIGoldenThroughTheDatabase) {
+  auto db = OpenFixture();
+  for (const PaperRow& row : testing::PaperTableIII()) {
+    const std::string what = std::string(row.variant) + " " + row.density;
+    auto per_seed = db->Prepare(
+        "SELECT training_seed, success FROM seed_rates WHERE variant = ? AND density = ? "
+        "ORDER BY training_seed");
+    ASSERT_TRUE(per_seed.ok());
+    per_seed->Bind(1, row.variant).Bind(2, row.density);
+    for (int s = 0; s < 5; ++s) {
+      ASSERT_TRUE(*per_seed->Step()) << what;
+      EXPECT_EQ(per_seed->ColumnInt(0), s + 1);
+      EXPECT_NEAR(per_seed->ColumnDouble(1), row.per_seed[s], 1e-9) << what;
+    }
+    auto st = db->Prepare(
+        "SELECT seeds, planned_seeds, mean, std, cv FROM seed_stats WHERE variant = ? AND "
+        "density = ?");
+    ASSERT_TRUE(st.ok());
+    st->Bind(1, row.variant).Bind(2, row.density);
+    ASSERT_TRUE(*st->Step()) << what;
+    EXPECT_EQ(st->ColumnInt(0), 5);
+    EXPECT_EQ(st->ColumnInt(1), 5);
+    ExpectPrinted(st->ColumnDouble(2), row.mean, what + " mean");
+    ExpectPrinted(st->ColumnDouble(3), row.std, what + " std");
+    ExpectPrinted(st->ColumnDouble(4), row.cv, what + " cv");
+    // The view's sum-of-squares std agrees with the two-pass reference.
+    const Summary ref = Summarize(row.per_seed);
+    EXPECT_NEAR(st->ColumnDouble(3), *ref.std, 1e-9) << what;
+  }
+}
+
+// The registered aggregates on the printed O rows, and against Summarize.
+TEST(Aggregates, StddevSampAndCvMatchTheReference) {
+  auto db = OpenFixture();
+  ASSERT_TRUE(db->Exec("CREATE TEMP TABLE xs(grp TEXT, x REAL)").ok());
+  for (const PaperRow& row : testing::PaperTableIIIOverall()) {
+    for (double x : row.per_seed) {
+      auto ins = db->Prepare("INSERT INTO xs VALUES (?, ?)");
+      ASSERT_TRUE(ins.ok());
+      ASSERT_TRUE(ins->Bind(1, row.variant).Bind(2, x).Run().ok());
+    }
+  }
+  ASSERT_TRUE(db->Exec("INSERT INTO xs VALUES ('single', 5), ('nulls', NULL), ('nulls', 3)").ok());
+  auto st = db->Prepare(
+      "SELECT grp, avg(x), stddev_samp(x), cv(x), variance_samp(x) FROM xs GROUP BY grp");
+  ASSERT_TRUE(st.ok());
+  std::map<std::string, int> seen;
+  while (*st->Step()) {
+    const std::string grp = st->ColumnText(0);
+    ++seen[grp];
+    if (grp == "single" || grp == "nulls") {
+      EXPECT_TRUE(st->ColumnIsNull(2)) << grp << ": one value has no sample std";
+      EXPECT_TRUE(st->ColumnIsNull(3)) << grp;
+      continue;
+    }
+    for (const PaperRow& row : testing::PaperTableIIIOverall()) {
+      if (grp != row.variant) continue;
+      const Summary ref = Summarize(row.per_seed);
+      EXPECT_NEAR(st->ColumnDouble(2), *ref.std, 1e-12);
+      EXPECT_NEAR(st->ColumnDouble(3), *ref.cv, 1e-12);
+      EXPECT_NEAR(st->ColumnDouble(4), *ref.std * *ref.std, 1e-9);
+      ExpectPrinted(st->ColumnDouble(1), row.mean, grp + " O mean");
+      ExpectPrinted(st->ColumnDouble(2), row.std, grp + " O std");
+      ExpectPrinted(st->ColumnDouble(3), row.cv, grp + " O cv");
+    }
+  }
+  EXPECT_EQ(seen.size(), 4u);
+}
+
+TEST(StudentT, MatchesTheDatabaseTable) {
+  auto db = OpenFixture();
+  for (int df : {1, 2, 4, 9, 10, 22, 30, 45, 200}) {
+    auto st = db->Prepare("SELECT t975 FROM t_quantiles WHERE df <= ? ORDER BY df DESC LIMIT 1");
+    ASSERT_TRUE(st.ok());
+    st->Bind(1, df);
+    ASSERT_TRUE(*st->Step());
+    EXPECT_DOUBLE_EQ(st->ColumnDouble(0), StudentT975(df)) << "df " << df;
+  }
+  EXPECT_NEAR(StudentT975(4), 2.776, 1e-3);
+  EXPECT_NEAR(StudentT975(100000000), 1.96, 1e-9);
+}
+
+// The 95 % CI of the view equals the reference one.
+TEST(SeedStatsView, ConfidenceIntervalMatchesReference) {
+  auto db = OpenFixture();
+  auto st = db->Prepare("SELECT ci95 FROM seed_stats WHERE variant = 'cilrs' AND density = 'empty'");
+  ASSERT_TRUE(st.ok());
+  ASSERT_TRUE(*st->Step());
+  EXPECT_NEAR(st->ColumnDouble(0), *Summarize({26, 44, 42, 48, 46}).ci95, 1e-9);
+}
+
+TEST(AnnotationCost, PaperTableI) {
+  const auto rows = PaperTableI();
+  ASSERT_EQ(rows.size(), 5u);
+  // Our formula, then the paper's printed (rounded) hours.
+  const double expected[] = {14 * 6400 * 300 / 3600.0, 3200, 800, 200, 6 * 1600 * 20 / 3600.0};
+  const double printed[] = {7500, 3200, 800, 200, 50};
+  for (size_t i = 0; i < rows.size(); ++i) {
+    EXPECT_NEAR(rows[i].hours, expected[i], 1e-9) << rows[i].variant;
+    EXPECT_NEAR(rows[i].hours, printed[i], 0.07 * printed[i]) << rows[i].variant;
+  }
+  EXPECT_EQ(rows[0].classes, 14);
+  EXPECT_EQ(rows[4].kind, "hybrid");
+  EXPECT_EQ(rows[4].seconds_per_unit, 20.0);
+  // The paper: Hybrid is ~15x cheaper than Standard (800 h vs ~50 h).
+  EXPECT_NEAR(rows[2].hours / rows[4].hours, 15.0, 0.1);
+}
+
+TEST(AnnotationCost, RgbPrivilegedAndErrors) {
+  proto::Variant rgb;
+  rgb.set_name("rgb");
+  rgb.mutable_rgb();
+  EXPECT_EQ(AnnotationCostOf(rgb)->hours, 0.0);
+  proto::Variant priv;
+  priv.set_name("priv6");
+  priv.mutable_privileged()->set_classes(proto::SIX);
+  EXPECT_EQ(AnnotationCostOf(priv)->hours, 0.0);
+  EXPECT_EQ(AnnotationCostOf(priv)->classes, 6);
+  proto::Variant none;
+  none.set_name("empty_variant");
+  auto bad = AnnotationCostOf(none);
+  ASSERT_FALSE(bad.ok());
+  EXPECT_EQ(bad.status().code(), StatusCode::kInvalidArgument);
+  EXPECT_NE(bad.status().message().find("empty_variant"), std::string::npos);
+  proto::Variant no_classes;
+  no_classes.set_name("std");
+  no_classes.mutable_standard()->set_labelled_images(10);
+  EXPECT_FALSE(AnnotationCostOf(no_classes).ok());
+}
+
+}  // namespace
+}  // namespace vabs::results

@@ -1,0 +1,18 @@
+# sim_tests: the simulator's world (towns, traffic, ego, planner, expert, NoCrash).
+add_executable(sim_tests
+  town_test.cc
+  world_test.cc
+  planner_test.cc
+  nocrash_test.cc)
+target_link_libraries(sim_tests PRIVATE vabs_sim GTest::gtest_main)
+gtest_discover_tests(sim_tests DISCOVERY_TIMEOUT 30)
+
+# The expert's NoCrash calibration over all routes x densities of both towns (a few seconds).
+add_executable(sim_e2e_tests calibration_test.cc)
+target_link_libraries(sim_e2e_tests PRIVATE vabs_sim GTest::gtest_main)
+gtest_discover_tests(sim_e2e_tests DISCOVERY_TIMEOUT 30 PROPERTIES LABELS e2e)
+
+# The camera renderer (issue 4): labels, boxes, occlusion, weathers, rasteriser vs reference.
+add_executable(sim_render_tests render_test.cc)
+target_link_libraries(sim_render_tests PRIVATE vabs_sim GTest::gtest_main)
+gtest_discover_tests(sim_render_tests DISCOVERY_TIMEOUT 30)

@@ -1,0 +1,389 @@
+// The camera renderer: weather leaves labels alone, boxes and occlusion, lane markings,
+// train/test weather contrast, determinism, and the rasteriser against the reference ray caster.
+#include <gtest/gtest.h>
+
+#include <algorithm>
+#include <cmath>
+#include <map>
+#include <set>
+
+#include "sim/camera.h"
+#include "sim/nocrash.h"
+#include "sim/render_scenes.h"
+#include "sim/scene.h"
+#include "sim/town.h"
+#include "sim/weather.h"
+#include "sim/world.h"
+
+namespace vabs::sim {
+namespace {
+
+Frame RenderOrDie(Renderer& r, const StaticScene& s, const DynamicScene& d, Pose2D ego,
+                  int weather, int64_t step = 0, CameraSpec cam = FrontCamera()) {
+  Frame f;
+  RenderOptions o;
+  o.weather = weather;
+  o.seed = 7;
+  o.step = step;
+  const Status st = r.Render(s, d, ego, cam, o, &f);
+  EXPECT_TRUE(st.ok()) << st.ToString();
+  return f;
+}
+
+// Mean per-pixel Euclidean RGB distance of two frames of the same size.
+double ColourDistance(const Frame& a, const Frame& b) {
+  double sum = 0;
+  const size_t n = static_cast<size_t>(a.width) * a.height;
+  for (size_t p = 0; p < n; ++p) {
+    double d2 = 0;
+    for (int c = 0; c < 3; ++c) {
+      const double d = static_cast<double>(a.rgb[3 * p + c]) - b.rgb[3 * p + c];
+      d2 += d * d;
+    }
+    sum += std::sqrt(d2);
+  }
+  return sum / n;
+}
+
+bool SameBoxes(const std::vector<ImageBox>& a, const std::vector<ImageBox>& b) {
+  if (a.size() != b.size()) return false;
+  for (size_t k = 0; k < a.size(); ++k) {
+    if (a[k].instance_id != b[k].instance_id || a[k].class_id != b[k].class_id ||
+        a[k].x0 != b[k].x0 || a[k].x1 != b[k].x1 || a[k].y0 != b[k].y0 || a[k].y1 != b[k].y1 ||
+        a[k].visible_px != b[k].visible_px || a[k].unoccluded_px != b[k].unoccluded_px ||
+        a[k].light != b[k].light)
+      return false;
+  }
+  return true;
+}
+
+const ImageBox* FindBox(const Frame& f, uint32_t instance_id) {
+  for (const ImageBox& b : f.boxes)
+    if (b.instance_id == instance_id) return &b;
+  return nullptr;
+}
+
+int CountLabel(const Frame& f, uint8_t cls, int row0 = 0, int row1 = -1) {
+  if (row1 < 0) row1 = f.height;
+  int n = 0;
+  for (int j = row0; j < row1; ++j)
+    for (int i = 0; i < f.width; ++i) n += f.labels[static_cast<size_t>(j) * f.width + i] == cls;
+  return n;
+}
+
+class StreetTest : public ::testing::Test {
+ protected:
+  StaticScene scene_ = MakeStraightStreet(0, 1);
+  DynamicScene traffic_ = MakeStreetTraffic(6, 4, LightState::kGreen);
+  Pose2D ego_{0.0f, -2.0f, 0.0f};  // in the right lane, looking down the street
+  Renderer renderer_;
+};
+
+TEST_F(StreetTest, WeatherChangesRgbButNotLabelsDepthOrBoxes) {
+  const Frame base = RenderOrDie(renderer_, scene_, traffic_, ego_, 1, 50);
+  ASSERT_FALSE(base.boxes.empty());
+  for (int w = 0; w < kNumWeathers; ++w) {
+    if (w == 1) continue;
+    const Frame f = RenderOrDie(renderer_, scene_, traffic_, ego_, w, 50);
+    EXPECT_EQ(f.labels, base.labels) << "weather " << w;
+    EXPECT_EQ(f.depth_m, base.depth_m) << "weather " << w;
+    EXPECT_EQ(f.instance, base.instance) << "weather " << w;
+    EXPECT_TRUE(SameBoxes(f.boxes, base.boxes)) << "weather " << w;
+    EXPECT_GT(ColourDistance(f, base), 8.0) << "weather " << w << " looks like ClearNoon";
+  }
+}
+
+TEST_F(StreetTest, EachBoxContainsPixelsOfItsClassAndInstance) {
+  const Frame f = RenderOrDie(renderer_, scene_, traffic_, ego_, 1);
+  ASSERT_GE(f.boxes.size(), 5u);
+  std::set<uint8_t> classes;
+  for (const ImageBox& b : f.boxes) {
+    classes.insert(b.class_id);
+    ASSERT_LT(b.x0, b.x1);
+    ASSERT_LT(b.y0, b.y1);
+    ASSERT_GE(b.x0, 0);
+    ASSERT_LE(b.x1, f.width);
+    int inside = 0;
+    uint16_t thing = 0;
+    for (size_t k = 0; k < traffic_.things.size(); ++k)
+      if (traffic_.things[k].instance_id == b.instance_id) thing = static_cast<uint16_t>(k + 1);
+    ASSERT_NE(thing, 0);
+    for (int j = 0; j < f.height; ++j)
+      for (int i = 0; i < f.width; ++i) {
+        const size_t p = static_cast<size_t>(j) * f.width + i;
+        if (f.instance[p] != thing) continue;
+        // Every pixel of the instance lies in its box and carries its class.
+        EXPECT_TRUE(i >= b.x0 && i < b.x1 && j >= b.y0 && j < b.y1);
+        EXPECT_EQ(f.labels[p], b.class_id);
+        ++inside;
+      }
+    EXPECT_EQ(inside, b.visible_px);
+    EXPECT_GT(inside, 0);
+    EXPECT_GT(b.visible_fraction, 0.0f);
+    EXPECT_LE(b.visible_fraction, 1.0f);
+  }
+  EXPECT_TRUE(classes.count(label::kVehicle));
+  EXPECT_TRUE(classes.count(label::kPedestrian));
+  EXPECT_TRUE(classes.count(label::kGreenLight));
+}
+
+TEST_F(StreetTest, VehicleBehindBuildingIsNotBoxedAsVisible) {
+  // A car 30 m ahead in the ego's lane, with a building standing on the road between.
+  DynamicScene d;
+  AddCar(&d, 30.0f, -2.0f, 0.0f, 42, 0);
+  const Frame open = RenderOrDie(renderer_, scene_, d, ego_, 1);
+  const ImageBox* seen = FindBox(open, 42);
+  ASSERT_NE(seen, nullptr);
+  EXPECT_FLOAT_EQ(seen->visible_fraction, 1.0f);
+
+  StaticScene blocked = scene_;
+  Box wall;
+  wall.cx_m = 15.0f;
+  wall.cy_m = -2.0f;
+  wall.half_length_m = 3.0f;
+  wall.half_width_m = 6.0f;
+  wall.z1_m = 12.0f;
+  wall.class_id = label::kBuilding;
+  blocked.boxes.push_back(wall);
+  blocked.BuildGrid();
+  const Frame hidden = RenderOrDie(renderer_, blocked, d, ego_, 1);
+  EXPECT_EQ(FindBox(hidden, 42), nullptr) << "a hidden car got a box";
+  EXPECT_EQ(CountLabel(hidden, label::kVehicle), 0);
+
+  // Half hidden: a narrow pillar in front covers part of it.
+  StaticScene partly = scene_;
+  wall.half_width_m = 0.5f;
+  wall.cy_m = -1.6f;
+  partly.boxes.push_back(wall);
+  partly.BuildGrid();
+  const Frame part = RenderOrDie(renderer_, partly, d, ego_, 1);
+  const ImageBox* half = FindBox(part, 42);
+  ASSERT_NE(half, nullptr);
+  EXPECT_LT(half->visible_fraction, 0.9f);
+  EXPECT_GT(half->visible_fraction, 0.05f);
+  EXPECT_EQ(half->unoccluded_px, seen->unoccluded_px);
+}
+
+TEST_F(StreetTest, LaneMarkingsAppearOnTheRoadAhead) {
+  const Frame f = RenderOrDie(renderer_, scene_, DynamicScene{}, ego_, 1);
+  // The lower half of the image is road ahead: it shows markings and is mostly road.
+  const int rows0 = f.height / 2;
+  EXPECT_GT(CountLabel(f, label::kLaneMarking, rows0), 60);
+  EXPECT_GT(CountLabel(f, label::kRoad, rows0), f.width * (f.height - rows0) / 3);
+  EXPECT_GT(CountLabel(f, label::kSidewalk), 100);
+  EXPECT_GT(CountLabel(f, label::kBuilding), 100);
+  EXPECT_GT(CountLabel(f, label::kOther), 50);  // sky
+}
+
+TEST_F(StreetTest, TestWeathersDifferMoreFromTrainThanTrainWeathersFromEachOther) {
+  for (int style : {0, 1}) {
+    const StaticScene s = MakeStraightStreet(style, 3);
+    std::map<int, Frame> frames;
+    for (int w : kTrainWeathers) frames[w] = RenderOrDie(renderer_, s, traffic_, ego_, w, 10);
+    for (int w : kTestWeathers) frames[w] = RenderOrDie(renderer_, s, traffic_, ego_, w, 10);
+    double train_train = 0, test_train = 0;
+    int ntt = 0, nxt = 0;
+    for (size_t a = 0; a < kTrainWeathers.size(); ++a) {
+      for (size_t b = a + 1; b < kTrainWeathers.size(); ++b, ++ntt)
+        train_train += ColourDistance(frames[kTrainWeathers[a]], frames[kTrainWeathers[b]]);
+      for (int t : kTestWeathers) {
+        test_train += ColourDistance(frames[t], frames[kTrainWeathers[a]]);
+        ++nxt;
+      }
+    }
+    train_train /= ntt;
+    test_train /= nxt;
+    EXPECT_GT(test_train, train_train) << "style " << style;
+    // And no test weather is a near copy of some train weather.
+    for (int t : kTestWeathers)
+      for (int w : kTrainWeathers) EXPECT_GT(ColourDistance(frames[t], frames[w]), 15.0) << t << " vs " << w;
+  }
+}
+
+TEST_F(StreetTest, RenderingIsDeterministic) {
+  Renderer other;
+  for (int w : {1, 6, 14}) {
+    const Frame a = RenderOrDie(renderer_, scene_, traffic_, ego_, w, 33);
+    const Frame b = RenderOrDie(other, scene_, traffic_, ego_, w, 33);
+    EXPECT_EQ(a.rgb, b.rgb);
+    EXPECT_EQ(a.labels, b.labels);
+    EXPECT_EQ(a.depth_m, b.depth_m);
+    EXPECT_TRUE(SameBoxes(a.boxes, b.boxes));
+    // The noise and the rain move with the step; the geometry does not.
+    const Frame c = RenderOrDie(renderer_, scene_, traffic_, ego_, w, 34);
+    EXPECT_NE(a.rgb, c.rgb);
+    EXPECT_EQ(a.labels, c.labels);
+  }
+}
+
+TEST_F(StreetTest, RasterizerMatchesReferenceRayCaster) {
+  const std::vector<Pose2D> poses = {ego_, {20, 2, 3.14159f}, {35, -5.5f, 0.8f}, {5, 0, -0.4f}};
+  const std::vector<CameraSpec> cams = {FrontCamera(), SideCamera(30), SideCamera(-30),
+                                        FrontCamera(320, 140)};
+  for (const Pose2D& pose : poses) {
+    for (const CameraSpec& cam : cams) {
+      Frame fast, ref;
+      RenderOptions o;
+      o.weather = 3;
+      ASSERT_TRUE(renderer_.Render(scene_, traffic_, pose, cam, o, &fast).ok());
+      ASSERT_TRUE(renderer_.RenderReference(scene_, traffic_, pose, cam, o, &ref).ok());
+      const size_t n = fast.labels.size();
+      size_t label_diff = 0, depth_bad = 0;
+      for (size_t p = 0; p < n; ++p) {
+        if (fast.labels[p] != ref.labels[p]) {
+          ++label_diff;
+          continue;
+        }
+        if (std::fabs(fast.depth_m[p] - ref.depth_m[p]) > 1e-3f * ref.depth_m[p] + 1e-3f) ++depth_bad;
+      }
+      // Only pixels whose centres sit on a polygon edge may differ.
+      EXPECT_LT(label_diff, n / 100) << "pose " << pose.x_m << " cam yaw " << cam.yaw_deg;
+      EXPECT_LT(depth_bad, n / 200);
+      ASSERT_EQ(fast.boxes.size(), ref.boxes.size());
+      for (size_t k = 0; k < fast.boxes.size(); ++k) {
+        const ImageBox &a = fast.boxes[k], &b = ref.boxes[k];
+        EXPECT_EQ(a.instance_id, b.instance_id);
+        EXPECT_LE(std::abs(a.x0 - b.x0) + std::abs(a.x1 - b.x1) + std::abs(a.y0 - b.y0) +
+                      std::abs(a.y1 - b.y1),
+                  2);
+        EXPECT_NEAR(a.visible_fraction, b.visible_fraction, 0.1);
+      }
+    }
+  }
+}
+
+TEST_F(StreetTest, DepthIsMetresAlongTheCameraAxis) {
+  // A wall across the road 20 m ahead of a level camera: every wall pixel has depth 20 - 2.
+  CameraSpec level = FrontCamera();
+  level.pitch_deg = 0;
+  StaticScene s;
+  s.ground.Reset(-50, -50, 50, 50, 0.5f);
+  Box wall;
+  wall.cx_m = 21.0f;
+  wall.half_length_m = 1.0f;
+  wall.half_width_m = 40.0f;
+  wall.z1_m = 30.0f;
+  wall.class_id = label::kWall;
+  s.boxes.push_back(wall);
+  s.BuildGrid();
+  const Frame f = RenderOrDie(renderer_, s, DynamicScene{}, Pose2D{0, 0, 0}, 1, 0, level);
+  int wall_px = 0;
+  for (size_t p = 0; p < f.labels.size(); ++p) {
+    if (f.labels[p] != label::kWall) continue;
+    ++wall_px;
+    EXPECT_NEAR(f.depth_m[p], 18.0f, 1e-3f);
+  }
+  EXPECT_GT(wall_px, static_cast<int>(f.labels.size() / 2));
+  // The bottom rows see the ground: depth = height / tan(angle below the axis).
+  const int j = f.height - 1;
+  const float fx = 0.5f * f.width / std::tan(50.0f * 3.14159265f / 180.0f);
+  const float yn = (j + 0.5f - 0.5f * f.height) / fx;
+  EXPECT_NEAR(f.depth_m[static_cast<size_t>(j) * f.width + f.width / 2], 1.4f / yn, 1e-3f);
+}
+
+TEST_F(StreetTest, TrafficLightHeadsAreLabelledByState) {
+  Pose2D near{28.0f, -2.0f, 0.0f};  // 12 m before the light
+  for (LightState s : {LightState::kGreen, LightState::kYellow, LightState::kRed}) {
+    const DynamicScene d = MakeStreetTraffic(0, 0, s);
+    const Frame f = RenderOrDie(renderer_, scene_, d, near, 1);
+    const ImageBox* b = FindBox(f, 3000);
+    ASSERT_NE(b, nullptr);
+    EXPECT_EQ(b->light, s);
+    const uint8_t want = s == LightState::kGreen ? label::kGreenLight : label::kRedLight;
+    EXPECT_EQ(b->class_id, want);
+    EXPECT_GT(CountLabel(f, want), 5);
+    EXPECT_EQ(CountLabel(f, want == label::kGreenLight ? label::kRedLight : label::kGreenLight), 0);
+  }
+}
+
+TEST_F(StreetTest, SideCamerasLookThirtyDegreesAside) {
+  // A car 15 m away, 30° to the left of the ego's heading, is centred in the left camera.
+  DynamicScene d;
+  const float a = 30.0f * 3.14159265f / 180.0f;
+  AddCar(&d, 2.0f + 15.0f * std::cos(a), -2.0f + 15.0f * std::sin(a), a, 7, 0);
+  const Frame left = RenderOrDie(renderer_, scene_, d, ego_, 1, 0, SideCamera(30));
+  const Frame right = RenderOrDie(renderer_, scene_, d, ego_, 1, 0, SideCamera(-30));
+  const ImageBox* b = FindBox(left, 7);
+  ASSERT_NE(b, nullptr);
+  EXPECT_NEAR(0.5f * (b->x0 + b->x1), left.width / 2.0f, 4.0f);
+  EXPECT_EQ(FindBox(right, 7), nullptr);
+}
+
+TEST(RenderInputs, BadWeatherAndResolutionAreInvalidArgument) {
+  Renderer r;
+  Frame f;
+  StaticScene s = MakeStraightStreet(0, 1);
+  RenderOptions o;
+  o.weather = 15;
+  Status st = r.Render(s, DynamicScene{}, Pose2D{}, FrontCamera(), o, &f);
+  EXPECT_EQ(st.code(), StatusCode::kInvalidArgument);
+  EXPECT_NE(st.message().find("0..14"), std::string::npos);
+  o.weather = 1;
+  st = r.Render(s, DynamicScene{}, Pose2D{}, FrontCamera(0, 88), o, &f);
+  EXPECT_EQ(st.code(), StatusCode::kInvalidArgument);
+  EXPECT_EQ(WeatherName(14), "SoftRainSunset");
+  EXPECT_EQ(WeatherName(3), "WetNoon");
+  EXPECT_EQ(*WeatherByName("HardRainNoon"), 6);
+  EXPECT_FALSE(WeatherByName("Drizzle").ok());
+}
+
+// The real towns, through the world adapters.
+class TownRenderTest : public ::testing::Test {
+ protected:
+  static Pose2D OnStraightRoad(const Town& town) {
+    // The start of the longest road lane, 6 m in, looking along it.
+    const Lane* best = nullptr;
+    for (const Lane& l : town.lanes)
+      if (l.kind == LaneKind::kRoad && (!best || l.length_m > best->length_m)) best = &l;
+    const Pose p = best->At(6.0);
+    return {static_cast<float>(p.position.x), static_cast<float>(p.position.y),
+            static_cast<float>(p.yaw_rad)};
+  }
+};
+
+TEST_F(TownRenderTest, LaneMarkingsAheadOnAStraightRoadInBothTowns) {
+  for (const char* name : {"Town01", "Town02"}) {
+    auto town = LoadTown(name);
+    ASSERT_TRUE(town.ok()) << town.status().ToString();
+    const StaticScene scene = BuildStaticScene(**town);
+    EXPECT_EQ(scene.style_id, (*town)->style);
+    EXPECT_FALSE(scene.light_heads.empty());
+    Renderer r;
+    const Frame f = RenderOrDie(r, scene, DynamicScene{}, OnStraightRoad(**town), 1);
+    EXPECT_GT(CountLabel(f, label::kLaneMarking, f.height / 2), 30) << name;
+    EXPECT_GT(CountLabel(f, label::kRoad, f.height / 2), f.width * f.height / 8) << name;
+  }
+}
+
+TEST_F(TownRenderTest, DenseTown02WorldBoxesMatchTheirPixels) {
+  auto town = LoadTown("Town02");
+  ASSERT_TRUE(town.ok());
+  auto routes = LoadRoutes(**town);
+  ASSERT_TRUE(routes.ok());
+  auto world = World::Create(*town, Density::kDense, 1, (*routes)[0]);
+  ASSERT_TRUE(world.ok()) << world.status().ToString();
+  for (int k = 0; k < 50; ++k) world->Step(Controls{0, 0, 1});
+  const StaticScene scene = BuildStaticScene(**town);
+  DynamicScene d;
+  BuildDynamicScene(*world, scene, &d);
+  EXPECT_EQ(d.things.size(), world->vehicles().size() + world->pedestrians().size() +
+                                 scene.light_heads.size());
+  const Pose& p = world->ego().pose;
+  const Pose2D ego{static_cast<float>(p.position.x), static_cast<float>(p.position.y),
+                   static_cast<float>(p.yaw_rad)};
+  Renderer r;
+  const Frame a = RenderOrDie(r, scene, d, ego, 1, 50);
+  const Frame b = RenderOrDie(r, scene, d, ego, 14, 50);
+  EXPECT_EQ(a.labels, b.labels);
+  EXPECT_TRUE(SameBoxes(a.boxes, b.boxes));
+  EXPECT_GT(ColourDistance(a, b), 15.0);
+  for (const ImageBox& box : a.boxes) {
+    int n = 0;
+    for (int j = box.y0; j < box.y1; ++j)
+      for (int i = box.x0; i < box.x1; ++i) n += a.labels[static_cast<size_t>(j) * a.width + i] == box.class_id;
+    EXPECT_GE(n, box.visible_px);
+  }
+}
+
+}  // namespace
+}  // namespace vabs::sim

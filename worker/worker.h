@@ -1,0 +1,32 @@
+// The worker process (DESIGN §5): a DEALER socket on its I/O thread (this thread), one
+// compute thread that runs jobs, heartbeats every interval while a job runs, reconnect with
+// backoff, and RELEASE on SIGTERM.
+#pragma once
+
+#include <atomic>
+#include <chrono>
+#include <string>
+
+#include "shared/status.h"
+
+namespace vabs::worker {
+
+struct WorkerOptions {
+  std::string connect;              // coordinator endpoint, "tcp://127.0.0.1:5555"
+  std::string worker_id;            // empty: <hostname>-<pid>
+  std::string store_root;           // overrides the coordinator's store root when set
+  int threads = 1;                  // compute threads a job may use
+  std::chrono::milliseconds heartbeat_interval{1000};
+  int liveness = 3;                 // silent heartbeats before reconnecting
+  std::chrono::milliseconds reconnect_min{1000};
+  std::chrono::milliseconds reconnect_max{32000};
+  // Set by a SIGTERM handler: hand the job back (RELEASE) and return OK.
+  const std::atomic<bool>* terminate = nullptr;
+};
+
+// Serves jobs until the coordinator says Shutdown (OK) or `terminate` is set (OK, after a
+// RELEASE of the running job). FailedPrecondition if the coordinator rejects this worker
+// (protocol version). A failing job never ends the loop; a crash job ends the process.
+Status RunWorker(const WorkerOptions& options);
+
+}  // namespace vabs::worker
