@@ -1,6 +1,7 @@
 # vabs_bench: `vabs bench ...`, benchmarks of the real code paths, printing JSON lines.
 add_library(vabs_bench STATIC
   commands.cc
-  bench_sim.cc)
+  bench_sim.cc
+  bench_render.cc)
 add_library(vabs::bench ALIAS vabs_bench)
 target_link_libraries(vabs_bench PUBLIC vabs_shared PRIVATE vabs_coordinator vabs_sim nlohmann_json::nlohmann_json)

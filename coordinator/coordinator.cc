@@ -86,6 +86,8 @@ struct Coordinator::Impl {
   std::vector<StateCounts> stage_counts;
   int64_t imported = 0;
   bool loading = true;
+  int64_t iterations = 0, commits = 0;
+  double drain_s = 0, commit_s = 0, send_s = 0;
   std::map<std::string, int64_t> events_pending, events_total;
 
   zmq::context_t context{1};
@@ -211,6 +213,9 @@ struct Coordinator::Impl {
     auto next_heartbeat = started;
     auto next_expiry = started + options.heartbeat_interval / 2;
     auto next_tick = started;
+    // Group commit: the first change opens a transaction, which is committed (and the replies
+    // it covers sent) at most commit_window later, so one commit carries many jobs.
+    auto commit_due = Clock::time_point::max();
     while (!Finished()) {
       if (options.stop != nullptr && options.stop->load()) {
         VABS_RETURN_IF_ERROR(store->Commit());
@@ -219,9 +224,9 @@ struct Coordinator::Impl {
                                  " jobs left; run the same command again to resume");
       }
       const auto now0 = Clock::now();
-      const auto wake = std::min({next_heartbeat, next_expiry, next_tick});
-      const auto timeout = std::clamp(
-          std::chrono::duration_cast<Millis>(wake - now0), Millis(0), Millis(100));
+      const auto wake = std::min({next_heartbeat, next_expiry, next_tick, commit_due});
+      const auto timeout =
+          std::clamp(std::chrono::ceil<Millis>(wake - now0), Millis(0), Millis(100));
       zmq::pollitem_t items[] = {{router.handle(), 0, ZMQ_POLLIN, 0}};
       try {
         zmq::poll(items, 1, timeout);
@@ -229,8 +234,10 @@ struct Coordinator::Impl {
         if (e.num() != EINTR) return Status::Internal(std::string("poll: ") + e.what());
       }
       store->Tick();
+      ++iterations;
       const auto now = Clock::now();
       if (items[0].revents & ZMQ_POLLIN) VABS_RETURN_IF_ERROR(Drain(now));
+      drain_s += std::chrono::duration<double>(Clock::now() - now).count();
       if (now >= next_expiry) {
         VABS_RETURN_IF_ERROR(ExpireLeases(now));
         next_expiry = now + options.heartbeat_interval / 2;
@@ -242,8 +249,19 @@ struct Coordinator::Impl {
       VABS_RETURN_IF_ERROR(AssignReadyJobs(now));
       VABS_RETURN_IF_ERROR(store->AddProtocolEvents(events_pending));
       events_pending.clear();
-      VABS_RETURN_IF_ERROR(store->Commit());  // before anything of this iteration is sent
-      SendOutbox();
+      if (store->InTransaction() && commit_due == Clock::time_point::max()) {
+        commit_due = now + options.commit_window;
+      }
+      if (!store->InTransaction() || now >= commit_due || Finished()) {
+        if (store->InTransaction()) ++commits;
+        const auto c0 = Clock::now();
+        VABS_RETURN_IF_ERROR(store->Commit());  // before anything it covers is sent
+        const auto c1 = Clock::now();
+        SendOutbox();
+        commit_s += std::chrono::duration<double>(c1 - c0).count();
+        send_s += std::chrono::duration<double>(Clock::now() - c1).count();
+        commit_due = Clock::time_point::max();
+      }
       if (now >= next_tick) {
         Publish(now);
         next_tick = now + options.tick_interval;
@@ -587,7 +605,9 @@ struct Coordinator::Impl {
     for (const auto& [identity, w] : workers) Queue(identity, bye);
     SendOutbox();
     VABS_LOG(Info) << "study " << study.name << " finished: " << counts.done << " done, "
-                   << counts.failed << " failed";
+                   << counts.failed << " failed (" << iterations << " loop iterations, "
+                   << commits << " commits; " << drain_s << " s in drain, " << commit_s
+                   << " s in commit, " << send_s << " s in send)";
     return Status::Ok();
   }
 

@@ -3,6 +3,7 @@
 #include "coordinator/curve_auth.h"
 
 #include <cstdio>
+#include <cstring>
 #include <vector>
 
 #include <CLI/CLI.hpp>
@@ -17,6 +18,9 @@ namespace {
 constexpr char kZapEndpoint[] = "inproc://zeromq.zap.01";
 constexpr char kZapVersion[] = "1.0";
 constexpr std::chrono::milliseconds kZapPollInterval(100);
+
+// Refusals repeat at the peer's reconnect rate (10/s): log the 1st, 2nd, 4th, 8th ... only.
+bool ShouldLog(uint64_t count) { return (count & (count - 1)) == 0; }
 
 std::string Printable(const std::string& s) {
   std::string out;
@@ -191,23 +195,110 @@ bool ZapHandler::HandleRequest() {
       reply("200", "OK", *key);
       return true;
     }
-    ++refused_;
-    VABS_LOG(Warning) << "refused a worker from " << address << ": CURVE public key " << *key
-                      << " is not on the allow-list (add it with `vabs keygen --allow-list` or "
-                         "append its .pub line)";
+    const uint64_t n = ++refused_;
+    if (ShouldLog(n)) {
+      VABS_LOG(Warning) << "refused a worker from " << address << ": CURVE public key " << *key
+                        << " is not on the allow-list (add its .pub line to the allow-list) ["
+                        << n << " refusals so far]";
+    }
     reply("400", "public key not on the allow-list", "");
     return true;
   }
   if (options_.require_curve) {
-    ++refused_;
-    VABS_LOG(Warning) << "refused a peer from " << address << ": mechanism "
-                      << Printable(mechanism) << ", but this socket requires CURVE";
+    const uint64_t n = ++refused_;
+    if (ShouldLog(n)) {
+      VABS_LOG(Warning) << "refused a peer from " << address << ": mechanism "
+                        << Printable(mechanism) << ", but this socket requires CURVE [" << n
+                        << " refusals so far]";
+    }
     reply("400", "CURVE required", "");
     return true;
   }
   ++accepted_;
   reply("200", "OK", "");
   return true;
+}
+
+Result<std::unique_ptr<HandshakeMonitor>> HandshakeMonitor::Start(zmq::context_t& context,
+                                                                 zmq::socket_t& socket) {
+  char endpoint[64];
+  std::snprintf(endpoint, sizeof(endpoint), "inproc://vabs-handshake-monitor-%p",
+                socket.handle());
+  constexpr int kEvents = ZMQ_EVENT_HANDSHAKE_FAILED_NO_DETAIL |
+                          ZMQ_EVENT_HANDSHAKE_FAILED_PROTOCOL | ZMQ_EVENT_HANDSHAKE_FAILED_AUTH |
+                          ZMQ_EVENT_HANDSHAKE_SUCCEEDED | ZMQ_EVENT_MONITOR_STOPPED;
+  if (zmq_socket_monitor(socket.handle(), endpoint, kEvents) != 0) {
+    return Status::Internal(std::string("zmq_socket_monitor: ") + zmq_strerror(zmq_errno()));
+  }
+  try {
+    zmq::socket_t pair(context, zmq::socket_type::pair);
+    pair.connect(endpoint);
+    return std::unique_ptr<HandshakeMonitor>(new HandshakeMonitor(&socket, std::move(pair)));
+  } catch (const zmq::error_t& e) {
+    zmq_socket_monitor(socket.handle(), nullptr, 0);
+    return Status::Internal(std::string("connecting the handshake monitor: ") + e.what());
+  }
+}
+
+HandshakeMonitor::HandshakeMonitor(zmq::socket_t* socket, zmq::socket_t pair)
+    : socket_(socket), pair_(std::move(pair)) {
+  thread_ = std::thread([this] { Loop(); });
+}
+
+HandshakeMonitor::~HandshakeMonitor() {
+  // Stopping the monitor makes libzmq send MONITOR_STOPPED, which ends the thread; a closed
+  // socket has sent it already. The thread must read until then: libzmq blocks sending
+  // events to a monitor nobody reads.
+  if (socket_->handle() != nullptr) zmq_socket_monitor(socket_->handle(), nullptr, 0);
+  thread_.join();
+  pair_.close();
+}
+
+void HandshakeMonitor::Loop() {
+  while (true) {
+    std::vector<zmq::message_t> frames;
+    try {
+      if (!zmq::recv_multipart(pair_, std::back_inserter(frames))) continue;
+    } catch (const zmq::error_t& e) {
+      break;  // context terminated
+    }
+    // Monitor format v1: [u16 event, u32 value] then the endpoint.
+    if (frames.size() != 2 || frames[0].size() != 6) continue;
+    uint16_t event;
+    uint32_t value;
+    std::memcpy(&event, frames[0].data(), sizeof(event));
+    std::memcpy(&value, static_cast<const char*>(frames[0].data()) + 2, sizeof(value));
+    const std::string endpoint = frames[1].to_string();
+    if (event == ZMQ_EVENT_MONITOR_STOPPED) break;
+    if (event == ZMQ_EVENT_HANDSHAKE_SUCCEEDED) {
+      ++succeeded_;
+      continue;
+    }
+    if (event == ZMQ_EVENT_HANDSHAKE_FAILED_AUTH) {
+      ++auth_failures_;  // ZapHandler logged why
+      continue;
+    }
+    const uint64_t n = ++handshake_failures_;
+    if (!ShouldLog(n)) continue;
+    // Which side notices a mechanism mismatch first is a race: the server may see the
+    // mismatch itself, or only the peer hanging up (no detail, errno).
+    std::string why;
+    if (event == ZMQ_EVENT_HANDSHAKE_FAILED_NO_DETAIL) {
+      why = std::string("the peer hung up during the handshake (") + zmq_strerror(value) +
+            "): is it a worker without --curve-secret?";
+    } else if (value == ZMQ_PROTOCOL_ERROR_ZMTP_MECHANISM_MISMATCH) {
+      why = "the peer does not use CURVE: a worker without --curve-secret?";
+    } else if (value == ZMQ_PROTOCOL_ERROR_ZMTP_CRYPTOGRAPHIC) {
+      why = "the CURVE handshake does not decrypt: does the worker trust this coordinator's "
+            "public key (--server-key)?";
+    } else {
+      char code[16];
+      std::snprintf(code, sizeof(code), "0x%08x", value);
+      why = std::string("protocol error ") + code;
+    }
+    VABS_LOG(Warning) << "refused a connection on " << endpoint << ": " << why << " [" << n
+                      << " handshake failures so far]";
+  }
 }
 
 int RunKeygen(int argc, char** argv) {

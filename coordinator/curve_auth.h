@@ -106,6 +106,41 @@ class ZapHandler {
   std::thread thread_;
 };
 
+// Watches a CURVE server socket's handshakes (zmq_socket_monitor) from its own thread, and logs
+// and counts the refusals that never reach ZAP: a peer without CURVE (mechanism mismatch, or
+// it hangs up), one that does not trust this server's public key (a CURVE handshake that does
+// not decrypt), garbage. ZAP refusals
+// are counted as auth failures (ZapHandler already logged them). Thread-safe counters.
+//
+// Lifetime: create it from the thread that owns `socket`, before bind, and destroy it from
+// that thread before the socket object is destroyed (declare it after the socket). The
+// socket may already be closed by then.
+class HandshakeMonitor {
+ public:
+  static Result<std::unique_ptr<HandshakeMonitor>> Start(zmq::context_t& context,
+                                                         zmq::socket_t& socket);
+  ~HandshakeMonitor();
+  HandshakeMonitor(const HandshakeMonitor&) = delete;
+  HandshakeMonitor& operator=(const HandshakeMonitor&) = delete;
+
+  // Handshakes that failed before ZAP (no CURVE, wrong server key, garbage), each logged.
+  uint64_t handshake_failures() const { return handshake_failures_.load(); }
+  // Handshakes ZAP refused (unknown key).
+  uint64_t auth_failures() const { return auth_failures_.load(); }
+  uint64_t succeeded() const { return succeeded_.load(); }
+
+ private:
+  HandshakeMonitor(zmq::socket_t* socket, zmq::socket_t pair);
+  void Loop();
+
+  zmq::socket_t* const socket_;  // the watched socket, owned by the caller
+  zmq::socket_t pair_;           // receives the events; used by the thread only
+  std::atomic<uint64_t> handshake_failures_{0};
+  std::atomic<uint64_t> auth_failures_{0};
+  std::atomic<uint64_t> succeeded_{0};
+  std::thread thread_;
+};
+
 // `vabs keygen --out DIR [--name NAME] [--allow-list FILE] [--force] [--json]`: writes
 // DIR/NAME.pub and DIR/NAME.secret (0600); with --allow-list also appends the public key to
 // FILE. Returns the process exit code (0 ok, 2 bad usage, 1 failure).

@@ -4,6 +4,7 @@
 
 #include <httplib.h>
 
+#include <chrono>
 #include <mutex>
 #include <thread>
 
@@ -17,6 +18,7 @@ using nlohmann::json;
 // The page: polls /api/status and /api/fragment and swaps them in. No external resources.
 const char* kDashboardPage = R"html(<!DOCTYPE html>
 <html lang="en"><head><meta charset="utf-8"><title>vabs dashboard</title>
+<link rel="icon" href="data:,">
 <style>
 body { font-family: system-ui, sans-serif; margin: 1.5em; color: #222; }
 table.vabs { border-collapse: collapse; margin: 0.5em 0 1.5em; font-size: 13px; }
@@ -180,6 +182,12 @@ Result<int> DashboardServer::Start() {
                                "--http HOST:PORT");
   }
   impl_->thread = std::thread([this] { impl_->server.listen_after_bind(); });
+  // stop() is a no-op until the loop runs, so a Stop() right after Start() would hang the
+  // join: wait for the loop (it starts within microseconds; the bound socket already queues
+  // connections).
+  for (int i = 0; i < 5000 && !server.is_running(); ++i) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(1));
+  }
   return port_;
 }
 

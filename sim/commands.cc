@@ -32,6 +32,8 @@ int RunEpisodeCommand(int argc, char** argv) {
   app.add_option("--seed", seed, "episode seed (traffic and lights)");
   app.add_option("--agent", agent, "expert, expert_noisy or straight");
   bool json_flag = false;
+  int trace_every = 0;
+  app.add_option("--trace", trace_every, "print the ego's state to stderr every N steps");
   app.add_flag("--json", json_flag, "(the output is always one JSON line)");
   CLI11_PARSE(app, argc, argv);
   auto town = LoadTown(town_name);
@@ -45,7 +47,26 @@ int RunEpisodeCommand(int argc, char** argv) {
                                         " has routes 0.." + std::to_string(routes->size() - 1)));
   auto agent_fn = MakeAgent(agent, seed);
   if (!agent_fn.ok()) return Fail(agent_fn.status());
-  auto r = RunEpisode(*town, (*routes)[route_id], *density, seed, *agent_fn);
+  AgentFn run_agent = *agent_fn;
+  if (trace_every > 0) {
+    // Trace lines on stderr: what the ego sees and does.
+    run_agent = [inner = *agent_fn, trace_every](const World& w) {
+      const Controls c = inner(w);
+      if (w.step_count() % trace_every == 0) {
+        const Ego& e = w.ego();
+        const Lane& lane = w.town().lanes[w.plan().lanes[e.route_index]];
+        nlohmann::json j = {{"step", w.step_count()}, {"x", e.pose.position.x}, {"y", e.pose.position.y},
+                            {"yaw", e.pose.yaw_rad}, {"speed_mps", e.speed_mps}, {"lane", lane.id},
+                            {"lane_s", e.lane_s_m}, {"command", CommandName(w.command())},
+                            {"steer", c.steer}, {"throttle", c.throttle}, {"brake", c.brake},
+                            {"light", lane.light_head >= 0 ? static_cast<int>(w.light_state(lane.light_head)) : -1},
+                            {"remaining_m", w.route_remaining_m()}};
+        std::fprintf(stderr, "%s\n", j.dump().c_str());
+      }
+      return c;
+    };
+  }
+  auto r = RunEpisode(*town, (*routes)[route_id], *density, seed, run_agent);
   if (!r.ok()) return Fail(r.status());
   nlohmann::json j;
   j["town"] = r->town;

@@ -82,8 +82,8 @@ Controls Expert::Act(const World& world) {
   target_mps = std::min(target_mps, ApproachSpeed(remaining - 0.5, 0, 2.0));
 
   // Things in the path: sample it and test the actors' distances to it.
-  constexpr int kSamples = 20;
-  constexpr double kSampleStep = 2.0;  // covers 40 m
+  constexpr int kSamples = 40;
+  constexpr double kSampleStep = 1.0;  // covers 40 m
   Vec2 samples[kSamples];
   for (int k = 0; k < kSamples; ++k) samples[k] = path.At(k * kSampleStep).position;
   auto path_distance = [&](Vec2 p, double clearance, double max_ahead) {
@@ -109,14 +109,18 @@ Controls Expert::Act(const World& world) {
   }
   for (const Vehicle& o : world.vehicles()) {
     if ((o.pose.position - ego.pose.position).SquaredNorm() > 45.0 * 45.0) continue;
-    const double clearance = (ego.width_m + o.width_m) / 2 + 0.2;
-    const double d = path_distance(o.pose.position, clearance, p_.vehicle_follow_m + 5);
-    if (d > p_.vehicle_follow_m + 5) continue;
-    if (d < 0.5) {
-      // Beside or behind the ego's front (e.g. on a crossing lane next to it): only if ahead.
-      if ((o.pose.position - ego.pose.position).Dot(FromYaw(ego.pose.yaw_rad)) < front) continue;
-    }
-    const double gap = d - front - o.length_m / 2;
+    // The first path sample whose car-wide disc touches the vehicle's box: the gap to it.
+    const Box2 box{o.pose.position, o.pose.yaw_rad, o.length_m / 2, o.width_m / 2};
+    double hit = -1;
+    for (int k = 0; k < kSamples && k * kSampleStep <= p_.vehicle_follow_m + 5; ++k)
+      if (CircleOverlapsBox(samples[k], ego.width_m / 2 + 0.3, box)) {
+        hit = k * kSampleStep;
+        break;
+      }
+    if (hit < 0) continue;
+    // Touching the path beside or behind the ego's front (a crossing lane next to it): not a leader.
+    if (hit < front && (o.pose.position - ego.pose.position).Dot(FromYaw(ego.pose.yaw_rad)) < front) continue;
+    const double gap = hit - front;
     // Keep stop distance behind it; follow its speed further out.
     const double keep = p_.vehicle_stop_m - 2.0;
     target_mps = std::min(target_mps, gap < keep ? 0.0 : ApproachSpeed(gap - keep, o.speed_mps, kStopDecel));

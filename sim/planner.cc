@@ -56,10 +56,19 @@ Result<RoutePlan> PlanRoute(const Town& town, LanePosition start, LanePosition g
         }
       }
     }
-    if (parent[goal.lane] < 0)
+    // The lane before the goal: its parent, or (goal behind the start on the start lane) the
+    // nearest predecessor of the start lane, having gone round.
+    int before_goal = parent[goal.lane];
+    if (goal.lane == start.lane) {
+      before_goal = -1;
+      for (int p : town.lanes[start.lane].prev)
+        if (parent[p] >= 0 && (before_goal < 0 || dist[p] < dist[before_goal])) before_goal = p;
+    }
+    if (before_goal < 0)
       return Status::NotFound("no path from lane " + std::to_string(start.lane) + " to lane " +
                               std::to_string(goal.lane) + " in " + town.name);
-    for (int lane = goal.lane; lane != start.lane; lane = parent[lane]) plan.lanes.push_back(lane);
+    plan.lanes.push_back(goal.lane);
+    for (int lane = before_goal; lane != start.lane; lane = parent[lane]) plan.lanes.push_back(lane);
     plan.lanes.push_back(start.lane);
     std::reverse(plan.lanes.begin(), plan.lanes.end());
   }

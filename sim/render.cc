@@ -63,6 +63,12 @@ Wedge MakeWedge(const CameraModel& cam) {
   return w;
 }
 
+// Ceiling without a libm call (the x86-64 baseline has no rounding instruction); |v| < 2^31.
+inline int CeilI(float v) {
+  const int i = static_cast<int>(v);
+  return i + (v > static_cast<float>(i));
+}
+
 struct ScreenVertex {
   float x, y;
 };
@@ -130,8 +136,8 @@ void DrawBox(const Box& box, const CameraModel& cam, GBuffer* g, uint16_t* stamp
       xmax = std::max(xmax, sv[k].x);
     }
     if (xmax <= 0 || xmin >= w || ymax <= 0 || ymin >= h) continue;
-    const int j0 = std::max(0, static_cast<int>(std::ceil(ymin - 0.5f)));
-    const int j1 = std::min(h, static_cast<int>(std::ceil(ymax - 0.5f)));
+    const int j0 = std::max(0, CeilI(std::max(ymin, -1.0f) - 0.5f));
+    const int j1 = std::min(h, CeilI(std::min(ymax, h + 1.0f) - 0.5f));
     if (j0 >= j1) continue;
 
     // 1/z = (n.x * xn + n.y * yn + n.z) / d with xn = (sx - cx) / fx, yn = -(sy - cy) / fy.
@@ -143,19 +149,32 @@ void DrawBox(const Box& box, const CameraModel& cam, GBuffer* g, uint16_t* stamp
     VABS_CHECK(g->faces.size() < 65535 - kSurfaceFirstFace);
     const uint16_t surface = static_cast<uint16_t>(kSurfaceFirstFace + g->faces.size());
     bool drew = false;
+    // Edges as x = x0 + (y - y0) * slope over [ylo, yhi).
+    float ex0[8], ey0[8], eslope[8], eylo[8], eyhi[8];
+    int ne = 0;
+    for (int k = 0; k < n; ++k) {
+      const ScreenVertex a = sv[k], b = sv[(k + 1) % n];
+      if (a.y == b.y) continue;
+      ex0[ne] = a.x;
+      ey0[ne] = a.y;
+      eslope[ne] = (b.x - a.x) / (b.y - a.y);
+      eylo[ne] = std::min(a.y, b.y);
+      eyhi[ne] = std::max(a.y, b.y);
+      ++ne;
+    }
     for (int j = j0; j < j1; ++j) {
       const float yc = j + 0.5f;
       float xl = 1e30f, xr = -1e30f;
-      for (int k = 0; k < n; ++k) {
-        const ScreenVertex a = sv[k], b = sv[(k + 1) % n];
-        if ((a.y <= yc) == (b.y <= yc)) continue;  // the edge does not span this row
-        const float x = a.x + (yc - a.y) * (b.x - a.x) / (b.y - a.y);
+      for (int k = 0; k < ne; ++k) {
+        if (yc < eylo[k] || yc >= eyhi[k]) continue;  // the edge does not span this row
+        const float x = ex0[k] + (yc - ey0[k]) * eslope[k];
         xl = std::min(xl, x);
         xr = std::max(xr, x);
       }
       if (xl > xr) continue;
-      const int i0 = std::max(0, static_cast<int>(std::ceil(xl - 0.5f)));
-      const int i1 = std::min(w, static_cast<int>(std::ceil(xr - 0.5f)));
+      // Pixel centres in [xl, xr): i from ceil(xl - 0.5) to ceil(xr - 0.5) - 1, clamped.
+      const int i0 = std::max(0, CeilI(std::max(xl, -1.0f) - 0.5f));
+      const int i1 = std::min(w, CeilI(std::min(xr, w + 1.0f) - 0.5f));
       const size_t row = static_cast<size_t>(j) * w;
       float inv = ia * (i0 + 0.5f) + ib * yc + ic;
       for (int i = i0; i < i1; ++i, inv += ia) {

@@ -406,9 +406,26 @@ void World::StepVehicles() {
   }
 }
 
+// Whether a pedestrian stepping to `next` would walk into a vehicle or the ego.
+bool World::CarInTheWay(Vec2 next, double radius) const {
+  const double reach = radius + 0.4;
+  for (const Vehicle& v : vehicles_) {
+    if ((v.pose.position - next).SquaredNorm() > 16.0) continue;
+    if (CircleOverlapsBox(next, reach, {v.pose.position, v.pose.yaw_rad, v.length_m / 2, v.width_m / 2})) return true;
+  }
+  return (ego_.pose.position - next).SquaredNorm() < 16.0 &&
+         CircleOverlapsBox(next, reach, {ego_.pose.position, ego_.pose.yaw_rad, ego_.length_m / 2, ego_.width_m / 2});
+}
+
 void World::StepPedestrians() {
   const Town& t = *town_;
   for (Pedestrian& p : pedestrians_) {
+    // On the road, nobody walks into a car: wait until it has moved.
+    if (p.state == PedestrianState::kCrossing) {
+      const Vec2 next = p.pose.position + FromYaw(p.pose.yaw_rad) * (p.speed_mps * kStepS);
+      p.moving = !CarInTheWay(next, p.radius_m);
+      if (!p.moving) continue;
+    }
     if (p.link < 0) {
       // Jaywalking straight across a road.
       const Vec2 d = p.jay_to - p.jay_from;
@@ -532,11 +549,6 @@ void World::StepEgo(const Controls& c) {
     double lk = 0;
     const double sk = t.lanes[plan_.lanes[k]].Project(ego_.pose.position, &lk);
     if (sk > 1e-6 && std::abs(lk) < best) {
-      // Passing a stop line at red counts as running the light.
-      for (int m = idx; m < k; ++m) {
-        const Lane& from = t.lanes[plan_.lanes[m]];
-        if (from.light_head >= 0 && lights_[from.light_head].state == TrafficLightState::kRed) ++red_lights_;
-      }
       idx = k;
       s = sk;
       best = std::abs(lk);
@@ -544,6 +556,12 @@ void World::StepEgo(const Controls& c) {
   }
   ego_.route_index = idx;
   ego_.lane_s_m = s;
+  // The front bumper crossing a stop line while the light is red counts as running it.
+  const Lane& lane = t.lanes[plan_.lanes[idx]];
+  if (lane.light_head >= 0 && red_checked_index_ != idx && s + ego_.length_m / 2 > lane.length_m) {
+    red_checked_index_ = idx;
+    if (lights_[lane.light_head].state == TrafficLightState::kRed) ++red_lights_;
+  }
   command_ = CommandAt(t, plan_, idx, s);
 }
 
@@ -631,6 +649,7 @@ std::string World::StateHash() const {
   }
   h.UpdateU64(static_cast<uint64_t>(outcome_));
   h.UpdateU64(static_cast<uint64_t>(red_lights_));
+  h.UpdateU64(static_cast<uint64_t>(red_checked_index_ + 1));
   h.UpdateDouble(distance_m_);
   Rng copy = rng_;
   h.UpdateU64(copy.NextU64());

@@ -191,6 +191,7 @@ class World {
   void StepVehicles();
   void StepPedestrians();
   void CheckEgo(const Pose& previous);
+  bool CarInTheWay(Vec2 next, double radius) const;
   double VehicleGap(int i, double horizon_m, double* leader_speed);
 
   std::shared_ptr<const Town> town_;
@@ -215,6 +216,7 @@ class World {
   double time_limit_s_ = 0;
   double distance_m_ = 0;
   int red_lights_ = 0;
+  int red_checked_index_ = -1;  // the route lane whose stop line the ego's front has crossed
   Outcome outcome_ = Outcome::kRunning;
   CollisionEvent collision_;
 

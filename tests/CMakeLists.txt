@@ -3,5 +3,6 @@
 add_subdirectory(shared)
 add_subdirectory(sim)
 add_subdirectory(results)
+add_subdirectory(browser)
 add_subdirectory(curve)
 add_subdirectory(deploy)

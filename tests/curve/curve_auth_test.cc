@@ -56,6 +56,9 @@ class CurveServer {
     zap_ = std::move(*zap);
     VABS_CHECK(ConfigureCurveServer(router_, keys_).ok());
     router_.set(zmq::sockopt::linger, 0);
+    auto monitor = HandshakeMonitor::Start(context_, router_);
+    VABS_CHECK(monitor.ok());
+    monitor_ = std::move(*monitor);
     router_.bind("tcp://127.0.0.1:*");
     endpoint_ = router_.get(zmq::sockopt::last_endpoint);
   }
@@ -64,12 +67,14 @@ class CurveServer {
   const std::string& endpoint() const { return endpoint_; }
   zmq::socket_t& router() { return router_; }
   ZapHandler& zap() { return *zap_; }
+  HandshakeMonitor& monitor() { return *monitor_; }
 
  private:
   zmq::context_t context_;
   std::unique_ptr<ZapHandler> zap_;
   KeyPair keys_;
   zmq::socket_t router_{context_, zmq::socket_type::router};
+  std::unique_ptr<HandshakeMonitor> monitor_;  // after router_: destroyed before it
   std::string endpoint_;
 };
 
@@ -107,6 +112,7 @@ TEST_F(CurveAuthTest, AllowedKeyGetsItsMessageThroughAndAReplyBack) {
   EXPECT_EQ(reply[0].to_string(), "ASSIGN");
   EXPECT_EQ(server.zap().accepted(), 1u);
   EXPECT_EQ(server.zap().refused(), 0u);
+  EXPECT_TRUE(WaitFor([&] { return server.monitor().succeeded() == 1; }, milliseconds(2000)));
 }
 
 TEST_F(CurveAuthTest, UnknownKeyGetsNothingAndTheRefusalIsCounted) {
@@ -123,6 +129,7 @@ TEST_F(CurveAuthTest, UnknownKeyGetsNothingAndTheRefusalIsCounted) {
   EXPECT_TRUE(RecvWithin(server.router(), milliseconds(300)).empty());
   EXPECT_EQ(server.zap().accepted(), 0u);
   EXPECT_TRUE(RecvWithin(dealer, milliseconds(100)).empty());
+  EXPECT_TRUE(WaitFor([&] { return server.monitor().auth_failures() >= 1; }, milliseconds(2000)));
 
   // The list can be changed while running: once allowed, the same key gets through.
   allowed.names_by_key[stranger.public_key] = "late";
@@ -143,9 +150,13 @@ TEST_F(CurveAuthTest, ClientWithoutCurveGetsNothing) {
   zmq::socket_t plain = Client(nullptr, "");
   plain.connect(server.endpoint());
   plain.send(zmq::str_buffer("READY"), zmq::send_flags::none);
-  // The mechanism mismatch ends the handshake before ZAP: the server never sees a message.
-  EXPECT_TRUE(RecvWithin(server.router(), milliseconds(1000)).empty());
+  // The mechanism mismatch ends the handshake before ZAP: the server never sees a message,
+  // and the handshake monitor logs and counts the refusal.
+  EXPECT_TRUE(
+      WaitFor([&] { return server.monitor().handshake_failures() >= 1; }, milliseconds(5000)));
+  EXPECT_TRUE(RecvWithin(server.router(), milliseconds(300)).empty());
   EXPECT_EQ(server.zap().accepted(), 0u);
+  EXPECT_EQ(server.monitor().succeeded(), 0u);
 }
 
 TEST_F(CurveAuthTest, ClientTrustingAnotherServerKeyGetsNothing) {
@@ -157,7 +168,9 @@ TEST_F(CurveAuthTest, ClientTrustingAnotherServerKeyGetsNothing) {
   zmq::socket_t dealer = Client(&worker, impostor.public_key);
   dealer.connect(server.endpoint());
   dealer.send(zmq::str_buffer("READY"), zmq::send_flags::none);
-  EXPECT_TRUE(RecvWithin(server.router(), milliseconds(1000)).empty());
+  EXPECT_TRUE(
+      WaitFor([&] { return server.monitor().handshake_failures() >= 1; }, milliseconds(5000)));
+  EXPECT_TRUE(RecvWithin(server.router(), milliseconds(300)).empty());
   EXPECT_EQ(server.zap().accepted(), 0u);
 }
 
@@ -231,6 +244,26 @@ TEST(KeygenCommandTest, WritesALoadablePairAndRefusesToOverwrite) {
   std::vector<char*> argv2 = {missing[0].data()};
   EXPECT_EQ(RunKeygen(1, argv2.data()), 2);  // --out is required
   std::filesystem::remove_all(dir);
+}
+
+}  // namespace
+}  // namespace vabs::coordinator
+
+namespace vabs::coordinator {
+namespace {
+
+TEST(HandshakeMonitorTest, StopsCleanlyWhetherTheSocketIsOpenOrClosed) {
+  zmq::context_t context;
+  zmq::socket_t open_socket(context, zmq::socket_type::router);
+  zmq::socket_t closed_socket(context, zmq::socket_type::router);
+  {
+    auto a = HandshakeMonitor::Start(context, open_socket);
+    auto b = HandshakeMonitor::Start(context, closed_socket);
+    ASSERT_TRUE(a.ok() && b.ok());
+    closed_socket.close();
+  }  // both destructors return: neither thread is left waiting
+  open_socket.close();
+  SUCCEED();
 }
 
 }  // namespace

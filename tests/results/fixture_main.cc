@@ -19,6 +19,8 @@ int main(int argc, char** argv) {
   }
   const int seeds = argc == 4 ? std::atoi(argv[3]) : 5;
   vabs::Status s = vabs::results::testing::WriteFixtureStudy(**db, seeds);
+  // Leave one self-contained file (no -wal / -shm), so a test may rename it over another.
+  if (s.ok()) s = (*db)->Exec("PRAGMA journal_mode=DELETE");
   if (!s.ok()) {
     std::fprintf(stderr, "%s\n", s.ToString().c_str());
     return 1;

@@ -4,11 +4,15 @@
 
 #include <gtest/gtest.h>
 
+#include <sstream>
+
 #include "results/statistics.h"
 #include "study_fixture.h"
 
 namespace vabs::results {
 namespace {
+
+using nlohmann::json;
 
 Report FixtureReport(int cilrs_seeds = 5) {
   auto db = Db::Open(":memory:");
@@ -20,8 +24,176 @@ Report FixtureReport(int cilrs_seeds = 5) {
   return std::move(report).value();
 }
 
+// Every number below was checked against an independent computation (Python's statistics
+// module over the fixture's outcome rule, study_fixture.h): per-seed rates, mean, std (n - 1),
+// CV, 95 % t intervals, the O rows, Table IV's repetition spread and the breakdown.
+const char* kGolden = R"golden(# Study fixture
+
+## Table I: annotation cost per variant
+
+| Variant | Kind     | Classes | Labeled images | s / image / class | Cost (hours) |
+|---------|----------|---------|----------------|-------------------|--------------|
+| cilrs   | rgb      |       0 |              0 |                 0 |          0.0 |
+| hybrid  | hybrid   |       6 |           1600 |                20 |         53.3 |
+| std6    | standard |       6 |           1600 |               300 |        800.0 |
+
+Fine masks 300 s per image per class, boxes / coarse polygons 20 s (Zlateski et al.).
+
+## Table III: cilrs - Town02, test weather - success rate (%) per training seed
+
+| Task | Seed 1 | Seed 2 | Seed 3 | Seed 4 | Seed 5 | Mean  | Std  | CV   | 95% CI | Seeds     |
+|------|--------|--------|--------|--------|--------|-------|------|------|--------|-----------|
+| E    |     26 |     44 |     42 |     48 |     46 | 41.20 | 8.79 | 0.21 | ±10.91 | 5/5 seeds |
+| R    |     24 |     26 |     30 |     32 |     40 | 30.40 | 6.23 | 0.20 |  ±7.73 | 5/5 seeds |
+| D    |      0 |      2 |      4 |      4 |     18 |  5.60 | 7.13 | 1.27 |  ±8.85 | 5/5 seeds |
+| O    |  16.67 |     24 |  25.33 |     28 |  34.67 | 25.73 | 6.53 | 0.25 |  ±8.10 | 5/5 seeds |
+
+Std is the sample standard deviation (n - 1) across training seeds, CV = std / mean, 95% CI the half-width of the t interval of the mean; O is the mean of the densities of each seed.
+
+## Table III: hybrid - Town02, test weather - success rate (%) per training seed
+
+| Task | Seed 1 | Seed 2 | Seed 3 | Seed 4 | Seed 5 | Mean  | Std  | CV   | 95% CI | Seeds     |
+|------|--------|--------|--------|--------|--------|-------|------|------|--------|-----------|
+| E    |     76 |     80 |     82 |     78 |     90 | 81.20 | 5.40 | 0.07 |  ±6.71 | 5/5 seeds |
+| R    |     64 |     68 |     72 |     72 |     72 | 69.60 | 3.58 | 0.05 |  ±4.44 | 5/5 seeds |
+| D    |     28 |     22 |     18 |     34 |     22 | 24.80 | 6.26 | 0.25 |  ±7.77 | 5/5 seeds |
+| O    |     56 |  56.67 |  57.33 |  61.33 |  61.33 | 58.53 | 2.60 | 0.04 |  ±3.23 | 5/5 seeds |
+
+Std is the sample standard deviation (n - 1) across training seeds, CV = std / mean, 95% CI the half-width of the t interval of the mean; O is the mean of the densities of each seed.
+
+## Table III: std6 - Town02, test weather - success rate (%) per training seed
+
+| Task | Seed 1 | Seed 2 | Seed 3 | Mean  | Std  | CV   | 95% CI | Seeds                |
+|------|--------|--------|--------|-------|------|------|--------|----------------------|
+| E    |     90 |     80 | failed | 85.00 | 7.07 | 0.08 | ±63.53 | 2/3 seeds (1 failed) |
+| R    |     74 |     60 | failed | 67.00 | 9.90 | 0.15 | ±88.94 | 2/3 seeds (1 failed) |
+| D    |     30 |     20 | failed | 25.00 | 7.07 | 0.28 | ±63.53 | 2/3 seeds (1 failed) |
+| O    |  64.67 |  53.33 | -      | 59.00 | 8.01 | 0.14 | ±72.00 | 2/3 seeds (1 failed) |
+
+Std is the sample standard deviation (n - 1) across training seeds, CV = std / mean, 95% CI the half-width of the t interval of the mean; O is the mean of the densities of each seed.
+
+## Table IV: success rate (%) over evaluation repetitions of one model, mean ± std
+
+| Variant | Model  | Town   | Weather      | E            | R            | D            | Repetitions |
+|---------|--------|--------|--------------|--------------|--------------|--------------|-------------|
+| cilrs   | seed 5 | Town02 | test weather |        46.00 |        40.00 |        18.00 |           1 |
+| hybrid  | seed 4 | Town02 | test weather |        78.00 |        72.00 |        34.00 |           1 |
+| std6    | seed 1 | Town02 | test weather | 90.00 ± 4.00 | 74.00 ± 4.00 | 30.00 ± 4.00 |           3 |
+
+Model: the variant's training seed with the highest mean success (the paper's best model); this spread is evaluation noise only, not training-seed variance.
+
+## Success / collision / timeout (%), mean over training seeds (Figs. 3, 5, 6)
+
+| Variant | Town   | Weather      | Task | Success | Collision | Timeout | Vehicle | Pedestrian | Static | Seeds                |
+|---------|--------|--------------|------|---------|-----------|---------|---------|------------|--------|----------------------|
+| cilrs   | Town02 | test weather | E    |   41.20 |     42.80 |   16.00 |   28.80 |       0.00 |  14.00 |            5/5 seeds |
+| cilrs   | Town02 | test weather | R    |   30.40 |     50.80 |   18.80 |   34.40 |       0.00 |  16.40 |            5/5 seeds |
+| cilrs   | Town02 | test weather | D    |    5.60 |     70.00 |   24.40 |   46.80 |       0.00 |  23.20 |            5/5 seeds |
+| cilrs   | Town02 | test weather | O    |   25.73 |     54.53 |   19.73 |   36.67 |       0.00 |  17.87 |            5/5 seeds |
+| hybrid  | Town02 | test weather | E    |   81.20 |     12.80 |    6.00 |    8.80 |       0.00 |   4.00 |            5/5 seeds |
+| hybrid  | Town02 | test weather | R    |   69.60 |     22.00 |    8.40 |   15.20 |       0.00 |   6.80 |            5/5 seeds |
+| hybrid  | Town02 | test weather | D    |   24.80 |     54.80 |   20.40 |   36.80 |       0.00 |  18.00 |            5/5 seeds |
+| hybrid  | Town02 | test weather | O    |   58.53 |     29.87 |   11.60 |   20.27 |       0.00 |   9.60 |            5/5 seeds |
+| std6    | Town02 | test weather | E    |   85.00 |      9.67 |    5.33 |    7.00 |       0.00 |   2.67 | 2/3 seeds (1 failed) |
+| std6    | Town02 | test weather | R    |   67.00 |     23.67 |    9.33 |   16.00 |       0.00 |   7.67 | 2/3 seeds (1 failed) |
+| std6    | Town02 | test weather | D    |   25.00 |     55.33 |   19.67 |   37.00 |       0.00 |  18.33 | 2/3 seeds (1 failed) |
+| std6    | Town02 | test weather | O    |   59.00 |     29.56 |   11.44 |   20.00 |       0.00 |   9.56 | 2/3 seeds (1 failed) |
+)golden";
+
 TEST(Report, MarkdownGolden) {
-  std::printf("%s", RenderMarkdown(FixtureReport()).c_str());
+  const std::string md = RenderMarkdown(FixtureReport());
+  if (md != kGolden) {
+    // Line by line, so a failure names the number that changed.
+    std::istringstream got(md), want(kGolden);
+    std::string g, w;
+    int line = 0;
+    while (std::getline(want, w)) {
+      ++line;
+      std::getline(got, g);
+      EXPECT_EQ(g, w) << "report line " << line;
+    }
+    ADD_FAILURE() << "full report:\n" << md;
+  }
+}
+
+TEST(Report, AStudyInProgressSaysWhichSeedsAreMissing) {
+  const std::string md = RenderMarkdown(FixtureReport(/*cilrs_seeds=*/3));
+  // CILRS: 3 of 5 seeds evaluated; its std is over 3 seeds and says so.
+  EXPECT_NE(md.find("| E    |     26 |     44 |     42 | -      | -      | 37.33 | 9.87 | 0.26 "),
+            std::string::npos)
+      << md;
+  EXPECT_NE(md.find("3/5 seeds"), std::string::npos);
+  // Hybrid: planned, nothing finished yet.
+  EXPECT_NE(md.find("0/5 seeds"), std::string::npos);
+}
+
+TEST(Report, JsonLinesAreTypedRecords) {
+  std::istringstream lines(RenderJsonLines(FixtureReport()));
+  std::string line;
+  int table3 = 0;
+  bool saw_std6_overall = false;
+  while (std::getline(lines, line)) {
+    const json j = json::parse(line);  // throws (fails the test) on a bad line
+    ASSERT_TRUE(j.contains("table"));
+    if (j["table"] != "table3") continue;
+    ++table3;
+    if (j["variant"] == "cilrs" && j["density"] == "dense") {
+      EXPECT_NEAR(j["mean"].get<double>(), 5.6, 1e-9);
+      EXPECT_NEAR(j["cv"].get<double>(), 1.2727521, 1e-6);
+      EXPECT_EQ(j["per_seed"]["5"], 18.0);
+    }
+    if (j["variant"] == "std6" && j["density"] == "overall") {
+      saw_std6_overall = true;
+      EXPECT_EQ(j["seeds"], 2);
+      EXPECT_EQ(j["planned_seeds"], 3);
+      EXPECT_EQ(j["failed_seeds"], 1);
+      EXPECT_TRUE(j["per_seed"]["3"].is_null());
+    }
+  }
+  EXPECT_EQ(table3, 12);  // 3 variants x E/R/D/O
+  EXPECT_TRUE(saw_std6_overall);
+}
+
+TEST(Report, CsvLatexAndHtml) {
+  const Report report = FixtureReport();
+  const std::string csv = RenderCsv(report);
+  EXPECT_NE(csv.find("table3,E,26,44,42,48,46,41.20,8.79,0.21,±10.91,5/5 seeds"),
+            std::string::npos)
+      << csv;
+  const std::string latex = RenderLatex(report);
+  EXPECT_NE(latex.find("E & 26 & 44 & 42 & 48 & 46 & 41.20 & 8.79 & 0.21 & $\\pm$10.91"),
+            std::string::npos)
+      << latex;
+  EXPECT_EQ(latex.find("±"), std::string::npos);
+  const std::string html = RenderHtmlPage(report);
+  EXPECT_EQ(html.rfind("<!DOCTYPE html>", 0), 0u);
+  EXPECT_NE(html.find("<td class=\"num\">41.20</td>"), std::string::npos);
+  EXPECT_NE(html.find("<svg class=\"stacked-bars\""), std::string::npos);
+  EXPECT_NE(html.find("<svg class=\"loss-curves\""), std::string::npos);
+  EXPECT_EQ(html.find("<script"), std::string::npos);  // the static page needs no script
+  // And loads nothing (the only URL is the SVG namespace name).
+  EXPECT_EQ(html.find("src="), std::string::npos);
+  EXPECT_EQ(html.find("href="), std::string::npos);
+  EXPECT_EQ(html.find("@import"), std::string::npos);
+}
+
+TEST(Report, AnEmptyStudyFileGivesEmptyTables) {
+  auto db = Db::Open(":memory:");
+  ASSERT_TRUE(db.ok());
+  auto report = BuildReport(**db);
+  ASSERT_TRUE(report.ok()) << report.status().ToString();
+  const std::string md = RenderMarkdown(*report);
+  EXPECT_NE(md.find("(no rows yet)"), std::string::npos);
+  EXPECT_TRUE(report->bars.empty());
+}
+
+TEST(Format, Rates) {
+  EXPECT_EQ(FormatRate(26), "26");
+  EXPECT_EQ(FormatRate(16.666666), "16.67");
+  EXPECT_EQ(FormatRate(0), "0");
+  EXPECT_EQ(FormatRate(56.5), "56.5");
+  EXPECT_EQ(Fixed2(41.2), "41.20");
+  EXPECT_EQ(Fixed2(-0.001), "0.00");
 }
 
 }  // namespace
