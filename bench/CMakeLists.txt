@@ -5,3 +5,6 @@ add_library(vabs_bench STATIC
   bench_render.cc)
 add_library(vabs::bench ALIAS vabs_bench)
 target_link_libraries(vabs_bench PUBLIC vabs_shared PRIVATE vabs_coordinator vabs_sim nlohmann_json::nlohmann_json)
+# `vabs bench dispatch` (orchestrator issue): simulated workers speak the wire protocol.
+target_sources(vabs_bench PRIVATE bench_dispatch.cc)
+target_link_libraries(vabs_bench PRIVATE PkgConfig::ZMQ)

@@ -13,6 +13,10 @@ packages=(
 )
 if [ "$mode" = "test" ]; then
   packages+=(libgtest-dev parallel python3-yaml)
+  # The browser test (tests/browser): Debian's chromium, driven from node by playwright-core.
+  packages+=(chromium)
+  command -v node >/dev/null || packages+=(nodejs)
+  command -v npm >/dev/null || packages+=(npm)
 fi
 
 missing=()

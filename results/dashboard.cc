@@ -109,12 +109,58 @@ void SendError(httplib::Response& res, const Status& status) {
   res.set_content(json{{"error", status.ToString()}}.dump(), "application/json");
 }
 
+// What the report depends on, cheaply: a poll on an unchanged study reuses the last report
+// instead of re-running the statistics views (about 1 s for 50k episodes on one core).
+Result<std::string> ResultsFingerprint(Db& db) {
+  VABS_ASSIGN_OR_RETURN(
+      Statement st,
+      db.Prepare("SELECT (SELECT coalesce(max(id), 0) || '/' || count(*) FROM episodes),"
+                 " (SELECT count(*) FROM training_curves), (SELECT count(*) FROM annotation_cost),"
+                 " (SELECT count(*) || '/' || total(state = 'failed') FROM jobs"
+                 "  WHERE stage = 'evaluate'), (SELECT count(*) FROM studies)"));
+  VABS_ASSIGN_OR_RETURN(bool row, st.Step());
+  VABS_CHECK(row);
+  std::string key;
+  for (int c = 0; c < st.ColumnCount(); ++c) key += st.ColumnText(c) + ";";
+  return key;
+}
+
 }  // namespace
 
 struct DashboardServer::Impl {
   httplib::Server server;
   std::thread thread;
   std::mutex join_mu;
+
+  // The last report built, by results fingerprint (guarded by cache_mu).
+  std::mutex cache_mu;
+  std::string cache_key;
+  std::string cached_fragment;
+  std::string cached_tables;
+
+  // Returns the fragment and the tables JSON of the study at `path`, rebuilt only when its
+  // results changed. Thread safe.
+  Status Cached(const std::string& path, std::string* fragment, std::string* tables) {
+    VABS_ASSIGN_OR_RETURN(std::unique_ptr<Db> db, OpenStudyForReading(path));
+    VABS_ASSIGN_OR_RETURN(std::string key, ResultsFingerprint(*db));
+    {
+      std::lock_guard<std::mutex> lock(cache_mu);
+      if (key == cache_key) {
+        *fragment = cached_fragment;
+        *tables = cached_tables;
+        return Status::Ok();
+      }
+    }
+    VABS_ASSIGN_OR_RETURN(Report report, BuildReport(*db));
+    const json report_json = ReportJson(report);
+    *fragment = RenderHtmlFragment(report);
+    *tables = report_json.dump();
+    std::lock_guard<std::mutex> lock(cache_mu);
+    cache_key = key;
+    cached_fragment = *fragment;
+    cached_tables = *tables;
+    return Status::Ok();
+  }
 };
 
 DashboardServer::DashboardServer(std::string db_path, DashboardOptions options)
@@ -147,21 +193,18 @@ Result<int> DashboardServer::Start() {
     if (!status.ok()) return SendError(res, status.status());
     res.set_content(status->dump(), "application/json");
   });
-  server.Get("/api/tables", [path](const httplib::Request&, httplib::Response& res) {
+  Impl* impl = impl_.get();
+  server.Get("/api/tables", [path, impl](const httplib::Request&, httplib::Response& res) {
     res.set_header("Cache-Control", "no-store");
-    auto db = OpenStudyForReading(path);
-    if (!db.ok()) return SendError(res, db.status());
-    auto report = ReportJson(**db);
-    if (!report.ok()) return SendError(res, report.status());
-    res.set_content(report->dump(), "application/json");
+    std::string fragment, tables;
+    if (Status s = impl->Cached(path, &fragment, &tables); !s.ok()) return SendError(res, s);
+    res.set_content(tables, "application/json");
   });
-  server.Get("/api/fragment", [path](const httplib::Request&, httplib::Response& res) {
+  server.Get("/api/fragment", [path, impl](const httplib::Request&, httplib::Response& res) {
     res.set_header("Cache-Control", "no-store");
-    auto db = OpenStudyForReading(path);
-    if (!db.ok()) return SendError(res, db.status());
-    auto report = BuildReport(**db);
-    if (!report.ok()) return SendError(res, report.status());
-    res.set_content(RenderHtmlFragment(*report), "text/html; charset=utf-8");
+    std::string fragment, tables;
+    if (Status s = impl->Cached(path, &fragment, &tables); !s.ok()) return SendError(res, s);
+    res.set_content(fragment, "text/html; charset=utf-8");
   });
 
   // SO_REUSEADDR only: httplib's default adds SO_REUSEPORT, which would let a second
@@ -247,6 +290,10 @@ Result<json> StudyStatusFromDb(Db& db) {
 
 Result<json> ReportJson(Db& db) {
   VABS_ASSIGN_OR_RETURN(Report report, BuildReport(db));
+  return ReportJson(report);
+}
+
+json ReportJson(const Report& report) {
   json out = {{"study", report.study}, {"tables", json::array()}, {"bars", json::array()},
               {"curves", json::array()}};
   for (const auto& t : report.tables) out["tables"].push_back(TableJson(t));

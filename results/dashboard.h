@@ -11,6 +11,7 @@
 #include <nlohmann/json.hpp>
 
 #include "results/db.h"
+#include "results/report.h"
 #include "shared/status.h"
 
 namespace vabs::results {
@@ -62,5 +63,6 @@ Result<nlohmann::json> StudyStatusFromDb(Db& db);
 
 // The report as the JSON object /api/tables serves.
 Result<nlohmann::json> ReportJson(Db& db);
+nlohmann::json ReportJson(const Report& report);
 
 }  // namespace vabs::results

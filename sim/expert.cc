@@ -95,11 +95,13 @@ Controls Expert::Act(const World& world) {
   const double front = ego.length_m / 2;
   for (const Pedestrian& p : world.pedestrians()) {
     if ((p.pose.position - ego.pose.position).SquaredNorm() > 40.0 * 40.0) continue;
+    // One beside the car (not in front of the bumper) waits for it to move on.
+    if ((p.pose.position - ego.pose.position).Dot(FromYaw(ego.pose.yaw_rad)) < ego.length_m / 2 - 0.2) continue;
     // Where it stands and where it will be in a second.
     const Vec2 vel = p.moving ? FromYaw(p.pose.yaw_rad) * p.speed_mps : Vec2{};
     const bool on_road = p.state == PedestrianState::kCrossing || town.OnRoad(p.pose.position);
     if (!on_road && !town.OnRoad(p.pose.position + vel * 1.0)) continue;
-    const double clearance = ego.width_m / 2 + p.radius_m + 0.9;
+    const double clearance = ego.width_m / 2 + p.radius_m + 0.5;
     const double d = std::min(path_distance(p.pose.position, clearance, p_.pedestrian_slow_m),
                               path_distance(p.pose.position + vel * 1.0, clearance, p_.pedestrian_slow_m));
     if (d > p_.pedestrian_slow_m) continue;

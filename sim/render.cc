@@ -397,7 +397,7 @@ CameraSpec SideCamera(float yaw_deg, int width, int height) {
 struct Renderer::Scratch {
   render::GBuffer g;
   std::vector<uint16_t> stamp;
-  std::vector<float> colour;
+  render::ShadeScratch shade;
 };
 
 Renderer::Renderer() : scratch_(std::make_unique<Scratch>()) {}
@@ -445,7 +445,7 @@ Status Renderer::Render(const StaticScene& scene, const DynamicScene& dynamic, c
   render::FinishGeometry(g, dynamic, out);
   if (options.rgb) {
     render::Shade(g, cam, scene.style_id, GetWeather(options.weather).value(), options.seed,
-                  options.step, out, &scratch_->colour);
+                  options.step, out, &scratch_->shade);
   } else {
     out->rgb.clear();
   }
@@ -463,7 +463,7 @@ Status Renderer::RenderReference(const StaticScene& scene, const DynamicScene& d
   render::FinishGeometry(g, dynamic, out);
   if (options.rgb) {
     render::Shade(g, cam, scene.style_id, GetWeather(options.weather).value(), options.seed,
-                  options.step, out, &scratch_->colour);
+                  options.step, out, &scratch_->shade);
   } else {
     out->rgb.clear();
   }

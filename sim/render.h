@@ -75,9 +75,25 @@ void RaycastScene(const StaticScene& scene, const DynamicScene& dynamic, const C
 // Depth, labels, instance image and boxes of `out` from the geometry pass.
 void FinishGeometry(const GBuffer& g, const DynamicScene& dynamic, Frame* out);
 
-// RGB of `out`: materials, textures, lighting, then weather post-processing. `scratch` is
-// reused between calls (3 floats per pixel).
+// Per-pixel ray quantities that depend only on the camera's intrinsics and pitch (not on the
+// ego's pose, since the camera has no roll): cached between frames.
+struct RayCache {
+  int width = 0, height = 0;
+  float fx = 0, up_z = 2;
+  std::vector<float> inv_len;  // [H][W] 1 / |ray|
+  std::vector<float> wet_k;    // [H][W] 0.25 + 0.75 * Fresnel of the ground seen by the ray
+  std::vector<float> sky_t;    // [H][W] sky gradient of the ray mirrored in the ground
+  void Update(const CameraModel& cam);
+};
+
+// Scratch of Shade, reused between calls.
+struct ShadeScratch {
+  std::vector<float> colour;  // [H][W][3]
+  RayCache rays;
+};
+
+// RGB of `out`: materials, textures, lighting, then weather post-processing.
 void Shade(const GBuffer& g, const CameraModel& cam, int style_id, const WeatherParams& weather,
-           uint64_t seed, int64_t step, Frame* out, std::vector<float>* scratch);
+           uint64_t seed, int64_t step, Frame* out, ShadeScratch* scratch);
 
 }  // namespace vabs::sim::render

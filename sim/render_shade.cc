@@ -47,20 +47,21 @@ inline int32_t FloorI(float v) {
 constexpr int kTile = 256;
 constexpr size_t kSensorNoise = 1 << 16;
 struct NoiseTables {
-  std::array<float, kTile * kTile> white;
-  std::array<float, kTile * kTile> smooth;
+  std::array<uint8_t, kTile * kTile> white;   // 0..255: bytes keep the tables in L1/L2
+  std::array<uint8_t, kTile * kTile> smooth;
   std::array<float, kSensorNoise> sensor;  // uniform, zero mean, unit std
 };
+inline float Unit(uint8_t v) { return v * (1.0f / 255.0f); }
 
 NoiseTables MakeNoiseTables() {
   NoiseTables t;
+  std::array<float, kTile * kTile> white, smooth, tmp;
   for (int j = 0; j < kTile; ++j)
-    for (int i = 0; i < kTile; ++i) t.white[j * kTile + i] = Hash01(i, j, 0x5eed);
+    for (int i = 0; i < kTile; ++i) white[j * kTile + i] = Hash01(i, j, 0x5eed);
   for (size_t k = 0; k < kSensorNoise; ++k) {
     t.sensor[k] = (Hash01(static_cast<int32_t>(k), 17, 0x0153) * 2.0f - 1.0f) * 1.7320508f;
   }
   // Box blur of radius 3 (twice) over the wrapped tile, then stretched back to [0, 1].
-  std::array<float, kTile * kTile> tmp;
   auto blur = [](const std::array<float, kTile * kTile>& in, std::array<float, kTile * kTile>& out,
                  bool horizontal) {
     for (int j = 0; j < kTile; ++j)
@@ -74,16 +75,19 @@ NoiseTables MakeNoiseTables() {
         out[j * kTile + i] = sum / 7.0f;
       }
   };
-  blur(t.white, tmp, true);
-  blur(tmp, t.smooth, false);
-  blur(t.smooth, tmp, true);
-  blur(tmp, t.smooth, false);
+  blur(white, tmp, true);
+  blur(tmp, smooth, false);
+  blur(smooth, tmp, true);
+  blur(tmp, smooth, false);
   float lo = 1, hi = 0;
-  for (float v : t.smooth) {
+  for (float v : smooth) {
     lo = std::min(lo, v);
     hi = std::max(hi, v);
   }
-  for (float& v : t.smooth) v = (v - lo) / (hi - lo);
+  for (size_t k = 0; k < smooth.size(); ++k) {
+    t.white[k] = static_cast<uint8_t>(white[k] * 255.0f + 0.5f);
+    t.smooth[k] = static_cast<uint8_t>((smooth[k] - lo) / (hi - lo) * 255.0f + 0.5f);
+  }
   return t;
 }
 
@@ -99,11 +103,11 @@ inline int TileIndex(float x, float y, float freq, uint32_t salt) {
 }
 // Blocky white noise in [0, 1): one value per cell of size 1 / freq.
 inline float CellNoise(float x, float y, float freq, uint32_t salt) {
-  return Tables().white[TileIndex(x, y, freq, salt)];
+  return Unit(Tables().white[TileIndex(x, y, freq, salt)]);
 }
 // Smooth noise in [0, 1] with features about 4 / freq across.
 inline float ValueNoise(float x, float y, float freq, uint32_t salt) {
-  return Tables().smooth[TileIndex(x, y, freq * 4.0f, salt)];
+  return Unit(Tables().smooth[TileIndex(x, y, freq * 4.0f, salt)]);
 }
 inline float Frac(float v) { return v - static_cast<float>(FloorI(v)); }
 
@@ -407,29 +411,31 @@ GroundTable MakeGroundTable(const Style& style, const Lighting& l) {
   return t;
 }
 
-// A wet ground point p of class `cls` with dry colour `dry`, seen along ray d: darker albedo
-// plus a Fresnel-weighted mirror image of the sky and the sun; puddles are near mirrors.
-Col WetGround(Col dry, float reflectivity, const Lighting& l, Vec3 p, Vec3 d,
-              const Vec3& cam_pos) {
+// A wet ground point p with dry colour `dry`, seen along ray d (|d| = 1 / inv_len): darker
+// albedo plus a Fresnel-weighted (wet_k) mirror image of the sky gradient (sky_t) and the sun;
+// puddles are near mirrors. Inline, with the pose-independent terms cached per camera
+// (RayCache): it runs for most pixels of wet weathers.
+inline Col WetGround(Col dry, float reflectivity, const Lighting& l, const NoiseTables& nt,
+                     Vec3 p, Vec3 d, float inv_len, float wet_k, float sky_t) {
   const float wet = l.wetness * reflectivity;
-  const float puddle =
-      l.puddles > 0 ? std::clamp((ValueNoise(p.x, p.y, 0.4f, 8) - (1.0f - l.puddles)) * 6.0f,
-                                 0.0f, 1.0f)
-                    : 0.0f;
-  d = (1.0f / std::sqrt(Dot(d, d))) * d;
-  const float cos_i = std::max(0.0f, -d.z);
-  const float m = 1.0f - cos_i, m2 = m * m;
-  const float fresnel = 0.05f + 0.95f * m2 * m2 * m;
-  const float mirror =
-      std::min(1.0f, wet * (0.25f + 0.75f * fresnel) + 0.7f * puddle * reflectivity);
-  const Vec3 r{d.x, d.y, -d.z};
-  Col sky = SkyColour(l, r, cam_pos, false);
-  // Sun glint: a sharp specular lobe in the reflected direction.
-  const float cs = Dot(r, l.sun);
-  if (cs > 0.9f) {
-    float g = (cs - 0.9f) * 10.0f;
-    g = g * g * g * g;
-    sky = sky + (1.5f * g) * l.sun_colour;
+  float puddle = 0;
+  if (l.puddles > 0) {
+    const float v = Unit(nt.smooth[TileIndex(p.x, p.y, 1.6f, 8)]);
+    puddle = std::min(std::max((v - (1.0f - l.puddles)) * 6.0f, 0.0f), 1.0f);
+  }
+  const float mirror = std::min(1.0f, wet * wet_k + 0.7f * puddle * reflectivity);
+  Col sky = Mix(l.horizon, l.zenith, sky_t);
+  // The sun seen in the mirror: cosine between the reflected ray (d.x, d.y, -d.z) and the sun.
+  const float cs = (d.x * l.sun.x + d.y * l.sun.y - d.z * l.sun.z) * inv_len;
+  if (cs > 0) {
+    const float c2 = cs * cs, c4 = c2 * c2, c8 = c4 * c4;
+    float k = 0.35f * c8 * (1.0f - l.cloudiness);
+    if (cs > 0.9f) {  // sun glint: a sharp specular lobe
+      float g = (cs - 0.9f) * 10.0f;
+      g = g * g;
+      k += 1.5f * g * g;
+    }
+    sky = sky + k * l.sun_colour;
   }
   return Mix((1.0f - 0.45f * wet) * dry, sky, mirror);
 }
@@ -440,13 +446,40 @@ inline uint8_t ToByte(float v) {
 
 }  // namespace
 
+void RayCache::Update(const CameraModel& cam) {
+  if (width == cam.width && height == cam.height && fx == cam.fx && up_z == cam.up.z) return;
+  width = cam.width;
+  height = cam.height;
+  fx = cam.fx;
+  up_z = cam.up.z;
+  const size_t n = static_cast<size_t>(width) * height;
+  inv_len.resize(n);
+  wet_k.resize(n);
+  sky_t.resize(n);
+  for (int j = 0; j < height; ++j) {
+    const float yn = cam.Yn(j);
+    const float dz = cam.fwd.z + yn * cam.up.z;  // the ray's z, the same along the row
+    for (int i = 0; i < width; ++i) {
+      const size_t p = static_cast<size_t>(j) * width + i;
+      const float xn = cam.Xn(i);
+      // |ray|^2 = 1 + xn^2 + yn^2: the camera axes are orthonormal.
+      inv_len[p] = 1.0f / std::sqrt(1.0f + xn * xn + yn * yn);
+      const float e = std::max(0.0f, -dz * inv_len[p]);  // the incidence cosine on the ground
+      const float m = 1.0f - e, m2 = m * m;
+      wet_k[p] = 0.25f + 0.75f * (0.05f + 0.95f * m2 * m2 * m);
+      sky_t[p] = std::min(1.0f, e * 2.2f);
+    }
+  }
+}
+
 void Shade(const GBuffer& g, const CameraModel& cam, int style_id, const WeatherParams& weather,
-           uint64_t seed, int64_t step, Frame* out, std::vector<float>* scratch) {
+           uint64_t seed, int64_t step, Frame* out, ShadeScratch* scratch) {
   const int w = g.width, h = g.height;
   const size_t n = static_cast<size_t>(w) * h;
   const Style style = GetStyle(style_id);
   const Lighting light = MakeLighting(weather);
   const GroundTable ground = MakeGroundTable(style, light);
+  const NoiseTables& nt = Tables();
   std::vector<FaceShade> faces;
   faces.reserve(g.faces.size());
   for (const FaceRef& f : g.faces) faces.push_back(MakeFaceShade(f, style, light));
@@ -454,7 +487,9 @@ void Shade(const GBuffer& g, const CameraModel& cam, int style_id, const Weather
   std::vector<float> xn(w);
   for (int i = 0; i < w; ++i) xn[i] = cam.Xn(i);
   // Pass 1: linear colour per pixel into the scratch buffer.
-  std::vector<float>& colour = *scratch;
+  std::vector<float>& colour = scratch->colour;
+  scratch->rays.Update(cam);
+  const RayCache& rays = scratch->rays;
   colour.resize(3 * n);
   const float sky_fog = std::min(1.0f, weather.fog_density * 25.0f);
   for (int j = 0; j < h; ++j) {
@@ -473,7 +508,10 @@ void Shade(const GBuffer& g, const CameraModel& cam, int style_id, const Weather
         if (s == kSurfaceGround) {
           const uint8_t cls = g.label[p];
           c = ground.lit[cls << 4 | g.ground_shade[p]];
-          if (light.wetness > 0) c = WetGround(c, ground.reflectivity[cls], light, pt, ray, cam.pos);
+          if (light.wetness > 0) {
+            c = WetGround(c, ground.reflectivity[cls], light, nt, pt, ray, rays.inv_len[p],
+                          rays.wet_k[p], rays.sky_t[p]);
+          }
         } else {
           c = ShadeFace(faces[s - kSurfaceFirstFace], style, light, pt);
         }

@@ -73,45 +73,73 @@ void GroundRaster::FillSegment(float ax, float ay, float bx, float by, float hal
   }
 }
 
-void GroundRaster::BakeTexture(int style_id, uint64_t seed) {
-  // Smooth patches: a coarse lattice of random values, bilinearly interpolated.
-  const uint64_t base = DeriveSeed(seed, HashName("ground_texture") + style_id);
-  auto lattice = [base](int64_t i, int64_t j) {
-    return static_cast<float>(SplitMix64(base ^ SplitMix64((i << 32) ^ (j & 0xffffffff))) >> 40) *
-           (1.0f / 16777216.0f);
-  };
-  auto smooth = [&](float x, float y, float period) {
-    const float fx = x / period, fy = y / period;
-    const int64_t i = static_cast<int64_t>(std::floor(fx)), j = static_cast<int64_t>(std::floor(fy));
+namespace {
+
+// Smooth noise over the raster: random values on a lattice of `period` metres, bilinearly
+// interpolated. Coordinates are relative to the raster's origin, so never negative.
+class Lattice {
+ public:
+  Lattice(uint64_t seed, float period_m, float extent_x_m, float extent_y_m)
+      : inv_period_(1.0f / period_m),
+        nx_(static_cast<int>(extent_x_m / period_m) + 2),
+        ny_(static_cast<int>(extent_y_m / period_m) + 2),
+        v_(static_cast<size_t>(nx_) * ny_) {
+    for (size_t k = 0; k < v_.size(); ++k) {
+      v_[k] = static_cast<float>(SplitMix64(seed + k) >> 40) * (1.0f / 16777216.0f);
+    }
+  }
+  float At(float x, float y) const {
+    const float fx = x * inv_period_, fy = y * inv_period_;
+    const int i = std::min(static_cast<int>(fx), nx_ - 2), j = std::min(static_cast<int>(fy), ny_ - 2);
     const float tx = fx - i, ty = fy - j;
-    const float a = lattice(i, j), b = lattice(i + 1, j), c = lattice(i, j + 1),
-                d = lattice(i + 1, j + 1);
-    return (a * (1 - tx) + b * tx) * (1 - ty) + (c * (1 - tx) + d * tx) * ty;
-  };
+    const float* r0 = &v_[static_cast<size_t>(j) * nx_ + i];
+    const float* r1 = r0 + nx_;
+    return (r0[0] * (1 - tx) + r0[1] * tx) * (1 - ty) + (r1[0] * (1 - tx) + r1[1] * tx) * ty;
+  }
+
+ private:
+  float inv_period_;
+  int nx_, ny_;
+  std::vector<float> v_;
+};
+
+}  // namespace
+
+void GroundRaster::BakeTexture(int style_id, uint64_t seed) {
+  const uint64_t base = DeriveSeed(seed, HashName("ground_texture") + style_id);
+  const float ex = nx * cell_m, ey = ny * cell_m;
+  const Lattice patches(DeriveSeed(base, 1), 3.0f, ex, ey);
+  const Lattice fine(DeriveSeed(base, 2), 0.7f, ex, ey);
+  const Lattice repairs(DeriveSeed(base, 3), 9.0f, ex, ey);
+  const Lattice wear(DeriveSeed(base, 4), 1.5f, ex, ey);
+  const Lattice meadow(DeriveSeed(base, 5), 4.0f, ex, ey);
   const float tile = style_id % 2 == 0 ? 0.6f : 0.4f;  // Town02: smaller pavers
   for (int j = 0; j < ny; ++j) {
-    const float y = y0_m + (j + 0.5f) * cell_m;
+    const float y = (j + 0.5f) * cell_m;  // relative to the origin, as the lattices are
     for (int i = 0; i < nx; ++i) {
-      const float x = x0_m + (i + 0.5f) * cell_m;
+      const float x = (i + 0.5f) * cell_m;
       uint8_t& cell = cells[static_cast<size_t>(j) * nx + i];
       const uint8_t l = cell & 0x0F;
       const float grain = static_cast<float>(SplitMix64(base + static_cast<uint64_t>(j) * nx + i) >> 40) *
                           (1.0f / 16777216.0f);
       float v;  // shade in [0, 1]
       if (l == label::kRoad) {
-        v = 0.55f * smooth(x, y, 3.0f) + 0.25f * grain + 0.2f * smooth(x, y, 0.7f);
-        if (smooth(x, y, 9.0f) > 0.8f) v *= 0.55f;  // tar repairs
+        v = 0.55f * patches.At(x, y) + 0.25f * grain + 0.2f * fine.At(x, y);
+        if (repairs.At(x, y) > 0.8f) v *= 0.55f;  // tar repairs
       } else if (l == label::kSidewalk) {
-        const float tu = x / tile, tv = y / tile;
-        const bool grout = tu - std::floor(tu) < cell_m / tile || tv - std::floor(tv) < cell_m / tile;
-        const float stone = static_cast<float>(SplitMix64(base ^ SplitMix64(
-                                static_cast<uint64_t>(std::floor(tu)) * 131071u +
-                                static_cast<uint64_t>(std::floor(tv)))) >> 40) * (1.0f / 16777216.0f);
+        // Paving tiles in world coordinates, so that they line up across the town.
+        const float tu = (x0_m + x) / tile, tv = (y0_m + y) / tile;
+        const float fu = tu - std::floor(tu), fv = tv - std::floor(tv);
+        const bool grout = fu < cell_m / tile || fv < cell_m / tile;
+        const uint64_t stone_id = static_cast<uint64_t>(static_cast<int64_t>(std::floor(tu)) * 131071 +
+                                                        static_cast<int64_t>(std::floor(tv)));
+        const float stone = static_cast<float>(SplitMix64(base ^ SplitMix64(stone_id)) >> 40) *
+                            (1.0f / 16777216.0f);
         v = grout ? 0.05f : 0.45f + 0.35f * stone + 0.2f * grain;
       } else if (l == label::kLaneMarking) {
-        v = 0.6f + 0.4f * grain * smooth(x, y, 1.5f);
+        v = 0.6f + 0.4f * grain * wear.At(x, y);
       } else {
-        v = 0.5f * smooth(x, y, 4.0f) + 0.5f * grain;
+        v = 0.5f * meadow.At(x, y) + 0.5f * grain;
       }
       const int shade = std::clamp(static_cast<int>(v * 16.0f), 0, 15);
       cell = static_cast<uint8_t>(l | (shade << 4));

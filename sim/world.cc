@@ -18,6 +18,7 @@ constexpr double kLookaheadM = 60.0;     // IDM leader search horizon
 constexpr double kJaywalkRatePerS = 0.004;  // per pedestrian walking along a road
 constexpr double kCarelessJaywalk = 0.35;   // share of jaywalkers who do not look
 constexpr uint32_t kFirstActorId = 1000000;  // actor ids never collide with the town's
+constexpr int kTurnBackSteps = 25;          // a pedestrian blocked on the road turns back after 2.5 s
 
 double Clamp(double v, double lo, double hi) { return std::min(std::max(v, lo), hi); }
 
@@ -322,7 +323,8 @@ double World::VehicleGap(int i, double horizon_m, double* leader_speed) {
     const Vec2 u = FromYaw(v.pose.yaw_rad);
     const Vec2 d = p.pose.position - v.pose.position;
     const double ahead = d.Dot(u), side = std::abs(u.Cross(d));
-    if (ahead > 0 && ahead < 15 && side < v.width_m / 2 + p.radius_m + 1.0)
+    // Only in front of the bumper: one beside the car waits for it to move on.
+    if (ahead > v.length_m / 2 && ahead < 15 && side < v.width_m / 2 + p.radius_m + 1.0)
       consider(ahead - v.length_m / 2 - p.radius_m - 1.5, 0);
   }
   // Down the lanes ahead.
@@ -424,6 +426,19 @@ void World::StepPedestrians() {
     if (p.state == PedestrianState::kCrossing) {
       const Vec2 next = p.pose.position + FromYaw(p.pose.yaw_rad) * (p.speed_mps * kStepS);
       p.moving = !CarInTheWay(next, p.radius_m);
+      p.blocked_steps = p.moving ? 0 : p.blocked_steps + 1;
+      if (p.blocked_steps > kTurnBackSteps) {
+        // Tired of waiting (the car may be waiting too): turn back to the kerb it came from.
+        p.blocked_steps = 0;
+        if (p.link < 0) {
+          std::swap(p.jay_from, p.jay_to);
+          p.t_m = std::max(0.0, (p.jay_to - p.jay_from).Norm() - p.t_m);
+        } else {
+          p.forward = !p.forward;
+          p.t_m = std::max(0.0, t.walk_links[p.link].length_m - p.t_m);
+        }
+        p.pose.yaw_rad = WrapAngle(p.pose.yaw_rad + 3.14159265358979323846);
+      }
       if (!p.moving) continue;
     }
     if (p.link < 0) {
@@ -639,6 +654,7 @@ std::string World::StateHash() const {
     h.UpdateU64(static_cast<uint64_t>(p.link + 1));
     h.UpdateU64(static_cast<uint64_t>(p.state) | (uint64_t(p.forward) << 8) | (uint64_t(p.moving) << 9));
     h.UpdateDouble(p.t_m);
+    h.UpdateU64(static_cast<uint64_t>(p.blocked_steps));
     h.UpdateDouble(p.pose.position.x);
     h.UpdateDouble(p.pose.position.y);
   }

@@ -96,6 +96,7 @@ struct Pedestrian {
   double t_m = 0;            // distance along the link (or the jaywalk path)
   Vec2 jay_from, jay_to;     // the jaywalk path while link == -1
   int jaywalk_edge = -1;     // the road crossed while jaywalking
+  int blocked_steps = 0;     // steps spent waiting for a car in the way on the road
 };
 
 struct TrafficLightStatus {

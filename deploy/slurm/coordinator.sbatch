@@ -24,26 +24,32 @@ set -euo pipefail
 : "${VABS_BIN:?set by submit.sh: path to the vabs binary on the shared filesystem}"
 : "${VABS_STUDY:?set by submit.sh: the study spec (.textproto)}"
 : "${VABS_RUN_DIR:?set by submit.sh: the run directory on the shared filesystem}"
-VABS_DB=${VABS_DB:-${TMPDIR:-/tmp}/vabs-${SLURM_JOB_ID:-$$}/study.db}
+# Keyed by the run directory: a requeue on the same node finds its file again.
+run_key=$(printf '%s' "$VABS_RUN_DIR" | sha1sum | cut -c1-12)
+VABS_DB=${VABS_DB:-${TMPDIR:-/tmp}/vabs-$(id -un)/$run_key/study.db}
 VABS_PORT=${VABS_PORT:-0}
 
 log() { echo "vabs-coordinator[${SLURM_JOB_ID:-local}]: $*" >&2; }
 
 mkdir -p "$(dirname "$VABS_DB")" "$VABS_RUN_DIR/store"
-# A requeued job may land on another node: resume from the saved copy.
-if [ ! -f "$VABS_DB" ] && [ -f "$VABS_RUN_DIR/study.db" ]; then
+# A requeued job may land on another node, or on this one after a run elsewhere: resume from
+# the saved copy when this node has none or an older one.
+if [ -f "$VABS_RUN_DIR/study.db" ] && { [ ! -f "$VABS_DB" ] || [ "$VABS_RUN_DIR/study.db" -nt "$VABS_DB" ]; }; then
   log "resuming from $VABS_RUN_DIR/study.db"
+  rm -f "$VABS_DB-wal" "$VABS_DB-shm"
   cp "$VABS_RUN_DIR/study.db" "$VABS_DB"
 fi
 
-# Port 0 = pick a free one on this node now (the coordinator binds it a moment later).
-if [ "$VABS_PORT" = "0" ]; then
-  VABS_PORT=$(python3 -c 'import socket; s=socket.socket(); s.bind(("",0)); print(s.getsockname()[1])')
-fi
 host=$(hostname -f 2>/dev/null || hostname)
 [ -n "${VABS_COORDINATOR_HOST:-}" ] && host=$VABS_COORDINATOR_HOST
+# Port 0 = let the coordinator bind any free port and report it through --endpoint-file.
+bind_port=$VABS_PORT
+[ "$VABS_PORT" = "0" ] && bind_port='*'
+endpoint_file=$(dirname "$VABS_DB")/endpoint
+rm -f "$endpoint_file"
 
-args=("$VABS_STUDY" --db "$VABS_DB" --store "$VABS_RUN_DIR/store" --bind "tcp://0.0.0.0:$VABS_PORT")
+args=("$VABS_STUDY" --db "$VABS_DB" --store "$VABS_RUN_DIR/store"
+      --bind "tcp://0.0.0.0:$bind_port" --endpoint-file "$endpoint_file")
 if [ -f "$VABS_RUN_DIR/keys/coordinator.secret" ]; then
   args+=(--curve-secret "$VABS_RUN_DIR/keys/coordinator.secret"
          --allow-list "$VABS_RUN_DIR/keys/allowed_workers")
@@ -71,11 +77,21 @@ on_term() {
 }
 trap on_term TERM INT
 
-# Publish the address only once the process runs; written atomically so a worker never reads
-# half a line. Workers connect with backoff, so the bind may come a moment later.
-echo "tcp://$host:$VABS_PORT" >"$VABS_RUN_DIR/coordinator.addr.tmp"
-mv -f "$VABS_RUN_DIR/coordinator.addr.tmp" "$VABS_RUN_DIR/coordinator.addr"
-log "serving $VABS_STUDY at tcp://$host:$VABS_PORT (db $VABS_DB)"
+# Publish the address once the coordinator has bound (it writes the endpoint file then),
+# atomically, so a worker never reads half a line.
+for ((i = 0; i < 1200; i++)); do
+  [ -s "$endpoint_file" ] && break
+  kill -0 "$child" 2>/dev/null || break
+  sleep 0.1
+done
+if [ -s "$endpoint_file" ]; then
+  endpoint=$(head -1 "$endpoint_file")
+  echo "tcp://$host:${endpoint##*:}" >"$VABS_RUN_DIR/coordinator.addr.tmp"
+  mv -f "$VABS_RUN_DIR/coordinator.addr.tmp" "$VABS_RUN_DIR/coordinator.addr"
+  log "serving $VABS_STUDY at tcp://$host:${endpoint##*:} (bound $endpoint, db $VABS_DB)"
+else
+  log "the coordinator did not report its endpoint; see the lines above"
+fi
 
 rc=0
 # `wait` returns early when a trapped signal arrives: wait again for the real exit.

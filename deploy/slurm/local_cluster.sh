@@ -102,8 +102,11 @@ NodeName=$host NodeAddr=127.0.0.1 CPUs=2 RealMemory=$mem_mb State=UNKNOWN
 # FORCE:2 lets the mostly idle coordinator share a CPU with a worker on this small node.
 PartitionName=test Nodes=$host Default=YES MaxTime=INFINITE State=UP OverSubscribe=FORCE:2
 EOF
-  slurmctld -c -f "$SLURM_CONF" || { vabs_slurm_log "slurmctld failed"; return 1; }
-  slurmd -f "$SLURM_CONF" || { vabs_slurm_log "slurmd failed"; return 1; }
+  # The marker in the daemons' environment (inherited by slurmstepd) lets vabs_slurm_down
+  # find this cluster's processes, and only them.
+  VABS_SLURM_CLUSTER=$root slurmctld -c -f "$SLURM_CONF" ||
+    { vabs_slurm_log "slurmctld failed"; return 1; }
+  VABS_SLURM_CLUSTER=$root slurmd -f "$SLURM_CONF" || { vabs_slurm_log "slurmd failed"; return 1; }
 
   local i state
   for i in $(seq 1 60); do
@@ -116,17 +119,36 @@ EOF
   return 1
 }
 
-# Stops what vabs_slurm_up started (by pid file; never by name), in reverse order.
+# Stops what vabs_slurm_up started, in reverse order: cancels the cluster's jobs (Slurm then
+# kills their processes), stops slurmd, slurmctld and munged by pid file, and last kills any
+# slurmstepd of this cluster left behind (found by the marker in its environment; never by
+# name).
 vabs_slurm_down() {
   local root=${VABS_SLURM_ROOT:-}
   [ -n "$root" ] || return 0
   local f pid i
+  if [ -f "$root/run/slurmctld.pid" ] && kill -0 "$(cat "$root/run/slurmctld.pid")" 2>/dev/null; then
+    scancel --quiet --user="$(id -un)" 2>/dev/null || true
+    for i in $(seq 1 40); do
+      [ -z "$(squeue -h -o %i 2>/dev/null)" ] && break
+      sleep 0.5
+    done
+  fi
   for f in "$root/run/slurmd.pid" "$root/run/slurmctld.pid" "$root/munge/munged.pid"; do
     [ -f "$f" ] || continue
     pid=$(cat "$f")
     [ -n "$pid" ] && kill "$pid" 2>/dev/null || continue
     for i in $(seq 1 50); do kill -0 "$pid" 2>/dev/null || break; sleep 0.1; done
     kill -9 "$pid" 2>/dev/null || true
+  done
+  for f in /proc/[0-9]*/environ; do
+    pid=${f#/proc/}
+    pid=${pid%/environ}
+    [ "$pid" != "$$" ] && [ "$pid" != "${BASHPID:-}" ] || continue
+    if { tr '\0' '\n' <"$f"; } 2>/dev/null | grep -qxF "VABS_SLURM_CLUSTER=$root"; then
+      vabs_slurm_log "killing leftover process $pid of this cluster"
+      kill -9 "$pid" 2>/dev/null || true
+    fi
   done
   VABS_SLURM_ROOT=
 }

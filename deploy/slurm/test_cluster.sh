@@ -63,7 +63,7 @@ if ! "$vabs" coordinator --help >/dev/null 2>&1 || ! "$vabs" worker --help >/dev
 fi
 run=$tmp/run
 "$here/submit.sh" "$study" --run-dir "$run" --workers 2 --cpus-per-worker 1 \
-  --vabs "$vabs" --wait 240 || fail "submit.sh --wait: the study did not finish"
+  --vabs "$vabs" --wait 150 || fail "submit.sh --wait: the study did not finish"
 read -r coordinator_job workers_job < <(. "$run/jobs.env"; echo "$COORDINATOR_JOB $WORKERS_JOB")
 for job in "$coordinator_job" "${workers_job}_0" "${workers_job}_1"; do
   line=$(scontrol -o show job "$job")
@@ -71,20 +71,73 @@ for job in "$coordinator_job" "${workers_job}_0" "${workers_job}_1"; do
     fail "job $job did not complete cleanly: $(grep -o 'JobState=[A-Z]* .*ExitCode=[0-9:]*' <<<"$line" | head -1)"
 done
 status=$("$vabs" status "$run/study.db" --json) || fail "vabs status $run/study.db --json"
-python3 - "$status" <<'PY' || fail "vabs status: not every job is done"
+python3 - "$status" <<'PY' || fail "vabs status: not every job is done: $status"
 import json, sys
 lines = [l for l in sys.argv[1].splitlines() if l.strip().startswith("{")]
 doc = json.loads(lines[-1])
-jobs = doc.get("jobs", doc)
-done, total = jobs.get("done", -1), jobs.get("total")
-if total is None:
-    total = sum(jobs.get(k, 0) for k in ("pending", "running", "done", "failed"))
-print(f"vabs status: {done}/{total} jobs done, failed {jobs.get('failed', 0)}")
-sys.exit(0 if total > 0 and done == total else 1)
+studies = doc.get("studies", [doc])
+ok = bool(studies)
+for s in studies:
+    jobs = s.get("jobs", {})
+    print(f"vabs status: study {s.get('name')}: {jobs.get('done')}/{jobs.get('total')} jobs "
+          f"done, {jobs.get('failed')} failed, finished={s.get('finished')}")
+    ok &= jobs.get("total", 0) > 0 and jobs.get("done") == jobs.get("total") and \
+        jobs.get("failed") == 0 and s.get("finished") is True
+sys.exit(0 if ok else 1)
 PY
+# The report: the same study run by `vabs local` on this machine must give the same tables.
 if "$vabs" report --help >/dev/null 2>&1; then
   "$vabs" report "$run/study.db" >"$tmp/report.md" || fail "vabs report $run/study.db"
-  [ -s "$tmp/report.md" ] || fail "vabs report printed nothing"
-  echo "ok: vabs report ($(wc -l <"$tmp/report.md") lines)"
+  grep -q "^# Study $(grep -o '^name: "[^"]*"' "$study" | cut -d'"' -f2)" "$tmp/report.md" ||
+    fail "the report does not name the study"
+  (cd "$tmp" && "$vabs" local "$study" --workers 2 --db "$tmp/local.db" >/dev/null 2>&1) ||
+    fail "vabs local $study"
+  "$vabs" report "$tmp/local.db" >"$tmp/local_report.md" || fail "vabs report $tmp/local.db"
+  diff -u "$tmp/local_report.md" "$tmp/report.md" >&2 ||
+    fail "the Slurm run's report differs from the local run's"
+  echo "ok: vabs report ($(wc -l <"$tmp/report.md") lines) equals the local run's"
 fi
-echo "ok: study $(basename "$study") finished on Slurm in $((SECONDS - start_s)) s total"
+echo "ok: study $(basename "$study") finished on Slurm after $((SECONDS - start_s)) s"
+
+# 4. Preemption: SIGTERM to a busy worker's batch shell (what Slurm sends before a preemption
+# kill) hands its job back; the study still finishes with no failure counted.
+preempt=$tmp/preempt.textproto
+sed -e 's/^name: .*/name: "slurm_preempt"/' -e 's/sleep_ms: [0-9]*/sleep_ms: 1500/' "$study" >"$preempt"
+run2=$tmp/run_preempt
+"$here/submit.sh" "$preempt" --run-dir "$run2" --workers 2 --cpus-per-worker 1 \
+  --vabs "$vabs" --db "$tmp/preempt_live.db" >/dev/null || fail "submit.sh (preemption run)"
+read -r coordinator_job workers_job < <(. "$run2/jobs.env"; echo "$COORDINATOR_JOB $WORKERS_JOB")
+running_jobs() {
+  "$vabs" status "$tmp/preempt_live.db" --json 2>/dev/null | python3 -c '
+import json, sys
+try: print(sum(s["jobs"]["running"] for s in json.loads(sys.stdin.read())["studies"]))
+except Exception: print(0)'
+}
+for i in $(seq 1 120); do
+  [ "$(running_jobs)" -ge 2 ] && break
+  sleep 0.5
+done
+[ "$(running_jobs)" -ge 2 ] || fail "the preemption study never had 2 jobs running"
+scancel --batch --signal=TERM "${workers_job}_0" || fail "scancel --signal=TERM ${workers_job}_0"
+live_states=PENDING,RUNNING,CONFIGURING,COMPLETING,SUSPENDED,REQUEUED
+for i in $(seq 1 240); do
+  [ -z "$(squeue -h -j "$coordinator_job,$workers_job" -t "$live_states" -o %i)" ] && break
+  sleep 0.5
+done
+[ -f "$run2/study.finished" ] || fail "the study did not finish after the preemption"
+grep -q "handing the job back" "$run2/logs/worker-${workers_job}_0.out" ||
+  fail "worker 0 did not see the SIGTERM"
+grep -q "released by" "$run2"/logs/coordinator-*.out || fail "the coordinator saw no RELEASE"
+line=$(scontrol -o show job "${workers_job}_0")
+[[ "$line" == *JobState=COMPLETED* && "$line" == *" ExitCode=0:0"* ]] ||
+  fail "the preempted array task did not end cleanly"
+"$vabs" status "$run2/study.db" --json | python3 -c '
+import json, sys
+s = json.loads(sys.stdin.read())["studies"][0]
+j = s["jobs"]
+print("vabs status: study %s: %d/%d done, %d failed, %d failed attempts, %d attempts"
+      % (s["name"], j["done"], j["total"], j["failed"], len(s["failures"]), j["attempts"]))
+sys.exit(0 if j["done"] == j["total"] and j["failed"] == 0 and not s["failures"] else 1)' ||
+  fail "the preempted job was counted as a failure"
+echo "ok: SIGTERM to a busy worker released its job; study finished, no failure counted"
+echo "ok: all Slurm checks passed in $((SECONDS - start_s)) s"

@@ -27,10 +27,18 @@ task=${SLURM_ARRAY_TASK_ID:-0}
 log() { echo "vabs-worker[${SLURM_ARRAY_JOB_ID:-${SLURM_JOB_ID:-local}}_$task]: $*" >&2; }
 
 # The coordinator job writes its address once it runs; wait for it on the shared filesystem.
+live_states=PENDING,RUNNING,CONFIGURING,COMPLETING,SUSPENDED,REQUEUED
+coordinator_alive() {
+  [ -z "${VABS_COORDINATOR_JOB:-}" ] ||
+    [ -n "$(squeue -h -j "$VABS_COORDINATOR_JOB" -t "$live_states" -o %i 2>/dev/null)" ]
+}
 addr_file=$VABS_RUN_DIR/coordinator.addr
+gone_s=0
 for ((i = 0; i < VABS_ADDR_TIMEOUT_S; i++)); do
   [ -s "$addr_file" ] && break
   [ -f "$VABS_RUN_DIR/study.finished" ] && { log "study already finished"; exit 0; }
+  if coordinator_alive; then gone_s=0; else gone_s=$((gone_s + 1)); fi
+  [ "$gone_s" -ge 30 ] && { log "coordinator job $VABS_COORDINATOR_JOB ended without an address"; exit 1; }
   sleep 1
 done
 [ -s "$addr_file" ] || { log "no $addr_file after ${VABS_ADDR_TIMEOUT_S} s; is the coordinator job running?"; exit 1; }
@@ -59,17 +67,12 @@ trap on_term TERM INT
 
 # Watchdog: a worker whose coordinator job is gone would reconnect forever; stop it once the
 # coordinator job (VABS_COORDINATOR_JOB, set by submit.sh) has been out of the queue for 30 s.
-live_states=PENDING,RUNNING,CONFIGURING,COMPLETING,SUSPENDED,REQUEUED
 gone_s=0
 while kill -0 "$child" 2>/dev/null; do
   sleep 2 &
   wait $! || true
-  [ -n "${VABS_COORDINATOR_JOB:-}" ] && [ "$terminated" = 0 ] || continue
-  if [ -z "$(squeue -h -j "$VABS_COORDINATOR_JOB" -t "$live_states" -o %i 2>/dev/null)" ]; then
-    gone_s=$((gone_s + 2))
-  else
-    gone_s=0
-  fi
+  [ "$terminated" = 0 ] || continue
+  if coordinator_alive; then gone_s=0; else gone_s=$((gone_s + 2)); fi
   if [ "$gone_s" -ge 30 ]; then
     log "coordinator job $VABS_COORDINATOR_JOB left the queue 30 s ago: stopping"
     terminated=2

@@ -77,6 +77,59 @@ TEST_F(DashboardTest, ServesThePageStatusAndTables) {
   EXPECT_FALSE(client.Get("/api/status"));
 }
 
+// The tables fill in as results arrive: a poll after new episode rows sees them (the
+// server's report cache is keyed on the results, not on time).
+TEST(Dashboard, TablesFillInAsResultsArrive) {
+  const std::string path = testing::MakeTempDir() + "/study.db";
+  {
+    auto db = Db::Open(path);
+    ASSERT_TRUE(db.ok());
+    ASSERT_TRUE(testing::WriteFixtureStudy(**db, /*only_cilrs_seeds=*/3).ok());
+  }
+  DashboardServer server(path, {});
+  auto port = server.Start();
+  ASSERT_TRUE(port.ok());
+  httplib::Client client("127.0.0.1", *port);
+  auto cilrs_empty = [&]() -> json {
+    auto res = client.Get("/api/tables");
+    if (!res || res->status != 200) {
+      ADD_FAILURE() << (res ? res->body : "no response");
+      return nullptr;
+    }
+    const json report = json::parse(res->body);
+    for (const auto& table : report["tables"]) {
+      for (const auto& r : table["records"]) {
+        if (table["id"] == "table3" && r["variant"] == "cilrs" && r["density"] == "empty") return r;
+      }
+    }
+    return nullptr;
+  };
+  json before = cilrs_empty();
+  ASSERT_FALSE(before.is_null());
+  EXPECT_EQ(before["seeds"], 3);
+  EXPECT_EQ(before["planned_seeds"], 5);
+  EXPECT_EQ(cilrs_empty(), before);  // unchanged file, same answer (from the cache)
+  {
+    // The coordinator records seed 4's evaluation: 50 episodes, all successful.
+    auto db = Db::Open(path);
+    ASSERT_TRUE(db.ok());
+    for (int i = 0; i < 50; ++i) {
+      ASSERT_TRUE((*db)->Exec("INSERT INTO episodes(job_key, variant, training_seed, town, "
+                              "weather_split, weather, density, repetition, route, outcome, "
+                              "steps, distance_m, route_length_m, seed) VALUES "
+                              "('evaluate/cilrs/4/empty/0', 'cilrs', 4, 'Town02', 'test', " +
+                              std::to_string(i < 25 ? 10 : 14) + ", 'empty', 0, " +
+                              std::to_string(i % 25) + ", 'success', 1, 1, 1, 1)")
+                      .ok());
+    }
+  }
+  json after = cilrs_empty();
+  ASSERT_FALSE(after.is_null());
+  EXPECT_EQ(after["seeds"], 4);
+  EXPECT_NEAR(after["mean"].get<double>(), (26 + 44 + 42 + 100) / 4.0, 1e-9);
+  EXPECT_EQ(after["per_seed"]["4"], 100.0);
+}
+
 TEST_F(DashboardTest, UsesTheLiveStatusCallback) {
   DashboardOptions options;
   options.live_status = [] { return std::string(R"({"jobs":{"running":2},"workers_alive":7})"); };

@@ -1,0 +1,212 @@
+// The dispatch benchmark. The coordinator runs as its own process (`vabs coordinator
+// --noop-jobs N`) so that its peak RSS is its own; workers are `vabs worker` processes, or
+// --simulated-workers K DEALER sockets on one thread of this process that answer every
+// ASSIGN at once (to load the coordinator with many workers on two cores).
+#include "bench/bench_dispatch.h"
+
+#include <fcntl.h>
+#include <spawn.h>
+#include <stdlib.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <chrono>
+#include <cstdio>
+#include <filesystem>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include <CLI/CLI.hpp>
+#include <nlohmann/json.hpp>
+#include <zmq.hpp>
+
+#include "shared/textproto.h"
+#include "shared/version.h"
+#include "shared/wire.h"
+
+extern char** environ;
+
+namespace vabs::bench {
+namespace {
+
+using Clock = std::chrono::steady_clock;
+
+pid_t Spawn(const std::vector<std::string>& args, const std::string& out, const std::string& err) {
+  std::vector<std::string> copy = args;
+  std::vector<char*> argv;
+  for (auto& a : copy) argv.push_back(a.data());
+  argv.push_back(nullptr);
+  posix_spawn_file_actions_t actions;
+  posix_spawn_file_actions_init(&actions);
+  posix_spawn_file_actions_addopen(&actions, 1, out.c_str(), O_WRONLY | O_CREAT | O_APPEND, 0644);
+  posix_spawn_file_actions_addopen(&actions, 2, err.c_str(), O_WRONLY | O_CREAT | O_APPEND, 0644);
+  pid_t pid = -1;
+  const char* exe = args[0] == "vabs" ? "/proc/self/exe" : args[0].c_str();
+  const int rc = posix_spawn(&pid, exe, &actions, nullptr, argv.data(), environ);
+  posix_spawn_file_actions_destroy(&actions);
+  return rc == 0 ? pid : -1;
+}
+
+int Wait(pid_t pid) {
+  int status = 0;
+  ::waitpid(pid, &status, 0);
+  return WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
+}
+
+// K workers in one thread: READY, then a RESULT for every ASSIGN, until SHUTDOWN.
+void RunSimulatedWorkers(const std::string& endpoint, int k) {
+  zmq::context_t context(1);
+  std::vector<zmq::socket_t> sockets;
+  std::vector<zmq::pollitem_t> items;
+  for (int i = 0; i < k; ++i) {
+    sockets.emplace_back(context, zmq::socket_type::dealer);
+    sockets.back().set(zmq::sockopt::linger, 0);
+    sockets.back().connect(endpoint);
+  }
+  for (int i = 0; i < k; ++i) {
+    proto::Envelope ready;
+    ready.mutable_ready()->set_worker_id("sim-" + std::to_string(i));
+    ready.mutable_ready()->add_capabilities("noop");
+    ready.mutable_ready()->set_threads(1);
+    ready.mutable_ready()->set_code_version(CodeVersion());
+    sockets[i].send(zmq::buffer(EncodeEnvelope(ready)), zmq::send_flags::dontwait);
+    items.push_back({sockets[i].handle(), 0, ZMQ_POLLIN, 0});
+  }
+  proto::Envelope hb;
+  hb.mutable_heartbeat();
+  const std::string hb_frame = EncodeEnvelope(hb);
+  int open = k;
+  auto next_hb = Clock::now() + std::chrono::seconds(1);
+  std::vector<bool> done(k, false);
+  while (open > 0) {
+    zmq::poll(items.data(), items.size(), std::chrono::milliseconds(100));
+    for (int i = 0; i < k; ++i) {
+      if (done[i] || !(items[i].revents & ZMQ_POLLIN)) continue;
+      zmq::message_t msg;
+      while (!done[i] && sockets[i].recv(msg, zmq::recv_flags::dontwait)) {
+        auto env = DecodeEnvelope(msg.to_string_view());
+        if (!env.ok()) continue;
+        if (env->has_shutdown() || env->has_reject()) {
+          done[i] = true;
+          --open;
+        } else if (env->has_assign()) {
+          proto::Envelope reply;
+          auto* r = reply.mutable_result();
+          r->set_lease_token(env->assign().lease_token());
+          r->mutable_result()->set_key(env->assign().job().key());
+          r->mutable_result()->set_ok(true);
+          r->mutable_result()->set_applied_seed(env->assign().job().seed());
+          sockets[i].send(zmq::buffer(EncodeEnvelope(reply)), zmq::send_flags::dontwait);
+        }
+      }
+    }
+    if (Clock::now() >= next_hb) {
+      for (int i = 0; i < k; ++i) {
+        if (!done[i]) sockets[i].send(zmq::buffer(hb_frame), zmq::send_flags::dontwait);
+      }
+      next_hb = Clock::now() + std::chrono::seconds(1);
+    }
+  }
+}
+
+}  // namespace
+
+int RunBenchDispatch(int argc, char** argv) {
+  CLI::App app{"Dispatch throughput: noop jobs through the coordinator vs GNU parallel."};
+  int64_t jobs = 20000;
+  int workers = 2, simulated = 0, prefetch = 32;
+  int64_t parallel_jobs = -1;
+  bool keep = false;
+  app.add_option("--jobs", jobs, "noop jobs")->check(CLI::Range(int64_t{1}, int64_t{10000000}));
+  app.add_option("--workers", workers, "`vabs worker` processes")->check(CLI::Range(0, 256));
+  app.add_option("--simulated-workers", simulated,
+                 "simulated workers instead (DEALER sockets on one thread of this process)")
+      ->check(CLI::Range(0, 10000));
+  app.add_option("--prefetch", prefetch, "jobs queued per worker beyond the running one")
+      ->check(CLI::Range(0, 1024));
+  app.add_option("--parallel-jobs", parallel_jobs,
+                 "jobs for the GNU parallel baseline (default --jobs; 0 skips it)");
+  bool json = true;
+  app.add_flag("--json", json, "(always JSON)");
+  app.add_flag("--keep", keep, "keep the temporary folder (database, logs)");
+  try {
+    app.parse(argc, argv);
+  } catch (const CLI::ParseError& e) {
+    return app.exit(e) == 0 ? 0 : 2;
+  }
+  if (parallel_jobs < 0) parallel_jobs = jobs;
+  if (simulated == 0 && workers == 0) {
+    std::fprintf(stderr, "vabs bench dispatch: give --workers or --simulated-workers\n");
+    return 2;
+  }
+  char tmpl[] = "/tmp/vabs-bench-dispatch-XXXXXX";
+  if (mkdtemp(tmpl) == nullptr) {
+    std::fprintf(stderr, "vabs bench dispatch: cannot create a temp folder under /tmp\n");
+    return 1;
+  }
+  const std::string dir = tmpl;
+  const std::string ep_file = dir + "/endpoint", out = dir + "/coordinator.json",
+                    log = dir + "/coordinator.log";
+  const pid_t coordinator =
+      Spawn({"vabs", "coordinator", "--noop-jobs", std::to_string(jobs), "--db", dir + "/bench.db",
+             "--bind", "tcp://127.0.0.1:*", "--endpoint-file", ep_file, "--prefetch",
+             std::to_string(prefetch), "--json"},
+            out, log);
+  std::string endpoint;
+  while (endpoint.empty()) {
+    if (::waitpid(coordinator, nullptr, WNOHANG) == coordinator) {
+      std::fprintf(stderr, "vabs bench dispatch: the coordinator exited early; see %s\n", log.c_str());
+      return 1;
+    }
+    auto text = ReadFile(ep_file);
+    if (text.ok() && !text->empty()) endpoint = text->substr(0, text->find('\n'));
+    else std::this_thread::sleep_for(std::chrono::milliseconds(5));
+  }
+  std::vector<pid_t> pids;
+  for (int i = 0; i < (simulated > 0 ? 0 : workers); ++i) {
+    pids.push_back(Spawn({"vabs", "worker", "--connect", endpoint}, dir + "/workers.log",
+                         dir + "/workers.log"));
+  }
+  if (simulated > 0) RunSimulatedWorkers(endpoint, simulated);
+  const int rc = Wait(coordinator);
+  for (pid_t p : pids) Wait(p);
+  auto text = ReadFile(out);
+  nlohmann::json c;
+  try {
+    c = nlohmann::json::parse(text.ok() ? *text : std::string("{}"));
+  } catch (const std::exception&) {
+  }
+  if (rc != 0 || !c.contains("run_jobs_per_s")) {
+    std::fprintf(stderr, "vabs bench dispatch: coordinator failed (exit %d); see %s\n", rc, log.c_str());
+    return 1;
+  }
+
+  double parallel_rate = 0.0;
+  if (parallel_jobs > 0) {
+    const auto t0 = Clock::now();
+    const pid_t p = Spawn({"/bin/sh", "-c",
+                           "seq " + std::to_string(parallel_jobs) + " | parallel -j2 true"},
+                          dir + "/parallel.log", dir + "/parallel.log");
+    const int prc = p > 0 ? Wait(p) : 127;
+    const double s = std::chrono::duration<double>(Clock::now() - t0).count();
+    if (prc == 0) parallel_rate = parallel_jobs / s;
+    else std::fprintf(stderr, "vabs bench dispatch: GNU parallel failed (is it installed?)\n");
+  }
+  const double rate = c["run_jobs_per_s"].get<double>();
+  nlohmann::json result = {
+      {"bench", "dispatch"}, {"jobs", jobs}, {"workers", simulated > 0 ? 0 : workers},
+      {"simulated_workers", simulated}, {"prefetch", prefetch}, {"jobs_per_s", rate},
+      {"run_s", c["run_s"]}, {"setup_s", c["setup_s"]}, {"peak_rss_mb", c["peak_rss_mb"]},
+      {"parallel_jobs", parallel_jobs}, {"parallel_jobs_per_s", parallel_rate},
+      {"ratio_vs_parallel", parallel_rate > 0 ? rate / parallel_rate : 0.0},
+      {"durable", "sqlite wal, synchronous=normal"}};
+  std::printf("%s\n", result.dump().c_str());
+  if (!keep) {
+    std::error_code ec;
+    std::filesystem::remove_all(dir, ec);
+  }
+  return 0;
+}
+
+}  // namespace vabs::bench

@@ -1,0 +1,344 @@
+// End-to-end tests of the orchestrator with real processes on loopback (ephemeral ports):
+// a worker killed mid-job, a coordinator killed mid-study, hostile frames, bad specs,
+// preemption, crash jobs and reuse through the artifact store.
+#include <map>
+#include <set>
+
+#include <gtest/gtest.h>
+#include <zmq.hpp>
+
+#include "results/db.h"
+#include "shared/wire.h"
+#include "tests/e2e/process.h"
+
+namespace vabs::testing {
+namespace {
+
+struct JobRow {
+  std::string stage, state, worker, digest;
+  int attempts = 0, failures = 0, preemptions = 0;
+};
+
+// key -> row, read through a read-only connection (the coordinator may be running or dead).
+std::map<std::string, JobRow> ReadJobs(const std::string& db_path) {
+  std::map<std::string, JobRow> out;
+  results::OpenOptions ro;
+  ro.read_only = true;
+  auto db = results::Db::Open(db_path, ro);
+  if (!db.ok()) return out;
+  auto q = (*db)->Prepare(
+      "SELECT j.key, j.stage, j.state, coalesce(j.worker, ''), coalesce(r.digest, ''),"
+      " j.attempts, j.failures, j.preemptions FROM jobs j LEFT JOIN job_results r"
+      " ON r.job_key = j.key");
+  if (!q.ok()) return out;
+  while (true) {
+    auto row = q->Step();
+    if (!row.ok() || !*row) break;
+    JobRow r;
+    r.stage = q->ColumnText(1);
+    r.state = q->ColumnText(2);
+    r.worker = q->ColumnText(3);
+    r.digest = q->ColumnText(4);
+    r.attempts = static_cast<int>(q->ColumnInt(5));
+    r.failures = static_cast<int>(q->ColumnInt(6));
+    r.preemptions = static_cast<int>(q->ColumnInt(7));
+    out[q->ColumnText(0)] = r;
+  }
+  return out;
+}
+
+int64_t QueryInt(const std::string& db_path, const std::string& sql) {
+  results::OpenOptions ro;
+  ro.read_only = true;
+  auto db = results::Db::Open(db_path, ro);
+  if (!db.ok()) return -1;
+  auto v = (*db)->QueryInt(sql);
+  return v.ok() ? *v : -1;
+}
+
+int CountState(const std::map<std::string, JobRow>& jobs, const std::string& state) {
+  int n = 0;
+  for (const auto& [k, j] : jobs) n += j.state == state;
+  return n;
+}
+
+// rgb only: collect_control, train_policy x seeds, evaluate x seeds x densities.
+std::string SmallStudy(const std::string& name, const std::string& synthetic, int seeds = 2,
+                       const std::string& densities = "[EMPTY, DENSE]") {
+  std::string seed_list;
+  for (int s = 1; s <= seeds; ++s) seed_list += (s > 1 ? ", " : "") + std::to_string(s);
+  return "name: \"" + name + "\"\nseed: 7\n"
+         "collect { town: \"Town01\" weathers: [1, 3] control_frames: 100 }\n"
+         "evaluate { town: \"Town02\" weathers: [10, 14] routes: 5 repetitions: 1 }\n"
+         "densities: " + densities + "\ntraining_seeds: [" + seed_list + "]\n"
+         "policy { iterations: 10 batch: 4 }\n"
+         "variant { name: \"rgb\" rgb {} }\n" + synthetic + "\n";
+}
+
+const std::vector<std::string> kFast = {"--heartbeat-ms", "200", "--liveness", "3"};
+
+std::vector<std::string> Concat(std::vector<std::string> a, const std::vector<std::string>& b) {
+  a.insert(a.end(), b.begin(), b.end());
+  return a;
+}
+
+// Runs a study without faults; returns key -> digest.
+std::map<std::string, std::string> ReferenceDigests(const TempDir& dir, const std::string& spec) {
+  Process local({"local", spec, "--workers", "2", "--db", dir / "reference.db", "--no-progress"},
+                dir / "reference.out");
+  EXPECT_EQ(local.Wait(), 0) << local.err();
+  std::map<std::string, std::string> out;
+  for (const auto& [key, row] : ReadJobs(dir / "reference.db")) out[key] = row.digest;
+  return out;
+}
+
+TEST(Orchestrator, WorkerKilledMidJobIsRequeuedAndTheStudyCompletes) {
+  TempDir dir;
+  const std::string spec = dir / "study.textproto";
+  WriteText(spec, SmallStudy("killworker", "synthetic { kind: SLEEP sleep_ms: 400 }"));
+  const auto reference = ReferenceDigests(dir, spec);
+  ASSERT_EQ(reference.size(), 7u);
+
+  const std::string db = dir / "study.db";
+  Process coordinator(Concat({"coordinator", spec, "--db", db, "--bind", "tcp://127.0.0.1:*",
+                              "--endpoint-file", dir / "ep", "--prefetch", "0"}, kFast),
+                      dir / "coordinator.out");
+  const std::string ep = WaitForEndpoint(dir / "ep");
+  ASSERT_FALSE(ep.empty()) << coordinator.err();
+  Process w1(Concat({"worker", "--connect", ep, "--id", "w1"}, kFast), dir / "w1.out");
+  Process w2(Concat({"worker", "--connect", ep, "--id", "w2"}, kFast), dir / "w2.out");
+
+  // Kill whichever worker runs a sleep job first, in the middle of it.
+  std::string victim;
+  ASSERT_TRUE(WaitFor([&] {
+    for (const auto& [key, j] : ReadJobs(db)) {
+      if (j.state == "running" && !j.worker.empty()) victim = j.worker;
+    }
+    return !victim.empty();
+  }));
+  std::this_thread::sleep_for(std::chrono::milliseconds(100));
+  (victim == "w1" ? w1 : w2).Signal(SIGKILL);
+
+  ASSERT_EQ(coordinator.Wait(), 0) << coordinator.err();
+  const auto jobs = ReadJobs(db);
+  ASSERT_EQ(jobs.size(), reference.size());
+  EXPECT_EQ(CountState(jobs, "done"), 7);
+  int retried = 0;
+  for (const auto& [key, j] : jobs) {
+    EXPECT_EQ(j.digest, reference.at(key)) << "job " << key << " differs from the fault-free run";
+    retried += j.attempts > 1;
+  }
+  EXPECT_GE(retried, 1);
+  EXPECT_GE(QueryInt(db, "SELECT count(*) FROM job_attempts WHERE outcome = 'lost'"), 1);
+}
+
+TEST(Orchestrator, CoordinatorKilledMidStudyResumesWithoutRerunningFinishedJobs) {
+  TempDir dir;
+  const std::string spec = dir / "study.textproto";
+  // 1 + 3 train_policy + 9 evaluate = 13 jobs of 150 ms.
+  WriteText(spec, SmallStudy("killcoord", "synthetic { kind: SLEEP sleep_ms: 150 }", 3,
+                             "[EMPTY, REGULAR, DENSE]"));
+  const auto reference = ReferenceDigests(dir, spec);
+  ASSERT_EQ(reference.size(), 13u);
+
+  const std::string db = dir / "study.db";
+  auto coordinator = std::make_unique<Process>(
+      Concat({"coordinator", spec, "--db", db, "--bind", "tcp://127.0.0.1:*", "--endpoint-file",
+              dir / "ep"}, kFast),
+      dir / "c1.out");
+  const std::string ep = WaitForEndpoint(dir / "ep");
+  ASSERT_FALSE(ep.empty());
+  Process w1(Concat({"worker", "--connect", ep, "--id", "w1", "--reconnect-max-ms", "400"}, kFast),
+             dir / "w1.out");
+  Process w2(Concat({"worker", "--connect", ep, "--id", "w2", "--reconnect-max-ms", "400"}, kFast),
+             dir / "w2.out");
+  ASSERT_TRUE(WaitFor([&] { return CountState(ReadJobs(db), "done") >= 4; }));
+  coordinator->Signal(SIGKILL);
+  ASSERT_EQ(coordinator->Wait(), 128 + SIGKILL);
+  const auto before = ReadJobs(db);
+  const int done_before = CountState(before, "done");
+  ASSERT_LT(done_before, 13);
+
+  // Same file, same address: the workers reconnect on their own.
+  coordinator = std::make_unique<Process>(
+      Concat({"coordinator", spec, "--db", db, "--bind", ep}, kFast), dir / "c2.out");
+  ASSERT_EQ(coordinator->Wait(), 0) << coordinator->err();
+  const auto after = ReadJobs(db);
+  EXPECT_EQ(CountState(after, "done"), 13);
+  for (const auto& [key, j] : before) {
+    if (j.state != "done") continue;
+    EXPECT_EQ(after.at(key).attempts, j.attempts) << "finished job " << key << " ran again";
+    EXPECT_EQ(after.at(key).digest, j.digest);
+  }
+  for (const auto& [key, j] : after) EXPECT_EQ(j.digest, reference.at(key));
+  EXPECT_EQ(QueryInt(db, "SELECT count(*) FROM job_results"), 13);
+  EXPECT_EQ(QueryInt(db, "SELECT count(*) FROM job_attempts WHERE outcome = 'done'"), 13);
+  EXPECT_EQ(w1.Wait(std::chrono::seconds(10)), 0);
+  EXPECT_EQ(w2.Wait(std::chrono::seconds(10)), 0);
+}
+
+TEST(Orchestrator, GarbageAndWrongVersionFramesDoNotStopTheStudy) {
+  TempDir dir;
+  const std::string spec = dir / "study.textproto";
+  WriteText(spec, SmallStudy("garbage", "synthetic { kind: SLEEP sleep_ms: 100 }"));
+  const std::string db = dir / "study.db";
+  Process coordinator(Concat({"coordinator", spec, "--db", db, "--bind", "tcp://127.0.0.1:*",
+                              "--endpoint-file", dir / "ep"}, kFast),
+                      dir / "coordinator.out");
+  const std::string ep = WaitForEndpoint(dir / "ep");
+  Process w1(Concat({"worker", "--connect", ep}, kFast), dir / "w1.out");
+
+  zmq::context_t context;
+  zmq::socket_t evil(context, zmq::socket_type::dealer);
+  evil.set(zmq::sockopt::linger, 0);
+  evil.connect(ep);
+  evil.send(zmq::str_buffer("\x01\x02garbage"), zmq::send_flags::none);
+  proto::Envelope ready;
+  ready.mutable_ready()->set_worker_id("evil");
+  const std::string good = EncodeEnvelope(ready);
+  evil.send(zmq::buffer(good.substr(0, good.size() - 3)), zmq::send_flags::none);  // truncated
+  proto::Envelope empty;
+  empty.set_protocol_version(kProtocolVersion);
+  evil.send(zmq::buffer(EncodeEnvelope(empty)), zmq::send_flags::none);  // unknown type
+  evil.send(zmq::str_buffer("VABS"), zmq::send_flags::sndmore);           // two frames
+  evil.send(zmq::str_buffer("more"), zmq::send_flags::none);
+  proto::Envelope old = ready;
+  old.set_protocol_version(kProtocolVersion + 41);
+  evil.send(zmq::buffer(EncodeEnvelope(old)), zmq::send_flags::none);     // wrong version
+  proto::Envelope stale;
+  stale.mutable_result()->set_lease_token("not-a-lease");
+  evil.send(zmq::buffer(EncodeEnvelope(stale)), zmq::send_flags::none);   // stale result
+
+  // The wrong-version READY is answered with a Reject.
+  zmq::pollitem_t items[] = {{evil.handle(), 0, ZMQ_POLLIN, 0}};
+  bool rejected = false;
+  for (int i = 0; i < 50 && !rejected; ++i) {
+    zmq::poll(items, 1, std::chrono::milliseconds(100));
+    zmq::message_t msg;
+    while (evil.recv(msg, zmq::recv_flags::dontwait)) {
+      auto env = DecodeEnvelope(msg.to_string_view());
+      if (env.ok() && env->has_reject()) rejected = true;
+    }
+  }
+  EXPECT_TRUE(rejected);
+
+  ASSERT_EQ(coordinator.Wait(), 0) << coordinator.err();
+  EXPECT_EQ(CountState(ReadJobs(db), "done"), 7);
+  for (const char* kind : {"truncated_or_garbage", "unknown_message_type", "bad_framing",
+                           "wrong_protocol_version", "stale_result"}) {
+    EXPECT_GE(QueryInt(db, std::string("SELECT count FROM protocol_events WHERE kind = '") + kind + "'"), 1)
+        << kind;
+  }
+}
+
+TEST(Orchestrator, BadSpecExitsTwoNamingFileLineAndFieldWithoutWritingADatabase) {
+  TempDir dir;
+  struct Case {
+    std::string text, expect;
+  };
+  const std::vector<Case> cases = {
+      {SmallStudy("bad", "synthetic { kind: NOOP }") + "seeds_: 3\n", "seeds_"},
+      {SmallStudy("bad", "synthetic { kind: NOOP }") + "variant { name: \"rgb\" rgb {} }\n",
+       "variant[1].name"},
+      {SmallStudy("bad", "synthetic { kind: NOOP }", 2, "[EMPTY, EMPTY]"), "densities[1]"},
+      {SmallStudy("bad", ""), "not built yet"},
+  };
+  for (size_t i = 0; i < cases.size(); ++i) {
+    const std::string spec = dir / ("bad" + std::to_string(i) + ".textproto");
+    const std::string db = dir / ("bad" + std::to_string(i) + ".db");
+    WriteText(spec, cases[i].text);
+    Process local({"local", spec, "--db", db, "--no-progress"}, dir / ("bad" + std::to_string(i)));
+    EXPECT_EQ(local.Wait(), 2) << cases[i].text;
+    const std::string err = local.err();
+    EXPECT_NE(err.find(spec), std::string::npos) << err;
+    EXPECT_NE(err.find(cases[i].expect), std::string::npos) << err;
+    if (i < 3) EXPECT_NE(err.find(spec + ":"), std::string::npos) << "no line number: " << err;
+    EXPECT_FALSE(std::filesystem::exists(db)) << "a bad spec wrote " << db;
+  }
+  // The validation error points at the duplicate's line (the last line of the spec).
+  const std::string err = Slurp(dir / "bad1.err");
+  EXPECT_NE(err.find("bad1.textproto:10:"), std::string::npos) << err;
+}
+
+TEST(Orchestrator, SigtermHandsTheJobBackWithoutCountingAFailure) {
+  TempDir dir;
+  const std::string spec = dir / "study.textproto";
+  WriteText(spec, SmallStudy("sigterm", "synthetic { kind: SLEEP sleep_ms: 500 }", 1, "[EMPTY]"));
+  const std::string db = dir / "study.db";
+  Process coordinator(Concat({"coordinator", spec, "--db", db, "--bind", "tcp://127.0.0.1:*",
+                              "--endpoint-file", dir / "ep"}, kFast),
+                      dir / "coordinator.out");
+  const std::string ep = WaitForEndpoint(dir / "ep");
+  auto w1 = std::make_unique<Process>(Concat({"worker", "--connect", ep, "--id", "w1"}, kFast),
+                                      dir / "w1.out");
+  ASSERT_TRUE(WaitFor([&] { return CountState(ReadJobs(db), "running") == 1; }));
+  w1->Signal(SIGTERM);
+  EXPECT_EQ(w1->Wait(std::chrono::seconds(10)), 0) << w1->err();
+  Process w2(Concat({"worker", "--connect", ep, "--id", "w2"}, kFast), dir / "w2.out");
+  ASSERT_EQ(coordinator.Wait(), 0) << coordinator.err();
+  const auto jobs = ReadJobs(db);
+  EXPECT_EQ(CountState(jobs, "done"), 3);
+  int preempted = 0;
+  for (const auto& [key, j] : jobs) {
+    EXPECT_EQ(j.failures, 0);
+    preempted += j.preemptions;
+  }
+  EXPECT_EQ(preempted, 1);
+}
+
+TEST(Orchestrator, FailingStageIsRecordedAndBlocksItsDependents) {
+  TempDir dir;
+  const std::string spec = dir / "study.textproto";
+  WriteText(spec, SmallStudy("failing", "synthetic { kind: NOOP fail_stages: [\"train_policy\"] }"));
+  const std::string db = dir / "study.db";
+  Process local({"local", spec, "--db", db, "--no-progress", "--json"}, dir / "local.out");
+  EXPECT_EQ(local.Wait(), 1) << "a study with failed jobs exits 1";
+  const auto jobs = ReadJobs(db);
+  ASSERT_EQ(jobs.size(), 7u);
+  for (const auto& [key, j] : jobs) {
+    if (j.stage == "collect_control") EXPECT_EQ(j.state, "done");
+    else EXPECT_EQ(j.state, "failed") << j.stage;
+  }
+  EXPECT_EQ(QueryInt(db, "SELECT count(*) FROM jobs WHERE error LIKE 'blocked: input %'"), 4);
+  EXPECT_NE(local.out().find("\"failed\":6"), std::string::npos) << local.out();
+}
+
+TEST(Orchestrator, ArtifactStoreReusesFinishedKeysAcrossStudiesAndRerunsCorruptOnes) {
+  TempDir dir;
+  const std::string spec_a = dir / "a.textproto", spec_b = dir / "b.textproto";
+  WriteText(spec_a, SmallStudy("first", "synthetic { kind: HASH_CHAIN iterations: 1000 }"));
+  WriteText(spec_b, SmallStudy("second", "synthetic { kind: HASH_CHAIN iterations: 1000 }"));
+  const std::string store = dir / "store";
+  Process a({"local", spec_a, "--db", dir / "a.db", "--store", store, "--no-progress", "--json"},
+            dir / "a.out");
+  ASSERT_EQ(a.Wait(), 0) << a.err();
+  EXPECT_NE(a.out().find("\"jobs_run\":7"), std::string::npos) << a.out();
+  // Corrupt one stored result: that key runs again, the others are imported.
+  const auto jobs = ReadJobs(dir / "a.db");
+  std::string leaf;
+  for (const auto& [key, j] : jobs) if (j.stage == "evaluate") leaf = key;
+  WriteText(store + "/" + leaf + "/result.pb", "corrupt");
+  Process b({"local", spec_b, "--db", dir / "b.db", "--store", store, "--no-progress", "--json"},
+            dir / "b.out");
+  ASSERT_EQ(b.Wait(), 0) << b.err();
+  EXPECT_NE(b.out().find("\"imported\":6"), std::string::npos) << b.out();
+  EXPECT_NE(b.out().find("\"jobs_run\":1"), std::string::npos) << b.out();
+  for (const auto& [key, j] : ReadJobs(dir / "b.db")) EXPECT_EQ(j.digest, jobs.at(key).digest);
+}
+
+TEST(Orchestrator, SecondCoordinatorOnTheSameFileRefuses) {
+  TempDir dir;
+  const std::string spec = dir / "study.textproto";
+  WriteText(spec, SmallStudy("twice", "synthetic { kind: SLEEP sleep_ms: 100 }"));
+  const std::string db = dir / "study.db";
+  Process first(Concat({"coordinator", spec, "--db", db, "--bind", "tcp://127.0.0.1:*",
+                        "--endpoint-file", dir / "ep"}, kFast),
+                dir / "first.out");
+  ASSERT_FALSE(WaitForEndpoint(dir / "ep").empty());
+  Process second({"coordinator", spec, "--db", db, "--bind", "tcp://127.0.0.1:*"}, dir / "second.out");
+  EXPECT_EQ(second.Wait(), 1);
+  EXPECT_NE(second.err().find("another coordinator"), std::string::npos) << second.err();
+}
+
+}  // namespace
+}  // namespace vabs::testing
