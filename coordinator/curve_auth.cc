@@ -2,12 +2,11 @@
 // `vabs keygen`. The only file of the coordinator that makes raw zmq_* calls.
 #include "coordinator/curve_auth.h"
 
+#include <CLI/CLI.hpp>
 #include <cstdio>
 #include <cstring>
-#include <vector>
-
-#include <CLI/CLI.hpp>
 #include <nlohmann/json.hpp>
+#include <vector>
 #include <zmq_addon.hpp>
 
 #include "shared/log.h"
@@ -101,8 +100,8 @@ Status ConfigureCurveClient(zmq::socket_t& socket, const KeyPair& client,
   return Status::Ok();
 }
 
-Result<std::unique_ptr<ZapHandler>> ZapHandler::Start(zmq::context_t& context,
-                                                      AllowList allowed, Options options) {
+Result<std::unique_ptr<ZapHandler>> ZapHandler::Start(zmq::context_t& context, AllowList allowed,
+                                                      Options options) {
   try {
     zmq::socket_t socket(context, zmq::socket_type::rep);
     socket.set(zmq::sockopt::linger, 0);
@@ -198,8 +197,8 @@ bool ZapHandler::HandleRequest() {
     const uint64_t n = ++refused_;
     if (ShouldLog(n)) {
       VABS_LOG(Warning) << "refused a worker from " << address << ": CURVE public key " << *key
-                        << " is not on the allow-list (add its .pub line to the allow-list) ["
-                        << n << " refusals so far]";
+                        << " is not on the allow-list (add its .pub line to the allow-list) [" << n
+                        << " refusals so far]";
     }
     reply("400", "public key not on the allow-list", "");
     return true;
@@ -220,10 +219,9 @@ bool ZapHandler::HandleRequest() {
 }
 
 Result<std::unique_ptr<HandshakeMonitor>> HandshakeMonitor::Start(zmq::context_t& context,
-                                                                 zmq::socket_t& socket) {
+                                                                  zmq::socket_t& socket) {
   char endpoint[64];
-  std::snprintf(endpoint, sizeof(endpoint), "inproc://vabs-handshake-monitor-%p",
-                socket.handle());
+  std::snprintf(endpoint, sizeof(endpoint), "inproc://vabs-handshake-monitor-%p", socket.handle());
   constexpr int kEvents = ZMQ_EVENT_HANDSHAKE_FAILED_NO_DETAIL |
                           ZMQ_EVENT_HANDSHAKE_FAILED_PROTOCOL | ZMQ_EVENT_HANDSHAKE_FAILED_AUTH |
                           ZMQ_EVENT_HANDSHAKE_SUCCEEDED | ZMQ_EVENT_MONITOR_STOPPED;
@@ -289,8 +287,9 @@ void HandshakeMonitor::Loop() {
     } else if (value == ZMQ_PROTOCOL_ERROR_ZMTP_MECHANISM_MISMATCH) {
       why = "the peer does not use CURVE: a worker without --curve-secret?";
     } else if (value == ZMQ_PROTOCOL_ERROR_ZMTP_CRYPTOGRAPHIC) {
-      why = "the CURVE handshake does not decrypt: does the worker trust this coordinator's "
-            "public key (--server-key)?";
+      why =
+          "the CURVE handshake does not decrypt: does the worker trust this coordinator's "
+          "public key (--server-key)?";
     } else {
       char code[16];
       std::snprintf(code, sizeof(code), "0x%08x", value);
@@ -302,10 +301,11 @@ void HandshakeMonitor::Loop() {
 }
 
 int RunKeygen(int argc, char** argv) {
-  CLI::App app("Write a CURVE key pair: DIR/NAME.pub and DIR/NAME.secret (mode 0600).\n"
-               "The coordinator uses its pair as the server; each worker key's .pub line goes "
-               "on the coordinator's allow-list.",
-               "vabs keygen");
+  CLI::App app(
+      "Write a CURVE key pair: DIR/NAME.pub and DIR/NAME.secret (mode 0600).\n"
+      "The coordinator uses its pair as the server; each worker key's .pub line goes "
+      "on the coordinator's allow-list.",
+      "vabs keygen");
   std::string out_dir;
   std::string name = "vabs";
   std::string allow_list;

@@ -18,7 +18,6 @@
 #include <mutex>
 #include <string>
 #include <thread>
-
 #include <zmq.hpp>
 
 #include "shared/curve_keys.h"

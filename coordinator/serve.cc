@@ -245,7 +245,8 @@ int ServeStudy(const ServeOptions& options) {
 #else
   if (!options.http.empty()) VABS_LOG(Warning) << "--http: this build has no dashboard";
 #endif
-  if (options.workers > 0) {
+  const Snapshot at_start = c.snapshot();
+  if (options.workers > 0 && at_start.jobs.pending + at_start.jobs.running > 0) {
     pool = std::make_unique<WorkerPool>(c.endpoint(), options);
     Status s = pool->Start(options.workers);
     if (!s.ok()) {

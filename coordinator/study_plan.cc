@@ -407,9 +407,8 @@ Status CheckRunnable(const std::vector<proto::JobSpec>& jobs, const std::string&
       default:
         return Status::InvalidArgument(
             source_name + ": job kind " + GetJobKind(job.kind()).name +
-            " (stage " + job.labels().stage() +
-            ") is not built yet; add synthetic { kind: HASH_CHAIN iterations: 1000 } to run the "
-            "study's DAG with a test kind");
+            " is not built yet; add synthetic { kind: HASH_CHAIN iterations: 1000 } to run the "
+            "study's DAG with a test kind (first job: stage " + job.labels().stage() + ")");
     }
   }
   return Status::Ok();

@@ -3,9 +3,11 @@
 
 #include <sys/stat.h>
 
+#include <algorithm>
 #include <cstdio>
 #include <sstream>
 
+#include "coordinator/study_plan.h"
 #include "results/db.h"
 
 namespace vabs::coordinator {
@@ -96,7 +98,16 @@ std::string FormatStudyStatus(const nlohmann::json& status) {
     std::snprintf(line, sizeof(line), "  %-20s %8s %8s %8s %8s\n", "stage", "pending", "running",
                   "done", "failed");
     out << line;
+    // Stages in DAG order, then any others (benchmarks, tests).
+    std::vector<std::string> order;
+    for (const auto& stage : StageNames()) {
+      if (s["stages"].contains(stage)) order.push_back(stage);
+    }
     for (const auto& [stage, c] : s["stages"].items()) {
+      if (std::find(order.begin(), order.end(), stage) == order.end()) order.push_back(stage);
+    }
+    for (const auto& stage : order) {
+      const auto& c = s["stages"][stage];
       std::snprintf(line, sizeof(line), "  %-20s %8lld %8lld %8lld %8lld\n", stage.c_str(),
                     static_cast<long long>(c["pending"].get<int64_t>()),
                     static_cast<long long>(c["running"].get<int64_t>()),

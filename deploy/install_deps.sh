@@ -12,7 +12,7 @@ packages=(
   libopenblas0-pthread
 )
 if [ "$mode" = "test" ]; then
-  packages+=(libgtest-dev parallel python3-yaml)
+  packages+=(libgtest-dev parallel python3-yaml slurmctld slurmd slurm-client munge)
   # The browser test (tests/browser): Debian's chromium, driven from node by playwright-core.
   packages+=(chromium)
   command -v node >/dev/null || packages+=(nodejs)

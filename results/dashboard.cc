@@ -69,7 +69,12 @@ function showStatus(s) {
   const rate = s.jobs_per_s;
   p.appendChild(stat("jobs / s", rate === null || rate === undefined ? "-" : rate.toFixed(2), "rate"));
   p.appendChild(stat(s.finished ? "finished" : "ETA", s.finished ? "done" : fmtSeconds(s.eta_s), "eta"));
-  const total = s.total || 0;
+  const total = s.total ?? jobs.total ?? 0;
+  const stages = s.stages || {};
+  for (const [name, c] of Object.entries(stages)) {
+    const all = (c.pending || 0) + (c.running || 0) + (c.done || 0) + (c.failed || 0);
+    p.appendChild(stat(name, (c.done || 0) + "/" + all, "stage-" + name));
+  }
   const fraction = total ? ((jobs.done || 0) + (jobs.failed || 0)) / total : 0;
   document.querySelector("#bar div").style.width = (100 * fraction).toFixed(1) + "%";
   if (s.study) document.getElementById("title").textContent = "vabs: " + s.study;

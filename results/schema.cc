@@ -227,9 +227,15 @@ FROM run_rates
 GROUP BY variant, training_seed, town, weather_split, density;
 
 -- Every (model, condition) the study planned: its evaluate jobs in any state, plus any cell
--- that has episodes. state is the job's, 'done' for episodes.
+-- that has episodes. state is the job's ('done' for episodes), and 'failed' also when a job
+-- upstream of it failed (its training, say), since such a job will never run.
 CREATE VIEW planned_cells AS
-SELECT variant, training_seed, town, weather_split, lower(density) AS density, state
+WITH RECURSIVE blocked(key) AS (
+  SELECT key FROM jobs WHERE state = 'failed'
+  UNION
+  SELECT i.job_key FROM job_inputs i JOIN blocked b ON i.input_key = b.key)
+SELECT variant, training_seed, town, weather_split, lower(density) AS density,
+       CASE WHEN key IN (SELECT key FROM blocked) THEN 'failed' ELSE state END AS state
 FROM jobs WHERE stage = 'evaluate' AND training_seed IS NOT NULL
 UNION
 SELECT DISTINCT variant, training_seed, town, weather_split, lower(density), 'done'

@@ -144,10 +144,9 @@ Result<std::string> ParseKeyFile(const std::string& text, const std::string& hea
   if (!std::getline(in, line) || Trim(line) != header) {
     const std::string first = Trim(line);
     if (first == kCurveSecretKeyHeader || first == kCurvePublicKeyHeader) {
-      return Status::Corruption(source_name + ":1: this is a " +
-                                std::string(want_public ? "secret" : "public") +
-                                " key file, expected the " + kind +
-                                " one (vabs keygen writes NAME.pub and NAME.secret)");
+      return Status::Corruption(
+          source_name + ":1: this is a " + std::string(want_public ? "secret" : "public") +
+          " key file, expected the " + kind + " one (vabs keygen writes NAME.pub and NAME.secret)");
     }
     return Status::Corruption(source_name + ":1: missing the header line \"" + header +
                               "\"; write key files with `vabs keygen`");
@@ -229,8 +228,7 @@ Status WriteKeyPair(const std::string& dir, const std::string& name, const KeyPa
     return Status::InvalidArgument("key pair \"" + name + "\" is not two 40-character Z85 keys");
   }
   if (mkdir(dir.c_str(), 0700) != 0 && errno != EEXIST) {
-    return Status::Unavailable("cannot create key directory " + dir + ": " +
-                               std::strerror(errno));
+    return Status::Unavailable("cannot create key directory " + dir + ": " + std::strerror(errno));
   }
   const std::string pub = PublicKeyPath(dir, name);
   const std::string sec = SecretKeyPath(dir, name);
@@ -241,10 +239,9 @@ Status WriteKeyPair(const std::string& dir, const std::string& name, const KeyPa
   // Secret first: a public file never exists without its secret.
   VABS_RETURN_IF_ERROR(WriteFileWithMode(
       sec, std::string(kCurveSecretKeyHeader) + "\n" + keys.secret_key + "\n", 0600));
-  return WriteFileWithMode(pub,
-                           std::string(kCurvePublicKeyHeader) + "\n" + keys.public_key + "  # " +
-                               name + "\n",
-                           0644);
+  return WriteFileWithMode(
+      pub, std::string(kCurvePublicKeyHeader) + "\n" + keys.public_key + "  # " + name + "\n",
+      0644);
 }
 
 Result<AllowList> ParseAllowList(const std::string& text, const std::string& source_name) {
@@ -281,7 +278,8 @@ Result<AllowList> LoadAllowList(const std::string& path) {
   if (!text.ok()) {
     return Status::NotFound("cannot read allow-list " + path +
                             "; list worker public keys there, one per line "
-                            "(cat keys/worker*.pub > " + path + ")");
+                            "(cat keys/worker*.pub > " +
+                            path + ")");
   }
   return ParseAllowList(*text, path);
 }

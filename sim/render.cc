@@ -255,11 +255,11 @@ void DrawGroundAndSky(const GroundRaster& ground, const CameraModel& cam, GBuffe
       if (gx >= 0 && gy >= 0 && gx < ground.nx && gy < ground.ny) {
         cell = ground.cells[static_cast<size_t>(gy) * ground.nx + static_cast<size_t>(gx)];
       }
-      g->inv_depth[row + i] = inv;
       g->label[row + i] = cell & 0x0F;
       g->ground_shade[row + i] = cell >> 4;
-      g->surface[row + i] = kSurfaceGround;
     }
+    std::fill_n(&g->inv_depth[row], w, inv);
+    std::fill_n(&g->surface[row], w, kSurfaceGround);
   }
 }
 
@@ -339,9 +339,13 @@ void FinishGeometry(const GBuffer& g, const DynamicScene& dynamic, Frame* out) {
   out->labels.assign(g.label.begin(), g.label.end());
   out->instance.assign(g.thing.begin(), g.thing.end());
   out->depth_m.resize(n);
+  // Restrict pointers and a select the compiler vectorises (the divisions dominate otherwise).
+  const float* __restrict inv_depth = g.inv_depth.data();
+  float* __restrict depth = out->depth_m.data();
   for (size_t p = 0; p < n; ++p) {
-    const float inv = g.inv_depth[p];
-    out->depth_m[p] = inv > 1.0f / kSkyDepthM ? 1.0f / inv : kSkyDepthM;
+    const float inv = inv_depth[p];
+    const float d = 1.0f / std::max(inv, 1.0f / kSkyDepthM);
+    depth[p] = inv > 1.0f / kSkyDepthM ? d : kSkyDepthM;
   }
   // Per thing: pixel bounds and count of visible pixels.
   struct Acc {

@@ -79,7 +79,7 @@ void FinishGeometry(const GBuffer& g, const DynamicScene& dynamic, Frame* out);
 // ego's pose, since the camera has no roll): cached between frames.
 struct RayCache {
   int width = 0, height = 0;
-  float fx = 0, up_z = 2;
+  float fx = 0, fwd_z = 2;  // the key: intrinsics and pitch
   std::vector<float> inv_len;  // [H][W] 1 / |ray|
   std::vector<float> wet_k;    // [H][W] 0.25 + 0.75 * Fresnel of the ground seen by the ray
   std::vector<float> sky_t;    // [H][W] sky gradient of the ray mirrored in the ground
@@ -92,7 +92,8 @@ struct ShadeScratch {
   RayCache rays;
 };
 
-// RGB of `out`: materials, textures, lighting, then weather post-processing.
+// RGB of `out` (whose depth FinishGeometry has filled): materials, textures, lighting, then
+// weather post-processing.
 void Shade(const GBuffer& g, const CameraModel& cam, int style_id, const WeatherParams& weather,
            uint64_t seed, int64_t step, Frame* out, ShadeScratch* scratch);
 

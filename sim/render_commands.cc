@@ -166,6 +166,7 @@ int RunSimRenderCommand(int argc, char** argv) {
                                                   ": out of range; use 1..16"));
   }
   if (step < 0) return Fail("render", Status::InvalidArgument("--step must be >= 0"));
+  if (auto w = GetWeather(weather); !w.ok()) return Fail("render", w.status());
   auto camera = ParseCamera(camera_name, width, height);
   if (!camera.ok()) return Fail("render", camera.status());
   auto episode = StartEpisode(town_name, density_name, route, seed, agent);
@@ -234,6 +235,7 @@ int RunSimVideoCommand(int argc, char** argv) {
     return Fail("video", Status::InvalidArgument("--scale " + std::to_string(scale) +
                                                  ": out of range; use 1..8"));
   }
+  if (auto w = GetWeather(weather); !w.ok()) return Fail("video", w.status());
   auto episode = StartEpisode(town_name, density_name, route, seed, agent);
   if (!episode.ok()) return Fail("video", episode.status());
   World& world = *episode->world;

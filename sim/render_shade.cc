@@ -447,11 +447,11 @@ inline uint8_t ToByte(float v) {
 }  // namespace
 
 void RayCache::Update(const CameraModel& cam) {
-  if (width == cam.width && height == cam.height && fx == cam.fx && up_z == cam.up.z) return;
+  if (width == cam.width && height == cam.height && fx == cam.fx && fwd_z == cam.fwd.z) return;
   width = cam.width;
   height = cam.height;
   fx = cam.fx;
-  up_z = cam.up.z;
+  fwd_z = cam.fwd.z;
   const size_t n = static_cast<size_t>(width) * height;
   inv_len.resize(n);
   wet_k.resize(n);
@@ -490,6 +490,7 @@ void Shade(const GBuffer& g, const CameraModel& cam, int style_id, const Weather
   std::vector<float>& colour = scratch->colour;
   scratch->rays.Update(cam);
   const RayCache& rays = scratch->rays;
+  const float* depth_m = out->depth_m.data();
   colour.resize(3 * n);
   const float sky_fog = std::min(1.0f, weather.fog_density * 25.0f);
   for (int j = 0; j < h; ++j) {
@@ -500,10 +501,9 @@ void Shade(const GBuffer& g, const CameraModel& cam, int style_id, const Weather
       const uint16_t s = g.surface[p];
       Col c;
       if (s == kSurfaceSky) {
-        const Vec3 d = (1.0f / std::sqrt(Dot(ray, ray))) * ray;
-        c = Mix(SkyColour(light, d, cam.pos, true), light.fog, sky_fog);
+        c = Mix(SkyColour(light, rays.inv_len[p] * ray, cam.pos, true), light.fog, sky_fog);
       } else {
-        const float depth = 1.0f / g.inv_depth[p];
+        const float depth = depth_m[p];  // FinishGeometry's 1 / inv_depth
         const Vec3 pt = cam.pos + depth * ray;
         if (s == kSurfaceGround) {
           const uint8_t cls = g.label[p];

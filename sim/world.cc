@@ -15,8 +15,6 @@ constexpr double kPhaseS = kGreenS + kYellowS + kAllRedS;
 constexpr double kMaxDecel = 9.0;        // emergency braking of traffic, m/s²
 constexpr double kTurnSpeedMps = 5.5;    // traffic's desired speed in turning junction lanes
 constexpr double kLookaheadM = 60.0;     // IDM leader search horizon
-constexpr double kJaywalkRatePerS = 0.004;  // per pedestrian walking along a road
-constexpr double kCarelessJaywalk = 0.35;   // share of jaywalkers who do not look
 constexpr uint32_t kFirstActorId = 1000000;  // actor ids never collide with the town's
 constexpr int kTurnBackSteps = 25;          // a pedestrian blocked on the road turns back after 2.5 s
 
@@ -80,6 +78,8 @@ Result<World> World::Create(std::shared_ptr<const Town> town, const WorldConfig&
   w.rng_.Seed(DeriveSeed(config.seed, HashName("world")));
   w.density_ = config.density;
   w.end_on_collision_ = config.end_on_collision;
+  w.jaywalk_rate_per_s_ = config.jaywalk_rate_per_s;
+  w.careless_jaywalk_share_ = config.careless_jaywalk_share;
   w.route_ = route;
   const Town& t = *w.town_;
   VABS_ASSIGN_OR_RETURN(w.plan_, PlanRoute(t, route.start, route.goal));
@@ -160,6 +160,7 @@ Status World::Spawn(const WorldConfig& config) {
       v.min_gap_m = rng_.Uniform(2.0, 3.0);
       v.max_accel_mps2 = rng_.Uniform(1.5, 2.0);
       v.comfort_decel_mps2 = 3.0;
+      v.reckless = rng_.Bernoulli(config.reckless_share);
       v.speed_mps = 0;
       const auto& next = t.lanes[lane].next;
       v.next_lane = next[rng_.Below(next.size())];
@@ -270,7 +271,9 @@ void World::IndexActors() {
   auto occupy = [&](int lane) {
     const Lane& l = t.lanes[lane];
     if (l.kind != LaneKind::kJunction) return;
-    junction_occupant_[l.junction] = l.prev[0];
+    // The approach of the occupants; -2 when they came from more than one.
+    int& occ = junction_occupant_[l.junction];
+    occ = junction_count_[l.junction] == 0 || occ == l.prev[0] ? l.prev[0] : -2;
     ++junction_count_[l.junction];
   };
   for (const Vehicle& v : vehicles_) occupy(v.lane);
@@ -317,15 +320,23 @@ double World::VehicleGap(int i, double horizon_m, double* leader_speed) {
     if (ahead > 0 && ahead < horizon_m && side < (v.width_m + ego_.width_m) / 2 + 0.3)
       consider(ahead - (v.length_m + ego_.length_m) / 2, ego_.speed_mps);
   }
-  // Pedestrians on the road in front.
+  // Pedestrians on the road in front, along the lane and the next one (turns included).
   for (int k : road_pedestrians_) {
     const Pedestrian& p = pedestrians_[k];
-    const Vec2 u = FromYaw(v.pose.yaw_rad);
     const Vec2 d = p.pose.position - v.pose.position;
-    const double ahead = d.Dot(u), side = std::abs(u.Cross(d));
+    if (d.SquaredNorm() > 20.0 * 20.0) continue;
+    const double reach = v.width_m / 2 + p.radius_m + 0.8;
+    double lat = 0;
+    const double sp = t.lanes[l].Project(p.pose.position, &lat);
+    double along = -1;
+    if (std::abs(lat) < reach && sp > v.s_m && sp < t.lanes[l].length_m) {
+      along = sp - v.s_m;
+    } else {
+      const double sn = t.lanes[v.next_lane].Project(p.pose.position, &lat);
+      if (std::abs(lat) < reach && sn > 0) along = t.lanes[l].length_m - v.s_m + sn;
+    }
     // Only in front of the bumper: one beside the car waits for it to move on.
-    if (ahead > v.length_m / 2 && ahead < 15 && side < v.width_m / 2 + p.radius_m + 1.0)
-      consider(ahead - v.length_m / 2 - p.radius_m - 1.5, 0);
+    if (along > v.length_m / 2) consider(along - v.length_m / 2 - p.radius_m - 1.5, 0);
   }
   // Down the lanes ahead.
   const Lane& lane = t.lanes[l];
@@ -333,7 +344,7 @@ double World::VehicleGap(int i, double horizon_m, double* leader_speed) {
   if (lane.kind == LaneKind::kRoad && to_end < horizon_m) {
     const double stop_gap = to_end - v.length_m / 2 - 0.5;
     bool stop = false;
-    if (lane.light_head >= 0) {
+    if (lane.light_head >= 0 && !v.reckless) {
       const TrafficLightState s = lights_[lane.light_head].state;
       if (s == TrafficLightState::kRed) stop = true;
       // Yellow: stop if there is room to stop comfortably.
@@ -349,6 +360,19 @@ double World::VehicleGap(int i, double horizon_m, double* leader_speed) {
       if (last.s_m - last.length_m / 2 < v.length_m + 2.0 && last.speed_mps < 1.0 && stop_gap > 0) stop = true;
     }
     if (stop) consider(std::max(stop_gap, 0.0), 0);
+  }
+  // Connectors leaving the same approach share their first metres: a vehicle just entering a
+  // sibling is in the way too.
+  const Lane& entry = lane.kind == LaneKind::kJunction ? t.lanes[lane.prev[0]] : lane;
+  const double entry_offset = lane.kind == LaneKind::kJunction ? -v.s_m : lane.length_m - v.s_m;
+  for (int sib : entry.next) {
+    if (sib == l) continue;
+    for (int k = lane_begin_[sib]; k < lane_begin_[sib + 1]; ++k) {
+      const Vehicle& o = vehicles_[lane_items_[k]];
+      if (o.s_m > 6.0) break;
+      const double g = entry_offset + o.s_m - (o.length_m + v.length_m) / 2;
+      if (entry_offset + o.s_m > 0) consider(g, o.speed_mps);
+    }
   }
   int next = v.next_lane;
   for (int hop = 0; hop < 2 && to_end < gap && next >= 0; ++hop) {
@@ -409,14 +433,18 @@ void World::StepVehicles() {
 }
 
 // Whether a pedestrian stepping to `next` would walk into a vehicle or the ego.
-bool World::CarInTheWay(Vec2 next, double radius) const {
+// One already touching a car (it drove up to them) walks on, away from it.
+bool World::CarInTheWay(Vec2 here, Vec2 next, double radius) const {
   const double reach = radius + 0.4;
+  auto blocks = [&](const Box2& box) {
+    return CircleOverlapsBox(next, reach, box) && !CircleOverlapsBox(here, reach, box);
+  };
   for (const Vehicle& v : vehicles_) {
     if ((v.pose.position - next).SquaredNorm() > 16.0) continue;
-    if (CircleOverlapsBox(next, reach, {v.pose.position, v.pose.yaw_rad, v.length_m / 2, v.width_m / 2})) return true;
+    if (blocks({v.pose.position, v.pose.yaw_rad, v.length_m / 2, v.width_m / 2})) return true;
   }
   return (ego_.pose.position - next).SquaredNorm() < 16.0 &&
-         CircleOverlapsBox(next, reach, {ego_.pose.position, ego_.pose.yaw_rad, ego_.length_m / 2, ego_.width_m / 2});
+         blocks({ego_.pose.position, ego_.pose.yaw_rad, ego_.length_m / 2, ego_.width_m / 2});
 }
 
 void World::StepPedestrians() {
@@ -425,7 +453,7 @@ void World::StepPedestrians() {
     // On the road, nobody walks into a car: wait until it has moved.
     if (p.state == PedestrianState::kCrossing) {
       const Vec2 next = p.pose.position + FromYaw(p.pose.yaw_rad) * (p.speed_mps * kStepS);
-      p.moving = !CarInTheWay(next, p.radius_m);
+      p.moving = !CarInTheWay(p.pose.position, next, p.radius_m);
       p.blocked_steps = p.moving ? 0 : p.blocked_steps + 1;
       if (p.blocked_steps > kTurnBackSteps) {
         // Tired of waiting (the car may be waiting too): turn back to the kerb it came from.
@@ -512,8 +540,8 @@ void World::StepPedestrians() {
     }
     p.pose = {a + dir * p.t_m, std::atan2(dir.y, dir.x)};
     // Sometimes cross the road elsewhere: straight over to the far sidewalk.
-    if (l.edge >= 0 && p.t_m > 3 && p.t_m < l.length_m - 3 && rng_.Bernoulli(kJaywalkRatePerS * kStepS)) {
-      bool careless = rng_.Bernoulli(kCarelessJaywalk);
+    if (l.edge >= 0 && p.t_m > 3 && p.t_m < l.length_m - 3 && rng_.Bernoulli(jaywalk_rate_per_s_ * kStepS)) {
+      bool careless = rng_.Bernoulli(careless_jaywalk_share_);
       bool car_close = false;
       if (!careless) {
         for (const Vehicle& v : vehicles_)
@@ -642,7 +670,7 @@ std::string World::StateHash() const {
   for (const Vehicle& v : vehicles_) {
     h.UpdateU64(v.instance_id);
     h.UpdateU64(static_cast<uint64_t>(v.lane));
-    h.UpdateU64(static_cast<uint64_t>(v.next_lane));
+    h.UpdateU64(static_cast<uint64_t>(v.next_lane) ^ (uint64_t(v.reckless) << 32));
     h.UpdateDouble(v.s_m);
     h.UpdateDouble(v.speed_mps);
     h.UpdateDouble(v.pose.position.x);

@@ -77,7 +77,8 @@ struct Vehicle {
   double min_gap_m = 2.5;
   double max_accel_mps2 = 1.8;
   double comfort_decel_mps2 = 3.0;
-  int wait_steps = 0;        // steps spent stopped (for tie-breaking deadlocks)
+  int wait_steps = 0;        // steps spent stopped
+  bool reckless = false;     // runs red lights and does not yield at junctions (a few drivers)
 };
 
 enum class PedestrianState : uint8_t { kWalking = 0, kPaused = 1, kCrossing = 2 };
@@ -128,6 +129,13 @@ struct WorldConfig {
   int pedestrians = -1;
   bool end_on_collision = true;  // NoCrash: any collision ends the episode
   double time_limit_s = 0;       // > 0 overrides NoCrashTimeLimitS
+  // Behaviour of the traffic (defaults calibrated so the expert's NoCrash scores resemble the
+  // paper's; see README): the share of reckless drivers (run reds, do not yield), how often a
+  // pedestrian walking along a road crosses it away from a zebra, and the share of those who do
+  // not look first.
+  double reckless_share = 0.1;
+  double jaywalk_rate_per_s = 0.004;
+  double careless_jaywalk_share = 0.35;
   // Canonical scenarios (tests, tools): vehicles placed here instead of at random; each must be
   // on a road lane. `vehicles` is ignored when this is not empty.
   std::vector<LanePosition> vehicle_positions;
@@ -192,7 +200,7 @@ class World {
   void StepVehicles();
   void StepPedestrians();
   void CheckEgo(const Pose& previous);
-  bool CarInTheWay(Vec2 next, double radius) const;
+  bool CarInTheWay(Vec2 here, Vec2 next, double radius) const;
   double VehicleGap(int i, double horizon_m, double* leader_speed);
 
   std::shared_ptr<const Town> town_;
@@ -200,6 +208,7 @@ class World {
   uint64_t seed_ = 0;
   Density density_ = Density::kEmpty;
   bool end_on_collision_ = true;
+  double jaywalk_rate_per_s_ = 0, careless_jaywalk_share_ = 0;
   Route route_;
   RoutePlan plan_;
   Ego ego_;

@@ -62,7 +62,9 @@ if ! "$vabs" coordinator --help >/dev/null 2>&1 || ! "$vabs" worker --help >/dev
   exit 0
 fi
 run=$tmp/run
-"$here/submit.sh" "$study" --run-dir "$run" --workers 2 --cpus-per-worker 1 \
+# The coordinator's "local disk" default ($TMPDIR/vabs-$USER/...) inside the temp folder.
+mkdir -p "$tmp/node-tmp"
+TMPDIR=$tmp/node-tmp "$here/submit.sh" "$study" --run-dir "$run" --workers 2 --cpus-per-worker 1 \
   --vabs "$vabs" --wait 150 || fail "submit.sh --wait: the study did not finish"
 read -r coordinator_job workers_job < <(. "$run/jobs.env"; echo "$COORDINATOR_JOB $WORKERS_JOB")
 for job in "$coordinator_job" "${workers_job}_0" "${workers_job}_1"; do
@@ -124,6 +126,8 @@ for i in $(seq 1 240); do
   [ -z "$(squeue -h -j "$coordinator_job,$workers_job" -t "$live_states" -o %i)" ] && break
   sleep 0.5
 done
+[ -n "$(ls "$tmp"/node-tmp/vabs-*/*/study.db 2>/dev/null)" ] ||
+  fail "the coordinator's live study file is not under \$TMPDIR/vabs-\$USER/"
 [ -f "$run2/study.finished" ] || fail "the study did not finish after the preemption"
 grep -q "handing the job back" "$run2/logs/worker-${workers_job}_0.out" ||
   fail "worker 0 did not see the SIGTERM"

@@ -1,14 +1,20 @@
-// Loads the dashboard of a study in progress in headless Chromium (Debian's, through
-// playwright-core), checks the table values and charts, lets the study finish (the study file
-// is replaced by the finished one) and checks the page fills in by itself; saves screenshots.
-// usage: node dashboard_test.mjs URL CHROMIUM OUT_DIR FINISHED_DB STUDY_DB PROFILE_DIR
+// Headless Chromium (Debian's, through playwright-core) over the vabs dashboard; saves
+// screenshots in OUT_DIR.
+//   local:   the dashboard of a running `vabs local` study (synthetic jobs, so no episodes):
+//            live progress, workers, Table I and the planned Table III blocks.
+//   fixture: `vabs dashboard` over the results tests' fixture study in progress: table values
+//            and charts; then the study finishes (the file is replaced by the finished one)
+//            and the page fills in by itself.
+// usage: node dashboard_test.mjs local URL CHROMIUM OUT_DIR PROFILE_DIR
+//        node dashboard_test.mjs fixture URL CHROMIUM OUT_DIR PROFILE_DIR FINISHED_DB STUDY_DB
 import assert from "node:assert/strict";
 import fs from "node:fs";
 import path from "node:path";
 import { chromium } from "playwright-core";
 
-const [url, executablePath, outDir, finishedDb, studyDb, profileDir] = process.argv.slice(2);
-assert.ok(profileDir, "usage: node dashboard_test.mjs URL CHROMIUM OUT_DIR FINISHED_DB STUDY_DB PROFILE_DIR");
+const [mode, url, executablePath, outDir, profileDir, finishedDb, studyDb] = process.argv.slice(2);
+assert.ok(profileDir && (mode === "local" || (mode === "fixture" && studyDb)),
+          "usage: see the head of dashboard_test.mjs");
 
 const context = await chromium.launchPersistentContext(profileDir, {
   executablePath,
@@ -21,7 +27,13 @@ const failures = [];
 try {
   const page = context.pages()[0] ?? await context.newPage();
   page.on("pageerror", (e) => failures.push("page error: " + e.message));
-  page.on("console", (m) => { if (m.type() === "error") failures.push("console: " + m.text()); });
+  page.on("console", (m) => {
+    if (m.type() !== "error") return;
+    // A local study's coordinator stops serving when the study ends, which may happen while
+    // the page still polls: that refusal is expected, anything else is a failure.
+    if (mode === "local" && /ERR_CONNECTION_REFUSED|Failed to fetch/.test(m.text())) return;
+    failures.push("console: " + m.text());
+  });
   // The page is self-contained: every request goes back to the dashboard.
   page.on("request", (r) => {
     if (!r.url().startsWith(url)) failures.push("request outside the dashboard: " + r.url());
@@ -46,6 +58,33 @@ try {
     }, variant);
   }
 
+  const number = async (selector) => Number(await page.textContent(selector));
+
+  if (mode === "local") {
+    // The coordinator's live status: both workers connected, jobs finishing as we watch.
+    await page.waitForFunction(() => document.querySelector("#workers b")?.textContent === "2",
+                               null, { timeout: 20000 });
+    const done = await number("#jobs-done b");
+    assert.ok((await page.textContent("#eta")).includes("ETA"), "a running study shows an ETA");
+    await page.waitForFunction((d) => Number(document.querySelector("#jobs-done b").textContent) > d,
+                               done, { timeout: 30000 });
+    assert.ok(await page.locator("#stage-evaluate").count() === 1, "per-stage progress shown");
+    // Table I from the study's spec; Table III blocks planned for every variant, no episodes
+    // yet (the quick study's jobs are synthetic).
+    const tableI = await page.$$eval("table[data-table=table1] tbody tr",
+                                     (trs) => trs.map((tr) => [...tr.children].map((td) => td.textContent)));
+    assert.deepEqual(tableI.map((r) => [r[0], r.at(-1)]),
+                     [["rgb", "0.0"], ["priv6", "0.0"], ["std6", "200.0"], ["hybrid", "13.3"]]);
+    for (const v of ["rgb", "priv6", "std6", "hybrid"]) {
+      const block = await tableIII(v);
+      assert.ok(block, "Table III block for " + v);
+      assert.equal(block.E.at(-1), "0/3 seeds");
+    }
+    await page.screenshot({ path: path.join(outDir, "dashboard_local_study.png"), fullPage: true });
+    assert.deepEqual(failures, []);
+    console.log("browser test (local study) passed: live progress and planned tables found");
+    process.exitCode = 0;
+  } else {
   // 1. In progress: CILRS has 3 of its 5 seeds, the others nothing yet.
   let cilrs = await tableIII("cilrs");
   assert.ok(cilrs, "no Table III block for cilrs");
@@ -81,7 +120,8 @@ try {
 
   await page.screenshot({ path: path.join(outDir, "dashboard.png"), fullPage: true });
   assert.deepEqual(failures, []);
-  console.log("browser test passed: tables, bars and loss curves found; screenshots in " + outDir);
+  console.log("browser test (fixture) passed: tables, bars and loss curves found; screenshots in " + outDir);
+  }
 } finally {
   await context.close();
 }

@@ -1,15 +1,18 @@
 #!/usr/bin/env bash
-# The browser test: serves a study in progress with `vabs dashboard` on an ephemeral loopback
-# port, drives headless Chromium over it (dashboard_test.mjs), saves screenshots in OUT_DIR.
+# The browser test, driving headless Chromium (dashboard_test.mjs) over
+#   1. the dashboard of a running local study: `vabs local` on the quick study's DAG with
+#      --http 127.0.0.1:0 (an ephemeral loopback port);
+#   2. `vabs dashboard` over the results fixture study, in progress and then finished.
+# Screenshots land in OUT_DIR.
 # usage: tests/browser/run.sh VABS FIXTURE_TOOL OUT_DIR
 # Needs node, npm and Debian's chromium (deploy/install_deps.sh test); installs playwright-core
 # from package-lock.json with `npm ci` when node_modules is missing. Downloads no browser.
 set -euo pipefail
 here=$(cd "$(dirname "$0")" && pwd)
-vabs=$1
-fixture=$2
-out=$3
-mkdir -p "$out"
+mkdir -p "$3"
+vabs=$(realpath "$1")
+fixture=$(realpath "$2")
+out=$(realpath "$3")
 
 for tool in node npm; do
   command -v "$tool" >/dev/null || { echo "browser test: $tool not found; run deploy/install_deps.sh test" >&2; exit 1; }
@@ -28,6 +31,31 @@ cleanup() {
 }
 trap cleanup EXIT
 
+# 1. A running local study. Its jobs are synthetic hash chains, sized so the study runs for
+# some 20 s on two cores: long enough to watch it progress.
+sed 's/iterations: 200000/iterations: 400000/; s/^name: "quick"/name: "browser"/' \
+  "$here/../../studies/quick.textproto" >"$tmp/browser.textproto"
+(cd "$tmp" && exec "$vabs" local browser.textproto --workers 2 --db local.db --store store \
+   --http 127.0.0.1:0 --no-progress -v >local.out 2>local.err) &
+server=$!
+url=""
+for _ in $(seq 200); do
+  url=$(grep -o 'dashboard on http://127\.0\.0\.1:[0-9]*/' "$tmp/local.err" | sed 's/^dashboard on //' || true)
+  [ -n "$url" ] && break
+  kill -0 "$server" 2>/dev/null || break
+  sleep 0.1
+done
+if [ -z "$url" ]; then
+  echo "browser test: vabs local did not serve a dashboard:" >&2
+  cat "$tmp/local.err" >&2
+  exit 1
+fi
+mkdir -p "$tmp/profile-local"
+timeout 120 node "$here/dashboard_test.mjs" local "$url" "$browser" "$out" "$tmp/profile-local"
+wait "$server" || { echo "browser test: vabs local failed:" >&2; tail "$tmp/local.err" >&2; exit 1; }
+server=""
+
+# 2. The fixture study through `vabs dashboard`.
 "$fixture" "$tmp/study.db" --cilrs-seeds 3   # a study in progress
 "$fixture" "$tmp/finished.db"                # the same study once finished
 "$vabs" dashboard "$tmp/study.db" --http 127.0.0.1:0 --poll-ms 300 >"$tmp/dashboard.out" 2>"$tmp/dashboard.err" &
@@ -45,4 +73,4 @@ if [ -z "$url" ]; then
   exit 1
 fi
 mkdir -p "$tmp/profile"
-timeout 120 node "$here/dashboard_test.mjs" "$url" "$browser" "$out" "$tmp/finished.db" "$tmp/study.db" "$tmp/profile"
+timeout 120 node "$here/dashboard_test.mjs" fixture "$url" "$browser" "$out" "$tmp/profile" "$tmp/finished.db" "$tmp/study.db"

@@ -3,6 +3,7 @@
 // nothing; refusals are counted. Also `vabs keygen`.
 #include "coordinator/curve_auth.h"
 
+#include <gtest/gtest.h>
 #include <stdlib.h>
 #include <sys/stat.h>
 
@@ -11,8 +12,6 @@
 #include <functional>
 #include <thread>
 #include <vector>
-
-#include <gtest/gtest.h>
 #include <zmq_addon.hpp>
 
 namespace vabs::coordinator {
@@ -204,8 +203,7 @@ TEST(KeyPairTest, GeneratedPairsAreValidDistinctAndChecked) {
   const KeyPair b = NewKeys();
   EXPECT_NE(a.public_key, b.public_key);
   EXPECT_TRUE(CheckKeyPair(a).ok());
-  EXPECT_EQ(CheckKeyPair(KeyPair{a.public_key, b.secret_key}).code(),
-            StatusCode::kInvalidArgument);
+  EXPECT_EQ(CheckKeyPair(KeyPair{a.public_key, b.secret_key}).code(), StatusCode::kInvalidArgument);
   zmq::context_t context;
   zmq::socket_t socket(context, zmq::socket_type::router);
   EXPECT_FALSE(ConfigureCurveServer(socket, KeyPair{a.public_key, "bad"}).ok());
@@ -218,8 +216,8 @@ TEST(KeygenCommandTest, WritesALoadablePairAndRefusesToOverwrite) {
   const std::string dir = tmpl;
   const std::string out = dir + "/keys";
   const std::string allow = dir + "/allowed_workers";
-  std::vector<std::string> args = {"vabs keygen", "--out", out, "--name", "worker-0",
-                                   "--allow-list", allow};
+  std::vector<std::string> args = {"vabs keygen", "--out",        out,  "--name",
+                                   "worker-0",    "--allow-list", allow};
   std::vector<char*> argv;
   for (auto& a : args) argv.push_back(a.data());
   EXPECT_EQ(RunKeygen(static_cast<int>(argv.size()), argv.data()), 0);

@@ -1,6 +1,7 @@
 // Key files and allow-lists: round trips, modes, and the errors bad files must give.
 #include "shared/curve_keys.h"
 
+#include <gtest/gtest.h>
 #include <stdlib.h>
 #include <sys/stat.h>
 #include <zmq.h>
@@ -8,8 +9,6 @@
 #include <filesystem>
 #include <fstream>
 #include <string>
-
-#include <gtest/gtest.h>
 
 #include "shared/rng.h"
 #include "shared/textproto.h"
@@ -46,8 +45,7 @@ TEST(Z85Test, MatchesLibzmqEncoderAndRoundTrips) {
   for (uint64_t seed = 1; seed <= 50; ++seed) {
     const std::string raw = RandomBytes(seed, 32);
     char expected[41];
-    ASSERT_NE(zmq_z85_encode(expected, reinterpret_cast<const uint8_t*>(raw.data()), 32),
-              nullptr);
+    ASSERT_NE(zmq_z85_encode(expected, reinterpret_cast<const uint8_t*>(raw.data()), 32), nullptr);
     auto encoded = EncodeZ85Key(raw);
     ASSERT_TRUE(encoded.ok());
     EXPECT_EQ(*encoded, std::string(expected, 40));
@@ -87,8 +85,7 @@ TEST(KeyFileTest, WriteThenLoadRoundTripsWithSecretMode0600) {
   const Status again = WriteKeyPair(keys_dir, "worker-0", kKeys, false);
   EXPECT_EQ(again.code(), StatusCode::kAlreadyExists);
   EXPECT_TRUE(WriteKeyPair(keys_dir, "worker-0", kKeys, true).ok());
-  EXPECT_EQ(WriteKeyPair(keys_dir, "../evil", kKeys, false).code(),
-            StatusCode::kInvalidArgument);
+  EXPECT_EQ(WriteKeyPair(keys_dir, "../evil", kKeys, false).code(), StatusCode::kInvalidArgument);
   EXPECT_EQ(WriteKeyPair(keys_dir, "w", KeyPair{"nope", kKeys.secret_key}, false).code(),
             StatusCode::kInvalidArgument);
 }

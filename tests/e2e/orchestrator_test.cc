@@ -252,7 +252,9 @@ TEST(Orchestrator, BadSpecExitsTwoNamingFileLineAndFieldWithoutWritingADatabase)
     const std::string err = local.err();
     EXPECT_NE(err.find(spec), std::string::npos) << err;
     EXPECT_NE(err.find(cases[i].expect), std::string::npos) << err;
-    if (i < 3) EXPECT_NE(err.find(spec + ":"), std::string::npos) << "no line number: " << err;
+    if (i < 3) {
+      EXPECT_NE(err.find(spec + ":"), std::string::npos) << "no line number: " << err;
+    }
     EXPECT_FALSE(std::filesystem::exists(db)) << "a bad spec wrote " << db;
   }
   // The validation error points at the duplicate's line (the last line of the spec).

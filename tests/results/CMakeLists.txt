@@ -16,3 +16,9 @@ target_link_libraries(results_tests PRIVATE results_test_fixture vabs_results SQ
                       $<IF:$<TARGET_EXISTS:httplib::httplib>,httplib::httplib,PkgConfig::HTTPLIB>
                       GTest::gtest_main)
 gtest_discover_tests(results_tests DISCOVERY_TIMEOUT 30)
+
+# The report command end to end, as a user runs it.
+add_test(NAME report_cli
+         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/report_cli_test.sh $<TARGET_FILE:vabs>
+                 $<TARGET_FILE:vabs_results_fixture>)
+set_tests_properties(report_cli PROPERTIES LABELS "e2e" TIMEOUT 60)

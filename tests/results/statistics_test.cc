@@ -159,6 +159,30 @@ TEST(SeedStatsView, ConfidenceIntervalMatchesReference) {
   EXPECT_NEAR(st->ColumnDouble(0), *Summarize({26, 44, 42, 48, 46}).ci95, 1e-9);
 }
 
+// A seed whose training failed will never be evaluated: its cells count it as failed, not
+// as still to come (DESIGN §5: a dropped seed must not silently shrink the std).
+TEST(SeedStatsView, AFailedTrainingFailsItsEvaluations) {
+  auto db = OpenFixture(/*cilrs_seeds=*/3);
+  ASSERT_TRUE(db->Exec("UPDATE jobs SET state = 'failed' WHERE key = 'train_policy/cilrs/5'").ok());
+  for (const char* density : {"empty", "regular", "dense"}) {
+    ASSERT_TRUE(db->Exec(std::string("INSERT INTO job_inputs VALUES ('evaluate/cilrs/5/") +
+                         density + "/0', 'train_policy/cilrs/5')")
+                    .ok());
+  }
+  auto st = db->Prepare(
+      "SELECT seeds, planned_seeds, failed_seeds FROM seed_stats WHERE variant = 'cilrs' "
+      "AND density = ?");
+  ASSERT_TRUE(st.ok());
+  for (const char* density : {"empty", "overall"}) {
+    st->Bind(1, density);
+    ASSERT_TRUE(*st->Step()) << density;
+    EXPECT_EQ(st->ColumnInt(0), 3) << density;
+    EXPECT_EQ(st->ColumnInt(1), 5) << density;
+    EXPECT_EQ(st->ColumnInt(2), 1) << density;  // seed 5; seed 4 is still pending
+    st->Reset();
+  }
+}
+
 TEST(AnnotationCost, PaperTableI) {
   const auto rows = PaperTableI();
   ASSERT_EQ(rows.size(), 5u);

@@ -6,9 +6,16 @@
 #include <cmath>
 #include <map>
 #include <set>
+#include <string>
+#include <vector>
+
+#include <stdlib.h>
+#include <sys/stat.h>
+#include <unistd.h>
 
 #include "sim/camera.h"
 #include "sim/nocrash.h"
+#include "sim/render_commands.h"
 #include "sim/render_scenes.h"
 #include "sim/scene.h"
 #include "sim/town.h"
@@ -383,6 +390,39 @@ TEST_F(TownRenderTest, DenseTown02WorldBoxesMatchTheirPixels) {
       for (int i = box.x0; i < box.x1; ++i) n += a.labels[static_cast<size_t>(j) * a.width + i] == box.class_id;
     EXPECT_GE(n, box.visible_px);
   }
+}
+
+// The two tools write real files: a PNG of three panels, an AVI of the episode.
+int RunTool(int (*fn)(int, char**), std::vector<std::string> args) {
+  std::vector<char*> argv;
+  for (std::string& a : args) argv.push_back(a.data());
+  return fn(static_cast<int>(argv.size()), argv.data());
+}
+
+long FileSize(const std::string& path) {
+  struct stat st;
+  return stat(path.c_str(), &st) == 0 ? static_cast<long>(st.st_size) : -1;
+}
+
+TEST(RenderCommands, RenderWritesAPngAndVideoWritesAnAvi) {
+  char tmpl[] = "/tmp/vabs_render_test_XXXXXX";
+  ASSERT_NE(mkdtemp(tmpl), nullptr);
+  const std::string dir = tmpl;
+  const std::string png = dir + "/frame.png", avi = dir + "/episode.avi";
+  EXPECT_EQ(RunTool(RunSimRenderCommand, {"render", "--town", "Town02", "--weather", "14", "--seed",
+                                          "1", "--step", "5", "--out", png}),
+            0);
+  EXPECT_GT(FileSize(png), 1000);
+  EXPECT_LT(FileSize(png), 200000);
+  EXPECT_EQ(RunTool(RunSimRenderCommand, {"render", "--weather", "99", "--out", png}), 2);
+  EXPECT_EQ(RunTool(RunSimVideoCommand, {"video", "--agent", "expert", "--town", "Town01",
+                                         "--density", "regular", "--route", "3", "--max-steps",
+                                         "5", "--out", avi}),
+            0);
+  EXPECT_GT(FileSize(avi), 1000);
+  std::remove(png.c_str());
+  std::remove(avi.c_str());
+  rmdir(dir.c_str());
 }
 
 }  // namespace

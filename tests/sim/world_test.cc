@@ -1,10 +1,28 @@
 // The world: determinism, spawning, collisions, traffic lights, traffic behaviour, the ego.
 #include <gtest/gtest.h>
 
+#include <atomic>
+#include <cstdlib>
+#include <new>
+
 #include "shared/proto/common.pb.h"
 #include "sim/expert.h"
 #include "sim/nocrash.h"
 #include "sim/world.h"
+
+// Counts heap allocations while armed, to check that World::Step allocates nothing.
+namespace {
+std::atomic<bool> g_count_allocations{false};
+std::atomic<long> g_allocations{0};
+}  // namespace
+
+void* operator new(std::size_t size) {
+  if (g_count_allocations.load(std::memory_order_relaxed)) g_allocations.fetch_add(1, std::memory_order_relaxed);
+  if (void* p = std::malloc(size ? size : 1)) return p;
+  throw std::bad_alloc();
+}
+void operator delete(void* p) noexcept { std::free(p); }
+void operator delete(void* p, std::size_t) noexcept { std::free(p); }
 
 namespace vabs::sim {
 namespace {
@@ -49,6 +67,25 @@ TEST(WorldTest, SameSeedSameStateHashDifferentSeedsDiffer) {
   EXPECT_NE(a, c);
   // The state really changes over time (not a frozen hash).
   EXPECT_NE(HashAfter(f, 7, 1999), a);
+}
+
+TEST(WorldTest, StepAndExpertDoNotAllocate) {
+  const Fixture f = Load("Town01");
+  auto w = World::Create(f.town, Density::kDense, 11, f.routes[4]);
+  ASSERT_TRUE(w.ok());
+  Expert expert;
+  // The counter counts (a vector's buffer is one allocation).
+  g_allocations = 0;
+  g_count_allocations = true;
+  { std::vector<int> probe(10); }
+  g_count_allocations = false;
+  ASSERT_EQ(g_allocations.load(), 1);
+  g_allocations = 0;
+  g_count_allocations = true;
+  for (int i = 0; i < 500 && !w->done(); ++i) w->Step(expert.Act(*w));
+  g_count_allocations = false;
+  EXPECT_EQ(g_allocations.load(), 0);
+  EXPECT_GT(w->step_count(), 100);
 }
 
 TEST(WorldTest, ExpertEpisodesAreDeterministic) {

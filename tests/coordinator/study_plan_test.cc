@@ -1,0 +1,107 @@
+// The study planner: the DAG shape of DESIGN §2, distinct keys, seeds, and spec validation.
+#include "coordinator/study_plan.h"
+
+#include <map>
+#include <set>
+
+#include <gtest/gtest.h>
+
+#include "shared/version.h"
+
+namespace vabs::coordinator {
+namespace {
+
+proto::StudySpec Quick() {
+  auto spec = LoadStudySpec(std::string(SourceDir()) + "/studies/quick.textproto");
+  EXPECT_TRUE(spec.ok()) << spec.status().ToString();
+  return spec.ok() ? *spec : proto::StudySpec();
+}
+
+TEST(StudyPlan, QuickStudyHasThePapersDagShape) {
+  const auto jobs = PlanStudy(Quick());
+  std::map<std::string, int> stages;
+  std::set<std::string> keys;
+  std::map<std::string, const proto::JobSpec*> by_key;
+  for (const auto& j : jobs) {
+    ++stages[j.labels().stage()];
+    EXPECT_TRUE(keys.insert(j.key()).second) << "duplicate key";
+    EXPECT_EQ(j.kind(), proto::HASH_CHAIN);
+    for (const auto& in : j.input_keys()) EXPECT_TRUE(by_key.count(in)) << "input after its user";
+    by_key[j.key()] = &j;
+  }
+  EXPECT_EQ(stages["collect_control"], 1);
+  EXPECT_EQ(stages["collect_perception"], 1);
+  EXPECT_EQ(stages["train_perception"], 2);  // std6, hybrid: once per variant
+  EXPECT_EQ(stages["abstract"], 3);          // every variant but rgb
+  EXPECT_EQ(stages["train_policy"], 12);     // 4 variants x 3 seeds
+  EXPECT_EQ(stages["evaluate"], 36);         // x 3 densities
+  EXPECT_EQ(jobs.size(), 55u);
+  EXPECT_TRUE(CheckRunnable(jobs, "quick").ok());
+}
+
+TEST(StudyPlan, PlanIsDeterministicAndSeedChangesKeys) {
+  auto spec = Quick();
+  const auto a = PlanStudy(spec), b = PlanStudy(spec);
+  ASSERT_EQ(a.size(), b.size());
+  for (size_t i = 0; i < a.size(); ++i) EXPECT_EQ(a[i].key(), b[i].key());
+  spec.set_seed(spec.seed() + 1);
+  const auto c = PlanStudy(spec);
+  EXPECT_NE(a[0].key(), c[0].key());
+  EXPECT_NE(a[0].seed(), c[0].seed());
+}
+
+TEST(StudyPlan, RealKindsAreRejectedUntilBuilt) {
+  auto spec = Quick();
+  spec.clear_synthetic();
+  const auto jobs = PlanStudy(spec);
+  EXPECT_EQ(jobs[0].kind(), proto::COLLECT);
+  EXPECT_EQ(jobs.back().kind(), proto::EVALUATE);
+  EXPECT_EQ(jobs.back().evaluate().routes(), 25);
+  const Status s = CheckRunnable(jobs, "quick.textproto");
+  EXPECT_EQ(s.code(), StatusCode::kInvalidArgument);
+  EXPECT_NE(s.message().find("job kind collect is not built yet; add synthetic"), std::string::npos)
+      << s.message();
+}
+
+TEST(StudyPlan, FailStagesTurnIntoFailJobs) {
+  auto spec = Quick();
+  spec.mutable_synthetic()->add_fail_stages("evaluate");
+  int fails = 0;
+  for (const auto& j : PlanStudy(spec)) fails += j.kind() == proto::FAIL;
+  EXPECT_EQ(fails, 36);
+}
+
+TEST(StudyPlan, ValidationNamesFileLineAndField) {
+  const std::string base =
+      "name: \"x\"\nseed: 1\n"
+      "collect { town: \"Town01\" weathers: [1] control_frames: 10 }\n"
+      "evaluate { town: \"Town02\" weathers: [10] routes: 2 repetitions: 1 }\n"
+      "densities: [EMPTY]\ntraining_seeds: [1]\npolicy { iterations: 1 batch: 1 }\n"
+      "variant { name: \"rgb\" rgb {} }\nsynthetic { kind: NOOP }\n";
+  EXPECT_TRUE(ParseStudySpec(base, "s.textproto").ok());
+  struct Case {
+    std::string find, replace, expect;  // find empty: append `replace`
+  };
+  for (const Case& c : std::vector<Case>{
+           {"", "variant { name: \"rgb\" rgb {} }", "s.textproto:10:11: field variant[1].name"},
+           {"", "training_seeds: [1]", "training_seeds[1]"},
+           {"weathers: [10]", "weathers: [10, 15]", "s.textproto:4:"},
+           {"weathers: [10]", "weathers: [10, 15]", "evaluate.weathers[1]"},
+           {"", "variant { name: \"s\" standard { classes: SIX } }",
+            "variant[1].standard.labelled_images"},
+           {"kind: NOOP", "kind: NOOP fail_stages: [\"nope\"]", "unknown stage \"nope\""},
+           {"", "traning_seeds: [2]", "s.textproto:10:1: unknown field \"traning_seeds\""},
+       }) {
+    std::string text = base;
+    if (c.find.empty()) text += c.replace + "\n";
+    else text.replace(text.find(c.find), c.find.size(), c.replace);
+    auto r = ParseStudySpec(text, "s.textproto");
+    ASSERT_FALSE(r.ok()) << c.replace;
+    EXPECT_EQ(r.status().code(), StatusCode::kInvalidArgument);
+    EXPECT_NE(r.status().message().find(c.expect), std::string::npos)
+        << "got: " << r.status().message();
+  }
+}
+
+}  // namespace
+}  // namespace vabs::coordinator

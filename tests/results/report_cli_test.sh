@@ -1,0 +1,51 @@
+#!/usr/bin/env bash
+# `vabs report` as a user runs it: formats, --json, --html, exit codes, and the upgrade of an
+# older study file.
+# usage: report_cli_test.sh VABS FIXTURE_TOOL
+set -euo pipefail
+vabs=$1
+fixture=$2
+tmp=$(mktemp -d)
+trap 'rm -rf "$tmp"' EXIT
+fail() { echo "FAIL: $*" >&2; exit 1; }
+
+"$fixture" "$tmp/study.db"
+"$vabs" report "$tmp/study.db" >"$tmp/report.md"
+grep -q '^| E    |     26 |     44 |     42 |     48 |     46 | 41.20 | 8.79 | 0.21 | ±10.91 | 5/5 seeds |$' "$tmp/report.md" \
+  || fail "markdown Table III row for CILRS E"
+grep -q '2/3 seeds (1 failed)' "$tmp/report.md" || fail "missing seeds not reported"
+# (Output to files, not pipes: with pipefail an early-exiting grep -q would fail the pipe.)
+"$vabs" report "$tmp/study.db" --format latex >"$tmp/report.tex"
+grep -qF '41.20 & 8.79 & 0.21 & $\pm$10.91' "$tmp/report.tex" || fail "latex"
+"$vabs" report "$tmp/study.db" --format csv >"$tmp/report.csv"
+grep -q '^table3,E,26,44,42,48,46,41.20,8.79,0.21' "$tmp/report.csv" || fail "csv"
+"$vabs" report "$tmp/study.db" --json >"$tmp/report.jsonl"
+python3 - "$tmp/report.jsonl" <<'PY' || fail "json lines"
+import json, sys
+rows = [json.loads(line) for line in open(sys.argv[1])]
+cell = [r for r in rows if r["table"] == "table3" and r["variant"] == "hybrid" and r["density"] == "regular"]
+assert len(cell) == 1 and abs(cell[0]["std"] - 3.5777087639996634) < 1e-12, cell
+PY
+"$vabs" report "$tmp/study.db" --html "$tmp/report.html" >/dev/null
+grep -q '<svg class="stacked-bars"' "$tmp/report.html" || fail "html page without bars"
+
+# Errors: exit code 2 and a message naming the file.
+set +e
+"$vabs" report "$tmp/missing.db" 2>"$tmp/err"; rc=$?
+set -e
+[ "$rc" = 2 ] || fail "missing file: exit $rc"
+grep -q 'missing.db' "$tmp/err" || fail "missing file: message does not name it"
+
+# A schema-1 file: refused with the upgrade command, then upgraded by it.
+sqlite3 "$tmp/study.db" "DELETE FROM schema_version WHERE version > 1;
+  DROP VIEW seed_stats; DROP VIEW repetition_stats; DROP VIEW seed_counts;
+  DROP VIEW seed_rates_all; DROP VIEW seed_rates_overall; DROP VIEW planned_cells;
+  DROP VIEW seed_rates; DROP VIEW run_rates; DROP TABLE densities; DROP TABLE t_quantiles;"
+set +e
+"$vabs" report "$tmp/study.db" >/dev/null 2>"$tmp/err"; rc=$?
+set -e
+[ "$rc" = 2 ] || fail "old file: exit $rc"
+grep -q 'vabs report --upgrade' "$tmp/err" || fail "old file: no upgrade hint: $(cat "$tmp/err")"
+"$vabs" report --upgrade "$tmp/study.db" >"$tmp/upgraded.md"
+grep -q '41.20' "$tmp/upgraded.md" || fail "upgrade"
+echo "report CLI test passed"
