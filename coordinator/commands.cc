@@ -35,6 +35,9 @@ void AddServeFlags(CLI::App& app, ServeOptions& o, bool& verbose) {
       ->check(CLI::Range(1, 100));
   app.add_option("--prefetch", o.prefetch, "jobs queued on a worker beyond its threads")
       ->check(CLI::Range(0, 64));
+  app.add_option("--commit-window-us", o.commit_window_us,
+                 "group commit: longest a state change waits for its transaction")
+      ->check(CLI::Range(0, 1000000));
   app.add_option("--http", o.http, "serve the dashboard on ADDR (host:port), e.g. 127.0.0.1:8080");
   app.add_option("--endpoint-file", o.endpoint_file, "write the bound endpoint to this file");
   app.add_flag("--json", o.json, "print the summary as one JSON line");

@@ -27,6 +27,7 @@ using Millis = std::chrono::milliseconds;
 
 // In memory per job: only what scheduling needs (the spec stays in the file until assigned).
 struct Job {
+  int64_t id = 0;                   // jobs.id in the file
   std::string key;
   uint64_t seed = 0;
   JobState state = JobState::kPending;
@@ -140,6 +141,7 @@ struct Coordinator::Impl {
       auto it = index.find(row.key);
       if (it == index.end()) continue;
       Job& job = jobs[it->second];
+      job.id = row.id;
       job.state = row.state;
       job.attempts = row.attempts;
       job.failures = row.failures;
@@ -188,7 +190,7 @@ struct Coordinator::Impl {
         VABS_LOG(Warning) << result.status().ToString() << "; the job runs again";
         continue;
       }
-      VABS_RETURN_IF_ERROR(store->ImportDone(job.key, *result));
+      VABS_RETURN_IF_ERROR(store->ImportDone(job.id, job.key, *result));
       job.state = JobState::kDone;
       ++imported;
     }
@@ -449,7 +451,7 @@ struct Coordinator::Impl {
 
   Status Complete(uint32_t i, const Attempt& attempt, Worker& w, const proto::JobResult& r) {
     Job& job = jobs[i];
-    VABS_RETURN_IF_ERROR(store->MarkDone(job.key, attempt, r));
+    VABS_RETURN_IF_ERROR(store->MarkDone(job.id, job.key, attempt, r));
     SetState(i, JobState::kDone);
     job.lease.clear();
     ++w.jobs_done;
@@ -471,7 +473,7 @@ struct Coordinator::Impl {
         final && !deterministic && end != AttemptEnd::kPreempted
             ? error + " (gave up after " + std::to_string(job.failures) + " failed attempts)"
             : error;
-    VABS_RETURN_IF_ERROR(store->EndAttempt(job.key, attempt, end, message, final));
+    VABS_RETURN_IF_ERROR(store->EndAttempt(job.id, job.key, attempt, end, message, final));
     if (!final) {
       SetState(i, JobState::kPending);
       ready.push_front(i);
@@ -503,7 +505,7 @@ struct Coordinator::Impl {
   Status Block(uint32_t i, uint32_t input) {
     const std::string error = "blocked: input " + jobs[input].key.substr(0, 12) + " (" +
                               stage_names[jobs[input].stage] + ") failed";
-    VABS_RETURN_IF_ERROR(store->MarkBlocked(jobs[i].key, error));
+    VABS_RETURN_IF_ERROR(store->MarkBlocked(jobs[i].id, error));
     if (loading) jobs[i].state = JobState::kFailed;  // counts are built after loading
     return Status::Ok();
   }
@@ -568,7 +570,7 @@ struct Coordinator::Impl {
 
   Status Assign(uint32_t i, const std::string& identity, Worker& w, Clock::time_point now) {
     Job& job = jobs[i];
-    VABS_ASSIGN_OR_RETURN(std::string spec_bytes, store->LoadSpecBytes(job.key));
+    VABS_ASSIGN_OR_RETURN(std::string spec_bytes, store->LoadSpecBytes(job.id));
     proto::Envelope env;
     auto* assign = env.mutable_assign();
     if (!assign->mutable_job()->ParseFromString(spec_bytes)) {
@@ -579,7 +581,7 @@ struct Coordinator::Impl {
     char token[17];
     std::snprintf(token, sizeof(token), "%016llx",
                   static_cast<unsigned long long>(token_rng()));
-    VABS_RETURN_IF_ERROR(store->MarkRunning(job.key, attempt, w.id, token));
+    VABS_RETURN_IF_ERROR(store->MarkRunning(job.id, attempt, w.id, token));
     job.attempts = attempt;
     job.lease = token;
     w.leases.push_back(token);

@@ -132,6 +132,11 @@ void ZapHandler::SetAllowList(AllowList allowed) {
   allowed_ = std::move(allowed);
 }
 
+size_t ZapHandler::allowed_count() const {
+  std::lock_guard<std::mutex> lock(mu_);
+  return allowed_.size();
+}
+
 bool ZapHandler::IsAllowed(const std::string& public_key_z85, std::string* name) const {
   std::lock_guard<std::mutex> lock(mu_);
   auto it = allowed_.names_by_key.find(public_key_z85);
@@ -298,6 +303,42 @@ void HandshakeMonitor::Loop() {
     VABS_LOG(Warning) << "refused a connection on " << endpoint << ": " << why << " [" << n
                       << " handshake failures so far]";
   }
+}
+
+Result<std::unique_ptr<CurveServerAuth>> CurveServerAuth::Start(
+    zmq::context_t& context, zmq::socket_t& socket, const std::string& secret_path,
+    const std::string& allow_list_path) {
+  VABS_ASSIGN_OR_RETURN(KeyPair keys, LoadKeyPairFromSecret(secret_path));
+  VABS_ASSIGN_OR_RETURN(AllowList allowed, LoadAllowList(allow_list_path));
+  if (allowed.size() == 0) {
+    VABS_LOG(Warning) << "allow-list " << allow_list_path
+                      << " is empty: no worker will be admitted until keys are added";
+  }
+  std::unique_ptr<CurveServerAuth> auth(new CurveServerAuth());
+  auth->public_key_ = keys.public_key;
+  auth->allow_list_path_ = allow_list_path;
+  VABS_ASSIGN_OR_RETURN(auth->zap_, ZapHandler::Start(context, std::move(allowed)));
+  VABS_ASSIGN_OR_RETURN(auth->monitor_, HandshakeMonitor::Start(context, socket));
+  VABS_RETURN_IF_ERROR(ConfigureCurveServer(socket, keys));
+  VABS_LOG(Info) << "CURVE on: server key " << keys.public_key << ", "
+                 << auth->zap_->allowed_count() << " worker keys allowed (" << allow_list_path
+                 << ")";
+  return auth;
+}
+
+Status CurveServerAuth::ReloadAllowList() {
+  VABS_ASSIGN_OR_RETURN(AllowList allowed, LoadAllowList(allow_list_path_));
+  VABS_LOG(Info) << "reloaded " << allow_list_path_ << ": " << allowed.size()
+                 << " worker keys allowed";
+  zap_->SetAllowList(std::move(allowed));
+  return Status::Ok();
+}
+
+Status ConfigureCurveClientFromFiles(zmq::socket_t& socket, const std::string& secret_path,
+                                     const std::string& server_public_path) {
+  VABS_ASSIGN_OR_RETURN(KeyPair keys, LoadKeyPairFromSecret(secret_path));
+  VABS_ASSIGN_OR_RETURN(std::string server_public, LoadPublicKey(server_public_path));
+  return ConfigureCurveClient(socket, keys, server_public);
 }
 
 int RunKeygen(int argc, char** argv) {

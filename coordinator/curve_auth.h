@@ -86,6 +86,7 @@ class ZapHandler {
 
   // Replaces the allow-list (e.g. after the file was edited); later handshakes see it.
   void SetAllowList(AllowList allowed);
+  size_t allowed_count() const;
 
  private:
   ZapHandler(zmq::socket_t socket, AllowList allowed, Options options);
@@ -139,6 +140,40 @@ class HandshakeMonitor {
   std::atomic<uint64_t> succeeded_{0};
   std::thread thread_;
 };
+
+// The whole CURVE setup of a server socket from files, which is what `vabs coordinator
+// --curve-secret FILE --allow-list FILE` needs: loads the key pair from its secret file and the
+// allow-list, starts the ZapHandler and a HandshakeMonitor, and configures the socket. Call
+// before bind, from the socket's thread; declare it after the socket (the monitor's rule).
+class CurveServerAuth {
+ public:
+  // NotFound / Corruption naming the file when a key file or the allow-list is missing or bad;
+  // AlreadyExists if the context already has a ZAP handler.
+  static Result<std::unique_ptr<CurveServerAuth>> Start(zmq::context_t& context,
+                                                        zmq::socket_t& socket,
+                                                        const std::string& secret_path,
+                                                        const std::string& allow_list_path);
+
+  const std::string& public_key() const { return public_key_; }
+  ZapHandler& zap() { return *zap_; }
+  HandshakeMonitor& monitor() { return *monitor_; }
+
+  // Re-reads the allow-list file (say on SIGHUP). On error the old list stays in force.
+  Status ReloadAllowList();
+
+ private:
+  CurveServerAuth() = default;
+  std::string public_key_;
+  std::string allow_list_path_;
+  std::unique_ptr<ZapHandler> zap_;
+  std::unique_ptr<HandshakeMonitor> monitor_;
+};
+
+// A worker's CURVE setup from files (`vabs worker --curve-secret FILE --server-key FILE`): its
+// key pair from the secret file, the coordinator's public key from its .pub file. Call before
+// connect. NotFound / Corruption naming the file.
+Status ConfigureCurveClientFromFiles(zmq::socket_t& socket, const std::string& secret_path,
+                                     const std::string& server_public_path);
 
 // `vabs keygen --out DIR [--name NAME] [--allow-list FILE] [--force] [--json]`: writes
 // DIR/NAME.pub and DIR/NAME.secret (0600); with --allow-list also appends the public key to

@@ -201,6 +201,7 @@ int ServeStudy(const ServeOptions& options) {
   copts.heartbeat_interval = std::chrono::milliseconds(options.heartbeat_ms);
   copts.liveness = options.liveness;
   copts.prefetch = options.prefetch;
+  copts.commit_window = std::chrono::microseconds(options.commit_window_us);
   copts.stop = options.stop;
   ProgressBar bar;
   std::unique_ptr<WorkerPool> pool;

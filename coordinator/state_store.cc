@@ -81,30 +81,30 @@ Result<std::unique_ptr<StateStore>> StateStore::Open(const std::string& db_path)
 #define VABS_PREP(field, sql) VABS_ASSIGN_OR_RETURN(st->field, Prep(db, sql))
   VABS_PREP(running,
             "UPDATE jobs SET state='running', attempts=?2, worker=?3, lease_token=?4, "
-            "started_at=?5 WHERE key=?1");
+            "started_at=?5 WHERE id=?1");
   VABS_PREP(attempt,
-            "INSERT OR REPLACE INTO job_attempts(job_key, attempt, worker, lease_token, started_at,"
-            " ended_at, outcome, error) VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8)");
+            "INSERT OR REPLACE INTO job_attempts(job_id, attempt, worker, lease_token, started_at,"
+            " ended_at, outcome, error, job_key) VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9)");
   VABS_PREP(done,
             "UPDATE jobs SET state='done', worker=?2, lease_token=NULL, finished_at=?3, wall_s=?4,"
-            " error=NULL WHERE key=?1");
+            " error=NULL WHERE id=?1");
   VABS_PREP(result,
-            "INSERT OR REPLACE INTO job_results(job_key, ok, digest, applied_seed, code_version,"
-            " attempt, worker, wall_s, result) VALUES (?1, 1, ?2, ?3, ?4, ?5, ?6, ?7, ?8)");
+            "INSERT OR REPLACE INTO job_results(job_id, ok, digest, applied_seed, code_version,"
+            " attempt, worker, wall_s, result, job_key) VALUES (?1, 1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9)");
   VABS_PREP(metric, "INSERT OR REPLACE INTO job_metrics(job_key, name, value) VALUES (?1, ?2, ?3)");
   VABS_PREP(artifact,
             "INSERT OR REPLACE INTO artifacts(job_key, path, sha256, size) VALUES (?1, ?2, ?3, ?4)");
   VABS_PREP(end_pending,
             "UPDATE jobs SET state='pending', lease_token=NULL, worker=NULL, error=?2,"
-            " failures=failures+?3, preemptions=preemptions+?4 WHERE key=?1");
+            " failures=failures+?3, preemptions=preemptions+?4 WHERE id=?1");
   VABS_PREP(end_failed,
             "UPDATE jobs SET state='failed', lease_token=NULL, error=?2, finished_at=?5,"
-            " failures=failures+?3, preemptions=preemptions+?4 WHERE key=?1");
+            " failures=failures+?3, preemptions=preemptions+?4 WHERE id=?1");
   VABS_PREP(blocked,
-            "UPDATE jobs SET state='failed', error=?2, finished_at=?3 WHERE key=?1");
+            "UPDATE jobs SET state='failed', error=?2, finished_at=?3 WHERE id=?1");
   VABS_PREP(imported,
             "UPDATE jobs SET state='done', finished_at=?2, wall_s=?3, error=NULL, "
-            "worker='artifact-store' WHERE key=?1");
+            "worker='artifact-store' WHERE id=?1");
   VABS_PREP(worker,
             "INSERT INTO workers(id, hostname, threads, first_seen, last_seen, state, jobs_done)"
             " VALUES (?1, ?2, ?3, ?4, ?4, ?5, ?6) ON CONFLICT(id) DO UPDATE SET"
@@ -113,7 +113,7 @@ Result<std::unique_ptr<StateStore>> StateStore::Open(const std::string& db_path)
   VABS_PREP(event,
             "INSERT INTO protocol_events(kind, count) VALUES (?1, ?2) ON CONFLICT(kind) DO UPDATE"
             " SET count=count+excluded.count");
-  VABS_PREP(spec, "SELECT spec FROM jobs WHERE key=?1");
+  VABS_PREP(spec, "SELECT spec FROM jobs WHERE id=?1");
 #undef VABS_PREP
   store->st_ = std::move(st);
   store->Tick();
@@ -191,7 +191,7 @@ Result<int64_t> StateStore::RegisterStudy(const std::string& name, uint64_t seed
 
 Result<std::vector<StoredJob>> StateStore::LoadJobs(int64_t study_id) {
   VABS_ASSIGN_OR_RETURN(
-      Statement q, db_->Prepare("SELECT j.key, j.state, j.attempts, j.failures, j.preemptions,"
+      Statement q, db_->Prepare("SELECT j.id, j.key, j.state, j.attempts, j.failures, j.preemptions,"
                                 " coalesce(j.lease_token, ''), coalesce(j.worker, ''),"
                                 " coalesce(j.started_at, '')"
                                 " FROM jobs j JOIN study_jobs s ON s.job_key = j.key"
@@ -202,26 +202,27 @@ Result<std::vector<StoredJob>> StateStore::LoadJobs(int64_t study_id) {
     VABS_ASSIGN_OR_RETURN(bool row, q.Step());
     if (!row) break;
     StoredJob j;
-    j.key = q.ColumnText(0);
-    const std::string state = q.ColumnText(1);
+    j.id = q.ColumnInt(0);
+    j.key = q.ColumnText(1);
+    const std::string state = q.ColumnText(2);
     j.state = state == "running" ? JobState::kRunning
               : state == "done"  ? JobState::kDone
               : state == "failed" ? JobState::kFailed
                                   : JobState::kPending;
-    j.attempts = static_cast<int>(q.ColumnInt(2));
-    j.failures = static_cast<int>(q.ColumnInt(3));
-    j.preemptions = static_cast<int>(q.ColumnInt(4));
-    j.lease_token = q.ColumnText(5);
-    j.worker = q.ColumnText(6);
-    j.started_at = q.ColumnText(7);
+    j.attempts = static_cast<int>(q.ColumnInt(3));
+    j.failures = static_cast<int>(q.ColumnInt(4));
+    j.preemptions = static_cast<int>(q.ColumnInt(5));
+    j.lease_token = q.ColumnText(6);
+    j.worker = q.ColumnText(7);
+    j.started_at = q.ColumnText(8);
     out.push_back(std::move(j));
   }
   return out;
 }
 
-Result<std::string> StateStore::LoadSpecBytes(const std::string& key) {
+Result<std::string> StateStore::LoadSpecBytes(int64_t id) {
   Statement& q = st_->spec;
-  q.Bind(1, key);
+  q.Bind(1, id);
   auto row = q.Step();
   if (!row.ok()) {
     q.Reset();
@@ -229,7 +230,7 @@ Result<std::string> StateStore::LoadSpecBytes(const std::string& key) {
   }
   if (!*row) {
     q.Reset();
-    return Status::NotFound("job " + key + " is not in " + db_->path());
+    return Status::NotFound("job #" + std::to_string(id) + " is not in " + db_->path());
   }
   std::string bytes = q.ColumnBlob(0);
   q.Reset();
@@ -249,25 +250,26 @@ Status StateStore::Commit() {
   return db_->Commit();
 }
 
-Status StateStore::MarkRunning(const std::string& key, int attempt, const std::string& worker,
+Status StateStore::MarkRunning(int64_t id, int attempt, const std::string& worker,
                                const std::string& lease_token) {
   VABS_RETURN_IF_ERROR(Begin());
-  return st_->running.Bind(1, key).Bind(2, attempt).Bind(3, worker).Bind(4, lease_token)
+  return st_->running.Bind(1, id).Bind(2, attempt).Bind(3, worker).Bind(4, lease_token)
       .Bind(5, now_).Run();
 }
 
-Status StateStore::MarkDone(const std::string& key, const Attempt& attempt,
+Status StateStore::MarkDone(int64_t id, const std::string& key, const Attempt& attempt,
                             const proto::JobResult& result) {
   VABS_RETURN_IF_ERROR(Begin());
-  VABS_RETURN_IF_ERROR(st_->done.Bind(1, key).Bind(2, attempt.worker).Bind(3, now_)
+  VABS_RETURN_IF_ERROR(st_->done.Bind(1, id).Bind(2, attempt.worker).Bind(3, now_)
                            .Bind(4, result.wall_s()).Run());
-  VABS_RETURN_IF_ERROR(st_->result.Bind(1, key).Bind(2, result.digest())
+  VABS_RETURN_IF_ERROR(st_->result.Bind(1, id).Bind(2, result.digest())
                            .Bind(3, result.applied_seed()).Bind(4, result.code_version())
                            .Bind(5, attempt.number).Bind(6, attempt.worker)
-                           .Bind(7, result.wall_s()).BindBlob(8, result.SerializeAsString()).Run());
-  VABS_RETURN_IF_ERROR(st_->attempt.Bind(1, key).Bind(2, attempt.number).Bind(3, attempt.worker)
+                           .Bind(7, result.wall_s()).BindBlob(8, result.SerializeAsString())
+                           .Bind(9, key).Run());
+  VABS_RETURN_IF_ERROR(st_->attempt.Bind(1, id).Bind(2, attempt.number).Bind(3, attempt.worker)
                            .Bind(4, attempt.lease_token).Bind(5, attempt.started_at)
-                           .Bind(6, now_).Bind(7, "done").BindNull(8).Run());
+                           .Bind(6, now_).Bind(7, "done").BindNull(8).Bind(9, key).Run());
   for (const auto& m : result.metrics()) {
     VABS_RETURN_IF_ERROR(st_->metric.Bind(1, key).Bind(2, m.name()).Bind(3, m.value()).Run());
   }
@@ -278,35 +280,35 @@ Status StateStore::MarkDone(const std::string& key, const Attempt& attempt,
   return Status::Ok();
 }
 
-Status StateStore::EndAttempt(const std::string& key, const Attempt& attempt, AttemptEnd end,
+Status StateStore::EndAttempt(int64_t id, const std::string& key, const Attempt& attempt, AttemptEnd end,
                               const std::string& error, bool final) {
   VABS_RETURN_IF_ERROR(Begin());
   const int failure = end == AttemptEnd::kPreempted ? 0 : 1;
   const int preempt = end == AttemptEnd::kPreempted ? 1 : 0;
   Statement& job = final ? st_->end_failed : st_->end_pending;
-  job.Bind(1, key).Bind(2, error).Bind(3, failure).Bind(4, preempt);
+  job.Bind(1, id).Bind(2, error).Bind(3, failure).Bind(4, preempt);
   if (final) job.Bind(5, now_);
   VABS_RETURN_IF_ERROR(job.Run());
   const char* outcome = end == AttemptEnd::kFailed ? "failed"
                         : end == AttemptEnd::kLost ? "lost"
                                                    : "preempted";
-  return st_->attempt.Bind(1, key).Bind(2, attempt.number).Bind(3, attempt.worker)
+  return st_->attempt.Bind(1, id).Bind(2, attempt.number).Bind(3, attempt.worker)
       .Bind(4, attempt.lease_token).Bind(5, attempt.started_at).Bind(6, now_).Bind(7, outcome)
-      .Bind(8, error).Run();
+      .Bind(8, error).Bind(9, key).Run();
 }
 
-Status StateStore::MarkBlocked(const std::string& key, const std::string& error) {
+Status StateStore::MarkBlocked(int64_t id, const std::string& error) {
   VABS_RETURN_IF_ERROR(Begin());
-  return st_->blocked.Bind(1, key).Bind(2, error).Bind(3, now_).Run();
+  return st_->blocked.Bind(1, id).Bind(2, error).Bind(3, now_).Run();
 }
 
-Status StateStore::ImportDone(const std::string& key, const proto::JobResult& result) {
+Status StateStore::ImportDone(int64_t id, const std::string& key, const proto::JobResult& result) {
   VABS_RETURN_IF_ERROR(Begin());
-  VABS_RETURN_IF_ERROR(st_->imported.Bind(1, key).Bind(2, now_).Bind(3, result.wall_s()).Run());
-  VABS_RETURN_IF_ERROR(st_->result.Bind(1, key).Bind(2, result.digest())
+  VABS_RETURN_IF_ERROR(st_->imported.Bind(1, id).Bind(2, now_).Bind(3, result.wall_s()).Run());
+  VABS_RETURN_IF_ERROR(st_->result.Bind(1, id).Bind(2, result.digest())
                            .Bind(3, result.applied_seed()).Bind(4, result.code_version())
                            .Bind(5, 0).Bind(6, "artifact-store").Bind(7, result.wall_s())
-                           .BindBlob(8, result.SerializeAsString()).Run());
+                           .BindBlob(8, result.SerializeAsString()).Bind(9, key).Run());
   for (const auto& m : result.metrics()) {
     VABS_RETURN_IF_ERROR(st_->metric.Bind(1, key).Bind(2, m.name()).Bind(3, m.value()).Run());
   }

@@ -23,6 +23,7 @@ const char* JobStateName(JobState state);
 
 // A job's row as the scheduler needs it on (re)start.
 struct StoredJob {
+  int64_t id = 0;        // jobs.id
   std::string key;
   JobState state = JobState::kPending;
   int attempts = 0;      // times handed out
@@ -63,26 +64,27 @@ class StateStore {
   // The rows of every job of the study.
   Result<std::vector<StoredJob>> LoadJobs(int64_t study_id);
   // The serialized JobSpec of a key.
-  Result<std::string> LoadSpecBytes(const std::string& key);
+  Result<std::string> LoadSpecBytes(int64_t id);
 
   // Batch transaction: Begin is a no-op if one is open; Commit is a no-op if none is.
   Status Begin();
   Status Commit();
   bool InTransaction() const { return in_transaction_; }
 
-  Status MarkRunning(const std::string& key, int attempt, const std::string& worker,
+  // Jobs are named by jobs.id (StoredJob::id) and key.
+  Status MarkRunning(int64_t id, int attempt, const std::string& worker,
                      const std::string& lease_token);
   // Stores the accepted result, its metrics and artifacts; the job becomes done.
-  Status MarkDone(const std::string& key, const Attempt& attempt,
+  Status MarkDone(int64_t id, const std::string& key, const Attempt& attempt,
                   const proto::JobResult& result);
   // Ends an attempt that did not succeed. `final` makes the job failed (with `error`),
   // otherwise it goes back to pending.
-  Status EndAttempt(const std::string& key, const Attempt& attempt, AttemptEnd end,
+  Status EndAttempt(int64_t id, const std::string& key, const Attempt& attempt, AttemptEnd end,
                     const std::string& error, bool final);
   // A job that cannot run because an input failed.
-  Status MarkBlocked(const std::string& key, const std::string& error);
+  Status MarkBlocked(int64_t id, const std::string& error);
   // A job whose result was found in the artifact store: done without running.
-  Status ImportDone(const std::string& key, const proto::JobResult& result);
+  Status ImportDone(int64_t id, const std::string& key, const proto::JobResult& result);
 
   Status UpsertWorker(const std::string& id, const std::string& hostname, int threads,
                       const std::string& state, int64_t jobs_done);

@@ -1,11 +1,10 @@
 // `vabs report` and `vabs dashboard`: the study file's tables for people and for tools.
 #include "results/commands.h"
 
+#include <CLI/CLI.hpp>
 #include <csignal>
 #include <cstdio>
 #include <iostream>
-
-#include <CLI/CLI.hpp>
 
 #include "results/dashboard.h"
 #include "results/report.h"
@@ -26,7 +25,8 @@ int Fail(const char* command, const Status& status) {
 Status ParseHostPort(const std::string& text, std::string* host, int* port) {
   const auto colon = text.rfind(':');
   if (colon == std::string::npos || colon == 0) {
-    return Status::InvalidArgument("--http \"" + text + "\": expected HOST:PORT, e.g. "
+    return Status::InvalidArgument("--http \"" + text +
+                                   "\": expected HOST:PORT, e.g. "
                                    "127.0.0.1:8080 (port 0 = any free port)");
   }
   *host = text.substr(0, colon);
@@ -43,10 +43,11 @@ Status ParseHostPort(const std::string& text, std::string* host, int* port) {
 }  // namespace
 
 int RunReportCommand(int argc, char** argv) {
-  CLI::App app{"Print the study's tables: Table I (annotation cost), Table III (per-seed "
-               "success, mean / std / CV / 95% CI), Table IV (evaluation repetitions) and the "
-               "success / collision / timeout breakdown.",
-               "vabs report"};
+  CLI::App app{
+      "Print the study's tables: Table I (annotation cost), Table III (per-seed "
+      "success, mean / std / CV / 95% CI), Table IV (evaluation repetitions) and the "
+      "success / collision / timeout breakdown.",
+      "vabs report"};
   std::string db_path, format = "md", html_path;
   bool json_lines = false, upgrade = false;
   app.add_option("db", db_path, "study file (SQLite)")->required();
@@ -91,14 +92,16 @@ int RunReportCommand(int argc, char** argv) {
 }
 
 int RunDashboardCommand(int argc, char** argv) {
-  CLI::App app{"Serve the dashboard of a study file (progress, tables, charts) over HTTP "
-               "until SIGINT / SIGTERM.",
-               "vabs dashboard"};
+  CLI::App app{
+      "Serve the dashboard of a study file (progress, tables, charts) over HTTP "
+      "until SIGINT / SIGTERM.",
+      "vabs dashboard"};
   std::string db_path, http = "127.0.0.1:8080";
   int poll_ms = 2000;
   app.add_option("db", db_path, "study file (SQLite)")->required();
-  app.add_option("--http", http, "HOST:PORT to listen on; loopback unless told otherwise; "
-                                 "port 0 = any free port (the URL is printed)");
+  app.add_option("--http", http,
+                 "HOST:PORT to listen on; loopback unless told otherwise; "
+                 "port 0 = any free port (the URL is printed)");
   app.add_option("--poll-ms", poll_ms, "page refresh period")->check(CLI::Range(100, 600000));
   try {
     app.parse(argc, argv);

@@ -105,8 +105,8 @@ std::string PageHtml(int poll_ms) {
 }
 
 json TableJson(const Table& t) {
-  return {{"id", t.id}, {"title", t.title}, {"headers", t.headers}, {"rows", t.rows},
-          {"records", t.records}, {"note", t.note}};
+  return {{"id", t.id},     {"title", t.title},     {"headers", t.headers},
+          {"rows", t.rows}, {"records", t.records}, {"note", t.note}};
 }
 
 void SendError(httplib::Response& res, const Status& status) {
@@ -299,14 +299,20 @@ Result<json> ReportJson(Db& db) {
 }
 
 json ReportJson(const Report& report) {
-  json out = {{"study", report.study}, {"tables", json::array()}, {"bars", json::array()},
+  json out = {{"study", report.study},
+              {"tables", json::array()},
+              {"bars", json::array()},
               {"curves", json::array()}};
   for (const auto& t : report.tables) out["tables"].push_back(TableJson(t));
   for (const auto& b : report.bars) {
-    out["bars"].push_back({{"variant", b.variant}, {"town", b.town},
-                           {"weather_split", b.weather_split}, {"density", b.density},
-                           {"success", b.success}, {"collision", b.collision},
-                           {"timeout", b.timeout}, {"seeds", b.seeds}});
+    out["bars"].push_back({{"variant", b.variant},
+                           {"town", b.town},
+                           {"weather_split", b.weather_split},
+                           {"density", b.density},
+                           {"success", b.success},
+                           {"collision", b.collision},
+                           {"timeout", b.timeout},
+                           {"seeds", b.seeds}});
   }
   for (const auto& c : report.curves) {
     out["curves"].push_back(

@@ -6,9 +6,8 @@
 
 #include <functional>
 #include <memory>
-#include <string>
-
 #include <nlohmann/json.hpp>
+#include <string>
 
 #include "results/db.h"
 #include "results/report.h"
@@ -22,7 +21,7 @@ struct DashboardOptions {
   // Live progress as a JSON object text (jobs by state, workers alive, jobs/s, ETA), called
   // from the server's threads: must be thread safe. Empty: progress is read from the file.
   std::function<std::string()> live_status;
-  int poll_ms = 2000;              // how often the page refreshes
+  int poll_ms = 2000;  // how often the page refreshes
 };
 
 // Serves, from `db_path` (one read-only connection per request):

@@ -77,8 +77,7 @@ Result<Table> BuildTableI(Db& db) {
   Table t;
   t.id = "table1";
   t.title = "Table I: annotation cost per variant";
-  t.headers = {"Variant", "Kind", "Classes", "Labeled images", "s / image / class",
-               "Cost (hours)"};
+  t.headers = {"Variant", "Kind", "Classes", "Labeled images", "s / image / class", "Cost (hours)"};
   t.note = "Fine masks 300 s per image per class, boxes / coarse polygons 20 s (Zlateski et al.).";
   std::vector<AnnotationCost> costs;
   VABS_ASSIGN_OR_RETURN(Statement st,
@@ -111,8 +110,11 @@ Result<Table> BuildTableI(Db& db) {
     std::snprintf(hours, sizeof hours, "%.1f", c.hours);
     t.rows.push_back({c.variant, c.kind, std::to_string(c.classes), std::to_string(c.images),
                       FormatRate(c.seconds_per_unit), hours});
-    t.records.push_back({{"variant", c.variant}, {"kind", c.kind}, {"classes", c.classes},
-                         {"images", c.images}, {"seconds_per_image_class", c.seconds_per_unit},
+    t.records.push_back({{"variant", c.variant},
+                         {"kind", c.kind},
+                         {"classes", c.classes},
+                         {"images", c.images},
+                         {"seconds_per_image_class", c.seconds_per_unit},
                          {"hours", c.hours}});
   }
   return t;
@@ -173,9 +175,8 @@ Result<std::vector<Table>> BuildTableIII(Db& db, const std::vector<std::string>&
   std::map<BlockKey, std::set<std::string>> densities;
   std::map<std::pair<BlockKey, std::string>, std::set<int64_t>> failed;
   {
-    VABS_ASSIGN_OR_RETURN(Statement st,
-                          db.Prepare("SELECT variant, town, weather_split, density, "
-                                     "training_seed, state FROM planned_cells"));
+    VABS_ASSIGN_OR_RETURN(Statement st, db.Prepare("SELECT variant, town, weather_split, density, "
+                                                   "training_seed, state FROM planned_cells"));
     while (true) {
       VABS_ASSIGN_OR_RETURN(bool row, st.Step());
       if (!row) break;
@@ -187,9 +188,8 @@ Result<std::vector<Table>> BuildTableIII(Db& db, const std::vector<std::string>&
   }
   std::map<std::pair<BlockKey, std::string>, std::map<int64_t, double>> per_seed;
   {
-    VABS_ASSIGN_OR_RETURN(Statement st,
-                          db.Prepare("SELECT variant, town, weather_split, density, "
-                                     "training_seed, success FROM seed_rates_all"));
+    VABS_ASSIGN_OR_RETURN(Statement st, db.Prepare("SELECT variant, town, weather_split, density, "
+                                                   "training_seed, success FROM seed_rates_all"));
     while (true) {
       VABS_ASSIGN_OR_RETURN(bool row, st.Step());
       if (!row) break;
@@ -229,8 +229,7 @@ Result<std::vector<Table>> BuildTableIII(Db& db, const std::vector<std::string>&
       json values = json::object();
       for (int64_t s : seeds[key]) {
         auto it = per_seed[cell].find(s);
-        const bool seed_failed =
-            density == "overall" ? false : failed[cell].count(s) > 0;
+        const bool seed_failed = density == "overall" ? false : failed[cell].count(s) > 0;
         if (it != per_seed[cell].end()) {
           cells.push_back(FormatRate(it->second));
           values[std::to_string(s)] = it->second;
@@ -239,8 +238,8 @@ Result<std::vector<Table>> BuildTableIII(Db& db, const std::vector<std::string>&
           values[std::to_string(s)] = nullptr;
         }
       }
-      json record = {{"variant", key.variant}, {"town", key.town},
-                     {"weather_split", key.split}, {"density", density},
+      json record = {{"variant", key.variant},         {"town", key.town},
+                     {"weather_split", key.split},     {"density", density},
                      {"task", DensityLetter(density)}, {"per_seed", values}};
       auto it = stats_by_cell.find(cell);
       if (it != stats_by_cell.end()) {
@@ -250,23 +249,32 @@ Result<std::vector<Table>> BuildTableIII(Db& db, const std::vector<std::string>&
         cells.push_back(OptFixed2(r.cv));
         cells.push_back(r.ci95 ? "±" + Fixed2(*r.ci95) : "-");
         cells.push_back(SeedsCell(r.seeds, r.planned, r.failed));
-        record.update({{"mean", r.mean}, {"std", OptJson(r.std)}, {"cv", OptJson(r.cv)},
-                       {"ci95", OptJson(r.ci95)}, {"seeds", r.seeds},
-                       {"planned_seeds", r.planned}, {"failed_seeds", r.failed}});
+        record.update({{"mean", r.mean},
+                       {"std", OptJson(r.std)},
+                       {"cv", OptJson(r.cv)},
+                       {"ci95", OptJson(r.ci95)},
+                       {"seeds", r.seeds},
+                       {"planned_seeds", r.planned},
+                       {"failed_seeds", r.failed}});
       } else {
         for (int i = 0; i < 4; ++i) cells.push_back("-");
         const int n_failed = static_cast<int>(failed[cell].size());
         cells.push_back(SeedsCell(0, static_cast<int>(seeds[key].size()), n_failed));
-        record.update({{"mean", nullptr}, {"std", nullptr}, {"cv", nullptr},
-                       {"ci95", nullptr}, {"seeds", 0},
-                       {"planned_seeds", seeds[key].size()}, {"failed_seeds", n_failed}});
+        record.update({{"mean", nullptr},
+                       {"std", nullptr},
+                       {"cv", nullptr},
+                       {"ci95", nullptr},
+                       {"seeds", 0},
+                       {"planned_seeds", seeds[key].size()},
+                       {"failed_seeds", n_failed}});
       }
       t.rows.push_back(std::move(cells));
       t.records.push_back(std::move(record));
     }
-    t.note = "Std is the sample standard deviation (n - 1) across training seeds, CV = std / "
-             "mean, 95% CI the half-width of the t interval of the mean; O is the mean of the "
-             "densities of each seed.";
+    t.note =
+        "Std is the sample standard deviation (n - 1) across training seeds, CV = std / "
+        "mean, 95% CI the half-width of the t interval of the mean; O is the mean of the "
+        "densities of each seed.";
     tables.push_back(std::move(t));
   }
   return tables;
@@ -278,16 +286,18 @@ Result<Table> BuildTableIV(Db& db, const std::vector<std::string>& variants) {
   t.id = "table4";
   t.title = "Table IV: success rate (%) over evaluation repetitions of one model, mean ± std";
   t.headers = {"Variant", "Model", "Town", "Weather", "E", "R", "D", "Repetitions"};
-  t.note = "Model: the variant's training seed with the highest mean success (the paper's "
-           "best model); this spread is evaluation noise only, not training-seed variance.";
+  t.note =
+      "Model: the variant's training seed with the highest mean success (the paper's "
+      "best model); this spread is evaluation noise only, not training-seed variance.";
   struct Cell {
     double mean;
     std::optional<double> std;
     int reps;
   };
   // variant -> seed -> (town, split) -> density -> cell
-  std::map<std::string, std::map<int64_t, std::map<std::pair<std::string, std::string>,
-                                                   std::map<std::string, Cell>>>>
+  std::map<
+      std::string,
+      std::map<int64_t, std::map<std::pair<std::string, std::string>, std::map<std::string, Cell>>>>
       cells;
   VABS_ASSIGN_OR_RETURN(Statement st,
                         db.Prepare("SELECT variant, training_seed, town, weather_split, density,"
@@ -295,9 +305,8 @@ Result<Table> BuildTableIV(Db& db, const std::vector<std::string>& variants) {
   while (true) {
     VABS_ASSIGN_OR_RETURN(bool row, st.Step());
     if (!row) break;
-    cells[st.ColumnText(0)][st.ColumnInt(1)][{st.ColumnText(2), st.ColumnText(3)}]
-         [st.ColumnText(4)] = {st.ColumnDouble(6), OptDouble(st, 7),
-                               static_cast<int>(st.ColumnInt(5))};
+    cells[st.ColumnText(0)][st.ColumnInt(1)][{st.ColumnText(2), st.ColumnText(3)}][st.ColumnText(
+        4)] = {st.ColumnDouble(6), OptDouble(st, 7), static_cast<int>(st.ColumnInt(5))};
   }
   for (const auto& variant : variants) {
     auto vit = cells.find(variant);
@@ -322,7 +331,9 @@ Result<Table> BuildTableIV(Db& db, const std::vector<std::string>& variants) {
     for (const auto& [cond, by_density] : vit->second[best_seed]) {
       std::vector<std::string> row = {variant, "seed " + std::to_string(best_seed), cond.first,
                                       SplitLabel(cond.second)};
-      json record = {{"variant", variant}, {"training_seed", best_seed}, {"town", cond.first},
+      json record = {{"variant", variant},
+                     {"training_seed", best_seed},
+                     {"town", cond.first},
                      {"weather_split", cond.second}};
       int reps = 0;
       for (const char* density : {"empty", "regular", "dense"}) {
@@ -352,8 +363,8 @@ Table BuildBreakdown(const std::vector<std::string>& variants, std::vector<Stats
   Table t;
   t.id = "breakdown";
   t.title = "Success / collision / timeout (%), mean over training seeds (Figs. 3, 5, 6)";
-  t.headers = {"Variant", "Town", "Weather", "Task", "Success", "Collision", "Timeout",
-               "Vehicle", "Pedestrian", "Static", "Seeds"};
+  t.headers = {"Variant", "Town",    "Weather",    "Task",   "Success", "Collision",
+               "Timeout", "Vehicle", "Pedestrian", "Static", "Seeds"};
   auto rank = [&](const std::string& v) {
     return std::find(variants.begin(), variants.end(), v) - variants.begin();
   };
@@ -366,15 +377,21 @@ Table BuildBreakdown(const std::vector<std::string>& variants, std::vector<Stats
                       Fixed2(r.mean), Fixed2(r.collision), Fixed2(r.timeout), Fixed2(r.vehicle),
                       Fixed2(r.pedestrian), Fixed2(r.static_),
                       SeedsCell(r.seeds, r.planned, r.failed)});
-    t.records.push_back({{"variant", r.variant}, {"town", r.town}, {"weather_split", r.split},
-                         {"density", r.density}, {"success", r.mean},
-                         {"collision", r.collision}, {"timeout", r.timeout},
+    t.records.push_back({{"variant", r.variant},
+                         {"town", r.town},
+                         {"weather_split", r.split},
+                         {"density", r.density},
+                         {"success", r.mean},
+                         {"collision", r.collision},
+                         {"timeout", r.timeout},
                          {"collision_vehicle", r.vehicle},
                          {"collision_pedestrian", r.pedestrian},
-                         {"collision_static", r.static_}, {"seeds", r.seeds},
-                         {"planned_seeds", r.planned}, {"failed_seeds", r.failed}});
-    bars->push_back({r.variant, r.town, r.split, r.density, r.mean, r.collision, r.timeout,
-                     r.seeds});
+                         {"collision_static", r.static_},
+                         {"seeds", r.seeds},
+                         {"planned_seeds", r.planned},
+                         {"failed_seeds", r.failed}});
+    bars->push_back(
+        {r.variant, r.town, r.split, r.density, r.mean, r.collision, r.timeout, r.seeds});
   }
   return t;
 }
@@ -443,8 +460,7 @@ size_t Utf8Width(const std::string& s) {
 }
 
 bool LooksNumeric(const std::string& s) {
-  return !s.empty() && (std::isdigit(static_cast<unsigned char>(s[0])) ||
-                        s.rfind("±", 0) == 0);
+  return !s.empty() && (std::isdigit(static_cast<unsigned char>(s[0])) || s.rfind("±", 0) == 0);
 }
 
 // --- SVG charts ---------------------------------------------------------------------------
@@ -469,9 +485,9 @@ std::string StackedBarsSvg(const std::vector<Bar>& bars, const std::string& titl
     for (const auto& b : bars) {
       if (b.variant != v) continue;
       double y = top + height;
-      const std::pair<double, const char*> parts[] = {
-          {b.success, kSuccessColour}, {b.collision, kCollisionColour},
-          {b.timeout, kTimeoutColour}};
+      const std::pair<double, const char*> parts[] = {{b.success, kSuccessColour},
+                                                      {b.collision, kCollisionColour},
+                                                      {b.timeout, kTimeoutColour}};
       const char* names[] = {"success", "collision", "timeout"};
       for (int i = 0; i < 3; ++i) {
         const double h = std::clamp(parts[i].first, 0.0, 100.0) / 100.0 * height;
@@ -497,12 +513,11 @@ std::string StackedBarsSvg(const std::vector<Bar>& bars, const std::string& titl
   std::ostringstream svg;
   svg << "<svg class=\"stacked-bars\" xmlns=\"http://www.w3.org/2000/svg\" width=\"" << width
       << "\" height=\"" << top + height + 34 << "\" role=\"img\">";
-  svg << "<text x=\"" << left << "\" y=\"14\" font-size=\"12\">" << HtmlEscape(title)
-      << "</text>";
+  svg << "<text x=\"" << left << "\" y=\"14\" font-size=\"12\">" << HtmlEscape(title) << "</text>";
   for (int pct = 0; pct <= 100; pct += 50) {
     const double y = top + height - pct / 100.0 * height;
-    svg << "<line x1=\"" << left - 4 << "\" x2=\"" << width - 6 << "\" y1=\"" << y
-        << "\" y2=\"" << y << "\" stroke=\"#ddd\"/><text x=\"" << left - 6 << "\" y=\"" << y + 3
+    svg << "<line x1=\"" << left - 4 << "\" x2=\"" << width - 6 << "\" y1=\"" << y << "\" y2=\""
+        << y << "\" stroke=\"#ddd\"/><text x=\"" << left - 6 << "\" y=\"" << y + 3
         << "\" font-size=\"9\" text-anchor=\"end\">" << pct << "</text>";
   }
   svg << body.str() << "</svg>";
@@ -586,8 +601,9 @@ Result<std::unique_ptr<Db>> OpenStudyForReading(const std::string& path) {
   VABS_ASSIGN_OR_RETURN(std::unique_ptr<Db> db, Db::Open(path, options));
   VABS_ASSIGN_OR_RETURN(int version, SchemaVersion(*db));
   if (version == 0) {
-    return Status::FailedPrecondition(path + ": not a vabs study file (no schema_version "
-                                             "table); check the path");
+    return Status::FailedPrecondition(path +
+                                      ": not a vabs study file (no schema_version "
+                                      "table); check the path");
   }
   if (version < kSchemaVersion) {
     return Status::FailedPrecondition(
@@ -596,6 +612,8 @@ Result<std::unique_ptr<Db>> OpenStudyForReading(const std::string& path) {
         "` (with no coordinator running on it)");
   }
   VABS_RETURN_IF_ERROR(RegisterStatisticsFunctions(*db));
+  // The views group and sort whole tables: keep their temporaries in memory, not temp files.
+  VABS_RETURN_IF_ERROR(db->Exec("PRAGMA temp_store=MEMORY; PRAGMA cache_size=-65536;"));
   return db;
 }
 
@@ -709,15 +727,14 @@ std::string RenderJsonLines(const Report& report) {
 std::string RenderHtmlFragment(const Report& report) {
   std::ostringstream out;
   for (const auto& t : report.tables) {
-    out << "<h2>" << HtmlEscape(t.title) << "</h2>\n<table class=\"vabs\" data-table=\""
-        << t.id << "\"><thead><tr>";
+    out << "<h2>" << HtmlEscape(t.title) << "</h2>\n<table class=\"vabs\" data-table=\"" << t.id
+        << "\"><thead><tr>";
     for (const auto& h : t.headers) out << "<th>" << HtmlEscape(h) << "</th>";
     out << "</tr></thead><tbody>";
     for (const auto& row : t.rows) {
       out << "<tr>";
       for (const auto& cell : row) {
-        out << (LooksNumeric(cell) ? "<td class=\"num\">" : "<td>") << HtmlEscape(cell)
-            << "</td>";
+        out << (LooksNumeric(cell) ? "<td class=\"num\">" : "<td>") << HtmlEscape(cell) << "</td>";
       }
       out << "</tr>";
     }

@@ -7,11 +7,10 @@
 
 #include <cstdint>
 #include <memory>
+#include <nlohmann/json.hpp>
 #include <string>
 #include <utility>
 #include <vector>
-
-#include <nlohmann/json.hpp>
 
 #include "results/db.h"
 #include "shared/status.h"
@@ -21,12 +20,12 @@ namespace vabs::results {
 // A table ready to print: cells are formatted text; `records` holds the same rows with typed
 // values (numbers as numbers, missing as null) for --json and the dashboard.
 struct Table {
-  std::string id;     // table1 | table3 | table4 | breakdown
+  std::string id;  // table1 | table3 | table4 | breakdown
   std::string title;
   std::vector<std::string> headers;
   std::vector<std::vector<std::string>> rows;
   std::vector<nlohmann::json> records;
-  std::string note;   // a footnote, may be empty
+  std::string note;  // a footnote, may be empty
 };
 
 // One stacked bar (Figs. 3, 5, 6): mean percentages over the finished training seeds.

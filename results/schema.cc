@@ -24,8 +24,10 @@ CREATE TABLE studies (
 );
 
 -- One row per job key. state: pending | running | done | failed.
+-- id follows plan order, so the coordinator's writes of consecutive jobs share pages.
 CREATE TABLE jobs (
-  key           TEXT PRIMARY KEY,
+  id            INTEGER PRIMARY KEY,
+  key           TEXT NOT NULL UNIQUE,
   kind          TEXT NOT NULL,
   kind_version  INTEGER NOT NULL,
   seed          INTEGER NOT NULL,
@@ -69,8 +71,10 @@ CREATE TABLE job_inputs (
 CREATE INDEX job_inputs_input ON job_inputs(input_key);
 
 -- The accepted result of a finished job (exactly one per done key).
+-- Keyed by jobs.id (sequential pages); job_key repeats the key for readers.
 CREATE TABLE job_results (
-  job_key      TEXT PRIMARY KEY REFERENCES jobs(key),
+  job_id       INTEGER PRIMARY KEY REFERENCES jobs(id),
+  job_key      TEXT NOT NULL,
   ok           INTEGER NOT NULL,
   digest       TEXT NOT NULL DEFAULT '',
   applied_seed INTEGER NOT NULL,
@@ -79,11 +83,12 @@ CREATE TABLE job_results (
   worker       TEXT,
   wall_s       REAL,
   result       BLOB NOT NULL          -- serialized vabs.proto.JobResult
-) WITHOUT ROWID;
+);
 
 -- Every attempt of every job, for the record (who ran it, how it ended).
 CREATE TABLE job_attempts (
-  job_key     TEXT NOT NULL REFERENCES jobs(key),
+  job_id      INTEGER NOT NULL REFERENCES jobs(id),
+  job_key     TEXT NOT NULL,
   attempt     INTEGER NOT NULL,
   worker      TEXT,
   lease_token TEXT NOT NULL,
@@ -91,7 +96,7 @@ CREATE TABLE job_attempts (
   ended_at    TEXT,
   outcome     TEXT,                   -- done | failed | lost | preempted
   error       TEXT,
-  PRIMARY KEY (job_key, attempt)
+  PRIMARY KEY (job_id, attempt)
 ) WITHOUT ROWID;
 
 CREATE TABLE job_metrics (

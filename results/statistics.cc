@@ -81,11 +81,11 @@ double StudentT975(int df) {
   static constexpr struct {
     int df;
     double t;
-  } kTable[] = {{1, 12.7062}, {2, 4.3027},  {3, 3.1824},  {4, 2.7764},   {5, 2.5706},
-                {6, 2.4469},  {7, 2.3646},  {8, 2.3060},  {9, 2.2622},   {10, 2.2281},
-                {11, 2.2010}, {12, 2.1788}, {13, 2.1604}, {14, 2.1448},  {15, 2.1314},
-                {16, 2.1199}, {17, 2.1098}, {18, 2.1009}, {19, 2.0930},  {20, 2.0860},
-                {25, 2.0595}, {30, 2.0423}, {40, 2.0211}, {60, 2.0003},  {120, 1.9799},
+  } kTable[] = {{1, 12.7062},     {2, 4.3027},  {3, 3.1824},  {4, 2.7764},  {5, 2.5706},
+                {6, 2.4469},      {7, 2.3646},  {8, 2.3060},  {9, 2.2622},  {10, 2.2281},
+                {11, 2.2010},     {12, 2.1788}, {13, 2.1604}, {14, 2.1448}, {15, 2.1314},
+                {16, 2.1199},     {17, 2.1098}, {18, 2.1009}, {19, 2.0930}, {20, 2.0860},
+                {25, 2.0595},     {30, 2.0423}, {40, 2.0211}, {60, 2.0003}, {120, 1.9799},
                 {1000000, 1.9600}};
   VABS_CHECK(df >= 1);
   double t = kTable[0].t;
@@ -104,8 +104,8 @@ Status RegisterStatisticsFunctions(Db& db) {
     intptr_t which;
   } kAggregates[] = {{"variance_samp", 0}, {"stddev_samp", 1}, {"cv", 2}};
   for (const auto& a : kAggregates) {
-    if (sqlite3_create_function_v2(raw, a.name, 1, flags, reinterpret_cast<void*>(a.which),
-                                   nullptr, MomentsStep, MomentsFinal, nullptr) != SQLITE_OK) {
+    if (sqlite3_create_function_v2(raw, a.name, 1, flags, reinterpret_cast<void*>(a.which), nullptr,
+                                   MomentsStep, MomentsFinal, nullptr) != SQLITE_OK) {
       return Status::Internal(std::string("registering SQL aggregate ") + a.name + " on " +
                               db.path() + ": " + sqlite3_errmsg(raw));
     }

@@ -38,9 +38,9 @@ Status RegisterStatisticsFunctions(Db& db);
 // One row of Table I: what annotating a variant's perception training set costs.
 struct AnnotationCost {
   std::string variant;
-  std::string kind;           // rgb | privileged | standard | hybrid
-  int classes = 0;            // classes of the abstraction (0 for rgb)
-  int images = 0;             // images a person labels (0 for rgb / privileged)
+  std::string kind;               // rgb | privileged | standard | hybrid
+  int classes = 0;                // classes of the abstraction (0 for rgb)
+  int images = 0;                 // images a person labels (0 for rgb / privileged)
   double seconds_per_unit = 0.0;  // per image per class
   double hours = 0.0;
 };

@@ -343,9 +343,8 @@ void FinishGeometry(const GBuffer& g, const DynamicScene& dynamic, Frame* out) {
   const float* __restrict inv_depth = g.inv_depth.data();
   float* __restrict depth = out->depth_m.data();
   for (size_t p = 0; p < n; ++p) {
-    const float inv = inv_depth[p];
-    const float d = 1.0f / std::max(inv, 1.0f / kSkyDepthM);
-    depth[p] = inv > 1.0f / kSkyDepthM ? d : kSkyDepthM;
+    const float d = 1.0f / inv_depth[p];  // sky: 1 / 0 = inf, clamped to kSkyDepthM
+    depth[p] = d < kSkyDepthM ? d : kSkyDepthM;
   }
   // Per thing: pixel bounds and count of visible pixels.
   struct Acc {

@@ -156,6 +156,7 @@ void StaticScene::BuildGrid(float cell_m) {
   }
   float minx = 1e30f, miny = 1e30f, maxx = -1e30f, maxy = -1e30f;
   for (const Box& b : boxes) {
+    VABS_CHECK(b.thing < 0);  // static boxes belong to no thing: things live in DynamicScene
     const float r = std::hypot(b.half_length_m, b.half_width_m);
     minx = std::min(minx, b.cx_m - r);
     miny = std::min(miny, b.cy_m - r);

@@ -114,7 +114,7 @@ struct BoxGrid {
   std::vector<uint32_t> items;
 };
 
-// The part of the scene that never moves: built once per town.
+// The part of the scene that never moves: built once per town. Its boxes have thing = -1.
 struct StaticScene {
   int style_id = 0;  // town look: building palettes and facade patterns (Town01 0, Town02 1)
   GroundRaster ground;

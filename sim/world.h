@@ -133,9 +133,9 @@ struct WorldConfig {
   // paper's; see README): the share of reckless drivers (run reds, do not yield), how often a
   // pedestrian walking along a road crosses it away from a zebra, and the share of those who do
   // not look first.
-  double reckless_share = 0.1;
-  double jaywalk_rate_per_s = 0.004;
-  double careless_jaywalk_share = 0.35;
+  double reckless_share = 0.25;
+  double jaywalk_rate_per_s = 0.015;
+  double careless_jaywalk_share = 0.5;
   // Canonical scenarios (tests, tools): vehicles placed here instead of at random; each must be
   // on a road lane. `vehicles` is ignored when this is not empty.
   std::vector<LanePosition> vehicle_positions;

@@ -119,6 +119,17 @@ EOF
   return 1
 }
 
+# TERMs the daemons named by the pid files together, then waits up to 5 s each (then KILL).
+vabs_stop_pids() {
+  local f pid i pids=()
+  for f in "$@"; do [ -f "$f" ] && pids+=("$(cat "$f")"); done
+  for pid in "${pids[@]}"; do kill "$pid" 2>/dev/null || true; done
+  for pid in "${pids[@]}"; do
+    for i in $(seq 1 50); do kill -0 "$pid" 2>/dev/null || break; sleep 0.1; done
+    kill -9 "$pid" 2>/dev/null || true
+  done
+}
+
 # Stops what vabs_slurm_up started, in reverse order: cancels the cluster's jobs (Slurm then
 # kills their processes), stops slurmd, slurmctld and munged by pid file, and last kills any
 # slurmstepd of this cluster left behind (found by the marker in its environment; never by
@@ -134,21 +145,16 @@ vabs_slurm_down() {
       sleep 0.5
     done
   fi
-  for f in "$root/run/slurmd.pid" "$root/run/slurmctld.pid" "$root/munge/munged.pid"; do
-    [ -f "$f" ] || continue
-    pid=$(cat "$f")
-    [ -n "$pid" ] && kill "$pid" 2>/dev/null || continue
-    for i in $(seq 1 50); do kill -0 "$pid" 2>/dev/null || break; sleep 0.1; done
-    kill -9 "$pid" 2>/dev/null || true
-  done
-  for f in /proc/[0-9]*/environ; do
+  # slurmd and slurmctld together, then munged (they need it while they stop).
+  vabs_stop_pids "$root/run/slurmd.pid" "$root/run/slurmctld.pid"
+  vabs_stop_pids "$root/munge/munged.pid"
+  # environ is NUL-separated: one grep over all of them, whole entries only.
+  for f in $(grep -lzxsF "VABS_SLURM_CLUSTER=$root" /proc/[0-9]*/environ 2>/dev/null); do
     pid=${f#/proc/}
     pid=${pid%/environ}
-    [ "$pid" != "$$" ] && [ "$pid" != "${BASHPID:-}" ] || continue
-    if { tr '\0' '\n' <"$f"; } 2>/dev/null | grep -qxF "VABS_SLURM_CLUSTER=$root"; then
-      vabs_slurm_log "killing leftover process $pid of this cluster"
-      kill -9 "$pid" 2>/dev/null || true
-    fi
+    [ "$pid" != "$$" ] || continue
+    vabs_slurm_log "killing leftover process $pid of this cluster"
+    kill -9 "$pid" 2>/dev/null || true
   done
   VABS_SLURM_ROOT=
 }

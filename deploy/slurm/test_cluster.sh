@@ -4,6 +4,9 @@
 # state in a temp folder, checks srun and a job array, submits a study through submit.sh,
 # waits for it, checks with `vabs status` that every job is done, and stops all it started.
 #
+# Every wait is bounded so the whole test stays under CTest's 300 s even when it fails (it
+# takes ~45 s here, plus ~15 s for apt-get the first time).
+#
 # usage: deploy/slurm/test_cluster.sh VABS_BINARY [STUDY]    (exit 77 = skipped: cannot
 #        install Slurm here; set VABS_KEEP_TMP=1 to keep the temp folder for a post-mortem)
 set -euo pipefail
@@ -16,7 +19,9 @@ start_s=$SECONDS
 source "$here/local_cluster.sh"
 fail() { echo "FAIL: $*" >&2; exit 1; }
 
-vabs_slurm_install || { echo "SKIP: cannot install slurm-wlm/munge here (not root?)"; exit 77; }
+# slurmd runs jobs as their users, so a test cluster needs root; elsewhere this is skipped.
+[ "$(id -u)" = 0 ] || { echo "SKIP: a one-node Slurm needs root (slurmd); run as root"; exit 77; }
+vabs_slurm_install || { echo "SKIP: cannot install slurm-wlm/munge here (no apt?)"; exit 77; }
 tmp=$(mktemp -d /tmp/vabs_slurm_test_XXXXXX)
 cleanup() {
   local rc=$?
@@ -40,11 +45,11 @@ echo "ok: srun -N1 hostname -> $out"
 # 2. A job array of no-op tasks; every task must complete with exit 0.
 array=$(sbatch --parsable --array=0-3 --cpus-per-task=1 -o "$tmp/array-%A_%a.out" \
   --wrap 'echo "task $SLURM_ARRAY_TASK_ID of $SLURM_ARRAY_JOB_ID"')
-for i in $(seq 1 120); do
+for i in $(seq 1 60); do
   [ -z "$(squeue -h -j "$array" -o %i)" ] && break
   sleep 0.5
 done
-[ -z "$(squeue -h -j "$array" -o %i)" ] || fail "array $array still queued after 60 s"
+[ -z "$(squeue -h -j "$array" -o %i)" ] || fail "array $array still queued after 30 s"
 for t in 0 1 2 3; do
   state=$(scontrol -o show job "${array}_$t" | grep -o 'JobState=[A-Z]*' | head -1)
   code=$(scontrol -o show job "${array}_$t" | grep -o ' ExitCode=[0-9:]*' | head -1)
@@ -65,7 +70,7 @@ run=$tmp/run
 # The coordinator's "local disk" default ($TMPDIR/vabs-$USER/...) inside the temp folder.
 mkdir -p "$tmp/node-tmp"
 TMPDIR=$tmp/node-tmp "$here/submit.sh" "$study" --run-dir "$run" --workers 2 --cpus-per-worker 1 \
-  --vabs "$vabs" --wait 150 || fail "submit.sh --wait: the study did not finish"
+  --vabs "$vabs" --wait 90 || fail "submit.sh --wait: the study did not finish"
 read -r coordinator_job workers_job < <(. "$run/jobs.env"; echo "$COORDINATOR_JOB $WORKERS_JOB")
 for job in "$coordinator_job" "${workers_job}_0" "${workers_job}_1"; do
   line=$(scontrol -o show job "$job")
@@ -115,14 +120,14 @@ import json, sys
 try: print(sum(s["jobs"]["running"] for s in json.loads(sys.stdin.read())["studies"]))
 except Exception: print(0)'
 }
-for i in $(seq 1 120); do
+for i in $(seq 1 60); do
   [ "$(running_jobs)" -ge 2 ] && break
   sleep 0.5
 done
 [ "$(running_jobs)" -ge 2 ] || fail "the preemption study never had 2 jobs running"
 scancel --batch --signal=TERM "${workers_job}_0" || fail "scancel --signal=TERM ${workers_job}_0"
 live_states=PENDING,RUNNING,CONFIGURING,COMPLETING,SUSPENDED,REQUEUED
-for i in $(seq 1 240); do
+for i in $(seq 1 120); do
   [ -z "$(squeue -h -j "$coordinator_job,$workers_job" -t "$live_states" -o %i)" ] && break
   sleep 0.5
 done

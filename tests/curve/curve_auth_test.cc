@@ -14,6 +14,8 @@
 #include <vector>
 #include <zmq_addon.hpp>
 
+#include "shared/textproto.h"
+
 namespace vabs::coordinator {
 namespace {
 
@@ -262,6 +264,94 @@ TEST(HandshakeMonitorTest, StopsCleanlyWhetherTheSocketIsOpenOrClosed) {
   }  // both destructors return: neither thread is left waiting
   open_socket.close();
   SUCCEED();
+}
+
+}  // namespace
+}  // namespace vabs::coordinator
+
+namespace vabs::coordinator {
+namespace {
+
+// The file-based setup `vabs coordinator --curve-secret --allow-list` and `vabs worker
+// --curve-secret --server-key` use, from `vabs keygen` output.
+class CurveFilesTest : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    char tmpl[] = "/tmp/vabs_curve_files_XXXXXX";
+    VABS_CHECK(mkdtemp(tmpl) != nullptr);
+    dir_ = tmpl;
+    Keygen("coordinator", "");
+    Keygen("worker", allow_list());
+    Keygen("stranger", "");
+  }
+  void TearDown() override { std::filesystem::remove_all(dir_); }
+
+  void Keygen(const std::string& name, const std::string& allow) {
+    std::vector<std::string> args = {"vabs keygen", "--out", dir_, "--name", name};
+    if (!allow.empty()) args.insert(args.end(), {"--allow-list", allow});
+    std::vector<char*> argv;
+    for (auto& a : args) argv.push_back(a.data());
+    VABS_CHECK(RunKeygen(static_cast<int>(argv.size()), argv.data()) == 0);
+  }
+  std::string allow_list() const { return dir_ + "/allowed_workers"; }
+  std::string secret(const std::string& name) const { return SecretKeyPath(dir_, name); }
+  std::string pub(const std::string& name) const { return PublicKeyPath(dir_, name); }
+
+  // Sends READY from a DEALER set up from `name`'s files; true if the server received it.
+  bool GetsThrough(zmq::socket_t& router, const std::string& endpoint, const std::string& name) {
+    zmq::socket_t dealer(client_context_, zmq::socket_type::dealer);
+    dealer.set(zmq::sockopt::linger, 0);
+    VABS_CHECK(ConfigureCurveClientFromFiles(dealer, secret(name), pub("coordinator")).ok());
+    dealer.connect(endpoint);
+    dealer.send(zmq::str_buffer("READY"), zmq::send_flags::none);
+    return RecvWithin(router, milliseconds(1500)).size() == 2;
+  }
+
+  std::string dir_;
+  zmq::context_t client_context_;
+};
+
+TEST_F(CurveFilesTest, ServerAndClientFromKeygenFilesAdmitOnlyListedKeys) {
+  zmq::context_t context;
+  zmq::socket_t router(context, zmq::socket_type::router);
+  router.set(zmq::sockopt::linger, 0);
+  auto auth = CurveServerAuth::Start(context, router, secret("coordinator"), allow_list());
+  ASSERT_TRUE(auth.ok()) << auth.status().ToString();
+  router.bind("tcp://127.0.0.1:*");
+  const std::string endpoint = router.get(zmq::sockopt::last_endpoint);
+  EXPECT_EQ((*auth)->public_key(), *LoadPublicKey(pub("coordinator")));
+
+  EXPECT_TRUE(GetsThrough(router, endpoint, "worker"));
+  EXPECT_FALSE(GetsThrough(router, endpoint, "stranger"));
+  EXPECT_GE((*auth)->zap().refused(), 1u);
+
+  // Listing the stranger's key and reloading admits it; a broken file keeps the old list.
+  ASSERT_TRUE(AppendToAllowList(allow_list(), *LoadPublicKey(pub("stranger")), "late").ok());
+  ASSERT_TRUE((*auth)->ReloadAllowList().ok());
+  EXPECT_TRUE(GetsThrough(router, endpoint, "stranger"));
+  ASSERT_TRUE(WriteFileAtomic(allow_list(), "not a key\n").ok());
+  EXPECT_EQ((*auth)->ReloadAllowList().code(), StatusCode::kCorruption);
+  EXPECT_EQ((*auth)->zap().allowed_count(), 2u);
+  auth->reset();  // the monitor goes before the socket
+}
+
+TEST_F(CurveFilesTest, MissingOrWrongFilesAreErrorsNamingThem) {
+  zmq::context_t context;
+  zmq::socket_t router(context, zmq::socket_type::router);
+  auto no_secret = CurveServerAuth::Start(context, router, dir_ + "/nope.secret", allow_list());
+  EXPECT_EQ(no_secret.status().code(), StatusCode::kNotFound);
+  EXPECT_NE(no_secret.status().message().find("nope.secret"), std::string::npos);
+  auto no_list = CurveServerAuth::Start(context, router, secret("coordinator"), dir_ + "/none");
+  EXPECT_EQ(no_list.status().code(), StatusCode::kNotFound);
+  // A public key file where the secret belongs.
+  auto swapped = CurveServerAuth::Start(context, router, pub("coordinator"), allow_list());
+  EXPECT_EQ(swapped.status().code(), StatusCode::kCorruption);
+
+  zmq::socket_t dealer(context, zmq::socket_type::dealer);
+  EXPECT_EQ(ConfigureCurveClientFromFiles(dealer, secret("worker"), secret("coordinator")).code(),
+            StatusCode::kCorruption);
+  EXPECT_EQ(ConfigureCurveClientFromFiles(dealer, dir_ + "/x.secret", pub("coordinator")).code(),
+            StatusCode::kNotFound);
 }
 
 }  // namespace

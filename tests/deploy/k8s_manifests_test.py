@@ -218,6 +218,12 @@ def main():
     check(out.returncode == 0,
           f"ConfigMap vabs-study: not a valid StudySpec: {out.stderr.decode().strip()}")
 
+    # It is the committed smoke-test study, as its comment says.
+    strip = lambda text: [l for l in text.splitlines() if l.strip() and not l.startswith("#")]
+    with open(os.path.join(a.source_dir, "studies/slurm_test.textproto")) as f:
+        check(strip(study) == strip(f.read()),
+              "ConfigMap vabs-study differs from studies/slurm_test.textproto")
+
     # The flags the args use exist in the binary.
     for command, args in (("coordinator", cargs), ("worker", wargs)):
         known = help_flags(a.vabs, command)

@@ -29,7 +29,7 @@ std::map<std::string, JobRow> ReadJobs(const std::string& db_path) {
   auto q = (*db)->Prepare(
       "SELECT j.key, j.stage, j.state, coalesce(j.worker, ''), coalesce(r.digest, ''),"
       " j.attempts, j.failures, j.preemptions FROM jobs j LEFT JOIN job_results r"
-      " ON r.job_key = j.key");
+      " ON r.job_id = j.id");
   if (!q.ok()) return out;
   while (true) {
     auto row = q->Step();

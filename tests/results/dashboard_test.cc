@@ -114,12 +114,13 @@ TEST(Dashboard, TablesFillInAsResultsArrive) {
     auto db = Db::Open(path);
     ASSERT_TRUE(db.ok());
     for (int i = 0; i < 50; ++i) {
-      ASSERT_TRUE((*db)->Exec("INSERT INTO episodes(job_key, variant, training_seed, town, "
-                              "weather_split, weather, density, repetition, route, outcome, "
-                              "steps, distance_m, route_length_m, seed) VALUES "
-                              "('evaluate/cilrs/4/empty/0', 'cilrs', 4, 'Town02', 'test', " +
-                              std::to_string(i < 25 ? 10 : 14) + ", 'empty', 0, " +
-                              std::to_string(i % 25) + ", 'success', 1, 1, 1, 1)")
+      ASSERT_TRUE((*db)
+                      ->Exec("INSERT INTO episodes(job_key, variant, training_seed, town, "
+                             "weather_split, weather, density, repetition, route, outcome, "
+                             "steps, distance_m, route_length_m, seed) VALUES "
+                             "('evaluate/cilrs/4/empty/0', 'cilrs', 4, 'Town02', 'test', " +
+                             std::to_string(i < 25 ? 10 : 14) + ", 'empty', 0, " +
+                             std::to_string(i % 25) + ", 'success', 1, 1, 1, 1)")
                       .ok());
     }
   }

@@ -1,5 +1,7 @@
 // Schema migrations of the study file: an old file is upgraded, a newer one refused, and the
 // statistics views answer in the plain sqlite3 shell.
+#include "results/schema.h"
+
 #include <gtest/gtest.h>
 #include <sqlite3.h>
 
@@ -8,7 +10,6 @@
 
 #include "results/db.h"
 #include "results/report.h"
-#include "results/schema.h"
 #include "study_fixture.h"
 
 namespace vabs::results {

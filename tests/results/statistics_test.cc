@@ -153,7 +153,8 @@ TEST(StudentT, MatchesTheDatabaseTable) {
 // The 95 % CI of the view equals the reference one.
 TEST(SeedStatsView, ConfidenceIntervalMatchesReference) {
   auto db = OpenFixture();
-  auto st = db->Prepare("SELECT ci95 FROM seed_stats WHERE variant = 'cilrs' AND density = 'empty'");
+  auto st =
+      db->Prepare("SELECT ci95 FROM seed_stats WHERE variant = 'cilrs' AND density = 'empty'");
   ASSERT_TRUE(st.ok());
   ASSERT_TRUE(*st->Step());
   EXPECT_NEAR(st->ColumnDouble(0), *Summarize({26, 44, 42, 48, 46}).ci95, 1e-9);

@@ -15,14 +15,28 @@ namespace {
 constexpr int kEpisodesPerRun = 50;  // 25 routes x weathers {10, 14}
 
 const char* kSpecText = R"pb(
-name: "fixture"
-seed: 2020
-evaluate { town: "Town02" weathers: [10, 14] routes: 25 repetitions: 1 }
-densities: [EMPTY, REGULAR, DENSE]
-training_seeds: [1, 2, 3, 4, 5]
-variant { name: "cilrs" rgb {} }
-variant { name: "hybrid" hybrid { labelled_images: 1600 label_error_px: 32 } }
-variant { name: "std6" standard { classes: SIX labelled_images: 1600 } }
+  name: "fixture"
+  seed: 2020
+  evaluate {
+    town: "Town02"
+    weathers: [ 10, 14 ]
+    routes: 25
+    repetitions: 1
+  }
+  densities: [ EMPTY, REGULAR, DENSE ]
+  training_seeds: [ 1, 2, 3, 4, 5 ]
+  variant {
+    name: "cilrs"
+    rgb {}
+  }
+  variant {
+    name: "hybrid"
+    hybrid { labelled_images: 1600 label_error_px: 32 }
+  }
+  variant {
+    name: "std6"
+    standard { classes: SIX labelled_images: 1600 }
+  }
 )pb";
 
 Status AddJob(Db& db, const std::string& key, const std::string& kind, const std::string& stage,
@@ -49,10 +63,10 @@ Status AddJob(Db& db, const std::string& key, const std::string& kind, const std
 // One evaluation run with `success_pct` of its 50 episodes successful.
 Status AddRun(Db& db, const std::string& variant, int seed, const std::string& density,
               int repetition, double success_pct, const std::string& state = "done") {
-  const std::string key = "evaluate/" + variant + "/" + std::to_string(seed) + "/" + density +
-                          "/" + std::to_string(repetition);
-  VABS_RETURN_IF_ERROR(AddJob(db, key, "evaluate", "evaluate", variant, seed, density,
-                              repetition, state));
+  const std::string key = "evaluate/" + variant + "/" + std::to_string(seed) + "/" + density + "/" +
+                          std::to_string(repetition);
+  VABS_RETURN_IF_ERROR(
+      AddJob(db, key, "evaluate", "evaluate", variant, seed, density, repetition, state));
   if (state != "done") return Status::Ok();
   const int successes = static_cast<int>(success_pct / 100.0 * kEpisodesPerRun + 0.5);
   const int failures = kEpisodesPerRun - successes;
@@ -81,8 +95,8 @@ Status AddRun(Db& db, const std::string& variant, int seed, const std::string& d
 
 Status AddTraining(Db& db, const std::string& variant, int seed) {
   const std::string key = "train_policy/" + variant + "/" + std::to_string(seed);
-  VABS_RETURN_IF_ERROR(AddJob(db, key, "train_policy", "train_policy", variant, seed, "", 0,
-                              "done"));
+  VABS_RETURN_IF_ERROR(
+      AddJob(db, key, "train_policy", "train_policy", variant, seed, "", 0, "done"));
   VABS_ASSIGN_OR_RETURN(Statement st,
                         db.Prepare("INSERT INTO training_curves(job_key, variant, training_seed,"
                                    " step, loss) VALUES (?, ?, ?, ?, ?)"));
@@ -153,8 +167,8 @@ Status WriteFixtureStudy(Db& db, int only_cilrs_seeds) {
     }
     for (const auto& [density, rate] : std6_seed2) {
       VABS_RETURN_IF_ERROR(AddRun(db, "std6", 2, density, 0, rate, std6_state));
-      VABS_RETURN_IF_ERROR(AddRun(db, "std6", 3, density, 0, 0,
-                                  only_cilrs_seeds >= 5 ? "failed" : "pending"));
+      VABS_RETURN_IF_ERROR(
+          AddRun(db, "std6", 3, density, 0, 0, only_cilrs_seeds >= 5 ? "failed" : "pending"));
     }
     return db.Exec(
         "INSERT INTO workers(id, hostname, threads, first_seen, last_seen, state, jobs_done) "
