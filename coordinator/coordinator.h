@@ -49,9 +49,10 @@ struct CoordinatorOptions {
   // Jobs queued on a worker beyond its threads, so the next one is there when one ends
   // (hides the round trip of short jobs; costs some tail latency for long ones).
   int prefetch = 1;
-  // Longest a state change waits for its commit (and its reply for the commit): batching
-  // many jobs per transaction is what makes short jobs cheap.
-  std::chrono::microseconds commit_window{2000};
+  // Longest a state change waits for its commit (and its reply for the commit). 0 commits
+  // whenever the socket is drained, which batches by itself under load (measured better than
+  // a fixed window at low prefetch on 2 cores).
+  std::chrono::microseconds commit_window{0};
   std::chrono::milliseconds tick_interval{250};
   // Called on the loop thread every tick_interval, and once at the end.
   std::function<void(const Snapshot&)> on_tick;

@@ -66,9 +66,10 @@ class WorkerPool {
     }
   }
 
-  // The coordinator told them to shut down; give them a moment, then make sure.
+  // The coordinator told the connected ones to shut down; one still starting up never heard
+  // it, so after a moment SIGTERM (which a worker answers by leaving cleanly).
   void Stop() {
-    const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(5);
+    const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(1);
     for (pid_t& pid : pids_) {
       if (pid <= 0) continue;
       while (::waitpid(pid, nullptr, WNOHANG) == 0) {

@@ -20,7 +20,7 @@ struct ServeOptions {
   int heartbeat_ms = 1000;
   int liveness = 3;
   int prefetch = 1;                 // jobs queued on a worker beyond its threads
-  int commit_window_us = 2000;      // group commit: longest a change waits for its commit
+  int commit_window_us = 0;         // group commit: longest a change waits for its commit
   int workers = 0;                  // > 0: spawn this many `vabs worker` processes (local mode)
   bool progress = false;            // progress bar on stderr
   bool json = false;                // summary as one JSON line on stdout

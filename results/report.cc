@@ -396,6 +396,49 @@ Table BuildBreakdown(const std::vector<std::string>& variants, std::vector<Stats
   return t;
 }
 
+// The perception models' held-out metrics per variant: mean and sample std over seeds, with
+// the registered stddev_samp aggregate.
+Result<Table> BuildPerception(Db& db, const std::vector<std::string>& variants) {
+  Table t;
+  t.id = "perception";
+  t.title = "Perception: held-out metrics per variant, mean and std over perception seeds";
+  t.headers = {"Variant", "Metric", "Mean", "Std", "Seeds"};
+  VABS_ASSIGN_OR_RETURN(Statement st,
+                        db.Prepare("SELECT variant, name, avg(value), stddev_samp(value), "
+                                   "count(*) FROM perception_metrics GROUP BY variant, name "
+                                   "ORDER BY variant, name"));
+  std::vector<std::pair<size_t, std::vector<std::string>>> rows;
+  std::vector<std::pair<size_t, json>> records;
+  while (true) {
+    VABS_ASSIGN_OR_RETURN(bool row, st.Step());
+    if (!row) break;
+    const std::string variant = st.ColumnText(0);
+    const size_t rank = std::find(variants.begin(), variants.end(), variant) - variants.begin();
+    const std::optional<double> sd = OptDouble(st, 3);
+    char mean[32], std_text[32] = "-";
+    std::snprintf(mean, sizeof mean, "%.3f", st.ColumnDouble(2));
+    if (sd) std::snprintf(std_text, sizeof std_text, "%.3f", *sd);
+    rows.push_back(
+        {rank, {variant, st.ColumnText(1), mean, std_text, std::to_string(st.ColumnInt(4))}});
+    records.push_back({rank,
+                       {{"variant", variant},
+                        {"metric", st.ColumnText(1)},
+                        {"mean", st.ColumnDouble(2)},
+                        {"std", OptJson(sd)},
+                        {"seeds", st.ColumnInt(4)}}});
+  }
+  // Study order of the variants, metrics by name (a stable sort keeps the SQL order).
+  std::vector<size_t> order(rows.size());
+  for (size_t i = 0; i < order.size(); ++i) order[i] = i;
+  std::stable_sort(order.begin(), order.end(),
+                   [&](size_t a, size_t b) { return rows[a].first < rows[b].first; });
+  for (size_t i : order) {
+    t.rows.push_back(rows[i].second);
+    t.records.push_back(records[i].second);
+  }
+  return t;
+}
+
 Result<std::vector<Curve>> ReadCurves(Db& db) {
   VABS_ASSIGN_OR_RETURN(Statement st,
                         db.Prepare("SELECT variant, training_seed, step, loss FROM "
@@ -618,6 +661,7 @@ Result<std::unique_ptr<Db>> OpenStudyForReading(const std::string& path) {
 }
 
 Result<Report> BuildReport(Db& db) {
+  VABS_RETURN_IF_ERROR(RegisterStatisticsFunctions(db));  // idempotent
   Report report;
   {
     VABS_ASSIGN_OR_RETURN(Statement st, db.Prepare("SELECT name FROM studies ORDER BY id"));
@@ -637,6 +681,8 @@ Result<Report> BuildReport(Db& db) {
   VABS_ASSIGN_OR_RETURN(Table table4, BuildTableIV(db, variants));
   report.tables.push_back(std::move(table4));
   report.tables.push_back(BuildBreakdown(variants, stats, &report.bars));
+  VABS_ASSIGN_OR_RETURN(Table perception, BuildPerception(db, variants));
+  report.tables.push_back(std::move(perception));
   VABS_ASSIGN_OR_RETURN(report.curves, ReadCurves(db));
   return report;
 }

@@ -1,8 +1,9 @@
 // The study's tables, read from the statistics views of a study file (DESIGN §6): Table I
 // (annotation cost), Table III (success per training seed with mean / std / CV / 95 % CI and
 // planned vs finished seeds), Table IV (mean +- std over evaluation repetitions), the success /
-// collision / timeout breakdown behind Figs. 3, 5, 6 and the training-loss curves; rendered as
-// Markdown, LaTeX, CSV, JSON lines or HTML (tables + inline SVG charts).
+// collision / timeout breakdown behind Figs. 3, 5, 6, the perception models' metrics and the
+// training-loss curves; rendered as Markdown, LaTeX, CSV, JSON lines or HTML (tables + inline
+// SVG charts).
 #pragma once
 
 #include <cstdint>
@@ -54,8 +55,8 @@ struct Report {
 // upgrades it; a newer one is refused by Db::Open.
 Result<std::unique_ptr<Db>> OpenStudyForReading(const std::string& path);
 
-// Reads every table from `db`. Works on a study in progress (cells fill in as rows arrive)
-// and on an empty file (tables without rows).
+// Reads every table from `db` (registering the statistics functions on it). Works on a study
+// in progress (cells fill in as rows arrive) and on an empty file (tables without rows).
 Result<Report> BuildReport(Db& db);
 
 std::string RenderMarkdown(const Report& report);

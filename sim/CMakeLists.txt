@@ -3,6 +3,7 @@
 file(READ ${CMAKE_CURRENT_SOURCE_DIR}/data/towns.json VABS_TOWNS_JSON)
 file(READ ${CMAKE_CURRENT_SOURCE_DIR}/data/routes.json VABS_ROUTES_JSON)
 configure_file(data/embedded_data.cc.in ${CMAKE_CURRENT_BINARY_DIR}/embedded_data.cc @ONLY)
+set_property(DIRECTORY APPEND PROPERTY CMAKE_CONFIGURE_DEPENDS data/towns.json data/routes.json)
 
 add_library(vabs_sim STATIC
   commands.cc

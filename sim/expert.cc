@@ -113,9 +113,12 @@ Controls Expert::Act(const World& world) {
     if ((o.pose.position - ego.pose.position).SquaredNorm() > 45.0 * 45.0) continue;
     // The first path sample whose car-wide disc touches the vehicle's box: the gap to it.
     const Box2 box{o.pose.position, o.pose.yaw_rad, o.length_m / 2, o.width_m / 2};
+    const Vec2 axis = FromYaw(o.pose.yaw_rad);
+    const double near2 = (ego.width_m / 2 + 0.3 + o.length_m / 2 + 0.5) * (ego.width_m / 2 + 0.3 + o.length_m / 2 + 0.5);
     double hit = -1;
     for (int k = 0; k < kSamples && k * kSampleStep <= p_.vehicle_follow_m + 5; ++k)
-      if (CircleOverlapsBox(samples[k], ego.width_m / 2 + 0.3, box)) {
+      if ((samples[k] - o.pose.position).SquaredNorm() < near2 &&
+          CircleOverlapsBox(samples[k], ego.width_m / 2 + 0.3, box, axis)) {
         hit = k * kSampleStep;
         break;
       }

@@ -27,7 +27,10 @@ bool BoxesOverlap(const Box2& a, const Box2& b) {
 }
 
 bool CircleOverlapsBox(Vec2 center, double radius, const Box2& box) {
-  const Vec2 u = FromYaw(box.yaw_rad);
+  return CircleOverlapsBox(center, radius, box, FromYaw(box.yaw_rad));
+}
+
+bool CircleOverlapsBox(Vec2 center, double radius, const Box2& box, Vec2 u) {
   const Vec2 d = center - box.center;
   const double lx = std::clamp(d.Dot(u), -box.half_length_m, box.half_length_m);
   const double ly = std::clamp(d.Dot(u.Left()), -box.half_width_m, box.half_width_m);

@@ -55,6 +55,8 @@ struct Box2 {
 bool BoxesOverlap(const Box2& a, const Box2& b);
 // Whether a circle overlaps an oriented rectangle.
 bool CircleOverlapsBox(Vec2 center, double radius, const Box2& box);
+// The same with the box's unit axis FromYaw(box.yaw_rad) given (saves the sin/cos in loops).
+bool CircleOverlapsBox(Vec2 center, double radius, const Box2& box, Vec2 axis);
 // Whether a point lies inside an oriented rectangle.
 bool PointInBox(Vec2 p, const Box2& box);
 

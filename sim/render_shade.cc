@@ -411,18 +411,17 @@ GroundTable MakeGroundTable(const Style& style, const Lighting& l) {
   return t;
 }
 
-// A wet ground point p with dry colour `dry`, seen along ray d (|d| = 1 / inv_len): darker
+// A wet ground point with texture shade `shade` and dry colour `dry`, seen along ray d (|d| = 1 / inv_len): darker
 // albedo plus a Fresnel-weighted (wet_k) mirror image of the sky gradient (sky_t) and the sun;
 // puddles are near mirrors. Inline, with the pose-independent terms cached per camera
 // (RayCache): it runs for most pixels of wet weathers.
-inline Col WetGround(Col dry, float reflectivity, const Lighting& l, const NoiseTables& nt,
-                     Vec3 p, Vec3 d, float inv_len, float wet_k, float sky_t) {
+inline Col WetGround(Col dry, float reflectivity, const Lighting& l, int shade, Vec3 d,
+                     float inv_len, float wet_k, float sky_t) {
   const float wet = l.wetness * reflectivity;
-  float puddle = 0;
-  if (l.puddles > 0) {
-    const float v = Unit(nt.smooth[TileIndex(p.x, p.y, 1.6f, 8)]);
-    puddle = std::min(std::max((v - (1.0f - l.puddles)) * 6.0f, 0.0f), 1.0f);
-  }
+  // Water gathers in the dark, worn patches of the baked texture: the lower the shade, the
+  // deeper the puddle (no extra lookup per pixel).
+  const float puddle =
+      std::min(std::max((l.puddles * 12.0f - static_cast<float>(shade)) * 0.34f, 0.0f), 1.0f);
   const float mirror = std::min(1.0f, wet * wet_k + 0.7f * puddle * reflectivity);
   Col sky = Mix(l.horizon, l.zenith, sky_t);
   // The sun seen in the mirror: cosine between the reflected ray (d.x, d.y, -d.z) and the sun.
@@ -479,7 +478,6 @@ void Shade(const GBuffer& g, const CameraModel& cam, int style_id, const Weather
   const Style style = GetStyle(style_id);
   const Lighting light = MakeLighting(weather);
   const GroundTable ground = MakeGroundTable(style, light);
-  const NoiseTables& nt = Tables();
   std::vector<FaceShade> faces;
   faces.reserve(g.faces.size());
   for (const FaceRef& f : g.faces) faces.push_back(MakeFaceShade(f, style, light));
@@ -509,8 +507,8 @@ void Shade(const GBuffer& g, const CameraModel& cam, int style_id, const Weather
           const uint8_t cls = g.label[p];
           c = ground.lit[cls << 4 | g.ground_shade[p]];
           if (light.wetness > 0) {
-            c = WetGround(c, ground.reflectivity[cls], light, nt, pt, ray, rays.inv_len[p],
-                          rays.wet_k[p], rays.sky_t[p]);
+            c = WetGround(c, ground.reflectivity[cls], light, g.ground_shade[p], ray,
+                          rays.inv_len[p], rays.wet_k[p], rays.sky_t[p]);
           }
         } else {
           c = ShadeFace(faces[s - kSurfaceFirstFace], style, light, pt);

@@ -313,8 +313,9 @@ double World::VehicleGap(int i, double horizon_m, double* leader_speed) {
     }
   }
   // The ego, wherever it is: in front of the bumper and across the vehicle's path.
+  const Vec2 heading = FromYaw(v.pose.yaw_rad);
   {
-    const Vec2 u = FromYaw(v.pose.yaw_rad);
+    const Vec2 u = heading;
     const Vec2 d = ego_.pose.position - v.pose.position;
     const double ahead = d.Dot(u), side = std::abs(u.Cross(d));
     if (ahead > 0 && ahead < horizon_m && side < (v.width_m + ego_.width_m) / 2 + 0.3)
@@ -324,7 +325,7 @@ double World::VehicleGap(int i, double horizon_m, double* leader_speed) {
   for (int k : road_pedestrians_) {
     const Pedestrian& p = pedestrians_[k];
     const Vec2 d = p.pose.position - v.pose.position;
-    if (d.SquaredNorm() > 20.0 * 20.0) continue;
+    if (d.SquaredNorm() > 16.0 * 16.0 || d.Dot(heading) < 0) continue;
     const double reach = v.width_m / 2 + p.radius_m + 0.8;
     double lat = 0;
     const double sp = t.lanes[l].Project(p.pose.position, &lat);
@@ -396,7 +397,8 @@ void World::StepVehicles() {
     if (lane.kind == LaneKind::kJunction && lane.turn != Turn::kStraight) v0 = std::min(v0, kTurnSpeedMps);
     double leader_speed = 0;
     const double gap = VehicleGap(static_cast<int>(i), kLookaheadM, &leader_speed);
-    const double free_term = std::pow(v.speed_mps / v0, 4);
+    const double r2 = (v.speed_mps / v0) * (v.speed_mps / v0);
+    const double free_term = r2 * r2;
     double a;
     if (gap >= kLookaheadM) {
       a = v.max_accel_mps2 * (1 - free_term);

@@ -98,6 +98,14 @@ Model: the variant's training seed with the highest mean success (the paper's be
 | std6    | Town02 | test weather | R    |   67.00 |     23.67 |    9.33 |   16.00 |       0.00 |   7.67 | 2/3 seeds (1 failed) |
 | std6    | Town02 | test weather | D    |   25.00 |     55.33 |   19.67 |   37.00 |       0.00 |  18.33 | 2/3 seeds (1 failed) |
 | std6    | Town02 | test weather | O    |   59.00 |     29.56 |   11.44 |   20.00 |       0.00 |   9.56 | 2/3 seeds (1 failed) |
+
+## Perception: held-out metrics per variant, mean and std over perception seeds
+
+| Variant | Metric     | Mean  | Std   | Seeds |
+|---------|------------|-------|-------|-------|
+| hybrid  | ap/vehicle | 0.550 | -     |     1 |
+| hybrid  | miou       | 0.800 | -     |     1 |
+| std6    | miou       | 0.700 | 0.028 |     2 |
 )golden";
 
 TEST(Report, MarkdownGolden) {

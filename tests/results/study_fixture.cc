@@ -170,6 +170,30 @@ Status WriteFixtureStudy(Db& db, int only_cilrs_seeds) {
       VABS_RETURN_IF_ERROR(
           AddRun(db, "std6", 3, density, 0, 0, only_cilrs_seeds >= 5 ? "failed" : "pending"));
     }
+    // Perception models: std6 seeds 1 and 2 (mIoU 0.72, 0.68), hybrid seed 1 (mIoU 0.80,
+    // vehicle box AP 0.55).
+    const struct {
+      const char* variant;
+      int seed;
+      const char* name;
+      double value;
+    } kPerception[] = {{"std6", 1, "miou", 0.72},
+                       {"std6", 2, "miou", 0.68},
+                       {"hybrid", 1, "miou", 0.80},
+                       {"hybrid", 1, "ap/vehicle", 0.55}};
+    for (const auto& m : kPerception) {
+      const std::string key =
+          std::string("train_perception/") + m.variant + "/" + std::to_string(m.seed);
+      if (db.QueryInt("SELECT count(*) FROM jobs WHERE key = '" + key + "'").value() == 0) {
+        VABS_RETURN_IF_ERROR(AddJob(db, key, "train_perception", "train_perception", m.variant,
+                                    m.seed, "", 0, "done"));
+      }
+      VABS_ASSIGN_OR_RETURN(Statement pm, db.Prepare("INSERT INTO perception_metrics(job_key, "
+                                                     "variant, training_seed, name, value) "
+                                                     "VALUES (?, ?, ?, ?, ?)"));
+      pm.Bind(1, key).Bind(2, m.variant).Bind(3, m.seed).Bind(4, m.name).Bind(5, m.value);
+      VABS_RETURN_IF_ERROR(pm.Run());
+    }
     return db.Exec(
         "INSERT INTO workers(id, hostname, threads, first_seen, last_seen, state, jobs_done) "
         "VALUES ('w1', 'localhost', 1, '2026-01-01T00:00:00Z', '2026-01-01T00:10:00Z', 'busy', "

@@ -32,7 +32,9 @@ const std::vector<PaperRow>& PaperTableIIIOverall();
 // Town02, weather split "test". Failures of a cell with f failed episodes: floor(f/2)
 // collision_vehicle, then floor(f/4) collision_static, the rest timeout. Also evaluate /
 // train_policy jobs (done between 2026-01-01T00:00:00Z and 00:10:00Z), training curves for
-// every trained model, annotation cost rows and two workers (one busy, one lost).
+// every trained model, perception metrics (std6 mIoU 0.72 / 0.68 for seeds 1 / 2, hybrid
+// seed 1 mIoU 0.80 and ap/vehicle 0.55), annotation cost rows and two workers (one busy,
+// one lost).
 // `only_cilrs_seeds` < 5 writes only that many CILRS seeds and no other variant's episodes
 // (a study in progress).
 Status WriteFixtureStudy(Db& db, int only_cilrs_seeds = 5);

@@ -190,6 +190,7 @@ TEST(WorldTest, VehicleStopsAtRedAndGoesOnGreen) {
     WorldConfig config;
     config.seed = seed;
     config.time_limit_s = 1e9;
+    config.reckless_share = 0;  // a law-abiding driver
     config.vehicle_positions = {{lane, l.length_m - 45}};
     auto w = World::Create(f.town, config, r);
     ASSERT_TRUE(w.ok()) << w.status().ToString();
@@ -212,6 +213,33 @@ TEST(WorldTest, VehicleStopsAtRedAndGoesOnGreen) {
     stopped_and_went += stopped_at_red && left_on_green;
   }
   EXPECT_GE(stopped_and_went, 3);
+}
+
+TEST(WorldTest, RecklessDriversRunRedLights) {
+  const Fixture f = Load("Town02");
+  const Route& r = f.routes[0];
+  const int lane = SignalisedApproach(*f.town, f.town->lanes[r.start.lane].At(r.start.s_m).position);
+  const Lane& l = f.town->lanes[lane];
+  int ran = 0;
+  for (uint64_t seed = 0; seed < 12; ++seed) {
+    WorldConfig config;
+    config.seed = seed;
+    config.time_limit_s = 1e9;
+    config.reckless_share = 1;
+    config.vehicle_positions = {{lane, l.length_m - 45}};
+    auto w = World::Create(f.town, config, r);
+    ASSERT_TRUE(w.ok());
+    for (int i = 0; i < 100; ++i) {
+      w->Step({0, 0, 1});
+      const Vehicle& v = w->vehicles()[0];
+      if (v.lane == lane && v.s_m + v.length_m / 2 > l.length_m + 0.5 &&
+          w->light_state(l.light_head) == TrafficLightState::kRed) {
+        ++ran;
+        break;
+      }
+    }
+  }
+  EXPECT_GE(ran, 3);
 }
 
 TEST(WorldTest, LightsCycleWithOneGreenApproachPerJunction) {
