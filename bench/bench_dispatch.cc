@@ -10,15 +10,14 @@
 #include <sys/wait.h>
 #include <unistd.h>
 
+#include <CLI/CLI.hpp>
 #include <chrono>
 #include <cstdio>
 #include <filesystem>
+#include <nlohmann/json.hpp>
 #include <string>
 #include <thread>
 #include <vector>
-
-#include <CLI/CLI.hpp>
-#include <nlohmann/json.hpp>
 #include <zmq.hpp>
 
 #include "shared/textproto.h"
@@ -156,12 +155,15 @@ int RunBenchDispatch(int argc, char** argv) {
   std::string endpoint;
   while (endpoint.empty()) {
     if (::waitpid(coordinator, nullptr, WNOHANG) == coordinator) {
-      std::fprintf(stderr, "vabs bench dispatch: the coordinator exited early; see %s\n", log.c_str());
+      std::fprintf(stderr, "vabs bench dispatch: the coordinator exited early; see %s\n",
+                   log.c_str());
       return 1;
     }
     auto text = ReadFile(ep_file);
-    if (text.ok() && !text->empty()) endpoint = text->substr(0, text->find('\n'));
-    else std::this_thread::sleep_for(std::chrono::milliseconds(5));
+    if (text.ok() && !text->empty())
+      endpoint = text->substr(0, text->find('\n'));
+    else
+      std::this_thread::sleep_for(std::chrono::milliseconds(5));
   }
   std::vector<pid_t> pids;
   for (int i = 0; i < (simulated > 0 ? 0 : workers); ++i) {
@@ -178,29 +180,38 @@ int RunBenchDispatch(int argc, char** argv) {
   } catch (const std::exception&) {
   }
   if (rc != 0 || !c.contains("run_jobs_per_s")) {
-    std::fprintf(stderr, "vabs bench dispatch: coordinator failed (exit %d); see %s\n", rc, log.c_str());
+    std::fprintf(stderr, "vabs bench dispatch: coordinator failed (exit %d); see %s\n", rc,
+                 log.c_str());
     return 1;
   }
 
   double parallel_rate = 0.0;
   if (parallel_jobs > 0) {
     const auto t0 = Clock::now();
-    const pid_t p = Spawn({"/bin/sh", "-c",
-                           "seq " + std::to_string(parallel_jobs) + " | parallel -j2 true"},
-                          dir + "/parallel.log", dir + "/parallel.log");
+    const pid_t p =
+        Spawn({"/bin/sh", "-c", "seq " + std::to_string(parallel_jobs) + " | parallel -j2 true"},
+              dir + "/parallel.log", dir + "/parallel.log");
     const int prc = p > 0 ? Wait(p) : 127;
     const double s = std::chrono::duration<double>(Clock::now() - t0).count();
-    if (prc == 0) parallel_rate = parallel_jobs / s;
-    else std::fprintf(stderr, "vabs bench dispatch: GNU parallel failed (is it installed?)\n");
+    if (prc == 0)
+      parallel_rate = parallel_jobs / s;
+    else
+      std::fprintf(stderr, "vabs bench dispatch: GNU parallel failed (is it installed?)\n");
   }
   const double rate = c["run_jobs_per_s"].get<double>();
-  nlohmann::json result = {
-      {"bench", "dispatch"}, {"jobs", jobs}, {"workers", simulated > 0 ? 0 : workers},
-      {"simulated_workers", simulated}, {"prefetch", prefetch}, {"jobs_per_s", rate},
-      {"run_s", c["run_s"]}, {"setup_s", c["setup_s"]}, {"peak_rss_mb", c["peak_rss_mb"]},
-      {"parallel_jobs", parallel_jobs}, {"parallel_jobs_per_s", parallel_rate},
-      {"ratio_vs_parallel", parallel_rate > 0 ? rate / parallel_rate : 0.0},
-      {"durable", "sqlite wal, synchronous=normal"}};
+  nlohmann::json result = {{"bench", "dispatch"},
+                           {"jobs", jobs},
+                           {"workers", simulated > 0 ? 0 : workers},
+                           {"simulated_workers", simulated},
+                           {"prefetch", prefetch},
+                           {"jobs_per_s", rate},
+                           {"run_s", c["run_s"]},
+                           {"setup_s", c["setup_s"]},
+                           {"peak_rss_mb", c["peak_rss_mb"]},
+                           {"parallel_jobs", parallel_jobs},
+                           {"parallel_jobs_per_s", parallel_rate},
+                           {"ratio_vs_parallel", parallel_rate > 0 ? rate / parallel_rate : 0.0},
+                           {"durable", "sqlite wal, synchronous=normal"}};
   std::printf("%s\n", result.dump().c_str());
   if (!keep) {
     std::error_code ec;

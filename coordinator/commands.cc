@@ -1,10 +1,9 @@
 // `vabs local`, `vabs coordinator`, `vabs status`, `vabs keygen`: flags -> options -> library.
 #include "coordinator/commands.h"
 
+#include <CLI/CLI.hpp>
 #include <csignal>
 #include <cstdio>
-
-#include <CLI/CLI.hpp>
 
 #include "coordinator/curve_auth.h"
 #include "coordinator/serve.h"
@@ -30,7 +29,8 @@ void InstallSignalHandlers() {
 void AddServeFlags(CLI::App& app, ServeOptions& o, bool& verbose) {
   app.add_option("--db", o.db_path, "study file (SQLite); resumed if it exists");
   app.add_option("--store", o.store_root, "artifact store root (finished keys are reused)");
-  app.add_option("--heartbeat-ms", o.heartbeat_ms, "heartbeat interval")->check(CLI::Range(10, 60000));
+  app.add_option("--heartbeat-ms", o.heartbeat_ms, "heartbeat interval")
+      ->check(CLI::Range(10, 60000));
   app.add_option("--liveness", o.liveness, "missed heartbeats before a worker is lost")
       ->check(CLI::Range(1, 100));
   app.add_option("--prefetch", o.prefetch, "jobs queued on a worker beyond its threads")
@@ -110,8 +110,10 @@ int RunStatusCommand(int argc, char** argv) {
     std::fprintf(stderr, "vabs status: %s\n", status.status().ToString().c_str());
     return status.status().code() == StatusCode::kNotFound ? 2 : 1;
   }
-  if (json) std::printf("%s\n", status->dump().c_str());
-  else std::printf("%s", FormatStudyStatus(*status).c_str());
+  if (json)
+    std::printf("%s\n", status->dump().c_str());
+  else
+    std::printf("%s", FormatStudyStatus(*status).c_str());
   return 0;
 }
 

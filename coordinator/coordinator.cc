@@ -10,7 +10,6 @@
 #include <mutex>
 #include <random>
 #include <unordered_map>
-
 #include <zmq.hpp>
 #include <zmq_addon.hpp>
 
@@ -27,7 +26,7 @@ using Millis = std::chrono::milliseconds;
 
 // In memory per job: only what scheduling needs (the spec stays in the file until assigned).
 struct Job {
-  int64_t id = 0;                   // jobs.id in the file
+  int64_t id = 0;  // jobs.id in the file
   std::string key;
   uint64_t seed = 0;
   JobState state = JobState::kPending;
@@ -37,18 +36,18 @@ struct Job {
   int waiting_inputs = 0;
   std::vector<uint32_t> inputs;
   std::vector<uint32_t> dependents;
-  std::string lease;                // token while running
+  std::string lease;  // token while running
 };
 
 struct Lease {
   uint32_t job = 0;
-  std::string identity;             // ROUTER identity of the holder; empty after a restart
+  std::string identity;  // ROUTER identity of the holder; empty after a restart
   Attempt attempt;
   Clock::time_point deadline;
 };
 
 struct Worker {
-  std::string id;                   // from READY, for the file and the logs
+  std::string id;  // from READY, for the file and the logs
   std::string hostname;
   int threads = 1;
   bool registered = false;          // sent READY to this coordinator
@@ -108,8 +107,8 @@ struct Coordinator::Impl {
 
   Status Load() {
     VABS_ASSIGN_OR_RETURN(store, StateStore::Open(options.db_path));
-    VABS_ASSIGN_OR_RETURN(study_id, store->RegisterStudy(study.name, study.seed, study.spec_text,
-                                                         study.jobs));
+    VABS_ASSIGN_OR_RETURN(
+        study_id, store->RegisterStudy(study.name, study.seed, study.spec_text, study.jobs));
     std::unordered_map<std::string, uint32_t> index;
     index.reserve(study.jobs.size());
     jobs.resize(study.jobs.size());
@@ -148,9 +147,9 @@ struct Coordinator::Impl {
       if (row.state == JobState::kRunning) {
         // A lease from before a restart: its worker may still deliver; if not, it expires.
         job.lease = row.lease_token;
-        leases[row.lease_token] =
-            Lease{it->second, "", Attempt{row.attempts, row.worker, row.lease_token, row.started_at},
-                  now + expiry()};
+        leases[row.lease_token] = Lease{
+            it->second, "", Attempt{row.attempts, row.worker, row.lease_token, row.started_at},
+            now + expiry()};
       }
     }
     VABS_RETURN_IF_ERROR(ImportFromArtifactStore());
@@ -169,9 +168,9 @@ struct Coordinator::Impl {
     for (const auto& job : jobs) Count(job, +1);
     loading = false;
     VABS_RETURN_IF_ERROR(store->Commit());
-    VABS_LOG(Info) << "study " << study.name << ": " << jobs.size() << " jobs, "
-                   << counts.done << " done (" << imported << " from the artifact store), "
-                   << counts.failed << " failed, " << leases.size() << " leases to resume";
+    VABS_LOG(Info) << "study " << study.name << ": " << jobs.size() << " jobs, " << counts.done
+                   << " done (" << imported << " from the artifact store), " << counts.failed
+                   << " failed, " << leases.size() << " leases to resume";
     return Status::Ok();
   }
 
@@ -184,7 +183,8 @@ struct Coordinator::Impl {
       auto result = artifacts.Load(job.key);
       if (result.status().code() == StatusCode::kNotFound) continue;
       if (result.ok() && result->applied_seed() != job.seed) {
-        result = Status::Corruption(artifacts.KeyDir(job.key) + ": applied seed differs from the spec");
+        result =
+            Status::Corruption(artifacts.KeyDir(job.key) + ": applied seed differs from the spec");
       }
       if (!result.ok()) {
         VABS_LOG(Warning) << result.status().ToString() << "; the job runs again";
@@ -300,10 +300,9 @@ struct Coordinator::Impl {
     auto decoded = DecodeEnvelope(payload);
     if (!decoded.ok()) {
       const std::string& m = decoded.status().message();
-      const char* kind = m.find("magic") != std::string::npos ? "bad_magic"
-                         : m.find("no known message") != std::string::npos
-                             ? "unknown_message_type"
-                             : "truncated_or_garbage";
+      const char* kind = m.find("magic") != std::string::npos              ? "bad_magic"
+                         : m.find("no known message") != std::string::npos ? "unknown_message_type"
+                                                                           : "truncated_or_garbage";
       CountEvent(kind, m);
       return Status::Ok();
     }
@@ -320,11 +319,16 @@ struct Coordinator::Impl {
     }
     Worker& worker = Touch(identity, now);
     switch (env.body_case()) {
-      case proto::Envelope::kReady: return OnReady(identity, worker, env.ready());
-      case proto::Envelope::kHeartbeat: return OnHeartbeat(identity, worker, env.heartbeat().lease_token());
-      case proto::Envelope::kProgress: return OnHeartbeat(identity, worker, env.progress().lease_token());
-      case proto::Envelope::kResult: return OnResult(identity, worker, env.result());
-      case proto::Envelope::kRelease: return OnRelease(identity, worker, env.release());
+      case proto::Envelope::kReady:
+        return OnReady(identity, worker, env.ready());
+      case proto::Envelope::kHeartbeat:
+        return OnHeartbeat(identity, worker, env.heartbeat().lease_token());
+      case proto::Envelope::kProgress:
+        return OnHeartbeat(identity, worker, env.progress().lease_token());
+      case proto::Envelope::kResult:
+        return OnResult(identity, worker, env.result());
+      case proto::Envelope::kRelease:
+        return OnRelease(identity, worker, env.release());
       default:
         CountEvent("unexpected_message", BodyName(env));
         return Status::Ok();
@@ -388,7 +392,8 @@ struct Coordinator::Impl {
       Job& job = jobs[lease.job];
       const proto::JobResult& r = msg.result();
       std::string rejected;
-      if (r.key() != job.key) rejected = "result names key " + r.key().substr(0, 12);
+      if (r.key() != job.key)
+        rejected = "result names key " + r.key().substr(0, 12);
       else if (r.applied_seed() != job.seed) {
         rejected = "applied seed " + std::to_string(r.applied_seed()) + " is not the job's " +
                    std::to_string(job.seed);
@@ -405,7 +410,10 @@ struct Coordinator::Impl {
       }
     }
     // The result frees the worker: it is ready for the next job without another READY.
-    if (w.registered) waiting.push_back(identity); else AskToRegister(identity);
+    if (w.registered)
+      waiting.push_back(identity);
+    else
+      AskToRegister(identity);
     return Status::Ok();
   }
 
@@ -528,8 +536,8 @@ struct Coordinator::Impl {
     }
     for (const auto& identity : lost_workers) {
       Worker& w = workers[identity];
-      VABS_LOG(Warning) << "worker " << (w.id.empty() ? "(unregistered)" : w.id)
-                        << " missed " << options.liveness << " heartbeats";
+      VABS_LOG(Warning) << "worker " << (w.id.empty() ? "(unregistered)" : w.id) << " missed "
+                        << options.liveness << " heartbeats";
       for (const auto& token : std::vector<std::string>(w.leases)) {
         VABS_RETURN_IF_ERROR(LoseLease(token, "worker " + w.id + " missed its heartbeats"));
       }
@@ -579,8 +587,7 @@ struct Coordinator::Impl {
     }
     const int attempt = job.attempts + 1;
     char token[17];
-    std::snprintf(token, sizeof(token), "%016llx",
-                  static_cast<unsigned long long>(token_rng()));
+    std::snprintf(token, sizeof(token), "%016llx", static_cast<unsigned long long>(token_rng()));
     VABS_RETURN_IF_ERROR(store->MarkRunning(job.id, attempt, w.id, token));
     job.attempts = attempt;
     job.lease = token;
@@ -607,9 +614,9 @@ struct Coordinator::Impl {
     for (const auto& [identity, w] : workers) Queue(identity, bye);
     SendOutbox();
     VABS_LOG(Info) << "study " << study.name << " finished: " << counts.done << " done, "
-                   << counts.failed << " failed (" << iterations << " loop iterations, "
-                   << commits << " commits; " << drain_s << " s in drain, " << commit_s
-                   << " s in commit, " << send_s << " s in send)";
+                   << counts.failed << " failed (" << iterations << " loop iterations, " << commits
+                   << " commits; " << drain_s << " s in drain, " << commit_s << " s in commit, "
+                   << send_s << " s in send)";
     return Status::Ok();
   }
 
@@ -624,10 +631,18 @@ struct Coordinator::Impl {
   void Count(const Job& job, int delta) {
     for (StateCounts* c : {&counts, &stage_counts[job.stage]}) {
       switch (job.state) {
-        case JobState::kPending: c->pending += delta; break;
-        case JobState::kRunning: c->running += delta; break;
-        case JobState::kDone: c->done += delta; break;
-        case JobState::kFailed: c->failed += delta; break;
+        case JobState::kPending:
+          c->pending += delta;
+          break;
+        case JobState::kRunning:
+          c->running += delta;
+          break;
+        case JobState::kDone:
+          c->done += delta;
+          break;
+        case JobState::kFailed:
+          c->failed += delta;
+          break;
       }
     }
   }
@@ -676,12 +691,13 @@ struct Coordinator::Impl {
     s.imported = imported;
     for (const auto& [identity, w] : workers) s.workers_alive += w.registered ? 1 : 0;
     for (const auto& [kind, n] : events_total) s.protocol_errors += n;
-    const double window =
-        std::chrono::duration<double>(now - rate_samples.front().first).count();
+    const double window = std::chrono::duration<double>(now - rate_samples.front().first).count();
     if (window > 0.2) s.jobs_per_s = (counts.done - rate_samples.front().second) / window;
     const int64_t left = counts.pending + counts.running;
-    if (left == 0) s.eta_s = 0;
-    else if (s.jobs_per_s > 0) s.eta_s = left / s.jobs_per_s;
+    if (left == 0)
+      s.eta_s = 0;
+    else if (s.jobs_per_s > 0)
+      s.eta_s = left / s.jobs_per_s;
     s.elapsed_s = std::chrono::duration<double>(now - started).count();
     s.finished = Finished();
     {

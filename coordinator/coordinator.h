@@ -31,21 +31,21 @@ struct Snapshot {
   std::string study;
   StateCounts jobs;
   std::map<std::string, StateCounts> by_stage;
-  int64_t imported = 0;             // done without running: found in the artifact store
+  int64_t imported = 0;  // done without running: found in the artifact store
   int64_t workers_alive = 0;
-  int64_t protocol_errors = 0;      // refused frames (garbage, bad version, stale results)
-  double jobs_per_s = 0.0;          // over the last few seconds
-  double eta_s = -1.0;              // -1 while unknown
+  int64_t protocol_errors = 0;  // refused frames (garbage, bad version, stale results)
+  double jobs_per_s = 0.0;      // over the last few seconds
+  double eta_s = -1.0;          // -1 while unknown
   double elapsed_s = 0.0;
   bool finished = false;
 };
 
 struct CoordinatorOptions {
   std::string db_path;
-  std::string store_root;           // artifact store; empty = none (no reuse, no artifacts)
+  std::string store_root;  // artifact store; empty = none (no reuse, no artifacts)
   std::string bind = "tcp://127.0.0.1:*";
   std::chrono::milliseconds heartbeat_interval{1000};
-  int liveness = 3;                 // heartbeats missed before a worker is lost
+  int liveness = 3;  // heartbeats missed before a worker is lost
   // Jobs queued on a worker beyond its threads, so the next one is there when one ends
   // (hides the round trip of short jobs; costs some tail latency for long ones).
   int prefetch = 1;
@@ -64,9 +64,9 @@ struct CoordinatorOptions {
 struct StudyInput {
   std::string name;
   uint64_t seed = 0;
-  std::string spec_text;            // stored in the file; a restart must bring the same text
-  std::vector<proto::JobSpec> jobs; // inputs before dependents
-  int max_attempts = 3;             // failed or lost attempts before a job is failed
+  std::string spec_text;             // stored in the file; a restart must bring the same text
+  std::vector<proto::JobSpec> jobs;  // inputs before dependents
+  int max_attempts = 3;              // failed or lost attempts before a job is failed
 };
 
 // Not thread safe except snapshot(). One per study file at a time (flock, see StateStore).

@@ -3,6 +3,7 @@
 #include "coordinator/serve.h"
 
 #include <fcntl.h>
+#include <google/protobuf/text_format.h>
 #include <signal.h>
 #include <spawn.h>
 #include <sys/wait.h>
@@ -11,11 +12,9 @@
 #include <chrono>
 #include <cstdio>
 #include <memory>
+#include <nlohmann/json.hpp>
 #include <thread>
 #include <vector>
-
-#include <google/protobuf/text_format.h>
-#include <nlohmann/json.hpp>
 
 #include "coordinator/coordinator.h"
 #include "coordinator/study_plan.h"
@@ -37,7 +36,8 @@ namespace {
 class WorkerPool {
  public:
   WorkerPool(std::string endpoint, const ServeOptions& options)
-      : endpoint_(std::move(endpoint)), options_(options),
+      : endpoint_(std::move(endpoint)),
+        options_(options),
         log_path_(options.db_path + ".workers.log") {}
   ~WorkerPool() { Stop(); }
 
@@ -55,7 +55,8 @@ class WorkerPool {
       pids_[i] = -1;
       if (WIFEXITED(status) && WEXITSTATUS(status) == 0) continue;
       if (++restarts_ > kMaxRestarts) {
-        VABS_LOG(Error) << "workers died " << restarts_ << " times; not restarting (see " << log_path_ << ")";
+        VABS_LOG(Error) << "workers died " << restarts_ << " times; not restarting (see "
+                        << log_path_ << ")";
         continue;
       }
       VABS_LOG(Warning) << "worker " << i << " died ("
@@ -88,17 +89,19 @@ class WorkerPool {
   static constexpr int kMaxRestarts = 100;
 
   Status Spawn(int slot) {
-    std::vector<std::string> args = {"vabs", "worker", "--connect", endpoint_,
-                                     "--id", "local-" + std::to_string(slot) + "-" +
-                                                 std::to_string(restarts_),
-                                     "--heartbeat-ms", std::to_string(options_.heartbeat_ms),
-                                     "--liveness", std::to_string(options_.liveness)};
+    std::vector<std::string> args = {
+        "vabs",           "worker",
+        "--connect",      endpoint_,
+        "--id",           "local-" + std::to_string(slot) + "-" + std::to_string(restarts_),
+        "--heartbeat-ms", std::to_string(options_.heartbeat_ms),
+        "--liveness",     std::to_string(options_.liveness)};
     std::vector<char*> argv;
     for (auto& a : args) argv.push_back(a.data());
     argv.push_back(nullptr);
     posix_spawn_file_actions_t actions;
     posix_spawn_file_actions_init(&actions);
-    posix_spawn_file_actions_addopen(&actions, 1, log_path_.c_str(), O_WRONLY | O_CREAT | O_APPEND, 0644);
+    posix_spawn_file_actions_addopen(&actions, 1, log_path_.c_str(), O_WRONLY | O_CREAT | O_APPEND,
+                                     0644);
     posix_spawn_file_actions_adddup2(&actions, 1, 2);
     pid_t pid = -1;
     const int rc = posix_spawn(&pid, "/proc/self/exe", &actions, nullptr, argv.data(), environ);
@@ -119,9 +122,12 @@ class WorkerPool {
 std::string FormatDuration(double s) {
   if (s < 0) return "?";
   char buf[32];
-  if (s < 60) std::snprintf(buf, sizeof(buf), "%.0fs", s);
-  else if (s < 3600) std::snprintf(buf, sizeof(buf), "%dm%02ds", int(s) / 60, int(s) % 60);
-  else std::snprintf(buf, sizeof(buf), "%dh%02dm", int(s) / 3600, (int(s) / 60) % 60);
+  if (s < 60)
+    std::snprintf(buf, sizeof(buf), "%.0fs", s);
+  else if (s < 3600)
+    std::snprintf(buf, sizeof(buf), "%dm%02ds", int(s) / 60, int(s) % 60);
+  else
+    std::snprintf(buf, sizeof(buf), "%dh%02dm", int(s) / 3600, (int(s) / 60) % 60);
   return buf;
 }
 
@@ -137,11 +143,13 @@ class ProgressBar {
     const int filled = static_cast<int>(width * (s.jobs.done + s.jobs.failed) / total);
     std::string bar(filled, '#');
     bar.resize(width, '.');
-    std::fprintf(stderr, "%s[%s] %lld done / %lld running / %lld failed / %lld total  %.1f jobs/s  ETA %s   %s",
-                 tty_ ? "\r" : "", bar.c_str(), static_cast<long long>(s.jobs.done),
-                 static_cast<long long>(s.jobs.running), static_cast<long long>(s.jobs.failed),
-                 static_cast<long long>(s.jobs.total()), s.jobs_per_s,
-                 FormatDuration(s.eta_s).c_str(), tty_ ? "" : "\n");
+    std::fprintf(
+        stderr,
+        "%s[%s] %lld done / %lld running / %lld failed / %lld total  %.1f jobs/s  ETA %s   %s",
+        tty_ ? "\r" : "", bar.c_str(), static_cast<long long>(s.jobs.done),
+        static_cast<long long>(s.jobs.running), static_cast<long long>(s.jobs.failed),
+        static_cast<long long>(s.jobs.total()), s.jobs_per_s, FormatDuration(s.eta_s).c_str(),
+        tty_ ? "" : "\n");
     if (tty_ && s.finished) std::fprintf(stderr, "\n");
     std::fflush(stderr);
   }
@@ -174,14 +182,24 @@ Result<StudyInput> BuildStudy(const ServeOptions& options) {
 nlohmann::json SnapshotJson(const Snapshot& s) {
   nlohmann::json stages = nlohmann::json::object();
   for (const auto& [name, c] : s.by_stage) {
-    stages[name] = {{"pending", c.pending}, {"running", c.running}, {"done", c.done}, {"failed", c.failed}};
+    stages[name] = {
+        {"pending", c.pending}, {"running", c.running}, {"done", c.done}, {"failed", c.failed}};
   }
   return {{"study", s.study},
-          {"jobs", {{"pending", s.jobs.pending}, {"running", s.jobs.running},
-                    {"done", s.jobs.done}, {"failed", s.jobs.failed}, {"total", s.jobs.total()}}},
-          {"stages", stages}, {"imported", s.imported}, {"workers_alive", s.workers_alive},
-          {"protocol_errors", s.protocol_errors}, {"jobs_per_s", s.jobs_per_s},
-          {"eta_s", s.eta_s}, {"elapsed_s", s.elapsed_s}, {"finished", s.finished}};
+          {"jobs",
+           {{"pending", s.jobs.pending},
+            {"running", s.jobs.running},
+            {"done", s.jobs.done},
+            {"failed", s.jobs.failed},
+            {"total", s.jobs.total()}}},
+          {"stages", stages},
+          {"imported", s.imported},
+          {"workers_alive", s.workers_alive},
+          {"protocol_errors", s.protocol_errors},
+          {"jobs_per_s", s.jobs_per_s},
+          {"eta_s", s.eta_s},
+          {"elapsed_s", s.elapsed_s},
+          {"finished", s.finished}};
 }
 
 }  // namespace
@@ -219,8 +237,8 @@ int ServeStudy(const ServeOptions& options) {
   const double setup_s =
       std::chrono::duration<double>(std::chrono::steady_clock::now() - setup_start).count();
   const int64_t done_before = c.snapshot().jobs.done;
-  VABS_LOG(Info) << "serving on " << c.endpoint() << " (" << planned << " jobs, "
-                 << done_before << " already done)";
+  VABS_LOG(Info) << "serving on " << c.endpoint() << " (" << planned << " jobs, " << done_before
+                 << " already done)";
   if (!options.endpoint_file.empty()) {
     Status s = WriteFileAtomic(options.endpoint_file, c.endpoint() + "\n");
     if (!s.ok()) {
@@ -242,7 +260,7 @@ int ServeStudy(const ServeOptions& options) {
       std::fprintf(stderr, "vabs: %s\n", port.status().ToString().c_str());
       return 1;
     }
-    VABS_LOG(Info) << "dashboard on " << dashboard->url();
+    std::fprintf(stderr, "dashboard: %s\n", dashboard->url().c_str());
   }
 #else
   if (!options.http.empty()) VABS_LOG(Warning) << "--http: this build has no dashboard";
@@ -283,10 +301,11 @@ int ServeStudy(const ServeOptions& options) {
   } else {
     auto status = ReadStudyStatus(options.db_path);
     if (status.ok()) std::printf("%s", FormatStudyStatus(*status).c_str());
-    std::printf("%lld jobs run in %.2f s (%.0f jobs/s), %lld imported from the artifact store; "
-                "coordinator peak RSS %.1f MB\n",
-                static_cast<long long>(ran), run_s, ran / std::max(run_s, 1e-9),
-                static_cast<long long>(s.imported), summary["peak_rss_mb"].get<double>());
+    std::printf(
+        "%lld jobs run in %.2f s (%.0f jobs/s), %lld imported from the artifact store; "
+        "coordinator peak RSS %.1f MB\n",
+        static_cast<long long>(ran), run_s, ran / std::max(run_s, 1e-9),
+        static_cast<long long>(s.imported), summary["peak_rss_mb"].get<double>());
   }
   std::fflush(stdout);
   return s.jobs.failed > 0 ? 1 : 0;

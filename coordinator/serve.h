@@ -10,20 +10,20 @@
 namespace vabs::coordinator {
 
 struct ServeOptions {
-  std::string spec_path;            // the study spec (.textproto)
-  int64_t noop_jobs = 0;            // instead of a spec: N independent noop jobs (benchmarks)
+  std::string spec_path;  // the study spec (.textproto)
+  int64_t noop_jobs = 0;  // instead of a spec: N independent noop jobs (benchmarks)
   std::string db_path;
   std::string store_root;
   std::string bind = "tcp://127.0.0.1:*";
-  std::string endpoint_file;        // if set, the bound endpoint is written there
-  std::string http;                 // dashboard address "127.0.0.1:8080" (if built in)
+  std::string endpoint_file;  // if set, the bound endpoint is written there
+  std::string http;           // dashboard address "127.0.0.1:8080" (if built in)
   int heartbeat_ms = 1000;
   int liveness = 3;
-  int prefetch = 1;                 // jobs queued on a worker beyond its threads
-  int commit_window_us = 0;         // group commit: longest a change waits for its commit
-  int workers = 0;                  // > 0: spawn this many `vabs worker` processes (local mode)
-  bool progress = false;            // progress bar on stderr
-  bool json = false;                // summary as one JSON line on stdout
+  int prefetch = 1;          // jobs queued on a worker beyond its threads
+  int commit_window_us = 0;  // group commit: longest a change waits for its commit
+  int workers = 0;           // > 0: spawn this many `vabs worker` processes (local mode)
+  bool progress = false;     // progress bar on stderr
+  bool json = false;         // summary as one JSON line on stdout
   const std::atomic<bool>* stop = nullptr;
 };
 

@@ -19,10 +19,14 @@ using results::Statement;
 
 const char* JobStateName(JobState state) {
   switch (state) {
-    case JobState::kPending: return "pending";
-    case JobState::kRunning: return "running";
-    case JobState::kDone: return "done";
-    case JobState::kFailed: return "failed";
+    case JobState::kPending:
+      return "pending";
+    case JobState::kRunning:
+      return "running";
+    case JobState::kDone:
+      return "done";
+    case JobState::kFailed:
+      return "failed";
   }
   return "?";
 }
@@ -59,15 +63,15 @@ Result<std::unique_ptr<StateStore>> StateStore::Open(const std::string& db_path)
   const std::string lock_path = db_path + ".lock";
   store->lock_fd_ = ::open(lock_path.c_str(), O_RDWR | O_CREAT | O_CLOEXEC, 0644);
   if (store->lock_fd_ < 0) {
-    return Status::Unavailable(lock_path + ": cannot create the coordinator lock file; check "
+    return Status::Unavailable(lock_path +
+                               ": cannot create the coordinator lock file; check "
                                "that the folder of --db exists and is writable");
   }
   if (::flock(store->lock_fd_, LOCK_EX | LOCK_NB) != 0) {
     auto holder = ReadFile(lock_path);
     return Status::FailedPrecondition(
         db_path + ": another coordinator (pid " + (holder.ok() ? *holder : std::string("?")) +
-        ") is serving this study file (lock " + lock_path +
-        "); stop it first or use another --db");
+        ") is serving this study file (lock " + lock_path + "); stop it first or use another --db");
   }
   const std::string pid = std::to_string(::getpid());
   if (::ftruncate(store->lock_fd_, 0) == 0) {
@@ -88,20 +92,21 @@ Result<std::unique_ptr<StateStore>> StateStore::Open(const std::string& db_path)
   VABS_PREP(done,
             "UPDATE jobs SET state='done', worker=?2, lease_token=NULL, finished_at=?3, wall_s=?4,"
             " error=NULL WHERE id=?1");
-  VABS_PREP(result,
-            "INSERT OR REPLACE INTO job_results(job_id, ok, digest, applied_seed, code_version,"
-            " attempt, worker, wall_s, result, job_key) VALUES (?1, 1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9)");
+  VABS_PREP(
+      result,
+      "INSERT OR REPLACE INTO job_results(job_id, ok, digest, applied_seed, code_version,"
+      " attempt, worker, wall_s, result, job_key) VALUES (?1, 1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9)");
   VABS_PREP(metric, "INSERT OR REPLACE INTO job_metrics(job_key, name, value) VALUES (?1, ?2, ?3)");
-  VABS_PREP(artifact,
-            "INSERT OR REPLACE INTO artifacts(job_key, path, sha256, size) VALUES (?1, ?2, ?3, ?4)");
+  VABS_PREP(
+      artifact,
+      "INSERT OR REPLACE INTO artifacts(job_key, path, sha256, size) VALUES (?1, ?2, ?3, ?4)");
   VABS_PREP(end_pending,
             "UPDATE jobs SET state='pending', lease_token=NULL, worker=NULL, error=?2,"
             " failures=failures+?3, preemptions=preemptions+?4 WHERE id=?1");
   VABS_PREP(end_failed,
             "UPDATE jobs SET state='failed', lease_token=NULL, error=?2, finished_at=?5,"
             " failures=failures+?3, preemptions=preemptions+?4 WHERE id=?1");
-  VABS_PREP(blocked,
-            "UPDATE jobs SET state='failed', error=?2, finished_at=?3 WHERE id=?1");
+  VABS_PREP(blocked, "UPDATE jobs SET state='failed', error=?2, finished_at=?3 WHERE id=?1");
   VABS_PREP(imported,
             "UPDATE jobs SET state='done', finished_at=?2, wall_s=?3, error=NULL, "
             "worker='artifact-store' WHERE id=?1");
@@ -134,7 +139,8 @@ Result<int64_t> StateStore::RegisterStudy(const std::string& name, uint64_t seed
                                           const std::vector<proto::JobSpec>& jobs) {
   const std::string sha = Sha256Hex(spec_text);
   {
-    VABS_ASSIGN_OR_RETURN(Statement q, db_->Prepare("SELECT id, spec_sha256 FROM studies WHERE name=?1"));
+    VABS_ASSIGN_OR_RETURN(Statement q,
+                          db_->Prepare("SELECT id, spec_sha256 FROM studies WHERE name=?1"));
     q.Bind(1, name);
     VABS_ASSIGN_OR_RETURN(bool row, q.Step());
     if (row) {
@@ -151,25 +157,34 @@ Result<int64_t> StateStore::RegisterStudy(const std::string& name, uint64_t seed
   VABS_ASSIGN_OR_RETURN(Statement study,
                         db_->Prepare("INSERT INTO studies(name, seed, spec_text, spec_sha256, "
                                      "created_at) VALUES (?1, ?2, ?3, ?4, ?5)"));
-  VABS_RETURN_IF_ERROR(study.Bind(1, name).Bind(2, seed).Bind(3, spec_text).Bind(4, sha)
-                           .Bind(5, now_).Run());
+  VABS_RETURN_IF_ERROR(
+      study.Bind(1, name).Bind(2, seed).Bind(3, spec_text).Bind(4, sha).Bind(5, now_).Run());
   const int64_t id = db_->LastInsertRowId();
   VABS_ASSIGN_OR_RETURN(
       Statement job,
       db_->Prepare("INSERT OR IGNORE INTO jobs(key, kind, kind_version, seed, spec, created_at,"
                    " stage, variant, training_seed, density, repetition, town, weather_split)"
                    " VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, ?13)"));
-  VABS_ASSIGN_OR_RETURN(Statement member,
-                        db_->Prepare("INSERT OR IGNORE INTO study_jobs(study_id, job_key) VALUES (?1, ?2)"));
-  VABS_ASSIGN_OR_RETURN(Statement edge,
-                        db_->Prepare("INSERT OR IGNORE INTO job_inputs(job_key, input_key) VALUES (?1, ?2)"));
+  VABS_ASSIGN_OR_RETURN(
+      Statement member,
+      db_->Prepare("INSERT OR IGNORE INTO study_jobs(study_id, job_key) VALUES (?1, ?2)"));
+  VABS_ASSIGN_OR_RETURN(
+      Statement edge,
+      db_->Prepare("INSERT OR IGNORE INTO job_inputs(job_key, input_key) VALUES (?1, ?2)"));
   for (const auto& spec : jobs) {
     const auto& l = spec.labels();
-    job.Bind(1, spec.key()).Bind(2, GetJobKind(spec.kind()).name)
-        .Bind(3, static_cast<int64_t>(spec.kind_version())).Bind(4, spec.seed())
-        .BindBlob(5, spec.SerializeAsString()).Bind(6, now_).Bind(7, l.stage())
+    job.Bind(1, spec.key())
+        .Bind(2, GetJobKind(spec.kind()).name)
+        .Bind(3, static_cast<int64_t>(spec.kind_version()))
+        .Bind(4, spec.seed())
+        .BindBlob(5, spec.SerializeAsString())
+        .Bind(6, now_)
+        .Bind(7, l.stage())
         .Bind(8, l.variant());
-    if (l.has_training_seed()) job.Bind(9, l.training_seed()); else job.BindNull(9);
+    if (l.has_training_seed())
+      job.Bind(9, l.training_seed());
+    else
+      job.BindNull(9);
     std::string density = proto::Density_Name(l.density());
     for (auto& c : density) c = static_cast<char>(std::tolower(c));
     if (l.density() == proto::DENSITY_UNSPECIFIED) density.clear();
@@ -191,11 +206,12 @@ Result<int64_t> StateStore::RegisterStudy(const std::string& name, uint64_t seed
 
 Result<std::vector<StoredJob>> StateStore::LoadJobs(int64_t study_id) {
   VABS_ASSIGN_OR_RETURN(
-      Statement q, db_->Prepare("SELECT j.id, j.key, j.state, j.attempts, j.failures, j.preemptions,"
-                                " coalesce(j.lease_token, ''), coalesce(j.worker, ''),"
-                                " coalesce(j.started_at, '')"
-                                " FROM jobs j JOIN study_jobs s ON s.job_key = j.key"
-                                " WHERE s.study_id = ?1"));
+      Statement q,
+      db_->Prepare("SELECT j.id, j.key, j.state, j.attempts, j.failures, j.preemptions,"
+                   " coalesce(j.lease_token, ''), coalesce(j.worker, ''),"
+                   " coalesce(j.started_at, '')"
+                   " FROM jobs j JOIN study_jobs s ON s.job_key = j.key"
+                   " WHERE s.study_id = ?1"));
   q.Bind(1, study_id);
   std::vector<StoredJob> out;
   while (true) {
@@ -205,8 +221,8 @@ Result<std::vector<StoredJob>> StateStore::LoadJobs(int64_t study_id) {
     j.id = q.ColumnInt(0);
     j.key = q.ColumnText(1);
     const std::string state = q.ColumnText(2);
-    j.state = state == "running" ? JobState::kRunning
-              : state == "done"  ? JobState::kDone
+    j.state = state == "running"  ? JobState::kRunning
+              : state == "done"   ? JobState::kDone
               : state == "failed" ? JobState::kFailed
                                   : JobState::kPending;
     j.attempts = static_cast<int>(q.ColumnInt(3));
@@ -253,35 +269,51 @@ Status StateStore::Commit() {
 Status StateStore::MarkRunning(int64_t id, int attempt, const std::string& worker,
                                const std::string& lease_token) {
   VABS_RETURN_IF_ERROR(Begin());
-  return st_->running.Bind(1, id).Bind(2, attempt).Bind(3, worker).Bind(4, lease_token)
-      .Bind(5, now_).Run();
+  return st_->running.Bind(1, id)
+      .Bind(2, attempt)
+      .Bind(3, worker)
+      .Bind(4, lease_token)
+      .Bind(5, now_)
+      .Run();
 }
 
 Status StateStore::MarkDone(int64_t id, const std::string& key, const Attempt& attempt,
                             const proto::JobResult& result) {
   VABS_RETURN_IF_ERROR(Begin());
-  VABS_RETURN_IF_ERROR(st_->done.Bind(1, id).Bind(2, attempt.worker).Bind(3, now_)
-                           .Bind(4, result.wall_s()).Run());
-  VABS_RETURN_IF_ERROR(st_->result.Bind(1, id).Bind(2, result.digest())
-                           .Bind(3, result.applied_seed()).Bind(4, result.code_version())
-                           .Bind(5, attempt.number).Bind(6, attempt.worker)
-                           .Bind(7, result.wall_s()).BindBlob(8, result.SerializeAsString())
-                           .Bind(9, key).Run());
-  VABS_RETURN_IF_ERROR(st_->attempt.Bind(1, id).Bind(2, attempt.number).Bind(3, attempt.worker)
-                           .Bind(4, attempt.lease_token).Bind(5, attempt.started_at)
-                           .Bind(6, now_).Bind(7, "done").BindNull(8).Bind(9, key).Run());
+  VABS_RETURN_IF_ERROR(
+      st_->done.Bind(1, id).Bind(2, attempt.worker).Bind(3, now_).Bind(4, result.wall_s()).Run());
+  VABS_RETURN_IF_ERROR(st_->result.Bind(1, id)
+                           .Bind(2, result.digest())
+                           .Bind(3, result.applied_seed())
+                           .Bind(4, result.code_version())
+                           .Bind(5, attempt.number)
+                           .Bind(6, attempt.worker)
+                           .Bind(7, result.wall_s())
+                           .BindBlob(8, result.SerializeAsString())
+                           .Bind(9, key)
+                           .Run());
+  VABS_RETURN_IF_ERROR(st_->attempt.Bind(1, id)
+                           .Bind(2, attempt.number)
+                           .Bind(3, attempt.worker)
+                           .Bind(4, attempt.lease_token)
+                           .Bind(5, attempt.started_at)
+                           .Bind(6, now_)
+                           .Bind(7, "done")
+                           .BindNull(8)
+                           .Bind(9, key)
+                           .Run());
   for (const auto& m : result.metrics()) {
     VABS_RETURN_IF_ERROR(st_->metric.Bind(1, key).Bind(2, m.name()).Bind(3, m.value()).Run());
   }
   for (const auto& a : result.artifacts()) {
-    VABS_RETURN_IF_ERROR(st_->artifact.Bind(1, key).Bind(2, a.path()).Bind(3, a.sha256())
-                             .Bind(4, a.size()).Run());
+    VABS_RETURN_IF_ERROR(
+        st_->artifact.Bind(1, key).Bind(2, a.path()).Bind(3, a.sha256()).Bind(4, a.size()).Run());
   }
   return Status::Ok();
 }
 
-Status StateStore::EndAttempt(int64_t id, const std::string& key, const Attempt& attempt, AttemptEnd end,
-                              const std::string& error, bool final) {
+Status StateStore::EndAttempt(int64_t id, const std::string& key, const Attempt& attempt,
+                              AttemptEnd end, const std::string& error, bool final) {
   VABS_RETURN_IF_ERROR(Begin());
   const int failure = end == AttemptEnd::kPreempted ? 0 : 1;
   const int preempt = end == AttemptEnd::kPreempted ? 1 : 0;
@@ -292,9 +324,16 @@ Status StateStore::EndAttempt(int64_t id, const std::string& key, const Attempt&
   const char* outcome = end == AttemptEnd::kFailed ? "failed"
                         : end == AttemptEnd::kLost ? "lost"
                                                    : "preempted";
-  return st_->attempt.Bind(1, id).Bind(2, attempt.number).Bind(3, attempt.worker)
-      .Bind(4, attempt.lease_token).Bind(5, attempt.started_at).Bind(6, now_).Bind(7, outcome)
-      .Bind(8, error).Bind(9, key).Run();
+  return st_->attempt.Bind(1, id)
+      .Bind(2, attempt.number)
+      .Bind(3, attempt.worker)
+      .Bind(4, attempt.lease_token)
+      .Bind(5, attempt.started_at)
+      .Bind(6, now_)
+      .Bind(7, outcome)
+      .Bind(8, error)
+      .Bind(9, key)
+      .Run();
 }
 
 Status StateStore::MarkBlocked(int64_t id, const std::string& error) {
@@ -305,16 +344,22 @@ Status StateStore::MarkBlocked(int64_t id, const std::string& error) {
 Status StateStore::ImportDone(int64_t id, const std::string& key, const proto::JobResult& result) {
   VABS_RETURN_IF_ERROR(Begin());
   VABS_RETURN_IF_ERROR(st_->imported.Bind(1, id).Bind(2, now_).Bind(3, result.wall_s()).Run());
-  VABS_RETURN_IF_ERROR(st_->result.Bind(1, id).Bind(2, result.digest())
-                           .Bind(3, result.applied_seed()).Bind(4, result.code_version())
-                           .Bind(5, 0).Bind(6, "artifact-store").Bind(7, result.wall_s())
-                           .BindBlob(8, result.SerializeAsString()).Bind(9, key).Run());
+  VABS_RETURN_IF_ERROR(st_->result.Bind(1, id)
+                           .Bind(2, result.digest())
+                           .Bind(3, result.applied_seed())
+                           .Bind(4, result.code_version())
+                           .Bind(5, 0)
+                           .Bind(6, "artifact-store")
+                           .Bind(7, result.wall_s())
+                           .BindBlob(8, result.SerializeAsString())
+                           .Bind(9, key)
+                           .Run());
   for (const auto& m : result.metrics()) {
     VABS_RETURN_IF_ERROR(st_->metric.Bind(1, key).Bind(2, m.name()).Bind(3, m.value()).Run());
   }
   for (const auto& a : result.artifacts()) {
-    VABS_RETURN_IF_ERROR(st_->artifact.Bind(1, key).Bind(2, a.path()).Bind(3, a.sha256())
-                             .Bind(4, a.size()).Run());
+    VABS_RETURN_IF_ERROR(
+        st_->artifact.Bind(1, key).Bind(2, a.path()).Bind(3, a.sha256()).Bind(4, a.size()).Run());
   }
   return Status::Ok();
 }
@@ -322,8 +367,13 @@ Status StateStore::ImportDone(int64_t id, const std::string& key, const proto::J
 Status StateStore::UpsertWorker(const std::string& id, const std::string& hostname, int threads,
                                 const std::string& state, int64_t jobs_done) {
   VABS_RETURN_IF_ERROR(Begin());
-  return st_->worker.Bind(1, id).Bind(2, hostname).Bind(3, threads).Bind(4, now_).Bind(5, state)
-      .Bind(6, jobs_done).Run();
+  return st_->worker.Bind(1, id)
+      .Bind(2, hostname)
+      .Bind(3, threads)
+      .Bind(4, now_)
+      .Bind(5, state)
+      .Bind(6, jobs_done)
+      .Run();
 }
 
 Status StateStore::AddProtocolEvents(const std::map<std::string, int64_t>& counts) {
@@ -337,8 +387,7 @@ Status StateStore::AddProtocolEvents(const std::map<std::string, int64_t>& count
 
 Status StateStore::FinishStudy(int64_t study_id) {
   VABS_RETURN_IF_ERROR(Begin());
-  VABS_ASSIGN_OR_RETURN(Statement q,
-                        db_->Prepare("UPDATE studies SET finished_at=?2 WHERE id=?1"));
+  VABS_ASSIGN_OR_RETURN(Statement q, db_->Prepare("UPDATE studies SET finished_at=?2 WHERE id=?1"));
   return q.Bind(1, study_id).Bind(2, now_).Run();
 }
 

@@ -23,11 +23,11 @@ const char* JobStateName(JobState state);
 
 // A job's row as the scheduler needs it on (re)start.
 struct StoredJob {
-  int64_t id = 0;        // jobs.id
+  int64_t id = 0;  // jobs.id
   std::string key;
   JobState state = JobState::kPending;
-  int attempts = 0;      // times handed out
-  int failures = 0;      // attempts that failed or were lost (not preemptions)
+  int attempts = 0;  // times handed out
+  int failures = 0;  // attempts that failed or were lost (not preemptions)
   int preemptions = 0;
   std::string lease_token;
   std::string worker;

@@ -111,7 +111,8 @@ Status Validate(const proto::StudySpec& s, const Locator& at) {
   v.Require(s.collect().image_width() >= 0 && s.collect().image_height() >= 0,
             {{"collect", -1}, {"image_width", -1}}, "image sizes must be >= 0 (0 = 200x88)");
 
-  v.Require(s.has_evaluate(), {{"evaluate", -1}}, "is missing; add evaluate { town: \"Town02\" ... }");
+  v.Require(s.has_evaluate(), {{"evaluate", -1}},
+            "is missing; add evaluate { town: \"Town02\" ... }");
   v.Require(kTowns.count(s.evaluate().town()) > 0, {{"evaluate", -1}, {"town", -1}},
             "\"" + s.evaluate().town() + "\" is not a town; use Town01 or Town02");
   ValidateWeathers(v, s.evaluate().weathers(), "evaluate", "weathers", true);
@@ -121,7 +122,8 @@ Status Validate(const proto::StudySpec& s, const Locator& at) {
   v.Require(s.evaluate().repetitions() >= 1, {{"evaluate", -1}, {"repetitions", -1}},
             "must be >= 1");
 
-  v.Require(!s.densities().empty(), {{"densities", -1}}, "is empty; use e.g. [EMPTY, REGULAR, DENSE]");
+  v.Require(!s.densities().empty(), {{"densities", -1}},
+            "is empty; use e.g. [EMPTY, REGULAR, DENSE]");
   std::set<int> densities;
   for (int i = 0; i < s.densities_size(); ++i) {
     const auto d = s.densities(i);
@@ -140,9 +142,11 @@ Status Validate(const proto::StudySpec& s, const Locator& at) {
 
   v.Require(s.policy().iterations() > 0, {{"policy", -1}, {"iterations", -1}}, "must be > 0");
   v.Require(s.policy().batch() > 0, {{"policy", -1}, {"batch", -1}}, "must be > 0");
-  v.Require(s.policy().learning_rate() >= 0, {{"policy", -1}, {"learning_rate", -1}}, "must be >= 0");
+  v.Require(s.policy().learning_rate() >= 0, {{"policy", -1}, {"learning_rate", -1}},
+            "must be >= 0");
 
-  v.Require(s.variant_size() > 0, {{"variant", -1}}, "no variant; add variant { name: \"rgb\" rgb {} }");
+  v.Require(s.variant_size() > 0, {{"variant", -1}},
+            "no variant; add variant { name: \"rgb\" rgb {} }");
   std::set<std::string> names;
   bool perception = false;
   for (int i = 0; i < s.variant_size(); ++i) {
@@ -186,9 +190,9 @@ Status Validate(const proto::StudySpec& s, const Locator& at) {
 
   if (s.has_synthetic()) {
     const auto& syn = s.synthetic();
-    v.Require(syn.kind() == proto::NOOP || syn.kind() == proto::SLEEP ||
-                  syn.kind() == proto::HASH_CHAIN,
-              {{"synthetic", -1}, {"kind", -1}}, "must be NOOP, SLEEP or HASH_CHAIN");
+    v.Require(
+        syn.kind() == proto::NOOP || syn.kind() == proto::SLEEP || syn.kind() == proto::HASH_CHAIN,
+        {{"synthetic", -1}, {"kind", -1}}, "must be NOOP, SLEEP or HASH_CHAIN");
     v.Require(syn.sleep_ms() >= 0, {{"synthetic", -1}, {"sleep_ms", -1}}, "must be >= 0");
     const auto& stages = StageNames();
     for (int i = 0; i < syn.fail_stages_size(); ++i) {
@@ -206,10 +210,14 @@ Status Validate(const proto::StudySpec& s, const Locator& at) {
 
 const char* DensityName(proto::Density d) {
   switch (d) {
-    case proto::EMPTY: return "empty";
-    case proto::REGULAR: return "regular";
-    case proto::DENSE: return "dense";
-    default: return "unspecified";
+    case proto::EMPTY:
+      return "empty";
+    case proto::REGULAR:
+      return "regular";
+    case proto::DENSE:
+      return "dense";
+    default:
+      return "unspecified";
   }
 }
 
@@ -265,7 +273,8 @@ class Planner {
         *job.mutable_abstract()->mutable_variant() = v;
         for (const auto& k : abstract_inputs) job.add_input_keys(k);
         SetLabels(&job, "abstract", v.name());
-        abstraction = Add(std::move(job), DeriveSeed(spec_.seed(), HashName("abstract/" + v.name())));
+        abstraction =
+            Add(std::move(job), DeriveSeed(spec_.seed(), HashName("abstract/" + v.name())));
       }
       for (uint64_t training_seed : spec_.training_seeds()) {
         proto::JobSpec job;
@@ -279,8 +288,8 @@ class Planner {
         job.mutable_labels()->set_has_training_seed(true);
         // Same training seed => same initialisation and minibatch order in every variant.
         const std::string policy =
-            Add(std::move(job), DeriveSeed(DeriveSeed(spec_.seed(), HashName("train_policy")),
-                                           training_seed));
+            Add(std::move(job),
+                DeriveSeed(DeriveSeed(spec_.seed(), HashName("train_policy")), training_seed));
         AddEvaluations(v, training_seed, policy);
       }
     }
@@ -318,10 +327,10 @@ class Planner {
           l->set_town(e.town());
           l->set_weather_split(split);
           // Evaluation seeds are shared by all variants and training seeds: paired comparisons.
-          const uint64_t seed = DeriveSeed(
-              DeriveSeed(spec_.seed(), HashName("evaluate/" + e.town() + "/" + split + "/" +
-                                                DensityName(density))),
-              static_cast<uint64_t>(rep));
+          const uint64_t seed =
+              DeriveSeed(DeriveSeed(spec_.seed(), HashName("evaluate/" + e.town() + "/" + split +
+                                                           "/" + DensityName(density))),
+                         static_cast<uint64_t>(rep));
           Add(std::move(job), seed);
         }
       }
@@ -357,9 +366,15 @@ class Planner {
     }
     job->set_kind(syn.kind());
     switch (syn.kind()) {
-      case proto::SLEEP: job->mutable_sleep()->set_ms(syn.sleep_ms()); break;
-      case proto::HASH_CHAIN: job->mutable_hash_chain()->set_iterations(syn.iterations()); break;
-      default: job->mutable_noop(); break;
+      case proto::SLEEP:
+        job->mutable_sleep()->set_ms(syn.sleep_ms());
+        break;
+      case proto::HASH_CHAIN:
+        job->mutable_hash_chain()->set_iterations(syn.iterations());
+        break;
+      default:
+        job->mutable_noop();
+        break;
     }
   }
 
@@ -371,9 +386,9 @@ class Planner {
 }  // namespace
 
 const std::vector<std::string>& StageNames() {
-  static const std::vector<std::string> kStages = {"collect_control", "collect_perception",
+  static const std::vector<std::string> kStages = {"collect_control",  "collect_perception",
                                                    "train_perception", "abstract",
-                                                   "train_policy", "evaluate"};
+                                                   "train_policy",     "evaluate"};
   return kStages;
 }
 
@@ -401,14 +416,18 @@ std::vector<proto::JobSpec> PlanStudy(const proto::StudySpec& spec) { return Pla
 Status CheckRunnable(const std::vector<proto::JobSpec>& jobs, const std::string& source_name) {
   for (const auto& job : jobs) {
     switch (job.kind()) {
-      case proto::NOOP: case proto::SLEEP: case proto::FAIL: case proto::CRASH:
+      case proto::NOOP:
+      case proto::SLEEP:
+      case proto::FAIL:
+      case proto::CRASH:
       case proto::HASH_CHAIN:
         continue;
       default:
         return Status::InvalidArgument(
             source_name + ": job kind " + GetJobKind(job.kind()).name +
             " is not built yet; add synthetic { kind: HASH_CHAIN iterations: 1000 } to run the "
-            "study's DAG with a test kind (first job: stage " + job.labels().stage() + ")");
+            "study's DAG with a test kind (first job: stage " +
+            job.labels().stage() + ")");
     }
   }
   return Status::Ok();

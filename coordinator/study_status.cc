@@ -23,8 +23,9 @@ Result<nlohmann::json> ReadStudyStatus(const std::string& db_path) {
   nlohmann::json out;
   out["db"] = db_path;
   out["studies"] = nlohmann::json::array();
-  VABS_ASSIGN_OR_RETURN(auto studies,
-                        db->Prepare("SELECT id, name, coalesce(finished_at, '') FROM studies ORDER BY id"));
+  VABS_ASSIGN_OR_RETURN(
+      auto studies,
+      db->Prepare("SELECT id, name, coalesce(finished_at, '') FROM studies ORDER BY id"));
   while (true) {
     VABS_ASSIGN_OR_RETURN(bool row, studies.Step());
     if (!row) break;
@@ -33,7 +34,8 @@ Result<nlohmann::json> ReadStudyStatus(const std::string& db_path) {
     s["name"] = studies.ColumnText(1);
     s["finished"] = !studies.ColumnText(2).empty();
     s["finished_at"] = studies.ColumnText(2);
-    nlohmann::json jobs = {{"pending", 0}, {"running", 0}, {"done", 0}, {"failed", 0}, {"total", 0}};
+    nlohmann::json jobs = {
+        {"pending", 0}, {"running", 0}, {"done", 0}, {"failed", 0}, {"total", 0}};
     nlohmann::json stages = nlohmann::json::object();
     VABS_ASSIGN_OR_RETURN(
         auto q, db->Prepare("SELECT j.stage, j.state, count(*), sum(j.attempts) FROM jobs j"
@@ -66,8 +68,8 @@ Result<nlohmann::json> ReadStudyStatus(const std::string& db_path) {
     while (true) {
       VABS_ASSIGN_OR_RETURN(bool r, f.Step());
       if (!r) break;
-      failures.push_back({{"key", f.ColumnText(0)}, {"stage", f.ColumnText(1)},
-                          {"error", f.ColumnText(2)}});
+      failures.push_back(
+          {{"key", f.ColumnText(0)}, {"stage", f.ColumnText(1)}, {"error", f.ColumnText(2)}});
     }
     s["failures"] = failures;
     out["studies"].push_back(s);
@@ -82,7 +84,8 @@ Result<nlohmann::json> ReadStudyStatus(const std::string& db_path) {
     }
     return j;
   };
-  VABS_ASSIGN_OR_RETURN(out["workers"], counts("SELECT state, count(*) FROM workers GROUP BY state"));
+  VABS_ASSIGN_OR_RETURN(out["workers"],
+                        counts("SELECT state, count(*) FROM workers GROUP BY state"));
   VABS_ASSIGN_OR_RETURN(out["protocol_events"], counts("SELECT kind, count FROM protocol_events"));
   return out;
 }

@@ -1,9 +1,8 @@
 // Where a study stands, read from its file (read-only): `vabs status`, the end-of-run summary.
 #pragma once
 
-#include <string>
-
 #include <nlohmann/json.hpp>
+#include <string>
 
 #include "shared/status.h"
 

@@ -61,9 +61,8 @@ Result<std::string> ArtifactStore::CreateStaging(const std::string& key) const {
                                ec.message() + "); check --store and its permissions");
   }
   std::random_device rd;
-  const std::string dir = (base / (key + "." + std::to_string(::getpid()) + "." +
-                                   std::to_string(rd())))
-                              .string();
+  const std::string dir =
+      (base / (key + "." + std::to_string(::getpid()) + "." + std::to_string(rd()))).string();
   fs::create_directory(dir, ec);
   if (ec) return Status::Unavailable(dir + ": cannot create staging folder (" + ec.message() + ")");
   return dir;
@@ -130,7 +129,8 @@ Result<proto::JobResult> ArtifactStore::Load(const std::string& key) const {
   bool has_result = false;
   for (const auto& e : entries) {
     auto bytes = ReadFile(dir + "/" + e.path);
-    if (!bytes.ok()) return Status::Corruption(dir + "/" + e.path + ": listed in the manifest but missing");
+    if (!bytes.ok())
+      return Status::Corruption(dir + "/" + e.path + ": listed in the manifest but missing");
     if (bytes->size() != e.size || Sha256Hex(*bytes) != e.sha256) {
       return Status::Corruption(dir + "/" + e.path + ": sha256 differs from the manifest");
     }
@@ -142,7 +142,8 @@ Result<proto::JobResult> ArtifactStore::Load(const std::string& key) const {
   if (!has_result) return Status::Corruption(dir + ": manifest lists no " + kResultFile);
   proto::JobResult result;
   if (!result.ParseFromString(result_bytes) || result.key() != key || !result.ok()) {
-    return Status::Corruption(dir + "/" + kResultFile + ": does not hold a successful result of this key");
+    return Status::Corruption(dir + "/" + kResultFile +
+                              ": does not hold a successful result of this key");
   }
   return result;
 }

@@ -26,8 +26,7 @@ class ArtifactStore {
   // and MANIFEST into `staging` and renames it to <root>/<key>. If a valid copy is already
   // there (another worker ran the same key), the staging folder is dropped; a corrupt one is
   // replaced. Unavailable on I/O errors.
-  Status Commit(const std::string& staging, const std::string& key,
-                proto::JobResult* result) const;
+  Status Commit(const std::string& staging, const std::string& key, proto::JobResult* result) const;
 
   // Removes a staging folder (a failed or cancelled job). Never fails.
   void Discard(const std::string& staging) const;

@@ -37,16 +37,26 @@ Result<proto::Envelope> DecodeEnvelope(std::string_view frame) {
 
 const char* BodyName(const proto::Envelope& envelope) {
   switch (envelope.body_case()) {
-    case proto::Envelope::kReady: return "ready";
-    case proto::Envelope::kAssign: return "assign";
-    case proto::Envelope::kHeartbeat: return "heartbeat";
-    case proto::Envelope::kProgress: return "progress";
-    case proto::Envelope::kResult: return "result";
-    case proto::Envelope::kRelease: return "release";
-    case proto::Envelope::kIdle: return "idle";
-    case proto::Envelope::kReject: return "reject";
-    case proto::Envelope::kShutdown: return "shutdown";
-    case proto::Envelope::BODY_NOT_SET: break;
+    case proto::Envelope::kReady:
+      return "ready";
+    case proto::Envelope::kAssign:
+      return "assign";
+    case proto::Envelope::kHeartbeat:
+      return "heartbeat";
+    case proto::Envelope::kProgress:
+      return "progress";
+    case proto::Envelope::kResult:
+      return "result";
+    case proto::Envelope::kRelease:
+      return "release";
+    case proto::Envelope::kIdle:
+      return "idle";
+    case proto::Envelope::kReject:
+      return "reject";
+    case proto::Envelope::kShutdown:
+      return "shutdown";
+    case proto::Envelope::BODY_NOT_SET:
+      break;
   }
   return "empty";
 }

@@ -253,7 +253,7 @@ void DrawGroundAndSky(const GroundRaster& ground, const CameraModel& cam, GBuffe
       const float gx = gx0 + i * dgx, gy = gy0 + i * dgy;
       uint8_t cell = label::kOther;
       if (gx >= 0 && gy >= 0 && gx < ground.nx && gy < ground.ny) {
-        cell = ground.cells[static_cast<size_t>(gy) * ground.nx + static_cast<size_t>(gx)];
+        cell = ground.cells[ground.Index(static_cast<int>(gx), static_cast<int>(gy))];
       }
       g->label[row + i] = cell & 0x0F;
       g->ground_shade[row + i] = cell >> 4;

@@ -46,7 +46,7 @@ void GroundRaster::FillConvex(const float* xy, int n, uint8_t label_id) {
         pos |= c > 0;
         neg |= c < 0;
       }
-      if (!(pos && neg)) cells[static_cast<size_t>(j) * nx + i] = label_id;
+      if (!(pos && neg)) cells[Index(i, j)] = label_id;
     }
   }
 }
@@ -68,7 +68,7 @@ void GroundRaster::FillSegment(float ax, float ay, float bx, float by, float hal
       const float px = x0_m + (i + 0.5f) * cell_m;
       const float t = std::clamp(((px - ax) * dx + (py - ay) * dy) / len2, 0.0f, 1.0f);
       const float ex = ax + t * dx - px, ey = ay + t * dy - py;
-      if (ex * ex + ey * ey <= r2) cells[static_cast<size_t>(j) * nx + i] = label_id;
+      if (ex * ex + ey * ey <= r2) cells[Index(i, j)] = label_id;
     }
   }
 }
@@ -118,7 +118,7 @@ void GroundRaster::BakeTexture(int style_id, uint64_t seed) {
     const float y = (j + 0.5f) * cell_m;  // relative to the origin, as the lattices are
     for (int i = 0; i < nx; ++i) {
       const float x = (i + 0.5f) * cell_m;
-      uint8_t& cell = cells[static_cast<size_t>(j) * nx + i];
+      uint8_t& cell = cells[Index(i, j)];
       const uint8_t l = cell & 0x0F;
       const float grain = static_cast<float>(SplitMix64(base + static_cast<uint64_t>(j) * nx + i) >> 40) *
                           (1.0f / 16777216.0f);

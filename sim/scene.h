@@ -66,13 +66,15 @@ struct GroundRaster {
   int nx = 0, ny = 0;
   std::vector<uint8_t> cells;  // [ny][nx], row-major in y: label | shade << 4
 
+  size_t Index(int i, int j) const { return static_cast<size_t>(j) * nx + i; }
+
   // The label at world (x, y); kOther outside the raster.
   uint8_t At(float x_m, float y_m) const { return CellAt(x_m, y_m) & 0x0F; }
   // The whole cell (label | shade << 4) at world (x, y); kOther with shade 0 outside.
   uint8_t CellAt(float x_m, float y_m) const {
     const float gx = (x_m - x0_m) / cell_m, gy = (y_m - y0_m) / cell_m;
     if (!(gx >= 0 && gy >= 0 && gx < nx && gy < ny)) return label::kOther;
-    return cells[static_cast<size_t>(gy) * nx + static_cast<size_t>(gx)];
+    return cells[Index(static_cast<int>(gx), static_cast<int>(gy))];
   }
   // Allocates an nx × ny raster covering [x0, x1) × [y0, y1), filled with kOther.
   void Reset(float x0, float y0, float x1, float y1, float cell);

@@ -345,11 +345,12 @@ double World::VehicleGap(int i, double horizon_m, double* leader_speed) {
   if (lane.kind == LaneKind::kRoad && to_end < horizon_m) {
     const double stop_gap = to_end - v.length_m / 2 - 0.5;
     bool stop = false;
-    if (lane.light_head >= 0 && !v.reckless) {
+    if (lane.light_head >= 0) {
+      // Reckless drivers run the lights (but still wait for a busy junction to clear).
       const TrafficLightState s = lights_[lane.light_head].state;
-      if (s == TrafficLightState::kRed) stop = true;
+      if (s == TrafficLightState::kRed && !v.reckless) stop = true;
       // Yellow: stop if there is room to stop comfortably.
-      if (s == TrafficLightState::kYellow && stop_gap > v.speed_mps * v.speed_mps / (2 * 4.0)) stop = true;
+      if (s == TrafficLightState::kYellow && !v.reckless && stop_gap > v.speed_mps * v.speed_mps / (2 * 4.0)) stop = true;
       // Yield: do not enter while vehicles from another approach are inside.
       const int j = t.lanes[v.next_lane].junction;
       if (junction_count_[j] > 0 && junction_occupant_[j] != l) stop = true;

@@ -78,7 +78,7 @@ struct Vehicle {
   double max_accel_mps2 = 1.8;
   double comfort_decel_mps2 = 3.0;
   int wait_steps = 0;        // steps spent stopped
-  bool reckless = false;     // runs red lights and does not yield at junctions (a few drivers)
+  bool reckless = false;     // runs red lights (a few drivers); still waits for a busy junction
 };
 
 enum class PedestrianState : uint8_t { kWalking = 0, kPaused = 1, kCrossing = 2 };
@@ -130,7 +130,7 @@ struct WorldConfig {
   bool end_on_collision = true;  // NoCrash: any collision ends the episode
   double time_limit_s = 0;       // > 0 overrides NoCrashTimeLimitS
   // Behaviour of the traffic (defaults calibrated so the expert's NoCrash scores resemble the
-  // paper's; see README): the share of reckless drivers (run reds, do not yield), how often a
+  // paper's; see README): the share of reckless drivers (who run red lights), how often a
   // pedestrian walking along a road crosses it away from a zebra, and the share of those who do
   // not look first.
   double reckless_share = 0.25;

@@ -1,10 +1,9 @@
 // `vabs worker`: flags -> WorkerOptions -> RunWorker.
 #include "worker/commands.h"
 
+#include <CLI/CLI.hpp>
 #include <csignal>
 #include <cstdio>
-
-#include <CLI/CLI.hpp>
 
 #include "shared/log.h"
 #include "worker/worker.h"
@@ -29,8 +28,10 @@ int RunWorkerCommand(int argc, char** argv) {
   app.add_option("--id", options.worker_id, "worker id (default <hostname>-<pid>)");
   app.add_option("--store", options.store_root,
                  "artifact store root (default: the one the coordinator names)");
-  app.add_option("--threads", options.threads, "compute threads per job")->check(CLI::Range(1, 256));
-  app.add_option("--heartbeat-ms", heartbeat_ms, "heartbeat interval")->check(CLI::Range(10, 60000));
+  app.add_option("--threads", options.threads, "compute threads per job")
+      ->check(CLI::Range(1, 256));
+  app.add_option("--heartbeat-ms", heartbeat_ms, "heartbeat interval")
+      ->check(CLI::Range(10, 60000));
   app.add_option("--liveness", options.liveness, "missed heartbeats before reconnecting")
       ->check(CLI::Range(1, 100));
   app.add_option("--reconnect-max-ms", reconnect_max_ms, "longest reconnect backoff")

@@ -10,7 +10,6 @@
 #include <mutex>
 #include <optional>
 #include <thread>
-
 #include <zmq.hpp>
 #include <zmq_addon.hpp>
 
@@ -44,7 +43,9 @@ class ComputeThread {
   };
 
   ComputeThread(zmq::context_t& context, std::string address, int threads)
-      : context_(context), address_(std::move(address)), threads_(threads),
+      : context_(context),
+        address_(std::move(address)),
+        threads_(threads),
         thread_([this] { Loop(); }) {}
 
   ~ComputeThread() {
@@ -222,9 +223,8 @@ class Session {
       const auto after = Clock::now();
       if (after >= next_heartbeat_) SendHeartbeat(after);
       if (after - last_heard_ > options_.heartbeat_interval * options_.liveness) {
-        VABS_LOG(Warning) << "no word from " << options_.connect << " for "
-                          << options_.liveness << " heartbeats; reconnecting in "
-                          << backoff.count() << " ms";
+        VABS_LOG(Warning) << "no word from " << options_.connect << " for " << options_.liveness
+                          << " heartbeats; reconnecting in " << backoff.count() << " ms";
         dealer_.reset();
         if (!SleepUnlessTerminated(backoff)) return HandBack("SIGTERM");
         backoff = std::min(backoff * 2, options_.reconnect_max);
@@ -335,20 +335,20 @@ class Session {
   void FinishJob() {
     zmq::message_t msg;
     while (signal_.recv(msg, zmq::recv_flags::dontwait)) {
-     for (auto& outcome : compute_->Take()) {
-      proto::Envelope env;
-      if (outcome.result) {
-        auto* r = env.mutable_result();
-        r->set_lease_token(outcome.lease);
-        *r->mutable_result() = std::move(*outcome.result);
-        ++jobs_done_;
-      } else {
-        env.mutable_release()->set_lease_token(outcome.lease);
-        env.mutable_release()->set_reason("cancelled");
+      for (auto& outcome : compute_->Take()) {
+        proto::Envelope env;
+        if (outcome.result) {
+          auto* r = env.mutable_result();
+          r->set_lease_token(outcome.lease);
+          *r->mutable_result() = std::move(*outcome.result);
+          ++jobs_done_;
+        } else {
+          env.mutable_release()->set_lease_token(outcome.lease);
+          env.mutable_release()->set_reason("cancelled");
+        }
+        leases_.erase(std::remove(leases_.begin(), leases_.end(), outcome.lease), leases_.end());
+        Send(env);
       }
-      leases_.erase(std::remove(leases_.begin(), leases_.end(), outcome.lease), leases_.end());
-      Send(env);
-     }
     }
   }
 

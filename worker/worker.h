@@ -12,12 +12,12 @@
 namespace vabs::worker {
 
 struct WorkerOptions {
-  std::string connect;              // coordinator endpoint, "tcp://127.0.0.1:5555"
-  std::string worker_id;            // empty: <hostname>-<pid>
-  std::string store_root;           // overrides the coordinator's store root when set
-  int threads = 1;                  // compute threads a job may use
+  std::string connect;     // coordinator endpoint, "tcp://127.0.0.1:5555"
+  std::string worker_id;   // empty: <hostname>-<pid>
+  std::string store_root;  // overrides the coordinator's store root when set
+  int threads = 1;         // compute threads a job may use
   std::chrono::milliseconds heartbeat_interval{1000};
-  int liveness = 3;                 // silent heartbeats before reconnecting
+  int liveness = 3;  // silent heartbeats before reconnecting
   std::chrono::milliseconds reconnect_min{1000};
   std::chrono::milliseconds reconnect_max{32000};
   // Set by a SIGTERM handler: hand the job back (RELEASE) and return OK.

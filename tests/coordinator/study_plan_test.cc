@@ -1,10 +1,10 @@
 // The study planner: the DAG shape of DESIGN §2, distinct keys, seeds, and spec validation.
 #include "coordinator/study_plan.h"
 
+#include <gtest/gtest.h>
+
 #include <map>
 #include <set>
-
-#include <gtest/gtest.h>
 
 #include "shared/version.h"
 
@@ -93,8 +93,10 @@ TEST(StudyPlan, ValidationNamesFileLineAndField) {
            {"", "traning_seeds: [2]", "s.textproto:10:1: unknown field \"traning_seeds\""},
        }) {
     std::string text = base;
-    if (c.find.empty()) text += c.replace + "\n";
-    else text.replace(text.find(c.find), c.find.size(), c.replace);
+    if (c.find.empty())
+      text += c.replace + "\n";
+    else
+      text.replace(text.find(c.find), c.find.size(), c.replace);
     auto r = ParseStudySpec(text, "s.textproto");
     ASSERT_FALSE(r.ok()) << c.replace;
     EXPECT_EQ(r.status().code(), StatusCode::kInvalidArgument);

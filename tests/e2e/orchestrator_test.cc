@@ -1,10 +1,10 @@
 // End-to-end tests of the orchestrator with real processes on loopback (ephemeral ports):
 // a worker killed mid-job, a coordinator killed mid-study, hostile frames, bad specs,
 // preemption, crash jobs and reuse through the artifact store.
+#include <gtest/gtest.h>
+
 #include <map>
 #include <set>
-
-#include <gtest/gtest.h>
 #include <zmq.hpp>
 
 #include "results/db.h"
@@ -67,12 +67,16 @@ std::string SmallStudy(const std::string& name, const std::string& synthetic, in
                        const std::string& densities = "[EMPTY, DENSE]") {
   std::string seed_list;
   for (int s = 1; s <= seeds; ++s) seed_list += (s > 1 ? ", " : "") + std::to_string(s);
-  return "name: \"" + name + "\"\nseed: 7\n"
+  return "name: \"" + name +
+         "\"\nseed: 7\n"
          "collect { town: \"Town01\" weathers: [1, 3] control_frames: 100 }\n"
          "evaluate { town: \"Town02\" weathers: [10, 14] routes: 5 repetitions: 1 }\n"
-         "densities: " + densities + "\ntraining_seeds: [" + seed_list + "]\n"
+         "densities: " +
+         densities + "\ntraining_seeds: [" + seed_list +
+         "]\n"
          "policy { iterations: 10 batch: 4 }\n"
-         "variant { name: \"rgb\" rgb {} }\n" + synthetic + "\n";
+         "variant { name: \"rgb\" rgb {} }\n" +
+         synthetic + "\n";
 }
 
 const std::vector<std::string> kFast = {"--heartbeat-ms", "200", "--liveness", "3"};
@@ -101,7 +105,8 @@ TEST(Orchestrator, WorkerKilledMidJobIsRequeuedAndTheStudyCompletes) {
 
   const std::string db = dir / "study.db";
   Process coordinator(Concat({"coordinator", spec, "--db", db, "--bind", "tcp://127.0.0.1:*",
-                              "--endpoint-file", dir / "ep", "--prefetch", "0"}, kFast),
+                              "--endpoint-file", dir / "ep", "--prefetch", "0"},
+                             kFast),
                       dir / "coordinator.out");
   const std::string ep = WaitForEndpoint(dir / "ep");
   ASSERT_FALSE(ep.empty()) << coordinator.err();
@@ -142,10 +147,11 @@ TEST(Orchestrator, CoordinatorKilledMidStudyResumesWithoutRerunningFinishedJobs)
   ASSERT_EQ(reference.size(), 13u);
 
   const std::string db = dir / "study.db";
-  auto coordinator = std::make_unique<Process>(
-      Concat({"coordinator", spec, "--db", db, "--bind", "tcp://127.0.0.1:*", "--endpoint-file",
-              dir / "ep"}, kFast),
-      dir / "c1.out");
+  auto coordinator =
+      std::make_unique<Process>(Concat({"coordinator", spec, "--db", db, "--bind",
+                                        "tcp://127.0.0.1:*", "--endpoint-file", dir / "ep"},
+                                       kFast),
+                                dir / "c1.out");
   const std::string ep = WaitForEndpoint(dir / "ep");
   ASSERT_FALSE(ep.empty());
   Process w1(Concat({"worker", "--connect", ep, "--id", "w1", "--reconnect-max-ms", "400"}, kFast),
@@ -183,7 +189,8 @@ TEST(Orchestrator, GarbageAndWrongVersionFramesDoNotStopTheStudy) {
   WriteText(spec, SmallStudy("garbage", "synthetic { kind: SLEEP sleep_ms: 100 }"));
   const std::string db = dir / "study.db";
   Process coordinator(Concat({"coordinator", spec, "--db", db, "--bind", "tcp://127.0.0.1:*",
-                              "--endpoint-file", dir / "ep"}, kFast),
+                              "--endpoint-file", dir / "ep"},
+                             kFast),
                       dir / "coordinator.out");
   const std::string ep = WaitForEndpoint(dir / "ep");
   Process w1(Concat({"worker", "--connect", ep}, kFast), dir / "w1.out");
@@ -200,14 +207,14 @@ TEST(Orchestrator, GarbageAndWrongVersionFramesDoNotStopTheStudy) {
   proto::Envelope empty;
   empty.set_protocol_version(kProtocolVersion);
   evil.send(zmq::buffer(EncodeEnvelope(empty)), zmq::send_flags::none);  // unknown type
-  evil.send(zmq::str_buffer("VABS"), zmq::send_flags::sndmore);           // two frames
+  evil.send(zmq::str_buffer("VABS"), zmq::send_flags::sndmore);          // two frames
   evil.send(zmq::str_buffer("more"), zmq::send_flags::none);
   proto::Envelope old = ready;
   old.set_protocol_version(kProtocolVersion + 41);
-  evil.send(zmq::buffer(EncodeEnvelope(old)), zmq::send_flags::none);     // wrong version
+  evil.send(zmq::buffer(EncodeEnvelope(old)), zmq::send_flags::none);  // wrong version
   proto::Envelope stale;
   stale.mutable_result()->set_lease_token("not-a-lease");
-  evil.send(zmq::buffer(EncodeEnvelope(stale)), zmq::send_flags::none);   // stale result
+  evil.send(zmq::buffer(EncodeEnvelope(stale)), zmq::send_flags::none);  // stale result
 
   // The wrong-version READY is answered with a Reject.
   zmq::pollitem_t items[] = {{evil.handle(), 0, ZMQ_POLLIN, 0}};
@@ -226,7 +233,9 @@ TEST(Orchestrator, GarbageAndWrongVersionFramesDoNotStopTheStudy) {
   EXPECT_EQ(CountState(ReadJobs(db), "done"), 7);
   for (const char* kind : {"truncated_or_garbage", "unknown_message_type", "bad_framing",
                            "wrong_protocol_version", "stale_result"}) {
-    EXPECT_GE(QueryInt(db, std::string("SELECT count FROM protocol_events WHERE kind = '") + kind + "'"), 1)
+    EXPECT_GE(
+        QueryInt(db, std::string("SELECT count FROM protocol_events WHERE kind = '") + kind + "'"),
+        1)
         << kind;
   }
 }
@@ -268,7 +277,8 @@ TEST(Orchestrator, SigtermHandsTheJobBackWithoutCountingAFailure) {
   WriteText(spec, SmallStudy("sigterm", "synthetic { kind: SLEEP sleep_ms: 500 }", 1, "[EMPTY]"));
   const std::string db = dir / "study.db";
   Process coordinator(Concat({"coordinator", spec, "--db", db, "--bind", "tcp://127.0.0.1:*",
-                              "--endpoint-file", dir / "ep"}, kFast),
+                              "--endpoint-file", dir / "ep"},
+                             kFast),
                       dir / "coordinator.out");
   const std::string ep = WaitForEndpoint(dir / "ep");
   auto w1 = std::make_unique<Process>(Concat({"worker", "--connect", ep, "--id", "w1"}, kFast),
@@ -291,15 +301,18 @@ TEST(Orchestrator, SigtermHandsTheJobBackWithoutCountingAFailure) {
 TEST(Orchestrator, FailingStageIsRecordedAndBlocksItsDependents) {
   TempDir dir;
   const std::string spec = dir / "study.textproto";
-  WriteText(spec, SmallStudy("failing", "synthetic { kind: NOOP fail_stages: [\"train_policy\"] }"));
+  WriteText(spec,
+            SmallStudy("failing", "synthetic { kind: NOOP fail_stages: [\"train_policy\"] }"));
   const std::string db = dir / "study.db";
   Process local({"local", spec, "--db", db, "--no-progress", "--json"}, dir / "local.out");
   EXPECT_EQ(local.Wait(), 1) << "a study with failed jobs exits 1";
   const auto jobs = ReadJobs(db);
   ASSERT_EQ(jobs.size(), 7u);
   for (const auto& [key, j] : jobs) {
-    if (j.stage == "collect_control") EXPECT_EQ(j.state, "done");
-    else EXPECT_EQ(j.state, "failed") << j.stage;
+    if (j.stage == "collect_control")
+      EXPECT_EQ(j.state, "done");
+    else
+      EXPECT_EQ(j.state, "failed") << j.stage;
   }
   EXPECT_EQ(QueryInt(db, "SELECT count(*) FROM jobs WHERE error LIKE 'blocked: input %'"), 4);
   EXPECT_NE(local.out().find("\"failed\":6"), std::string::npos) << local.out();
@@ -318,7 +331,8 @@ TEST(Orchestrator, ArtifactStoreReusesFinishedKeysAcrossStudiesAndRerunsCorruptO
   // Corrupt one stored result: that key runs again, the others are imported.
   const auto jobs = ReadJobs(dir / "a.db");
   std::string leaf;
-  for (const auto& [key, j] : jobs) if (j.stage == "evaluate") leaf = key;
+  for (const auto& [key, j] : jobs)
+    if (j.stage == "evaluate") leaf = key;
   WriteText(store + "/" + leaf + "/result.pb", "corrupt");
   Process b({"local", spec_b, "--db", dir / "b.db", "--store", store, "--no-progress", "--json"},
             dir / "b.out");
@@ -334,10 +348,12 @@ TEST(Orchestrator, SecondCoordinatorOnTheSameFileRefuses) {
   WriteText(spec, SmallStudy("twice", "synthetic { kind: SLEEP sleep_ms: 100 }"));
   const std::string db = dir / "study.db";
   Process first(Concat({"coordinator", spec, "--db", db, "--bind", "tcp://127.0.0.1:*",
-                        "--endpoint-file", dir / "ep"}, kFast),
+                        "--endpoint-file", dir / "ep"},
+                       kFast),
                 dir / "first.out");
   ASSERT_FALSE(WaitForEndpoint(dir / "ep").empty());
-  Process second({"coordinator", spec, "--db", db, "--bind", "tcp://127.0.0.1:*"}, dir / "second.out");
+  Process second({"coordinator", spec, "--db", db, "--bind", "tcp://127.0.0.1:*"},
+                 dir / "second.out");
   EXPECT_EQ(second.Wait(), 1);
   EXPECT_NE(second.err().find("another coordinator"), std::string::npos) << second.err();
 }

@@ -3,6 +3,7 @@
 #pragma once
 
 #include <fcntl.h>
+#include <gtest/gtest.h>
 #include <signal.h>
 #include <spawn.h>
 #include <stdlib.h>
@@ -16,8 +17,6 @@
 #include <string>
 #include <thread>
 #include <vector>
-
-#include <gtest/gtest.h>
 
 extern char** environ;
 
@@ -55,8 +54,7 @@ inline void WriteText(const std::string& path, const std::string& text) {
 // One child process running `vabs ARGS...`, stdout and stderr to files.
 class Process {
  public:
-  Process(const std::vector<std::string>& args, const std::string& out_path)
-      : out_path_(out_path) {
+  Process(const std::vector<std::string>& args, const std::string& out_path) : out_path_(out_path) {
     std::vector<std::string> all = {VABS_BINARY};
     all.insert(all.end(), args.begin(), args.end());
     std::vector<char*> argv;
@@ -64,7 +62,8 @@ class Process {
     argv.push_back(nullptr);
     posix_spawn_file_actions_t actions;
     posix_spawn_file_actions_init(&actions);
-    posix_spawn_file_actions_addopen(&actions, 1, out_path.c_str(), O_WRONLY | O_CREAT | O_APPEND, 0644);
+    posix_spawn_file_actions_addopen(&actions, 1, out_path.c_str(), O_WRONLY | O_CREAT | O_APPEND,
+                                     0644);
     posix_spawn_file_actions_addopen(&actions, 2, (out_path + ".err").c_str(),
                                      O_WRONLY | O_CREAT | O_APPEND, 0644);
     if (posix_spawn(&pid_, VABS_BINARY, &actions, nullptr, argv.data(), environ) != 0) pid_ = -1;

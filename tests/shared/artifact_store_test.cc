@@ -1,12 +1,11 @@
 // The artifact store: publish, verify, detect corruption.
 #include "shared/artifact_store.h"
 
+#include <gtest/gtest.h>
 #include <stdlib.h>
 
 #include <filesystem>
 #include <fstream>
-
-#include <gtest/gtest.h>
 
 namespace vabs {
 namespace {

@@ -1,9 +1,9 @@
 // The test job kinds: deterministic results that depend on seed and inputs, failures as
 // values, cancellation.
+#include <gtest/gtest.h>
+
 #include <atomic>
 #include <thread>
-
-#include <gtest/gtest.h>
 
 #include "jobs/job.h"
 #include "shared/job_key.h"
