@@ -387,7 +387,7 @@ Status StateStore::AddProtocolEvents(const std::map<std::string, int64_t>& count
 
 Status StateStore::FinishStudy(int64_t study_id) {
   VABS_RETURN_IF_ERROR(Begin());
-  VABS_ASSIGN_OR_RETURN(Statement q, db_->Prepare("UPDATE studies SET finished_at=?2 WHERE id=?1"));
+  VABS_ASSIGN_OR_RETURN(Statement q, db_->Prepare("UPDATE studies SET finished_at=?2 WHERE id=?1 AND finished_at IS NULL"));
   return q.Bind(1, study_id).Bind(2, now_).Run();
 }
 
