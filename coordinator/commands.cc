@@ -44,6 +44,15 @@ void AddServeFlags(CLI::App& app, ServeOptions& o, bool& verbose) {
   app.add_flag("-v,--verbose", verbose, "debug logging");
 }
 
+// True for addresses only this machine can reach: ipc://, inproc://, tcp://127.*, tcp://[::1],
+// tcp://localhost.
+bool IsLoopback(const std::string& bind) {
+  if (bind.rfind("ipc://", 0) == 0 || bind.rfind("inproc://", 0) == 0) return true;
+  if (bind.rfind("tcp://", 0) != 0) return false;
+  const std::string host = bind.substr(6, bind.rfind(':') - 6);
+  return host.rfind("127.", 0) == 0 || host == "localhost" || host == "[::1]";
+}
+
 int Parse(CLI::App& app, int argc, char** argv) {
   try {
     app.parse(argc, argv);
@@ -84,10 +93,32 @@ int RunCoordinatorCommand(int argc, char** argv) {
   app.add_option("--bind", o.bind, "ZeroMQ address to bind (tcp://HOST:PORT, PORT may be *)");
   app.add_option("--noop-jobs", o.noop_jobs, "instead of a study: N noop jobs (benchmarks)");
   app.add_flag("--progress", o.progress, "progress bar on stderr");
+  app.add_option("--curve-secret", o.curve_secret,
+                 "CURVE: this coordinator's secret key file (from `vabs keygen`)");
+  app.add_option("--allow-list", o.allow_list,
+                 "CURVE: file of worker public keys to admit, one per line");
+  bool insecure = false;
+  app.add_flag("--insecure", insecure,
+               "allow a non-loopback --bind without CURVE (only on a network you trust)");
   AddServeFlags(app, o, verbose);
   if (int rc = Parse(app, argc, argv); rc >= 0) return rc;
   if (o.spec_path.empty() == (o.noop_jobs == 0)) {
     std::fprintf(stderr, "vabs coordinator: give a study spec or --noop-jobs N (one of them)\n");
+    return 2;
+  }
+  if (o.curve_secret.empty() != o.allow_list.empty()) {
+    std::fprintf(stderr,
+                 "vabs coordinator: --curve-secret and --allow-list go together: give both "
+                 "(CURVE with an allow-list of worker keys) or neither\n");
+    return 2;
+  }
+  if (o.curve_secret.empty() && !IsLoopback(o.bind) && !insecure) {
+    std::fprintf(stderr,
+                 "vabs coordinator: refusing to bind %s without CURVE: any host that reaches it "
+                 "could take jobs or send results. Give --curve-secret FILE --allow-list FILE "
+                 "(see `vabs keygen`), bind a loopback address, or pass --insecure on a network "
+                 "you trust\n",
+                 o.bind.c_str());
     return 2;
   }
   if (o.db_path.empty()) o.db_path = "study.db";

@@ -13,6 +13,7 @@
 #include <zmq.hpp>
 #include <zmq_addon.hpp>
 
+#include "coordinator/curve_auth.h"
 #include "coordinator/state_store.h"
 #include "shared/artifact_store.h"
 #include "shared/log.h"
@@ -57,15 +58,31 @@ struct Worker {
   int64_t jobs_done = 0;
 };
 
-// The socket setup of the coordinator side, in one place (CURVE is added here later).
-zmq::socket_t MakeRouter(zmq::context_t& context, const std::string& bind) {
-  zmq::socket_t router(context, zmq::socket_type::router);
+// A peer that sends malformed frames: counted per identity (or per CURVE key, which survives
+// reconnects), dropped at CoordinatorOptions::max_bad_frames.
+struct BadPeer {
+  int strikes = 0;
+  Clock::time_point last_strike;
+  Clock::time_point banned_until;  // epoch: not banned
+};
+
+// The socket options of the coordinator side, in one place; CURVE (if any) is set up on the
+// socket before this, and bind after. A frame over kMaxFrameBytes makes libzmq drop the peer.
+void ConfigureRouter(zmq::socket_t& router) {
   router.set(zmq::sockopt::maxmsgsize, kMaxFrameBytes);
   router.set(zmq::sockopt::linger, 1000);
   router.set(zmq::sockopt::sndhwm, 100000);
   router.set(zmq::sockopt::rcvhwm, 100000);
-  router.bind(bind);
-  return router;
+}
+
+// The CURVE public key the ZAP handler put on a frame ("" without CURVE).
+std::string PeerKey(zmq::message_t& frame) {
+  try {
+    const char* key = frame.gets("User-Id");
+    return key == nullptr ? std::string() : std::string(key);
+  } catch (const zmq::error_t&) {
+    return std::string();  // no such property: not a CURVE connection
+  }
 }
 
 }  // namespace
@@ -92,6 +109,10 @@ struct Coordinator::Impl {
 
   zmq::context_t context{1};
   zmq::socket_t router;
+  // After the socket (HandshakeMonitor's lifetime rule); before it, the context (ZapHandler's).
+  std::unique_ptr<CurveServerAuth> curve;
+  std::unordered_map<std::string, BadPeer> bad_peers;  // by CURVE key, else by identity
+  int64_t peers_banned = 0;
   std::string endpoint;
   std::vector<std::pair<std::string, std::string>> outbox;  // identity, frame; after commit
   std::mt19937_64 token_rng{std::random_device{}()};
@@ -198,8 +219,21 @@ struct Coordinator::Impl {
   }
 
   Status Bind() {
+    if (options.curve_secret_path.empty() != options.allow_list_path.empty()) {
+      return Status::InvalidArgument(
+          "CURVE needs both the coordinator's secret key and the allow-list of worker keys "
+          "(--curve-secret FILE --allow-list FILE), or neither");
+    }
     try {
-      router = MakeRouter(context, options.bind);
+      router = zmq::socket_t(context, zmq::socket_type::router);
+      if (!options.curve_secret_path.empty()) {
+        // Before bind: the ZAP handler must answer the first handshake.
+        VABS_ASSIGN_OR_RETURN(curve, CurveServerAuth::Start(context, router,
+                                                            options.curve_secret_path,
+                                                            options.allow_list_path));
+      }
+      ConfigureRouter(router);
+      router.bind(options.bind);
       endpoint = router.get(zmq::sockopt::last_endpoint);
     } catch (const zmq::error_t& e) {
       return Status::Unavailable("cannot bind the coordinator socket to " + options.bind + " (" +
@@ -287,16 +321,62 @@ struct Coordinator::Impl {
         continue;
       }
       if (!got) break;
-      if (frames.size() != 2) {
-        CountEvent("bad_framing", std::to_string(frames.size()) + " frames");
+      if (frames.empty()) continue;
+      const std::string identity = frames[0].to_string();
+      const std::string key = PeerKey(frames.back());
+      const std::string peer = key.empty() ? "id:" + identity : "key:" + key;
+      if (Banned(peer, now)) {
+        CountEvent("banned_peer_frame", "from " + peer);
         continue;
       }
-      VABS_RETURN_IF_ERROR(HandleFrame(frames[0].to_string(), frames[1].to_string_view(), now));
+      if (frames.size() != 2) {
+        CountEvent("bad_framing", std::to_string(frames.size()) + " frames");
+        VABS_RETURN_IF_ERROR(Strike(identity, peer, now));
+        continue;
+      }
+      VABS_RETURN_IF_ERROR(HandleFrame(identity, peer, frames[1].to_string_view(), now));
     }
     return Status::Ok();
   }
 
-  Status HandleFrame(const std::string& identity, std::string_view payload, Clock::time_point now) {
+  bool Banned(const std::string& peer, Clock::time_point now) {
+    auto it = bad_peers.find(peer);
+    if (it == bad_peers.end()) return false;
+    if (now < it->second.banned_until) return true;
+    if (it->second.strikes >= options.max_bad_frames) bad_peers.erase(it);  // served its time
+    return false;
+  }
+
+  // One malformed frame from `peer`. At max_bad_frames the peer is dropped: told so (Reject),
+  // its leases requeued as lost, its frames ignored for ban_duration.
+  Status Strike(const std::string& identity, const std::string& peer, Clock::time_point now) {
+    BadPeer& bad = bad_peers[peer];
+    bad.last_strike = now;
+    if (++bad.strikes < options.max_bad_frames) return Status::Ok();
+    bad.banned_until = now + options.ban_duration;
+    ++peers_banned;
+    VABS_LOG(Warning) << "dropped peer " << peer << ": " << bad.strikes
+                      << " malformed frames; ignoring it for " << options.ban_duration.count()
+                      << " ms";
+    proto::Envelope reply;
+    reply.mutable_reject()->set_reason("too many malformed frames (" +
+                                       std::to_string(bad.strikes) + "); dropped");
+    Queue(identity, reply);
+    auto w = workers.find(identity);
+    if (w == workers.end()) return Status::Ok();
+    for (const auto& token : std::vector<std::string>(w->second.leases)) {
+      VABS_RETURN_IF_ERROR(LoseLease(token, "worker " + w->second.id + " was dropped"));
+    }
+    if (w->second.registered) {
+      VABS_RETURN_IF_ERROR(store->UpsertWorker(w->second.id, w->second.hostname,
+                                               w->second.threads, "dropped", w->second.jobs_done));
+    }
+    workers.erase(identity);
+    return Status::Ok();
+  }
+
+  Status HandleFrame(const std::string& identity, const std::string& peer, std::string_view payload,
+                     Clock::time_point now) {
     auto decoded = DecodeEnvelope(payload);
     if (!decoded.ok()) {
       const std::string& m = decoded.status().message();
@@ -304,11 +384,12 @@ struct Coordinator::Impl {
                          : m.find("no known message") != std::string::npos ? "unknown_message_type"
                                                                            : "truncated_or_garbage";
       CountEvent(kind, m);
-      return Status::Ok();
+      return Strike(identity, peer, now);
     }
     const proto::Envelope& env = *decoded;
     if (env.protocol_version() != kProtocolVersion) {
       CountEvent("wrong_protocol_version", "version " + std::to_string(env.protocol_version()));
+      VABS_RETURN_IF_ERROR(Strike(identity, peer, now));
       proto::Envelope reply;
       reply.mutable_reject()->set_reason(
           "protocol version " + std::to_string(env.protocol_version()) +
@@ -546,6 +627,12 @@ struct Coordinator::Impl {
       }
       workers.erase(identity);
     }
+    // Forget old strikes, so a map of one-off peers does not grow for the whole study.
+    for (auto it = bad_peers.begin(); it != bad_peers.end();) {
+      const bool stale = now >= it->second.banned_until &&
+                         now - it->second.last_strike > options.ban_duration;
+      it = stale ? bad_peers.erase(it) : std::next(it);
+    }
     std::vector<std::string> expired;
     for (const auto& [token, lease] : leases) {
       if (now > lease.deadline) expired.push_back(token);
@@ -691,6 +778,13 @@ struct Coordinator::Impl {
     s.imported = imported;
     for (const auto& [identity, w] : workers) s.workers_alive += w.registered ? 1 : 0;
     for (const auto& [kind, n] : events_total) s.protocol_errors += n;
+    s.peers_banned = peers_banned;
+    if (curve) {
+      s.curve = true;
+      s.curve_accepted = static_cast<int64_t>(curve->zap().accepted());
+      s.curve_refused = static_cast<int64_t>(curve->zap().refused());
+      s.handshake_failures = static_cast<int64_t>(curve->monitor().handshake_failures());
+    }
     const double window = std::chrono::duration<double>(now - rate_samples.front().first).count();
     if (window > 0.2) s.jobs_per_s = (counts.done - rate_samples.front().second) / window;
     const int64_t left = counts.pending + counts.running;

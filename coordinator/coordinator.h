@@ -34,6 +34,11 @@ struct Snapshot {
   int64_t imported = 0;  // done without running: found in the artifact store
   int64_t workers_alive = 0;
   int64_t protocol_errors = 0;  // refused frames (garbage, bad version, stale results)
+  int64_t peers_banned = 0;     // identities dropped for sending too many malformed frames
+  bool curve = false;           // CURVE on: the counts below are live
+  int64_t curve_accepted = 0;   // handshakes of allowed worker keys
+  int64_t curve_refused = 0;    // ZAP refusals (unknown key, or no CURVE)
+  int64_t handshake_failures = 0;  // failed before ZAP (no CURVE, wrong server key, garbage)
   double jobs_per_s = 0.0;      // over the last few seconds
   double eta_s = -1.0;          // -1 while unknown
   double elapsed_s = 0.0;
@@ -44,6 +49,14 @@ struct CoordinatorOptions {
   std::string db_path;
   std::string store_root;  // artifact store; empty = none (no reuse, no artifacts)
   std::string bind = "tcp://127.0.0.1:*";
+  // CURVE (both or neither): the coordinator's secret key file and the allow-list of worker
+  // public keys. Empty: plain TCP (loopback, or a network the operator trusts).
+  std::string curve_secret_path;
+  std::string allow_list_path;
+  // A peer that sends this many malformed frames (bad framing, garbage, wrong protocol
+  // version) is dropped: its leases requeued, its frames ignored for ban_duration.
+  int max_bad_frames = 32;
+  std::chrono::milliseconds ban_duration{60000};
   std::chrono::milliseconds heartbeat_interval{1000};
   int liveness = 3;  // heartbeats missed before a worker is lost
   // Jobs queued on a worker beyond its threads, so the next one is there when one ends
@@ -74,7 +87,8 @@ class Coordinator {
  public:
   // Opens the study file (FailedPrecondition if another coordinator holds it), registers the
   // study, resumes from its rows, imports results found in the artifact store, and binds the
-  // socket (Unavailable naming the address on failure).
+  // socket (Unavailable naming the address on failure; with CURVE, NotFound / Corruption
+  // naming a bad key or allow-list file).
   static Result<std::unique_ptr<Coordinator>> Create(CoordinatorOptions options, StudyInput study);
   ~Coordinator();
 

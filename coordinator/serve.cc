@@ -196,6 +196,12 @@ nlohmann::json SnapshotJson(const Snapshot& s) {
           {"imported", s.imported},
           {"workers_alive", s.workers_alive},
           {"protocol_errors", s.protocol_errors},
+          {"peers_banned", s.peers_banned},
+          {"curve",
+           s.curve ? nlohmann::json{{"accepted", s.curve_accepted},
+                                    {"refused", s.curve_refused},
+                                    {"handshake_failures", s.handshake_failures}}
+                   : nlohmann::json(nullptr)},
           {"jobs_per_s", s.jobs_per_s},
           {"eta_s", s.eta_s},
           {"elapsed_s", s.elapsed_s},
@@ -217,6 +223,8 @@ int ServeStudy(const ServeOptions& options) {
   copts.db_path = options.db_path;
   copts.store_root = options.store_root;
   copts.bind = options.bind;
+  copts.curve_secret_path = options.curve_secret;
+  copts.allow_list_path = options.allow_list;
   copts.heartbeat_interval = std::chrono::milliseconds(options.heartbeat_ms);
   copts.liveness = options.liveness;
   copts.prefetch = options.prefetch;

@@ -15,6 +15,8 @@ struct ServeOptions {
   std::string db_path;
   std::string store_root;
   std::string bind = "tcp://127.0.0.1:*";
+  std::string curve_secret;  // CURVE: coordinator secret key file (with allow_list)
+  std::string allow_list;    // CURVE: allowed worker public keys
   std::string endpoint_file;  // if set, the bound endpoint is written there
   std::string http;           // dashboard address "127.0.0.1:8080" (if built in)
   int heartbeat_ms = 1000;

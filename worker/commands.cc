@@ -36,6 +36,10 @@ int RunWorkerCommand(int argc, char** argv) {
       ->check(CLI::Range(1, 100));
   app.add_option("--reconnect-max-ms", reconnect_max_ms, "longest reconnect backoff")
       ->check(CLI::Range(10, 600000));
+  app.add_option("--curve-secret", options.curve_secret_path,
+                 "CURVE: this worker's secret key file (from `vabs keygen`)");
+  app.add_option("--server-key", options.server_key_path,
+                 "CURVE: the coordinator's public key file (.pub)");
   app.add_flag("-v,--verbose", verbose, "debug logging");
   try {
     app.parse(argc, argv);

@@ -13,6 +13,7 @@
 #include <zmq.hpp>
 #include <zmq_addon.hpp>
 
+#include "coordinator/curve_auth.h"
 #include "jobs/job.h"
 #include "shared/artifact_store.h"
 #include "shared/log.h"
@@ -25,11 +26,25 @@ namespace {
 using Clock = std::chrono::steady_clock;
 using Millis = std::chrono::milliseconds;
 
-// The socket setup of the worker side, in one place (CURVE is added here later).
-std::unique_ptr<zmq::socket_t> MakeDealer(zmq::context_t& context, const std::string& endpoint) {
+// This worker's CURVE identity and the coordinator key it trusts; empty keys: plain TCP.
+struct CurveClient {
+  KeyPair keys;
+  std::string server_public;
+  bool enabled() const { return !server_public.empty(); }
+};
+
+// The socket setup of the worker side, in one place. A frame over kMaxFrameBytes from the
+// coordinator makes libzmq drop the connection (the worker then reconnects).
+std::unique_ptr<zmq::socket_t> MakeDealer(zmq::context_t& context, const std::string& endpoint,
+                                          const CurveClient& curve) {
   auto dealer = std::make_unique<zmq::socket_t>(context, zmq::socket_type::dealer);
   dealer->set(zmq::sockopt::maxmsgsize, kMaxFrameBytes);
   dealer->set(zmq::sockopt::linger, 0);
+  if (curve.enabled()) {
+    // The keys were checked when the worker started; this cannot fail on them now.
+    Status s = coordinator::ConfigureCurveClient(*dealer, curve.keys, curve.server_public);
+    VABS_CHECK(s.ok());
+  }
   dealer->connect(endpoint);
   return dealer;
 }
@@ -188,8 +203,9 @@ std::string Hostname() {
 
 class Session {
  public:
-  explicit Session(const WorkerOptions& options)
+  Session(const WorkerOptions& options, CurveClient curve)
       : options_(options),
+        curve_(std::move(curve)),
         id_(options.worker_id.empty() ? Hostname() + "-" + std::to_string(::getpid())
                                       : options.worker_id),
         signal_(context_, zmq::socket_type::pair),
@@ -224,7 +240,12 @@ class Session {
       if (after >= next_heartbeat_) SendHeartbeat(after);
       if (after - last_heard_ > options_.heartbeat_interval * options_.liveness) {
         VABS_LOG(Warning) << "no word from " << options_.connect << " for " << options_.liveness
-                          << " heartbeats; reconnecting in " << backoff.count() << " ms";
+                          << " heartbeats; reconnecting in " << backoff.count() << " ms"
+                          << (curve_.enabled()
+                                  ? " (with CURVE: is this worker's public key on the "
+                                    "coordinator's allow-list, and --server-key its key?)"
+                                  : " (a coordinator with CURVE ignores a worker without "
+                                    "--curve-secret)");
         dealer_.reset();
         if (!SleepUnlessTerminated(backoff)) return HandBack("SIGTERM");
         backoff = std::min(backoff * 2, options_.reconnect_max);
@@ -237,7 +258,7 @@ class Session {
   bool Terminating() const { return options_.terminate != nullptr && options_.terminate->load(); }
 
   void Connect() {
-    dealer_ = MakeDealer(context_, options_.connect);
+    dealer_ = MakeDealer(context_, options_.connect, curve_);
     last_heard_ = Clock::now();
     if (leases_.empty()) {
       SendReady();
@@ -391,6 +412,7 @@ class Session {
   }
 
   const WorkerOptions& options_;
+  const CurveClient curve_;
   const std::string id_;
   zmq::context_t context_{1};
   zmq::socket_t signal_;
@@ -406,8 +428,21 @@ class Session {
 }  // namespace
 
 Status RunWorker(const WorkerOptions& options) {
+  if (options.curve_secret_path.empty() != options.server_key_path.empty()) {
+    return Status::InvalidArgument(
+        "CURVE needs both this worker's secret key and the coordinator's public key "
+        "(--curve-secret FILE --server-key FILE), or neither");
+  }
+  CurveClient curve;
+  if (!options.curve_secret_path.empty()) {
+    VABS_ASSIGN_OR_RETURN(curve.keys,
+                          coordinator::LoadKeyPairFromSecret(options.curve_secret_path));
+    VABS_ASSIGN_OR_RETURN(curve.server_public, LoadPublicKey(options.server_key_path));
+    VABS_LOG(Info) << "CURVE on: worker key " << curve.keys.public_key << ", trusting server key "
+                   << curve.server_public;
+  }
   try {
-    Session session(options);
+    Session session(options, std::move(curve));
     return session.Run();
   } catch (const zmq::error_t& e) {
     return Status::Unavailable("worker socket to " + options.connect + ": " + e.what() +

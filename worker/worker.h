@@ -15,6 +15,10 @@ struct WorkerOptions {
   std::string connect;     // coordinator endpoint, "tcp://127.0.0.1:5555"
   std::string worker_id;   // empty: <hostname>-<pid>
   std::string store_root;  // overrides the coordinator's store root when set
+  // CURVE (both or neither): this worker's secret key file and the coordinator's public key
+  // file. Empty: plain TCP.
+  std::string curve_secret_path;
+  std::string server_key_path;
   int threads = 1;         // compute threads a job may use
   std::chrono::milliseconds heartbeat_interval{1000};
   int liveness = 3;  // silent heartbeats before reconnecting
@@ -26,7 +30,9 @@ struct WorkerOptions {
 
 // Serves jobs until the coordinator says Shutdown (OK) or `terminate` is set (OK, after a
 // RELEASE of the running job). FailedPrecondition if the coordinator rejects this worker
-// (protocol version). A failing job never ends the loop; a crash job ends the process.
+// (protocol version, too many malformed frames); InvalidArgument / NotFound / Corruption for
+// bad CURVE flags or key files, before connecting. A failing job never ends the loop; a crash
+// job ends the process.
 Status RunWorker(const WorkerOptions& options);
 
 }  // namespace vabs::worker

@@ -40,7 +40,7 @@ sed 's/iterations: 200000/iterations: 400000/; s/^name: "quick"/name: "browser"/
 server=$!
 url=""
 for _ in $(seq 200); do
-  url=$(grep -o 'dashboard on http://127\.0\.0\.1:[0-9]*/' "$tmp/local.err" | sed 's/^dashboard on //' || true)
+  url=$(grep -oE 'dashboard(:| on) http://127\.0\.0\.1:[0-9]+/' "$tmp/local.err" | head -n1 | grep -oE 'http://.*' || true)
   [ -n "$url" ] && break
   kill -0 "$server" 2>/dev/null || break
   sleep 0.1
