@@ -9,6 +9,7 @@
 #include <ctime>
 
 #include "results/db.h"
+#include "results/statistics.h"
 #include "shared/hash.h"
 #include "shared/job_kinds.h"
 #include "shared/textproto.h"
@@ -50,6 +51,7 @@ struct StateStore::Statements {
   Statement done, result, metric, artifact;
   Statement end_pending, end_failed;
   Statement blocked, imported, worker, event, spec;
+  Statement episode, curve, perception;
 };
 
 namespace {
@@ -119,6 +121,20 @@ Result<std::unique_ptr<StateStore>> StateStore::Open(const std::string& db_path)
             "INSERT INTO protocol_events(kind, count) VALUES (?1, ?2) ON CONFLICT(kind) DO UPDATE"
             " SET count=count+excluded.count");
   VABS_PREP(spec, "SELECT spec FROM jobs WHERE id=?1");
+  // Result rows take their grid position (variant, seed, density, ...) from the job's labels.
+  VABS_PREP(episode,
+            "INSERT OR REPLACE INTO episodes(job_key, variant, training_seed, town, weather_split,"
+            " weather, density, repetition, route, outcome, steps, distance_m, route_length_m,"
+            " red_lights, seed, state_hash) SELECT key, variant, coalesce(training_seed, 0), town,"
+            " weather_split, ?2, density, repetition, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10"
+            " FROM jobs WHERE id=?1");
+  VABS_PREP(curve,
+            "INSERT OR REPLACE INTO training_curves(job_key, variant, training_seed, step, loss,"
+            " val_loss, learning_rate) SELECT key, variant, coalesce(training_seed, 0), ?2, ?3,"
+            " ?4, ?5 FROM jobs WHERE id=?1");
+  VABS_PREP(perception,
+            "INSERT OR REPLACE INTO perception_metrics(job_key, variant, training_seed, name, value)"
+            " SELECT key, variant, coalesce(training_seed, 0), ?2, ?3 FROM jobs WHERE id=?1");
 #undef VABS_PREP
   store->st_ = std::move(st);
   store->Tick();
@@ -198,6 +214,16 @@ Result<int64_t> StateStore::RegisterStudy(const std::string& name, uint64_t seed
       (void)db_->Rollback();
       in_transaction_ = false;
       return s.WithContext("registering the jobs of study " + name);
+    }
+  }
+  // Table I of the report: the annotation cost of each variant, from the spec itself.
+  proto::StudySpec parsed;
+  if (ParseTextProto(spec_text, name, &parsed).ok()) {
+    Status s = results::RecordAnnotationCosts(*db_, id, parsed);
+    if (!s.ok()) {
+      (void)db_->Rollback();
+      in_transaction_ = false;
+      return s.WithContext("recording the annotation cost of study " + name);
     }
   }
   VABS_RETURN_IF_ERROR(Commit());
@@ -302,12 +328,44 @@ Status StateStore::MarkDone(int64_t id, const std::string& key, const Attempt& a
                            .BindNull(8)
                            .Bind(9, key)
                            .Run());
+  return WriteResultRows(id, key, result);
+}
+
+Status StateStore::WriteResultRows(int64_t id, const std::string& key,
+                                   const proto::JobResult& result) {
   for (const auto& m : result.metrics()) {
     VABS_RETURN_IF_ERROR(st_->metric.Bind(1, key).Bind(2, m.name()).Bind(3, m.value()).Run());
   }
   for (const auto& a : result.artifacts()) {
     VABS_RETURN_IF_ERROR(
         st_->artifact.Bind(1, key).Bind(2, a.path()).Bind(3, a.sha256()).Bind(4, a.size()).Run());
+  }
+  for (const auto& e : result.episodes()) {
+    std::string outcome = proto::Outcome_Name(e.outcome());
+    for (auto& c : outcome) c = static_cast<char>(std::tolower(c));
+    VABS_RETURN_IF_ERROR(st_->episode.Bind(1, id)
+                             .Bind(2, e.weather())
+                             .Bind(3, e.route())
+                             .Bind(4, outcome)
+                             .Bind(5, e.steps())
+                             .Bind(6, e.distance_m())
+                             .Bind(7, e.route_length_m())
+                             .Bind(8, e.red_lights())
+                             .Bind(9, e.seed())
+                             .Bind(10, e.state_hash())
+                             .Run()
+                             .WithContext("episode row of job " + key));
+  }
+  for (const auto& p : result.curve()) {
+    VABS_RETURN_IF_ERROR(st_->curve.Bind(1, id)
+                             .Bind(2, p.step())
+                             .Bind(3, p.loss())
+                             .Bind(4, p.val_loss())
+                             .Bind(5, p.learning_rate())
+                             .Run());
+  }
+  for (const auto& m : result.perception()) {
+    VABS_RETURN_IF_ERROR(st_->perception.Bind(1, id).Bind(2, m.name()).Bind(3, m.value()).Run());
   }
   return Status::Ok();
 }
@@ -354,14 +412,7 @@ Status StateStore::ImportDone(int64_t id, const std::string& key, const proto::J
                            .BindBlob(8, result.SerializeAsString())
                            .Bind(9, key)
                            .Run());
-  for (const auto& m : result.metrics()) {
-    VABS_RETURN_IF_ERROR(st_->metric.Bind(1, key).Bind(2, m.name()).Bind(3, m.value()).Run());
-  }
-  for (const auto& a : result.artifacts()) {
-    VABS_RETURN_IF_ERROR(
-        st_->artifact.Bind(1, key).Bind(2, a.path()).Bind(3, a.sha256()).Bind(4, a.size()).Run());
-  }
-  return Status::Ok();
+  return WriteResultRows(id, key, result);
 }
 
 Status StateStore::UpsertWorker(const std::string& id, const std::string& hostname, int threads,

@@ -98,6 +98,8 @@ class StateStore {
 
  private:
   StateStore() = default;
+  // Writes the rows a result carries (metrics, artifacts, episodes, curves, perception).
+  Status WriteResultRows(int64_t id, const std::string& key, const proto::JobResult& result);
   struct Statements;
   std::unique_ptr<results::Db> db_;
   std::unique_ptr<Statements> st_;

@@ -1,0 +1,105 @@
+// The coordinator's state store writes the rows a result carries into the study file's tables.
+#include "coordinator/state_store.h"
+
+#include <stdlib.h>
+
+#include <filesystem>
+
+#include <gtest/gtest.h>
+
+#include "results/db.h"
+#include "shared/job_key.h"
+
+namespace vabs::coordinator {
+namespace {
+
+class StateStoreTest : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    char tmpl[] = "/tmp/vabs_state_store_XXXXXX";
+    ASSERT_NE(mkdtemp(tmpl), nullptr);
+    dir_ = tmpl;
+    db_path_ = dir_ + "/study.db";
+  }
+  void TearDown() override { std::filesystem::remove_all(dir_); }
+
+  std::string dir_;
+  std::string db_path_;
+};
+
+proto::JobSpec EvaluateJob() {
+  proto::JobSpec spec;
+  spec.set_kind(proto::EVALUATE);
+  spec.set_seed(7);
+  auto* p = spec.mutable_evaluate();
+  p->set_town("Town02");
+  p->set_density(proto::REGULAR);
+  auto* l = spec.mutable_labels();
+  l->set_stage("evaluate");
+  l->set_variant("priv6");
+  l->set_training_seed(2);
+  l->set_has_training_seed(true);
+  l->set_density(proto::REGULAR);
+  l->set_town("Town02");
+  l->set_weather_split("test");
+  FinalizeJobSpec(&spec);
+  return spec;
+}
+
+TEST_F(StateStoreTest, DoneResultWritesEpisodesCurvesPerceptionAndAnnotationCost) {
+  const std::string spec_text =
+      "name: \"t\" seed: 1 variant { name: \"priv6\" privileged { classes: SIX } }\n"
+      "variant { name: \"std6\" standard { classes: SIX labelled_images: 400 } }\n";
+  const proto::JobSpec job = EvaluateJob();
+  {
+    auto store = StateStore::Open(db_path_);
+    ASSERT_TRUE(store.ok()) << store.status().ToString();
+    auto study = (*store)->RegisterStudy("t", 1, spec_text, {job});
+    ASSERT_TRUE(study.ok()) << study.status().ToString();
+    auto jobs = (*store)->LoadJobs(*study);
+    ASSERT_TRUE(jobs.ok());
+    ASSERT_EQ(jobs->size(), 1u);
+    const int64_t id = (*jobs)[0].id;
+
+    proto::JobResult result;
+    result.set_key(job.key());
+    result.set_ok(true);
+    result.set_applied_seed(7);
+    for (int route = 0; route < 4; ++route) {
+      auto* e = result.add_episodes();
+      e->set_route(route);
+      e->set_weather(10);
+      e->set_outcome(route == 3 ? proto::COLLISION_VEHICLE : proto::SUCCESS);
+      e->set_steps(100 + route);
+      e->set_distance_m(50.0);
+      e->set_route_length_m(60.0);
+    }
+    auto* c = result.add_curve();
+    c->set_step(10);
+    c->set_loss(0.5);
+    auto* m = result.add_perception();
+    m->set_name("miou");
+    m->set_value(0.75);
+    Attempt attempt{1, "w0", "lease-1", NowIso()};
+    ASSERT_TRUE((*store)->MarkRunning(id, 1, "w0", "lease-1").ok());
+    ASSERT_TRUE((*store)->MarkDone(id, job.key(), attempt, result).ok());
+    ASSERT_TRUE((*store)->Commit().ok());
+  }
+  auto db = results::Db::Open(db_path_, {.read_only = true});
+  ASSERT_TRUE(db.ok()) << db.status().ToString();
+  EXPECT_EQ(*(*db)->QueryInt("SELECT count(*) FROM episodes WHERE variant='priv6' AND "
+                             "training_seed=2 AND density='regular' AND town='Town02' AND "
+                             "weather_split='test'"),
+            4);
+  EXPECT_EQ(*(*db)->QueryInt("SELECT count(*) FROM episodes WHERE outcome='collision_vehicle'"),
+            1);
+  EXPECT_EQ(*(*db)->QueryInt("SELECT CAST(round(success) AS INTEGER) FROM seed_rates"), 75);
+  EXPECT_EQ(*(*db)->QueryInt("SELECT count(*) FROM training_curves WHERE training_seed=2"), 1);
+  EXPECT_EQ(*(*db)->QueryInt("SELECT count(*) FROM perception_metrics WHERE name='miou'"), 1);
+  EXPECT_EQ(*(*db)->QueryInt("SELECT CAST(round(hours) AS INTEGER) FROM annotation_cost "
+                             "WHERE variant='std6'"),
+            200);
+}
+
+}  // namespace
+}  // namespace vabs::coordinator
