@@ -19,15 +19,7 @@ using nlohmann::json;
 const char* kDashboardPage = R"html(<!DOCTYPE html>
 <html lang="en"><head><meta charset="utf-8"><title>vabs dashboard</title>
 <link rel="icon" href="data:,">
-<style>
-body { font-family: system-ui, sans-serif; margin: 1.5em; color: #222; }
-table.vabs { border-collapse: collapse; margin: 0.5em 0 1.5em; font-size: 13px; }
-table.vabs th, table.vabs td { border: 1px solid #ccc; padding: 2px 8px; }
-table.vabs td.num { text-align: right; font-variant-numeric: tabular-nums; }
-table.vabs th { background: #f3f3f3; }
-p.note { font-size: 12px; color: #555; margin-top: -1em; }
-.charts { display: flex; flex-wrap: wrap; gap: 1em; }
-.legend span { display: inline-block; width: 10px; height: 10px; margin: 0 4px 0 12px; }
+<style>@REPORT_CSS@
 #progress { display: flex; gap: 1.5em; flex-wrap: wrap; padding: 0.6em 1em; background: #f6f8fa;
             border: 1px solid #ddd; border-radius: 6px; }
 #progress div b { display: block; font-size: 20px; }
@@ -101,6 +93,8 @@ std::string PageHtml(int poll_ms) {
   std::string page = kDashboardPage;
   const std::string marker = "__POLL_MS__";
   page.replace(page.find(marker), marker.size(), std::to_string(poll_ms));
+  const std::string css = "@REPORT_CSS@";
+  page.replace(page.find(css), css.size(), ReportCss());
   return page;
 }
 

@@ -610,7 +610,7 @@ std::string LossCurvesSvg(const std::vector<const Curve*>& curves, const std::st
   return svg.str();
 }
 
-const char* kPageCss = R"css(
+constexpr const char* kPageCss = R"css(
 body { font-family: system-ui, sans-serif; margin: 1.5em; color: #222; }
 table.vabs { border-collapse: collapse; margin: 0.5em 0 1.5em; font-size: 13px; }
 table.vabs th, table.vabs td { border: 1px solid #ccc; padding: 2px 8px; }
@@ -622,6 +622,8 @@ p.note { font-size: 12px; color: #555; margin-top: -1em; }
 )css";
 
 }  // namespace
+
+const char* ReportCss() { return kPageCss; }
 
 std::string FormatRate(double value) {
   char buf[32];

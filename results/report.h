@@ -68,6 +68,8 @@ std::string RenderJsonLines(const Report& report);
 std::string RenderHtmlFragment(const Report& report);
 // A self-contained page (inline CSS, no scripts, no external resources).
 std::string RenderHtmlPage(const Report& report);
+// The CSS of the tables and charts, shared by the page and the dashboard.
+const char* ReportCss();
 
 // Formats a percentage as the paper prints per-seed values: "26", "16.67".
 std::string FormatRate(double value);
