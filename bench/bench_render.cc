@@ -74,6 +74,13 @@ int RunBenchRender(int argc, char** argv) {
   sim::DynamicScene dynamic;
   double full_wall = 0, full_cpu = 0, geom_wall = 0, geom_cpu = 0;
   int64_t boxes = 0, episodes = 0;
+  // Full-frame times per weather: wet weathers cost more (reflections, rain), so the overall
+  // figure alone can hide one below target.
+  struct PerWeather {
+    int frames = 0;
+    double wall = 0, cpu = 0;
+  };
+  std::vector<PerWeather> per_weather(weathers.size());
   uint64_t seed = 1;
   for (int done = 0; done < frames;) {
     auto world = sim::World::Create(*town, *density, seed++, (*routes)[route]);
@@ -85,7 +92,8 @@ int RunBenchRender(int argc, char** argv) {
       const sim::Pose2D ego{static_cast<float>(p.position.x), static_cast<float>(p.position.y),
                             static_cast<float>(p.yaw_rad)};
       sim::RenderOptions options;
-      options.weather = weathers[done % weathers.size()];
+      const size_t wi = done % weathers.size();
+      options.weather = weathers[wi];
       options.seed = world->seed();
       options.step = world->step_count();
       // The full frame, then the same frame without RGB (geometry, labels, depth, boxes).
@@ -93,8 +101,13 @@ int RunBenchRender(int argc, char** argv) {
       double c0 = ThreadCpuS();
       sim::BuildDynamicScene(*world, scene, &dynamic);
       Status st = renderer.Render(scene, dynamic, ego, camera, options, &frame);
-      full_cpu += ThreadCpuS() - c0;
-      full_wall += std::chrono::duration<double>(Clock::now() - w0).count();
+      const double cpu = ThreadCpuS() - c0;
+      const double wall = std::chrono::duration<double>(Clock::now() - w0).count();
+      full_cpu += cpu;
+      full_wall += wall;
+      per_weather[wi].frames += 1;
+      per_weather[wi].cpu += cpu;
+      per_weather[wi].wall += wall;
       if (!st.ok()) return Fail(st);
       boxes += static_cast<int64_t>(frame.boxes.size());
       options.rgb = false;
@@ -126,6 +139,17 @@ int RunBenchRender(int argc, char** argv) {
                       {"no_rgb_frames_per_s", std::round(frames / geom_wall)},
                       {"no_rgb_frames_per_cpu_s", std::round(frames / geom_cpu)},
                       {"threads", 1}};
+  nlohmann::json by_weather = nlohmann::json::array();
+  for (size_t k = 0; k < weathers.size(); ++k) {
+    const PerWeather& pw = per_weather[k];
+    if (pw.frames == 0) continue;
+    by_weather.push_back({{"weather", weathers[k]},
+                          {"name", sim::WeatherName(weathers[k])},
+                          {"frames", pw.frames},
+                          {"frames_per_s", std::round(pw.frames / pw.wall)},
+                          {"frames_per_cpu_s", std::round(pw.frames / pw.cpu)}});
+  }
+  j["per_weather"] = by_weather;
   std::printf("%s\n", j.dump().c_str());
   return 0;
 }

@@ -5,6 +5,10 @@
 #include <array>
 #include <cmath>
 
+#if defined(__SSE2__)
+#include <emmintrin.h>
+#endif
+
 #include "shared/rng.h"
 #include "sim/render.h"
 
@@ -381,17 +385,26 @@ Col ShadeFace(const FaceShade& f, const Style& style, const Lighting& l, Vec3 p)
   return base * f.light;
 }
 
-// The ground's lit, dry colour for each (label, baked texture shade), and how reflective it
-// is when wet: computed once per frame, so a dry ground pixel is one table lookup.
+// The ground's lit colour for each (label, baked texture shade), dry and wet, and how much of
+// the sky a wet pixel mirrors: computed once per frame, so the per-pixel work of the ground is
+// table lookups plus the mirrored sky of its ray (MirroredSkyRow).
 struct GroundTable {
-  std::array<Col, 256> lit;          // [label << 4 | shade]
-  std::array<float, 16> reflectivity;  // per label
+  std::array<Col, 256> lit;          // [label << 4 | shade] dry
+  std::array<Col, 256> wet_lit;      // [label << 4 | shade] darkened by water
+  std::array<float, 256> puddle_mirror;  // [label << 4 | shade] puddles' share of the mirror
+  std::array<float, 16> wet;         // per label: wetness times reflectivity
 };
 
 GroundTable MakeGroundTable(const Style& style, const Lighting& l) {
   GroundTable t;
   const Col light = l.ambient + std::max(0.0f, l.sun.z) * l.sun_colour;
   for (int cls = 0; cls < 16; ++cls) {
+    const float reflectivity = cls == label::kRoad          ? 1.0f
+                               : cls == label::kLaneMarking ? 0.8f
+                               : cls == label::kSidewalk    ? 0.5f
+                                                            : 0.15f;
+    const float wet = l.wetness * reflectivity;
+    t.wet[cls] = wet;
     for (int shade = 0; shade < 16; ++shade) {
       const float v = shade / 15.0f;
       Col base;
@@ -401,42 +414,61 @@ GroundTable MakeGroundTable(const Style& style, const Lighting& l) {
         case label::kSidewalk: base = (0.55f + 0.7f * v) * style.pavement; break;
         default: base = (0.45f + 1.0f * v) * style.grass; break;
       }
-      t.lit[cls << 4 | shade] = base * light;
+      const int k = cls << 4 | shade;
+      t.lit[k] = base * light;
+      // Wet: darker albedo; water gathers in the dark, worn patches of the baked texture (the
+      // lower the shade, the deeper the puddle) and puddles are near mirrors.
+      t.wet_lit[k] = (1.0f - 0.45f * wet) * t.lit[k];
+      const float puddle = std::min(
+          std::max((l.puddles * 12.0f - static_cast<float>(shade)) * 0.34f, 0.0f), 1.0f);
+      t.puddle_mirror[k] = 0.7f * puddle * reflectivity;
     }
-    t.reflectivity[cls] = cls == label::kRoad          ? 1.0f
-                          : cls == label::kLaneMarking ? 0.8f
-                          : cls == label::kSidewalk    ? 0.5f
-                                                       : 0.15f;
   }
   return t;
 }
 
-// A wet ground point with texture shade `shade` and dry colour `dry`, seen along ray d (|d| = 1 / inv_len): darker
-// albedo plus a Fresnel-weighted (wet_k) mirror image of the sky gradient (sky_t) and the sun;
-// puddles are near mirrors. Inline, with the pose-independent terms cached per camera
-// (RayCache): it runs for most pixels of wet weathers.
-inline Col WetGround(Col dry, float reflectivity, const Lighting& l, int shade, Vec3 d,
-                     float inv_len, float wet_k, float sky_t) {
-  const float wet = l.wetness * reflectivity;
-  // Water gathers in the dark, worn patches of the baked texture: the lower the shade, the
-  // deeper the puddle (no extra lookup per pixel).
-  const float puddle =
-      std::min(std::max((l.puddles * 12.0f - static_cast<float>(shade)) * 0.34f, 0.0f), 1.0f);
-  const float mirror = std::min(1.0f, wet * wet_k + 0.7f * puddle * reflectivity);
-  Col sky = Mix(l.horizon, l.zenith, sky_t);
-  // The sun seen in the mirror: cosine between the reflected ray (d.x, d.y, -d.z) and the sun.
-  const float cs = (d.x * l.sun.x + d.y * l.sun.y - d.z * l.sun.z) * inv_len;
-  if (cs > 0) {
+// The sky gradient (sky_t) and the sun mirrored in a wet ground along each ray of row j, into
+// r, g, b [W]. A branch-free loop over the row that the compiler vectorises: it is the costly
+// part of wet weathers' ground, which covers most pixels.
+void MirroredSkyRow(const Lighting& l, Vec3 row_ray, Vec3 right, const float* xn,
+                    const float* inv_len, const float* sky_t, int w, float* __restrict r,
+                    float* __restrict g, float* __restrict b) {
+  // Locals, so that the loop reads no memory the stores could alias.
+  const Vec3 sun = l.sun;
+  const Col hor = l.horizon, zen = l.zenith, sun_c = l.sun_colour;
+  const float sun_k = 1.0f - l.cloudiness;
+  for (int i = 0; i < w; ++i) {
+    const float dx = row_ray.x + xn[i] * right.x;
+    const float dy = row_ray.y + xn[i] * right.y;
+    const float dz = row_ray.z + xn[i] * right.z;
+    // Cosine between the reflected ray (dx, dy, -dz) and the sun: a halo and a sharp glint.
+    // Both terms are computed, then masked (x * 1 = x, x * 0 = 0 exactly): no branch.
+    const float cs = (dx * sun.x + dy * sun.y - dz * sun.z) * inv_len[i];
     const float c2 = cs * cs, c4 = c2 * c2, c8 = c4 * c4;
-    float k = 0.35f * c8 * (1.0f - l.cloudiness);
-    if (cs > 0.9f) {  // sun glint: a sharp specular lobe
-      float g = (cs - 0.9f) * 10.0f;
-      g = g * g;
-      k += 1.5f * g * g;
-    }
-    sky = sky + k * l.sun_colour;
+    float gl = (cs - 0.9f) * 10.0f;
+    gl = gl * gl;
+    const float halo = static_cast<float>(cs > 0) * (0.35f * c8 * sun_k);
+    const float glint = static_cast<float>(cs > 0.9f) * (1.5f * gl * gl);
+    const float k = halo + glint;
+    const float t = sky_t[i];
+    r[i] = hor.r + (zen.r - hor.r) * t + k * sun_c.r;
+    g[i] = hor.g + (zen.g - hor.g) * t + k * sun_c.g;
+    b[i] = hor.b + (zen.b - hor.b) * t + k * sun_c.b;
   }
-  return Mix((1.0f - 0.45f * wet) * dry, sky, mirror);
+}
+
+// In place over a row of W pixels: colour = Mix(Mix(colour, sky, mirror), fog, fog_amount).
+void BlendRow(const float* sky_r, const float* sky_g, const float* sky_b, const float* mirror,
+              const float* fog_amount, Col fog, int w, float* __restrict r,
+              float* __restrict g, float* __restrict b) {
+  for (int i = 0; i < w; ++i) {
+    const float mr = r[i] + (sky_r[i] - r[i]) * mirror[i];
+    const float mg = g[i] + (sky_g[i] - g[i]) * mirror[i];
+    const float mb = b[i] + (sky_b[i] - b[i]) * mirror[i];
+    r[i] = mr + (fog.r - mr) * fog_amount[i];
+    g[i] = mg + (fog.g - mg) * fog_amount[i];
+    b[i] = mb + (fog.b - mb) * fog_amount[i];
+  }
 }
 
 inline uint8_t ToByte(float v) {
@@ -491,33 +523,73 @@ void Shade(const GBuffer& g, const CameraModel& cam, int style_id, const Weather
   const float* depth_m = out->depth_m.data();
   colour.resize(3 * n);
   const float sky_fog = std::min(1.0f, weather.fog_density * 25.0f);
+  // Wet weathers, per row: the scalar loop leaves each pixel's own colour (base), how much of the
+  // mirrored sky it shows and its fog amount; a branch-free, vectorised loop then blends them.
+  // Sky and faces mirror nothing (x + (y - x) * 0 = x exactly), so all take the same blend.
+  // Dry weathers blend only the fog, in the scalar loop. Either way the bytes are the same as
+  // one Mix after another per pixel.
+  std::vector<float> rowbuf(8 * static_cast<size_t>(w), 0.0f);  // 8 planes of [W]
+  float* sky_r = &rowbuf[0];
+  float* sky_g = sky_r + w;
+  float* sky_b = sky_g + w;
+  float* base_r = sky_b + w;
+  float* base_g = base_r + w;
+  float* base_b = base_g + w;
+  float* mirror = base_b + w;
+  float* fog_amount = mirror + w;
+  const bool wet = light.wetness > 0;
   for (int j = 0; j < h; ++j) {
     const Vec3 row_ray = cam.fwd + cam.Yn(j) * cam.up;
+    const size_t row = static_cast<size_t>(j) * w;
+    // Only rays going down can meet the ground (cam.right has no z component).
+    if (wet && row_ray.z < 0) {
+      MirroredSkyRow(light, row_ray, cam.right, xn.data(), &rays.inv_len[row], &rays.sky_t[row],
+                     w, sky_r, sky_g, sky_b);
+    }
     for (int i = 0; i < w; ++i) {
-      const size_t p = static_cast<size_t>(j) * w + i;
+      const size_t p = row + i;
       const Vec3 ray = row_ray + xn[i] * cam.right;
       const uint16_t s = g.surface[p];
       Col c;
+      float m = 0, fog = sky_fog;
       if (s == kSurfaceSky) {
-        c = Mix(SkyColour(light, rays.inv_len[p] * ray, cam.pos, true), light.fog, sky_fog);
+        c = SkyColour(light, rays.inv_len[p] * ray, cam.pos, true);
       } else {
         const float depth = depth_m[p];  // FinishGeometry's 1 / inv_depth
-        const Vec3 pt = cam.pos + depth * ray;
         if (s == kSurfaceGround) {
           const uint8_t cls = g.label[p];
-          c = ground.lit[cls << 4 | g.ground_shade[p]];
-          if (light.wetness > 0) {
-            c = WetGround(c, ground.reflectivity[cls], light, g.ground_shade[p], ray,
-                          rays.inv_len[p], rays.wet_k[p], rays.sky_t[p]);
+          const int k = cls << 4 | g.ground_shade[p];
+          if (wet) {
+            m = std::min(1.0f, ground.wet[cls] * rays.wet_k[p] + ground.puddle_mirror[k]);
+            c = ground.wet_lit[k];
+          } else {
+            c = ground.lit[k];
           }
         } else {
-          c = ShadeFace(faces[s - kSurfaceFirstFace], style, light, pt);
+          c = ShadeFace(faces[s - kSurfaceFirstFace], style, light, cam.pos + depth * ray);
         }
-        c = Mix(c, light.fog, FogAmount(light, depth));
+        fog = FogAmount(light, depth);
       }
-      colour[3 * p + 0] = c.r;
-      colour[3 * p + 1] = c.g;
-      colour[3 * p + 2] = c.b;
+      if (wet) {
+        base_r[i] = c.r;
+        base_g[i] = c.g;
+        base_b[i] = c.b;
+        mirror[i] = m;
+        fog_amount[i] = fog;
+      } else {  // dry: nothing to blend but the fog, done here (cheaper than the row pass)
+        c = Mix(c, light.fog, fog);
+        colour[3 * p + 0] = c.r;
+        colour[3 * p + 1] = c.g;
+        colour[3 * p + 2] = c.b;
+      }
+    }
+    if (!wet) continue;
+    BlendRow(sky_r, sky_g, sky_b, mirror, fog_amount, light.fog, w, base_r, base_g, base_b);
+    float* dst = &colour[3 * row];
+    for (int i = 0; i < w; ++i) {
+      dst[3 * i + 0] = base_r[i];
+      dst[3 * i + 1] = base_g[i];
+      dst[3 * i + 2] = base_b[i];
     }
   }
 
@@ -538,7 +610,26 @@ void Shade(const GBuffer& g, const CameraModel& cam, int style_id, const Weather
     const float* src = &colour[k];
     const float* nz = noise + start;
     uint8_t* dst = rgb + k;
-    for (size_t q = 0; q < len; ++q) {
+    size_t q = 0;
+#if defined(__SSE2__)
+    // 16 values at a time: maxps / minps clamp (GCC compiles std::min / std::max here to
+    // compares and blends), truncate, then saturating packs; the same bytes as the plain loop.
+    const __m128 k255 = _mm_set1_ps(255.0f), kAmp = _mm_set1_ps(amp), kHalf = _mm_set1_ps(0.5f);
+    const __m128 kZero = _mm_setzero_ps();
+    for (; q + 16 <= len; q += 16) {
+      __m128i v[4];
+      for (int u = 0; u < 4; ++u) {
+        __m128 x = _mm_add_ps(_mm_add_ps(_mm_mul_ps(_mm_loadu_ps(src + q + 4 * u), k255),
+                                         _mm_mul_ps(kAmp, _mm_loadu_ps(nz + q + 4 * u))),
+                              kHalf);
+        x = _mm_min_ps(_mm_max_ps(x, kZero), k255);
+        v[u] = _mm_cvttps_epi32(x);
+      }
+      const __m128i lo = _mm_packs_epi32(v[0], v[1]), hi = _mm_packs_epi32(v[2], v[3]);
+      _mm_storeu_si128(reinterpret_cast<__m128i*>(dst + q), _mm_packus_epi16(lo, hi));
+    }
+#endif
+    for (; q < len; ++q) {
       const float v = src[q] * 255.0f + amp * nz[q] + 0.5f;
       dst[q] = static_cast<uint8_t>(static_cast<int32_t>(std::min(std::max(v, 0.0f), 255.0f)));
     }
