@@ -6,3 +6,5 @@ deploy/install_deps.sh test
 deploy/build.sh
 cd build
 ctest --output-on-failure -j "$(nproc)" --timeout 600
+# A bounded fuzz run of every libFuzzer target (fuzz/): 15 s each; exit 1 on a finding.
+cd .. && fuzz/run_all.sh 15

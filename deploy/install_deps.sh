@@ -13,6 +13,8 @@ packages=(
 )
 if [ "$mode" = "test" ]; then
   packages+=(libgtest-dev parallel python3-yaml slurmctld slurmd slurm-client munge)
+  # The libFuzzer targets (fuzz/run_all.sh): clang and its sanitizer runtimes.
+  packages+=(clang libclang-rt-14-dev)
   # The browser test (tests/browser): Debian's chromium, driven from node by playwright-core.
   packages+=(chromium)
   command -v node >/dev/null || packages+=(nodejs)

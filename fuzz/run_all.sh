@@ -34,8 +34,9 @@ for t in "${targets[@]}"; do
     echo "fuzz: $t FAILED; inputs in $findings/" >&2
     exit 1
   fi
-  runs=$(grep -o 'stat::number_of_executed_units: *[0-9]*' "$work/$t.log" | grep -o '[0-9]*$')
-  cov=$(grep -o 'cov: [0-9]*' "$work/$t.log" | tail -1)
+  # `|| true`: a missing stat line must print "?", not end the script under pipefail.
+  runs=$(grep -o 'stat::number_of_executed_units: *[0-9]*' "$work/$t.log" | grep -o '[0-9]*$' || true)
+  cov=$(grep -o 'cov: [0-9]*' "$work/$t.log" | tail -1 || true)
   echo "fuzz: $t ok: ${runs:-?} runs, ${cov:-cov: ?} edges, corpus $(ls "$work/$t" | wc -l) new" >&2
 done
 echo "fuzz: all ${#targets[@]} targets ran ${seconds} s each without a finding" >&2

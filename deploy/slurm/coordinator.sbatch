@@ -50,9 +50,16 @@ rm -f "$endpoint_file"
 
 args=("$VABS_STUDY" --db "$VABS_DB" --store "$VABS_RUN_DIR/store"
       --bind "tcp://0.0.0.0:$bind_port" --endpoint-file "$endpoint_file")
-if [ -f "$VABS_RUN_DIR/keys/coordinator.secret" ]; then
+# CURVE unless submit.sh --no-curve (VABS_CURVE=0): the coordinator refuses a non-loopback
+# bind without it unless told --insecure.
+if [ "${VABS_CURVE:-1}" = 0 ]; then
+  args+=(--insecure)
+elif [ -f "$VABS_RUN_DIR/keys/coordinator.secret" ]; then
   args+=(--curve-secret "$VABS_RUN_DIR/keys/coordinator.secret"
          --allow-list "$VABS_RUN_DIR/keys/allowed_workers")
+else
+  log "no $VABS_RUN_DIR/keys/coordinator.secret: run submit.sh (it writes the keys) or --no-curve"
+  exit 1
 fi
 
 save_db() {

@@ -69,18 +69,16 @@ fi
 # CURVE (DESIGN §5): one server key pair, one worker key pair shared by the array tasks, and
 # the allow-list holding the worker key. The sbatch scripts pass them when the files exist.
 if [ "$curve" = 1 ] && [ ! -f "$run_dir/keys/coordinator.secret" ]; then
-  if "$vabs" coordinator --help 2>/dev/null | grep -q -- "--curve-secret"; then
-    "$vabs" keygen --out "$run_dir/keys" --name coordinator >/dev/null
-    "$vabs" keygen --out "$run_dir/keys" --name worker \
-      --allow-list "$run_dir/keys/allowed_workers" >/dev/null
-    echo "submit.sh: CURVE keys in $run_dir/keys" >&2
-  else
-    echo "submit.sh: WARNING: this vabs coordinator has no --curve-secret flag; running" \
-         "without CURVE (plain TCP)" >&2
-  fi
+  "$vabs" coordinator --help 2>/dev/null | grep -q -- "--curve-secret" ||
+    die "this vabs has no CURVE flags (--curve-secret); rebuild it, or pass --no-curve"
+  "$vabs" keygen --out "$run_dir/keys" --name coordinator >/dev/null
+  "$vabs" keygen --out "$run_dir/keys" --name worker \
+    --allow-list "$run_dir/keys/allowed_workers" >/dev/null
+  echo "submit.sh: CURVE keys in $run_dir/keys" >&2
 fi
+[ "$curve" = 1 ] || echo "submit.sh: WARNING: --no-curve: plain TCP, any host can take jobs" >&2
 
-export VABS_BIN=$vabs VABS_STUDY=$run_dir/study.textproto VABS_RUN_DIR=$run_dir VABS_PORT=$port
+export VABS_BIN=$vabs VABS_STUDY=$run_dir/study.textproto VABS_RUN_DIR=$run_dir VABS_PORT=$port VABS_CURVE=$curve
 [ -n "$db" ] && export VABS_DB=$db
 rm -f "$run_dir/coordinator.addr" "$run_dir/study.finished"
 

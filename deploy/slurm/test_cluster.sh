@@ -77,6 +77,16 @@ for job in "$coordinator_job" "${workers_job}_0" "${workers_job}_1"; do
   [[ "$line" == *JobState=COMPLETED* && "$line" == *" ExitCode=0:0"* ]] ||
     fail "job $job did not complete cleanly: $(grep -o 'JobState=[A-Z]* .*ExitCode=[0-9:]*' <<<"$line" | head -1)"
 done
+# It ran over CURVE: submit.sh wrote the keys, both sides say so, nobody was refused.
+[ -f "$run/keys/coordinator.secret" ] && [ -f "$run/keys/allowed_workers" ] ||
+  fail "submit.sh wrote no CURVE keys in $run/keys"
+grep -q "CURVE on: server key" "$run"/logs/coordinator-*.out ||
+  fail "the coordinator did not run with CURVE (see $run/logs)"
+[ "$(grep -l "CURVE on: worker key" "$run"/logs/worker-*.out | wc -l)" -ge 2 ] ||
+  fail "the workers did not run with CURVE (see $run/logs)"
+! grep -q "not on the allow-list" "$run"/logs/coordinator-*.out ||
+  fail "the coordinator refused a worker of this study (see $run/logs)"
+echo "ok: the study ran over CURVE (keys in $run/keys)"
 status=$("$vabs" status "$run/study.db" --json) || fail "vabs status $run/study.db --json"
 python3 - "$status" <<'PY' || fail "vabs status: not every job is done: $status"
 import json, sys

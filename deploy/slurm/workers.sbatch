@@ -49,7 +49,7 @@ export OPENBLAS_NUM_THREADS=1
 export OMP_NUM_THREADS=$threads
 
 args=(--connect "$addr" --threads "$threads")
-if [ -f "$VABS_RUN_DIR/keys/worker.secret" ]; then
+if [ "${VABS_CURVE:-1}" != 0 ]; then
   args+=(--curve-secret "$VABS_RUN_DIR/keys/worker.secret"
          --server-key "$VABS_RUN_DIR/keys/coordinator.pub")
 fi

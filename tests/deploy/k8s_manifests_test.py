@@ -14,9 +14,6 @@ import sys
 
 import yaml
 
-# Flags the manifests use that issue 6 phase 2 adds to `vabs coordinator` / `vabs worker`.
-# Until the binary lists --curve-secret they are reported, not failed; then they must exist.
-CURVE_FLAGS = {"--curve-secret", "--allow-list", "--server-key"}
 
 errors = []
 
@@ -232,12 +229,13 @@ def main():
             print(f"SKIP: `vabs {command} --help` fails in this build (not built yet): "
                   f"flags {sorted(used)} unchecked")
             continue
-        pending = set() if "--curve-secret" in known else CURVE_FLAGS
         for flag in sorted(used - known):
-            if flag in pending:
-                print(f"PENDING: vabs {command} has no {flag} yet (issue 6 phase 2)")
-            else:
-                check(False, f"vabs {command} --help does not list {flag}")
+            check(False, f"vabs {command} --help does not list {flag}")
+        # The cluster runs over CURVE: both sides name their keys.
+        need = {"coordinator": {"--curve-secret", "--allow-list"},
+                "worker": {"--curve-secret", "--server-key"}}[command]
+        for flag in sorted(need - used):
+            check(False, f"the {command} args lack {flag}: the cluster must run over CURVE")
     return report()
 
 
