@@ -124,17 +124,20 @@ run2=$tmp/run_preempt
 "$here/submit.sh" "$preempt" --run-dir "$run2" --workers 2 --cpus-per-worker 1 \
   --vabs "$vabs" --db "$tmp/preempt_live.db" >/dev/null || fail "submit.sh (preemption run)"
 read -r coordinator_job workers_job < <(. "$run2/jobs.env"; echo "$COORDINATOR_JOB $WORKERS_JOB")
-running_jobs() {
-  "$vabs" status "$tmp/preempt_live.db" --json 2>/dev/null | python3 -c '
-import json, sys
-try: print(sum(s["jobs"]["running"] for s in json.loads(sys.stdin.read())["studies"]))
-except Exception: print(0)'
+# Jobs leased to array task 0 (its worker id is slurm-<array job>_0, see workers.sbatch). Wait
+# until task 0 itself holds a job: counting all running jobs raced with task 1 taking two leases
+# (running + prefetched) before task 0 had connected.
+task0_jobs() {
+  sqlite3 -readonly "$tmp/preempt_live.db" \
+    "SELECT count(*) FROM jobs WHERE state='running' AND worker='slurm-${workers_job}_0'" \
+    2>/dev/null || echo 0
 }
 for i in $(seq 1 60); do
-  [ "$(running_jobs)" -ge 2 ] && break
+  [ "$(task0_jobs)" -ge 1 ] && break
   sleep 0.5
 done
-[ "$(running_jobs)" -ge 2 ] || fail "the preemption study never had 2 jobs running"
+[ "$(task0_jobs)" -ge 1 ] || fail "array task 0 never held a job of the preemption study"
+sleep 0.5  # the ASSIGN is committed before it is sent: give it time to reach the worker
 scancel --batch --signal=TERM "${workers_job}_0" || fail "scancel --signal=TERM ${workers_job}_0"
 live_states=PENDING,RUNNING,CONFIGURING,COMPLETING,SUSPENDED,REQUEUED
 for i in $(seq 1 120); do

@@ -48,7 +48,9 @@ threads=${SLURM_CPUS_PER_TASK:-1}
 export OPENBLAS_NUM_THREADS=1
 export OMP_NUM_THREADS=$threads
 
-args=(--connect "$addr" --threads "$threads")
+# The worker id names the array task, so the jobs table says which task ran what.
+args=(--connect "$addr" --threads "$threads"
+      --id "slurm-${SLURM_ARRAY_JOB_ID:-$SLURM_JOB_ID}_${SLURM_ARRAY_TASK_ID:-0}")
 if [ "${VABS_CURVE:-1}" != 0 ]; then
   args+=(--curve-secret "$VABS_RUN_DIR/keys/worker.secret"
          --server-key "$VABS_RUN_DIR/keys/coordinator.pub")
