@@ -59,12 +59,8 @@ int RunBenchRender(int argc, char** argv) {
   if (!town.ok()) return Fail(town.status());
   auto density = sim::ParseDensity(density_name);
   if (!density.ok()) return Fail(density.status());
-  auto routes = sim::LoadRoutes(**town);
-  if (!routes.ok()) return Fail(routes.status());
-  if (route < 0 || route >= static_cast<int>(routes->size())) {
-    return Fail(Status::InvalidArgument("--route out of range 0.." +
-                                        std::to_string(routes->size() - 1)));
-  }
+  auto stored_route = sim::LoadRoute(**town, route);
+  if (!stored_route.ok()) return Fail(stored_route.status());
   const sim::StaticScene scene = sim::BuildStaticScene(**town);
   const sim::CameraSpec camera = sim::FrontCamera(width, height);
 
@@ -83,7 +79,7 @@ int RunBenchRender(int argc, char** argv) {
   std::vector<PerWeather> per_weather(weathers.size());
   uint64_t seed = 1;
   for (int done = 0; done < frames;) {
-    auto world = sim::World::Create(*town, *density, seed++, (*routes)[route]);
+    auto world = sim::World::Create(*town, *density, seed++, *stored_route);
     if (!world.ok()) return Fail(world.status());
     ++episodes;
     sim::Expert expert;

@@ -40,11 +40,8 @@ int RunEpisodeCommand(int argc, char** argv) {
   if (!town.ok()) return Fail(town.status());
   auto density = ParseDensity(density_name);
   if (!density.ok()) return Fail(density.status());
-  auto routes = LoadRoutes(**town);
-  if (!routes.ok()) return Fail(routes.status());
-  if (route_id < 0 || route_id >= static_cast<int>(routes->size()))
-    return Fail(Status::InvalidArgument("--route " + std::to_string(route_id) + " is out of range; " + town_name +
-                                        " has routes 0.." + std::to_string(routes->size() - 1)));
+  auto route = LoadRoute(**town, route_id);
+  if (!route.ok()) return Fail(route.status());
   auto agent_fn = MakeAgent(agent, seed);
   if (!agent_fn.ok()) return Fail(agent_fn.status());
   AgentFn run_agent = *agent_fn;
@@ -66,7 +63,7 @@ int RunEpisodeCommand(int argc, char** argv) {
       return c;
     };
   }
-  auto r = RunEpisode(*town, (*routes)[route_id], *density, seed, run_agent);
+  auto r = RunEpisode(*town, *route, *density, seed, run_agent);
   if (!r.ok()) return Fail(r.status());
   nlohmann::json j;
   j["town"] = r->town;

@@ -109,6 +109,16 @@ std::string RoutesJson(const std::vector<std::pair<const Town*, std::vector<Rout
   return out;
 }
 
+Result<Route> LoadRoute(const Town& town, int route_id) {
+  VABS_ASSIGN_OR_RETURN(std::vector<Route> routes, LoadRoutes(town));
+  if (route_id < 0 || route_id >= static_cast<int>(routes.size())) {
+    return Status::InvalidArgument("--route " + std::to_string(route_id) + " is out of range; " +
+                                   town.name + " has routes 0.." +
+                                   std::to_string(routes.size() - 1));
+  }
+  return routes[route_id];
+}
+
 Result<std::vector<Route>> LoadRoutes(const Town& town) {
   json root;
   try {

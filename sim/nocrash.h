@@ -19,6 +19,8 @@ inline constexpr uint64_t kRouteSeed = 2020;
 // The 25 stored routes of a town (embedded sim/data/routes.json). NotFound for another town,
 // Corruption if the stored data does not fit the town.
 Result<std::vector<Route>> LoadRoutes(const Town& town);
+// One stored route by index; InvalidArgument naming the valid range if `route_id` is outside it.
+Result<Route> LoadRoute(const Town& town, int route_id);
 // Generates kNoCrashRoutes routes: random start/goal road positions (seeded), each path
 // crossing at least one signalised junction and between 150 m and 650 m long.
 std::vector<Route> GenerateRoutes(const Town& town, uint64_t seed);

@@ -49,13 +49,8 @@ Result<Episode> StartEpisode(const std::string& town_name, const std::string& de
   Episode e;
   VABS_ASSIGN_OR_RETURN(e.town, LoadTown(town_name));
   VABS_ASSIGN_OR_RETURN(const Density density, ParseDensity(density_name));
-  VABS_ASSIGN_OR_RETURN(const std::vector<Route> routes, LoadRoutes(*e.town));
-  if (route_id < 0 || route_id >= static_cast<int>(routes.size())) {
-    return Status::InvalidArgument("--route " + std::to_string(route_id) + ": out of range; " +
-                                   town_name + " has routes 0.." +
-                                   std::to_string(routes.size() - 1));
-  }
-  VABS_ASSIGN_OR_RETURN(World world, World::Create(e.town, density, seed, routes[route_id]));
+  VABS_ASSIGN_OR_RETURN(const Route route, LoadRoute(*e.town, route_id));
+  VABS_ASSIGN_OR_RETURN(World world, World::Create(e.town, density, seed, route));
   e.world = std::make_unique<World>(std::move(world));
   VABS_ASSIGN_OR_RETURN(e.agent, MakeAgent(agent, seed));
   e.scene = BuildStaticScene(*e.town);
