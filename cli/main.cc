@@ -5,6 +5,7 @@
 
 #include "bench/commands.h"
 #include "coordinator/commands.h"
+#include "jobs/commands.h"
 #include "results/commands.h"
 #include "sim/commands.h"
 #include "worker/commands.h"
@@ -27,6 +28,7 @@ constexpr Subcommand kSubcommands[] = {
     {"report", vabs::results::RunReportCommand, "print the study's tables (md, latex, csv, html)"},
     {"dashboard", vabs::results::RunDashboardCommand, "serve the dashboard of a study file"},
     {"sim", vabs::sim::RunSimCommand, "simulator tools: episode, nocrash, map, render, video"},
+    {"drive", vabs::jobs::RunDriveCommand, "watch a trained policy drive a NoCrash episode (AVI)"},
     {"keygen", vabs::coordinator::RunKeygenCommand, "write a CURVE key pair"},
     {"bench", vabs::bench::RunBenchCommand, "benchmarks (JSON lines): dispatch, sim, render"},
 };

@@ -415,19 +415,9 @@ std::vector<proto::JobSpec> PlanStudy(const proto::StudySpec& spec) { return Pla
 
 Status CheckRunnable(const std::vector<proto::JobSpec>& jobs, const std::string& source_name) {
   for (const auto& job : jobs) {
-    switch (job.kind()) {
-      case proto::NOOP:
-      case proto::SLEEP:
-      case proto::FAIL:
-      case proto::CRASH:
-      case proto::HASH_CHAIN:
-        continue;
-      default:
-        return Status::InvalidArgument(
-            source_name + ": job kind " + GetJobKind(job.kind()).name +
-            " is not built yet; add synthetic { kind: HASH_CHAIN iterations: 1000 } to run the "
-            "study's DAG with a test kind (first job: stage " +
-            job.labels().stage() + ")");
+    if (job.kind() == proto::JOB_KIND_UNSPECIFIED) {
+      return Status::InvalidArgument(source_name + ": a job of stage " + job.labels().stage() +
+                                     " has no kind (a planner bug)");
     }
   }
   return Status::Ok();

@@ -27,8 +27,7 @@ Result<proto::StudySpec> ParseStudySpec(const std::string& text, const std::stri
 // its seed, labels and inputs so that keys stay distinct.
 std::vector<proto::JobSpec> PlanStudy(const proto::StudySpec& spec);
 
-// InvalidArgument naming the first job kind this build cannot run yet ("job kind collect is
-// not built yet; add synthetic {...}").
+// InvalidArgument if a planned job has no kind (every kind of the registry is runnable).
 Status CheckRunnable(const std::vector<proto::JobSpec>& jobs, const std::string& source_name);
 
 // A flat plan of `n` independent NOOP jobs with distinct seeds (benchmarks, tests).

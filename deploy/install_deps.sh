@@ -10,9 +10,14 @@ packages=(
   libsqlite3-dev sqlite3 libeigen3-dev libopencv-dev
   libcli11-dev nlohmann-json3-dev libcpp-httplib-dev
   libopenblas0-pthread
+  # The learning job kinds (jobs/): CPU libtorch; OpenBLAS above keeps it off the reference
+  # BLAS; zstd compresses dataset shards.
+  libtorch-dev libzstd-dev
 )
 if [ "$mode" = "test" ]; then
   packages+=(libgtest-dev parallel python3-yaml slurmctld slurmd slurm-client munge)
+  # vabs bench train compares the C++ trainer with the same model in Debian's PyTorch.
+  packages+=(python3-torch)
   # The libFuzzer targets (fuzz/run_all.sh): clang and its sanitizer runtimes.
   packages+=(clang libclang-rt-14-dev)
   # The browser test (tests/browser): Debian's chromium, driven from node by playwright-core.

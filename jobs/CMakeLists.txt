@@ -1,5 +1,33 @@
-# vabs_jobs: the job kinds and the models they train.
+# vabs_jobs: the job kinds and the models they train. libtorch enters the build here and only
+# here: no header outside jobs/ includes torch, and the torch includes stay in the few .cc
+# files that need them (one translation unit with torch/torch.h costs ≈ 19 s and 1.3 GB).
+# Torch_DIR may point at another libtorch (e.g. a CUDA build on a cluster): deploy/build.sh
+# passes it through.
+find_package(Torch REQUIRED)
+find_package(PkgConfig REQUIRED)
+pkg_check_modules(ZSTD REQUIRED IMPORTED_TARGET libzstd)
+
 add_library(vabs_jobs STATIC
-  job.cc)
+  job.cc
+  commands.cc
+  collect.cc
+  abstract.cc
+  evaluate.cc
+  sample_pool.cc
+  dataset/shard.cc
+  dataset/annotation.cc
+  models/checkpoint.cc
+  # torch from here on
+  policy.cc
+  train_policy.cc
+  train_perception.cc
+  models/cilrs.cc
+  models/perception.cc
+  models/torch_util.cc)
 add_library(vabs::jobs ALIAS vabs_jobs)
-target_link_libraries(vabs_jobs PUBLIC vabs_shared PRIVATE vabs_sim)
+target_link_libraries(vabs_jobs
+  PUBLIC vabs_shared vabs_sim
+  PRIVATE ${TORCH_LIBRARIES} PkgConfig::ZSTD nlohmann_json::nlohmann_json ${OpenCV_LIBS})
+find_package(CLI11 QUIET)
+target_include_directories(vabs_jobs PRIVATE ${OpenCV_INCLUDE_DIRS})
+# Debian's TorchConfig adds -D_GLIBCXX_USE_CXX11_ABI=1 and its include dirs through the target.

@@ -1,6 +1,9 @@
 // Dispatch of job kinds. The test kinds (noop, sleep, fail, crash, hash_chain) exercise the
-// orchestrator; the study's kinds (collect, train_*, abstract, evaluate) land in later issues.
+// orchestrator; the study's kinds (collect, train_perception, abstract, train_policy,
+// evaluate) live one per file (jobs/kinds.h).
 #include "jobs/job.h"
+
+#include <filesystem>
 
 #include <algorithm>
 #include <chrono>
@@ -10,6 +13,7 @@
 #include "shared/artifact_store.h"
 #include "shared/hash.h"
 #include "shared/job_kinds.h"
+#include "jobs/kinds.h"
 #include "shared/version.h"
 
 namespace vabs::jobs {
@@ -59,7 +63,69 @@ proto::JobResult Started(const proto::JobSpec& spec) {
   return r;
 }
 
+// A study kind, with its library exceptions and corrupt-input statuses turned into results.
+Result<proto::JobResult> RunStudyKind(const proto::JobSpec& spec, const JobContext& context) {
+  Result<proto::JobResult> r = Status::Internal("not run");
+  try {
+    switch (spec.kind()) {
+      case proto::COLLECT:
+        r = RunCollect(spec, context);
+        break;
+      case proto::TRAIN_PERCEPTION:
+        r = RunTrainPerception(spec, context);
+        break;
+      case proto::ABSTRACT:
+        r = RunAbstract(spec, context);
+        break;
+      case proto::TRAIN_POLICY:
+        r = RunTrainPolicy(spec, context);
+        break;
+      case proto::EVALUATE:
+        r = RunEvaluate(spec, context);
+        break;
+      default:
+        VABS_CHECK(false);
+    }
+  } catch (const std::exception& e) {
+    std::string what = e.what();
+    if (what.size() > 400) what = what.substr(0, 400) + "…";
+    return Status::Internal(std::string(GetJobKind(spec.kind()).name) + " threw: " + what);
+  }
+  // A corrupt input or a bad parameter fails the same way on every attempt.
+  if (!r.ok() && (r.status().code() == StatusCode::kCorruption ||
+                  r.status().code() == StatusCode::kInvalidArgument)) {
+    return Deterministic(StartResult(spec), r.status().ToString());
+  }
+  return r;
+}
+
 }  // namespace
+
+proto::JobResult StartResult(const proto::JobSpec& spec) { return Started(spec); }
+
+proto::JobResult Deterministic(proto::JobResult r, const std::string& error) {
+  r.set_ok(false);
+  r.set_failure(proto::DETERMINISTIC);
+  r.set_error(error);
+  return r;
+}
+
+std::string InputDir(const JobContext& context, const std::string& key) {
+  return context.store_root + "/" + key;
+}
+
+Result<std::string> InputWithFile(const proto::JobSpec& spec, const JobContext& context,
+                                  const std::string& file) {
+  for (const auto& key : spec.input_keys()) {
+    const std::string dir = InputDir(context, key);
+    std::error_code ec;
+    if (std::filesystem::exists(dir + "/" + file, ec)) return dir;
+  }
+  return Status::Unavailable("job " + spec.key().substr(0, 12) + " (" +
+                             GetJobKind(spec.kind()).name + "): no input holds " + file +
+                             " under " + context.store_root +
+                             " (is the store shared with the coordinator's other workers?)");
+}
 
 Result<proto::JobResult> RunJob(const proto::JobSpec& spec, const JobContext& context) {
   const auto start = std::chrono::steady_clock::now();
@@ -117,11 +183,19 @@ Result<proto::JobResult> RunJob(const proto::JobSpec& spec, const JobContext& co
       result.set_ok(true);
       break;
     }
+    case proto::COLLECT:
+    case proto::TRAIN_PERCEPTION:
+    case proto::ABSTRACT:
+    case proto::TRAIN_POLICY:
+    case proto::EVALUATE: {
+      VABS_ASSIGN_OR_RETURN(result, RunStudyKind(spec, context));
+      break;
+    }
     default:
       result.set_ok(false);
       result.set_failure(proto::DETERMINISTIC);
       result.set_error(std::string("job kind ") + GetJobKind(spec.kind()).name +
-                       " is not built yet in this worker (code version " + CodeVersion() + ")");
+                       " is not known to this worker (code version " + CodeVersion() + ")");
       break;
   }
   result.set_wall_s(
@@ -129,6 +203,9 @@ Result<proto::JobResult> RunJob(const proto::JobSpec& spec, const JobContext& co
   return result;
 }
 
-std::vector<std::string> Capabilities() { return {"noop", "sleep", "fail", "crash", "hash_chain"}; }
+std::vector<std::string> Capabilities() {
+  return {"noop",    "sleep",           "fail",     "crash",        "hash_chain",
+          "collect", "train_perception", "abstract", "train_policy", "evaluate"};
+}
 
 }  // namespace vabs::jobs

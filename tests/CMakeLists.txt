@@ -3,6 +3,7 @@
 add_subdirectory(shared)
 add_subdirectory(sim)
 add_subdirectory(results)
+add_subdirectory(jobs)
 add_subdirectory(browser)
 add_subdirectory(curve)
 add_subdirectory(deploy)

@@ -50,17 +50,14 @@ TEST(StudyPlan, PlanIsDeterministicAndSeedChangesKeys) {
   EXPECT_NE(a[0].seed(), c[0].seed());
 }
 
-TEST(StudyPlan, RealKindsAreRejectedUntilBuilt) {
+TEST(StudyPlan, RealKindsArePlannedAndRunnable) {
   auto spec = Quick();
   spec.clear_synthetic();
   const auto jobs = PlanStudy(spec);
   EXPECT_EQ(jobs[0].kind(), proto::COLLECT);
   EXPECT_EQ(jobs.back().kind(), proto::EVALUATE);
-  EXPECT_EQ(jobs.back().evaluate().routes(), 25);
-  const Status s = CheckRunnable(jobs, "quick.textproto");
-  EXPECT_EQ(s.code(), StatusCode::kInvalidArgument);
-  EXPECT_NE(s.message().find("job kind collect is not built yet; add synthetic"), std::string::npos)
-      << s.message();
+  EXPECT_EQ(jobs.back().evaluate().routes(), spec.evaluate().routes());
+  EXPECT_TRUE(CheckRunnable(jobs, "quick.textproto").ok());
 }
 
 TEST(StudyPlan, FailStagesTurnIntoFailJobs) {

@@ -1,0 +1,175 @@
+// collect: the expert drives, the cameras record (DESIGN §3, §4; after CARLA 0.8.4's data
+// collector). Control set: Town01 in the train weathers with 30–60 vehicles and 50–100
+// pedestrians, noise injected into the executed controls while the clean expert controls are
+// the labels, three cameras with the side-camera steering correction, the first frames of every
+// episode and every failed episode dropped. Perception set: front-camera images with labels and
+// boxes, sparser in time so that n images cover many scenes.
+#include <cmath>
+#include <filesystem>
+
+#include "jobs/dataset/shard.h"
+#include "jobs/kinds.h"
+#include "jobs/sim_camera.h"
+#include "shared/rng.h"
+#include "sim/expert.h"
+#include "sim/nocrash.h"
+
+namespace vabs::jobs {
+namespace {
+
+struct CollectPlan {
+  int skip_first_steps = 20;  // the car starts still, traffic is settling: not recorded
+  int record_every = 3;       // control set: a frame every 0.3 s
+  int max_steps = 600;        // an episode lasts at most 60 s (bounds the per-episode buffer)
+  bool three_cameras = true;
+};
+
+CollectPlan PlanFor(bool perception) {
+  CollectPlan p;
+  if (perception) {
+    p.record_every = 10;
+    p.max_steps = 400;
+    p.three_cameras = false;
+  }
+  return p;
+}
+
+sim::Command RecordedCommand(sim::Command c) {
+  return c == sim::Command::kReachGoal ? sim::Command::kFollowLane : c;
+}
+
+}  // namespace
+
+double SideCameraSteerCorrection(double speed_mps) {
+  const double v_kmh = std::max(0.0, speed_mps) * 3.6;
+  const double c = 6.0 * std::atan(0.5236 * 6.0 / (v_kmh + 0.05)) / M_PI;
+  return std::min(c, 0.3);
+}
+
+Result<proto::JobResult> RunCollect(const proto::JobSpec& spec, const JobContext& context) {
+  proto::JobResult result = StartResult(spec);
+  const auto& p = spec.collect();
+  if (p.frames() <= 0 || p.weathers().empty() || p.image_width() <= 0 || p.image_height() <= 0) {
+    return Deterministic(result, "collect: frames, weathers and the image size must be set");
+  }
+  auto town_or = sim::LoadTown(p.town());
+  if (!town_or.ok()) return Deterministic(result, "collect: " + town_or.status().ToString());
+  std::shared_ptr<const sim::Town> town = *town_or;
+  const CollectPlan plan = PlanFor(p.perception());
+  const sim::StaticScene scene = sim::BuildStaticScene(*town);
+  sim::Renderer renderer;
+  sim::DynamicScene dynamic;
+  sim::Frame frame;
+
+  struct Camera {
+    sim::CameraSpec spec;
+    CameraSlot slot;
+    double steer_sign;  // side-camera correction: + for left, − for right
+  };
+  std::vector<Camera> cameras = {
+      {sim::FrontCamera(p.image_width(), p.image_height()), CameraSlot::kCentre, 0.0}};
+  if (plan.three_cameras) {
+    cameras.push_back({sim::SideCamera(30.0f, p.image_width(), p.image_height()),
+                       CameraSlot::kLeft, +1.0});
+    cameras.push_back({sim::SideCamera(-30.0f, p.image_width(), p.image_height()),
+                       CameraSlot::kRight, -1.0});
+  }
+
+  DatasetFormat format;
+  format.width = p.image_width();
+  format.height = p.image_height();
+  const std::string name = p.perception() ? "perception" : "control";
+  DatasetWriter writer(context.output_dir + "/" + name, format);
+
+  Rng rng(spec.seed());
+  int64_t kept = 0, episodes = 0, dropped_episodes = 0, steps_total = 0;
+  std::vector<Sample> episode_samples;
+  for (uint32_t episode = 0; kept < p.frames(); ++episode) {
+    if (context.IsCancelled()) return Status::Cancelled("collect cancelled");
+    if (episode > 100000) return Deterministic(result, "collect: the expert fails every episode");
+    const uint64_t episode_seed = DeriveSeed(spec.seed(), episode);
+    Rng erng(episode_seed);
+    // A random route of the town: start and goal drawn by the route generator.
+    const auto routes = sim::GenerateRoutes(*town, episode_seed);
+    if (routes.empty()) return Deterministic(result, "collect: no route in " + p.town());
+    const sim::Route route = routes[erng.Int(0, static_cast<int64_t>(routes.size()) - 1)];
+    sim::WorldConfig config;
+    config.density = sim::Density::kRegular;
+    config.seed = episode_seed;
+    config.vehicles = static_cast<int>(erng.Int(30, 60));
+    config.pedestrians = static_cast<int>(erng.Int(50, 100));
+    config.time_limit_s = 1e6;  // episodes end at max_steps or the goal
+    auto world_or = sim::World::Create(town, config, route);
+    if (!world_or.ok()) continue;  // no room for this traffic draw: try another episode
+    sim::World world = std::move(world_or).value();
+    sim::Expert expert;
+    sim::NoiseInjector noise(DeriveSeed(episode_seed, 1));
+    const int weather = p.weathers(static_cast<int>(erng.Int(0, p.weathers_size() - 1)));
+
+    episode_samples.clear();
+    for (int step = 0; step < plan.max_steps && !world.done(); ++step) {
+      const sim::Controls clean = expert.Act(world);
+      if (step >= plan.skip_first_steps && step % plan.record_every == 0) {
+        sim::BuildDynamicScene(world, scene, &dynamic);
+        for (const auto& cam : cameras) {
+          sim::RenderOptions options;
+          options.weather = weather;
+          options.seed = episode_seed;
+          options.step = step;
+          VABS_RETURN_IF_ERROR(
+              renderer.Render(scene, dynamic, EgoPose2D(world), cam.spec, options, &frame));
+          Sample s;
+          s.rgb = frame.rgb;
+          s.labels = frame.labels;
+          for (const auto& b : frame.boxes) {
+            s.boxes.push_back({b.class_id, static_cast<uint16_t>(b.x0), static_cast<uint16_t>(b.y0),
+                               static_cast<uint16_t>(b.x1), static_cast<uint16_t>(b.y1),
+                               b.visible_fraction});
+          }
+          s.speed_mps = static_cast<float>(world.ego().speed_mps);
+          s.command = static_cast<uint8_t>(RecordedCommand(world.command()));
+          const double correction = cam.steer_sign * SideCameraSteerCorrection(world.ego().speed_mps);
+          s.steer = static_cast<float>(std::clamp(clean.steer + correction, -1.0, 1.0));
+          s.throttle = static_cast<float>(clean.throttle);
+          s.brake = static_cast<float>(clean.brake);
+          s.camera = cam.slot;
+          s.weather = static_cast<uint8_t>(weather);
+          s.episode = episode;
+          s.step = static_cast<uint32_t>(step);
+          episode_samples.push_back(std::move(s));
+        }
+      }
+      world.Step(p.perception() ? clean : noise.Apply(clean));
+      ++steps_total;
+    }
+    ++episodes;
+    const bool failed = world.outcome() != sim::Outcome::kRunning &&
+                        world.outcome() != sim::Outcome::kSuccess;
+    if (failed) {
+      ++dropped_episodes;
+      continue;
+    }
+    for (auto& s : episode_samples) {
+      if (kept >= p.frames()) break;
+      VABS_RETURN_IF_ERROR(writer.Add(std::move(s)));
+      ++kept;
+    }
+    context.Report({kept, p.frames(), 0.0, 0.0});
+  }
+  VABS_RETURN_IF_ERROR(writer.Finish());
+
+  auto metric = [&](const char* n, double v) {
+    auto* m = result.add_metrics();
+    m->set_name(n);
+    m->set_value(v);
+  };
+  metric("samples", static_cast<double>(kept));
+  metric("episodes", static_cast<double>(episodes));
+  metric("dropped_episodes", static_cast<double>(dropped_episodes));
+  metric("steps", static_cast<double>(steps_total));
+  metric("bytes", static_cast<double>(writer.bytes_written()));
+  result.set_ok(true);
+  return result;
+}
+
+}  // namespace vabs::jobs

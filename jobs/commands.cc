@@ -1,0 +1,148 @@
+// `vabs drive MODEL --town Town02 --weather 14 --density regular --route 4 --out ep.avi`:
+// one closed-loop episode of a trained policy, recorded as MJPEG: RGB | the abstraction the
+// policy saw | command, speed and controls. Prints the episode's outcome as a JSON line.
+#include "jobs/commands.h"
+
+#include <CLI/CLI.hpp>
+#include <filesystem>
+#include <nlohmann/json.hpp>
+#include <opencv2/imgproc.hpp>
+#include <opencv2/videoio.hpp>
+
+#include "jobs/dataset/annotation.h"
+#include "jobs/evaluation.h"
+#include "jobs/kinds.h"
+#include "sim/classes.h"
+#include "sim/nocrash.h"
+
+namespace vabs::jobs {
+namespace {
+
+namespace fs = std::filesystem;
+
+int Fail(const Status& s) {
+  std::fprintf(stderr, "vabs drive: %s\n", s.ToString().c_str());
+  return s.code() == StatusCode::kInvalidArgument || s.code() == StatusCode::kNotFound ? 2 : 1;
+}
+
+// Colours of a policy's reduced class ids (the simulator's palette of the class they stand for).
+std::vector<cv::Vec3b> AbstractionPalette(const PolicyAbstraction& a) {
+  std::vector<cv::Vec3b> palette(256, cv::Vec3b(0, 0, 0));
+  if (a.kind == "rgb") return palette;
+  const auto names = ClassNames(a.classes);
+  for (size_t i = 0; i < names.size(); ++i) {
+    uint8_t rgb[3];
+    sim::LabelColour(static_cast<uint8_t>(*sim::ClassFromName(names[i])), rgb);
+    palette[i] = cv::Vec3b(rgb[2], rgb[1], rgb[0]);  // BGR
+  }
+  return palette;
+}
+
+}  // namespace
+
+int RunDriveCommand(int argc, char** argv) {
+  CLI::App app{"Drive one NoCrash episode with a trained policy and record it (MJPEG AVI): "
+               "RGB | abstraction | command, speed, controls"};
+  std::string model, town = "Town02", density_name = "regular", out = "drive.avi";
+  int weather = 14, route = 0, scale = 3, threads = 1;
+  uint64_t seed = 0;
+  bool json_flag = false;
+  app.add_option("MODEL", model,
+                 "a policy: <store>/<key>/policy.ckpt or its folder <store>/<key>")
+      ->required();
+  app.add_option("--town", town, "Town01 or Town02")->capture_default_str();
+  app.add_option("--weather", weather, "CARLA weather id (test: 10, 14)")
+      ->check(CLI::Range(0, 14))
+      ->capture_default_str();
+  app.add_option("--density", density_name, "empty, regular or dense")->capture_default_str();
+  app.add_option("--route", route, "NoCrash route 0..24")->check(CLI::Range(0, 24))->capture_default_str();
+  app.add_option("--seed", seed, "evaluation seed (traffic, lights)")->capture_default_str();
+  app.add_option("--out", out, "output video (.avi, MJPEG)")->capture_default_str();
+  app.add_option("--scale", scale, "upscale factor of the video")->check(CLI::Range(1, 8))->capture_default_str();
+  app.add_option("--threads", threads, "torch threads")->check(CLI::Range(1, 256))->capture_default_str();
+  app.add_flag("--json", json_flag, "(the summary is always one JSON line)");
+  CLI11_PARSE(app, argc, argv);
+
+  if (fs::path(out).extension() != ".avi") {
+    return Fail(Status::InvalidArgument("--out " + out + ": vabs writes MJPEG AVI; name it .avi"));
+  }
+  std::string path = model;
+  if (fs::is_directory(path)) path += "/policy.ckpt";
+  const std::string store_root = fs::path(path).parent_path().parent_path().string();
+  auto density = sim::ParseDensity(density_name);
+  if (!density.ok()) return Fail(density.status());
+  SetComputeThreads(threads);
+  auto agent = LoadAgent(path, store_root);
+  if (!agent.ok()) return Fail(agent.status());
+  const PolicyAbstraction& abs = agent->policy->abstraction();
+  const auto palette = AbstractionPalette(abs);
+
+  const int w = agent->policy->width(), h = agent->policy->height();
+  cv::VideoWriter video;
+  const cv::Size size(2 * w * scale, h * scale + 40);
+  if (!video.open(out, cv::VideoWriter::fourcc('M', 'J', 'P', 'G'), 10.0, size)) {
+    return Fail(Status::Unavailable("cannot open " + out + " for writing; check its folder"));
+  }
+  EvalOptions options;
+  options.town = town;
+  options.density = *density;
+  options.max_batch = 1;
+  options.on_step = [&](const StepView& v) {
+    cv::Mat canvas(size, CV_8UC3, cv::Scalar(20, 20, 20));
+    if (!v.frame->rgb.empty()) {
+      cv::Mat rgb(h, w, CV_8UC3, const_cast<uint8_t*>(v.frame->rgb.data())), bgr, big;
+      cv::cvtColor(rgb, bgr, cv::COLOR_RGB2BGR);
+      cv::resize(bgr, big, {w * scale, h * scale}, 0, 0, cv::INTER_NEAREST);
+      big.copyTo(canvas(cv::Rect(0, 0, w * scale, h * scale)));
+    }
+    cv::Mat right(h, w, CV_8UC3);
+    for (int i = 0; i < w * h; ++i) {
+      if (v.abstraction != nullptr) {
+        right.at<cv::Vec3b>(i / w, i % w) = palette[v.abstraction[i]];
+      } else {
+        uint8_t c[3];
+        sim::LabelColour(v.frame->labels[i], c);
+        right.at<cv::Vec3b>(i / w, i % w) = cv::Vec3b(c[2], c[1], c[0]);
+      }
+    }
+    cv::Mat big;
+    cv::resize(right, big, {w * scale, h * scale}, 0, 0, cv::INTER_NEAREST);
+    big.copyTo(canvas(cv::Rect(w * scale, 0, w * scale, h * scale)));
+    char text[200];
+    std::snprintf(text, sizeof(text), "%s  %.1f km/h  steer %+.2f thr %.2f brk %.2f  t %.1f s",
+                  sim::CommandName(v.world->command()), v.world->ego().speed_mps * 3.6,
+                  v.controls.steer, v.controls.throttle, v.controls.brake, v.world->time_s());
+    cv::putText(canvas, text, {8, h * scale + 26}, cv::FONT_HERSHEY_SIMPLEX, 0.5,
+                cv::Scalar(230, 230, 230), 1, cv::LINE_AA);
+    video.write(canvas);
+  };
+  const std::vector<EvalEpisode> episodes = {
+      {route, weather, EvalEpisodeSeed(seed, route, weather, *density)}};
+  std::vector<proto::Episode> rows;
+  try {
+    auto r = RunClosedLoop(*agent->policy, agent->perception.get(), episodes, options);
+    if (!r.ok()) return Fail(r.status());
+    rows = *r;
+  } catch (const std::exception& e) {
+    return Fail(Status::Internal(std::string("drive: ") + e.what()));
+  }
+  video.release();
+  const auto& e = rows[0];
+  nlohmann::json j = {{"model", path},
+                      {"abstraction", abs.kind},
+                      {"town", town},
+                      {"weather", weather},
+                      {"density", density_name},
+                      {"route", route},
+                      {"seed", e.seed()},
+                      {"outcome", sim::OutcomeName(static_cast<sim::Outcome>(e.outcome()))},
+                      {"steps", e.steps()},
+                      {"distance_m", e.distance_m()},
+                      {"route_length_m", e.route_length_m()},
+                      {"red_lights", e.red_lights()},
+                      {"video", out}};
+  std::printf("%s\n", j.dump().c_str());
+  return 0;
+}
+
+}  // namespace vabs::jobs

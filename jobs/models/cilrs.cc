@@ -1,0 +1,180 @@
+#include "jobs/models/cilrs.h"
+
+#include <algorithm>
+
+namespace vabs::jobs {
+namespace {
+
+namespace nn = torch::nn;
+
+// A ResNet basic block: two 3×3 convs with BatchNorm, a 1×1 projection when the shape changes.
+class BasicBlockImpl : public nn::Module {
+ public:
+  BasicBlockImpl(int in, int out, int stride)
+      : conv1_(nn::Conv2dOptions(in, out, 3).stride(stride).padding(1).bias(false)),
+        bn1_(out),
+        conv2_(nn::Conv2dOptions(out, out, 3).padding(1).bias(false)),
+        bn2_(out) {
+    register_module("conv1", conv1_);
+    register_module("bn1", bn1_);
+    register_module("conv2", conv2_);
+    register_module("bn2", bn2_);
+    if (stride != 1 || in != out) {
+      down_ = nn::Sequential(nn::Conv2d(nn::Conv2dOptions(in, out, 1).stride(stride).bias(false)),
+                             nn::BatchNorm2d(out));
+      register_module("down", down_);
+    }
+  }
+  torch::Tensor forward(torch::Tensor x) {
+    auto y = torch::relu(bn1_(conv1_(x)));
+    y = bn2_(conv2_(y));
+    return torch::relu(y + (down_ ? down_->forward(x) : x));
+  }
+
+ private:
+  nn::Conv2d conv1_;
+  nn::BatchNorm2d bn1_;
+  nn::Conv2d conv2_;
+  nn::BatchNorm2d bn2_;
+  nn::Sequential down_{nullptr};
+};
+TORCH_MODULE(BasicBlock);
+
+struct BackboneShape {
+  int stem_channels, stem_kernel;
+  bool stem_pool;
+  std::vector<int> widths;
+  std::vector<int> blocks;
+};
+
+Result<BackboneShape> ShapeOf(const std::string& name) {
+  if (name == "resnet_small") return BackboneShape{16, 5, false, {16, 32, 64, 128}, {1, 1, 1, 1}};
+  if (name == "resnet18") return BackboneShape{64, 7, true, {64, 128, 256, 512}, {2, 2, 2, 2}};
+  if (name == "resnet34") return BackboneShape{64, 7, true, {64, 128, 256, 512}, {3, 4, 6, 3}};
+  return Status::InvalidArgument("policy backbone \"" + name +
+                                 "\" is unknown; use resnet_small, resnet18 or resnet34");
+}
+
+// Output size of a conv along one axis.
+int ConvOut(int n, int k, int s, int p) { return (n + 2 * p - k) / s + 1; }
+
+nn::Sequential Mlp(std::initializer_list<int> sizes, double dropout, bool last_plain) {
+  nn::Sequential s;
+  std::vector<int> v(sizes);
+  for (size_t i = 0; i + 1 < v.size(); ++i) {
+    s->push_back(nn::Linear(v[i], v[i + 1]));
+    const bool last = i + 2 == v.size();
+    if (last && last_plain) break;
+    s->push_back(nn::ReLU());
+    if (dropout > 0 && !last) s->push_back(nn::Dropout(dropout));
+  }
+  return s;
+}
+
+}  // namespace
+
+Status CheckCilrsConfig(const CilrsConfig& c) {
+  VABS_RETURN_IF_ERROR(ShapeOf(c.backbone).status());
+  if (c.in_channels <= 0 || c.width < 16 || c.height < 16) {
+    return Status::InvalidArgument("policy input " + std::to_string(c.in_channels) + "×" +
+                                   std::to_string(c.width) + "×" + std::to_string(c.height) +
+                                   " is too small (at least 1×16×16)");
+  }
+  return Status::Ok();
+}
+
+int CommandBranch(int command) {
+  switch (command) {
+    case 3:
+      return 1;
+    case 4:
+      return 2;
+    case 5:
+      return 3;
+    default:
+      return 0;
+  }
+}
+
+CilrsNetImpl::CilrsNetImpl(const CilrsConfig& config) : config_(config) {
+  const BackboneShape shape = *ShapeOf(config.backbone);
+  int h = config.height, w = config.width;
+  auto count_conv = [&](int in, int out, int k, int s, int p) {
+    h = ConvOut(h, k, s, p);
+    w = ConvOut(w, k, s, p);
+    flops_ += 2.0 * in * out * k * k * h * w;
+  };
+  backbone_ = nn::Sequential();
+  backbone_->push_back(nn::Conv2d(nn::Conv2dOptions(config.in_channels, shape.stem_channels,
+                                                    shape.stem_kernel)
+                                      .stride(2)
+                                      .padding(shape.stem_kernel / 2)
+                                      .bias(false)));
+  count_conv(config.in_channels, shape.stem_channels, shape.stem_kernel, 2, shape.stem_kernel / 2);
+  backbone_->push_back(nn::BatchNorm2d(shape.stem_channels));
+  backbone_->push_back(nn::ReLU());
+  if (shape.stem_pool) {
+    backbone_->push_back(nn::MaxPool2d(nn::MaxPool2dOptions(3).stride(2).padding(1)));
+    h = ConvOut(h, 3, 2, 1);
+    w = ConvOut(w, 3, 2, 1);
+  }
+  int in = shape.stem_channels;
+  for (size_t stage = 0; stage < shape.widths.size(); ++stage) {
+    for (int b = 0; b < shape.blocks[stage]; ++b) {
+      const int stride = (b == 0 && stage > 0) ? 2 : 1;
+      const int out = shape.widths[stage];
+      backbone_->push_back(BasicBlock(in, out, stride));
+      count_conv(in, out, 3, stride, 1);
+      count_conv(out, out, 3, 1, 1);
+      if (stride != 1 || in != out) flops_ += 2.0 * in * out * h * w;
+      in = out;
+    }
+  }
+  backbone_->push_back(nn::AdaptiveAvgPool2d(nn::AdaptiveAvgPool2dOptions({1, 1})));
+  backbone_->push_back(nn::Flatten());
+  register_module("backbone", backbone_);
+  // CILRS: the perception module outputs 512 features (ResNet's pooled output, or a projection).
+  image_fc_ = register_module("image_fc", nn::Linear(in, 512));
+  speed_in_ = register_module("speed_in", Mlp({1, 128, 128}, 0.0, false));
+  join_ = register_module("join", Mlp({512 + 128, 512}, 0.0, false));
+  branches_ = register_module("branches", nn::ModuleList());
+  for (int i = 0; i < kBranches; ++i) {
+    branches_->push_back(Mlp({512, 256, 256, 3}, config.dropout, true));
+  }
+  speed_head_ = register_module("speed_head", Mlp({512, 256, 256, 1}, config.dropout, true));
+}
+
+CilrsOutput CilrsNetImpl::forward(const torch::Tensor& image, const torch::Tensor& speed) {
+  auto features = torch::relu(image_fc_(backbone_->forward(image)));  // [B, 512]
+  auto joined = join_->forward(torch::cat({features, speed_in_->forward(speed)}, 1));  // [B, 512]
+  std::vector<torch::Tensor> outs;
+  for (const auto& branch : *branches_) {
+    outs.push_back(branch->as<nn::Sequential>()->forward(joined));  // [B, 3]
+  }
+  return {torch::stack(outs, 1), speed_head_->forward(features)};  // [B, 4, 3], [B, 1]
+}
+
+torch::Tensor SelectBranch(const torch::Tensor& controls, const torch::Tensor& branch) {
+  const auto index = branch.view({-1, 1, 1}).expand({controls.size(0), 1, 3});
+  return controls.gather(1, index).squeeze(1);  // [B, 3]
+}
+
+torch::Tensor CilrsLoss(const CilrsOutput& out, const torch::Tensor& branch,
+                        const torch::Tensor& target_controls, const torch::Tensor& target_speed) {
+  static const float kWeights[3] = {0.5f, 0.45f, 0.05f};
+  const auto weights = torch::from_blob(const_cast<float*>(kWeights), {1, 3}, torch::kFloat32);
+  const auto chosen = SelectBranch(out.controls, branch);                  // [B, 3]
+  const auto control_loss = ((chosen - target_controls).abs() * weights).sum(1).mean();
+  const auto speed_loss = (out.speed - target_speed).abs().mean();
+  return 0.95 * control_loss + 0.05 * speed_loss;
+}
+
+void TestTimeControls(float* steer, float* throttle, float* brake) {
+  *steer = std::clamp(*steer, -1.0f, 1.0f);
+  *throttle = std::clamp(*throttle, 0.0f, 1.0f);
+  *brake = std::clamp(*brake, 0.0f, 1.0f);
+  if (*brake < 0.05f) *brake = 0.0f;
+  if (*throttle > *brake) *brake = 0.0f;
+}
+
+}  // namespace vabs::jobs

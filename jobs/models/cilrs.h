@@ -1,0 +1,64 @@
+// The CILRS policy (DESIGN §4, Codevilla et al. 2019): a ResNet image branch, a speed input,
+// a join, four command branches and a speed head. Internal to jobs/ (includes torch).
+#pragma once
+
+#include <torch/torch.h>
+
+#include <string>
+
+#include "shared/status.h"
+
+namespace vabs::jobs {
+
+struct CilrsConfig {
+  std::string backbone = "resnet_small";  // "resnet_small" | "resnet18" | "resnet34"
+  int in_channels = 6;  // K one-hot channels, or 3 for RGB
+  int width = 200, height = 88;
+  double dropout = 0.5;
+};
+
+// InvalidArgument naming the backbone if it is unknown.
+Status CheckCilrsConfig(const CilrsConfig& c);
+
+// Commands → branch: 2 follow lane → 0, 3 left → 1, 4 right → 2, 5 straight → 3 (0 → 0).
+int CommandBranch(int command);
+inline constexpr int kBranches = 4;
+inline constexpr double kSpeedNormMps = 12.0;
+
+struct CilrsOutput {
+  torch::Tensor controls;  // [B, 4, 3] steer, throttle, brake of every branch
+  torch::Tensor speed;     // [B, 1] predicted speed / kSpeedNormMps
+};
+
+class CilrsNetImpl : public torch::nn::Module {
+ public:
+  explicit CilrsNetImpl(const CilrsConfig& config);
+  // image: [B, C, H, W] float; speed: [B, 1] speed / kSpeedNormMps.
+  CilrsOutput forward(const torch::Tensor& image, const torch::Tensor& speed);
+  // The image branch's FLOPs (multiply-adds × 2) for one sample, counted from the layers.
+  double ForwardFlops() const { return flops_; }
+  const CilrsConfig& config() const { return config_; }
+
+ private:
+  CilrsConfig config_;
+  torch::nn::Sequential backbone_{nullptr};
+  torch::nn::Linear image_fc_{nullptr};
+  torch::nn::Sequential speed_in_{nullptr}, join_{nullptr}, speed_head_{nullptr};
+  torch::nn::ModuleList branches_{nullptr};
+  double flops_ = 0;
+};
+TORCH_MODULE(CilrsNet);
+
+// The branch of each sample selected: controls [B, 4, 3], branch [B] int64 → [B, 3].
+torch::Tensor SelectBranch(const torch::Tensor& controls, const torch::Tensor& branch);
+
+// CILRS loss: 0.95 · mean_b Σ_k w_k |a_k − â_k| (w = 0.5, 0.45, 0.05 for steer, throttle,
+// brake, on the commanded branch) + 0.05 · mean_b |v − v̂| (speeds normalised).
+torch::Tensor CilrsLoss(const CilrsOutput& out, const torch::Tensor& branch,
+                        const torch::Tensor& target_controls, const torch::Tensor& target_speed);
+
+// CILRS's test-time rule: brake < 0.05 → 0; brake = 0 when throttle > brake. Also clamps the
+// controls to their ranges.
+void TestTimeControls(float* steer, float* throttle, float* brake);
+
+}  // namespace vabs::jobs

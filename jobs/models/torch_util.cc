@@ -1,0 +1,73 @@
+#include "jobs/models/torch_util.h"
+
+#include <dlfcn.h>
+
+#include <sstream>
+
+#include "jobs/kinds.h"
+
+namespace vabs::jobs {
+
+void UseTorchThreads(int threads) {
+  // OpenBLAS reads OPENBLAS_NUM_THREADS when it loads, before main: set it at run time (the
+  // symbol exists only when libtorch links OpenBLAS, hence dlsym).
+  static const bool blas_single = [] {
+    using SetThreads = void (*)(int);
+    if (auto f = reinterpret_cast<SetThreads>(dlsym(RTLD_DEFAULT, "openblas_set_num_threads"))) f(1);
+    return true;
+  }();
+  (void)blas_single;
+  threads = std::max(1, threads);
+  if (torch::get_num_threads() != threads) torch::set_num_threads(threads);
+}
+
+void SetComputeThreads(int threads) { UseTorchThreads(threads); }
+
+std::string SaveModuleBytes(torch::nn::Module& module, torch::optim::Optimizer* optimizer) {
+  torch::serialize::OutputArchive model_archive;
+  module.save(model_archive);
+  torch::serialize::OutputArchive archive;
+  archive.write("model", model_archive);
+  if (optimizer != nullptr) {
+    torch::serialize::OutputArchive optim_archive;
+    optimizer->save(optim_archive);
+    archive.write("optimizer", optim_archive);
+  }
+  std::ostringstream out;
+  archive.save_to(out);
+  return out.str();
+}
+
+Status LoadModuleBytes(const std::string& bytes, const std::string& source,
+                       torch::nn::Module& module, torch::optim::Optimizer* optimizer) {
+  try {
+    std::istringstream in(bytes);
+    torch::serialize::InputArchive archive;
+    archive.load_from(in);
+    torch::serialize::InputArchive model_archive;
+    if (!archive.try_read("model", model_archive)) {
+      return Status::Corruption(source + ": the model file holds no weights");
+    }
+    module.load(model_archive);
+    if (optimizer != nullptr) {
+      torch::serialize::InputArchive optim_archive;
+      if (!archive.try_read("optimizer", optim_archive)) {
+        return Status::Corruption(source + ": the checkpoint holds no optimizer state");
+      }
+      optimizer->load(optim_archive);
+    }
+  } catch (const std::exception& e) {
+    std::string what = e.what();
+    if (what.size() > 300) what = what.substr(0, 300) + "…";
+    return Status::Corruption(source + ": weights do not load (" + what + ")");
+  }
+  return Status::Ok();
+}
+
+void SetLearningRate(torch::optim::Adam& optimizer, double lr) {
+  for (auto& group : optimizer.param_groups()) {
+    static_cast<torch::optim::AdamOptions&>(group.options()).lr(lr);
+  }
+}
+
+}  // namespace vabs::jobs

@@ -1,0 +1,332 @@
+// train_policy: CILRS behaviour cloning on one abstraction of the control set, for one training
+// seed (DESIGN §4). The mainline reads top to bottom: load the data, build the net, loop over
+// minibatches (uniform with replacement), validate, drop the LR on a plateau, checkpoint.
+//
+// The training seed fixes the initialisation, the minibatch order (indices of iteration i are
+// drawn from DeriveSeed(seed, i)) and the dropout masks (torch is reseeded every iteration),
+// so a resumed training continues exactly where it stopped and the same seed with the same
+// thread count gives the same weights.
+//
+// A batch of 120 goes through as micro-batches of 30 with gradient accumulation: at 200×88 a
+// whole batch is cache-bound (DESIGN §8: 52 → 268 samples/s). BatchNorm statistics therefore
+// come from micro-batches of 30 — a deliberate choice.
+#include <chrono>
+#include <filesystem>
+#include <fstream>
+#include <nlohmann/json.hpp>
+
+#include "jobs/dataset/annotation.h"
+#include "jobs/dataset/shard.h"
+#include "jobs/kinds.h"
+#include "jobs/models/checkpoint.h"
+#include "jobs/models/cilrs.h"
+#include "jobs/models/torch_util.h"
+#include "jobs/policy_config.h"
+#include "jobs/sample_pool.h"
+#include "shared/rng.h"
+
+namespace vabs::jobs {
+namespace {
+
+namespace fs = std::filesystem;
+using Clock = std::chrono::steady_clock;
+
+constexpr int kMicroBatch = 30;
+constexpr char kResumeKind[] = "cilrs-resume";
+
+// The abstraction a variant's policy sees, and where its data comes from.
+Result<PolicyAbstraction> AbstractionOf(const proto::Variant& v, const std::string& data_dir) {
+  PolicyAbstraction a;
+  if (v.has_rgb()) return a;
+  std::ifstream in(data_dir + "/abstraction.json");
+  if (!in) return Status::Corruption(data_dir + "/abstraction.json is missing");
+  try {
+    const auto j = nlohmann::json::parse(in);
+    a.kind = j.at("kind").get<std::string>();
+    a.classes = static_cast<proto::ClassSet>(j.at("classes").get<int>());
+    a.perception_model = j.at("perception_model").get<std::string>();
+  } catch (const std::exception& e) {
+    return Status::Corruption(data_dir + "/abstraction.json: " + e.what());
+  }
+  if (ClassCount(a.classes) == 0) {
+    return Status::Corruption(data_dir + "/abstraction.json: no class set");
+  }
+  return a;
+}
+
+struct Batch {
+  torch::Tensor images;    // [B, C, H, W] (channels-last strides)
+  torch::Tensor speed;     // [B, 1] normalised
+  torch::Tensor branch;    // [B] int64
+  torch::Tensor controls;  // [B, 3]
+};
+
+Batch MakeBatch(const SamplePool& pool, const std::vector<int64_t>& idx, size_t from, size_t n,
+                const PolicyAbstraction& a, int width, int height) {
+  const int c = a.channels();
+  Batch b;
+  auto images = torch::empty({static_cast<int64_t>(n), height, width, c});  // [B, H, W, C]
+  b.speed = torch::empty({static_cast<int64_t>(n), 1});
+  b.controls = torch::empty({static_cast<int64_t>(n), 3});
+  std::vector<int64_t> branch(n);
+  auto speed = b.speed.accessor<float, 2>();
+  auto controls = b.controls.accessor<float, 2>();
+  for (size_t i = 0; i < n; ++i) {
+    const Sample& s = pool.at(idx[from + i]);
+    FillPolicyInput(a, a.kind == "rgb" ? s.rgb.data() : s.labels.data(), width, height,
+                    images[static_cast<int64_t>(i)].data_ptr<float>());
+    speed[i][0] = s.speed_mps / kSpeedNormMps;
+    controls[i][0] = s.steer;
+    controls[i][1] = s.throttle;
+    controls[i][2] = s.brake;
+    branch[i] = CommandBranch(s.command);
+  }
+  b.images = images.permute({0, 3, 1, 2});
+  b.branch = torch::tensor(branch, torch::kInt64);
+  return b;
+}
+
+// Loss on up to `max_samples` validation samples, eval mode, no grad.
+double ValidationLoss(CilrsNet& net, const SamplePool& val, const PolicyAbstraction& a, int w,
+                      int h, int max_samples) {
+  if (val.size() == 0) return 0.0;
+  torch::NoGradGuard no_grad;
+  net->eval();
+  const int64_t n = std::min<int64_t>(val.size(), max_samples);
+  std::vector<int64_t> idx(n);
+  for (int64_t i = 0; i < n; ++i) idx[i] = i * val.size() / n;
+  double total = 0;
+  for (int64_t from = 0; from < n; from += 60) {
+    const size_t m = static_cast<size_t>(std::min<int64_t>(60, n - from));
+    const Batch b = MakeBatch(val, idx, static_cast<size_t>(from), m, a, w, h);
+    const auto out = net->forward(b.images, b.speed);
+    total += CilrsLoss(out, b.branch, b.controls, b.speed).item<double>() * m;
+  }
+  net->train();
+  return total / n;
+}
+
+// What a resumable checkpoint carries beside the weights and Adam's state.
+struct LoopState {
+  int64_t iteration = 0;
+  double lr = 0;
+  double best_val = 1e30;
+  int bad_evals = 0;
+  std::vector<proto::TrainingPoint> curve;
+};
+
+nlohmann::json LoopStateJson(const LoopState& s, uint64_t seed, const std::string& key) {
+  nlohmann::json curve = nlohmann::json::array();
+  for (const auto& p : s.curve) {
+    curve.push_back({p.step(), p.loss(), p.val_loss(), p.learning_rate()});
+  }
+  return {{"key", key},          {"seed", seed},          {"iteration", s.iteration},
+          {"lr", s.lr},          {"best_val", s.best_val}, {"bad_evals", s.bad_evals},
+          {"curve", curve}};
+}
+
+}  // namespace
+
+Result<proto::JobResult> RunTrainPolicy(const proto::JobSpec& spec, const JobContext& context) {
+  proto::JobResult result = StartResult(spec);
+  const auto& p = spec.train_policy();
+  const auto& variant = p.variant();
+  const uint64_t seed = spec.seed();
+  const int iterations = p.policy().iterations();
+  const int batch = p.policy().batch() > 0 ? p.policy().batch() : 120;
+  double lr = p.policy().learning_rate() > 0 ? p.policy().learning_rate() : 2e-4;
+  if (iterations <= 0) return Deterministic(result, "train_policy: iterations must be > 0");
+  UseTorchThreads(context.threads);
+
+  // The data: the control set itself for RGB, else the variant's abstraction of it.
+  const std::string file = variant.has_rgb() ? "control/index.json" : "abstraction/index.json";
+  VABS_ASSIGN_OR_RETURN(const std::string input_dir, InputWithFile(spec, context, file));
+  const std::string data_dir = input_dir + "/" + fs::path(file).parent_path().string();
+  auto abstraction_or = AbstractionOf(variant, data_dir);
+  if (!abstraction_or.ok()) return Deterministic(result, abstraction_or.status().ToString());
+  const PolicyAbstraction abstraction = *abstraction_or;
+  auto reader_or = DatasetReader::Open(data_dir);
+  if (!reader_or.ok()) return Deterministic(result, reader_or.status().ToString());
+  const DatasetReader reader = std::move(reader_or).value();
+  if (abstraction.kind == "rgb" ? !reader.format().has_rgb : !reader.format().has_labels) {
+    return Deterministic(result, data_dir + ": the dataset lacks the images this policy needs");
+  }
+  const int width = reader.format().width, height = reader.format().height;
+
+  // Episodes with index % 10 == 9 are held out for validation (whole episodes: no near
+  // duplicates of training frames).
+  auto pools_or = SamplePool::Load(reader, /*max_bytes=*/int64_t{3} << 30, seed,
+                                   [](const Sample& s) { return s.episode % 10 != 9; });
+  if (!pools_or.ok()) return Deterministic(result, pools_or.status().ToString());
+  SamplePool& train = pools_or->first;
+  const SamplePool& val = pools_or->second;
+  if (train.size() < batch) {
+    return Deterministic(result, data_dir + ": " + std::to_string(train.size()) +
+                                     " training samples, fewer than one batch of " +
+                                     std::to_string(batch));
+  }
+
+  PolicyConfig config;
+  config.net.backbone = p.policy().backbone().empty() ? "resnet_small" : p.policy().backbone();
+  config.net.in_channels = abstraction.channels();
+  config.net.width = width;
+  config.net.height = height;
+  config.abstraction = abstraction;
+  if (Status s = CheckCilrsConfig(config.net); !s.ok()) return Deterministic(result, s.ToString());
+
+  torch::manual_seed(seed);
+  CilrsNet net(config.net);
+  for (auto& w : net->parameters()) {  // conv weights channels last, like the inputs
+    if (w.dim() == 4) w.set_data(w.data().contiguous(torch::MemoryFormat::ChannelsLast));
+  }
+  net->train();
+  torch::optim::Adam optimizer(net->parameters(), torch::optim::AdamOptions(lr));
+
+  // Resume a preempted attempt from its last checkpoint.
+  const std::string resume_dir = context.store_root.empty()
+                                     ? context.output_dir + "/.resume"
+                                     : context.store_root + "/.resume/" + spec.key();
+  const std::string resume_path = resume_dir + "/policy.ckpt";
+  LoopState state;
+  state.lr = lr;
+  if (auto ckpt = ReadCheckpoint(resume_path, kResumeKind); ckpt.ok()) {
+    try {
+      const auto j = nlohmann::json::parse(ckpt->config_json);
+      if (j.at("key") == spec.key() && j.at("seed") == seed &&
+          LoadModuleBytes(ckpt->payload, resume_path, *net, &optimizer).ok()) {
+        state.iteration = j.at("iteration");
+        state.lr = j.at("lr");
+        state.best_val = j.at("best_val");
+        state.bad_evals = j.at("bad_evals");
+        for (const auto& c : j.at("curve")) {
+          auto& pt = state.curve.emplace_back();
+          pt.set_step(c[0]);
+          pt.set_loss(c[1]);
+          pt.set_val_loss(c[2]);
+          pt.set_learning_rate(c[3]);
+        }
+        SetLearningRate(optimizer, state.lr);
+      }
+    } catch (const std::exception&) {
+      state = LoopState{};  // unusable checkpoint: start over
+      state.lr = lr;
+    }
+  }
+  const int64_t resumed_from = state.iteration;
+
+  const int eval_every = std::max(25, iterations / 20);
+  const int patience = 5;  // evaluations without improvement before LR × 0.1
+  const auto start = Clock::now();
+  auto last_checkpoint = start;
+  double loss_sum = 0;
+  int loss_count = 0;
+  std::vector<int64_t> idx(batch);
+  for (; state.iteration < iterations; ++state.iteration) {
+    if (context.IsCancelled()) {
+      // Preempted: keep the work done so far for the next attempt.
+      std::error_code ec;
+      fs::create_directories(resume_dir, ec);
+      (void)WriteCheckpoint(resume_path, {kResumeKind, LoopStateJson(state, seed, spec.key()).dump(),
+                                          SaveModuleBytes(*net, &optimizer)});
+      return Status::Cancelled("train_policy cancelled at iteration " +
+                               std::to_string(state.iteration));
+    }
+    const int64_t it = state.iteration;
+    // A dataset larger than the memory budget streams: every 200 iterations the oldest
+    // resident shard makes room for the next one.
+    if (it > 0 && it % 200 == 0) {
+      if (Status s = train.Rotate(); !s.ok()) return Deterministic(result, s.ToString());
+    }
+    Rng rng(DeriveSeed(seed, static_cast<uint64_t>(it)));
+    for (auto& i : idx) i = static_cast<int64_t>(rng.Below(static_cast<uint64_t>(train.size())));
+    torch::manual_seed(DeriveSeed(seed ^ 0x5eed, static_cast<uint64_t>(it)));  // dropout masks
+
+    optimizer.zero_grad();
+    double batch_loss = 0;
+    for (int from = 0; from < batch; from += kMicroBatch) {
+      const int n = std::min(kMicroBatch, batch - from);
+      const Batch b = MakeBatch(train, idx, from, n, abstraction, width, height);
+      const auto out = net->forward(b.images, b.speed);
+      const auto loss = CilrsLoss(out, b.branch, b.controls, b.speed) * (double(n) / batch);
+      loss.backward();
+      batch_loss += loss.item<double>();
+    }
+    if (!std::isfinite(batch_loss)) {
+      return Deterministic(result, "train_policy diverged: the loss is " +
+                                       std::to_string(batch_loss) + " at iteration " +
+                                       std::to_string(it) + " (lower policy.learning_rate)");
+    }
+    optimizer.step();
+    loss_sum += batch_loss;
+    ++loss_count;
+
+    const bool last = it + 1 == iterations;
+    if ((it + 1) % eval_every == 0 || last) {
+      const double val_loss = ValidationLoss(net, val.size() > 0 ? val : train, abstraction,
+                                             width, height, 600);
+      auto& pt = state.curve.emplace_back();
+      pt.set_step(it + 1);
+      pt.set_loss(loss_sum / std::max(1, loss_count));
+      pt.set_val_loss(val_loss);
+      pt.set_learning_rate(state.lr);
+      loss_sum = 0;
+      loss_count = 0;
+      if (val_loss < state.best_val * 0.999) {
+        state.best_val = val_loss;
+        state.bad_evals = 0;
+      } else if (++state.bad_evals >= patience) {
+        state.lr *= 0.1;
+        state.bad_evals = 0;
+        SetLearningRate(optimizer, state.lr);
+      }
+    }
+    const double elapsed = std::chrono::duration<double>(Clock::now() - start).count();
+    if ((it + 1) % 10 == 0 || last) {
+      const double per_it = elapsed / double(it + 1 - resumed_from);
+      context.Report({it + 1, iterations, batch_loss, per_it * double(iterations - it - 1)});
+    }
+    if (Clock::now() - last_checkpoint > std::chrono::seconds(60) && !last) {
+      std::error_code ec;
+      fs::create_directories(resume_dir, ec);
+      ++state.iteration;  // the checkpoint holds the state after this iteration
+      (void)WriteCheckpoint(resume_path, {kResumeKind, LoopStateJson(state, seed, spec.key()).dump(),
+                                          SaveModuleBytes(*net, &optimizer)});
+      --state.iteration;
+      last_checkpoint = Clock::now();
+    }
+  }
+  const double train_s = std::chrono::duration<double>(Clock::now() - start).count();
+
+  config.training = {{"seed", seed},
+                     {"training_seed", p.training_seed()},
+                     {"iterations", iterations},
+                     {"batch", batch},
+                     {"micro_batch", kMicroBatch},
+                     {"final_lr", state.lr},
+                     {"train_samples", train.size()},
+                     {"val_samples", val.size()},
+                     {"threads", context.threads}};
+  net->eval();
+  VABS_RETURN_IF_ERROR(WriteCheckpoint(context.output_dir + "/policy.ckpt",
+                                       {kPolicyModelKind, PolicyConfigJson(config),
+                                        SaveModuleBytes(*net)}));
+  std::error_code ec;
+  fs::remove_all(resume_dir, ec);
+
+  for (const auto& pt : state.curve) *result.add_curve() = pt;
+  auto metric = [&](const char* n, double v) {
+    auto* m = result.add_metrics();
+    m->set_name(n);
+    m->set_value(v);
+  };
+  const auto& final_point = state.curve.back();
+  metric("train_loss", final_point.loss());
+  metric("val_loss", final_point.val_loss());
+  metric("samples_per_s", double(iterations - resumed_from) * batch / std::max(1e-9, train_s));
+  metric("resumed_from", static_cast<double>(resumed_from));
+  metric("gflop_per_sample_forward", net->ForwardFlops() / 1e9);
+  result.set_ok(true);
+  return result;
+}
+
+}  // namespace vabs::jobs

@@ -1,0 +1,215 @@
+// The CILRS policy: shapes, branch selection, the loss by hand, determinism, overfitting,
+// model files, and batched against one-at-a-time closed-loop evaluation.
+#include <gtest/gtest.h>
+
+#include <filesystem>
+#include <fstream>
+
+#include "jobs/evaluation.h"
+#include "jobs/job.h"
+#include "jobs/models/checkpoint.h"
+#include "jobs/models/cilrs.h"
+#include "jobs/policy.h"
+#include "shared/job_key.h"
+
+namespace vabs::jobs {
+namespace {
+
+namespace fs = std::filesystem;
+
+TEST(Cilrs, OutputShapesAndBranchSelection) {
+  torch::manual_seed(1);
+  CilrsConfig c;
+  c.in_channels = 6;
+  c.width = 64;
+  c.height = 32;
+  CilrsNet net(c);
+  net->eval();
+  const auto out = net->forward(torch::rand({5, 6, 32, 64}), torch::rand({5, 1}));
+  EXPECT_EQ(out.controls.sizes(), (std::vector<int64_t>{5, 4, 3}));
+  EXPECT_EQ(out.speed.sizes(), (std::vector<int64_t>{5, 1}));
+
+  // controls[b][k][j] = 100 b + 10 k + j: the selected branch shows in the tens.
+  auto controls = torch::empty({4, 4, 3});
+  for (int b = 0; b < 4; ++b)
+    for (int k = 0; k < 4; ++k)
+      for (int j = 0; j < 3; ++j) controls[b][k][j] = 100 * b + 10 * k + j;
+  const std::vector<int> commands = {2, 3, 4, 5};  // follow, left, right, straight
+  std::vector<int64_t> branch;
+  for (int cmd : commands) branch.push_back(CommandBranch(cmd));
+  const auto chosen = SelectBranch(controls, torch::tensor(branch));
+  for (int b = 0; b < 4; ++b) {
+    EXPECT_EQ(chosen[b][0].item<float>(), 100 * b + 10 * b) << "command " << commands[b];
+    EXPECT_EQ(chosen[b][2].item<float>(), 100 * b + 10 * b + 2);
+  }
+  EXPECT_EQ(CommandBranch(0), 0);  // reach goal drives like follow lane
+}
+
+TEST(Cilrs, LossEqualsTheHandComputedValue) {
+  // Two samples; sample 0 on branch 1 (left), sample 1 on branch 3 (straight).
+  CilrsOutput out;
+  out.controls = torch::zeros({2, 4, 3});
+  out.controls[0][1][0] = 0.2;  // steer
+  out.controls[0][1][1] = 0.5;  // throttle
+  out.controls[0][1][2] = 0.0;  // brake
+  out.controls[1][3][0] = -0.1;
+  out.controls[1][3][1] = 0.0;
+  out.controls[1][3][2] = 1.0;
+  out.controls[0][0][0] = 99;   // other branches must not count
+  out.speed = torch::tensor({{0.5f}, {0.0f}});
+  const auto branch = torch::tensor({int64_t{1}, int64_t{3}});
+  const auto target = torch::tensor({{0.0f, 0.7f, 0.0f}, {0.1f, 0.0f, 0.6f}});
+  const auto speed = torch::tensor({{0.25f}, {0.5f}});
+  // |Δ| weighted 0.5/0.45/0.05: sample 0: 0.5·0.2 + 0.45·0.2 = 0.19; sample 1: 0.5·0.2 +
+  // 0.05·0.4 = 0.12; mean 0.155. Speed: (0.25 + 0.5)/2 = 0.375. Loss 0.95·0.155 + 0.05·0.375.
+  const double expected = 0.95 * 0.155 + 0.05 * 0.375;
+  EXPECT_NEAR(CilrsLoss(out, branch, target, speed).item<double>(), expected, 1e-6);
+}
+
+TEST(Cilrs, TestTimeBrakeRule) {
+  float s = 0.2f, t = 0.6f, b = 0.3f;
+  TestTimeControls(&s, &t, &b);
+  EXPECT_EQ(b, 0.0f);  // throttle > brake
+  s = 0, t = 0.1f, b = 0.04f;
+  TestTimeControls(&s, &t, &b);
+  EXPECT_EQ(b, 0.0f);  // brake < 0.05
+  s = 3, t = 0.1f, b = 0.5f;
+  TestTimeControls(&s, &t, &b);
+  EXPECT_EQ(b, 0.5f);
+  EXPECT_EQ(s, 1.0f);
+}
+
+// A tiny real pipeline in a temp store: collect (64×32) → privileged abstraction → policy.
+class PolicyPipeline : public ::testing::Test {
+ protected:
+  static void SetUpTestSuite() {
+    root_ = new std::string(fs::temp_directory_path() / ("vabs_policy_test_" + std::to_string(getpid())));
+    fs::create_directories(*root_);
+    proto::JobSpec collect;
+    collect.set_kind(proto::COLLECT);
+    collect.set_seed(7);
+    auto* c = collect.mutable_collect();
+    c->set_town("Town01");
+    c->add_weathers(1);
+    c->set_frames(360);
+    c->set_image_width(64);
+    c->set_image_height(32);
+    collect.set_key("collect");
+    ASSERT_TRUE(Run(collect).ok());
+
+    proto::JobSpec abstract;
+    abstract.set_kind(proto::ABSTRACT);
+    abstract.set_seed(1);
+    abstract.mutable_abstract()->mutable_variant()->set_name("priv6");
+    abstract.mutable_abstract()->mutable_variant()->mutable_privileged()->set_classes(proto::SIX);
+    abstract.add_input_keys("collect");
+    abstract.set_key("abstract");
+    ASSERT_TRUE(Run(abstract).ok());
+  }
+  static void TearDownTestSuite() {
+    fs::remove_all(*root_);
+    delete root_;
+  }
+
+  static Result<proto::JobResult> Run(const proto::JobSpec& spec) {
+    JobContext context;
+    context.store_root = *root_;
+    context.output_dir = *root_ + "/" + spec.key();
+    fs::create_directories(context.output_dir);
+    auto r = RunJob(spec, context);
+    if (r.ok() && !r->ok()) return Status::Internal(spec.key() + ": " + r->error());
+    return r;
+  }
+
+  static proto::JobSpec TrainSpec(const std::string& key, uint64_t seed, int iterations) {
+    proto::JobSpec spec;
+    spec.set_kind(proto::TRAIN_POLICY);
+    spec.set_seed(seed);
+    auto* p = spec.mutable_train_policy();
+    p->mutable_variant()->set_name("priv6");
+    p->mutable_variant()->mutable_privileged()->set_classes(proto::SIX);
+    p->mutable_policy()->set_backbone("resnet_small");
+    p->mutable_policy()->set_iterations(iterations);
+    p->mutable_policy()->set_batch(60);
+    p->mutable_policy()->set_learning_rate(1e-3);
+    spec.add_input_keys("abstract");
+    spec.set_key(key);
+    return spec;
+  }
+
+  static std::string Weights(const std::string& key) {
+    auto f = ReadCheckpoint(*root_ + "/" + key + "/policy.ckpt");
+    EXPECT_TRUE(f.ok()) << f.status().ToString();
+    return f.ok() ? f->payload : "";
+  }
+
+  static std::string* root_;
+};
+std::string* PolicyPipeline::root_ = nullptr;
+
+TEST_F(PolicyPipeline, SameSeedSameWeightsOtherSeedOther) {
+  ASSERT_TRUE(Run(TrainSpec("a", 11, 8)).ok());
+  ASSERT_TRUE(Run(TrainSpec("b", 11, 8)).ok());
+  ASSERT_TRUE(Run(TrainSpec("c", 12, 8)).ok());
+  EXPECT_EQ(Weights("a"), Weights("b"));
+  EXPECT_NE(Weights("a"), Weights("c"));
+}
+
+TEST_F(PolicyPipeline, OverfitsAFewHundredFrames) {
+  auto r = Run(TrainSpec("overfit", 3, 150));
+  ASSERT_TRUE(r.ok()) << r.status().ToString();
+  ASSERT_GE(r->curve_size(), 2);
+  const double first = r->curve(0).loss(), last = r->curve(r->curve_size() - 1).loss();
+  EXPECT_LT(last, 0.6 * first) << "first " << first << " last " << last;
+}
+
+TEST_F(PolicyPipeline, ModelFileRoundTripsAndDamageIsRejectedWithItsPath) {
+  ASSERT_TRUE(Run(TrainSpec("m", 5, 2)).ok());
+  const std::string path = *root_ + "/m/policy.ckpt";
+  auto policy = Policy::Load(path);
+  ASSERT_TRUE(policy.ok()) << policy.status().ToString();
+  EXPECT_EQ((*policy)->abstraction().kind, "privileged");
+  EXPECT_EQ((*policy)->width(), 64);
+
+  std::string bytes;
+  {
+    std::ifstream in(path, std::ios::binary);
+    bytes.assign(std::istreambuf_iterator<char>(in), {});
+  }
+  const std::string truncated = *root_ + "/truncated.ckpt", flipped = *root_ + "/flipped.ckpt";
+  std::ofstream(truncated, std::ios::binary) << bytes.substr(0, bytes.size() / 2);
+  std::string f = bytes;
+  f[f.size() - 100] ^= 0x40;
+  std::ofstream(flipped, std::ios::binary) << f;
+  for (const auto& bad : {truncated, flipped}) {
+    auto r = Policy::Load(bad);
+    ASSERT_FALSE(r.ok());
+    EXPECT_EQ(r.status().code(), StatusCode::kCorruption);
+    EXPECT_NE(r.status().message().find(bad), std::string::npos) << r.status().message();
+  }
+}
+
+TEST_F(PolicyPipeline, BatchedEvaluationEqualsOneAtATime) {
+  ASSERT_TRUE(Run(TrainSpec("eval", 9, 40)).ok());
+  auto agent = LoadAgent(*root_ + "/eval/policy.ckpt", *root_);
+  ASSERT_TRUE(agent.ok()) << agent.status().ToString();
+  std::vector<EvalEpisode> episodes;
+  for (int route : {0, 1, 2}) episodes.push_back({route, 10, EvalEpisodeSeed(5, route, 10, sim::Density::kRegular)});
+  EvalOptions options;
+  options.town = "Town02";
+  options.density = sim::Density::kRegular;
+  auto batched = RunClosedLoop(*agent->policy, nullptr, episodes, options);
+  options.max_batch = 1;
+  auto single = RunClosedLoop(*agent->policy, nullptr, episodes, options);
+  ASSERT_TRUE(batched.ok()) << batched.status().ToString();
+  ASSERT_TRUE(single.ok()) << single.status().ToString();
+  for (size_t i = 0; i < episodes.size(); ++i) {
+    EXPECT_NE((*batched)[i].outcome(), proto::OUTCOME_UNSPECIFIED);
+    EXPECT_EQ((*batched)[i].outcome(), (*single)[i].outcome()) << "episode " << i;
+    EXPECT_EQ((*batched)[i].steps(), (*single)[i].steps()) << "episode " << i;
+    EXPECT_EQ((*batched)[i].state_hash(), (*single)[i].state_hash()) << "episode " << i;
+  }
+}
+
+}  // namespace
+}  // namespace vabs::jobs
