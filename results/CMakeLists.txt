@@ -5,6 +5,7 @@ add_library(vabs_results STATIC
   statistics.cc
   report.cc
   dashboard.cc
+  cost_table.cc
   commands.cc)
 add_library(vabs::results ALIAS vabs_results)
 target_link_libraries(vabs_results PUBLIC vabs_shared nlohmann_json::nlohmann_json

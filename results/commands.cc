@@ -6,6 +6,7 @@
 #include <cstdio>
 #include <iostream>
 
+#include "results/cost_table.h"
 #include "results/dashboard.h"
 #include "results/report.h"
 #include "shared/textproto.h"
@@ -131,6 +132,30 @@ int RunDashboardCommand(int argc, char** argv) {
   int signal = 0;
   sigwait(&stop_signals, &signal);
   server.Stop();
+  return 0;
+}
+
+int RunCostCommand(int argc, char** argv) {
+  CLI::App app{
+      "Print Table I (what annotating each variant's perception training set costs) for the "
+      "variants of a study spec, and the paper's five reference rows.",
+      "vabs cost"};
+  std::string study_path;
+  bool json_lines = false;
+  app.add_option("study", study_path, "study spec (.textproto)")->required();
+  app.add_flag("--json", json_lines,
+               "one JSON object per row: {\"table\": \"cost\" | \"cost_paper\", ...}");
+  try {
+    app.parse(argc, argv);
+  } catch (const CLI::ParseError& e) {
+    return app.exit(e) == 0 ? 0 : 2;
+  }
+  proto::StudySpec spec;
+  Status loaded = LoadTextProto(study_path, &spec);
+  if (!loaded.ok()) return Fail("cost", loaded);
+  auto report = BuildCostReport(spec, study_path);
+  if (!report.ok()) return Fail("cost", report.status());
+  std::cout << (json_lines ? RenderJsonLines(*report) : RenderMarkdown(*report));
   return 0;
 }
 

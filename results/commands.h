@@ -1,4 +1,4 @@
-// Subcommands of the vabs binary owned by results/: reports and the dashboard
+// Subcommands of the vabs binary owned by results/: reports, the dashboard and the annotation cost
 #pragma once
 
 namespace vabs::results {
@@ -7,5 +7,8 @@ namespace vabs::results {
 int RunReportCommand(int argc, char** argv);
 // `vabs dashboard ...`: returns the process exit code (0 ok, 2 bad usage or input, 1 failure).
 int RunDashboardCommand(int argc, char** argv);
+// `vabs cost STUDY [--json]`: Table I for a study spec's variants and the paper's rows.
+// Returns the process exit code (0 ok, 2 bad usage or input).
+int RunCostCommand(int argc, char** argv);
 
 }  // namespace vabs::results

@@ -11,7 +11,8 @@ add_executable(results_tests
   statistics_test.cc
   schema_test.cc
   report_test.cc
-  dashboard_test.cc)
+  dashboard_test.cc
+  cost_table_test.cc)
 target_link_libraries(results_tests PRIVATE results_test_fixture vabs_results SQLite::SQLite3
                       $<IF:$<TARGET_EXISTS:httplib::httplib>,httplib::httplib,PkgConfig::HTTPLIB>
                       GTest::gtest_main)
