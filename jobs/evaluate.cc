@@ -130,12 +130,13 @@ Result<std::vector<proto::Episode>> RunClosedLoop(Policy& policy, PerceptionMode
         ++steps_done;
       }
       std::erase_if(running, [&](const Running& r) {
-        if (!r.world->done()) return false;
         const sim::World& w = *r.world;
+        const bool cut = options.max_steps > 0 && w.step_count() >= options.max_steps;
+        if (!w.done() && !cut) return false;
         auto& row = rows[r.index];
         row.set_route(episodes[r.index].route);
         row.set_weather(episodes[r.index].weather);
-        row.set_outcome(static_cast<proto::Outcome>(w.outcome()));
+        row.set_outcome(w.done() ? static_cast<proto::Outcome>(w.outcome()) : proto::TIMEOUT);
         row.set_steps(static_cast<int32_t>(w.step_count()));
         row.set_distance_m(w.distance_m());
         row.set_route_length_m(w.plan().length_m);

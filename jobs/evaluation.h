@@ -35,6 +35,9 @@ struct EvalOptions {
   sim::Density density = sim::Density::kEmpty;
   // Episodes stepped together; 0 = all of them. 1 runs them one after another.
   int max_batch = 0;
+  // > 0 ends every episode after this many steps as a timeout (tests and tools only; the
+  // NoCrash time limit applies otherwise).
+  int max_steps = 0;
   std::function<void(const StepView&)> on_step;  // may be empty
   const JobContext* context = nullptr;           // cancel flag and progress; may be null
 };

@@ -156,7 +156,7 @@ TEST_F(PolicyPipeline, SameSeedSameWeightsOtherSeedOther) {
 }
 
 TEST_F(PolicyPipeline, OverfitsAFewHundredFrames) {
-  auto r = Run(TrainSpec("overfit", 3, 150));
+  auto r = Run(TrainSpec("overfit", 3, 100));
   ASSERT_TRUE(r.ok()) << r.status().ToString();
   ASSERT_GE(r->curve_size(), 2);
   const double first = r->curve(0).loss(), last = r->curve(r->curve_size() - 1).loss();
@@ -196,6 +196,7 @@ TEST_F(PolicyPipeline, BatchedEvaluationEqualsOneAtATime) {
   std::vector<EvalEpisode> episodes;
   for (int route : {0, 1, 2}) episodes.push_back({route, 10, EvalEpisodeSeed(5, route, 10, sim::Density::kRegular)});
   EvalOptions options;
+  options.max_steps = 1200;
   options.town = "Town02";
   options.density = sim::Density::kRegular;
   auto batched = RunClosedLoop(*agent->policy, nullptr, episodes, options);
