@@ -33,8 +33,8 @@ trap cleanup EXIT
 
 # 1. A running local study. Its jobs are synthetic hash chains, sized so the study runs for
 # some 20 s on two cores: long enough to watch it progress.
-sed 's/iterations: 200000/iterations: 400000/; s/^name: "quick"/name: "browser"/' \
-  "$here/../../studies/quick.textproto" >"$tmp/browser.textproto"
+sed 's/iterations: 200000/iterations: 400000/; s/^name: "quick_synthetic"/name: "browser"/' \
+  "$here/../../studies/quick_synthetic.textproto" >"$tmp/browser.textproto"
 (cd "$tmp" && exec "$vabs" local browser.textproto --workers 2 --db local.db --store store \
    --http 127.0.0.1:0 --no-progress -v >local.out 2>local.err) &
 server=$!

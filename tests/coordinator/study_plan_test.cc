@@ -12,7 +12,7 @@ namespace vabs::coordinator {
 namespace {
 
 proto::StudySpec Quick() {
-  auto spec = LoadStudySpec(std::string(SourceDir()) + "/studies/quick.textproto");
+  auto spec = LoadStudySpec(std::string(SourceDir()) + "/studies/quick_synthetic.textproto");
   EXPECT_TRUE(spec.ok()) << spec.status().ToString();
   return spec.ok() ? *spec : proto::StudySpec();
 }
@@ -37,6 +37,20 @@ TEST(StudyPlan, QuickStudyHasThePapersDagShape) {
   EXPECT_EQ(stages["evaluate"], 36);         // x 3 densities
   EXPECT_EQ(jobs.size(), 55u);
   EXPECT_TRUE(CheckRunnable(jobs, "quick").ok());
+}
+
+TEST(StudyPlan, ShippedStudiesValidateAndPlan) {
+  for (const char* name : {"quick", "smoke", "paper", "slurm_test"}) {
+    auto spec = LoadStudySpec(std::string(SourceDir()) + "/studies/" + name + ".textproto");
+    ASSERT_TRUE(spec.ok()) << name << ": " << spec.status().ToString();
+    const auto jobs = PlanStudy(*spec);
+    EXPECT_GT(jobs.size(), 0u) << name;
+    EXPECT_TRUE(CheckRunnable(jobs, name).ok()) << name;
+  }
+  auto quick = LoadStudySpec(std::string(SourceDir()) + "/studies/quick.textproto");
+  ASSERT_TRUE(quick.ok());
+  EXPECT_FALSE(quick->has_synthetic()) << "the quick study runs the real job kinds";
+  EXPECT_EQ(PlanStudy(*quick).size(), 55u);
 }
 
 TEST(StudyPlan, PlanIsDeterministicAndSeedChangesKeys) {

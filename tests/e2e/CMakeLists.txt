@@ -5,3 +5,11 @@ target_link_libraries(e2e_tests PRIVATE vabs_shared vabs_results vabs_coordinato
 target_compile_definitions(e2e_tests PRIVATE VABS_BINARY="$<TARGET_FILE:vabs>")
 add_dependencies(e2e_tests vabs)
 gtest_discover_tests(e2e_tests DISCOVERY_TIMEOUT 30 PROPERTIES LABELS e2e TIMEOUT 120)
+
+# The smoke study (studies/smoke.textproto): every real job kind end to end, a few minutes.
+add_executable(e2e_smoke_tests smoke_study_test.cc)
+target_link_libraries(e2e_smoke_tests PRIVATE SQLite::SQLite3 GTest::gtest_main)
+target_compile_definitions(e2e_smoke_tests PRIVATE VABS_BINARY="$<TARGET_FILE:vabs>"
+                           VABS_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
+add_dependencies(e2e_smoke_tests vabs)
+gtest_discover_tests(e2e_smoke_tests DISCOVERY_TIMEOUT 30 PROPERTIES LABELS e2e TIMEOUT 600)

@@ -1,0 +1,62 @@
+// The smallest real study (studies/smoke.textproto) end to end through `vabs local`: every
+// real job kind runs, Table III has numbers in every planned cell, and a second run on the
+// same store reuses every finished key.
+#include <gtest/gtest.h>
+#include <sqlite3.h>
+
+#include <string>
+
+#include "tests/e2e/process.h"
+
+namespace vabs::testing {
+namespace {
+
+// One integer from a query on a study file.
+int64_t QueryInt(const std::string& db, const std::string& sql) {
+  sqlite3* h = nullptr;
+  EXPECT_EQ(sqlite3_open_v2(db.c_str(), &h, SQLITE_OPEN_READONLY, nullptr), SQLITE_OK);
+  sqlite3_stmt* st = nullptr;
+  EXPECT_EQ(sqlite3_prepare_v2(h, sql.c_str(), -1, &st, nullptr), SQLITE_OK)
+      << sql << ": " << sqlite3_errmsg(h);
+  int64_t v = -1;
+  if (st != nullptr && sqlite3_step(st) == SQLITE_ROW) v = sqlite3_column_int64(st, 0);
+  sqlite3_finalize(st);
+  sqlite3_close(h);
+  return v;
+}
+
+TEST(SmokeStudy, EveryRealKindRunsFillsTableIIIAndReusesItsKeys) {
+  TempDir dir;
+  const std::string spec = std::string(VABS_SOURCE_DIR) + "/studies/smoke.textproto";
+  const std::string store = dir / "store", db = dir / "smoke.db";
+  Process first({"local", spec, "--workers", "2", "--db", db, "--store", store, "--no-progress",
+                 "--json"},
+                dir / "first.out");
+  ASSERT_EQ(first.Wait(std::chrono::minutes(8)), 0) << first.err() << first.out();
+
+  // 1 + 1 collect, 2 perception, 2 abstract, 4 policies, 4 evaluations.
+  EXPECT_EQ(QueryInt(db, "SELECT count(*) FROM jobs WHERE state = 'done'"), 14);
+  for (const char* kind : {"collect_control", "collect_perception", "train_perception",
+                           "abstract", "train_policy", "evaluate"}) {
+    EXPECT_GT(QueryInt(db, std::string("SELECT count(*) FROM jobs WHERE state = 'done' AND "
+                                       "stage = '") + kind + "'"), 0) << kind;
+  }
+  // Every planned Table III cell has all its seeds and a mean.
+  EXPECT_EQ(QueryInt(db, "SELECT count(*) FROM seed_stats"), 2);
+  EXPECT_EQ(QueryInt(db, "SELECT count(*) FROM seed_stats WHERE mean IS NULL OR "
+                         "seeds != planned_seeds"), 0);
+  EXPECT_EQ(QueryInt(db, "SELECT count(*) FROM episodes"), 2 * 2 * 2);  // variants × seeds × routes
+  EXPECT_GT(QueryInt(db, "SELECT count(*) FROM training_curves"), 0);
+  EXPECT_GT(QueryInt(db, "SELECT count(*) FROM perception_metrics"), 0);
+
+  // The same study on the same store: every key is imported, nothing runs.
+  Process second({"local", spec, "--workers", "2", "--db", dir / "again.db", "--store", store,
+                  "--no-progress", "--json"},
+                 dir / "second.out");
+  ASSERT_EQ(second.Wait(std::chrono::minutes(2)), 0) << second.err();
+  EXPECT_NE(second.out().find("\"imported\":14"), std::string::npos) << second.out();
+  EXPECT_NE(second.out().find("\"jobs_run\":0"), std::string::npos) << second.out();
+}
+
+}  // namespace
+}  // namespace vabs::testing
