@@ -18,7 +18,7 @@ namespace vabs::jobs {
 namespace {
 
 struct CollectPlan {
-  int skip_first_steps = 20;  // the car starts still, traffic is settling: not recorded
+  int skip_first_steps = 5;   // the first 0.5 s (traffic settling) is not recorded; the start is
   int record_every = 3;       // control set: a frame every 0.3 s
   int max_steps = 600;        // an episode lasts at most 60 s (bounds the per-episode buffer)
   bool three_cameras = true;
