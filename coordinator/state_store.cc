@@ -125,9 +125,9 @@ Result<std::unique_ptr<StateStore>> StateStore::Open(const std::string& db_path)
   VABS_PREP(episode,
             "INSERT OR REPLACE INTO episodes(job_key, variant, training_seed, town, weather_split,"
             " weather, density, repetition, route, outcome, steps, distance_m, route_length_m,"
-            " red_lights, seed, state_hash) SELECT key, variant, coalesce(training_seed, 0), town,"
-            " weather_split, ?2, density, repetition, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10"
-            " FROM jobs WHERE id=?1");
+            " red_lights, seed, state_hash, hit_while_stopped) SELECT key, variant,"
+            " coalesce(training_seed, 0), town, weather_split, ?2, density, repetition, ?3, ?4, ?5,"
+            " ?6, ?7, ?8, ?9, ?10, ?11 FROM jobs WHERE id=?1");
   VABS_PREP(curve,
             "INSERT OR REPLACE INTO training_curves(job_key, variant, training_seed, step, loss,"
             " val_loss, learning_rate) SELECT key, variant, coalesce(training_seed, 0), ?2, ?3,"
@@ -353,6 +353,7 @@ Status StateStore::WriteResultRows(int64_t id, const std::string& key,
                              .Bind(8, e.red_lights())
                              .Bind(9, e.seed())
                              .Bind(10, e.state_hash())
+                             .Bind(11, static_cast<int64_t>(e.hit_while_stopped()))
                              .Run()
                              .WithContext("episode row of job " + key));
   }

@@ -121,6 +121,10 @@ Status Validate(const proto::StudySpec& s, const Locator& at) {
             {{"evaluate", -1}, {"routes", -1}}, "must be in 1..25 (NoCrash has 25 routes)");
   v.Require(s.evaluate().repetitions() >= 1, {{"evaluate", -1}, {"repetitions", -1}},
             "must be >= 1");
+  v.Require(s.collect().reckless_share() >= 0 && s.collect().reckless_share() <= 1,
+            {{"collect", -1}, {"reckless_share", -1}}, "must be in [0, 1] (0: traffic obeys the lights)");
+  v.Require(s.evaluate().reckless_share() >= 0 && s.evaluate().reckless_share() <= 1,
+            {{"evaluate", -1}, {"reckless_share", -1}}, "must be in [0, 1] (0: traffic obeys the lights)");
 
   v.Require(!s.densities().empty(), {{"densities", -1}},
             "is empty; use e.g. [EMPTY, REGULAR, DENSE]");
@@ -240,6 +244,7 @@ class Planner {
       p->set_perception(perception);
       p->set_image_width(width);
       p->set_image_height(height);
+      p->set_reckless_share(c.reckless_share());
       job.mutable_labels()->set_stage(stage);
       job.mutable_labels()->set_town(c.town());
       return Add(std::move(job), DeriveSeed(spec_.seed(), HashName(stage)));
@@ -317,6 +322,7 @@ class Planner {
           p->set_density(density);
           p->set_routes(e.routes());
           p->set_repetition(rep);
+          p->set_reckless_share(e.reckless_share());
           job.add_input_keys(policy);
           SetLabels(&job, "evaluate", v.name());
           auto* l = job.mutable_labels();

@@ -337,6 +337,11 @@ SELECT variant, training_seed, town, weather_split, density, n AS repetitions,
        CASE WHEN n > 1 THEN sqrt(max(0.0, (s2 - s1 * s1 / n) / (n - 1))) END AS std
 FROM sums;
 )sql",
+      // v3: whether the ego stood still when it was hit (sim: CollisionEvent::ego_standing), so
+      // that a report can show collisions that traffic caused apart (issue 11).
+      R"sql(
+ALTER TABLE episodes ADD COLUMN hit_while_stopped INTEGER NOT NULL DEFAULT 0;
+)sql",
   };
   return kMigrations;
 }

@@ -16,13 +16,29 @@ inline constexpr float kSkyDepthM = 1000.0f;
 
 // A pinhole camera mounted on the ego. Mount position in the ego frame (x forward, y left,
 // z up, origin on the ground below the ego's reference point); yaw positive to the left.
+//
+// The image is rows [crop_row0, crop_row1) of a source_width × source_height image with field
+// of view hfov_deg, resized to width × height: CILRS's camera crops rows 115–510 of CARLA's
+// 800×600, FOV 100° image and resizes them to 200×88, so its pixels are not square (fy = 0.89 fx)
+// and the image spans 28.9° above and 32.0° below the optical axis. crop_row1 = 0: no crop,
+// square pixels, the axis at the image centre.
 struct CameraSpec {
   float x_m = 2.0f, y_m = 0.0f, z_m = 1.4f;  // NoCrash mount
   float pitch_deg = -15.0f;                  // negative looks down
   float yaw_deg = 0.0f;
   float hfov_deg = 100.0f;
   int width = 200, height = 88;  // the CILRS crop, rendered straight
+  int source_width = 800, source_height = 600;
+  int crop_row0 = 115, crop_row1 = 510;
 };
+
+// Where a point in the camera frame (x right, y up, z forward along the optical axis, metres;
+// z > 0) lands in the image: pixel coordinates with (0, 0) the top-left corner of pixel (0, 0)
+// and pixel (i, j) covering [i, i + 1) × [j, j + 1).
+struct PixelPoint {
+  float u = 0, v = 0;
+};
+PixelPoint ProjectToImage(const CameraSpec& camera, float x_right, float y_up, float z_forward);
 
 // The front camera at the CILRS crop resolution (or another resolution).
 CameraSpec FrontCamera(int width = 200, int height = 88);

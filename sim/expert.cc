@@ -61,6 +61,9 @@ Controls Expert::Act(const World& world) {
   double target_mps = p_.cruise_kmh / 3.6;
   const double remaining = world.route_remaining_m();
   double begin = -ego.lane_s_m;  // path distance from the ego to the start of lanes[i]
+  // Deceleration that a stop (light, lead car) asks for now: braked directly, not through the PID.
+  double brake_need = 0;
+  bool light_ahead = false;
   for (size_t i = ego.route_index; i < plan.lanes.size() && begin < 40; ++i) {
     const Lane& lane = town.lanes[plan.lanes[i]];
     const double end = begin + lane.length_m;
@@ -68,17 +71,36 @@ Controls Expert::Act(const World& world) {
       const double turn_mps = (lane.turn == Turn::kRight ? p_.sharp_turn_kmh : p_.turn_kmh) / 3.6;
       target_mps = std::min(target_mps, ApproachSpeed(begin - 1.0, turn_mps, 2.5));
     }
-    // Stop for a red (or a yellow one can stop for) at the end of an approach lane.
-    if (lane.light_head >= 0) {
+    // The first light ahead: stop for red, and for yellow if the decision taken when it turned
+    // yellow was to stop (there was room to stop at light_decel); a decision to go stands
+    // through the red that follows, until the ego is past the line.
+    if (lane.light_head >= 0 && !light_ahead) {
+      light_ahead = true;
+      const int head = lane.light_head;
       const double stop_d = end - ego.length_m / 2 - 0.5;
-      const TrafficLightState s = world.light_state(lane.light_head);
-      const bool stop = s == TrafficLightState::kRed ||
-                        (s == TrafficLightState::kYellow && stop_d > v * v / (2 * 5.0));
-      if (stop && stop_d > -0.5 && stop_d < p_.red_light_stop_m + v * v / (2 * kStopDecel))
-        target_mps = std::min(target_mps, stop_d < 0.3 ? 0.0 : ApproachSpeed(stop_d - 0.3, 0, kStopDecel));
+      const TrafficLightState s = world.light_state(head);
+      const double room = v * v / (2 * p_.light_decel_mps2);
+      bool stop = false;
+      if (s == TrafficLightState::kGreen) {
+        yellow_head_ = -1;
+      } else if (s == TrafficLightState::kYellow) {
+        if (yellow_head_ != head) {
+          yellow_head_ = head;
+          yellow_stop_ = stop_d > room;
+        }
+        stop = yellow_stop_;
+      } else {
+        // Red: stop, unless committed to go on yellow and still rolling on.
+        stop = !(yellow_head_ == head && !yellow_stop_ && (v > 1.0 || stop_d < 1.0));
+      }
+      if (stop && stop_d > -0.5 && stop_d < std::max(p_.red_light_stop_m, room)) {
+        target_mps = std::min(target_mps, stop_d < 0.3 ? 0.0 : ApproachSpeed(stop_d - 0.3, 0, p_.light_decel_mps2));
+        brake_need = std::max(brake_need, v * v / (2 * std::max(stop_d - 0.3, 0.2)));
+      }
     }
     begin = end;
   }
+  if (!light_ahead) yellow_head_ = -1;  // past it
   target_mps = std::min(target_mps, ApproachSpeed(remaining - 0.5, 0, 2.0));
 
   // Things in the path: sample it and test the actors' distances to it.
@@ -115,28 +137,36 @@ Controls Expert::Act(const World& world) {
     const Box2 box{o.pose.position, o.pose.yaw_rad, o.length_m / 2, o.width_m / 2};
     const Vec2 axis = FromYaw(o.pose.yaw_rad);
     const double near2 = (ego.width_m / 2 + 0.3 + o.length_m / 2 + 0.5) * (ego.width_m / 2 + 0.3 + o.length_m / 2 + 0.5);
+    const double reach = ego.width_m / 2 + 0.3;
     double hit = -1;
     for (int k = 0; k < kSamples && k * kSampleStep <= p_.vehicle_follow_m + 5; ++k)
-      if ((samples[k] - o.pose.position).SquaredNorm() < near2 &&
-          CircleOverlapsBox(samples[k], ego.width_m / 2 + 0.3, box, axis)) {
+      if ((samples[k] - o.pose.position).SquaredNorm() < near2 && CircleOverlapsBox(samples[k], reach, box, axis)) {
         hit = k * kSampleStep;
+        // Refine between the samples to 0.1 m.
+        for (double back = 0.1; k > 0 && back < kSampleStep; back += 0.1) {
+          if (!CircleOverlapsBox(path.At(hit - back).position, reach, box, axis)) break;
+          hit = k * kSampleStep - back;
+        }
         break;
       }
     if (hit < 0) continue;
     // Touching the path beside or behind the ego's front (a crossing lane next to it): not a leader.
     if (hit < front && (o.pose.position - ego.pose.position).Dot(FromYaw(ego.pose.yaw_rad)) < front) continue;
-    const double gap = hit - front;
+    // Bumper to bumper: the path point is `reach` short of the box.
+    const double gap = hit + reach - front;
     // Keep stop distance behind it; follow its speed further out.
-    const double keep = p_.vehicle_stop_m - 2.0;
+    const double keep = p_.vehicle_stop_m;
     target_mps = std::min(target_mps, gap < keep ? 0.0 : ApproachSpeed(gap - keep, o.speed_mps, kStopDecel));
+    if (gap - keep < 8.0 && v > o.speed_mps)
+      brake_need = std::max(brake_need, (v * v - o.speed_mps * o.speed_mps) / (2 * std::max(gap - keep, 0.2)));
   }
   target_mps_ = target_mps;
 
   // Speed PID (P and I on the m/s error), braking when well above the target.
   const double err = target_mps - v;
-  if (target_mps < 0.05 || err < -1.0) {
+  if (target_mps < 0.05 || err < -1.0 || brake_need > 1.5) {
     c.throttle = 0;
-    c.brake = target_mps < 0.05 ? (v > 0.3 ? 1.0 : 0.5) : Clamp(-0.3 * err, 0, 1);
+    c.brake = target_mps < 0.05 ? (v > 0.3 ? 1.0 : 0.5) : Clamp(std::max(-0.3 * err, brake_need / 9.0), 0, 1);
     integral_ = 0;
   } else {
     integral_ = Clamp(integral_ + err * kStepS, -2.0, p_.max_throttle / std::max(p_.ki, 1e-6));

@@ -15,10 +15,11 @@ struct ExpertParams {
   double sharp_turn_kmh = 15.0;   // tight turns (radius < 8 m)
   double kp = 0.25, ki = 0.20, kd = 0.0;  // speed PID on m/s error
   double max_throttle = 0.75;
-  double red_light_stop_m = 10.0;      // stop for a red light within this distance (+ braking room)
+  double red_light_stop_m = 10.0;      // stop for a red light within this distance (DESIGN §3)
+  double light_decel_mps2 = 5.0;       // …or within the room to stop at this deceleration
   double pedestrian_stop_m = 12.0;     // stop for a pedestrian on the road in the path
   double pedestrian_slow_m = 35.0;     // slow from here
-  double vehicle_stop_m = 7.5;         // stop behind a lead vehicle closer than this
+  double vehicle_stop_m = 7.5;         // stop this far (bumper to bumper) behind a lead vehicle
   double vehicle_follow_m = 30.0;      // follow (match speed) from here
 };
 
@@ -35,6 +36,10 @@ class Expert {
   ExpertParams p_;
   double integral_ = 0;
   double target_mps_ = 0;
+  // The decision taken when a light first showed yellow, kept until it is green again or the
+  // ego has passed it: stop, or go on (through the red that follows).
+  int yellow_head_ = -1;
+  bool yellow_stop_ = false;
 };
 
 // Data-collection noise (DESIGN §3): ≈20% of episodes get steering noise, ≈20% throttle/brake

@@ -44,4 +44,12 @@ bool PointInBox(Vec2 p, const Box2& box) {
   return std::abs(d.Dot(u)) <= box.half_length_m && std::abs(d.Dot(u.Left())) <= box.half_width_m;
 }
 
+double SignedDistanceToBox(Vec2 p, const Box2& box) {
+  const Vec2 u = FromYaw(box.yaw_rad);
+  const Vec2 d = p - box.center;
+  const double qx = std::abs(d.Dot(u)) - box.half_length_m, qy = std::abs(d.Dot(u.Left())) - box.half_width_m;
+  const double ox = std::max(qx, 0.0), oy = std::max(qy, 0.0);
+  return std::sqrt(ox * ox + oy * oy) + std::min(std::max(qx, qy), 0.0);
+}
+
 }  // namespace vabs::sim

@@ -59,5 +59,7 @@ bool CircleOverlapsBox(Vec2 center, double radius, const Box2& box);
 bool CircleOverlapsBox(Vec2 center, double radius, const Box2& box, Vec2 axis);
 // Whether a point lies inside an oriented rectangle.
 bool PointInBox(Vec2 p, const Box2& box);
+// Distance from p to the rectangle's outline: positive outside, negative inside.
+double SignedDistanceToBox(Vec2 p, const Box2& box);
 
 }  // namespace vabs::sim

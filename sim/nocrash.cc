@@ -159,7 +159,17 @@ Result<AgentFn> MakeAgent(const std::string& name, uint64_t seed) {
 
 Result<EpisodeResult> RunEpisode(std::shared_ptr<const Town> town, const Route& route, Density density,
                                  uint64_t seed, const AgentFn& agent) {
-  VABS_ASSIGN_OR_RETURN(World world, World::Create(town, density, seed, route));
+  WorldConfig config;
+  config.density = density;
+  config.seed = seed;
+  return RunEpisode(std::move(town), route, config, agent);
+}
+
+Result<EpisodeResult> RunEpisode(std::shared_ptr<const Town> town, const Route& route, const WorldConfig& config,
+                                 const AgentFn& agent) {
+  const Density density = config.density;
+  const uint64_t seed = config.seed;
+  VABS_ASSIGN_OR_RETURN(World world, World::Create(town, config, route));
   while (!world.done()) world.Step(agent(world));
   EpisodeResult r;
   r.town = town->name;
@@ -171,6 +181,7 @@ Result<EpisodeResult> RunEpisode(std::shared_ptr<const Town> town, const Route& 
   r.distance_m = world.distance_m();
   r.route_length_m = world.plan().length_m;
   r.red_lights = world.red_lights();
+  r.hit_while_stopped = world.collision().kind != Outcome::kRunning && world.collision().ego_standing;
   r.state_hash = world.StateHash();
   return r;
 }
@@ -182,6 +193,12 @@ uint64_t EpisodeSeed(uint64_t seed, int route, Density density) {
 Result<std::vector<NoCrashRow>> RunNoCrash(std::shared_ptr<const Town> town, const std::vector<Density>& densities,
                                            const std::string& agent, uint64_t seed, int threads,
                                            std::vector<EpisodeResult>* episodes) {
+  return RunNoCrash(std::move(town), densities, agent, seed, threads, WorldConfig{}, episodes);
+}
+
+Result<std::vector<NoCrashRow>> RunNoCrash(std::shared_ptr<const Town> town, const std::vector<Density>& densities,
+                                           const std::string& agent, uint64_t seed, int threads,
+                                           const WorldConfig& traffic, std::vector<EpisodeResult>* episodes) {
   VABS_ASSIGN_OR_RETURN(std::vector<Route> routes, LoadRoutes(*town));
   {
     auto probe = MakeAgent(agent, 0);
@@ -196,7 +213,10 @@ Result<std::vector<NoCrashRow>> RunNoCrash(std::shared_ptr<const Town> town, con
       const Density d = densities[k / routes.size()];
       const uint64_t s = EpisodeSeed(seed, route.id, d);
       auto a = MakeAgent(agent, s);
-      results[k] = RunEpisode(town, route, d, s, *a);
+      WorldConfig config = traffic;
+      config.density = d;
+      config.seed = s;
+      results[k] = RunEpisode(town, route, config, *a);
     }
   };
   std::vector<std::thread> pool;
@@ -218,6 +238,8 @@ Result<std::vector<NoCrashRow>> RunNoCrash(std::shared_ptr<const Town> town, con
       case Outcome::kCollisionStatic: ++row.collision; ++row.collision_static; break;
       case Outcome::kRunning: break;
     }
+    row.hit_while_stopped += e.hit_while_stopped;
+    row.red_lights += e.red_lights;
     if (episodes) episodes->push_back(e);
   }
   return rows;

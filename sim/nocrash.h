@@ -43,18 +43,25 @@ struct EpisodeResult {
   double distance_m = 0;
   double route_length_m = 0;
   int red_lights = 0;
+  // A collision while the ego stood still (CollisionEvent::ego_standing): traffic hit it.
+  bool hit_while_stopped = false;
   std::string state_hash;
 };
 
 // Runs one episode to its end (success, collision or timeout).
 Result<EpisodeResult> RunEpisode(std::shared_ptr<const Town> town, const Route& route,
                                  Density density, uint64_t seed, const AgentFn& agent);
+// The same with the world's whole configuration (traffic behaviour such as reckless_share).
+Result<EpisodeResult> RunEpisode(std::shared_ptr<const Town> town, const Route& route,
+                                 const WorldConfig& config, const AgentFn& agent);
 
 struct NoCrashRow {
   Density density = Density::kEmpty;
   int episodes = 0;
   int success = 0, collision = 0, timeout = 0;
   int collision_vehicle = 0, collision_pedestrian = 0, collision_static = 0;
+  int hit_while_stopped = 0;  // of the collisions, those while the ego stood still
+  int red_lights = 0;         // red lights run, summed over the episodes
   double success_rate() const { return episodes ? double(success) / episodes : 0; }
   double collision_rate() const { return episodes ? double(collision) / episodes : 0; }
   double timeout_rate() const { return episodes ? double(timeout) / episodes : 0; }
@@ -65,6 +72,12 @@ struct NoCrashRow {
 Result<std::vector<NoCrashRow>> RunNoCrash(std::shared_ptr<const Town> town,
                                            const std::vector<Density>& densities,
                                            const std::string& agent, uint64_t seed, int threads,
+                                           std::vector<EpisodeResult>* episodes = nullptr);
+// The same with the traffic behaviour of `traffic` (its density and seed are set per episode).
+Result<std::vector<NoCrashRow>> RunNoCrash(std::shared_ptr<const Town> town,
+                                           const std::vector<Density>& densities,
+                                           const std::string& agent, uint64_t seed, int threads,
+                                           const WorldConfig& traffic,
                                            std::vector<EpisodeResult>* episodes = nullptr);
 
 // Seed of one episode of a NoCrash run.

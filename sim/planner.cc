@@ -19,14 +19,17 @@ const char* CommandName(Command c) {
   return "unknown";
 }
 
-Result<RoutePlan> PlanRoute(const Town& town, LanePosition start, LanePosition goal) {
+namespace {
+
+Result<RoutePlan> Plan(const Town& town, LanePosition start, LanePosition goal, bool any_start_lane) {
   const int n = static_cast<int>(town.lanes.size());
-  auto valid = [&](LanePosition p) {
-    return p.lane >= 0 && p.lane < n && town.lanes[p.lane].kind == LaneKind::kRoad && p.s_m >= 0 &&
+  auto valid = [&](LanePosition p, bool any_lane) {
+    return p.lane >= 0 && p.lane < n && (any_lane || town.lanes[p.lane].kind == LaneKind::kRoad) && p.s_m >= 0 &&
            p.s_m <= town.lanes[p.lane].length_m;
   };
-  if (!valid(start) || !valid(goal))
-    return Status::InvalidArgument("route start and goal must be positions on road lanes of " + town.name);
+  if (!valid(start, any_start_lane) || !valid(goal, false))
+    return Status::InvalidArgument(any_start_lane ? "replanning needs a position on a lane and a goal on a road lane of " + town.name
+                                                  : "route start and goal must be positions on road lanes of " + town.name);
   RoutePlan plan;
   plan.start_s_m = start.s_m;
   plan.goal_s_m = goal.s_m;
@@ -79,6 +82,16 @@ Result<RoutePlan> PlanRoute(const Town& town, LanePosition start, LanePosition g
   }
   plan.length_m = plan.lane_begin_m.back() + goal.s_m - start.s_m;
   return plan;
+}
+
+}  // namespace
+
+Result<RoutePlan> PlanRoute(const Town& town, LanePosition start, LanePosition goal) {
+  return Plan(town, start, goal, false);
+}
+
+Result<RoutePlan> ReplanRoute(const Town& town, LanePosition from, LanePosition goal) {
+  return Plan(town, from, goal, true);
 }
 
 Command CommandAt(const Town& town, const RoutePlan& plan, int index, double s_m) {

@@ -48,6 +48,10 @@ struct RoutePlan {
 // Shortest path (Dijkstra by length) from start to goal. InvalidArgument if a position is not
 // on a road lane, NotFound if the goal cannot be reached.
 Result<RoutePlan> PlanRoute(const Town& town, LanePosition start, LanePosition goal);
+// The same from any lane, junction connectors included: the World replans from where the ego
+// is when it has left its plan (a missed turn), as CARLA's planner computes the command from
+// the current position to the goal.
+Result<RoutePlan> ReplanRoute(const Town& town, LanePosition from, LanePosition goal);
 
 // Distance before a junction lane at which the command switches from follow-lane to the turn.
 inline constexpr double kCommandSwitchDistanceM = 20.0;

@@ -215,6 +215,13 @@ CameraModel MakeCamera(const Pose2D& ego, const CameraSpec& spec) {
   cam.fy = cam.fx;
   cam.cx = 0.5f * spec.width;
   cam.cy = 0.5f * spec.height;
+  if (spec.crop_row1 > 0) {
+    // The source image's focal length (square pixels there), scaled by the resize of the crop.
+    const float f_src = 0.5f * spec.source_width / std::tan(0.5f * spec.hfov_deg * kDegToRad);
+    const float scale_y = static_cast<float>(spec.height) / (spec.crop_row1 - spec.crop_row0);
+    cam.fy = f_src * scale_y;
+    cam.cy = (0.5f * spec.source_height - spec.crop_row0) * scale_y;
+  }
   return cam;
 }
 
@@ -384,6 +391,11 @@ void FinishGeometry(const GBuffer& g, const DynamicScene& dynamic, Frame* out) {
 
 }  // namespace render
 
+PixelPoint ProjectToImage(const CameraSpec& camera, float x_right, float y_up, float z_forward) {
+  const render::CameraModel cam = render::MakeCamera(Pose2D{}, camera);
+  return {cam.cx + cam.fx * x_right / z_forward, cam.cy - cam.fy * y_up / z_forward};
+}
+
 CameraSpec FrontCamera(int width, int height) {
   CameraSpec c;
   c.width = width;
@@ -420,6 +432,16 @@ Status CheckInputs(const DynamicScene& dynamic, const CameraSpec& camera,
   if (!(camera.hfov_deg > 1.0f && camera.hfov_deg < 170.0f)) {
     return Status::InvalidArgument("camera hfov " + std::to_string(camera.hfov_deg) +
                                    " deg: out of range; use 1..170 (NoCrash: 100)");
+  }
+  if (camera.crop_row1 != 0 &&
+      !(camera.source_width > 0 && camera.crop_row0 >= 0 && camera.crop_row0 < camera.crop_row1 &&
+        camera.crop_row1 <= camera.source_height)) {
+    return Status::InvalidArgument("camera crop rows " + std::to_string(camera.crop_row0) + ".." +
+                                   std::to_string(camera.crop_row1) + " of a " +
+                                   std::to_string(camera.source_width) + "x" +
+                                   std::to_string(camera.source_height) +
+                                   " source: out of range; use 0 <= crop_row0 < crop_row1 <= "
+                                   "source_height (CILRS: 115..510 of 800x600), or crop_row1 = 0");
   }
   if (dynamic.things.size() >= 65535) {
     return Status::InvalidArgument("dynamic scene: " + std::to_string(dynamic.things.size()) +

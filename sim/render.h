@@ -79,7 +79,7 @@ void FinishGeometry(const GBuffer& g, const DynamicScene& dynamic, Frame* out);
 // ego's pose, since the camera has no roll): cached between frames.
 struct RayCache {
   int width = 0, height = 0;
-  float fx = 0, fwd_z = 2;  // the key: intrinsics and pitch
+  float fx = 0, fy = 0, cy = 0, fwd_z = 2;  // the key: intrinsics and pitch
   std::vector<float> inv_len;  // [H][W] 1 / |ray|
   std::vector<float> wet_k;    // [H][W] 0.25 + 0.75 * Fresnel of the ground seen by the ray
   std::vector<float> sky_t;    // [H][W] sky gradient of the ray mirrored in the ground

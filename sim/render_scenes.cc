@@ -123,11 +123,10 @@ DynamicScene MakeStreetTraffic(int vehicles, int pedestrians, LightState light) 
     d.boxes.push_back(b);
   }
   // The light: a pole on the right sidewalk and the head facing -x (towards the ego).
-  Box head = MakeBox(40, -5.0f, 0.2f, 0.2f, 2.7f, 3.7f, 3.14159265f, LightLabel(light),
-                     Material::kLightHead, static_cast<uint16_t>(light));
-  head.thing = d.AddThing(head.class_id, 3000, light);
-  d.boxes.push_back(head);
-  d.boxes.push_back(MakeBox(40.25f, -5.0f, 0.12f, 0.12f, 0, 3.8f, 0, label::kPole,
+  AddLightHead(MakeBox(25, -5.0f, 0.2f, 0.2f, 2.7f, 3.7f, 3.14159265f, LightLabel(light),
+                       Material::kLightHead, static_cast<uint16_t>(light)),
+               3000, light, &d);
+  d.boxes.push_back(MakeBox(25.25f, -5.0f, 0.12f, 0.12f, 0, 3.8f, 0, label::kPole,
                             Material::kMetal, 0));
   return d;
 }

@@ -478,10 +478,14 @@ inline uint8_t ToByte(float v) {
 }  // namespace
 
 void RayCache::Update(const CameraModel& cam) {
-  if (width == cam.width && height == cam.height && fx == cam.fx && fwd_z == cam.fwd.z) return;
+  if (width == cam.width && height == cam.height && fx == cam.fx && fy == cam.fy && cy == cam.cy &&
+      fwd_z == cam.fwd.z)
+    return;
   width = cam.width;
   height = cam.height;
   fx = cam.fx;
+  fy = cam.fy;
+  cy = cam.cy;
   fwd_z = cam.fwd.z;
   const size_t n = static_cast<size_t>(width) * height;
   inv_len.resize(n);

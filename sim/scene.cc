@@ -313,14 +313,32 @@ void BuildDynamicScene(const World& world, const StaticScene& scene, DynamicScen
     b.thing = out->AddThing(label::kPedestrian, p.instance_id);
     out->boxes.push_back(b);
   }
-  for (const StaticScene::LightHeadBox& l : scene.light_heads) {
-    const LightState state = SceneLight(world.light_state(l.head));
-    Box b = l.box;
-    b.class_id = LightLabel(state);
-    b.colour = static_cast<uint16_t>(state);
-    b.thing = out->AddThing(b.class_id, l.instance_id, state);
-    out->boxes.push_back(b);
-  }
+  for (const StaticScene::LightHeadBox& l : scene.light_heads)
+    AddLightHead(l.box, l.instance_id, SceneLight(world.light_state(l.head)), out);
+}
+
+void AddLightHead(const Box& head, uint32_t instance_id, LightState state, DynamicScene* out) {
+  constexpr float kFaceM = 0.03f;  // thickness of the lamp face
+  const float c = std::cos(head.yaw_rad), s = std::sin(head.yaw_rad);
+  const float shift = head.half_length_m - 0.5f * kFaceM;
+  Box face = head;
+  face.cx_m += c * shift;
+  face.cy_m += s * shift;
+  face.half_length_m = 0.5f * kFaceM;
+  face.class_id = LightLabel(state);
+  face.material = Material::kLightHead;
+  face.colour = static_cast<uint16_t>(state);
+  face.thing = out->AddThing(face.class_id, instance_id, state);
+  Box housing = head;
+  housing.cx_m -= c * 0.5f * kFaceM;
+  housing.cy_m -= s * 0.5f * kFaceM;
+  housing.half_length_m = head.half_length_m - 0.5f * kFaceM;
+  housing.class_id = label::kPole;
+  housing.material = Material::kLightHead;
+  housing.colour = static_cast<uint16_t>(state);
+  housing.thing = -1;
+  out->boxes.push_back(face);
+  out->boxes.push_back(housing);
 }
 
 }  // namespace vabs::sim

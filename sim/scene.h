@@ -153,6 +153,11 @@ inline uint8_t LightLabel(LightState state) {
   return state == LightState::kGreen ? label::kGreenLight : label::kRedLight;
 }
 
+// Appends a traffic-light head (`head`: the lamp box, +length facing the traffic it governs):
+// the lamp face, labelled with the state and boxed as the light's thing, and the housing
+// behind it, labelled as pole (seen from the side or the back a head shows no lamps).
+void AddLightHead(const Box& head, uint32_t instance_id, LightState state, DynamicScene* out);
+
 // The world adapters. BuildStaticScene paints the town's ground quads into a raster of
 // `cell_m` cells and turns its static objects into boxes (cylinders become square boxes);
 // light heads go to StaticScene::light_heads. Deterministic; the result is immutable per town.

@@ -205,9 +205,13 @@ class TownBuilder {
         h.approach_lane = in;
         h.stop_point = lane.points.back();
         h.stop_yaw_rad = AngleOf(d);
-        // On the near-side sidewalk by the kerb (clear of the walkway), right of the approach,
-        // a metre before the junction.
-        h.pole_position = lane.points.back() + d.Right() * (lw / 2 + 0.5) - d * 1.0;
+        // On the far-side corner to the left of the approach, by the kerb (clear of the
+        // walkway), facing the stop line: from the stop position the head (3.2 m up) is ~15 m
+        // ahead and 20° left, inside the camera's view (a head on the near side, above the car,
+        // is not). On the far-left corner the other approaches' heads are seen from behind, or
+        // edge-on at more than 70° (on the far-right one a crossing approach's lamps face the
+        // camera at 45°, bigger than the own light).
+        h.pole_position = j.center + d * (j.half_size_m - 0.5) + d.Left() * (lw + 0.5);
         h.head_height_m = 3.2;
         h.facing_yaw_rad = WrapAngle(AngleOf(d) + kPi);
         t_.lanes[in].light_head = h.id;

@@ -17,6 +17,7 @@ constexpr double kTurnSpeedMps = 5.5;    // traffic's desired speed in turning j
 constexpr double kLookaheadM = 60.0;     // IDM leader search horizon
 constexpr uint32_t kFirstActorId = 1000000;  // actor ids never collide with the town's
 constexpr int kTurnBackSteps = 25;          // a pedestrian blocked on the road turns back after 2.5 s
+constexpr double kOffPlanM = 2.5;           // off the planned lane by this much: the ego has left its plan
 
 double Clamp(double v, double lo, double hi) { return std::min(std::max(v, lo), hi); }
 
@@ -72,6 +73,16 @@ Result<World> World::Create(std::shared_ptr<const Town> town, Density density, u
 
 Result<World> World::Create(std::shared_ptr<const Town> town, const WorldConfig& config,
                             const Route& route) {
+  auto share = [](const char* name, double x) {
+    return x >= 0 && x <= 1 ? Status::Ok()
+                            : Status::InvalidArgument(std::string("WorldConfig.") + name + " " + std::to_string(x) +
+                                                      " is outside [0, 1]; give a share between 0 and 1");
+  };
+  VABS_RETURN_IF_ERROR(share("reckless_share", config.reckless_share));
+  VABS_RETURN_IF_ERROR(share("careless_jaywalk_share", config.careless_jaywalk_share));
+  if (!(config.jaywalk_rate_per_s >= 0 && config.jaywalk_rate_per_s <= 10))
+    return Status::InvalidArgument("WorldConfig.jaywalk_rate_per_s " + std::to_string(config.jaywalk_rate_per_s) +
+                                   " is outside [0, 10]; give a rate per second");
   World w;
   w.town_ = std::move(town);
   w.seed_ = config.seed;
@@ -213,6 +224,7 @@ void World::Step(const Controls& controls) {
     return;
   }
   const Pose before = ego_.pose;
+  ego_still_steps_ = ego_.speed_mps < kStandingMps ? ego_still_steps_ + 1 : 0;
   StepLights();
   IndexActors();
   StepVehicles();
@@ -292,15 +304,41 @@ void World::VehiclesInLane(int lane, std::vector<int>* out) const {
 // when the road is clear within the horizon. Obstacles: the leader in its lane or the lanes it
 // will take, the ego, a stop line at a red / yellow light or a busy junction, pedestrians on the
 // road in front.
+double World::PathGapToEgo(int i, double horizon_m) const {
+  return PathGapToBox(i, {ego_.pose.position, ego_.pose.yaw_rad, ego_.length_m / 2, ego_.width_m / 2}, horizon_m);
+}
+
+double World::PathGapToBox(int i, const Box2& box, double horizon_m) const {
+  const Town& t = *town_;
+  const Vehicle& v = vehicles_[i];
+  const double reach = v.width_m / 2 + 0.3;
+  int lane = v.lane, next = v.next_lane;
+  double s = v.s_m + v.length_m / 2;  // the front bumper's point of the path
+  for (double ahead = 0; ahead <= horizon_m; ahead += 1.0, s += 1.0) {
+    while (s > t.lanes[lane].length_m && next >= 0) {
+      s -= t.lanes[lane].length_m;
+      lane = next;
+      next = t.lanes[lane].kind == LaneKind::kJunction ? t.lanes[lane].next[0] : -1;
+    }
+    // The vehicle's body there (a little wider): its front at this point of the path.
+    const Pose front = t.lanes[lane].At(s);
+    const Box2 body{front.position - FromYaw(front.yaw_rad) * (v.length_m / 2), front.yaw_rad, v.length_m / 2 + 0.2, reach};
+    if (BoxesOverlap(body, box)) return ahead;
+  }
+  return 1e9;
+}
+
 double World::VehicleGap(int i, double horizon_m, double* leader_speed) {
   const Town& t = *town_;
   const Vehicle& v = vehicles_[i];
   double gap = horizon_m;
   *leader_speed = 0;
-  auto consider = [&](double g, double speed) {
+  Blocker blocker = Blocker::kNone;
+  auto consider = [&](double g, double speed, Blocker why) {
     if (g < gap) {
       gap = g;
       *leader_speed = speed;
+      blocker = why;
     }
   };
   // The leader in the own lane.
@@ -308,18 +346,36 @@ double World::VehicleGap(int i, double horizon_m, double* leader_speed) {
   for (int k = lane_begin_[l]; k < lane_begin_[l + 1]; ++k) {
     const Vehicle& o = vehicles_[lane_items_[k]];
     if (lane_items_[k] != i && o.s_m > v.s_m) {
-      consider(o.s_m - v.s_m - (o.length_m + v.length_m) / 2, o.speed_mps);
+      consider(o.s_m - v.s_m - (o.length_m + v.length_m) / 2, o.speed_mps, Blocker::kVehicle);
       break;
     }
   }
-  // The ego, wherever it is: in front of the bumper and across the vehicle's path.
+  // The ego as a leader wherever the two paths share a lane or a junction path (as CARLA's
+  // autopilot treats it): in the own lane ahead, in the lanes the vehicle will take, or in a
+  // connector leaving the same approach (where the gap is where the vehicle's path first
+  // touches the ego's box). Then, wherever it is, in front of the bumper along the heading.
   const Vec2 heading = FromYaw(v.pose.yaw_rad);
+  const double ego_half_sum = (v.length_m + ego_.length_m) / 2;
+  if (ego_lane_ == l && ego_lane_s_ > v.s_m) consider(ego_lane_s_ - v.s_m - ego_half_sum, ego_.speed_mps, Blocker::kEgo);
+  if (ego_lane_ >= 0 && ego_lane_ != l && (ego_.pose.position - v.pose.position).SquaredNorm() < horizon_m * horizon_m) {
+    double to = t.lanes[l].length_m - v.s_m;
+    int next = v.next_lane;
+    for (int hop = 0; hop < 2 && next >= 0; ++hop) {
+      if (next == ego_lane_) consider(to + ego_lane_s_ - ego_half_sum, ego_.speed_mps, Blocker::kEgo);
+      to += t.lanes[next].length_m;
+      next = t.lanes[next].kind == LaneKind::kJunction ? t.lanes[next].next[0] : -1;
+    }
+    const Lane& el = t.lanes[ego_lane_];
+    const int approach = t.lanes[l].kind == LaneKind::kJunction ? t.lanes[l].prev[0] : l;
+    if (el.kind == LaneKind::kJunction && el.prev[0] == approach && ego_lane_ != v.next_lane)
+      consider(PathGapToEgo(i, 25.0), ego_.speed_mps, Blocker::kEgo);
+  }
   {
     const Vec2 u = heading;
     const Vec2 d = ego_.pose.position - v.pose.position;
     const double ahead = d.Dot(u), side = std::abs(u.Cross(d));
     if (ahead > 0 && ahead < horizon_m && side < (v.width_m + ego_.width_m) / 2 + 0.3)
-      consider(ahead - (v.length_m + ego_.length_m) / 2, ego_.speed_mps);
+      consider(ahead - (v.length_m + ego_.length_m) / 2, ego_.speed_mps, Blocker::kEgo);
   }
   // Pedestrians on the road in front, along the lane and the next one (turns included).
   for (int k : road_pedestrians_) {
@@ -336,32 +392,41 @@ double World::VehicleGap(int i, double horizon_m, double* leader_speed) {
       const double sn = t.lanes[v.next_lane].Project(p.pose.position, &lat);
       if (std::abs(lat) < reach && sn > 0) along = t.lanes[l].length_m - v.s_m + sn;
     }
-    // Only in front of the bumper: one beside the car waits for it to move on.
-    if (along > v.length_m / 2) consider(along - v.length_m / 2 - p.radius_m - 1.5, 0);
+    // In front of the bumper: keep 1.5 m. One beside the car waits for it to move on, unless it
+    // stands in the car's way at the front corner.
+    if (along > v.length_m / 2) {
+      consider(along - v.length_m / 2 - p.radius_m - 1.5, 0, Blocker::kPedestrian);
+    } else if (along > 0 && std::abs(lat) < v.width_m / 2 + p.radius_m + 0.2) {
+      consider(0, 0, Blocker::kPedestrian);
+    }
   }
   // Down the lanes ahead.
   const Lane& lane = t.lanes[l];
   double to_end = lane.length_m - v.s_m;
   if (lane.kind == LaneKind::kRoad && to_end < horizon_m) {
     const double stop_gap = to_end - v.length_m / 2 - 0.5;
-    bool stop = false;
+    Blocker stop = Blocker::kNone;
     if (lane.light_head >= 0) {
       // Reckless drivers run the lights (but still wait for a busy junction to clear).
       const TrafficLightState s = lights_[lane.light_head].state;
-      if (s == TrafficLightState::kRed && !v.reckless) stop = true;
+      if (s == TrafficLightState::kRed && !v.reckless) stop = Blocker::kLight;
       // Yellow: stop if there is room to stop comfortably.
-      if (s == TrafficLightState::kYellow && !v.reckless && stop_gap > v.speed_mps * v.speed_mps / (2 * 4.0)) stop = true;
+      if (s == TrafficLightState::kYellow && !v.reckless && stop_gap > v.speed_mps * v.speed_mps / (2 * 4.0))
+        stop = Blocker::kLight;
       // Yield: do not enter while vehicles from another approach are inside.
       const int j = t.lanes[v.next_lane].junction;
-      if (junction_count_[j] > 0 && junction_occupant_[j] != l) stop = true;
+      if (junction_count_[j] > 0 && junction_occupant_[j] != l) stop = Blocker::kJunction;
     }
     // Do not enter the junction when the exit has no room.
     const int out = t.lanes[v.next_lane].next[0];
     if (lane_begin_[out + 1] > lane_begin_[out]) {
       const Vehicle& last = vehicles_[lane_items_[lane_begin_[out]]];
-      if (last.s_m - last.length_m / 2 < v.length_m + 2.0 && last.speed_mps < 1.0 && stop_gap > 0) stop = true;
+      if (last.s_m - last.length_m / 2 < v.length_m + 2.0 && last.speed_mps < 1.0 && stop_gap > 0)
+        stop = Blocker::kExitFull;
     }
-    if (stop) consider(std::max(stop_gap, 0.0), 0);
+    if (ego_lane_ == out && ego_lane_s_ - ego_.length_m / 2 < v.length_m + 2.0 && ego_.speed_mps < 1.0 && stop_gap > 0)
+      stop = Blocker::kExitFull;
+    if (stop != Blocker::kNone) consider(std::max(stop_gap, 0.0), 0, stop);
   }
   // Connectors leaving the same approach share their first metres: a vehicle just entering a
   // sibling is in the way too.
@@ -373,18 +438,35 @@ double World::VehicleGap(int i, double horizon_m, double* leader_speed) {
       const Vehicle& o = vehicles_[lane_items_[k]];
       if (o.s_m > 6.0) break;
       const double g = entry_offset + o.s_m - (o.length_m + v.length_m) / 2;
-      if (entry_offset + o.s_m > 0) consider(g, o.speed_mps);
+      if (entry_offset + o.s_m > 0) consider(g, o.speed_mps, Blocker::kVehicle);
+    }
+  }
+  // Inside a junction (or about to enter it), no car drives through another: vehicles in the
+  // junction's other connectors that touch this one's path ahead are obstacles. Between two
+  // inside, the one further along its connector goes first (so two never wait for each other).
+  const int jn = lane.kind == LaneKind::kJunction ? lane.junction : to_end < 12.0 ? t.lanes[v.next_lane].junction : -1;
+  if (jn >= 0 && junction_count_[jn] > 0) {
+    for (int c : t.junctions[jn].connectors) {
+      if (c == l) continue;
+      for (int k = lane_begin_[c]; k < lane_begin_[c + 1]; ++k) {
+        const Vehicle& o = vehicles_[lane_items_[k]];
+        if (lane.kind == LaneKind::kJunction && o.s_m < v.s_m) continue;
+        if ((o.pose.position - v.pose.position).SquaredNorm() > 30.0 * 30.0) continue;
+        const Box2 box{o.pose.position, o.pose.yaw_rad, o.length_m / 2, o.width_m / 2};
+        consider(PathGapToBox(i, box, 20.0), 0, Blocker::kVehicle);
+      }
     }
   }
   int next = v.next_lane;
-  for (int hop = 0; hop < 2 && to_end < gap && next >= 0; ++hop) {
+  for (int hop = 0; hop < 2 && to_end - 6.0 < gap && next >= 0; ++hop) {  // (a leader just into the next lane sticks out of it)
     if (lane_begin_[next + 1] > lane_begin_[next]) {
       const Vehicle& o = vehicles_[lane_items_[lane_begin_[next]]];
-      consider(to_end + o.s_m - (o.length_m + v.length_m) / 2, o.speed_mps);
+      consider(to_end + o.s_m - (o.length_m + v.length_m) / 2, o.speed_mps, Blocker::kVehicle);
     }
     to_end += t.lanes[next].length_m;
     next = t.lanes[next].kind == LaneKind::kJunction ? t.lanes[next].next[0] : -1;
   }
+  vehicles_[i].blocker = blocker;
   return gap;
 }
 
@@ -435,19 +517,38 @@ void World::StepVehicles() {
   }
 }
 
-// Whether a pedestrian stepping to `next` would walk into a vehicle or the ego.
-// One already touching a car (it drove up to them) walks on, away from it.
+// Whether a pedestrian stepping to `next` would walk into a vehicle or the ego, or (traffic) into
+// the road a traffic car will cover within a second. Stepping away from a car is always allowed
+// (one it drove up to moves off), stepping closer never: nobody walks through a car.
 bool World::CarInTheWay(Vec2 here, Vec2 next, double radius) const {
   const double reach = radius + 0.4;
   auto blocks = [&](const Box2& box) {
-    return CircleOverlapsBox(next, reach, box) && !CircleOverlapsBox(here, reach, box);
+    const double dn = SignedDistanceToBox(next, box);
+    return dn < reach && dn <= SignedDistanceToBox(here, box);
   };
   for (const Vehicle& v : vehicles_) {
-    if ((v.pose.position - next).SquaredNorm() > 16.0) continue;
-    if (blocks({v.pose.position, v.pose.yaw_rad, v.length_m / 2, v.width_m / 2})) return true;
+    const double ahead = v.speed_mps * 1.0 + 0.5;  // where the car will be in a second
+    const double r = v.length_m / 2 + ahead + 2.0;
+    if ((v.pose.position - next).SquaredNorm() > r * r) continue;
+    const Vec2 u = FromYaw(v.pose.yaw_rad);
+    if (blocks({v.pose.position + u * (ahead / 2), v.pose.yaw_rad, v.length_m / 2 + ahead / 2, v.width_m / 2})) return true;
   }
   return (ego_.pose.position - next).SquaredNorm() < 16.0 &&
          blocks({ego_.pose.position, ego_.pose.yaw_rad, ego_.length_m / 2, ego_.width_m / 2});
+}
+
+bool World::CrossingBlocked(Vec2 from, Vec2 to, double radius) const {
+  const double reach = radius + 0.6;
+  const Vec2 d = to - from;
+  const double len = d.Norm();
+  const Vec2 mid = from + d * 0.5;
+  for (const Vehicle& v : vehicles_) {
+    if ((v.pose.position - mid).SquaredNorm() > (len / 2 + 6) * (len / 2 + 6)) continue;
+    const Box2 box{v.pose.position, v.pose.yaw_rad, v.length_m / 2, v.width_m / 2};
+    for (double t = 0; t <= len; t += 0.5)
+      if (SignedDistanceToBox(from + d * (t / len), box) < reach) return true;
+  }
+  return false;
 }
 
 void World::StepPedestrians() {
@@ -521,6 +622,8 @@ void World::StepPedestrians() {
       for (const Vehicle& v : vehicles_)
         if (close(v.pose.position, v.pose.yaw_rad, v.speed_mps)) { car_close = true; break; }
       if (close(ego_.pose.position, ego_.pose.yaw_rad, ego_.speed_mps)) car_close = true;
+      // A traffic car standing on the crossing (queued over it): wait until it has gone.
+      if (!car_close) car_close = CrossingBlocked(a, b, p.radius_m);
       p.moving = !car_close;
       p.state = car_close ? PedestrianState::kPaused : PedestrianState::kWalking;
       if (car_close) continue;
@@ -602,6 +705,24 @@ void World::StepEgo(const Controls& c) {
   }
   ego_.route_index = idx;
   ego_.lane_s_m = s;
+  // Off the plan (a missed turn, or driven off it): replan from the lane the ego is on, so that
+  // the commands lead to the goal from here.
+  const double off_plan = (t.lanes[plan_.lanes[idx]].At(s).position - ego_.pose.position).Norm();
+  if (off_plan > kOffPlanM) {
+    const LanePosition here = LaneUnderEgo(off_plan - 1.5);
+    if (here.lane >= 0) {
+      auto replanned = ReplanRoute(t, here, route_.goal);
+      if (replanned.ok()) {
+        plan_ = std::move(*replanned);
+        ++replans_;
+        idx = 0;
+        s = here.s_m;
+        ego_.route_index = 0;
+        ego_.lane_s_m = s;
+        red_checked_index_ = -1;
+      }
+    }
+  }
   // The front bumper crossing a stop line while the light is red counts as running it.
   const Lane& lane = t.lanes[plan_.lanes[idx]];
   if (lane.light_head >= 0 && red_checked_index_ != idx && s + ego_.length_m / 2 > lane.length_m) {
@@ -609,6 +730,25 @@ void World::StepEgo(const Controls& c) {
     if (lights_[lane.light_head].state == TrafficLightState::kRed) ++red_lights_;
   }
   command_ = CommandAt(t, plan_, idx, s);
+}
+
+LanePosition World::LaneUnderEgo(double max_lateral_m) const {
+  const Town& t = *town_;
+  LanePosition best;
+  double best_lat = std::min(max_lateral_m, 1.2);
+  for (const Lane& lane : t.lanes) {
+    // Cheap rejection: the lane's end points far from the ego (lanes are short: < 200 m).
+    if ((lane.points.front() - ego_.pose.position).SquaredNorm() > 4e4 &&
+        (lane.points.back() - ego_.pose.position).SquaredNorm() > 4e4)
+      continue;
+    double lat = 0;
+    const double s = lane.Project(ego_.pose.position, &lat);
+    if (std::abs(lat) >= best_lat || s <= 0.05 || s >= lane.length_m - 0.05) continue;
+    if (std::abs(WrapAngle(lane.At(s).yaw_rad - ego_.pose.yaw_rad)) > 0.8) continue;  // ~45°
+    best_lat = std::abs(lat);
+    best = {lane.id, s};
+  }
+  return best;
 }
 
 void World::CheckEgo(const Pose& previous) {
@@ -639,6 +779,7 @@ void World::CheckEgo(const Pose& previous) {
     });
   }
   if (hit.kind != Outcome::kRunning) {
+    hit.ego_standing = ego_.speed_mps < kStandingMps && ego_still_steps_ * kStepS >= kStandingS - 1e-9;
     if (collision_.kind == Outcome::kRunning) collision_ = hit;
     if (end_on_collision_) {
       outcome_ = hit.kind;
@@ -695,6 +836,9 @@ std::string World::StateHash() const {
     h.UpdateDouble(p.t_s);
   }
   h.UpdateU64(static_cast<uint64_t>(outcome_));
+  h.UpdateU64(static_cast<uint64_t>(ego_still_steps_) | (uint64_t(collision_.ego_standing) << 40));
+  h.UpdateU64(static_cast<uint64_t>(replans_));
+  for (int lane : plan_.lanes) h.UpdateU64(static_cast<uint64_t>(lane));
   h.UpdateU64(static_cast<uint64_t>(red_lights_));
   h.UpdateU64(static_cast<uint64_t>(red_checked_index_ + 1));
   h.UpdateDouble(distance_m_);

@@ -61,6 +61,17 @@ struct Ego {
   double lane_s_m = 0;  // arc length on that lane
 };
 
+// What a traffic vehicle's gap ends at (the nearest obstacle of its last step), for tools.
+enum class Blocker : uint8_t {
+  kNone = 0,        // free road within the horizon
+  kVehicle,         // another traffic vehicle
+  kEgo,
+  kPedestrian,
+  kLight,           // a red or yellow light
+  kJunction,        // yielding to vehicles of another approach inside the junction
+  kExitFull,        // the road beyond the junction has no room
+};
+
 // A traffic vehicle following lanes with IDM.
 struct Vehicle {
   uint32_t instance_id = 0;
@@ -78,7 +89,8 @@ struct Vehicle {
   double max_accel_mps2 = 1.8;
   double comfort_decel_mps2 = 3.0;
   int wait_steps = 0;        // steps spent stopped
-  bool reckless = false;     // runs red lights (a few drivers); still waits for a busy junction
+  bool reckless = false;     // runs red lights (WorldConfig::reckless_share); still waits for a busy junction
+  Blocker blocker = Blocker::kNone;  // what its gap ended at in the last step
 };
 
 enum class PedestrianState : uint8_t { kWalking = 0, kPaused = 1, kCrossing = 2 };
@@ -110,7 +122,12 @@ struct CollisionEvent {
   uint32_t other_instance_id = 0;
   ClassId other_class = ClassId::kOther;
   int64_t step = 0;
+  // The ego stood still (< kStandingMps) for at least kStandingS when it was hit: a report can
+  // show these apart (traffic ran into a waiting ego).
+  bool ego_standing = false;
 };
+inline constexpr double kStandingMps = 0.1;
+inline constexpr double kStandingS = 1.0;
 
 // NoCrash traffic counts per town and density (DESIGN §3).
 struct TrafficCounts {
@@ -129,11 +146,11 @@ struct WorldConfig {
   int pedestrians = -1;
   bool end_on_collision = true;  // NoCrash: any collision ends the episode
   double time_limit_s = 0;       // > 0 overrides NoCrashTimeLimitS
-  // Behaviour of the traffic (defaults calibrated so the expert's NoCrash scores resemble the
-  // paper's; see README): the share of reckless drivers (who run red lights), how often a
+  // Behaviour of the traffic (a study may set them; see README): the share of reckless drivers
+  // (who run red lights; 0 by default: DESIGN §3 has traffic stop at red lights), how often a
   // pedestrian walking along a road crosses it away from a zebra, and the share of those who do
   // not look first.
-  double reckless_share = 0.25;
+  double reckless_share = 0.0;
   double jaywalk_rate_per_s = 0.015;
   double careless_jaywalk_share = 0.5;
   // Canonical scenarios (tests, tools): vehicles placed here instead of at random; each must be
@@ -177,6 +194,7 @@ class World {
   double time_limit_s() const { return time_limit_s_; }
   double distance_m() const { return distance_m_; }  // travelled by the ego
   int red_lights() const { return red_lights_; }       // red lights the ego ran
+  int replans() const { return replans_; }             // times the route was replanned
   Outcome outcome() const { return outcome_; }
   bool done() const { return outcome_ != Outcome::kRunning; }
   const CollisionEvent& collision() const { return collision_; }
@@ -201,7 +219,16 @@ class World {
   void StepPedestrians();
   void CheckEgo(const Pose& previous);
   bool CarInTheWay(Vec2 here, Vec2 next, double radius) const;
+  // Whether a traffic car stands on the crossing from `from` to `to`.
+  bool CrossingBlocked(Vec2 from, Vec2 to, double radius) const;
   double VehicleGap(int i, double horizon_m, double* leader_speed);
+  // How far vehicle i can drive along its path before its front touches the ego (1e9: not
+  // within horizon_m).
+  double PathGapToEgo(int i, double horizon_m) const;
+  double PathGapToBox(int i, const Box2& box, double horizon_m) const;
+  // The lane (road or connector) whose centre line is nearest the ego, within max_lateral_m
+  // (and 1.2 m) and heading its way; lane −1 if none.
+  LanePosition LaneUnderEgo(double max_lateral_m) const;
 
   std::shared_ptr<const Town> town_;
   Rng rng_;
@@ -226,6 +253,8 @@ class World {
   double time_limit_s_ = 0;
   double distance_m_ = 0;
   int red_lights_ = 0;
+  int ego_still_steps_ = 0;
+  int replans_ = 0;  // consecutive steps the ego began below kStandingMps
   int red_checked_index_ = -1;  // the route lane whose stop line the ego's front has crossed
   Outcome outcome_ = Outcome::kRunning;
   CollisionEvent collision_;

@@ -3,7 +3,8 @@ add_executable(sim_tests
   town_test.cc
   world_test.cc
   planner_test.cc
-  nocrash_test.cc)
+  nocrash_test.cc
+  fairness_test.cc)
 target_link_libraries(sim_tests PRIVATE vabs_sim GTest::gtest_main)
 gtest_discover_tests(sim_tests DISCOVERY_TIMEOUT 30)
 
@@ -16,3 +17,8 @@ gtest_discover_tests(sim_e2e_tests DISCOVERY_TIMEOUT 30 PROPERTIES LABELS e2e)
 add_executable(sim_render_tests render_test.cc)
 target_link_libraries(sim_render_tests PRIVATE vabs_sim GTest::gtest_main)
 gtest_discover_tests(sim_render_tests DISCOVERY_TIMEOUT 30)
+
+# Issue 11's measurement: the expert's NoCrash table with collisions while standing, red lights
+# run and actor overlaps (a tool, not a test: `build/tests/sim/sim_fairness_report --help`).
+add_executable(sim_fairness_report fairness_report.cc)
+target_link_libraries(sim_fairness_report PRIVATE vabs_sim)

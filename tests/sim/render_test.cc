@@ -281,15 +281,76 @@ TEST_F(StreetTest, DepthIsMetresAlongTheCameraAxis) {
     EXPECT_NEAR(f.depth_m[p], 18.0f, 1e-3f);
   }
   EXPECT_GT(wall_px, static_cast<int>(f.labels.size() / 2));
-  // The bottom rows see the ground: depth = height / tan(angle below the axis).
+  // The bottom rows see the ground: depth = height / tan(angle below the axis), the angle of
+  // the CILRS crop's row (rows 115..510 of 800x600 at FOV 100, resized to 88 rows).
   const int j = f.height - 1;
-  const float fx = 0.5f * f.width / std::tan(50.0f * 3.14159265f / 180.0f);
-  const float yn = (j + 0.5f - 0.5f * f.height) / fx;
+  const float f_src = 400.0f / std::tan(50.0f * 3.14159265f / 180.0f);
+  const float source_row = 115.0f + (j + 0.5f) * 395.0f / 88.0f;
+  const float yn = (source_row - 300.0f) / f_src;
   EXPECT_NEAR(f.depth_m[static_cast<size_t>(j) * f.width + f.width / 2], 1.4f / yn, 1e-3f);
 }
 
+TEST(CameraTest, CilrsProjectionOfKnownPoints) {
+  // CILRS: rows 115..510 of an 800x600, FOV 100° image, resized to 200x88. In the source image
+  // the focal length is 400 / tan 50° = 335.6 px and the axis at row 300, column 400.
+  const CameraSpec cam = FrontCamera();
+  const float f_src = 400.0f / std::tan(50.0f * 3.14159265f / 180.0f);
+  auto expect = [&](float x, float y, float z) {
+    const float src_u = 400.0f + f_src * x / z, src_v = 300.0f - f_src * y / z;
+    const PixelPoint p = ProjectToImage(cam, x, y, z);
+    EXPECT_NEAR(p.u, src_u * 200.0f / 800.0f, 1e-3f) << x << " " << y << " " << z;
+    EXPECT_NEAR(p.v, (src_v - 115.0f) * 88.0f / 395.0f, 1e-3f) << x << " " << y << " " << z;
+  };
+  expect(0, 0, 10);
+  expect(3, 2, 10);
+  expect(-5, -4, 7);
+  // The optical axis: column 100, row 41.2 (not the centre row 44).
+  const PixelPoint axis = ProjectToImage(cam, 0, 0, 1);
+  EXPECT_NEAR(axis.u, 100.0f, 1e-4f);
+  EXPECT_NEAR(axis.v, 185.0f * 88.0f / 395.0f, 1e-3f);
+  // The image spans about 29° above and 32° below the axis, ±50° across: non-square pixels.
+  const float deg = 3.14159265f / 180.0f;
+  EXPECT_NEAR(ProjectToImage(cam, 0, std::tan(28.87f * deg), 1).v, 0.0f, 0.05f);
+  EXPECT_NEAR(ProjectToImage(cam, 0, -std::tan(32.04f * deg), 1).v, 88.0f, 0.05f);
+  EXPECT_NEAR(ProjectToImage(cam, std::tan(50.0f * deg), 0, 1).u, 200.0f, 0.05f);
+  // Another resolution keeps the angles.
+  const PixelPoint big = ProjectToImage(FrontCamera(400, 176), 0, std::tan(28.87f * deg), 1);
+  EXPECT_NEAR(big.v, 0.0f, 0.1f);
+  // crop_row1 = 0: the old square-pixel camera, axis at the centre.
+  CameraSpec square = FrontCamera();
+  square.crop_row1 = 0;
+  const PixelPoint sq = ProjectToImage(square, 0, 1, 1);
+  EXPECT_NEAR(sq.v, 44.0f - 100.0f / std::tan(50.0f * deg), 1e-3f);
+}
+
+TEST_F(StreetTest, RenderedPixelsFollowTheCilrsProjection) {
+  // A level camera and a wall 18 m ahead of it whose top edge is 3 m above the camera: the
+  // wall's first row is where the projection puts that edge, the last sky row just above.
+  CameraSpec level = FrontCamera();
+  level.pitch_deg = 0;
+  StaticScene s;
+  s.ground.Reset(-50, -50, 50, 50, 0.5f);
+  Box wall;
+  wall.cx_m = 21.0f;
+  wall.half_length_m = 1.0f;
+  wall.half_width_m = 40.0f;
+  wall.z1_m = 1.4f + 3.0f;
+  wall.class_id = label::kWall;
+  s.boxes.push_back(wall);
+  s.BuildGrid();
+  const Frame f = RenderOrDie(renderer_, s, DynamicScene{}, Pose2D{0, 0, 0}, 1, 0, level);
+  const float top = ProjectToImage(level, 0, 3.0f, 18.0f).v;
+  int first_wall_row = -1;
+  for (int j = 0; j < f.height && first_wall_row < 0; ++j)
+    if (f.labels[static_cast<size_t>(j) * f.width + f.width / 2] == label::kWall) first_wall_row = j;
+  // Pixel centres: row j is wall when j + 0.5 > top.
+  EXPECT_EQ(first_wall_row, static_cast<int>(std::floor(top + 0.5f)));
+  EXPECT_NEAR(top, (300.0f - 400.0f / std::tan(50.0f * 3.14159265f / 180.0f) * 3.0f / 18.0f - 115.0f) * 88.0f / 395.0f,
+              1e-3f);
+}
+
 TEST_F(StreetTest, TrafficLightHeadsAreLabelledByState) {
-  Pose2D near{28.0f, -2.0f, 0.0f};  // 12 m before the light
+  Pose2D near{13.0f, -2.0f, 0.0f};  // 12 m before the light
   for (LightState s : {LightState::kGreen, LightState::kYellow, LightState::kRed}) {
     const DynamicScene d = MakeStreetTraffic(0, 0, s);
     const Frame f = RenderOrDie(renderer_, scene_, d, near, 1);
@@ -389,6 +450,45 @@ TEST_F(TownRenderTest, DenseTown02WorldBoxesMatchTheirPixels) {
     for (int j = box.y0; j < box.y1; ++j)
       for (int i = box.x0; i < box.x1; ++i) n += a.labels[static_cast<size_t>(j) * a.width + i] == box.class_id;
     EXPECT_GE(n, box.visible_px);
+  }
+}
+
+TEST_F(TownRenderTest, OwnLightInViewAtTheStopPositionOfEveryApproach) {
+  // The ego stopped for its light (front bumper 0.8 m before the stop line, as the expert
+  // stops) sees that light's lamp face: at least half of it unoccluded and the whole face
+  // inside the image. Only the face facing the ego carries the state's label.
+  for (const char* name : {"Town01", "Town02"}) {
+    auto town = LoadTown(name);
+    ASSERT_TRUE(town.ok()) << town.status().ToString();
+    const StaticScene scene = BuildStaticScene(**town);
+    DynamicScene d;
+    for (const StaticScene::LightHeadBox& l : scene.light_heads) AddLightHead(l.box, l.instance_id, LightState::kRed, &d);
+    Renderer r;
+    int approaches = 0;
+    for (const TrafficLightHead& h : (*town)->light_heads) {
+      const Lane& lane = (*town)->lanes[h.approach_lane];
+      const Pose p = lane.At(lane.length_m - 0.8 - 2.3);
+      const Pose2D ego{static_cast<float>(p.position.x), static_cast<float>(p.position.y),
+                       static_cast<float>(p.yaw_rad)};
+      RenderOptions o;
+      o.rgb = false;
+      Frame f;
+      ASSERT_TRUE(r.Render(scene, d, ego, FrontCamera(), o, &f).ok());
+      const ImageBox* b = FindBox(f, h.instance_id);
+      ASSERT_NE(b, nullptr) << name << " light " << h.id;
+      EXPECT_GE(b->visible_fraction, 0.5f) << name << " light " << h.id;
+      EXPECT_GT(b->y0, 0) << name << " light " << h.id << ": cut by the top of the image";
+      EXPECT_GE(b->visible_px, 4) << name << " light " << h.id;
+      // The junction's other heads show their backs (pole), or their lamps edge-on at more than
+      // 70°: never bigger than the own light's face.
+      for (const ImageBox& other : f.boxes)
+        for (int k : (*town)->junctions[h.junction].light_heads)
+          if (k != h.id && other.instance_id == (*town)->light_heads[k].instance_id)
+            EXPECT_LT(other.visible_px, b->visible_px)
+                << name << " light " << h.id << " (" << b->visible_px << " px) sees the lamps of head " << k;
+      ++approaches;
+    }
+    EXPECT_GT(approaches, 10) << name;
   }
 }
 
