@@ -179,7 +179,7 @@ Result<EpisodeResult> RunEpisode(std::shared_ptr<const Town> town, const Route& 
   r.outcome = world.outcome();
   r.steps = world.step_count();
   r.distance_m = world.distance_m();
-  r.route_length_m = world.plan().length_m;
+  r.route_length_m = world.route_length_m();
   r.red_lights = world.red_lights();
   r.hit_while_stopped = world.collision().kind != Outcome::kRunning && world.collision().ego_standing;
   r.state_hash = world.StateHash();

@@ -94,6 +94,7 @@ Result<World> World::Create(std::shared_ptr<const Town> town, const WorldConfig&
   w.route_ = route;
   const Town& t = *w.town_;
   VABS_ASSIGN_OR_RETURN(w.plan_, PlanRoute(t, route.start, route.goal));
+  w.route_length_m_ = w.plan_.length_m;
   w.time_limit_s_ = config.time_limit_s > 0 ? config.time_limit_s : NoCrashTimeLimitS(w.plan_.length_m);
 
   // The ego at the start, at rest.

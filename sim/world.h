@@ -181,7 +181,10 @@ class World {
   const std::vector<TrafficLightStatus>& lights() const { return lights_; }
   TrafficLightState light_state(int head) const { return lights_[head].state; }
 
+  // The plan being followed: the route's, or a new one from where the ego left it.
   const RoutePlan& plan() const { return plan_; }
+  // Length of the route's original plan (what the time limit derives from).
+  double route_length_m() const { return route_length_m_; }
   const Route& route() const { return route_; }
   // The command for the ego now.
   Command command() const { return command_; }
@@ -251,6 +254,7 @@ class World {
   Command command_ = Command::kFollowLane;
   int64_t steps_ = 0;
   double time_limit_s_ = 0;
+  double route_length_m_ = 0;
   double distance_m_ = 0;
   int red_lights_ = 0;
   int ego_still_steps_ = 0;
