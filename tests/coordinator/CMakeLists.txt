@@ -1,3 +1,3 @@
-add_executable(coordinator_tests study_plan_test.cc state_store_test.cc)
+add_executable(coordinator_tests study_plan_test.cc state_store_test.cc study_traffic_test.cc)
 target_link_libraries(coordinator_tests PRIVATE vabs_coordinator vabs_results vabs_shared GTest::gtest_main)
 gtest_discover_tests(coordinator_tests DISCOVERY_TIMEOUT 30)

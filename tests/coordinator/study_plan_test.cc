@@ -102,8 +102,6 @@ TEST(StudyPlan, ValidationNamesFileLineAndField) {
             "variant[1].standard.labelled_images"},
            {"kind: NOOP", "kind: NOOP fail_stages: [\"nope\"]", "unknown stage \"nope\""},
            {"", "traning_seeds: [2]", "s.textproto:10:1: unknown field \"traning_seeds\""},
-           {"repetitions: 1", "repetitions: 1 reckless_share: 1.5", "evaluate.reckless_share"},
-           {"control_frames: 10", "control_frames: 10 reckless_share: -0.1", "collect.reckless_share"},
        }) {
     std::string text = base;
     if (c.find.empty())
