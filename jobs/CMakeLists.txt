@@ -7,16 +7,25 @@ find_package(Torch REQUIRED)
 find_package(PkgConfig REQUIRED)
 pkg_check_modules(ZSTD REQUIRED IMPORTED_TARGET libzstd)
 
+# vabs_jobs_data: the dataset side without torch (shards, class reductions, coarse labels, the
+# model-file envelope, the sample pool), for the tests and tools that need no network.
+add_library(vabs_jobs_data STATIC
+  sample_pool.cc
+  dataset/shard.cc
+  dataset/annotation.cc
+  dataset/coarse_labels.cc
+  models/checkpoint.cc)
+target_link_libraries(vabs_jobs_data
+  PUBLIC vabs_shared vabs_sim
+  PRIVATE PkgConfig::ZSTD nlohmann_json::nlohmann_json ${OpenCV_LIBS})
+target_include_directories(vabs_jobs_data PRIVATE ${OpenCV_INCLUDE_DIRS})
+
 add_library(vabs_jobs STATIC
   job.cc
   commands.cc
   collect.cc
   abstract.cc
   evaluate.cc
-  sample_pool.cc
-  dataset/shard.cc
-  dataset/annotation.cc
-  models/checkpoint.cc
   # torch from here on
   policy.cc
   train_policy.cc
@@ -26,7 +35,7 @@ add_library(vabs_jobs STATIC
   models/torch_util.cc)
 add_library(vabs::jobs ALIAS vabs_jobs)
 target_link_libraries(vabs_jobs
-  PUBLIC vabs_shared vabs_sim
+  PUBLIC vabs_shared vabs_sim vabs_jobs_data
   PRIVATE ${TORCH_LIBRARIES} PkgConfig::ZSTD nlohmann_json::nlohmann_json ${OpenCV_LIBS})
 find_package(CLI11 QUIET)
 target_include_directories(vabs_jobs PRIVATE ${OpenCV_INCLUDE_DIRS})

@@ -3,3 +3,14 @@ find_package(Torch REQUIRED)
 add_executable(jobs_policy_tests policy_test.cc)
 target_link_libraries(jobs_policy_tests PRIVATE vabs_jobs vabs_sim ${TORCH_LIBRARIES} GTest::gtest_main)
 gtest_discover_tests(jobs_policy_tests DISCOVERY_TIMEOUT 60)
+
+# jobs_data_tests: the dataset side without torch — shards, class reductions, coarse labels,
+# the model-file envelope and the sample pool (seconds).
+add_executable(jobs_data_tests
+  shard_test.cc
+  annotation_test.cc
+  coarse_labels_test.cc
+  checkpoint_test.cc
+  sample_pool_test.cc)
+target_link_libraries(jobs_data_tests PRIVATE vabs_jobs_data vabs_sim GTest::gtest_main)
+gtest_discover_tests(jobs_data_tests DISCOVERY_TIMEOUT 30)

@@ -23,3 +23,9 @@ add_test(NAME report_cli
          COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/report_cli_test.sh $<TARGET_FILE:vabs>
                  $<TARGET_FILE:vabs_results_fixture>)
 set_tests_properties(report_cli PROPERTIES LABELS "e2e" TIMEOUT 60)
+
+# `vabs cost` as a user runs it (a second).
+add_test(NAME cost_cli
+         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cost_cli_test.sh $<TARGET_FILE:vabs>
+                 ${CMAKE_SOURCE_DIR})
+set_tests_properties(cost_cli PROPERTIES TIMEOUT 60)
