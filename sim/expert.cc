@@ -90,8 +90,9 @@ Controls Expert::Act(const World& world) {
         }
         stop = yellow_stop_;
       } else {
-        // Red: stop, unless committed to go on yellow and still rolling on.
-        stop = !(yellow_head_ == head && !yellow_stop_ && (v > 1.0 || stop_d < 1.0));
+        // Red: stop, unless committed to go on yellow and still rolling on (an ego that came to
+        // a stop before the line, for a car or a pedestrian, waits for the next green).
+        stop = !(yellow_head_ == head && !yellow_stop_ && v > 1.0);
       }
       if (stop && stop_d > -0.5 && stop_d < std::max(p_.red_light_stop_m, room)) {
         target_mps = std::min(target_mps, stop_d < 0.3 ? 0.0 : ApproachSpeed(stop_d - 0.3, 0, p_.light_decel_mps2));
