@@ -16,11 +16,19 @@ target_link_options(vabs_shared INTERFACE -fsanitize=address,undefined)
 set(VABS_FUZZ_TARGETS
   fuzz_study_textproto   # shared/textproto.h ParseTextProto into a StudySpec
   fuzz_key_files         # shared/curve_keys.h key files, allow-lists, Z85
-  fuzz_envelope)         # shared/wire.h DecodeEnvelope (every ZeroMQ frame a peer sends)
+  fuzz_envelope          # shared/wire.h DecodeEnvelope (every ZeroMQ frame a peer sends)
+  fuzz_shard             # jobs/dataset/shard.h DecodeShard (every dataset shard a job reads)
+  fuzz_checkpoint)       # jobs/models/checkpoint.h DecodeCheckpoint (every model file)
 foreach(target ${VABS_FUZZ_TARGETS})
   add_executable(${target} ${target}.cc)
   target_compile_options(${target} PRIVATE ${VABS_FUZZ_FLAGS})
   target_link_options(${target} PRIVATE -fsanitize=fuzzer,address,undefined)
   target_link_libraries(${target} PRIVATE vabs_shared)
 endforeach()
+# The jobs' decoders are compiled into their targets from source (instrumented, and without
+# torch or the simulator, which vabs_jobs would bring).
+pkg_check_modules(FUZZ_ZSTD REQUIRED IMPORTED_TARGET libzstd)
+target_sources(fuzz_shard PRIVATE ${VABS_SOURCE_DIR}/jobs/dataset/shard.cc)
+target_link_libraries(fuzz_shard PRIVATE PkgConfig::FUZZ_ZSTD nlohmann_json::nlohmann_json)
+target_sources(fuzz_checkpoint PRIVATE ${VABS_SOURCE_DIR}/jobs/models/checkpoint.cc)
 add_custom_target(fuzz_all DEPENDS ${VABS_FUZZ_TARGETS})

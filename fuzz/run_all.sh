@@ -9,7 +9,7 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 seconds=${1:-20}
 build=${2:-build-fuzz}
-targets=(fuzz_study_textproto fuzz_key_files fuzz_envelope)
+targets=(fuzz_study_textproto fuzz_key_files fuzz_envelope fuzz_shard fuzz_checkpoint)
 
 command -v clang++ >/dev/null || { echo "run_all.sh: clang++ not found (apt-get install clang)" >&2; exit 1; }
 if [ ! -f "$build/build.ninja" ]; then
