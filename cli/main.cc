@@ -25,6 +25,7 @@ constexpr Subcommand kSubcommands[] = {
      "serve a study's jobs to workers over ZeroMQ"},
     {"worker", vabs::worker::RunWorkerCommand, "connect to a coordinator and run jobs"},
     {"status", vabs::coordinator::RunStatusCommand, "print where a study stands (DB)"},
+    {"plan", vabs::coordinator::RunPlanCommand, "jobs per kind and CPU hours of a study"},
     {"report", vabs::results::RunReportCommand, "print the study's tables (md, latex, csv, html)"},
     {"dashboard", vabs::results::RunDashboardCommand, "serve the dashboard of a study file"},
     {"cost", vabs::results::RunCostCommand, "Table I: annotation cost of a study's variants"},

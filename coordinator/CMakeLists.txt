@@ -3,6 +3,9 @@
 add_library(vabs_coordinator STATIC
   commands.cc
   study_plan.cc
+  cost_model.cc
+  study_estimate.cc
+  adaptive_seeds.cc
   state_store.cc
   coordinator.cc
   study_status.cc

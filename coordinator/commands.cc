@@ -7,7 +7,10 @@
 
 #include "coordinator/curve_auth.h"
 #include "coordinator/serve.h"
+#include "coordinator/study_estimate.h"
+#include "coordinator/study_plan.h"
 #include "coordinator/study_status.h"
+#include "results/db.h"
 #include "shared/log.h"
 
 namespace vabs::coordinator {
@@ -145,6 +148,48 @@ int RunStatusCommand(int argc, char** argv) {
     std::printf("%s\n", status->dump().c_str());
   else
     std::printf("%s", FormatStudyStatus(*status).c_str());
+  return 0;
+}
+
+int RunPlanCommand(int argc, char** argv) {
+  CLI::App app{
+      "Print the jobs of each kind of a study and an estimate of their CPU hours, to size an "
+      "allocation before submitting. Rates are measured in --from DB where it has finished "
+      "jobs of a kind, else static estimates (marked \"estimate\")."};
+  std::string spec_path, from;
+  bool json = false;
+  app.add_option("study", spec_path, "study spec (.textproto)")->required();
+  app.add_option("--from", from, "a study file whose finished jobs give measured rates");
+  int workers = 0;
+  app.add_option("--workers", workers,
+                 "also simulate the schedule on this many one-thread workers")
+      ->check(CLI::Range(0, 100000));
+  app.add_flag("--json", json, "one JSON object");
+  if (int rc = Parse(app, argc, argv); rc >= 0) return rc;
+  auto spec = LoadStudySpec(spec_path);
+  if (!spec.ok()) {
+    std::fprintf(stderr, "%s\n", spec.status().message().c_str());
+    return 2;
+  }
+  std::map<std::string, Rate> measured;
+  if (!from.empty()) {
+    results::OpenOptions ro;
+    ro.read_only = true;
+    auto db = results::Db::Open(from, ro);
+    Result<std::map<std::string, Rate>> rates =
+        db.ok() ? MeasuredRates(**db) : Result<std::map<std::string, Rate>>(db.status());
+    if (!rates.ok()) {
+      std::fprintf(stderr, "vabs plan: --from %s: %s\n", from.c_str(),
+                   rates.status().ToString().c_str());
+      return 2;
+    }
+    measured = std::move(rates).value();
+  }
+  const PlanEstimate plan = EstimatePlan(*spec, measured, workers);
+  if (json)
+    std::printf("%s\n", PlanEstimateJson(plan).dump().c_str());
+  else
+    std::printf("%s", FormatPlanEstimate(plan).c_str());
   return 0;
 }
 

@@ -13,7 +13,10 @@
 #include <zmq.hpp>
 #include <zmq_addon.hpp>
 
+#include "coordinator/adaptive_seeds.h"
+#include "coordinator/cost_model.h"
 #include "coordinator/curve_auth.h"
+#include "coordinator/scheduler.h"
 #include "coordinator/state_store.h"
 #include "shared/artifact_store.h"
 #include "shared/log.h"
@@ -35,6 +38,7 @@ struct Job {
   int attempts = 0;
   int failures = 0;
   int waiting_inputs = 0;
+  double cost_s = 0.0;  // static estimate (cost_model.h), before calibration by its stage
   std::vector<uint32_t> inputs;
   std::vector<uint32_t> dependents;
   std::string lease;  // token while running
@@ -95,7 +99,14 @@ struct Coordinator::Impl {
 
   std::vector<Job> jobs;
   std::vector<std::string> stage_names;
-  std::deque<uint32_t> ready;
+  ReadyQueue ready;  // longest remaining path first (scheduler.h)
+  // Per stage: measured and estimated seconds of its finished jobs, to calibrate estimates.
+  struct StageCost {
+    double measured_s = 0, estimated_s = 0;
+    int64_t n = 0;
+  };
+  std::vector<StageCost> stage_cost;
+  std::unique_ptr<AdaptiveSeeds> adaptive;  // with seeds { ... } in the spec
   std::unordered_map<std::string, Lease> leases;
   std::unordered_map<std::string, Worker> workers;
   std::deque<std::string> waiting;  // identities of idle workers (may hold stale entries)
@@ -130,15 +141,26 @@ struct Coordinator::Impl {
     VABS_ASSIGN_OR_RETURN(store, StateStore::Open(options.db_path));
     VABS_ASSIGN_OR_RETURN(
         study_id, store->RegisterStudy(study.name, study.seed, study.spec_text, study.jobs));
+    if (study.spec.has_seeds()) {
+      // Seeds added in an earlier run of this study come back into the DAG first.
+      adaptive = std::make_unique<AdaptiveSeeds>(study.spec, study.jobs);
+      VABS_ASSIGN_OR_RETURN(std::vector<proto::JobSpec> added,
+                            adaptive->Resume(store->db(), study_id));
+      VABS_RETURN_IF_ERROR(store->AddJobs(study_id, added).status());
+      for (auto& job : added) study.jobs.push_back(std::move(job));
+    }
     std::unordered_map<std::string, uint32_t> index;
     index.reserve(study.jobs.size());
     jobs.resize(study.jobs.size());
     std::map<std::string, uint8_t> stage_index;
+    const std::vector<JobWork> work = WorkOfPlan(study.jobs);
     for (size_t i = 0; i < study.jobs.size(); ++i) {
       const auto& spec = study.jobs[i];
       Job& job = jobs[i];
       job.key = spec.key();
       job.seed = spec.seed();
+      job.cost_s = EstimateSeconds(work[i]);
+      if (adaptive) adaptive->Track(static_cast<uint32_t>(i), spec.labels(), false);
       auto [it, added] = stage_index.emplace(spec.labels().stage(), stage_names.size());
       if (added) stage_names.push_back(spec.labels().stage());
       job.stage = it->second;
@@ -154,6 +176,7 @@ struct Coordinator::Impl {
     study.jobs.clear();
     study.jobs.shrink_to_fit();
     stage_counts.resize(stage_names.size());
+    stage_cost.resize(stage_names.size());
 
     VABS_ASSIGN_OR_RETURN(std::vector<StoredJob> rows, store->LoadJobs(study_id));
     const auto now = Clock::now();
@@ -187,6 +210,14 @@ struct Coordinator::Impl {
       if (job.state == JobState::kPending && job.waiting_inputs == 0) ready.push_back(i);
     }
     for (const auto& job : jobs) Count(job, +1);
+    if (adaptive) {
+      for (uint32_t i = 0; i < jobs.size(); ++i) {
+        if (jobs[i].state == JobState::kDone || jobs[i].state == JobState::kFailed) {
+          adaptive->Ended(i);
+        }
+      }
+    }
+    UpdatePriorities();
     loading = false;
     VABS_RETURN_IF_ERROR(store->Commit());
     VABS_LOG(Info) << "study " << study.name << ": " << jobs.size() << " jobs, " << counts.done
@@ -282,6 +313,7 @@ struct Coordinator::Impl {
         QueueHeartbeats();
         next_heartbeat = now + options.heartbeat_interval;
       }
+      VABS_RETURN_IF_ERROR(GrowSeeds());
       VABS_RETURN_IF_ERROR(AssignReadyJobs(now));
       VABS_RETURN_IF_ERROR(store->AddProtocolEvents(events_pending));
       events_pending.clear();
@@ -544,6 +576,12 @@ struct Coordinator::Impl {
     SetState(i, JobState::kDone);
     job.lease.clear();
     ++w.jobs_done;
+    // Calibrate the stage's estimates by what its jobs took; re-rank at 1, 2, 4, 8, ... jobs.
+    StageCost& c = stage_cost[job.stage];
+    c.measured_s += r.wall_s();
+    c.estimated_s += job.cost_s;
+    ++c.n;
+    if ((c.n & (c.n - 1)) == 0) UpdatePriorities();
     for (uint32_t d : job.dependents) {
       if (--jobs[d].waiting_inputs == 0 && jobs[d].state == JobState::kPending) ready.push_back(d);
     }
@@ -709,10 +747,76 @@ struct Coordinator::Impl {
 
   // ---- bookkeeping -------------------------------------------------------------------------
 
+  // Ranks the ready jobs by their longest remaining path to a sink (scheduler.h), with each
+  // job's static estimate scaled by what the finished jobs of its stage took.
+  void UpdatePriorities() {
+    std::vector<double> cost(jobs.size());
+    for (size_t i = 0; i < jobs.size(); ++i) {
+      const StageCost& c = stage_cost[jobs[i].stage];
+      if (c.n == 0) {
+        cost[i] = jobs[i].cost_s;
+      } else if (c.estimated_s > 0) {
+        cost[i] = jobs[i].cost_s * c.measured_s / c.estimated_s;
+      } else {
+        cost[i] = c.measured_s / static_cast<double>(c.n);
+      }
+    }
+    ready.SetPriorities(RemainingPathSeconds(
+        cost, [this](size_t i) -> const std::vector<uint32_t>& { return jobs[i].dependents; }));
+  }
+
   void SetState(uint32_t i, JobState state) {
     Count(jobs[i], -1);
     jobs[i].state = state;
     Count(jobs[i], +1);
+    if (adaptive && (state == JobState::kDone || state == JobState::kFailed)) adaptive->Ended(i);
+  }
+
+  // Adaptive seeds: once a variant's evaluations have all ended, maybe more training seeds
+  // (adaptive_seeds.h); their jobs join the DAG in this iteration's transaction.
+  Status GrowSeeds() {
+    if (!adaptive || !adaptive->WantsDecision()) return Status::Ok();
+    VABS_RETURN_IF_ERROR(store->Begin());
+    VABS_ASSIGN_OR_RETURN(std::vector<proto::JobSpec> added,
+                          adaptive->Grow(store->db(), study_id, store->now()));
+    if (added.empty()) return Status::Ok();
+    VABS_ASSIGN_OR_RETURN(std::vector<StoredJob> rows, store->AddJobs(study_id, added));
+    const std::vector<JobWork> work = WorkOfPlan(added);
+    for (size_t k = 0; k < added.size(); ++k) {
+      const proto::JobSpec& spec = added[k];
+      const uint32_t i = static_cast<uint32_t>(jobs.size());
+      Job job;
+      job.id = rows[k].id;
+      job.key = spec.key();
+      job.seed = spec.seed();
+      job.state = rows[k].state;
+      job.attempts = rows[k].attempts;
+      job.failures = rows[k].failures;
+      job.cost_s = EstimateSeconds(work[k]);
+      auto stage = std::find(stage_names.begin(), stage_names.end(), spec.labels().stage());
+      job.stage = static_cast<uint8_t>(stage - stage_names.begin());
+      if (stage == stage_names.end()) {
+        stage_names.push_back(spec.labels().stage());
+        stage_counts.emplace_back();
+        stage_cost.emplace_back();
+      }
+      // Inputs: the variant's abstraction (planned at the start) or a job added just now.
+      for (const auto& input : spec.input_keys()) {
+        for (uint32_t j = static_cast<uint32_t>(jobs.size()); j-- > 0;) {
+          if (jobs[j].key != input) continue;
+          job.inputs.push_back(j);
+          jobs[j].dependents.push_back(i);
+          if (jobs[j].state != JobState::kDone) ++job.waiting_inputs;
+          break;
+        }
+      }
+      jobs.push_back(std::move(job));
+      Count(jobs[i], +1);
+      adaptive->Track(i, spec.labels(), jobs[i].state == JobState::kDone);
+      if (jobs[i].state == JobState::kPending && jobs[i].waiting_inputs == 0) ready.push_back(i);
+    }
+    UpdatePriorities();
+    return Status::Ok();
   }
 
   void Count(const Job& job, int delta) {

@@ -80,6 +80,9 @@ struct StudyInput {
   std::string spec_text;             // stored in the file; a restart must bring the same text
   std::vector<proto::JobSpec> jobs;  // inputs before dependents
   int max_attempts = 3;              // failed or lost attempts before a job is failed
+  // The planned spec; with spec.seeds set, the coordinator adds training seeds as results
+  // arrive (coordinator/adaptive_seeds.h). Empty for benchmark plans.
+  proto::StudySpec spec;
 };
 
 // Not thread safe except snapshot(). One per study file at a time (flock, see StateStore).

@@ -176,6 +176,7 @@ Result<StudyInput> BuildStudy(const ServeOptions& options) {
   google::protobuf::TextFormat::PrintToString(spec, &study.spec_text);
   study.jobs = std::move(jobs);
   study.max_attempts = spec.retry().max_attempts() > 0 ? spec.retry().max_attempts() : 3;
+  study.spec = spec;
   return study;
 }
 
@@ -305,6 +306,13 @@ int ServeStudy(const ServeOptions& options) {
 #endif
   coordinator.value().reset();  // releases the file before reading it back
   if (options.json) {
+    // The makespan against its lower bound, read back from the file like `vabs status`.
+    summary["schedule"] = nullptr;
+    if (auto status = ReadStudyStatus(options.db_path); status.ok()) {
+      for (const auto& study : (*status)["studies"]) {
+        if (study["name"] == s.study) summary["schedule"] = study["schedule"];
+      }
+    }
     std::printf("%s\n", summary.dump().c_str());
   } else {
     auto status = ReadStudyStatus(options.db_path);

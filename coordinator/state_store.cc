@@ -176,6 +176,26 @@ Result<int64_t> StateStore::RegisterStudy(const std::string& name, uint64_t seed
   VABS_RETURN_IF_ERROR(
       study.Bind(1, name).Bind(2, seed).Bind(3, spec_text).Bind(4, sha).Bind(5, now_).Run());
   const int64_t id = db_->LastInsertRowId();
+  if (Status s = InsertJobs(id, jobs); !s.ok()) {
+    (void)db_->Rollback();
+    in_transaction_ = false;
+    return s.WithContext("registering the jobs of study " + name);
+  }
+  // Table I of the report: the annotation cost of each variant, from the spec itself.
+  proto::StudySpec parsed;
+  if (ParseTextProto(spec_text, name, &parsed).ok()) {
+    Status s = results::RecordAnnotationCosts(*db_, id, parsed);
+    if (!s.ok()) {
+      (void)db_->Rollback();
+      in_transaction_ = false;
+      return s.WithContext("recording the annotation cost of study " + name);
+    }
+  }
+  VABS_RETURN_IF_ERROR(Commit());
+  return id;
+}
+
+Status StateStore::InsertJobs(int64_t id, const std::vector<proto::JobSpec>& jobs) {
   VABS_ASSIGN_OR_RETURN(
       Statement job,
       db_->Prepare("INSERT OR IGNORE INTO jobs(key, kind, kind_version, seed, spec, created_at,"
@@ -210,24 +230,36 @@ Result<int64_t> StateStore::RegisterStudy(const std::string& name, uint64_t seed
     for (const auto& input : spec.input_keys()) {
       if (s.ok()) s = edge.Bind(1, spec.key()).Bind(2, input).Run();
     }
-    if (!s.ok()) {
-      (void)db_->Rollback();
-      in_transaction_ = false;
-      return s.WithContext("registering the jobs of study " + name);
-    }
+    VABS_RETURN_IF_ERROR(s);
   }
-  // Table I of the report: the annotation cost of each variant, from the spec itself.
-  proto::StudySpec parsed;
-  if (ParseTextProto(spec_text, name, &parsed).ok()) {
-    Status s = results::RecordAnnotationCosts(*db_, id, parsed);
-    if (!s.ok()) {
-      (void)db_->Rollback();
-      in_transaction_ = false;
-      return s.WithContext("recording the annotation cost of study " + name);
-    }
+  return Status::Ok();
+}
+
+Result<std::vector<StoredJob>> StateStore::AddJobs(int64_t study_id,
+                                                   const std::vector<proto::JobSpec>& jobs) {
+  VABS_RETURN_IF_ERROR(Begin());
+  VABS_RETURN_IF_ERROR(InsertJobs(study_id, jobs));
+  VABS_ASSIGN_OR_RETURN(
+      Statement q,
+      db_->Prepare("SELECT id, state, attempts, failures, preemptions FROM jobs WHERE key = ?1"));
+  std::vector<StoredJob> out;
+  for (const auto& spec : jobs) {
+    q.Bind(1, spec.key());
+    VABS_ASSIGN_OR_RETURN(bool row, q.Step());
+    VABS_CHECK(row);  // just inserted (or already there)
+    StoredJob j;
+    j.id = q.ColumnInt(0);
+    j.key = spec.key();
+    const std::string state = q.ColumnText(1);
+    // A key another study of this file finished stays done; anything else starts pending.
+    j.state = state == "done" ? JobState::kDone : JobState::kPending;
+    j.attempts = static_cast<int>(q.ColumnInt(2));
+    j.failures = static_cast<int>(q.ColumnInt(3));
+    j.preemptions = static_cast<int>(q.ColumnInt(4));
+    q.Reset();
+    out.push_back(std::move(j));
   }
-  VABS_RETURN_IF_ERROR(Commit());
-  return id;
+  return out;
 }
 
 Result<std::vector<StoredJob>> StateStore::LoadJobs(int64_t study_id) {

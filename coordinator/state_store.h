@@ -61,6 +61,11 @@ class StateStore {
   Result<int64_t> RegisterStudy(const std::string& name, uint64_t seed,
                                 const std::string& spec_text,
                                 const std::vector<proto::JobSpec>& jobs);
+  // Adds jobs to a registered study's DAG (adaptive seeds), inside the batch transaction;
+  // returns their rows in `jobs` order (a key the file already has keeps its id and a done
+  // state). Inputs must already be in the file.
+  Result<std::vector<StoredJob>> AddJobs(int64_t study_id,
+                                         const std::vector<proto::JobSpec>& jobs);
   // The rows of every job of the study.
   Result<std::vector<StoredJob>> LoadJobs(int64_t study_id);
   // The serialized JobSpec of a key.
@@ -98,6 +103,8 @@ class StateStore {
 
  private:
   StateStore() = default;
+  // Inserts jobs, their study membership and their input edges (OR IGNORE: idempotent).
+  Status InsertJobs(int64_t study_id, const std::vector<proto::JobSpec>& jobs);
   // Writes the rows a result carries (metrics, artifacts, episodes, curves, perception).
   Status WriteResultRows(int64_t id, const std::string& key, const proto::JobResult& result);
   struct Statements;

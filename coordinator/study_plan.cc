@@ -136,8 +136,24 @@ Status Validate(const proto::StudySpec& s, const Locator& at) {
     v.Require(densities.insert(d).second, {{"densities", i}}, "is listed twice");
   }
 
-  v.Require(!s.training_seeds().empty(), {{"training_seeds", -1}},
-            "is empty; list the training seeds, e.g. [1, 2, 3]");
+  v.Require(!s.training_seeds().empty() || s.has_seeds(), {{"training_seeds", -1}},
+            "is empty; list the training seeds, e.g. [1, 2, 3], or ask for adaptive seeds "
+            "with seeds { min: 3 max: 10 ci95_below: 5.0 }");
+  if (s.has_seeds()) {
+    const auto& a = s.seeds();
+    v.Require(a.min() >= 2, {{"seeds", -1}, {"min", -1}},
+              "must be >= 2: a 95 % interval across training seeds needs two of them");
+    v.Require(a.max() >= a.min() && a.max() <= 100, {{"seeds", -1}, {"max", -1}},
+              "must be in seeds.min..100");
+    v.Require(a.ci95_below() > 0 && a.ci95_below() <= 100, {{"seeds", -1}, {"ci95_below", -1}},
+              "must be in (0, 100]: the target half-width of the 95 % interval of the success "
+              "rate, in percentage points");
+    v.Require(s.training_seeds().empty() || s.training_seeds_size() == a.min(),
+              {{"training_seeds", -1}},
+              "lists " + std::to_string(s.training_seeds_size()) + " seeds but seeds.min is " +
+                  std::to_string(a.min()) +
+                  "; with adaptive seeds list the first seeds.min seeds, or none (1, 2, ...)");
+  }
   std::set<uint64_t> seeds;
   for (int i = 0; i < s.training_seeds_size(); ++i) {
     v.Require(seeds.insert(s.training_seeds(i)).second, {{"training_seeds", i}},
@@ -281,7 +297,30 @@ class Planner {
         abstraction =
             Add(std::move(job), DeriveSeed(spec_.seed(), HashName("abstract/" + v.name())));
       }
-      for (uint64_t training_seed : spec_.training_seeds()) {
+      for (uint64_t training_seed : TrainingSeeds(spec_)) {
+        PlanSeed(v, training_seed, abstraction);
+      }
+    }
+    return std::move(jobs_);
+  }
+
+  // The key of the job whose output a variant's policies train on (its abstraction, or the
+  // control set for rgb), found in a plan made by Run.
+  static std::string PolicyInputOf(const std::vector<proto::JobSpec>& plan,
+                                   const std::string& variant) {
+    for (const auto& job : plan) {
+      if (job.labels().stage() == "train_policy" && job.labels().variant() == variant &&
+          job.input_keys_size() == 1) {
+        return job.input_keys(0);
+      }
+    }
+    return "";
+  }
+
+  // One training seed of a variant: its train_policy job and its evaluations.
+  void PlanSeed(const proto::Variant& v, uint64_t training_seed, const std::string& abstraction) {
+    {
+      {
         proto::JobSpec job;
         job.set_kind(proto::TRAIN_POLICY);
         *job.mutable_train_policy()->mutable_variant() = v;
@@ -298,8 +337,9 @@ class Planner {
         AddEvaluations(v, training_seed, policy);
       }
     }
-    return std::move(jobs_);
   }
+
+  std::vector<proto::JobSpec> TakeJobs() { return std::move(jobs_); }
 
  private:
   void AddEvaluations(const proto::Variant& v, uint64_t training_seed, const std::string& policy) {
@@ -418,6 +458,33 @@ Result<proto::StudySpec> LoadStudySpec(const std::string& path) {
 }
 
 std::vector<proto::JobSpec> PlanStudy(const proto::StudySpec& spec) { return Planner(spec).Run(); }
+
+std::vector<uint64_t> TrainingSeeds(const proto::StudySpec& spec) {
+  std::vector<uint64_t> seeds(spec.training_seeds().begin(), spec.training_seeds().end());
+  if (seeds.empty() && spec.has_seeds()) {
+    for (int i = 1; i <= spec.seeds().min(); ++i) seeds.push_back(static_cast<uint64_t>(i));
+  }
+  return seeds;
+}
+
+uint64_t AddedTrainingSeed(const proto::StudySpec& spec, int k) {
+  uint64_t largest = 0;
+  for (uint64_t s : TrainingSeeds(spec)) largest = std::max(largest, s);
+  return largest + static_cast<uint64_t>(k);
+}
+
+std::string PolicyInputKey(const std::vector<proto::JobSpec>& plan, const std::string& variant) {
+  return Planner::PolicyInputOf(plan, variant);
+}
+
+std::vector<proto::JobSpec> PlanSeed(const proto::StudySpec& spec, const std::string& variant,
+                                     uint64_t training_seed, const std::string& policy_input) {
+  Planner planner(spec);
+  for (const auto& v : spec.variant()) {
+    if (v.name() == variant) planner.PlanSeed(v, training_seed, policy_input);
+  }
+  return planner.TakeJobs();
+}
 
 Status CheckRunnable(const std::vector<proto::JobSpec>& jobs, const std::string& source_name) {
   for (const auto& job : jobs) {

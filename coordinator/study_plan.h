@@ -27,6 +27,21 @@ Result<proto::StudySpec> ParseStudySpec(const std::string& text, const std::stri
 // its seed, labels and inputs so that keys stay distinct.
 std::vector<proto::JobSpec> PlanStudy(const proto::StudySpec& spec);
 
+// The training seeds a study plans at first: training_seeds, or 1..seeds.min for adaptive
+// seeds without a list.
+std::vector<uint64_t> TrainingSeeds(const proto::StudySpec& spec);
+// The k-th seed adaptive seeds add to a variant (k = 1, 2, ...): the largest planned seed + k,
+// the same sequence in every variant and every run.
+uint64_t AddedTrainingSeed(const proto::StudySpec& spec, int k);
+// The key of the job a variant's policies train on (its abstract job, or the control set for
+// an rgb variant) in a plan made by PlanStudy; empty if the plan has no such variant.
+std::string PolicyInputKey(const std::vector<proto::JobSpec>& plan, const std::string& variant);
+// The jobs of one more training seed of `variant`: its train_policy job reading
+// `policy_input` and its evaluate jobs, finalized exactly as PlanStudy would have made them
+// had the seed been listed (same keys).
+std::vector<proto::JobSpec> PlanSeed(const proto::StudySpec& spec, const std::string& variant,
+                                     uint64_t training_seed, const std::string& policy_input);
+
 // InvalidArgument if a planned job has no kind (every kind of the registry is runnable).
 Status CheckRunnable(const std::vector<proto::JobSpec>& jobs, const std::string& source_name);
 

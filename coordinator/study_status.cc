@@ -9,6 +9,7 @@
 
 #include "coordinator/study_plan.h"
 #include "results/db.h"
+#include "results/schedule.h"
 
 namespace vabs::coordinator {
 
@@ -23,6 +24,9 @@ Result<nlohmann::json> ReadStudyStatus(const std::string& db_path) {
   nlohmann::json out;
   out["db"] = db_path;
   out["studies"] = nlohmann::json::array();
+  // Makespan against its lower bound, for the studies that finished.
+  VABS_ASSIGN_OR_RETURN(std::vector<results::ScheduleSummary> schedules,
+                        results::ReadScheduleSummaries(*db));
   VABS_ASSIGN_OR_RETURN(
       auto studies,
       db->Prepare("SELECT id, name, coalesce(finished_at, '') FROM studies ORDER BY id"));
@@ -72,6 +76,10 @@ Result<nlohmann::json> ReadStudyStatus(const std::string& db_path) {
           {{"key", f.ColumnText(0)}, {"stage", f.ColumnText(1)}, {"error", f.ColumnText(2)}});
     }
     s["failures"] = failures;
+    s["schedule"] = nullptr;
+    for (const auto& schedule : schedules) {
+      if (schedule.study == s["name"]) s["schedule"] = results::ScheduleJson(schedule);
+    }
     out["studies"].push_back(s);
   }
   auto counts = [&](const char* sql) -> Result<nlohmann::json> {
@@ -126,6 +134,16 @@ std::string FormatStudyStatus(const nlohmann::json& status) {
                   static_cast<long long>(j["failed"].get<int64_t>()),
                   static_cast<long long>(j["attempts"].get<int64_t>()));
     out << line;
+    if (s.contains("schedule") && !s["schedule"].is_null()) {
+      const auto& m = s["schedule"];
+      std::snprintf(line, sizeof(line),
+                    "  makespan %.1f s, lower bound %.1f s (ratio %.3f; job time %.1f s on %d "
+                    "worker threads, critical path %.1f s)\n",
+                    m["makespan_s"].get<double>(), m["lower_bound_s"].get<double>(),
+                    m["ratio"].get<double>(), m["job_seconds"].get<double>(),
+                    m["worker_threads"].get<int>(), m["critical_path_s"].get<double>());
+      out << line;
+    }
     for (const auto& f : s["failures"]) {
       out << "  failed " << f["key"].get<std::string>().substr(0, 12) << " ("
           << f["stage"].get<std::string>() << "): " << f["error"].get<std::string>() << "\n";

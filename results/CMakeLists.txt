@@ -3,6 +3,7 @@ add_library(vabs_results STATIC
   db.cc
   schema.cc
   statistics.cc
+  schedule.cc
   report.cc
   dashboard.cc
   cost_table.cc

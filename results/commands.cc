@@ -46,15 +46,21 @@ Status ParseHostPort(const std::string& text, std::string* host, int* port) {
 int RunReportCommand(int argc, char** argv) {
   CLI::App app{
       "Print the study's tables: Table I (annotation cost), Table III (per-seed "
-      "success, mean / std / CV / 95% CI), Table IV (evaluation repetitions) and the "
-      "success / collision / timeout breakdown.",
+      "success, mean / std / CV / 95% CI), the comparison of each variant with the first, "
+      "Table IV (evaluation repetitions) and the success / collision / timeout breakdown.",
       "vabs report"};
   std::string db_path, format = "md", html_path;
   bool json_lines = false, upgrade = false;
+  std::vector<std::string> compare;
   app.add_option("db", db_path, "study file (SQLite)")->required();
   app.add_option("--format", format, "md | latex | csv")
       ->check(CLI::IsMember({"md", "latex", "csv"}));
   app.add_flag("--json", json_lines, "print the table rows as JSON lines instead");
+  app.add_option("--compare", compare,
+                 "only compare variant A with B: per density the difference of mean success "
+                 "with Welch and bootstrap 95% intervals, P(A > B) and the seeds needed")
+      ->expected(2)
+      ->type_name("A B");
   app.add_option("--html", html_path, "also write a self-contained HTML page with charts");
   app.add_flag("--upgrade", upgrade,
                "migrate an older study file to this vabs's schema first (no coordinator may "
@@ -73,7 +79,8 @@ int RunReportCommand(int argc, char** argv) {
   }
   auto db = OpenStudyForReading(db_path);
   if (!db.ok()) return Fail("report", db.status());
-  auto report = BuildReport(**db);
+  auto report = compare.empty() ? BuildReport(**db)
+                                : BuildComparisonReport(**db, compare[0], compare[1]);
   if (!report.ok()) return Fail("report", report.status().WithContext(db_path));
 
   if (json_lines) {

@@ -8,9 +8,12 @@
 #include <optional>
 #include <set>
 #include <sstream>
+#include <tuple>
 
+#include "results/schedule.h"
 #include "results/statistics.h"
 #include "shared/proto/study.pb.h"
+#include "shared/rng.h"
 #include "shared/textproto.h"
 
 namespace vabs::results {
@@ -439,6 +442,182 @@ Result<Table> BuildPerception(Db& db, const std::vector<std::string>& variants) 
   return t;
 }
 
+// Per-seed success of every (variant, town, weather split, density) cell, O rows included:
+// cell -> training seed -> rate.
+using SeedValues = std::map<std::tuple<std::string, std::string, std::string>,
+                            std::map<int64_t, double>>;  // (town, split, density) -> seeds
+Result<std::map<std::string, SeedValues>> ReadSeedValues(Db& db) {
+  VABS_ASSIGN_OR_RETURN(Statement st, db.Prepare("SELECT variant, town, weather_split, density, "
+                                                 "training_seed, success FROM seed_rates_all"));
+  std::map<std::string, SeedValues> out;
+  while (true) {
+    VABS_ASSIGN_OR_RETURN(bool row, st.Step());
+    if (!row) break;
+    out[st.ColumnText(0)][{st.ColumnText(1), st.ColumnText(2), st.ColumnText(3)}]
+       [st.ColumnInt(4)] = st.ColumnDouble(5);
+  }
+  return out;
+}
+
+std::string Interval(const std::optional<double>& lo, const std::optional<double>& hi) {
+  return lo && hi ? "[" + Fixed2(*lo) + ", " + Fixed2(*hi) + "]" : "-";
+}
+
+// The comparison of variant `a` against `b`, one row per cell that either has seeds in.
+Table ComparisonTable(const std::string& a, const std::string& b,
+                      const std::map<std::string, SeedValues>& values) {
+  Table t;
+  t.id = "comparison";
+  t.title = "Comparison: " + a + " - " + b + ", difference of mean success rate (points)";
+  t.headers = {"Town",           "Weather",       "Task",         "Mean " + a,
+               "Mean " + b,      "Diff",          "Welch 95% CI", "Welch df",
+               "Bootstrap 95% CI", "P(" + a + " > " + b + ")", "Seeds", "Seeds needed"};
+  t.note =
+      "Diff = mean(" + a + ") - mean(" + b +
+      ") across training seeds. Welch: t interval with Welch-Satterthwaite df. Bootstrap: "
+      "percentile interval of " + std::to_string(kBootstrapResamples) +
+      " stratified resamples (each variant's seeds resampled with replacement; seeded, "
+      "deterministic). P(A > B): share of all seed pairs where A beats B, ties 1/2. Seeds "
+      "needed: smallest n per side with t(0.975, df(n)) * sqrt((sA^2 + sB^2) / n) < |Diff|, "
+      "df(n) = (n - 1) (sA^2 + sB^2)^2 / (sA^4 + sB^4): the Welch interval would exclude 0 if "
+      "the observed difference and spreads held (about 50 % power, not a power analysis).";
+  static const SeedValues kNone;
+  const auto ita = values.find(a), itb = values.find(b);
+  const SeedValues& va = ita == values.end() ? kNone : ita->second;
+  const SeedValues& vb = itb == values.end() ? kNone : itb->second;
+  std::set<std::tuple<std::string, std::string, std::string>> cells;
+  for (const auto& [cell, unused] : va) cells.insert(cell);
+  for (const auto& [cell, unused] : vb) cells.insert(cell);
+  std::vector<std::tuple<std::string, std::string, std::string>> order(cells.begin(), cells.end());
+  std::sort(order.begin(), order.end(), [](const auto& x, const auto& y) {
+    return std::tuple(std::get<0>(x), std::get<1>(x), DensityOrder(std::get<2>(x))) <
+           std::tuple(std::get<0>(y), std::get<1>(y), DensityOrder(std::get<2>(y)));
+  });
+  for (const auto& cell : order) {
+    const auto& [town, split, density] = cell;
+    std::vector<double> xa, xb;
+    if (auto it = va.find(cell); it != va.end()) {
+      for (const auto& [seed, v] : it->second) xa.push_back(v);
+    }
+    if (auto it = vb.find(cell); it != vb.end()) {
+      for (const auto& [seed, v] : it->second) xb.push_back(v);
+    }
+    // A seed per cell, so that each row's bootstrap is reproducible on its own.
+    const uint64_t seed = DeriveSeed(HashName(a + "\n" + b),
+                                     HashName(town + "\n" + split + "\n" + density));
+    const Comparison c = Compare(xa, xb, seed);
+    const bool both = c.n_a > 0 && c.n_b > 0;
+    std::string needed = "-";
+    if (c.seeds_needed) {
+      needed = (c.seeds_needed_capped ? "> " : "") + std::to_string(*c.seeds_needed);
+    }
+    char df[32] = "-", poi[32] = "-";
+    if (c.welch_df) std::snprintf(df, sizeof df, "%.1f", *c.welch_df);
+    if (c.p_improvement) std::snprintf(poi, sizeof poi, "%.2f", *c.p_improvement);
+    t.rows.push_back({town, SplitLabel(split), DensityLetter(density),
+                      c.n_a > 0 ? Fixed2(c.mean_a) : "-", c.n_b > 0 ? Fixed2(c.mean_b) : "-",
+                      both ? Fixed2(c.diff) : "-", Interval(c.welch_lo, c.welch_hi), df,
+                      Interval(c.boot_lo, c.boot_hi), poi,
+                      std::to_string(c.n_a) + " / " + std::to_string(c.n_b), needed});
+    t.records.push_back(
+        {{"variant_a", a},
+         {"variant_b", b},
+         {"town", town},
+         {"weather_split", split},
+         {"density", density},
+         {"task", DensityLetter(density)},
+         {"seeds_a", c.n_a},
+         {"seeds_b", c.n_b},
+         {"mean_a", c.n_a > 0 ? json(c.mean_a) : json(nullptr)},
+         {"mean_b", c.n_b > 0 ? json(c.mean_b) : json(nullptr)},
+         {"diff", both ? json(c.diff) : json(nullptr)},
+         {"welch", {{"lo", OptJson(c.welch_lo)}, {"hi", OptJson(c.welch_hi)},
+                    {"df", OptJson(c.welch_df)}}},
+         {"bootstrap", {{"lo", OptJson(c.boot_lo)}, {"hi", OptJson(c.boot_hi)},
+                        {"resamples", c.resamples}}},
+         {"p_improvement", OptJson(c.p_improvement)},
+         {"seeds_needed_per_side", c.seeds_needed ? json(*c.seeds_needed) : json(nullptr)},
+         {"seeds_needed_capped", c.seeds_needed_capped}});
+  }
+  return t;
+}
+
+// Adaptive seeds: each training seed the coordinator added, and why; no table without any.
+Result<std::optional<Table>> BuildSeedDecisions(Db& db) {
+  VABS_ASSIGN_OR_RETURN(
+      Statement st,
+      db.Prepare("SELECT d.variant, d.training_seed, d.town, d.weather_split, d.density, d.ci95,"
+                 " d.target, d.seeds_finished, d.decided_at, d.message, s.name FROM"
+                 " seed_decisions d JOIN studies s ON s.id = d.study_id ORDER BY d.rowid"));
+  Table t;
+  t.id = "seed_decisions";
+  t.title = "Adaptive seeds: training seeds added while the 95% CI was wider than the target";
+  t.headers = {"Variant", "Seed added", "Widest cell", "95% CI", "Target", "Finished seeds",
+               "Decision"};
+  t.note =
+      "The coordinator adds seeds to a variant once all its evaluations have ended and the "
+      "95% CI half-width of its success rate (points, across training seeds) in some cell is "
+      "above seeds.ci95_below, as many as that cell's spread says are needed, up to seeds.max.";
+  while (true) {
+    VABS_ASSIGN_OR_RETURN(bool row, st.Step());
+    if (!row) break;
+    const std::optional<double> ci = OptDouble(st, 5);
+    const std::string cell = st.ColumnText(2) + " " + SplitLabel(st.ColumnText(3)) + " " +
+                             DensityLetter(st.ColumnText(4));
+    t.rows.push_back({st.ColumnText(0), std::to_string(st.ColumnInt(1)), cell,
+                      ci ? "±" + Fixed2(*ci) : "-", "±" + Fixed2(st.ColumnDouble(6)),
+                      std::to_string(st.ColumnInt(7)), st.ColumnText(9)});
+    t.records.push_back({{"study", st.ColumnText(10)},
+                         {"variant", st.ColumnText(0)},
+                         {"training_seed", st.ColumnInt(1)},
+                         {"town", st.ColumnText(2)},
+                         {"weather_split", st.ColumnText(3)},
+                         {"density", st.ColumnText(4)},
+                         {"ci95", OptJson(ci)},
+                         {"target", st.ColumnDouble(6)},
+                         {"seeds_finished", st.ColumnInt(7)},
+                         {"decided_at", st.ColumnText(8)},
+                         {"message", st.ColumnText(9)}});
+  }
+  if (t.rows.empty()) return std::optional<Table>();
+  return std::optional<Table>(std::move(t));
+}
+
+// Makespan against its lower bound, one row per finished study; no table before one finished.
+Result<std::optional<Table>> BuildSchedule(Db& db) {
+  VABS_ASSIGN_OR_RETURN(std::vector<ScheduleSummary> summaries, ReadScheduleSummaries(db));
+  if (summaries.empty()) return std::optional<Table>();
+  Table t;
+  t.id = "schedule";
+  t.title = "Schedule: makespan against its lower bound";
+  t.headers = {"Study",        "Jobs run",   "Makespan (s)",  "Job time (s)", "Worker threads",
+               "Work bound (s)", "Critical path (s)", "Lower bound (s)", "Ratio"};
+  auto seconds = [](double s) {
+    char buf[32];
+    std::snprintf(buf, sizeof buf, "%.1f", s);
+    return std::string(buf);
+  };
+  std::string paths;
+  for (const auto& s : summaries) {
+    char ratio[32];
+    std::snprintf(ratio, sizeof ratio, "%.3f", s.ratio);
+    t.rows.push_back({s.study, std::to_string(s.jobs_run), seconds(s.makespan_s),
+                      seconds(s.job_seconds), std::to_string(s.worker_threads),
+                      seconds(s.work_bound_s), seconds(s.critical_path_s),
+                      seconds(s.lower_bound_s), ratio});
+    t.records.push_back(ScheduleJson(s));
+    std::string path;
+    for (const auto& stage : s.critical_path) path += (path.empty() ? "" : " > ") + stage;
+    paths += " Critical path of " + s.study + ": " + (path.empty() ? "-" : path) + ".";
+  }
+  t.note =
+      "Lower bound = max(job time / worker threads, critical path), where job time is the sum "
+      "of the jobs' measured wall_s, worker threads the most registered at once, and the "
+      "critical path the longest input-to-dependent chain by measured wall_s; makespan runs "
+      "from the first job handed out to the last result." + paths;
+  return std::optional<Table>(std::move(t));
+}
+
 Result<std::vector<Curve>> ReadCurves(Db& db) {
   VABS_ASSIGN_OR_RETURN(Statement st,
                         db.Prepare("SELECT variant, training_seed, step, loss FROM "
@@ -680,12 +859,51 @@ Result<Report> BuildReport(Db& db) {
   report.tables.push_back(std::move(table1));
   VABS_ASSIGN_OR_RETURN(std::vector<Table> table3, BuildTableIII(db, variants, stats));
   for (auto& t : table3) report.tables.push_back(std::move(t));
+  // Every variant against the study's first (the paper's baseline row).
+  VABS_ASSIGN_OR_RETURN(auto seed_values, ReadSeedValues(db));
+  for (size_t i = 1; i < variants.size(); ++i) {
+    report.tables.push_back(ComparisonTable(variants[i], variants[0], seed_values));
+  }
+  VABS_ASSIGN_OR_RETURN(std::optional<Table> decisions, BuildSeedDecisions(db));
+  if (decisions) report.tables.push_back(std::move(*decisions));
   VABS_ASSIGN_OR_RETURN(Table table4, BuildTableIV(db, variants));
   report.tables.push_back(std::move(table4));
   report.tables.push_back(BuildBreakdown(variants, stats, &report.bars));
   VABS_ASSIGN_OR_RETURN(Table perception, BuildPerception(db, variants));
   report.tables.push_back(std::move(perception));
+  VABS_ASSIGN_OR_RETURN(std::optional<Table> schedule, BuildSchedule(db));
+  if (schedule) report.tables.push_back(std::move(*schedule));
   VABS_ASSIGN_OR_RETURN(report.curves, ReadCurves(db));
+  return report;
+}
+
+Result<Report> BuildComparisonReport(Db& db, const std::string& a, const std::string& b) {
+  VABS_RETURN_IF_ERROR(RegisterStatisticsFunctions(db));
+  Report report;
+  VABS_ASSIGN_OR_RETURN(std::vector<std::string> variants, VariantOrder(db));
+  for (const std::string* v : {&a, &b}) {
+    if (std::find(variants.begin(), variants.end(), *v) != variants.end()) continue;
+    std::string known;
+    for (const auto& name : variants) known += (known.empty() ? "" : ", ") + name;
+    return Status::NotFound("--compare: variant \"" + *v + "\" is not in " + db.path() +
+                            (known.empty() ? std::string("; it has no variants yet")
+                                           : "; its variants are: " + known));
+  }
+  if (a == b) {
+    return Status::InvalidArgument("--compare " + a + " " + b +
+                                   ": name two different variants");
+  }
+  {
+    VABS_ASSIGN_OR_RETURN(Statement st, db.Prepare("SELECT name FROM studies ORDER BY id"));
+    while (true) {
+      VABS_ASSIGN_OR_RETURN(bool row, st.Step());
+      if (!row) break;
+      if (!report.study.empty()) report.study += ", ";
+      report.study += st.ColumnText(0);
+    }
+  }
+  VABS_ASSIGN_OR_RETURN(auto seed_values, ReadSeedValues(db));
+  report.tables.push_back(ComparisonTable(a, b, seed_values));
   return report;
 }
 

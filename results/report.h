@@ -21,7 +21,7 @@ namespace vabs::results {
 // A table ready to print: cells are formatted text; `records` holds the same rows with typed
 // values (numbers as numbers, missing as null) for --json and the dashboard.
 struct Table {
-  std::string id;  // table1 | table3 | table4 | breakdown
+  std::string id;  // table1 | table3 | comparison | table4 | breakdown | perception
   std::string title;
   std::vector<std::string> headers;
   std::vector<std::vector<std::string>> rows;
@@ -58,6 +58,13 @@ Result<std::unique_ptr<Db>> OpenStudyForReading(const std::string& path);
 // Reads every table from `db` (registering the statistics functions on it). Works on a study
 // in progress (cells fill in as rows arrive) and on an empty file (tables without rows).
 Result<Report> BuildReport(Db& db);
+
+// Only the comparison of variant `a` against `b` (the "Comparison" table of BuildReport):
+// per (town, weather split, density) the difference of mean success across training seeds
+// with Welch and bootstrap 95 % intervals, P(A > B) and the seeds per side needed
+// (results/statistics.h). NotFound naming the study's variants if one is not in the file;
+// InvalidArgument if a == b.
+Result<Report> BuildComparisonReport(Db& db, const std::string& a, const std::string& b);
 
 std::string RenderMarkdown(const Report& report);
 std::string RenderLatex(const Report& report);

@@ -342,6 +342,24 @@ FROM sums;
       R"sql(
 ALTER TABLE episodes ADD COLUMN hit_while_stopped INTEGER NOT NULL DEFAULT 0;
 )sql",
+      // v4: adaptive training seeds (issue 14): each seed the coordinator added to a variant,
+      // and why (the widest 95 % interval of its success rate against the study's target).
+      R"sql(
+CREATE TABLE seed_decisions (
+  study_id       INTEGER NOT NULL REFERENCES studies(id),
+  variant        TEXT NOT NULL,
+  training_seed  INTEGER NOT NULL,     -- the seed added
+  ci95           REAL,                 -- half-width (points) of the widest cell; NULL: < 2 seeds
+  target         REAL NOT NULL,        -- seeds.ci95_below
+  town           TEXT NOT NULL,        -- the widest cell
+  weather_split  TEXT NOT NULL,
+  density        TEXT NOT NULL,
+  seeds_finished INTEGER NOT NULL,     -- finished training seeds of the variant at the time
+  decided_at     TEXT NOT NULL,
+  message        TEXT NOT NULL,        -- "added seed 4 to hybrid: CI 12.3 > 5.0 (...)"
+  PRIMARY KEY (study_id, variant, training_seed)
+);
+)sql",
   };
   return kMigrations;
 }

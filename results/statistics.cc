@@ -3,7 +3,10 @@
 
 #include <sqlite3.h>
 
+#include <algorithm>
 #include <cmath>
+
+#include "shared/rng.h"
 
 namespace vabs::results {
 namespace {
@@ -58,6 +61,70 @@ void SqrtFunc(sqlite3_context* ctx, int argc, sqlite3_value** argv) {
 
 int ClassCount(proto::ClassSet set) { return static_cast<int>(set); }
 
+// Continued fraction of the regularized incomplete beta function (modified Lentz).
+double BetaContinuedFraction(double a, double b, double x) {
+  constexpr double kTiny = 1e-300;
+  double c = 1.0, d = 1.0 - (a + b) * x / (a + 1.0);
+  if (std::abs(d) < kTiny) d = kTiny;
+  d = 1.0 / d;
+  double h = d;
+  for (int m = 1; m <= 500; ++m) {
+    const double m2 = 2.0 * m;
+    double aa = m * (b - m) * x / ((a - 1.0 + m2) * (a + m2));
+    d = 1.0 + aa * d;
+    c = 1.0 + aa / c;
+    if (std::abs(d) < kTiny) d = kTiny;
+    if (std::abs(c) < kTiny) c = kTiny;
+    d = 1.0 / d;
+    h *= d * c;
+    aa = -(a + m) * (a + b + m) * x / ((a + m2) * (a + 1.0 + m2));
+    d = 1.0 + aa * d;
+    c = 1.0 + aa / c;
+    if (std::abs(d) < kTiny) d = kTiny;
+    if (std::abs(c) < kTiny) c = kTiny;
+    d = 1.0 / d;
+    const double delta = d * c;
+    h *= delta;
+    if (std::abs(delta - 1.0) < 1e-15) break;
+  }
+  return h;
+}
+
+// I_x(a, b).
+double RegularizedBeta(double a, double b, double x) {
+  if (x <= 0.0) return 0.0;
+  if (x >= 1.0) return 1.0;
+  const double front = std::exp(std::lgamma(a + b) - std::lgamma(a) - std::lgamma(b) +
+                                a * std::log(x) + b * std::log1p(-x));
+  if (x < (a + 1.0) / (a + b + 2.0)) return front * BetaContinuedFraction(a, b, x) / a;
+  return 1.0 - front * BetaContinuedFraction(b, a, 1.0 - x) / b;
+}
+
+// Student's t CDF at t >= 0.
+double StudentTCdf(double t, double df) {
+  return 1.0 - 0.5 * RegularizedBeta(df / 2.0, 0.5, df / (df + t * t));
+}
+
+double Mean(const std::vector<double>& v) {
+  double sum = 0.0;
+  for (double x : v) sum += x;
+  return sum / static_cast<double>(v.size());
+}
+
+double SampleVariance(const std::vector<double>& v, double mean) {
+  double ss = 0.0;
+  for (double x : v) ss += (x - mean) * (x - mean);
+  return ss / static_cast<double>(v.size() - 1);
+}
+
+// The q-quantile of sorted values, linear between order statistics (R's type 7).
+double Quantile(const std::vector<double>& sorted, double q) {
+  const double pos = q * static_cast<double>(sorted.size() - 1);
+  const size_t lo = static_cast<size_t>(pos);
+  const size_t hi = std::min(lo + 1, sorted.size() - 1);
+  return sorted[lo] + (pos - static_cast<double>(lo)) * (sorted[hi] - sorted[lo]);
+}
+
 }  // namespace
 
 Summary Summarize(const std::vector<double>& values) {
@@ -94,6 +161,87 @@ double StudentT975(int df) {
     t = row.t;
   }
   return t;
+}
+
+double StudentTQuantile(double q, double df) {
+  VABS_CHECK(df > 0.0 && q > 0.5 && q < 1.0);
+  // Bisection on the CDF: monotone, and 200 halvings of [0, 1e7] are far below 1e-10.
+  double lo = 0.0, hi = 1.0;
+  while (StudentTCdf(hi, df) < q && hi < 1e7) hi *= 2.0;
+  for (int i = 0; i < 200 && hi - lo > 1e-12 * std::max(1.0, hi); ++i) {
+    const double mid = 0.5 * (lo + hi);
+    (StudentTCdf(mid, df) < q ? lo : hi) = mid;
+  }
+  return 0.5 * (lo + hi);
+}
+
+double WelchDf(double var_a, int n_a, double var_b, int n_b) {
+  const double ua = var_a / n_a, ub = var_b / n_b;
+  const double denominator = ua * ua / (n_a - 1) + ub * ub / (n_b - 1);
+  // Both spreads zero: no variance to weigh; the pooled df is the natural limit.
+  if (denominator <= 0.0) return static_cast<double>(n_a + n_b - 2);
+  return (ua + ub) * (ua + ub) / denominator;
+}
+
+std::optional<int> SeedsPerSideNeeded(double diff, double var_a, double var_b) {
+  if (diff == 0.0) return std::nullopt;
+  const double spread = var_a + var_b;
+  if (spread <= 0.0) return 2;  // no spread: any two seeds per side separate the means
+  for (int n = 2; n <= kMaxSeedsNeeded; ++n) {
+    const double df = WelchDf(var_a, n, var_b, n);
+    if (StudentTQuantile(0.975, df) * std::sqrt(spread / n) < std::abs(diff)) return n;
+  }
+  return kMaxSeedsNeeded + 1;
+}
+
+std::optional<double> ProbabilityOfImprovement(const std::vector<double>& a,
+                                               const std::vector<double>& b) {
+  if (a.empty() || b.empty()) return std::nullopt;
+  double wins = 0.0;
+  for (double x : a) {
+    for (double y : b) wins += x > y ? 1.0 : (x == y ? 0.5 : 0.0);
+  }
+  return wins / (static_cast<double>(a.size()) * static_cast<double>(b.size()));
+}
+
+Comparison Compare(const std::vector<double>& a, const std::vector<double>& b, uint64_t seed,
+                   int resamples) {
+  Comparison c;
+  c.n_a = static_cast<int>(a.size());
+  c.n_b = static_cast<int>(b.size());
+  if (a.empty() || b.empty()) return c;
+  c.mean_a = Mean(a);
+  c.mean_b = Mean(b);
+  c.diff = c.mean_a - c.mean_b;
+  c.p_improvement = ProbabilityOfImprovement(a, b);
+  if (c.n_a >= 2 && c.n_b >= 2) {
+    const double var_a = SampleVariance(a, c.mean_a), var_b = SampleVariance(b, c.mean_b);
+    const double se = std::sqrt(var_a / c.n_a + var_b / c.n_b);
+    c.welch_df = WelchDf(var_a, c.n_a, var_b, c.n_b);
+    const double half = StudentTQuantile(0.975, *c.welch_df) * se;
+    c.welch_lo = c.diff - half;
+    c.welch_hi = c.diff + half;
+    const auto needed = SeedsPerSideNeeded(c.diff, var_a, var_b);
+    if (needed) {
+      c.seeds_needed_capped = *needed > kMaxSeedsNeeded;
+      c.seeds_needed = std::min(*needed, kMaxSeedsNeeded);
+    }
+  }
+  if (resamples <= 0) return c;
+  // Stratified bootstrap: each side is resampled with replacement over its own seeds.
+  Rng rng(seed);
+  std::vector<double> diffs(static_cast<size_t>(resamples));
+  for (auto& d : diffs) {
+    double sa = 0.0, sb = 0.0;
+    for (int i = 0; i < c.n_a; ++i) sa += a[rng.Below(a.size())];
+    for (int i = 0; i < c.n_b; ++i) sb += b[rng.Below(b.size())];
+    d = sa / c.n_a - sb / c.n_b;
+  }
+  std::sort(diffs.begin(), diffs.end());
+  c.resamples = resamples;
+  c.boot_lo = Quantile(diffs, 0.025);
+  c.boot_hi = Quantile(diffs, 0.975);
+  return c;
 }
 
 Status RegisterStatisticsFunctions(Db& db) {

@@ -30,6 +30,57 @@ Summary Summarize(const std::vector<double>& values);
 // t(0.975, df) for df >= 1, the same table as the t_quantiles table of the study file.
 double StudentT975(int df);
 
+// t(q, df) for a real df > 0 and 0.5 < q < 1 (the inverse of Student's t CDF, through the
+// regularized incomplete beta function; accurate to ~1e-10). Welch's df is not an integer.
+double StudentTQuantile(double q, double df);
+
+// The difference of two variants' mean success rates across training seeds (DESIGN §6,
+// issue 14): a comparison of A against B in one cell (town, weather split, density).
+struct Comparison {
+  int n_a = 0, n_b = 0;
+  double mean_a = 0.0, mean_b = 0.0;
+  double diff = 0.0;  // mean_a - mean_b
+  // Welch's t interval (unequal variances, Welch-Satterthwaite df); empty when a side has
+  // fewer than 2 seeds.
+  std::optional<double> welch_lo, welch_hi, welch_df;
+  // Percentile interval of the stratified bootstrap (each side resampled over its own seeds);
+  // empty when a side has no seed.
+  std::optional<double> boot_lo, boot_hi;
+  int resamples = 0;
+  // P(A > B) over all nA x nB seed pairs, ties counting 1/2 (rliable's probability of
+  // improvement); empty when a side has no seed.
+  std::optional<double> p_improvement;
+  // Training seeds per side at which the Welch interval would exclude zero, if the observed
+  // difference and spreads held (SeedsPerSideNeeded); empty when it cannot be computed
+  // (a side with fewer than 2 seeds, or a zero difference), seeds_needed_capped when more
+  // than kMaxSeedsNeeded would be needed.
+  std::optional<int> seeds_needed;
+  bool seeds_needed_capped = false;
+};
+
+constexpr int kBootstrapResamples = 10000;
+constexpr int kMaxSeedsNeeded = 1000;
+
+// Compares the per-seed values `a` and `b`. The bootstrap draws from Rng(seed): the same
+// inputs and seed give the same interval.
+Comparison Compare(const std::vector<double>& a, const std::vector<double>& b,
+                   uint64_t seed = 2020, int resamples = kBootstrapResamples);
+
+// Welch-Satterthwaite degrees of freedom of the difference of two means with sample
+// variances var_a, var_b over n_a, n_b values.
+double WelchDf(double var_a, int n_a, double var_b, int n_b);
+
+// The smallest n >= 2 training seeds per side with
+//   t(0.975, df(n)) * sqrt((var_a + var_b) / n) < |diff|,   df(n) = WelchDf(var_a, n, var_b, n),
+// i.e. the seeds each side needs for the 95 % Welch interval of an observed difference `diff`
+// to exclude zero at the observed spreads (a planning figure at ~50 % power, not a power
+// analysis). Empty for diff = 0; kMaxSeedsNeeded + 1 when more would be needed.
+std::optional<int> SeedsPerSideNeeded(double diff, double var_a, double var_b);
+
+// P(A > B) over all pairs (a_i, b_j), a tie counting 1/2. Empty if a side is empty.
+std::optional<double> ProbabilityOfImprovement(const std::vector<double>& a,
+                                               const std::vector<double>& b);
+
 // Registers on `db`: the aggregates stddev_samp(x), variance_samp(x) and cv(x) (std / mean),
 // and sqrt(x) where this SQLite was built without its math functions. NULLs are skipped;
 // fewer than two values give NULL. Thread safety: as the connection.

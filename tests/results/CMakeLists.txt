@@ -10,6 +10,7 @@ target_link_libraries(vabs_results_fixture PRIVATE results_test_fixture)
 add_executable(results_tests
   statistics_test.cc
   schema_test.cc
+  schedule_test.cc
   report_test.cc
   dashboard_test.cc
   cost_table_test.cc)

@@ -29,6 +29,27 @@ PY
 "$vabs" report "$tmp/study.db" --html "$tmp/report.html" >/dev/null
 grep -q '<svg class="stacked-bars"' "$tmp/report.html" || fail "html page without bars"
 
+# --compare: one comparison, every format, and a clear error for an unknown variant.
+"$vabs" report "$tmp/study.db" --compare hybrid cilrs >"$tmp/compare.md"
+grep -qF '| Town02 | test weather | D    |       24.80 |       5.60 | 19.20 | [9.39, 29.01]  |      7.9 |' \
+  "$tmp/compare.md" || fail "compare markdown: $(cat "$tmp/compare.md")"
+grep -q 'Table III' "$tmp/compare.md" && fail "compare prints only the comparison"
+"$vabs" report "$tmp/study.db" --compare hybrid cilrs --json >"$tmp/compare.jsonl"
+python3 - "$tmp/compare.jsonl" <<'PY' || fail "compare json"
+import json, sys
+rows = [json.loads(line) for line in open(sys.argv[1])]
+assert {r["table"] for r in rows} == {"comparison"} and len(rows) == 4, rows
+dense = [r for r in rows if r["density"] == "dense"][0]
+assert abs(dense["p_improvement"] - 0.98) < 1e-12 and dense["seeds_needed_per_side"] == 3, dense
+PY
+"$vabs" report "$tmp/study.db" --compare hybrid cilrs --format latex >"$tmp/compare.tex"
+grep -qF '19.20 & [9.39, 29.01]' "$tmp/compare.tex" || fail "compare latex"
+set +e
+"$vabs" report "$tmp/study.db" --compare hybird cilrs >/dev/null 2>"$tmp/err"; rc=$?
+set -e
+[ "$rc" = 2 ] || fail "unknown variant: exit $rc"
+grep -q 'its variants are: cilrs, hybrid, std6' "$tmp/err" || fail "unknown variant: $(cat "$tmp/err")"
+
 # Errors: exit code 2 and a message naming the file.
 set +e
 "$vabs" report "$tmp/missing.db" 2>"$tmp/err"; rc=$?
@@ -37,10 +58,11 @@ set -e
 grep -q 'missing.db' "$tmp/err" || fail "missing file: message does not name it"
 
 # A schema-1 file: refused with the upgrade command, then upgraded by it.
-sqlite3 "$tmp/study.db" "DELETE FROM schema_version WHERE version > 1;
+sqlite3 "$tmp/study.db" "DELETE FROM schema_version WHERE version > 1; DROP TABLE seed_decisions;
   DROP VIEW seed_stats; DROP VIEW repetition_stats; DROP VIEW seed_counts;
   DROP VIEW seed_rates_all; DROP VIEW seed_rates_overall; DROP VIEW planned_cells;
-  DROP VIEW seed_rates; DROP VIEW run_rates; DROP TABLE densities; DROP TABLE t_quantiles;"
+  DROP VIEW seed_rates; DROP VIEW run_rates; DROP TABLE densities; DROP TABLE t_quantiles;
+  ALTER TABLE episodes DROP COLUMN hit_while_stopped;"
 set +e
 "$vabs" report "$tmp/study.db" >/dev/null 2>"$tmp/err"; rc=$?
 set -e

@@ -26,7 +26,9 @@ Report FixtureReport(int cilrs_seeds = 5) {
 
 // Every number below was checked against an independent computation (Python's statistics
 // module over the fixture's outcome rule, study_fixture.h): per-seed rates, mean, std (n - 1),
-// CV, 95 % t intervals, the O rows, Table IV's repetition spread and the breakdown.
+// CV, 95 % t intervals, the O rows, Table IV's repetition spread and the breakdown; the
+// comparisons' Welch intervals, df, P(A > B) and seeds needed against mpmath's t quantiles,
+// their bootstrap intervals against Python's random.choices bootstrap (within its noise).
 const char* kGolden = R"golden(# Study fixture
 
 ## Table I: annotation cost per variant
@@ -71,6 +73,28 @@ Std is the sample standard deviation (n - 1) across training seeds, CV = std / m
 | O    |  64.67 |  53.33 | -      | 59.00 | 8.01 | 0.14 | ±72.00 | 2/3 seeds (1 failed) |
 
 Std is the sample standard deviation (n - 1) across training seeds, CV = std / mean, 95% CI the half-width of the t interval of the mean; O is the mean of the densities of each seed.
+
+## Comparison: hybrid - cilrs, difference of mean success rate (points)
+
+| Town   | Weather      | Task | Mean hybrid | Mean cilrs | Diff  | Welch 95% CI   | Welch df | Bootstrap 95% CI | P(hybrid > cilrs) | Seeds | Seeds needed |
+|--------|--------------|------|-------------|------------|-------|----------------|----------|------------------|-------------------|-------|--------------|
+| Town02 | test weather | E    |       81.20 |      41.20 | 40.00 | [28.97, 51.03] |      6.6 | [32.80, 48.80]   |              1.00 | 5 / 5 |            2 |
+| Town02 | test weather | R    |       69.60 |      30.40 | 39.20 | [31.45, 46.95] |      6.4 | [33.20, 44.40]   |              1.00 | 5 / 5 |            2 |
+| Town02 | test weather | D    |       24.80 |       5.60 | 19.20 | [9.39, 29.01]  |      7.9 | [11.20, 26.40]   |              0.98 | 5 / 5 |            3 |
+| Town02 | test weather | O    |       58.53 |      25.73 | 32.80 | [24.83, 40.77] |      5.2 | [27.33, 38.27]   |              1.00 | 5 / 5 |            3 |
+
+Diff = mean(hybrid) - mean(cilrs) across training seeds. Welch: t interval with Welch-Satterthwaite df. Bootstrap: percentile interval of 10000 stratified resamples (each variant's seeds resampled with replacement; seeded, deterministic). P(A > B): share of all seed pairs where A beats B, ties 1/2. Seeds needed: smallest n per side with t(0.975, df(n)) * sqrt((sA^2 + sB^2) / n) < |Diff|, df(n) = (n - 1) (sA^2 + sB^2)^2 / (sA^4 + sB^4): the Welch interval would exclude 0 if the observed difference and spreads held (about 50 % power, not a power analysis).
+
+## Comparison: std6 - cilrs, difference of mean success rate (points)
+
+| Town   | Weather      | Task | Mean std6 | Mean cilrs | Diff  | Welch 95% CI    | Welch df | Bootstrap 95% CI | P(std6 > cilrs) | Seeds | Seeds needed |
+|--------|--------------|------|-----------|------------|-------|-----------------|----------|------------------|-----------------|-------|--------------|
+| Town02 | test weather | E    |     85.00 |      41.20 | 43.80 | [20.29, 67.31]  |      2.4 | [34.40, 53.60]   |            1.00 | 2 / 5 |            2 |
+| Town02 | test weather | R    |     67.00 |      30.40 | 36.60 | [-17.57, 90.77] |      1.3 | [26.40, 46.80]   |            1.00 | 2 / 5 |            3 |
+| Town02 | test weather | D    |     25.00 |       5.60 | 19.40 | [-7.45, 46.25]  |      1.9 | [10.80, 28.00]   |            1.00 | 2 / 5 |            3 |
+| Town02 | test weather | O    |     59.00 |      25.73 | 33.27 | [-2.69, 69.22]  |      1.6 | [24.27, 42.53]   |            1.00 | 2 / 5 |            2 |
+
+Diff = mean(std6) - mean(cilrs) across training seeds. Welch: t interval with Welch-Satterthwaite df. Bootstrap: percentile interval of 10000 stratified resamples (each variant's seeds resampled with replacement; seeded, deterministic). P(A > B): share of all seed pairs where A beats B, ties 1/2. Seeds needed: smallest n per side with t(0.975, df(n)) * sqrt((sA^2 + sB^2) / n) < |Diff|, df(n) = (n - 1) (sA^2 + sB^2)^2 / (sA^4 + sB^4): the Welch interval would exclude 0 if the observed difference and spreads held (about 50 % power, not a power analysis).
 
 ## Table IV: success rate (%) over evaluation repetitions of one model, mean ± std
 
@@ -182,6 +206,58 @@ TEST(Report, CsvLatexAndHtml) {
   EXPECT_EQ(html.find("src="), std::string::npos);
   EXPECT_EQ(html.find("href="), std::string::npos);
   EXPECT_EQ(html.find("@import"), std::string::npos);
+}
+
+TEST(Report, CompareTwoVariants) {
+  auto db = Db::Open(":memory:");
+  ASSERT_TRUE(db.ok());
+  ASSERT_TRUE(testing::WriteFixtureStudy(**db).ok());
+  auto report = BuildComparisonReport(**db, "hybrid", "cilrs");
+  ASSERT_TRUE(report.ok()) << report.status().ToString();
+  ASSERT_EQ(report->tables.size(), 1u);
+  const Table& t = report->tables[0];
+  EXPECT_EQ(t.id, "comparison");
+  ASSERT_EQ(t.records.size(), 4u);  // E, R, D, O
+  const json& dense = t.records[2];
+  EXPECT_EQ(dense["density"], "dense");
+  EXPECT_NEAR(dense["diff"].get<double>(), 19.2, 1e-9);
+  // Welch by hand (mpmath's t): df 7.8693, 19.2 +- 9.8119.
+  EXPECT_NEAR(dense["welch"]["df"].get<double>(), 7.869272918, 1e-6);
+  EXPECT_NEAR(dense["welch"]["lo"].get<double>(), 9.388090578, 1e-6);
+  EXPECT_NEAR(dense["welch"]["hi"].get<double>(), 29.011909422, 1e-6);
+  // 24 of 25 pairs won, one tie (18 vs 18): (24 + 0.5) / 25.
+  EXPECT_NEAR(dense["p_improvement"].get<double>(), 0.98, 1e-12);
+  EXPECT_EQ(dense["seeds_needed_per_side"], 3);
+  EXPECT_EQ(dense["bootstrap"]["resamples"], kBootstrapResamples);
+  // The reverse comparison mirrors it.
+  auto reverse = BuildComparisonReport(**db, "cilrs", "hybrid");
+  ASSERT_TRUE(reverse.ok());
+  const json& back = reverse->tables[0].records[2];
+  EXPECT_NEAR(back["diff"].get<double>(), -19.2, 1e-9);
+  EXPECT_NEAR(back["p_improvement"].get<double>(), 0.02, 1e-12);
+  EXPECT_NEAR(back["welch"]["lo"].get<double>(), -29.011909422, 1e-6);
+  // Formats: CSV and LaTeX carry the same row.
+  EXPECT_NE(RenderCsv(*report).find("comparison,Town02,test weather,D,24.80,5.60,19.20,"
+                                    "\"[9.39, 29.01]\",7.9"),
+            std::string::npos)
+      << RenderCsv(*report);
+  EXPECT_NE(RenderLatex(*report).find("D & 24.80 & 5.60 & 19.20 & [9.39, 29.01] & 7.9"),
+            std::string::npos);
+}
+
+TEST(Report, CompareNamesTheVariantsOnAMistake) {
+  auto db = Db::Open(":memory:");
+  ASSERT_TRUE(db.ok());
+  ASSERT_TRUE(testing::WriteFixtureStudy(**db).ok());
+  auto missing = BuildComparisonReport(**db, "hybird", "cilrs");
+  ASSERT_FALSE(missing.ok());
+  EXPECT_EQ(missing.status().code(), StatusCode::kNotFound);
+  EXPECT_NE(missing.status().message().find("\"hybird\""), std::string::npos);
+  EXPECT_NE(missing.status().message().find("cilrs, hybrid, std6"), std::string::npos)
+      << missing.status().message();
+  auto same = BuildComparisonReport(**db, "cilrs", "cilrs");
+  ASSERT_FALSE(same.ok());
+  EXPECT_EQ(same.status().code(), StatusCode::kInvalidArgument);
 }
 
 TEST(Report, AnEmptyStudyFileGivesEmptyTables) {

@@ -223,5 +223,91 @@ TEST(AnnotationCost, RgbPrivilegedAndErrors) {
   EXPECT_FALSE(AnnotationCostOf(no_classes).ok());
 }
 
+// t quantiles of real df; reference values from mpmath's regularized incomplete beta
+// (30 digits), which is independent of this implementation.
+TEST(StudentTQuantile, MatchesIndependentValues) {
+  EXPECT_NEAR(StudentTQuantile(0.975, 1), 12.706204736, 1e-7);
+  EXPECT_NEAR(StudentTQuantile(0.975, 4), 2.776445105, 1e-8);
+  EXPECT_NEAR(StudentTQuantile(0.975, 7.5), 2.333039627, 1e-8);
+  EXPECT_NEAR(StudentTQuantile(0.975, 100), 1.983971519, 1e-8);
+  // And the table of the study file at its integer rows (4 decimals).
+  for (int df : {1, 2, 3, 5, 10, 20, 30, 60, 120}) {
+    EXPECT_NEAR(StudentTQuantile(0.975, df), StudentT975(df), 1e-4) << "df " << df;
+  }
+}
+
+// Welch on the paper's Table III, Empty: Hybrid 76 80 82 78 90 against CILRS 26 44 42 48 46.
+// By hand: means 81.2 and 41.2, variances 29.2 and 77.2, se^2 = 29.2/5 + 77.2/5 = 21.28,
+// df = 21.28^2 / (5.84^2/4 + 15.44^2/4) = 6.6472, t(0.975, 6.6472) = 2.3910:
+// 40 +- 11.0265.
+TEST(Compare, WelchOnThePapersEmptyRow) {
+  const Comparison c = Compare({76, 80, 82, 78, 90}, {26, 44, 42, 48, 46});
+  EXPECT_EQ(c.n_a, 5);
+  EXPECT_EQ(c.n_b, 5);
+  EXPECT_DOUBLE_EQ(c.diff, 40.0);
+  ASSERT_TRUE(c.welch_df && c.welch_lo && c.welch_hi);
+  EXPECT_NEAR(*c.welch_df, 6.647188689, 1e-8);
+  EXPECT_NEAR(*c.welch_lo, 28.973457716, 1e-6);
+  EXPECT_NEAR(*c.welch_hi, 51.026542284, 1e-6);
+  // Every Hybrid seed beats every CILRS seed.
+  EXPECT_EQ(*c.p_improvement, 1.0);
+  // Already separated: two seeds per side would do.
+  EXPECT_EQ(*c.seeds_needed, 2);
+  // The bootstrap interval lies inside the range of possible resampled differences.
+  ASSERT_TRUE(c.boot_lo && c.boot_hi);
+  EXPECT_GT(*c.boot_lo, 76 - 48);
+  EXPECT_LT(*c.boot_hi, 90 - 26);
+  EXPECT_LT(*c.boot_lo, 40.0);
+  EXPECT_GT(*c.boot_hi, 40.0);
+}
+
+TEST(Compare, ProbabilityOfImprovementCountsTiesAsHalf) {
+  // Pairs of {1, 2, 3} with {2, 2, 4}: 1 wins none; 2 ties twice (1); 3 beats both 2s (2).
+  EXPECT_DOUBLE_EQ(*ProbabilityOfImprovement({1, 2, 3}, {2, 2, 4}), 3.0 / 9.0);
+  EXPECT_DOUBLE_EQ(*ProbabilityOfImprovement({5}, {5}), 0.5);
+  EXPECT_FALSE(ProbabilityOfImprovement({}, {1}).has_value());
+}
+
+TEST(Compare, SeedsPerSideNeeded) {
+  // A = 50 60 55, B = 48 58 50: diff 3, variances 25 and 28. With n per side,
+  // df(n) = (n-1) 53^2 / (25^2 + 28^2); n = 23: t(0.975, 43.86) sqrt(53/23) = 3.060 > 3;
+  // n = 24: t(0.975, 45.85) sqrt(53/24) = 2.991 < 3.
+  EXPECT_EQ(*SeedsPerSideNeeded(3.0, 25.0, 28.0), 24);
+  const Comparison c = Compare({50, 60, 55}, {48, 58, 50});
+  EXPECT_EQ(*c.seeds_needed, 24);
+  EXPECT_FALSE(c.seeds_needed_capped);
+  EXPECT_NEAR(*c.welch_lo, -8.684640955, 1e-6);  // mpmath: df 3.98722
+  EXPECT_NEAR(*c.p_improvement, 6.5 / 9.0, 1e-12);
+  // No difference: no number of seeds separates it.
+  EXPECT_FALSE(SeedsPerSideNeeded(0.0, 25.0, 28.0).has_value());
+  // A tiny difference in a wide spread: more than the cap.
+  EXPECT_EQ(*SeedsPerSideNeeded(0.01, 25.0, 28.0), kMaxSeedsNeeded + 1);
+  const Comparison far = Compare({50.01, 60, 55}, {50, 60, 55});
+  EXPECT_TRUE(far.seeds_needed_capped);
+}
+
+TEST(Compare, BootstrapIsSeededAndExactOnATinyCase) {
+  // A = {0, 10} resampled: mean 0, 5, 10 with probability 1/4, 1/2, 1/4; B = {0}. So the
+  // 2.5 % and 97.5 % quantiles of 10,000 draws are 0 and 10.
+  const Comparison tiny = Compare({0, 10}, {0}, 7);
+  EXPECT_EQ(*tiny.boot_lo, 0.0);
+  EXPECT_EQ(*tiny.boot_hi, 10.0);
+  EXPECT_FALSE(tiny.welch_lo.has_value());  // one seed of B: no Welch interval
+  EXPECT_FALSE(tiny.seeds_needed.has_value());
+  const std::vector<double> a = {26, 44, 42, 48, 46}, b = {24, 26, 30, 32, 40};
+  const Comparison one = Compare(a, b, 99), again = Compare(a, b, 99), other = Compare(a, b, 98);
+  EXPECT_EQ(*one.boot_lo, *again.boot_lo);
+  EXPECT_EQ(*one.boot_hi, *again.boot_hi);
+  EXPECT_EQ(one.resamples, kBootstrapResamples);
+  EXPECT_NE(std::make_pair(*one.boot_lo, *one.boot_hi),
+            std::make_pair(*other.boot_lo, *other.boot_hi));
+  // Constant values: every resample gives the same difference.
+  const Comparison flat = Compare({3, 3, 3}, {1, 1});
+  EXPECT_EQ(*flat.boot_lo, 2.0);
+  EXPECT_EQ(*flat.boot_hi, 2.0);
+  EXPECT_EQ(*flat.welch_lo, 2.0);
+  EXPECT_EQ(*flat.seeds_needed, 2);
+}
+
 }  // namespace
 }  // namespace vabs::results
