@@ -98,6 +98,7 @@ Result<proto::JobResult> RunCollect(const proto::JobSpec& spec, const JobContext
     config.seed = episode_seed;
     config.vehicles = static_cast<int>(erng.Int(30, 60));
     config.pedestrians = static_cast<int>(erng.Int(50, 100));
+    config.reckless_share = p.reckless_share();
     config.time_limit_s = 1e6;  // episodes end at max_steps or the goal
     auto world_or = sim::World::Create(town, config, route);
     if (!world_or.ok()) continue;  // no room for this traffic draw: try another episode

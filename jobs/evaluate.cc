@@ -72,8 +72,11 @@ Result<std::vector<proto::Episode>> RunClosedLoop(Policy& policy, PerceptionMode
         return Status::InvalidArgument("route " + std::to_string(e.route) + " is not in 0.." +
                                        std::to_string(routes.size() - 1));
       }
-      VABS_ASSIGN_OR_RETURN(sim::World world,
-                            sim::World::Create(town, options.density, e.seed, routes[e.route]));
+      sim::WorldConfig config;
+      config.density = options.density;
+      config.seed = e.seed;
+      config.reckless_share = options.reckless_share;
+      VABS_ASSIGN_OR_RETURN(sim::World world, sim::World::Create(town, config, routes[e.route]));
       Running r;
       r.index = static_cast<int>(i);
       r.world = std::make_unique<sim::World>(std::move(world));
@@ -139,8 +142,9 @@ Result<std::vector<proto::Episode>> RunClosedLoop(Policy& policy, PerceptionMode
         row.set_outcome(w.done() ? static_cast<proto::Outcome>(w.outcome()) : proto::TIMEOUT);
         row.set_steps(static_cast<int32_t>(w.step_count()));
         row.set_distance_m(w.distance_m());
-        row.set_route_length_m(w.plan().length_m);
+        row.set_route_length_m(w.route_length_m());
         row.set_red_lights(w.red_lights());
+        row.set_hit_while_stopped(w.done() && w.collision().ego_standing);
         row.set_seed(w.seed());
         row.set_state_hash(w.StateHash());
         return true;
@@ -179,6 +183,7 @@ Result<proto::JobResult> RunEvaluate(const proto::JobSpec& spec, const JobContex
   EvalOptions options;
   options.town = p.town();
   options.density = density;
+  options.reckless_share = p.reckless_share();
   options.context = &context;
   auto rows = RunClosedLoop(*agent.policy, agent.perception.get(), episodes, options);
   if (!rows.ok()) {

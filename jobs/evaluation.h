@@ -33,6 +33,7 @@ struct StepView {
 struct EvalOptions {
   std::string town = "Town02";
   sim::Density density = sim::Density::kEmpty;
+  double reckless_share = 0;  // traffic drivers who run red lights (sim::WorldConfig)
   // Episodes stepped together; 0 = all of them. 1 runs them one after another.
   int max_batch = 0;
   // > 0 ends every episode after this many steps as a timeout (tests and tools only; the

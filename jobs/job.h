@@ -27,6 +27,7 @@ struct JobContext {
   std::string store_root;
   std::string output_dir;
   int threads = 1;                               // compute threads this job may use
+  std::string device = "cpu";                    // torch device of the training jobs ("cuda:0")
   const std::atomic<bool>* cancelled = nullptr;  // set on SIGTERM: stop soon, return Cancelled
   std::function<void(const ProgressUpdate&)> progress;  // may be empty; thread safe to call
 
@@ -42,6 +43,11 @@ struct JobContext {
 // Cancelled status means the job was interrupted and should be handed back. Never throws:
 // exceptions from libraries are caught and turned into failed results.
 Result<proto::JobResult> RunJob(const proto::JobSpec& spec, const JobContext& context);
+
+// OK if this build can compute on `device` ("cpu", "cuda", "cuda:1"); otherwise
+// InvalidArgument (a malformed name) or FailedPrecondition (no CUDA in this libtorch) saying
+// how to fix it. Workers check their --device once at start.
+Status CheckComputeDevice(const std::string& device);
 
 // Names of the kinds this build can run (the worker's READY capabilities).
 std::vector<std::string> Capabilities();

@@ -59,6 +59,11 @@ struct Batch {
   torch::Tensor speed;     // [B, 1] normalised
   torch::Tensor branch;    // [B] int64
   torch::Tensor controls;  // [B, 3]
+
+  Batch To(const torch::Device& d) const {
+    if (d.is_cpu()) return *this;
+    return {images.to(d), speed.to(d), branch.to(d), controls.to(d)};
+  }
 };
 
 Batch MakeBatch(const SamplePool& pool, const std::vector<int64_t>& idx, size_t from, size_t n,
@@ -98,7 +103,8 @@ double ValidationLoss(CilrsNet& net, const SamplePool& val, const PolicyAbstract
   double total = 0;
   for (int64_t from = 0; from < n; from += 60) {
     const size_t m = static_cast<size_t>(std::min<int64_t>(60, n - from));
-    const Batch b = MakeBatch(val, idx, static_cast<size_t>(from), m, a, w, h);
+    const Batch b = MakeBatch(val, idx, static_cast<size_t>(from), m, a, w, h)
+                        .To(net->parameters()[0].device());
     const auto out = net->forward(b.images, b.speed);
     total += CilrsLoss(out, b.branch, b.controls, b.speed).item<double>() * m;
   }
@@ -174,8 +180,11 @@ Result<proto::JobResult> RunTrainPolicy(const proto::JobSpec& spec, const JobCon
   config.abstraction = abstraction;
   if (Status s = CheckCilrsConfig(config.net); !s.ok()) return Deterministic(result, s.ToString());
 
+  if (Status s = CheckComputeDevice(context.device); !s.ok()) return s;
+  const torch::Device device(context.device);
   torch::manual_seed(seed);
   CilrsNet net(config.net);
+  net->to(device);
   for (auto& w : net->parameters()) {  // conv weights channels last, like the inputs
     if (w.dim() == 4) w.set_data(w.data().contiguous(torch::MemoryFormat::ChannelsLast));
   }
@@ -245,7 +254,7 @@ Result<proto::JobResult> RunTrainPolicy(const proto::JobSpec& spec, const JobCon
     double batch_loss = 0;
     for (int from = 0; from < batch; from += kMicroBatch) {
       const int n = std::min(kMicroBatch, batch - from);
-      const Batch b = MakeBatch(train, idx, from, n, abstraction, width, height);
+      const Batch b = MakeBatch(train, idx, from, n, abstraction, width, height).To(device);
       const auto out = net->forward(b.images, b.speed);
       const auto loss = CilrsLoss(out, b.branch, b.controls, b.speed) * (double(n) / batch);
       loss.backward();
@@ -307,6 +316,7 @@ Result<proto::JobResult> RunTrainPolicy(const proto::JobSpec& spec, const JobCon
                      {"val_samples", val.size()},
                      {"threads", context.threads}};
   net->eval();
+  net->to(torch::kCPU);  // model files hold CPU tensors: evaluation runs anywhere
   VABS_RETURN_IF_ERROR(WriteCheckpoint(context.output_dir + "/policy.ckpt",
                                        {kPolicyModelKind, PolicyConfigJson(config),
                                         SaveModuleBytes(*net)}));

@@ -4,6 +4,7 @@
 
 #include <sstream>
 
+#include "jobs/job.h"
 #include "jobs/kinds.h"
 
 namespace vabs::jobs {
@@ -22,6 +23,29 @@ void UseTorchThreads(int threads) {
 }
 
 void SetComputeThreads(int threads) { UseTorchThreads(threads); }
+
+Status CheckComputeDevice(const std::string& device) {
+  try {
+    const torch::Device d(device);
+    if (d.is_cpu()) return Status::Ok();
+    if (d.is_cuda()) {
+      if (!torch::cuda::is_available()) {
+        return Status::FailedPrecondition(
+            "--device " + device + ": this build's libtorch has no usable CUDA (Debian's "
+            "libtorch-dev is CPU-only); rebuild with deploy/build.sh -DTorch_DIR=<a CUDA "
+            "libtorch>/share/cmake/Torch, or use --device cpu");
+      }
+      if (d.has_index() && d.index() >= static_cast<int>(torch::cuda::device_count())) {
+        return Status::InvalidArgument("--device " + device + ": only " +
+                                       std::to_string(torch::cuda::device_count()) +
+                                       " CUDA devices");
+      }
+      return Status::Ok();
+    }
+  } catch (const std::exception&) {
+  }
+  return Status::InvalidArgument("--device " + device + ": not a device; use cpu, cuda or cuda:N");
+}
 
 std::string SaveModuleBytes(torch::nn::Module& module, torch::optim::Optimizer* optimizer) {
   torch::serialize::OutputArchive model_archive;
