@@ -7,6 +7,7 @@
 #include <fcntl.h>
 #include <spawn.h>
 #include <stdlib.h>
+#include <signal.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
@@ -51,6 +52,27 @@ int Wait(pid_t pid) {
   int status = 0;
   ::waitpid(pid, &status, 0);
   return WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
+}
+
+// Waits for a worker process only so long: `grace`, then SIGTERM, 5 s, then SIGKILL, saying
+// so on stderr. A worker that never reached the coordinator must not hang the benchmark.
+int WaitBounded(pid_t pid, std::chrono::milliseconds grace) {
+  for (int sig : {SIGTERM, SIGKILL}) {
+    const auto deadline = Clock::now() + grace;
+    while (Clock::now() < deadline) {
+      int status = 0;
+      if (::waitpid(pid, &status, WNOHANG) == pid) {
+        return WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
+      }
+      std::this_thread::sleep_for(std::chrono::milliseconds(10));
+    }
+    std::fprintf(stderr, "vabs bench dispatch: worker pid %d still running %lld ms after the "
+                 "coordinator ended; sending %s\n", static_cast<int>(pid),
+                 static_cast<long long>(grace.count()), sig == SIGTERM ? "SIGTERM" : "SIGKILL");
+    ::kill(pid, sig);
+    grace = std::chrono::milliseconds(5000);
+  }
+  return Wait(pid);
 }
 
 // K workers in one thread: READY, then a RESULT for every ASSIGN, until SHUTDOWN.
@@ -150,7 +172,7 @@ int RunBenchDispatch(int argc, char** argv) {
   const pid_t coordinator =
       Spawn({"vabs", "coordinator", "--noop-jobs", std::to_string(jobs), "--db", dir + "/bench.db",
              "--bind", "tcp://127.0.0.1:*", "--endpoint-file", ep_file, "--prefetch",
-             std::to_string(prefetch), "--json"},
+             std::to_string(prefetch), "--linger", "0.5", "--json"},
             out, log);
   std::string endpoint;
   while (endpoint.empty()) {
@@ -167,12 +189,12 @@ int RunBenchDispatch(int argc, char** argv) {
   }
   std::vector<pid_t> pids;
   for (int i = 0; i < (simulated > 0 ? 0 : workers); ++i) {
-    pids.push_back(Spawn({"vabs", "worker", "--connect", endpoint}, dir + "/workers.log",
-                         dir + "/workers.log"));
+    pids.push_back(Spawn({"vabs", "worker", "--connect", endpoint, "--give-up-after", "10"},
+                         dir + "/workers.log", dir + "/workers.log"));
   }
   if (simulated > 0) RunSimulatedWorkers(endpoint, simulated);
   const int rc = Wait(coordinator);
-  for (pid_t p : pids) Wait(p);
+  for (pid_t p : pids) WaitBounded(p, std::chrono::milliseconds(5000));
   auto text = ReadFile(out);
   nlohmann::json c;
   try {

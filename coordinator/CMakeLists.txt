@@ -13,13 +13,9 @@ add_library(vabs_coordinator STATIC
 add_library(vabs::coordinator ALIAS vabs_coordinator)
 target_link_libraries(vabs_coordinator PUBLIC vabs_shared PRIVATE vabs_results PkgConfig::ZMQ)
 target_link_libraries(vabs_coordinator PRIVATE nlohmann_json::nlohmann_json)
-# CURVE keys, socket setup, ZAP allow-list handler and `vabs keygen` (issue 6). Its own small
-# library: the worker needs the client half and must not link the coordinator.
-add_library(vabs_curve STATIC curve_auth.cc)
-add_library(vabs::curve ALIAS vabs_curve)
-target_link_libraries(vabs_curve PUBLIC vabs_shared PkgConfig::ZMQ
-                      PRIVATE nlohmann_json::nlohmann_json)
+# CURVE server side (ZAP allow-list handler, handshake monitor) and `vabs keygen`; the key
+# functions and the client side are in shared/curve_client.h, so the worker never links this.
+target_sources(vabs_coordinator PRIVATE curve_auth.cc)
 if(TARGET CLI11::CLI11)
-  target_link_libraries(vabs_curve PRIVATE CLI11::CLI11)
+  target_link_libraries(vabs_coordinator PRIVATE CLI11::CLI11)
 endif()
-target_link_libraries(vabs_coordinator PUBLIC vabs_curve)

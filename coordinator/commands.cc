@@ -18,14 +18,19 @@ namespace {
 
 // The one piece of process state a signal handler may touch.
 std::atomic<bool> g_stop{false};
+std::atomic<bool> g_reload{false};  // SIGHUP: re-read the allow-list
 
 void OnSignal(int) { g_stop = true; }
+void OnHangup(int) { g_reload = true; }
 
 void InstallSignalHandlers() {
   struct sigaction sa = {};
   sa.sa_handler = OnSignal;
   sigaction(SIGTERM, &sa, nullptr);
   sigaction(SIGINT, &sa, nullptr);
+  struct sigaction hup = {};
+  hup.sa_handler = OnHangup;
+  sigaction(SIGHUP, &hup, nullptr);
 }
 
 // Flags shared by `local` and `coordinator`.
@@ -36,7 +41,11 @@ void AddServeFlags(CLI::App& app, ServeOptions& o, bool& verbose) {
       ->check(CLI::Range(10, 60000));
   app.add_option("--liveness", o.liveness, "missed heartbeats before a worker is lost")
       ->check(CLI::Range(1, 100));
-  app.add_option("--prefetch", o.prefetch, "jobs queued on a worker beyond its threads")
+  app.add_option("--resume-grace-ms", o.resume_grace_ms,
+                 "after a restart, how long a running job waits for its worker to reconnect "
+                 "(default 32 s + twice the liveness window)")
+      ->check(CLI::Range(0, 3600000));
+  app.add_option("--prefetch", o.prefetch, "jobs queued on a worker beyond the one it runs")
       ->check(CLI::Range(0, 64));
   app.add_option("--commit-window-us", o.commit_window_us,
                  "group commit: longest a state change waits for its transaction")
@@ -100,6 +109,10 @@ int RunCoordinatorCommand(int argc, char** argv) {
                  "CURVE: this coordinator's secret key file (from `vabs keygen`)");
   app.add_option("--allow-list", o.allow_list,
                  "CURVE: file of worker public keys to admit, one per line");
+  double linger_s = 3;
+  app.add_option("--linger", linger_s,
+                 "seconds to keep answering after the study ends, so late workers exit 0")
+      ->check(CLI::Range(0.0, 3600.0));
   bool insecure = false;
   app.add_flag("--insecure", insecure,
                "allow a non-loopback --bind without CURVE (only on a network you trust)");
@@ -125,9 +138,11 @@ int RunCoordinatorCommand(int argc, char** argv) {
     return 2;
   }
   if (o.db_path.empty()) o.db_path = "study.db";
+  o.linger_ms = static_cast<int>(linger_s * 1000);
   SetLogTag("coordinator");
   if (verbose) SetLogLevel(LogLevel::kDebug);
   o.stop = &g_stop;
+  o.reload = &g_reload;
   InstallSignalHandlers();
   return ServeStudy(o);
 }

@@ -10,6 +10,7 @@
 #include <mutex>
 #include <random>
 #include <unordered_map>
+#include <unordered_set>
 #include <zmq.hpp>
 #include <zmq_addon.hpp>
 
@@ -19,6 +20,7 @@
 #include "coordinator/scheduler.h"
 #include "coordinator/state_store.h"
 #include "shared/artifact_store.h"
+#include "shared/job_kinds.h"
 #include "shared/log.h"
 #include "shared/wire.h"
 
@@ -33,6 +35,7 @@ struct Job {
   int64_t id = 0;  // jobs.id in the file
   std::string key;
   uint64_t seed = 0;
+  proto::JobKind kind = proto::JOB_KIND_UNSPECIFIED;
   JobState state = JobState::kPending;
   uint8_t stage = 0;
   int attempts = 0;
@@ -46,20 +49,32 @@ struct Job {
 
 struct Lease {
   uint32_t job = 0;
-  std::string identity;  // ROUTER identity of the holder; empty after a restart
+  std::string identity;  // ROUTER identity of the holder; empty after a restart until claimed
   Attempt attempt;
   Clock::time_point deadline;
+  // When it became its worker's running job (the front of its list); max while queued.
+  Clock::time_point run_started = Clock::time_point::max();
+  bool restored = false;  // from the file after a restart, not yet claimed by its worker
+  bool revoking = false;  // asked back (queued, not started) for an idle worker
 };
 
+// A worker runs one job at a time (worker/worker.h); its `threads` are the threads of that job.
+constexpr int kJobsPerWorker = 1;
+
 struct Worker {
-  std::string id;  // from READY, for the file and the logs
+  std::string id;  // from READY (or a heartbeat), for the file and the logs
   std::string hostname;
   int threads = 1;
   bool registered = false;          // sent READY to this coordinator
-  int capacity = 1;                 // leases it may hold: its threads + the prefetch
+  int capacity = 1;                 // leases it may hold: kJobsPerWorker + the prefetch
   std::vector<std::string> leases;  // running first, then queued on the worker
   Clock::time_point last_seen;
   int64_t jobs_done = 0;
+  bool in_idle_queue = false;       // listed in Impl::idle (at most once)
+  bool in_prefetch_queue = false;   // listed in Impl::prefetch (at most once)
+  // Rate limit of well-formed messages: a token bucket.
+  double tokens = -1;  // < 0: full on first use
+  Clock::time_point refilled;
 };
 
 // A peer that sends malformed frames: counted per identity (or per CURVE key, which survives
@@ -109,11 +124,23 @@ struct Coordinator::Impl {
   std::unique_ptr<AdaptiveSeeds> adaptive;  // with seeds { ... } in the spec
   std::unordered_map<std::string, Lease> leases;
   std::unordered_map<std::string, Worker> workers;
-  std::deque<std::string> waiting;  // identities of idle workers (may hold stale entries)
+  std::unordered_map<std::string, std::string> identity_of;  // worker id -> ROUTER identity
+  // Workers that hold nothing, in the order they became idle, and workers with a free queue
+  // slot, round robin. Each worker is listed at most once in each (flags on Worker), so both
+  // stay bounded by the number of workers; entries may be stale and are checked when taken.
+  std::deque<std::string> idle;
+  std::deque<std::string> prefetch;
+  // Restored leases not yet claimed, per worker id (so a READY or heartbeat can free them).
+  std::unordered_map<std::string, int> restored_of;
+  // Lease tokens of the latest accepted results: a re-sent result is acknowledged quietly.
+  std::deque<std::string> recent_tokens;
+  std::unordered_map<std::string, bool> recent_set;
   StateCounts counts;
   std::vector<StateCounts> stage_counts;
   int64_t imported = 0;
   bool loading = true;
+  bool stopping = false;
+  Clock::time_point stop_deadline;
   int64_t iterations = 0, commits = 0;
   double drain_s = 0, commit_s = 0, send_s = 0;
   std::map<std::string, int64_t> events_pending, events_total;
@@ -134,6 +161,17 @@ struct Coordinator::Impl {
   Snapshot last_snapshot;
 
   Millis expiry() const { return options.heartbeat_interval * options.liveness; }
+  Millis resume_grace() const {
+    return options.resume_grace.count() > 0 ? options.resume_grace
+                                            : Millis(32000) + 2 * expiry();
+  }
+  double messages_per_s() const {
+    if (options.max_messages_per_s > 0) return options.max_messages_per_s;
+    return 20.0 + 4.0 * 1000.0 / std::max<int64_t>(1, options.heartbeat_interval.count());
+  }
+  int64_t max_job_s(const Job& job) const {
+    return study.max_job_s > 0 ? study.max_job_s : DefaultMaxJobSeconds(job.kind);
+  }
 
   // ---- setup -------------------------------------------------------------------------------
 
@@ -161,6 +199,7 @@ struct Coordinator::Impl {
       job.seed = spec.seed();
       job.cost_s = EstimateSeconds(work[i]);
       if (adaptive) adaptive->Track(static_cast<uint32_t>(i), spec.labels(), false);
+      job.kind = spec.kind();
       auto [it, added] = stage_index.emplace(spec.labels().stage(), stage_names.size());
       if (added) stage_names.push_back(spec.labels().stage());
       job.stage = it->second;
@@ -189,11 +228,16 @@ struct Coordinator::Impl {
       job.attempts = row.attempts;
       job.failures = row.failures;
       if (row.state == JobState::kRunning) {
-        // A lease from before a restart: its worker may still deliver; if not, it expires.
+        // A lease from before a restart: its worker may still deliver (it re-sends its result
+        // and names its leases when it reconnects, which can take its longest backoff).
         job.lease = row.lease_token;
-        leases[row.lease_token] = Lease{
-            it->second, "", Attempt{row.attempts, row.worker, row.lease_token, row.started_at},
-            now + expiry()};
+        Lease& lease = leases[row.lease_token];
+        lease = Lease{it->second, "",
+                      Attempt{row.attempts, row.worker, row.lease_token, row.started_at},
+                      now + resume_grace()};
+        lease.run_started = now;
+        lease.restored = true;
+        ++restored_of[row.worker];
       }
     }
     VABS_RETURN_IF_ERROR(ImportFromArtifactStore());
@@ -222,27 +266,42 @@ struct Coordinator::Impl {
     VABS_RETURN_IF_ERROR(store->Commit());
     VABS_LOG(Info) << "study " << study.name << ": " << jobs.size() << " jobs, " << counts.done
                    << " done (" << imported << " from the artifact store), " << counts.failed
-                   << " failed, " << leases.size() << " leases to resume";
+                   << " failed, " << leases.size() << " leases to resume (grace "
+                   << resume_grace().count() << " ms)";
     return Status::Ok();
   }
 
+  // Jobs whose verified result is in the artifact store are done without running, including
+  // those the file says are running: a worker stored the result, and the coordinator died
+  // before it committed the RESULT.
   Status ImportFromArtifactStore() {
     if (options.store_root.empty()) return Status::Ok();
     const ArtifactStore artifacts(options.store_root);
     for (auto& job : jobs) {
       if (job.state == JobState::kDone || job.state == JobState::kFailed) continue;
-      if (job.state == JobState::kRunning) continue;
       auto result = artifacts.Load(job.key);
       if (result.status().code() == StatusCode::kNotFound) continue;
       if (result.ok() && result->applied_seed() != job.seed) {
         result =
             Status::Corruption(artifacts.KeyDir(job.key) + ": applied seed differs from the spec");
       }
-      if (!result.ok()) {
-        VABS_LOG(Warning) << result.status().ToString() << "; the job runs again";
+      if (result.ok()) {
+        Status valid = CheckJobResult(*result);
+        if (!valid.ok()) result = valid.WithContext(artifacts.KeyDir(job.key));
+      }
+      Status s = result.ok() ? store->ImportDone(job.id, job.key, *result) : result.status();
+      if (!s.ok()) {
+        VABS_LOG(Warning) << s.ToString() << "; the job runs again";
         continue;
       }
-      VABS_RETURN_IF_ERROR(store->ImportDone(job.id, job.key, *result));
+      if (job.state == JobState::kRunning) {
+        auto lease = leases.find(job.lease);
+        if (lease != leases.end()) {
+          Unrestore(lease->second);
+          leases.erase(lease);
+        }
+        job.lease.clear();
+      }
       job.state = JobState::kDone;
       ++imported;
     }
@@ -285,11 +344,25 @@ struct Coordinator::Impl {
     auto commit_due = Clock::time_point::max();
     while (!Finished()) {
       if (options.stop != nullptr && options.stop->load()) {
-        VABS_RETURN_IF_ERROR(store->Commit());
-        Publish(Clock::now());
-        return Status::Cancelled("stopped with " + std::to_string(counts.pending + counts.running) +
-                                 " jobs left; run the same command again to resume");
+        const auto now = Clock::now();
+        if (!stopping) {
+          stopping = true;
+          stop_deadline = now + options.stop_drain;
+          if (HeldLeases() > 0 && options.stop_drain.count() > 0) {
+            VABS_LOG(Info) << "stopping: waiting up to " << options.stop_drain.count()
+                           << " ms for the workers to hand back " << HeldLeases() << " jobs";
+          }
+        }
+        if (HeldLeases() == 0 || now >= stop_deadline) {
+          VABS_RETURN_IF_ERROR(store->Commit());
+          SendOutbox();
+          Publish(now);
+          return Status::Cancelled("stopped with " +
+                                   std::to_string(counts.pending + counts.running) +
+                                   " jobs left; run the same command again to resume");
+        }
       }
+      if (options.reload != nullptr && options.reload->exchange(false)) ReloadAllowList();
       const auto now0 = Clock::now();
       const auto wake = std::min({next_heartbeat, next_expiry, next_tick, commit_due});
       const auto timeout =
@@ -314,7 +387,7 @@ struct Coordinator::Impl {
         next_heartbeat = now + options.heartbeat_interval;
       }
       VABS_RETURN_IF_ERROR(GrowSeeds());
-      VABS_RETURN_IF_ERROR(AssignReadyJobs(now));
+      if (!stopping) VABS_RETURN_IF_ERROR(AssignReadyJobs(now));
       VABS_RETURN_IF_ERROR(store->AddProtocolEvents(events_pending));
       events_pending.clear();
       if (store->InTransaction() && commit_due == Clock::time_point::max()) {
@@ -331,16 +404,34 @@ struct Coordinator::Impl {
         commit_due = Clock::time_point::max();
       }
       if (now >= next_tick) {
+        if (!stopping) RebalanceQueuedJobs();
         Publish(now);
         next_tick = now + options.tick_interval;
       }
     }
     VABS_RETURN_IF_ERROR(FinishStudy());
     Publish(Clock::now());
+    Linger();
     return Status::Ok();
   }
 
   bool Finished() const { return counts.pending == 0 && counts.running == 0; }
+
+  // Leases held by connected workers (what a stop waits for).
+  size_t HeldLeases() const {
+    size_t n = 0;
+    for (const auto& [identity, w] : workers) n += w.leases.size();
+    return n;
+  }
+
+  void ReloadAllowList() {
+    if (!curve) {
+      VABS_LOG(Warning) << "SIGHUP: no allow-list to reload (CURVE is off)";
+      return;
+    }
+    Status s = curve->ReloadAllowList();
+    if (!s.ok()) VABS_LOG(Warning) << "SIGHUP: " << s.ToString() << "; the old list stays";
+  }
 
   Status Drain(Clock::time_point now) {
     for (int n = 0; n < 4096; ++n) {
@@ -396,15 +487,26 @@ struct Coordinator::Impl {
     Queue(identity, reply);
     auto w = workers.find(identity);
     if (w == workers.end()) return Status::Ok();
-    for (const auto& token : std::vector<std::string>(w->second.leases)) {
-      VABS_RETURN_IF_ERROR(LoseLease(token, "worker " + w->second.id + " was dropped"));
-    }
-    if (w->second.registered) {
-      VABS_RETURN_IF_ERROR(store->UpsertWorker(w->second.id, w->second.hostname,
-                                               w->second.threads, "dropped", w->second.jobs_done));
-    }
-    workers.erase(identity);
+    VABS_RETURN_IF_ERROR(LoseWorkerLeases(w->second, "worker " + w->second.id + " was dropped"));
+    VABS_RETURN_IF_ERROR(store->UpsertWorker(w->second.id, w->second.hostname, w->second.threads,
+                                             "dropped", w->second.jobs_done));
+    ForgetWorker(identity);
     return Status::Ok();
+  }
+
+  // A token bucket per peer for well-formed messages: a flood is refused like garbage.
+  bool WithinRate(Worker& w, Clock::time_point now) {
+    const double rate = messages_per_s(), burst = 2 * rate;
+    if (w.tokens < 0) {
+      w.tokens = burst;
+    } else {
+      w.tokens = std::min(burst,
+                          w.tokens + rate * std::chrono::duration<double>(now - w.refilled).count());
+    }
+    w.refilled = now;
+    if (w.tokens < 1) return false;
+    w.tokens -= 1;
+    return true;
   }
 
   Status HandleFrame(const std::string& identity, const std::string& peer, std::string_view payload,
@@ -430,25 +532,34 @@ struct Coordinator::Impl {
       Queue(identity, reply);
       return Status::Ok();
     }
+    if (Status bounds = CheckEnvelope(env); !bounds.ok()) {
+      CountEvent("out_of_bounds", bounds.message());
+      return Strike(identity, peer, now);
+    }
+    // RESULTs are not rate limited: they are bounded by the jobs handed out.
+    if (!env.has_result() && !WithinRate(workers[identity], now)) {
+      CountEvent("rate_limited", std::string(BodyName(env)) + " from " + peer);
+      return Strike(identity, peer, now);
+    }
     Worker& worker = Touch(identity, now);
     switch (env.body_case()) {
       case proto::Envelope::kReady:
-        return OnReady(identity, worker, env.ready());
+        return OnReady(identity, worker, env.ready(), now);
       case proto::Envelope::kHeartbeat:
-        return OnHeartbeat(identity, worker, env.heartbeat().lease_token());
+        return OnHeartbeat(identity, worker, env.heartbeat(), now);
       case proto::Envelope::kProgress:
-        return OnHeartbeat(identity, worker, env.progress().lease_token());
+        return Status::Ok();  // being heard is what counts (Touch)
       case proto::Envelope::kResult:
-        return OnResult(identity, worker, env.result());
+        return OnResult(identity, worker, env.result(), now);
       case proto::Envelope::kRelease:
-        return OnRelease(identity, worker, env.release());
+        return OnRelease(identity, worker, env.release(), now);
       default:
         CountEvent("unexpected_message", BodyName(env));
         return Status::Ok();
     }
   }
 
-  // Any message counts as a heartbeat of its sender and of the lease it holds.
+  // Any message counts as a heartbeat of its sender and of the leases it holds.
   Worker& Touch(const std::string& identity, Clock::time_point now) {
     Worker& w = workers[identity];
     w.last_seen = now;
@@ -459,113 +570,270 @@ struct Coordinator::Impl {
     return w;
   }
 
-  Status OnReady(const std::string& identity, Worker& w, const proto::Ready& ready) {
+  Status OnReady(const std::string& identity, Worker& w, const proto::Ready& ready,
+                 Clock::time_point now) {
     // READY while holding leases: the worker restarted and lost those jobs.
-    for (const auto& token : std::vector<std::string>(w.leases)) {
-      VABS_RETURN_IF_ERROR(LoseLease(token, "worker " + w.id + " restarted"));
+    VABS_RETURN_IF_ERROR(LoseWorkerLeases(w, "worker " + w.id + " restarted"));
+    // The same worker id on another connection: that process is gone (it restarted).
+    auto previous = identity_of.find(ready.worker_id());
+    if (previous != identity_of.end() && previous->second != identity) {
+      auto old = workers.find(previous->second);
+      if (old != workers.end()) {
+        VABS_RETURN_IF_ERROR(
+            LoseWorkerLeases(old->second, "worker " + ready.worker_id() + " restarted"));
+        ForgetWorker(previous->second);
+      }
     }
-    w.leases.clear();
+    // Leases restored from before a coordinator restart that this worker no longer holds.
+    VABS_RETURN_IF_ERROR(LoseRestoredLeasesOf(ready.worker_id(), {}));
     const bool fresh = !w.registered;
     w.registered = true;
     w.id = ready.worker_id();
     w.hostname = ready.hostname();
-    w.threads = std::max(1, ready.threads());
-    w.capacity = w.threads + options.prefetch;
+    w.threads = ready.threads();
+    w.capacity = kJobsPerWorker + options.prefetch;
+    identity_of[w.id] = identity;
     if (fresh) {
       VABS_LOG(Info) << "worker " << w.id << " ready (" << ready.code_version() << ")";
     }
     VABS_RETURN_IF_ERROR(store->UpsertWorker(w.id, w.hostname, w.threads, "idle", w.jobs_done));
-    for (int i = 0; i < w.capacity; ++i) waiting.push_back(identity);
+    OfferSlots(identity, w);
     return Status::Ok();
   }
 
-  Status OnHeartbeat(const std::string& identity, Worker& w, const std::string& token) {
-    if (!token.empty() && std::find(w.leases.begin(), w.leases.end(), token) == w.leases.end()) {
-      // A worker reconnected (new identity) or we restarted: re-bind a lease it still holds.
+  // A heartbeat names every lease the worker holds (and the results it has not seen acked):
+  // a lease it names that lives on another connection is re-bound to this one (the worker
+  // reconnected, or this coordinator restarted); one this coordinator does not hold is
+  // revoked, so the worker stops a doomed job; a restored lease of this worker it does not
+  // name is gone.
+  Status OnHeartbeat(const std::string& identity, Worker& w, const proto::Heartbeat& hb,
+                     Clock::time_point now) {
+    if (!hb.worker_id().empty() && w.id.empty()) w.id = hb.worker_id();
+    std::vector<std::string> named(hb.lease_tokens().begin(), hb.lease_tokens().end());
+    if (!hb.lease_token().empty() &&
+        std::find(named.begin(), named.end(), hb.lease_token()) == named.end()) {
+      named.insert(named.begin(), hb.lease_token());
+    }
+    proto::Envelope revoke;
+    for (const auto& token : named) {
+      if (std::find(w.leases.begin(), w.leases.end(), token) != w.leases.end()) continue;
       auto it = leases.find(token);
-      if (it != leases.end()) {
-        DropLease(it->second.identity, token);
-        it->second.identity = identity;
-        it->second.deadline = w.last_seen + expiry();
-        w.leases.push_back(token);
+      if (it != leases.end() && !hb.worker_id().empty() && !it->second.attempt.worker.empty() &&
+          hb.worker_id() != it->second.attempt.worker) {
+        CountEvent("lease_of_another_worker",
+                   hb.worker_id() + " names a lease of " + it->second.attempt.worker);
+        it = leases.end();
       }
+      if (it == leases.end()) {
+        revoke.mutable_revoke()->add_lease_tokens(token);
+        continue;
+      }
+      Lease& lease = it->second;
+      if (!lease.identity.empty()) DropLease(lease.identity, token);
+      Unrestore(lease);
+      lease.identity = identity;
+      lease.deadline = now + expiry();
+      w.leases.push_back(token);
     }
-    if (!w.registered && token.empty()) AskToRegister(identity);
+    MarkRunning(w, now);
+    if (!hb.worker_id().empty()) {
+      VABS_RETURN_IF_ERROR(LoseRestoredLeasesOf(
+          hb.worker_id(), std::unordered_set<std::string>(named.begin(), named.end())));
+    }
+    if (revoke.has_revoke()) {
+      revoke.mutable_revoke()->set_reason(
+          "this coordinator holds no such lease (it expired, timed out or went to another "
+          "worker); drop the job");
+      Queue(identity, revoke);
+    }
+    if (!w.registered && named.empty()) AskToRegister(identity);
     return Status::Ok();
   }
 
-  Status OnResult(const std::string& identity, Worker& w, const proto::Result& msg) {
-    auto it = leases.find(msg.lease_token());
-    DropLease(identity, msg.lease_token());
+  Status OnResult(const std::string& identity, Worker& w, const proto::Result& msg,
+                  Clock::time_point now) {
+    const std::string& token = msg.lease_token();
+    proto::Envelope ack;
+    ack.mutable_ack()->set_lease_token(token);
+    auto it = leases.find(token);
     if (it == leases.end()) {
-      CountEvent("stale_result", "lease " + msg.lease_token() + " is not current");
-    } else {
-      const Lease lease = it->second;
-      leases.erase(it);
-      Job& job = jobs[lease.job];
-      const proto::JobResult& r = msg.result();
-      std::string rejected;
-      if (r.key() != job.key)
-        rejected = "result names key " + r.key().substr(0, 12);
-      else if (r.applied_seed() != job.seed) {
-        rejected = "applied seed " + std::to_string(r.applied_seed()) + " is not the job's " +
-                   std::to_string(job.seed);
+      // A re-sent result that was committed already, or one whose lease is gone: either way
+      // the worker may forget it.
+      if (recent_set.count(token) == 0) {
+        CountEvent("stale_result", "lease " + token + " is not current");
       }
-      if (!rejected.empty()) {
-        CountEvent("rejected_result", rejected);
-        VABS_RETURN_IF_ERROR(FailAttempt(lease.job, lease.attempt, AttemptEnd::kFailed,
-                                         "result rejected: " + rejected, false));
-      } else if (r.ok()) {
-        VABS_RETURN_IF_ERROR(Complete(lease.job, lease.attempt, w, r));
-      } else {
-        VABS_RETURN_IF_ERROR(FailAttempt(lease.job, lease.attempt, AttemptEnd::kFailed, r.error(),
-                                         r.failure() == proto::DETERMINISTIC));
-      }
+      Queue(identity, ack);
+      if (!w.registered) AskToRegister(identity);
+      return Status::Ok();
     }
+    const bool holder = it->second.identity == identity ||
+                        (!msg.worker_id().empty() && msg.worker_id() == it->second.attempt.worker);
+    if (!holder) {
+      CountEvent("result_from_non_holder",
+                 "lease " + token + " is held by " + it->second.attempt.worker + ", not " +
+                     (msg.worker_id().empty() ? w.id : msg.worker_id()));
+      return Status::Ok();
+    }
+    const Lease lease = it->second;
+    Unrestore(it->second);
+    leases.erase(it);
+    DropLease(lease.identity, token);
+    Job& job = jobs[lease.job];
+    const proto::JobResult& r = msg.result();
+    std::string rejected;
+    if (r.key() != job.key) {
+      rejected = "result names key " + r.key().substr(0, 12);
+    } else if (r.applied_seed() != job.seed) {
+      rejected = "applied seed " + std::to_string(r.applied_seed()) + " is not the job's " +
+                 std::to_string(job.seed);
+    } else if (Status valid = CheckJobResult(r); !valid.ok()) {
+      rejected = valid.message();
+    }
+    if (!rejected.empty()) {
+      // A result that cannot be recorded is the job's outcome, never the coordinator's end:
+      // the same job would produce it again.
+      CountEvent("rejected_result", job.key.substr(0, 12) + ": " + rejected);
+      VABS_RETURN_IF_ERROR(FailAttempt(lease.job, lease.attempt, AttemptEnd::kFailed,
+                                       "result rejected: " + rejected, true));
+    } else if (r.ok()) {
+      Status stored = Complete(lease.job, lease.attempt, w, r);
+      if (!stored.ok()) {
+        CountEvent("rejected_result", job.key.substr(0, 12) + ": " + stored.message());
+        VABS_RETURN_IF_ERROR(FailAttempt(lease.job, lease.attempt, AttemptEnd::kFailed,
+                                         "result rejected: " + stored.message(), true));
+      }
+    } else {
+      VABS_RETURN_IF_ERROR(FailAttempt(lease.job, lease.attempt, AttemptEnd::kFailed, r.error(),
+                                       r.failure() == proto::DETERMINISTIC));
+    }
+    RememberToken(token);
+    Queue(identity, ack);
     // The result frees the worker: it is ready for the next job without another READY.
     if (w.registered)
-      waiting.push_back(identity);
+      OfferSlots(identity, w);
     else
       AskToRegister(identity);
     return Status::Ok();
   }
 
-  Status OnRelease(const std::string& identity, Worker& w, const proto::Release& msg) {
+  // A RELEASE gives one job back. With `leaving` the worker exits (SIGTERM, shutdown):
+  // whatever else it holds goes back too, as preemptions. Without, it stays: the job was asked
+  // back for an idle worker (not counted) or stopped on its own (a preemption).
+  Status OnRelease(const std::string& identity, Worker& w, const proto::Release& msg,
+                   Clock::time_point now) {
+    const std::string why = "preempted: " + (msg.reason().empty() ? "released" : msg.reason());
     auto it = leases.find(msg.lease_token());
-    if (it != leases.end()) {
+    if (it != leases.end() && (it->second.identity == identity || it->second.identity.empty())) {
       const Lease lease = it->second;
+      Unrestore(it->second);
       leases.erase(it);
+      DropLease(lease.identity, msg.lease_token());
+      const bool moved = lease.revoking && !msg.leaving();
       VABS_LOG(Info) << "job " << jobs[lease.job].key.substr(0, 12) << " released by " << w.id
                      << " (" << msg.reason() << "); requeued, not counted as a failure";
-      VABS_RETURN_IF_ERROR(FailAttempt(lease.job, lease.attempt, AttemptEnd::kPreempted,
-                                       "preempted: " + msg.reason(), false));
+      VABS_RETURN_IF_ERROR(FailAttempt(
+          lease.job, lease.attempt, moved ? AttemptEnd::kInterrupted : AttemptEnd::kPreempted,
+          moved ? "moved to an idle worker before it started" : why, false));
     }
-    DropLease(identity, msg.lease_token());
-    // It is leaving: whatever else it held goes back too, as a preemption.
+    if (!msg.leaving()) {
+      if (w.registered) OfferSlots(identity, w);
+      return Status::Ok();
+    }
     for (const auto& token : std::vector<std::string>(w.leases)) {
       auto other = leases.find(token);
       if (other == leases.end()) continue;
       const Lease lease = other->second;
       leases.erase(other);
-      VABS_RETURN_IF_ERROR(FailAttempt(lease.job, lease.attempt, AttemptEnd::kPreempted,
-                                       "preempted: " + msg.reason(), false));
+      DropLease(identity, token);
+      VABS_RETURN_IF_ERROR(
+          FailAttempt(lease.job, lease.attempt, AttemptEnd::kPreempted, why, false));
     }
-    VABS_RETURN_IF_ERROR(store->UpsertWorker(w.id, w.hostname, w.threads, "gone", w.jobs_done));
-    workers.erase(identity);  // it is leaving
+    if (w.registered) {
+      VABS_RETURN_IF_ERROR(store->UpsertWorker(w.id, w.hostname, w.threads, "gone", w.jobs_done));
+    }
+    ForgetWorker(identity);  // it is leaving
     return Status::Ok();
   }
 
+  // Removes a lease from its holder's list; the next one is then its running job.
   void DropLease(const std::string& identity, const std::string& token) {
     auto w = workers.find(identity);
     if (w == workers.end()) return;
     auto& held = w->second.leases;
     held.erase(std::remove(held.begin(), held.end(), token), held.end());
+    MarkRunning(w->second, Clock::now());
+  }
+
+  // The worker runs its leases in order: the front one is running from now, if not before.
+  void MarkRunning(Worker& w, Clock::time_point now) {
+    if (w.leases.empty()) return;
+    auto it = leases.find(w.leases.front());
+    if (it != leases.end() && it->second.run_started == Clock::time_point::max()) {
+      it->second.run_started = now;
+    }
+  }
+
+  // A restored lease is claimed (or ends): it no longer waits for its worker.
+  void Unrestore(Lease& lease) {
+    if (!lease.restored) return;
+    lease.restored = false;
+    auto it = restored_of.find(lease.attempt.worker);
+    if (it != restored_of.end() && --it->second <= 0) restored_of.erase(it);
+  }
+
+  // Ends the restored leases of worker `id` that it does not hold (not in `held`): not a
+  // failure, the coordinator's restart cost them.
+  Status LoseRestoredLeasesOf(const std::string& id,
+                              const std::unordered_set<std::string>& held) {
+    if (id.empty() || restored_of.count(id) == 0) return Status::Ok();
+    std::vector<std::string> gone;
+    for (const auto& [token, lease] : leases) {
+      if (lease.restored && lease.attempt.worker == id && held.count(token) == 0) {
+        gone.push_back(token);
+      }
+    }
+    for (const auto& token : gone) {
+      VABS_RETURN_IF_ERROR(LoseLease(token,
+                                     "worker " + id + " no longer holds it after the coordinator "
+                                     "restarted",
+                                     AttemptEnd::kInterrupted));
+    }
+    return Status::Ok();
+  }
+
+  // Every lease of a worker that is gone: the running one is lost (a failure), the queued
+  // ones never started (not counted).
+  Status LoseWorkerLeases(Worker& w, const std::string& why) {
+    const std::vector<std::string> held = w.leases;
+    for (size_t i = 0; i < held.size(); ++i) {
+      VABS_RETURN_IF_ERROR(
+          LoseLease(held[i], why, i == 0 ? AttemptEnd::kLost : AttemptEnd::kInterrupted));
+    }
+    w.leases.clear();
+    return Status::Ok();
+  }
+
+  void ForgetWorker(const std::string& identity) {
+    auto w = workers.find(identity);
+    if (w == workers.end()) return;
+    auto id = identity_of.find(w->second.id);
+    if (id != identity_of.end() && id->second == identity) identity_of.erase(id);
+    workers.erase(w);
   }
 
   void AskToRegister(const std::string& identity) {
     proto::Envelope reply;
     reply.mutable_idle()->set_retry_ms(0);  // "send READY"
     Queue(identity, reply);
+  }
+
+  void RememberToken(const std::string& token) {
+    constexpr size_t kRemembered = 4096;
+    if (recent_set.emplace(token, true).second) recent_tokens.push_back(token);
+    while (recent_tokens.size() > kRemembered) {
+      recent_set.erase(recent_tokens.front());
+      recent_tokens.pop_front();
+    }
   }
 
   // ---- job state changes (each recorded in the batch transaction) --------------------------
@@ -594,10 +862,11 @@ struct Coordinator::Impl {
                      bool deterministic) {
     Job& job = jobs[i];
     job.lease.clear();
-    if (end != AttemptEnd::kPreempted) ++job.failures;
+    const bool counted = end == AttemptEnd::kFailed || end == AttemptEnd::kLost;
+    if (counted) ++job.failures;
     const bool final = deterministic || job.failures >= study.max_attempts;
     const std::string message =
-        final && !deterministic && end != AttemptEnd::kPreempted
+        final && !deterministic && counted
             ? error + " (gave up after " + std::to_string(job.failures) + " failed attempts)"
             : error;
     VABS_RETURN_IF_ERROR(store->EndAttempt(job.id, job.key, attempt, end, message, final));
@@ -637,15 +906,18 @@ struct Coordinator::Impl {
     return Status::Ok();
   }
 
-  Status LoseLease(const std::string& token, const std::string& why) {
+  Status LoseLease(const std::string& token, const std::string& why,
+                   AttemptEnd end = AttemptEnd::kLost) {
     auto it = leases.find(token);
     if (it == leases.end()) return Status::Ok();
     const Lease lease = it->second;
+    Unrestore(it->second);
     leases.erase(it);
     DropLease(lease.identity, token);
     VABS_LOG(Warning) << "lease of job " << jobs[lease.job].key.substr(0, 12) << " attempt "
-                      << lease.attempt.number << " lost: " << why << "; requeued";
-    return FailAttempt(lease.job, lease.attempt, AttemptEnd::kLost, "lost: " + why, false);
+                      << lease.attempt.number << " lost: " << why << "; requeued"
+                      << (end == AttemptEnd::kLost ? "" : " (not counted as a failure)");
+    return FailAttempt(lease.job, lease.attempt, end, "lost: " + why, false);
   }
 
   Status ExpireLeases(Clock::time_point now) {
@@ -655,15 +927,15 @@ struct Coordinator::Impl {
     }
     for (const auto& identity : lost_workers) {
       Worker& w = workers[identity];
-      VABS_LOG(Warning) << "worker " << (w.id.empty() ? "(unregistered)" : w.id) << " missed "
-                        << options.liveness << " heartbeats";
-      for (const auto& token : std::vector<std::string>(w.leases)) {
-        VABS_RETURN_IF_ERROR(LoseLease(token, "worker " + w.id + " missed its heartbeats"));
+      if (w.registered || !w.leases.empty()) {
+        VABS_LOG(Warning) << "worker " << (w.id.empty() ? "(unregistered)" : w.id) << " missed "
+                          << options.liveness << " heartbeats";
       }
+      VABS_RETURN_IF_ERROR(LoseWorkerLeases(w, "worker " + w.id + " missed its heartbeats"));
       if (w.registered) {
         VABS_RETURN_IF_ERROR(store->UpsertWorker(w.id, w.hostname, w.threads, "lost", w.jobs_done));
       }
-      workers.erase(identity);
+      ForgetWorker(identity);
     }
     // Forget old strikes, so a map of one-off peers does not grow for the whole study.
     for (auto it = bad_peers.begin(); it != bad_peers.end();) {
@@ -671,34 +943,151 @@ struct Coordinator::Impl {
                          now - it->second.last_strike > options.ban_duration;
       it = stale ? bad_peers.erase(it) : std::next(it);
     }
-    std::vector<std::string> expired;
+    std::vector<std::pair<std::string, bool>> expired;  // token, restored
+    std::vector<std::pair<std::string, int64_t>> timed_out;
     for (const auto& [token, lease] : leases) {
-      if (now > lease.deadline) expired.push_back(token);
+      if (now > lease.deadline) {
+        expired.emplace_back(token, lease.restored);
+      } else if (lease.run_started != Clock::time_point::max()) {
+        const int64_t limit = max_job_s(jobs[lease.job]);
+        if (now - lease.run_started > std::chrono::seconds(limit)) {
+          timed_out.emplace_back(token, limit);
+        }
+      }
     }
-    for (const auto& token : expired) {
-      VABS_RETURN_IF_ERROR(LoseLease(token, "no heartbeat for this lease"));
+    for (const auto& [token, restored] : expired) {
+      VABS_RETURN_IF_ERROR(
+          restored ? LoseLease(token,
+                               "not claimed within " + std::to_string(resume_grace().count()) +
+                                   " ms of the coordinator's restart",
+                               AttemptEnd::kInterrupted)
+                   : LoseLease(token, "no heartbeat for this lease"));
+    }
+    for (const auto& [token, limit] : timed_out) VABS_RETURN_IF_ERROR(TimeOut(token, limit));
+    return Status::Ok();
+  }
+
+  // A job that runs (and heartbeats) past its limit: a failed attempt, and the worker is told
+  // to stop it.
+  Status TimeOut(const std::string& token, int64_t limit_s) {
+    auto it = leases.find(token);
+    if (it == leases.end()) return Status::Ok();
+    const Lease lease = it->second;
+    Unrestore(it->second);
+    leases.erase(it);
+    DropLease(lease.identity, token);
+    const std::string error = "timed out after " + std::to_string(limit_s) + " s" +
+                              (study.max_job_s > 0 ? " (retry.max_job_s of the study)"
+                                                   : " (the default limit of its kind; set "
+                                                     "retry.max_job_s in the study to change it)");
+    if (!lease.identity.empty()) {
+      proto::Envelope revoke;
+      revoke.mutable_revoke()->add_lease_tokens(token);
+      revoke.mutable_revoke()->set_reason(error);
+      Queue(lease.identity, revoke);
+    }
+    return FailAttempt(lease.job, lease.attempt, AttemptEnd::kFailed, error, false);
+  }
+
+  // ---- scheduling --------------------------------------------------------------------------
+
+  // Hands out ready jobs while a worker can take one: an idle worker first; a queue slot
+  // (prefetch) only when no idle worker waits.
+  Status AssignReadyJobs(Clock::time_point now) {
+    while (HasReadyJob()) {
+      std::string identity;
+      Worker* w = PickWorker(&identity);
+      if (w == nullptr) break;
+      VABS_RETURN_IF_ERROR(Assign(PickReadyJob(), identity, *w, now));
+      OfferSlots(identity, *w);
     }
     return Status::Ok();
   }
 
-  Status AssignReadyJobs(Clock::time_point now) {
-    while (!waiting.empty() && !ready.empty()) {
-      const std::string identity = waiting.front();
-      waiting.pop_front();
-      auto w = workers.find(identity);
-      if (w == workers.end() || !w->second.registered ||
-          static_cast<int>(w->second.leases.size()) >= w->second.capacity) {
-        continue;
-      }
-      uint32_t i = ready.front();
-      ready.pop_front();
-      if (jobs[i].state != JobState::kPending) {
-        waiting.push_front(identity);
-        continue;
-      }
-      VABS_RETURN_IF_ERROR(Assign(i, identity, w->second, now));
+  bool HasReadyJob() {
+    while (!ready.empty() && jobs[ready.front()].state != JobState::kPending) ready.pop_front();
+    return !ready.empty();
+  }
+
+  // The scheduler's choice point: which ready job goes out next (call after HasReadyJob):
+  // the front of the ReadyQueue (longest remaining path first, scheduler.h).
+  uint32_t PickReadyJob() {
+    const uint32_t i = ready.front();
+    ready.pop_front();
+    return i;
+  }
+
+  // The worker that gets the next job: the longest-idle worker, else one with a free queue
+  // slot (round robin); nullptr if none can take one.
+  Worker* PickWorker(std::string* identity) {
+    while (!idle.empty()) {
+      *identity = idle.front();
+      idle.pop_front();
+      auto it = workers.find(*identity);
+      if (it == workers.end()) continue;
+      Worker& w = it->second;
+      w.in_idle_queue = false;
+      if (!w.registered) continue;
+      if (w.leases.empty()) return &w;
+      OfferSlots(*identity, w);  // no longer idle: maybe a queue slot
     }
-    return Status::Ok();
+    while (!prefetch.empty()) {
+      *identity = prefetch.front();
+      prefetch.pop_front();
+      auto it = workers.find(*identity);
+      if (it == workers.end()) continue;
+      Worker& w = it->second;
+      w.in_prefetch_queue = false;
+      if (w.registered && static_cast<int>(w.leases.size()) < w.capacity) return &w;
+    }
+    return nullptr;
+  }
+
+  // Lists a worker where its free capacity belongs: idle, or a free queue slot.
+  void OfferSlots(const std::string& identity, Worker& w) {
+    if (!w.registered) return;
+    const int held = static_cast<int>(w.leases.size());
+    if (held == 0) {
+      if (!w.in_idle_queue) idle.push_back(identity);
+      w.in_idle_queue = true;
+    } else if (held < w.capacity) {
+      if (!w.in_prefetch_queue) prefetch.push_back(identity);
+      w.in_prefetch_queue = true;
+    }
+  }
+
+  // No worker idles while another hoards: with nothing ready and workers idle, ask workers
+  // that have jobs queued (not started) to hand one back each, for the idle ones.
+  void RebalanceQueuedJobs() {
+    if (options.prefetch == 0 || HasReadyJob()) return;
+    int64_t idle_workers = 0;
+    for (const auto& identity : idle) {
+      auto it = workers.find(identity);
+      idle_workers += it != workers.end() && it->second.registered && it->second.leases.empty();
+    }
+    if (idle_workers == 0) return;
+    std::vector<std::pair<std::string, Lease*>> candidates;  // holder, a queued lease
+    for (auto& [identity, w] : workers) {
+      for (size_t k = w.leases.size(); k-- > 1;) {
+        auto it = leases.find(w.leases[k]);
+        if (it == leases.end()) continue;
+        if (it->second.revoking)
+          --idle_workers;  // already asked for
+        else
+          candidates.emplace_back(identity, &it->second);
+      }
+    }
+    std::map<std::string, proto::Envelope> asks;
+    for (auto& [identity, lease] : candidates) {
+      if (idle_workers <= 0) break;
+      lease->revoking = true;
+      auto& env = asks[identity];
+      env.mutable_revoke()->set_only_queued(true);
+      env.mutable_revoke()->set_reason("a worker is idle: hand back a job you have not started");
+      env.mutable_revoke()->add_lease_tokens(lease->attempt.lease_token);
+      --idle_workers;
+    }
+    for (const auto& [identity, env] : asks) Queue(identity, env);
   }
 
   Status Assign(uint32_t i, const std::string& identity, Worker& w, Clock::time_point now) {
@@ -718,6 +1107,7 @@ struct Coordinator::Impl {
     job.lease = token;
     w.leases.push_back(token);
     leases[token] = Lease{i, identity, Attempt{attempt, w.id, token, store->now()}, now + expiry()};
+    MarkRunning(w, now);
     SetState(i, JobState::kRunning);
     assign->set_lease_token(token);
     assign->set_attempt(attempt);
@@ -734,15 +1124,59 @@ struct Coordinator::Impl {
       }
     }
     VABS_RETURN_IF_ERROR(store->Commit());
-    proto::Envelope bye;
-    bye.mutable_shutdown();
-    for (const auto& [identity, w] : workers) Queue(identity, bye);
+    for (const auto& [identity, w] : workers) Queue(identity, StudyOver());
     SendOutbox();
     VABS_LOG(Info) << "study " << study.name << " finished: " << counts.done << " done, "
                    << counts.failed << " failed (" << iterations << " loop iterations, " << commits
                    << " commits; " << drain_s << " s in drain, " << commit_s << " s in commit, "
                    << send_s << " s in send)";
     return Status::Ok();
+  }
+
+  proto::Envelope StudyOver() const {
+    proto::Envelope bye;
+    bye.mutable_shutdown()->set_reason("study " + study.name + " is over");
+    return bye;
+  }
+
+  // After the study: answer every message with "study over" for options.linger, so a worker
+  // that connects late exits 0 instead of retrying against a closed port.
+  void Linger() {
+    if (options.linger.count() <= 0) return;
+    const auto until = Clock::now() + options.linger;
+    int64_t told = 0;
+    while (Clock::now() < until) {
+      if (options.stop != nullptr && options.stop->load()) break;
+      zmq::pollitem_t items[] = {{router.handle(), 0, ZMQ_POLLIN, 0}};
+      try {
+        zmq::poll(items, 1, Millis(50));
+      } catch (const zmq::error_t&) {
+      }
+      if (!(items[0].revents & ZMQ_POLLIN)) continue;
+      for (int n = 0; n < 4096; ++n) {
+        std::vector<zmq::message_t> frames;
+        zmq::recv_result_t got;
+        try {
+          got = zmq::recv_multipart(router, std::back_inserter(frames), zmq::recv_flags::dontwait);
+        } catch (const zmq::error_t&) {
+          continue;
+        }
+        if (!got) break;
+        if (frames.size() != 2) continue;
+        auto env = DecodeEnvelope(frames[1].to_string_view());
+        if (!env.ok() || env->protocol_version() != kProtocolVersion) continue;
+        const std::string identity = frames[0].to_string();
+        if (env->has_result()) {
+          proto::Envelope ack;
+          ack.mutable_ack()->set_lease_token(env->result().lease_token());
+          Queue(identity, ack);
+        }
+        Queue(identity, StudyOver());
+        ++told;
+      }
+      SendOutbox();
+    }
+    if (told > 0) VABS_LOG(Info) << "told " << told << " late messages that the study is over";
   }
 
   // ---- bookkeeping -------------------------------------------------------------------------
@@ -898,6 +1332,7 @@ struct Coordinator::Impl {
       s.eta_s = left / s.jobs_per_s;
     s.elapsed_s = std::chrono::duration<double>(now - started).count();
     s.finished = Finished();
+    s.stopping = stopping;
     {
       std::lock_guard<std::mutex> lock(snapshot_mu);
       last_snapshot = s;

@@ -43,6 +43,7 @@ struct Snapshot {
   double eta_s = -1.0;          // -1 while unknown
   double elapsed_s = 0.0;
   bool finished = false;
+  bool stopping = false;  // stop was set: waiting for the workers' RELEASE
 };
 
 struct CoordinatorOptions {
@@ -57,11 +58,25 @@ struct CoordinatorOptions {
   // version) is dropped: its leases requeued, its frames ignored for ban_duration.
   int max_bad_frames = 32;
   std::chrono::milliseconds ban_duration{60000};
+  // Well-formed messages (READY, HEARTBEAT, PROGRESS, RELEASE) a peer may send per second
+  // before each further one counts as a malformed frame; 0: 20 + 4 per heartbeat interval.
+  int max_messages_per_s = 0;
   std::chrono::milliseconds heartbeat_interval{1000};
   int liveness = 3;  // heartbeats missed before a worker is lost
-  // Jobs queued on a worker beyond its threads, so the next one is there when one ends
-  // (hides the round trip of short jobs; costs some tail latency for long ones).
+  // How long a lease restored from the file after a restart waits for its worker to name it:
+  // longer than a worker's longest reconnect backoff plus its liveness. 0: 32 s + twice the
+  // liveness window. A worker that sends READY or a heartbeat without the lease frees it at once.
+  std::chrono::milliseconds resume_grace{0};
+  // Jobs queued on a worker beyond the one it runs, so the next one is there when one ends
+  // (hides the round trip of short jobs). A queue slot is filled only when no idle worker
+  // waits, and a queued job is asked back when a worker goes idle with nothing ready.
   int prefetch = 1;
+  // After the study ends, keep answering for this long: a late worker is told "study over"
+  // (and exits 0) instead of retrying against a closed port.
+  std::chrono::milliseconds linger{0};
+  // When `stop` is set while workers hold jobs, wait up to this long for their RELEASE (local
+  // mode stops its workers too), so a stopped job is a preemption, not a lost attempt.
+  std::chrono::milliseconds stop_drain{0};
   // Longest a state change waits for its commit (and its reply for the commit). 0 commits
   // whenever the socket is drained, which batches by itself under load (measured better than
   // a fixed window at low prefetch on 2 cores).
@@ -71,6 +86,8 @@ struct CoordinatorOptions {
   std::function<void(const Snapshot&)> on_tick;
   // Set from another thread or a signal handler to stop serving (Run returns Cancelled).
   const std::atomic<bool>* stop = nullptr;
+  // Set (SIGHUP) to re-read the CURVE allow-list file; the loop clears it.
+  std::atomic<bool>* reload = nullptr;
 };
 
 // What to run: a planned study (coordinator/study_plan.h) or a benchmark plan.
@@ -83,6 +100,7 @@ struct StudyInput {
   // The planned spec; with spec.seeds set, the coordinator adds training seeds as results
   // arrive (coordinator/adaptive_seeds.h). Empty for benchmark plans.
   proto::StudySpec spec;
+  int64_t max_job_s = 0;             // longest attempt; 0: DefaultMaxJobSeconds of the kind
 };
 
 // Not thread safe except snapshot(). One per study file at a time (flock, see StateStore).

@@ -20,6 +20,7 @@
 #include <thread>
 #include <zmq.hpp>
 
+#include "shared/curve_client.h"
 #include "shared/curve_keys.h"
 #include "shared/status.h"
 
@@ -28,29 +29,18 @@ namespace vabs::coordinator {
 // The ZAP domain ConfigureCurveServer sets; the handler answers requests of any domain.
 inline constexpr char kZapDomain[] = "vabs";
 
-// A fresh key pair from libzmq's CSPRNG (zmq_curve_keypair). Unavailable if libzmq was built
-// without CURVE support.
-Result<KeyPair> GenerateKeyPair();
-
-// The public key that belongs to a Z85 secret key (zmq_curve_public).
-Result<std::string> DerivePublicKey(const std::string& secret_key);
-
-// Loads a key pair from its secret key file alone (the public half is derived), which is all
-// a worker or coordinator needs to be given: `--curve-secret keys/worker.secret`. NotFound /
-// Corruption as LoadSecretKey.
-Result<KeyPair> LoadKeyPairFromSecret(const std::string& secret_path);
-
-// InvalidArgument unless both halves are valid Z85 and the public key matches the secret.
-Status CheckKeyPair(const KeyPair& keys);
+// The key functions and the client half live in shared/curve_client.h (the worker uses them
+// without linking the coordinator); named here too for the coordinator's callers.
+using vabs::CheckKeyPair;
+using vabs::ConfigureCurveClient;
+using vabs::ConfigureCurveClientFromFiles;
+using vabs::DerivePublicKey;
+using vabs::GenerateKeyPair;
+using vabs::LoadKeyPairFromSecret;
 
 // Makes `socket` a CURVE server with `server` keys and the ZAP domain kZapDomain. Call before
 // bind. InvalidArgument on a malformed key pair; Internal if libzmq refuses the options.
 Status ConfigureCurveServer(zmq::socket_t& socket, const KeyPair& server);
-
-// Makes `socket` a CURVE client with its own `client` keys that trusts only a server whose
-// public key is `server_public` (Z85). Call before connect.
-Status ConfigureCurveClient(zmq::socket_t& socket, const KeyPair& client,
-                            const std::string& server_public);
 
 // Answers ZAP requests on a context from its own thread: mechanism CURVE with a public key on
 // the allow-list gets 200 (user id = the Z85 key), everything else gets 400 and one warning
@@ -168,12 +158,6 @@ class CurveServerAuth {
   std::unique_ptr<ZapHandler> zap_;
   std::unique_ptr<HandshakeMonitor> monitor_;
 };
-
-// A worker's CURVE setup from files (`vabs worker --curve-secret FILE --server-key FILE`): its
-// key pair from the secret file, the coordinator's public key from its .pub file. Call before
-// connect. NotFound / Corruption naming the file.
-Status ConfigureCurveClientFromFiles(zmq::socket_t& socket, const std::string& secret_path,
-                                     const std::string& server_public_path);
 
 // `vabs keygen --out DIR [--name NAME] [--allow-list FILE] [--force] [--json]`: writes
 // DIR/NAME.pub and DIR/NAME.secret (0600); with --allow-list also appends the public key to

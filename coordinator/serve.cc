@@ -53,7 +53,7 @@ class WorkerPool {
       int status = 0;
       if (::waitpid(pids_[i], &status, WNOHANG) != pids_[i]) continue;
       pids_[i] = -1;
-      if (WIFEXITED(status) && WEXITSTATUS(status) == 0) continue;
+      if (terminated_ || (WIFEXITED(status) && WEXITSTATUS(status) == 0)) continue;
       if (++restarts_ > kMaxRestarts) {
         VABS_LOG(Error) << "workers died " << restarts_ << " times; not restarting (see "
                         << log_path_ << ")";
@@ -67,26 +67,51 @@ class WorkerPool {
     }
   }
 
-  // The coordinator told the connected ones to shut down; one still starting up never heard
-  // it, so after a moment SIGTERM (which a worker answers by leaving cleanly).
+  // Stopping (Ctrl-C, SIGTERM): each worker hands its job back (RELEASE) and exits.
+  void Terminate() {
+    if (terminated_) return;
+    terminated_ = true;
+    for (pid_t pid : pids_) {
+      if (pid > 0) ::kill(pid, SIGTERM);
+    }
+  }
+
+  // The coordinator told the connected ones to shut down. A worker gets a bounded grace to
+  // exit, then SIGTERM (which a worker answers by leaving cleanly), then SIGKILL; each step is
+  // logged, so a stuck worker never hangs `vabs local`.
   void Stop() {
-    const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(1);
+    WaitAll(kExitGrace, SIGTERM, "after the study ended");
+    WaitAll(kTermGrace, SIGKILL, "after SIGTERM");
     for (pid_t& pid : pids_) {
-      if (pid <= 0) continue;
-      while (::waitpid(pid, nullptr, WNOHANG) == 0) {
-        if (std::chrono::steady_clock::now() > deadline) {
-          ::kill(pid, SIGTERM);
-          ::waitpid(pid, nullptr, 0);
-          break;
-        }
-        std::this_thread::sleep_for(std::chrono::milliseconds(10));
-      }
+      if (pid > 0) ::waitpid(pid, nullptr, 0);
       pid = -1;
     }
   }
 
  private:
   static constexpr int kMaxRestarts = 100;
+  static constexpr std::chrono::milliseconds kExitGrace{5000};
+  static constexpr std::chrono::milliseconds kTermGrace{5000};
+
+  // Waits up to `grace` for every worker to exit; sends `sig` to the ones still running.
+  void WaitAll(std::chrono::milliseconds grace, int sig, const char* when) {
+    const auto deadline = std::chrono::steady_clock::now() + grace;
+    for (size_t i = 0; i < pids_.size(); ++i) {
+      pid_t& pid = pids_[i];
+      if (pid <= 0) continue;
+      while (::waitpid(pid, nullptr, WNOHANG) == 0) {
+        if (std::chrono::steady_clock::now() > deadline) {
+          VABS_LOG(Warning) << "worker " << i << " (pid " << pid << ") still running "
+                            << grace.count() << " ms " << when << "; sending "
+                            << (sig == SIGKILL ? "SIGKILL" : "SIGTERM");
+          ::kill(pid, sig);
+          break;
+        }
+        std::this_thread::sleep_for(std::chrono::milliseconds(10));
+      }
+      if (pid > 0 && ::waitpid(pid, nullptr, WNOHANG) == pid) pid = -1;
+    }
+  }
 
   Status Spawn(int slot) {
     std::vector<std::string> args = {
@@ -117,6 +142,7 @@ class WorkerPool {
   std::string log_path_;
   std::vector<pid_t> pids_;
   int restarts_ = 0;
+  bool terminated_ = false;
 };
 
 std::string FormatDuration(double s) {
@@ -177,6 +203,7 @@ Result<StudyInput> BuildStudy(const ServeOptions& options) {
   study.jobs = std::move(jobs);
   study.max_attempts = spec.retry().max_attempts() > 0 ? spec.retry().max_attempts() : 3;
   study.spec = spec;
+  study.max_job_s = spec.retry().max_job_s();
   return study;
 }
 
@@ -231,9 +258,15 @@ int ServeStudy(const ServeOptions& options) {
   copts.prefetch = options.prefetch;
   copts.commit_window = std::chrono::microseconds(options.commit_window_us);
   copts.stop = options.stop;
+  copts.reload = options.reload;
+  copts.linger = std::chrono::milliseconds(options.linger_ms);
+  copts.resume_grace = std::chrono::milliseconds(options.resume_grace_ms);
+  // Local mode stops its own workers: wait for their RELEASE, so a stop is no failure.
+  if (options.workers > 0) copts.stop_drain = std::chrono::milliseconds(5000);
   ProgressBar bar;
   std::unique_ptr<WorkerPool> pool;
   copts.on_tick = [&](const Snapshot& s) {
+    if (pool && s.stopping) pool->Terminate();
     if (pool) pool->Supervise();
     if (options.progress) bar.Show(s);
   };

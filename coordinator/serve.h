@@ -23,10 +23,13 @@ struct ServeOptions {
   int liveness = 3;
   int prefetch = 1;          // jobs queued on a worker beyond its threads
   int commit_window_us = 0;  // group commit: longest a change waits for its commit
+  int linger_ms = 0;         // after the study, answer late workers "study over" this long
+  int resume_grace_ms = 0;   // restored leases wait this long for their worker (0: auto)
   int workers = 0;           // > 0: spawn this many `vabs worker` processes (local mode)
   bool progress = false;     // progress bar on stderr
   bool json = false;         // summary as one JSON line on stdout
   const std::atomic<bool>* stop = nullptr;
+  std::atomic<bool>* reload = nullptr;  // SIGHUP: re-read the allow-list
 };
 
 // Returns the process exit code: 0 when every job is done, 1 when some failed or the

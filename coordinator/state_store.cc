@@ -335,9 +335,23 @@ Status StateStore::MarkRunning(int64_t id, int attempt, const std::string& worke
       .Run();
 }
 
+template <typename F>
+Status StateStore::AllOrNothing(F write) {
+  VABS_RETURN_IF_ERROR(Begin());
+  VABS_RETURN_IF_ERROR(db_->Exec("SAVEPOINT result_rows"));
+  Status s = write();
+  if (!s.ok()) {
+    Status undo = db_->Exec("ROLLBACK TO result_rows");
+    if (undo.ok()) undo = db_->Exec("RELEASE result_rows");
+    VABS_RETURN_IF_ERROR(undo);
+    return s;
+  }
+  return db_->Exec("RELEASE result_rows");
+}
+
 Status StateStore::MarkDone(int64_t id, const std::string& key, const Attempt& attempt,
                             const proto::JobResult& result) {
-  VABS_RETURN_IF_ERROR(Begin());
+  return AllOrNothing([&]() -> Status {
   VABS_RETURN_IF_ERROR(
       st_->done.Bind(1, id).Bind(2, attempt.worker).Bind(3, now_).Bind(4, result.wall_s()).Run());
   VABS_RETURN_IF_ERROR(st_->result.Bind(1, id)
@@ -361,6 +375,7 @@ Status StateStore::MarkDone(int64_t id, const std::string& key, const Attempt& a
                            .Bind(9, key)
                            .Run());
   return WriteResultRows(id, key, result);
+  });
 }
 
 Status StateStore::WriteResultRows(int64_t id, const std::string& key,
@@ -406,15 +421,16 @@ Status StateStore::WriteResultRows(int64_t id, const std::string& key,
 Status StateStore::EndAttempt(int64_t id, const std::string& key, const Attempt& attempt,
                               AttemptEnd end, const std::string& error, bool final) {
   VABS_RETURN_IF_ERROR(Begin());
-  const int failure = end == AttemptEnd::kPreempted ? 0 : 1;
+  const int failure = end == AttemptEnd::kFailed || end == AttemptEnd::kLost ? 1 : 0;
   const int preempt = end == AttemptEnd::kPreempted ? 1 : 0;
   Statement& job = final ? st_->end_failed : st_->end_pending;
   job.Bind(1, id).Bind(2, error).Bind(3, failure).Bind(4, preempt);
   if (final) job.Bind(5, now_);
   VABS_RETURN_IF_ERROR(job.Run());
-  const char* outcome = end == AttemptEnd::kFailed ? "failed"
-                        : end == AttemptEnd::kLost ? "lost"
-                                                   : "preempted";
+  const char* outcome = end == AttemptEnd::kFailed      ? "failed"
+                        : end == AttemptEnd::kLost      ? "lost"
+                        : end == AttemptEnd::kPreempted ? "preempted"
+                                                        : "interrupted";
   return st_->attempt.Bind(1, id)
       .Bind(2, attempt.number)
       .Bind(3, attempt.worker)
@@ -433,7 +449,7 @@ Status StateStore::MarkBlocked(int64_t id, const std::string& error) {
 }
 
 Status StateStore::ImportDone(int64_t id, const std::string& key, const proto::JobResult& result) {
-  VABS_RETURN_IF_ERROR(Begin());
+  return AllOrNothing([&]() -> Status {
   VABS_RETURN_IF_ERROR(st_->imported.Bind(1, id).Bind(2, now_).Bind(3, result.wall_s()).Run());
   VABS_RETURN_IF_ERROR(st_->result.Bind(1, id)
                            .Bind(2, result.digest())
@@ -446,10 +462,12 @@ Status StateStore::ImportDone(int64_t id, const std::string& key, const proto::J
                            .Bind(9, key)
                            .Run());
   return WriteResultRows(id, key, result);
+  });
 }
 
 Status StateStore::UpsertWorker(const std::string& id, const std::string& hostname, int threads,
                                 const std::string& state, int64_t jobs_done) {
+  if (id.empty()) return Status::Ok();
   VABS_RETURN_IF_ERROR(Begin());
   return st_->worker.Bind(1, id)
       .Bind(2, hostname)

@@ -42,8 +42,11 @@ struct Attempt {
   std::string started_at;
 };
 
-// How an attempt ended (job_attempts.outcome).
-enum class AttemptEnd { kFailed, kLost, kPreempted };
+// How an attempt ended (job_attempts.outcome). kFailed and kLost count as failures (toward
+// max_attempts); kPreempted (the worker was stopped) counts as a preemption; kInterrupted is
+// the orchestrator's own doing (a coordinator restart, a queued job moved to an idle worker or
+// lost before it started) and counts as neither.
+enum class AttemptEnd { kFailed, kLost, kPreempted, kInterrupted };
 
 // Not thread safe: the coordinator's loop thread owns it.
 class StateStore {
@@ -79,7 +82,9 @@ class StateStore {
   // Jobs are named by jobs.id (StoredJob::id) and key.
   Status MarkRunning(int64_t id, int attempt, const std::string& worker,
                      const std::string& lease_token);
-  // Stores the accepted result, its metrics and artifacts; the job becomes done.
+  // Stores the accepted result, its metrics and artifacts; the job becomes done. All or
+  // nothing (a savepoint): on error nothing of it stays in the batch transaction, and the
+  // caller can record the job's failure instead.
   Status MarkDone(int64_t id, const std::string& key, const Attempt& attempt,
                   const proto::JobResult& result);
   // Ends an attempt that did not succeed. `final` makes the job failed (with `error`),
@@ -88,9 +93,11 @@ class StateStore {
                     const std::string& error, bool final);
   // A job that cannot run because an input failed.
   Status MarkBlocked(int64_t id, const std::string& error);
-  // A job whose result was found in the artifact store: done without running.
+  // A job whose result was found in the artifact store: done without running. All or nothing,
+  // like MarkDone.
   Status ImportDone(int64_t id, const std::string& key, const proto::JobResult& result);
 
+  // Records a worker; a worker without an id (never sent READY) is not recorded.
   Status UpsertWorker(const std::string& id, const std::string& hostname, int threads,
                       const std::string& state, int64_t jobs_done);
   Status AddProtocolEvents(const std::map<std::string, int64_t>& counts);
@@ -106,6 +113,9 @@ class StateStore {
   // Inserts jobs, their study membership and their input edges (OR IGNORE: idempotent).
   Status InsertJobs(int64_t study_id, const std::vector<proto::JobSpec>& jobs);
   // Writes the rows a result carries (metrics, artifacts, episodes, curves, perception).
+  // Runs `write` inside a savepoint: kept on success, rolled back (only it) on error.
+  template <typename F>
+  Status AllOrNothing(F write);
   Status WriteResultRows(int64_t id, const std::string& key, const proto::JobResult& result);
   struct Statements;
   std::unique_ptr<results::Db> db_;

@@ -1,5 +1,5 @@
 // CURVE key files and the coordinator's allow-list of worker keys (DESIGN §5, Security).
-// Pure file formats: no ZeroMQ here (coordinator/curve_auth.h generates keys and uses them).
+// Pure file formats: no ZeroMQ here (shared/curve_client.h generates keys and uses them).
 //
 // A key is 32 bytes written as Z85 text (40 characters, ZeroMQ's zmq_z85_encode). Each key
 // lives in its own small text file whose first line is a header naming what it holds:

@@ -28,6 +28,29 @@ const JobKindInfo& GetJobKind(proto::JobKind kind) {
   return AllJobKinds().front();
 }
 
+int64_t DefaultMaxJobSeconds(proto::JobKind kind) {
+  constexpr int64_t kHour = 3600;
+  switch (kind) {
+    case proto::NOOP:
+    case proto::FAIL:
+    case proto::CRASH:
+      return 10 * 60;
+    case proto::SLEEP:
+    case proto::HASH_CHAIN:
+      return kHour;
+    case proto::COLLECT:
+    case proto::ABSTRACT:
+      return 6 * kHour;
+    case proto::EVALUATE:
+      return 12 * kHour;
+    case proto::TRAIN_PERCEPTION:
+    case proto::TRAIN_POLICY:
+      return 72 * kHour;
+    default:
+      return 24 * kHour;  // a kind added without a default of its own
+  }
+}
+
 Result<proto::JobKind> JobKindFromName(const std::string& name) {
   std::string names;
   for (const auto& info : AllJobKinds()) {

@@ -22,6 +22,9 @@ struct JobKindInfo {
 const std::vector<JobKindInfo>& AllJobKinds();
 // The info of a kind; asserts that the kind is registered.
 const JobKindInfo& GetJobKind(proto::JobKind kind);
+// The longest one attempt of a kind may run before the coordinator ends it as timed out, when
+// the study sets no retry.max_job_s: generous, it catches a hung job, not a slow one.
+int64_t DefaultMaxJobSeconds(proto::JobKind kind);
 // Looks a kind up by name; InvalidArgument (listing the names) if unknown.
 Result<proto::JobKind> JobKindFromName(const std::string& name);
 

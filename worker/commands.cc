@@ -22,6 +22,7 @@ int RunWorkerCommand(int argc, char** argv) {
   CLI::App app{"Connect to a coordinator and run jobs until it says the study is over."};
   WorkerOptions options;
   int heartbeat_ms = 1000, reconnect_max_ms = 32000;
+  double give_up_after_s = 900;
   bool verbose = false;
   app.add_option("--connect", options.connect, "coordinator endpoint, e.g. tcp://127.0.0.1:5555")
       ->required();
@@ -36,6 +37,9 @@ int RunWorkerCommand(int argc, char** argv) {
       ->check(CLI::Range(1, 100));
   app.add_option("--reconnect-max-ms", reconnect_max_ms, "longest reconnect backoff")
       ->check(CLI::Range(10, 600000));
+  app.add_option("--give-up-after", give_up_after_s,
+                 "seconds without a coordinator before exiting non-zero (0: never)")
+      ->check(CLI::Range(0.0, 30.0 * 86400));
   app.add_option("--curve-secret", options.curve_secret_path,
                  "CURVE: this worker's secret key file (from `vabs keygen`)");
   app.add_option("--server-key", options.server_key_path,
@@ -51,6 +55,7 @@ int RunWorkerCommand(int argc, char** argv) {
   options.heartbeat_interval = std::chrono::milliseconds(heartbeat_ms);
   options.reconnect_min = std::min(std::chrono::milliseconds(1000), options.heartbeat_interval);
   options.reconnect_max = std::chrono::milliseconds(reconnect_max_ms);
+  options.give_up_after = std::chrono::milliseconds(static_cast<int64_t>(give_up_after_s * 1000));
   options.terminate = &g_terminate;
   struct sigaction sa = {};
   sa.sa_handler = OnSignal;

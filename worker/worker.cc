@@ -7,13 +7,15 @@
 #include <algorithm>
 #include <condition_variable>
 #include <deque>
+#include <map>
 #include <mutex>
 #include <optional>
+#include <set>
 #include <thread>
 #include <zmq.hpp>
 #include <zmq_addon.hpp>
 
-#include "coordinator/curve_auth.h"
+#include "shared/curve_client.h"
 #include "jobs/job.h"
 #include "shared/artifact_store.h"
 #include "shared/log.h"
@@ -42,7 +44,7 @@ std::unique_ptr<zmq::socket_t> MakeDealer(zmq::context_t& context, const std::st
   dealer->set(zmq::sockopt::linger, 0);
   if (curve.enabled()) {
     // The keys were checked when the worker started; this cannot fail on them now.
-    Status s = coordinator::ConfigureCurveClient(*dealer, curve.keys, curve.server_public);
+    Status s = ConfigureCurveClient(*dealer, curve.keys, curve.server_public);
     VABS_CHECK(s.ok());
   }
   dealer->connect(endpoint);
@@ -67,6 +69,7 @@ class ComputeThread {
     {
       std::lock_guard<std::mutex> lock(mu_);
       quit_ = true;
+      terminating_ = true;
       cancelled_ = true;
     }
     cv_.notify_all();
@@ -80,14 +83,31 @@ class ComputeThread {
     queue_.push_back(std::move(assign));
     cv_.notify_all();
   }
-  // Cancels the running job and returns the lease tokens of the queued ones (not started).
+  // Cancels the running job and every later one (the worker is leaving) and returns the lease
+  // tokens of the queued ones (not started).
   std::vector<std::string> Cancel() {
     std::lock_guard<std::mutex> lock(mu_);
+    terminating_ = true;
     cancelled_ = true;
     std::vector<std::string> queued;
     for (const auto& a : queue_) queued.push_back(a.lease_token());
     queue_.clear();
     return queued;
+  }
+
+  // Drops the job of `lease`: a queued one is removed (true); a running one is cancelled
+  // unless only_queued (its outcome then comes back as cancelled); false if it is not here or
+  // only_queued and it runs.
+  bool Drop(const std::string& lease, bool only_queued) {
+    std::lock_guard<std::mutex> lock(mu_);
+    for (auto it = queue_.begin(); it != queue_.end(); ++it) {
+      if (it->lease_token() == lease) {
+        queue_.erase(it);
+        return true;
+      }
+    }
+    if (!only_queued && running_ == lease) cancelled_ = true;
+    return false;
   }
 
   // The finished jobs, once the PAIR socket said so.
@@ -118,10 +138,13 @@ class ComputeThread {
         if (quit_) return;
         assign = std::move(queue_.front());
         queue_.pop_front();
+        running_ = assign.lease_token();
+        cancelled_ = terminating_;  // a Drop of the previous job does not carry over
       }
       Outcome outcome{assign.lease_token(), Run(assign)};
       {
         std::lock_guard<std::mutex> lock(mu_);
+        running_.clear();
         outcomes_.push_back(std::move(outcome));
       }
       signal.send(zmq::str_buffer("done"), zmq::send_flags::none);
@@ -188,6 +211,8 @@ class ComputeThread {
   std::mutex mu_;
   std::condition_variable cv_;
   bool quit_ = false;
+  bool terminating_ = false;          // Cancel() was called: every job is cancelled
+  std::string running_;               // lease of the running job
   std::atomic<bool> cancelled_{false};
   std::deque<proto::Assign> queue_;
   std::vector<Outcome> outcomes_;
@@ -219,6 +244,7 @@ class Session {
     auto backoff = options_.reconnect_min;
     while (true) {
       if (Terminating()) return HandBack("SIGTERM");
+      if (GaveUp()) return GiveUp();
       const auto now = Clock::now();
       zmq::pollitem_t items[] = {{dealer_->handle(), 0, ZMQ_POLLIN, 0},
                                  {signal_.handle(), 0, ZMQ_POLLIN, 0}};
@@ -237,7 +263,10 @@ class Session {
         backoff = options_.reconnect_min;
       }
       const auto after = Clock::now();
-      if (after >= next_heartbeat_) SendHeartbeat(after);
+      if (after >= next_heartbeat_) {
+        SendHeartbeat(after);
+        ResendUnacked(after, /*all=*/false);
+      }
       if (after - last_heard_ > options_.heartbeat_interval * options_.liveness) {
         VABS_LOG(Warning) << "no word from " << options_.connect << " for " << options_.liveness
                           << " heartbeats; reconnecting in " << backoff.count() << " ms"
@@ -247,7 +276,10 @@ class Session {
                                   : " (a coordinator with CURVE ignores a worker without "
                                     "--curve-secret)");
         dealer_.reset();
-        if (!SleepUnlessTerminated(backoff)) return HandBack("SIGTERM");
+        if (!SleepUnlessTerminated(backoff)) {
+          if (Terminating()) return HandBack("SIGTERM");
+          return GiveUp();
+        }
         backoff = std::min(backoff * 2, options_.reconnect_max);
         Connect();
       }
@@ -255,30 +287,59 @@ class Session {
   }
 
  private:
+  // A finished job's RESULT, kept until the coordinator acknowledges it.
+  struct Unacked {
+    std::string frame;
+    Clock::time_point sent;
+  };
+
   bool Terminating() const { return options_.terminate != nullptr && options_.terminate->load(); }
+
+  bool GaveUp() const {
+    return options_.give_up_after.count() > 0 &&
+           Clock::now() - last_contact_ > options_.give_up_after;
+  }
+
+  Status GiveUp() {
+    const auto silent_s =
+        std::chrono::duration_cast<std::chrono::seconds>(Clock::now() - last_contact_).count();
+    Status s = Status::Unavailable(
+        "no coordinator answered at " + options_.connect + " for " + std::to_string(silent_s) +
+        " s (--give-up-after " +
+        std::to_string(std::chrono::duration_cast<std::chrono::seconds>(options_.give_up_after)
+                           .count()) +
+        "); check that the coordinator runs and --connect names its address");
+    if (!leases_.empty() || !unacked_.empty()) (void)HandBack("giving up");
+    return s;
+  }
 
   void Connect() {
     dealer_ = MakeDealer(context_, options_.connect, curve_);
     last_heard_ = Clock::now();
+    // Results first: the coordinator must see them before a READY (which frees what this
+    // worker no longer names) or a heartbeat.
+    ResendUnacked(Clock::now(), /*all=*/true);
     if (leases_.empty()) {
       SendReady();
-      return;
-    }
-    // Still holding jobs: name each, so the coordinator re-binds them to this connection.
-    for (const auto& token : leases_) {
-      proto::Envelope env;
-      env.mutable_heartbeat()->set_lease_token(token);
-      Send(env);
+    } else {
+      // Still holding jobs: name each, so the coordinator re-binds them to this connection.
+      SendHeartbeat(Clock::now());
     }
     next_heartbeat_ = Clock::now() + options_.heartbeat_interval;
   }
 
   void Send(const proto::Envelope& env) {
+    if (!dealer_) return;  // between connections: what matters is re-sent on the next
     const std::string frame = EncodeEnvelope(env);
+    SendFrame(frame, BodyName(env));
+  }
+
+  void SendFrame(const std::string& frame, const char* what) {
+    if (!dealer_) return;
     try {
       dealer_->send(zmq::buffer(frame), zmq::send_flags::dontwait);
     } catch (const zmq::error_t& e) {
-      VABS_LOG(Warning) << "send " << BodyName(env) << ": " << e.what();
+      VABS_LOG(Warning) << "send " << what << ": " << e.what();
     }
   }
 
@@ -291,24 +352,49 @@ class Session {
     r->set_hostname(Hostname());
     r->set_code_version(CodeVersion());
     Send(env);
+    ready_sent_ = Clock::now();
   }
 
+  // A heartbeat names every lease held and every result not yet acknowledged; the running
+  // job's progress goes with it.
   void SendHeartbeat(Clock::time_point now) {
     proto::Envelope env;
+    auto* hb = env.mutable_heartbeat();
+    hb->set_worker_id(id_);
+    if (!leases_.empty()) hb->set_lease_token(leases_.front());
+    for (const auto& token : leases_) hb->add_lease_tokens(token);
+    for (const auto& [token, u] : unacked_) hb->add_lease_tokens(token);
+    Send(env);
     auto progress = compute_->TakeProgress();
-    const std::string running = leases_.empty() ? std::string() : leases_.front();
-    if (!running.empty() && progress) {
-      auto* p = env.mutable_progress();
-      p->set_lease_token(running);
+    if (!leases_.empty() && progress) {
+      proto::Envelope penv;
+      auto* p = penv.mutable_progress();
+      p->set_lease_token(leases_.front());
       p->set_step(progress->step);
       p->set_total_steps(progress->total_steps);
       p->set_loss(progress->loss);
       p->set_eta_s(progress->eta_s);
-    } else {
-      env.mutable_heartbeat()->set_lease_token(running);
+      Send(penv);
     }
-    Send(env);
     next_heartbeat_ = now + options_.heartbeat_interval;
+  }
+
+  // Re-sends the results not acknowledged: all of them (after a reconnect), or those
+  // unanswered for a liveness window (a coordinator that restarted lost them).
+  void ResendUnacked(Clock::time_point now, bool all) {
+    if (!dealer_) return;
+    const auto patience = options_.heartbeat_interval * options_.liveness;
+    int resent = 0;
+    for (auto& [token, u] : unacked_) {
+      if (!all && now - u.sent < patience) continue;
+      SendFrame(u.frame, "result");
+      u.sent = now;
+      ++resent;
+    }
+    if (resent > 0) {
+      VABS_LOG(Info) << "re-sent " << resent << " result" << (resent > 1 ? "s" : "")
+                     << " not yet acknowledged";
+    }
   }
 
   // Handles what arrived; a value ends the session.
@@ -323,7 +409,7 @@ class Session {
         return std::nullopt;
       }
       if (!got) return std::nullopt;
-      last_heard_ = Clock::now();
+      last_heard_ = last_contact_ = Clock::now();
       auto env = DecodeEnvelope(msg.to_string_view());
       if (!env.ok()) {
         VABS_LOG(Warning) << "dropped a frame from the coordinator: " << env.status().ToString();
@@ -336,15 +422,29 @@ class Session {
           leases_.push_back(env->assign().lease_token());
           compute_->Start(env->assign(), options_.store_root);
           break;
+        case proto::Envelope::kAck:
+          unacked_.erase(env->ack().lease_token());
+          break;
+        case proto::Envelope::kRevoke:
+          OnRevoke(env->revoke());
+          break;
         case proto::Envelope::kIdle:
-          if (leases_.empty()) SendReady();
+          // "Send READY" (the coordinator does not know this connection). One already on its
+          // way answers it: a second would arrive after an ASSIGN and read as a restart.
+          if (leases_.empty() &&
+              Clock::now() - ready_sent_ > options_.heartbeat_interval * options_.liveness) {
+            SendReady();
+          }
           break;
         case proto::Envelope::kReject:
           return Status::FailedPrecondition("the coordinator rejected this worker: " +
                                             env->reject().reason());
         case proto::Envelope::kShutdown:
-          VABS_LOG(Info) << "the coordinator says the study is over; " << jobs_done_
-                         << " jobs run here";
+          VABS_LOG(Info) << "the coordinator says the study is over"
+                         << (env->shutdown().reason().empty() ? ""
+                                                              : " (" + env->shutdown().reason() + ")")
+                         << "; " << jobs_done_ << " jobs run here";
+          unacked_.clear();  // nothing is left to record
           if (!leases_.empty()) return HandBack("coordinator shutdown");
           return Status::Ok();
         default:
@@ -353,27 +453,56 @@ class Session {
     }
   }
 
-  void FinishJob() {
-    zmq::message_t msg;
-    while (signal_.recv(msg, zmq::recv_flags::dontwait)) {
-      for (auto& outcome : compute_->Take()) {
+  void OnRevoke(const proto::Revoke& revoke) {
+    for (const auto& token : revoke.lease_tokens()) {
+      unacked_.erase(token);  // a result the coordinator cannot use any more
+      auto held = std::find(leases_.begin(), leases_.end(), token);
+      if (held == leases_.end()) continue;
+      const bool dropped = compute_->Drop(token, revoke.only_queued());
+      if (revoke.only_queued() && !dropped) continue;  // it runs already: keep it
+      VABS_LOG(Info) << "job lease " << token << " revoked: " << revoke.reason();
+      leases_.erase(held);
+      if (revoke.only_queued()) {
         proto::Envelope env;
-        if (outcome.result) {
-          auto* r = env.mutable_result();
-          r->set_lease_token(outcome.lease);
-          *r->mutable_result() = std::move(*outcome.result);
-          ++jobs_done_;
-        } else {
-          env.mutable_release()->set_lease_token(outcome.lease);
-          env.mutable_release()->set_reason("cancelled");
-        }
-        leases_.erase(std::remove(leases_.begin(), leases_.end(), outcome.lease), leases_.end());
+        env.mutable_release()->set_lease_token(token);
+        env.mutable_release()->set_reason("handed back unstarted for an idle worker");
         Send(env);
+      } else if (!dropped) {
+        revoked_.insert(token);  // running: its cancelled outcome is not reported
       }
     }
   }
 
-  // SIGTERM or shutdown while busy: cancel the job and give it back; not a failure.
+  void FinishJob() {
+    zmq::message_t msg;
+    while (signal_.recv(msg, zmq::recv_flags::dontwait)) {
+      for (auto& outcome : compute_->Take()) {
+        if (revoked_.erase(outcome.lease) > 0) continue;  // the coordinator dropped it
+        if (!outcome.result && Terminating()) continue;   // HandBack releases it
+        leases_.erase(std::remove(leases_.begin(), leases_.end(), outcome.lease), leases_.end());
+        proto::Envelope env;
+        if (outcome.result) {
+          auto* r = env.mutable_result();
+          r->set_lease_token(outcome.lease);
+          r->set_worker_id(id_);
+          *r->mutable_result() = std::move(*outcome.result);
+          ++jobs_done_;
+          Unacked& u = unacked_[outcome.lease];
+          u.frame = EncodeEnvelope(env);
+          u.sent = Clock::now();
+          SendFrame(u.frame, "result");
+        } else {
+          env.mutable_release()->set_lease_token(outcome.lease);
+          env.mutable_release()->set_reason("cancelled");
+          Send(env);
+        }
+      }
+    }
+  }
+
+  // SIGTERM, giving up, or shutdown while busy: cancel the jobs and give them back (not a
+  // failure); results not yet acknowledged are sent once more. Works between connections
+  // too: a fresh socket carries the last messages within its linger.
   Status HandBack(const std::string& reason) {
     if (!leases_.empty()) {
       compute_->Cancel();  // the queued jobs are released below, after the running one
@@ -384,28 +513,40 @@ class Session {
       } catch (const zmq::error_t&) {
       }
       if (items[0].revents & ZMQ_POLLIN) FinishJob();
-      for (const auto& token : leases_) {
-        proto::Envelope env;
-        env.mutable_release()->set_lease_token(token);
-        env.mutable_release()->set_reason(reason);
-        Send(env);
-        VABS_LOG(Info) << "handed job lease " << token << " back (" << reason << ")";
-      }
-      leases_.clear();
-    } else if (dealer_) {
+    }
+    try {
+      if (!dealer_) dealer_ = MakeDealer(context_, options_.connect, curve_);
+    } catch (const zmq::error_t& e) {
+      VABS_LOG(Warning) << "cannot reach " << options_.connect << " to hand jobs back: "
+                        << e.what();
+      return Status::Ok();
+    }
+    ResendUnacked(Clock::now(), /*all=*/true);
+    for (const auto& token : leases_) {
+      proto::Envelope env;
+      env.mutable_release()->set_lease_token(token);
+      env.mutable_release()->set_reason(reason);
+      env.mutable_release()->set_leaving(true);
+      Send(env);
+      VABS_LOG(Info) << "handed job lease " << token << " back (" << reason << ")";
+    }
+    if (leases_.empty()) {
       proto::Envelope env;
       env.mutable_release()->set_reason(reason);  // no lease: just "I am leaving"
+      env.mutable_release()->set_leaving(true);
       Send(env);
     }
-    if (dealer_) dealer_->set(zmq::sockopt::linger, 1000);
-    dealer_.reset();  // flushes the last message within the linger
+    leases_.clear();
+    dealer_->set(zmq::sockopt::linger, 1000);
+    dealer_.reset();  // flushes the last messages within the linger
     return Status::Ok();
   }
 
+  // Sleeps; false if SIGTERM came or the give-up time passed meanwhile.
   bool SleepUnlessTerminated(Millis total) {
     const auto until = Clock::now() + total;
     while (Clock::now() < until) {
-      if (Terminating()) return false;
+      if (Terminating() || GaveUp()) return false;
       std::this_thread::sleep_for(Millis(20));
     }
     return true;
@@ -418,10 +559,14 @@ class Session {
   zmq::socket_t signal_;
   std::string signal_address_;
   std::unique_ptr<ComputeThread> compute_;
-  std::unique_ptr<zmq::socket_t> dealer_;
+  std::unique_ptr<zmq::socket_t> dealer_;  // null between connections (backoff)
   std::deque<std::string> leases_;  // the running job's first, then the queued ones
+  std::map<std::string, Unacked> unacked_;  // by lease token
+  std::set<std::string> revoked_;           // running jobs the coordinator revoked
   Clock::time_point last_heard_ = Clock::now();
+  Clock::time_point last_contact_ = Clock::now();  // not reset by a reconnect
   Clock::time_point next_heartbeat_ = Clock::now();
+  Clock::time_point ready_sent_{};
   int64_t jobs_done_ = 0;
 };
 
@@ -436,7 +581,7 @@ Status RunWorker(const WorkerOptions& options) {
   CurveClient curve;
   if (!options.curve_secret_path.empty()) {
     VABS_ASSIGN_OR_RETURN(curve.keys,
-                          coordinator::LoadKeyPairFromSecret(options.curve_secret_path));
+                          LoadKeyPairFromSecret(options.curve_secret_path));
     VABS_ASSIGN_OR_RETURN(curve.server_public, LoadPublicKey(options.server_key_path));
     VABS_LOG(Info) << "CURVE on: worker key " << curve.keys.public_key << ", trusting server key "
                    << curve.server_public;

@@ -24,15 +24,20 @@ struct WorkerOptions {
   int liveness = 3;  // silent heartbeats before reconnecting
   std::chrono::milliseconds reconnect_min{1000};
   std::chrono::milliseconds reconnect_max{32000};
+  // Without a word from the coordinator for this long, give up: Unavailable naming the
+  // endpoint. 0: never.
+  std::chrono::milliseconds give_up_after{0};
   // Set by a SIGTERM handler: hand the job back (RELEASE) and return OK.
   const std::atomic<bool>* terminate = nullptr;
 };
 
 // Serves jobs until the coordinator says Shutdown (OK) or `terminate` is set (OK, after a
-// RELEASE of the running job). FailedPrecondition if the coordinator rejects this worker
-// (protocol version, too many malformed frames); InvalidArgument / NotFound / Corruption for
-// bad CURVE flags or key files, before connecting. A failing job never ends the loop; a crash
-// job ends the process.
+// RELEASE of the running job). A finished job's RESULT is kept and re-sent (after a reconnect,
+// or when unanswered for a liveness window) until the coordinator acknowledges it. Unavailable
+// after give_up_after without a coordinator; FailedPrecondition if the coordinator rejects this
+// worker (protocol version, too many malformed frames); InvalidArgument / NotFound / Corruption
+// for bad CURVE flags or key files, before connecting. A failing job never ends the loop; a
+// crash job ends the process.
 Status RunWorker(const WorkerOptions& options);
 
 }  // namespace vabs::worker

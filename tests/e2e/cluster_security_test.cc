@@ -9,6 +9,7 @@
 #include <zmq_addon.hpp>
 
 #include "results/db.h"
+#include "shared/curve_keys.h"
 #include "shared/wire.h"
 #include "tests/e2e/process.h"
 
@@ -38,6 +39,8 @@ std::string SleepStudy(const std::string& name, int sleep_ms) {
 }
 
 const std::vector<std::string> kFast = {"--heartbeat-ms", "200", "--liveness", "3"};
+const std::vector<std::string> kFastCoordinator = {"--heartbeat-ms", "200", "--liveness", "3",
+                                                   "--linger", "0"};
 
 std::vector<std::string> Concat(std::vector<std::string> a, const std::vector<std::string>& b) {
   a.insert(a.end(), b.begin(), b.end());
@@ -88,7 +91,7 @@ TEST(ClusterSecurity, CurveAdmitsOnlyAllowListedWorkers) {
       Concat({"coordinator", spec, "--db", db, "--bind", "tcp://0.0.0.0:*", "--endpoint-file",
               dir / "ep", "--curve-secret", dir / "keys/coordinator.secret", "--allow-list",
               dir / "keys/allowed", "--json"},
-             kFast),
+             kFastCoordinator),
       dir / "coordinator.out");
   std::string ep = WaitForEndpoint(dir / "ep");
   ASSERT_FALSE(ep.empty()) << coordinator.err();
@@ -132,6 +135,42 @@ TEST(ClusterSecurity, CurveAdmitsOnlyAllowListedWorkers) {
             2);
 }
 
+// A key added to the allow-list file counts after SIGHUP, without a restart (and SIGHUP no
+// longer ends the coordinator).
+TEST(ClusterSecurity, SighupReloadsTheAllowList) {
+  TempDir dir;
+  Keygen(dir, "coordinator", false);
+  Keygen(dir, "worker-a", true);
+  Keygen(dir, "late", false);
+  const std::string spec = dir / "study.textproto";
+  WriteText(spec, SleepStudy("sighup", 20));
+  const std::string db = dir / "study.db";
+  Process coordinator(
+      Concat({"coordinator", spec, "--db", db, "--bind", "tcp://127.0.0.1:*", "--endpoint-file",
+              dir / "ep", "--curve-secret", dir / "keys/coordinator.secret", "--allow-list",
+              dir / "keys/allowed"},
+             kFastCoordinator),
+      dir / "coordinator.out");
+  const std::string ep = WaitForEndpoint(dir / "ep");
+  ASSERT_FALSE(ep.empty()) << coordinator.err();
+  Process late(Concat({"worker", "--connect", ep, "--id", "late", "--curve-secret",
+                       dir / "keys/late.secret", "--server-key", dir / "keys/coordinator.pub",
+                       "--reconnect-max-ms", "400"},
+                      kFast),
+               dir / "late.out");
+  ASSERT_TRUE(WaitFor([&] {
+    return coordinator.err().find("not on the allow-list") != std::string::npos;
+  })) << coordinator.err();
+  auto pub = LoadPublicKey(dir / "keys/late.pub");
+  ASSERT_TRUE(pub.ok()) << pub.status().ToString();
+  ASSERT_TRUE(AppendToAllowList(dir / "keys/allowed", *pub, "late").ok());
+  coordinator.Signal(SIGHUP);
+  ASSERT_EQ(coordinator.Wait(std::chrono::seconds(30)), 0) << coordinator.err();
+  EXPECT_NE(coordinator.err().find("reloaded"), std::string::npos) << coordinator.err();
+  EXPECT_EQ(QueryInt(db, "SELECT count(*) FROM jobs WHERE worker = 'late' AND state = 'done'"), 7);
+  EXPECT_EQ(late.Wait(std::chrono::seconds(10)), 0) << late.err();
+}
+
 TEST(ClusterSecurity, FloodingPeerIsDroppedAndTheStudyCompletes) {
   TempDir dir;
   const std::string spec = dir / "study.textproto";
@@ -139,7 +178,7 @@ TEST(ClusterSecurity, FloodingPeerIsDroppedAndTheStudyCompletes) {
   const std::string db = dir / "study.db";
   Process coordinator(Concat({"coordinator", spec, "--db", db, "--bind", "tcp://127.0.0.1:*",
                               "--endpoint-file", dir / "ep", "--json"},
-                             kFast),
+                             kFastCoordinator),
                       dir / "coordinator.out");
   const std::string ep = WaitForEndpoint(dir / "ep");
   Process good(Concat({"worker", "--connect", ep, "--id", "good"}, kFast), dir / "good.out");

@@ -10,81 +10,10 @@
 #include "results/db.h"
 #include "shared/wire.h"
 #include "tests/e2e/process.h"
+#include "tests/e2e/study_db.h"
 
 namespace vabs::testing {
 namespace {
-
-struct JobRow {
-  std::string stage, state, worker, digest;
-  int attempts = 0, failures = 0, preemptions = 0;
-};
-
-// key -> row, read through a read-only connection (the coordinator may be running or dead).
-std::map<std::string, JobRow> ReadJobs(const std::string& db_path) {
-  std::map<std::string, JobRow> out;
-  results::OpenOptions ro;
-  ro.read_only = true;
-  auto db = results::Db::Open(db_path, ro);
-  if (!db.ok()) return out;
-  auto q = (*db)->Prepare(
-      "SELECT j.key, j.stage, j.state, coalesce(j.worker, ''), coalesce(r.digest, ''),"
-      " j.attempts, j.failures, j.preemptions FROM jobs j LEFT JOIN job_results r"
-      " ON r.job_id = j.id");
-  if (!q.ok()) return out;
-  while (true) {
-    auto row = q->Step();
-    if (!row.ok() || !*row) break;
-    JobRow r;
-    r.stage = q->ColumnText(1);
-    r.state = q->ColumnText(2);
-    r.worker = q->ColumnText(3);
-    r.digest = q->ColumnText(4);
-    r.attempts = static_cast<int>(q->ColumnInt(5));
-    r.failures = static_cast<int>(q->ColumnInt(6));
-    r.preemptions = static_cast<int>(q->ColumnInt(7));
-    out[q->ColumnText(0)] = r;
-  }
-  return out;
-}
-
-int64_t QueryInt(const std::string& db_path, const std::string& sql) {
-  results::OpenOptions ro;
-  ro.read_only = true;
-  auto db = results::Db::Open(db_path, ro);
-  if (!db.ok()) return -1;
-  auto v = (*db)->QueryInt(sql);
-  return v.ok() ? *v : -1;
-}
-
-int CountState(const std::map<std::string, JobRow>& jobs, const std::string& state) {
-  int n = 0;
-  for (const auto& [k, j] : jobs) n += j.state == state;
-  return n;
-}
-
-// rgb only: collect_control, train_policy x seeds, evaluate x seeds x densities.
-std::string SmallStudy(const std::string& name, const std::string& synthetic, int seeds = 2,
-                       const std::string& densities = "[EMPTY, DENSE]") {
-  std::string seed_list;
-  for (int s = 1; s <= seeds; ++s) seed_list += (s > 1 ? ", " : "") + std::to_string(s);
-  return "name: \"" + name +
-         "\"\nseed: 7\n"
-         "collect { town: \"Town01\" weathers: [1, 3] control_frames: 100 }\n"
-         "evaluate { town: \"Town02\" weathers: [10, 14] routes: 5 repetitions: 1 }\n"
-         "densities: " +
-         densities + "\ntraining_seeds: [" + seed_list +
-         "]\n"
-         "policy { iterations: 10 batch: 4 }\n"
-         "variant { name: \"rgb\" rgb {} }\n" +
-         synthetic + "\n";
-}
-
-const std::vector<std::string> kFast = {"--heartbeat-ms", "200", "--liveness", "3"};
-
-std::vector<std::string> Concat(std::vector<std::string> a, const std::vector<std::string>& b) {
-  a.insert(a.end(), b.begin(), b.end());
-  return a;
-}
 
 // Runs a study without faults; returns key -> digest.
 std::map<std::string, std::string> ReferenceDigests(const TempDir& dir, const std::string& spec) {
@@ -106,7 +35,7 @@ TEST(Orchestrator, WorkerKilledMidJobIsRequeuedAndTheStudyCompletes) {
   const std::string db = dir / "study.db";
   Process coordinator(Concat({"coordinator", spec, "--db", db, "--bind", "tcp://127.0.0.1:*",
                               "--endpoint-file", dir / "ep", "--prefetch", "0"},
-                             kFast),
+                             kFastCoordinator),
                       dir / "coordinator.out");
   const std::string ep = WaitForEndpoint(dir / "ep");
   ASSERT_FALSE(ep.empty()) << coordinator.err();
@@ -150,7 +79,7 @@ TEST(Orchestrator, CoordinatorKilledMidStudyResumesWithoutRerunningFinishedJobs)
   auto coordinator =
       std::make_unique<Process>(Concat({"coordinator", spec, "--db", db, "--bind",
                                         "tcp://127.0.0.1:*", "--endpoint-file", dir / "ep"},
-                                       kFast),
+                                       kFastCoordinator),
                                 dir / "c1.out");
   const std::string ep = WaitForEndpoint(dir / "ep");
   ASSERT_FALSE(ep.empty());
@@ -167,7 +96,7 @@ TEST(Orchestrator, CoordinatorKilledMidStudyResumesWithoutRerunningFinishedJobs)
 
   // Same file, same address: the workers reconnect on their own.
   coordinator = std::make_unique<Process>(
-      Concat({"coordinator", spec, "--db", db, "--bind", ep}, kFast), dir / "c2.out");
+      Concat({"coordinator", spec, "--db", db, "--bind", ep}, kFastCoordinator), dir / "c2.out");
   ASSERT_EQ(coordinator->Wait(), 0) << coordinator->err();
   const auto after = ReadJobs(db);
   EXPECT_EQ(CountState(after, "done"), 13);
@@ -190,7 +119,7 @@ TEST(Orchestrator, GarbageAndWrongVersionFramesDoNotStopTheStudy) {
   const std::string db = dir / "study.db";
   Process coordinator(Concat({"coordinator", spec, "--db", db, "--bind", "tcp://127.0.0.1:*",
                               "--endpoint-file", dir / "ep"},
-                             kFast),
+                             kFastCoordinator),
                       dir / "coordinator.out");
   const std::string ep = WaitForEndpoint(dir / "ep");
   Process w1(Concat({"worker", "--connect", ep}, kFast), dir / "w1.out");
@@ -278,7 +207,7 @@ TEST(Orchestrator, SigtermHandsTheJobBackWithoutCountingAFailure) {
   const std::string db = dir / "study.db";
   Process coordinator(Concat({"coordinator", spec, "--db", db, "--bind", "tcp://127.0.0.1:*",
                               "--endpoint-file", dir / "ep"},
-                             kFast),
+                             kFastCoordinator),
                       dir / "coordinator.out");
   const std::string ep = WaitForEndpoint(dir / "ep");
   auto w1 = std::make_unique<Process>(Concat({"worker", "--connect", ep, "--id", "w1"}, kFast),
@@ -296,6 +225,11 @@ TEST(Orchestrator, SigtermHandsTheJobBackWithoutCountingAFailure) {
     preempted += j.preemptions;
   }
   EXPECT_EQ(preempted, 1);
+  // The cancelled job's RELEASE says why, and no worker row without an id appears.
+  EXPECT_EQ(QueryInt(db, "SELECT count(*) FROM job_attempts WHERE error = 'preempted: SIGTERM'"),
+            1);
+  EXPECT_EQ(QueryInt(db, "SELECT count(*) FROM workers WHERE id = ''"), 0);
+  EXPECT_EQ(QueryInt(db, "SELECT count(*) FROM workers WHERE id = 'w1' AND state = 'gone'"), 1);
 }
 
 TEST(Orchestrator, FailingStageIsRecordedAndBlocksItsDependents) {
@@ -349,7 +283,7 @@ TEST(Orchestrator, SecondCoordinatorOnTheSameFileRefuses) {
   const std::string db = dir / "study.db";
   Process first(Concat({"coordinator", spec, "--db", db, "--bind", "tcp://127.0.0.1:*",
                         "--endpoint-file", dir / "ep"},
-                       kFast),
+                       kFastCoordinator),
                 dir / "first.out");
   ASSERT_FALSE(WaitForEndpoint(dir / "ep").empty());
   Process second({"coordinator", spec, "--db", db, "--bind", "tcp://127.0.0.1:*"},
