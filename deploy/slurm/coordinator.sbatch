@@ -9,9 +9,10 @@
 #                                     $VABS_RUN_DIR/study.db when the coordinator stops, and
 #                                     copied back from there when a requeued job starts fresh
 #
-# Preemption: Slurm sends SIGTERM (--signal=B:TERM@60: 60 s before the time limit, and on
-# preemption before the kill); this script forwards it, the coordinator stops serving with its
-# state committed, the file is saved, and --requeue brings the job back to resume.
+# Preemption and the time limit: Slurm sends SIGTERM (--signal=B:TERM@60: 60 s before the time
+# limit, and on preemption before the kill); this script forwards it, the coordinator stops
+# serving with its state committed, the file is saved, and the job requeues itself (Slurm's
+# --requeue covers preemption and node failure, not the time limit) to resume from the file.
 #
 #SBATCH --job-name=vabs-coordinator
 #SBATCH --ntasks=1
@@ -105,10 +106,19 @@ rc=0
 wait "$child" || rc=$?
 while kill -0 "$child" 2>/dev/null; do wait "$child" || rc=$?; done
 save_db
+[ "$rc" = 0 ] && touch "$VABS_RUN_DIR/study.finished"
 if [ "$terminated" = 1 ]; then
-  log "stopped by SIGTERM; the study resumes when the job is requeued"
+  if [ -n "${SLURM_JOB_ID:-}" ] && [ "${VABS_REQUEUE:-1}" != 0 ] && [ "$rc" != 0 ]; then
+    # rc 0 would mean the study ended just then: nothing to resume.
+    if scontrol requeue "$SLURM_JOB_ID"; then
+      log "requeued job $SLURM_JOB_ID: the study resumes from the saved file"
+    else
+      log "scontrol requeue $SLURM_JOB_ID failed: resubmit coordinator.sbatch to resume"
+    fi
+  else
+    log "stopped by SIGTERM; run coordinator.sbatch again to resume"
+  fi
   exit 0
 fi
-[ "$rc" = 0 ] && touch "$VABS_RUN_DIR/study.finished"
 log "coordinator exited with $rc"
 exit "$rc"
