@@ -686,8 +686,8 @@ struct Coordinator::Impl {
     } else if (r.applied_seed() != job.seed) {
       rejected = "applied seed " + std::to_string(r.applied_seed()) + " is not the job's " +
                  std::to_string(job.seed);
-    } else if (Status valid = CheckJobResult(r); !valid.ok()) {
-      rejected = valid.message();
+    } else if (Status valid = r.ok() ? CheckJobResult(r) : Status::Ok(); !valid.ok()) {
+      rejected = valid.message();  // only a success writes rows; a failure keeps its error
     }
     if (!rejected.empty()) {
       // A result that cannot be recorded is the job's outcome, never the coordinator's end:
@@ -703,7 +703,8 @@ struct Coordinator::Impl {
                                          "result rejected: " + stored.message(), true));
       }
     } else {
-      VABS_RETURN_IF_ERROR(FailAttempt(lease.job, lease.attempt, AttemptEnd::kFailed, r.error(),
+      VABS_RETURN_IF_ERROR(FailAttempt(lease.job, lease.attempt, AttemptEnd::kFailed,
+                                       r.error().substr(0, kMaxTextBytes),
                                        r.failure() == proto::DETERMINISTIC));
     }
     RememberToken(token);

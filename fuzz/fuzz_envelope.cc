@@ -1,5 +1,6 @@
 // libFuzzer: the wire envelope decoder, which sees every ZeroMQ frame any peer sends.
-// Any input: Corruption or an envelope with a body that re-encodes and decodes to itself.
+// Any input: Corruption or an envelope with a body that re-encodes and decodes to itself, and
+// whose bounds checks (CheckEnvelope, CheckJobResult) answer OK or InvalidArgument.
 #include <cstddef>
 #include <cstdint>
 #include <string_view>
@@ -21,5 +22,12 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
   VABS_CHECK(decoded.ok());
   VABS_CHECK(decoded->SerializeAsString() == envelope->SerializeAsString());
   VABS_CHECK(std::string_view(vabs::BodyName(*decoded)) == vabs::BodyName(*envelope));
+  // The bounds checks the coordinator runs on every message: OK or InvalidArgument, never more.
+  const vabs::Status bounds = vabs::CheckEnvelope(*envelope);
+  VABS_CHECK(bounds.ok() || bounds.code() == vabs::StatusCode::kInvalidArgument);
+  if (envelope->has_result()) {
+    const vabs::Status valid = vabs::CheckJobResult(envelope->result().result());
+    VABS_CHECK(valid.ok() || valid.code() == vabs::StatusCode::kInvalidArgument);
+  }
   return 0;
 }

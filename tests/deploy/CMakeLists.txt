@@ -15,3 +15,9 @@ add_test(NAME deploy_k8s_manifests
                  --k8s-dir ${CMAKE_SOURCE_DIR}/deploy/k8s --vabs $<TARGET_FILE:vabs>
                  --protoc $<TARGET_FILE:protobuf::protoc> --source-dir ${CMAKE_SOURCE_DIR})
 set_tests_properties(deploy_k8s_manifests PROPERTIES LABELS "deploy" TIMEOUT 60)
+
+# coordinator.sbatch's SIGTERM path (time limit, preemption) as a plain script: the study file
+# is saved, the next run resumes from it (no Slurm needed).
+add_test(NAME deploy_coordinator_sbatch_signal
+         COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/coordinator_sbatch_signal_test.sh $<TARGET_FILE:vabs>)
+set_tests_properties(deploy_coordinator_sbatch_signal PROPERTIES LABELS "deploy;e2e" TIMEOUT 120)

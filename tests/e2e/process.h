@@ -51,11 +51,18 @@ inline void WriteText(const std::string& path, const std::string& text) {
   std::ofstream(path) << text;
 }
 
+// The vabs binary under test: the build's, or $VABS_TEST_BINARY (e.g. an older build, to see
+// a test fail before its fix).
+inline const char* VabsBinary() {
+  const char* env = std::getenv("VABS_TEST_BINARY");
+  return env != nullptr && *env != 0 ? env : VABS_BINARY;
+}
+
 // One child process running `vabs ARGS...`, stdout and stderr to files.
 class Process {
  public:
   Process(const std::vector<std::string>& args, const std::string& out_path) : out_path_(out_path) {
-    std::vector<std::string> all = {VABS_BINARY};
+    std::vector<std::string> all = {VabsBinary()};
     all.insert(all.end(), args.begin(), args.end());
     std::vector<char*> argv;
     for (auto& a : all) argv.push_back(a.data());
@@ -66,7 +73,7 @@ class Process {
                                      0644);
     posix_spawn_file_actions_addopen(&actions, 2, (out_path + ".err").c_str(),
                                      O_WRONLY | O_CREAT | O_APPEND, 0644);
-    if (posix_spawn(&pid_, VABS_BINARY, &actions, nullptr, argv.data(), environ) != 0) pid_ = -1;
+    if (posix_spawn(&pid_, VabsBinary(), &actions, nullptr, argv.data(), environ) != 0) pid_ = -1;
     posix_spawn_file_actions_destroy(&actions);
   }
   ~Process() {
