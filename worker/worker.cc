@@ -315,6 +315,7 @@ class Session {
 
   void Connect() {
     dealer_ = MakeDealer(context_, options_.connect, curve_);
+    heard_on_this_connection_ = false;
     last_heard_ = Clock::now();
     // Results first: the coordinator must see them before a READY (which frees what this
     // worker no longer names) or a heartbeat.
@@ -409,6 +410,10 @@ class Session {
         return std::nullopt;
       }
       if (!got) return std::nullopt;
+      if (!heard_on_this_connection_) {
+        heard_on_this_connection_ = true;
+        VABS_LOG(Info) << "connected to " << options_.connect;
+      }
       last_heard_ = last_contact_ = Clock::now();
       auto env = DecodeEnvelope(msg.to_string_view());
       if (!env.ok()) {
@@ -567,6 +572,7 @@ class Session {
   Clock::time_point last_contact_ = Clock::now();  // not reset by a reconnect
   Clock::time_point next_heartbeat_ = Clock::now();
   Clock::time_point ready_sent_{};
+  bool heard_on_this_connection_ = false;
   int64_t jobs_done_ = 0;
 };
 

@@ -5,7 +5,12 @@ target_link_libraries(e2e_tests PRIVATE vabs_shared vabs_results vabs_coordinato
                       nlohmann_json::nlohmann_json GTest::gtest_main)
 target_compile_definitions(e2e_tests PRIVATE VABS_BINARY="$<TARGET_FILE:vabs>")
 add_dependencies(e2e_tests vabs)
-gtest_discover_tests(e2e_tests DISCOVERY_TIMEOUT 30 PROPERTIES LABELS e2e TIMEOUT 120)
+gtest_discover_tests(e2e_tests DISCOVERY_TIMEOUT 30 PROPERTIES LABELS e2e TIMEOUT 120
+                     TEST_FILTER "-LongJobs.DispatchBenchEndsEveryTime")
+# 20 dispatch benches in a row (issue 9: it used to hang in 5 of 12): longer than the others.
+add_test(NAME LongJobs.DispatchBenchEndsEveryTime
+         COMMAND e2e_tests --gtest_filter=LongJobs.DispatchBenchEndsEveryTime)
+set_tests_properties(LongJobs.DispatchBenchEndsEveryTime PROPERTIES LABELS e2e TIMEOUT 900)
 
 # The smoke study (studies/smoke.textproto): every real job kind end to end, a few minutes.
 add_executable(e2e_smoke_tests smoke_study_test.cc)

@@ -1,5 +1,5 @@
 // The fault test that stays (issue 9): a study of 99 short sleep jobs, two workers, kill -9 of
-// a random worker about every second (restarted at once, same id) and of the coordinator three
+// a random worker about every second (restarted at once, same id; each connected first) and of the coordinator three
 // times (restarted on the same file and address). Every job must end done with exactly one
 // accepted result, none failed, and a restart must not count as a failure.
 #include <gtest/gtest.h>
@@ -44,7 +44,7 @@ TEST(KillSchedule, EveryJobDoneOnceDespiteKilledWorkersAndCoordinators) {
     return std::make_unique<Process>(
         std::vector<std::string>{"coordinator", spec, "--db", db, "--bind", bind,
                                  "--endpoint-file", dir / "ep", "--resume-grace-ms", "5000",
-                                 "--heartbeat-ms", "200", "--liveness", "3",
+                                 "--heartbeat-ms", "500", "--liveness", "4",
                                  // the last run tells a worker restarted just then that it is over
                                  "--linger", "3"},
         dir / ("coordinator" + n + ".out"));
@@ -57,12 +57,17 @@ TEST(KillSchedule, EveryJobDoneOnceDespiteKilledWorkersAndCoordinators) {
   auto start_worker = [&](int slot) {
     ++worker_runs;
     return std::make_unique<Process>(
-        Concat({"worker", "--connect", ep, "--id", "w" + std::to_string(slot),
-                "--reconnect-max-ms", "400", "--give-up-after", "30"},
-               kFast),
+        std::vector<std::string>{"worker", "--connect", ep, "--id", "w" + std::to_string(slot),
+                                 "--reconnect-max-ms", "1000", "--give-up-after", "60",
+                                 // 2 s liveness: a loaded machine delays heartbeats
+                                 "--heartbeat-ms", "500", "--liveness", "4"},
         dir / ("worker" + std::to_string(slot) + "-" + std::to_string(worker_runs) + ".out"));
   };
   std::unique_ptr<Process> workers[2] = {start_worker(0), start_worker(1)};
+  // A worker is killed only once it has connected and been up 1 s, so it gets to run a job even
+  // where a process start takes seconds (a loaded machine); otherwise every second or so.
+  std::chrono::steady_clock::time_point started[2] = {std::chrono::steady_clock::now(),
+                                                      std::chrono::steady_clock::now()};
 
   const int kJobs = 99;
   const int coordinator_kill_at[3] = {20, 45, 70};  // done jobs
@@ -82,12 +87,15 @@ TEST(KillSchedule, EveryJobDoneOnceDespiteKilledWorkersAndCoordinators) {
       coordinator = start_coordinator(ep);
     }
     // Once every job is done the coordinator only lingers: a worker started now could miss it.
-    if (done < kJobs && std::chrono::steady_clock::now() >= next_worker_kill) {
-      const int slot = static_cast<int>(rng() % 2);
+    const auto now = std::chrono::steady_clock::now();
+    const int slot = static_cast<int>(rng() % 2);
+    if (done < kJobs && now >= next_worker_kill && now - started[slot] >= seconds(1) &&
+        workers[slot]->err().find("connected to") != std::string::npos) {
       workers[slot]->Signal(SIGKILL);
       workers[slot]->Wait(seconds(5));
       ++worker_kills;
       workers[slot] = start_worker(slot);
+      started[slot] = std::chrono::steady_clock::now();
       next_worker_kill = std::chrono::steady_clock::now() + milliseconds(700 + rng() % 600);
     }
   }

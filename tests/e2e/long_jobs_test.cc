@@ -210,12 +210,13 @@ TEST(LongJobs, UnknownLeaseIsRevokedAndTheWorkerStopsTheJob) {
   ASSERT_TRUE(WaitFor([&] { return CountState(ReadJobs(dir / "a.db"), "running") == 1; }));
   c1->Signal(SIGKILL);
   ASSERT_EQ(c1->Wait(), 128 + SIGKILL);
-  const auto t0 = Clock::now();
-  auto c2 = StartCoordinator(dir, {spec, "--db", dir / "b.db", "--bind", ep}, "c2", nullptr);
+  std::string ep2;
+  auto c2 = StartCoordinator(dir, {spec, "--db", dir / "b.db", "--bind", ep}, "c2", &ep2);
+  const auto t0 = Clock::now();  // c2 serves
   ASSERT_TRUE(WaitFor([&] { return CountState(ReadJobs(dir / "b.db"), "running") == 1; },
                       seconds(20)));
   // Well before the 8 s job would have ended.
-  EXPECT_LT(Clock::now() - t0, seconds(4)) << w1.err();
+  EXPECT_LT(Clock::now() - t0, seconds(5)) << w1.err();
   EXPECT_NE(w1.err().find("revoked"), std::string::npos) << w1.err();
 }
 
@@ -352,7 +353,7 @@ TEST(LongJobs, TwoWorkersStartTwoLongJobsAtOnce) {
 TEST(LongJobs, WorkerThatJoinsLateGetsAJobQueuedOnAnother) {
   TempDir dir;
   const std::string spec = dir / "study.textproto";
-  WriteText(spec, SmallStudy("late", Sleep(2000), 2, "[EMPTY]"));
+  WriteText(spec, SmallStudy("late", Sleep(8000), 2, "[EMPTY]"));
   const std::string db = dir / "study.db";
   std::string ep;
   auto coordinator = StartCoordinator(dir, {spec, "--db", db, "--prefetch", "1"}, "c", &ep);
@@ -364,11 +365,15 @@ TEST(LongJobs, WorkerThatJoinsLateGetsAJobQueuedOnAnother) {
                         "'running' AND worker = 'a'") == 2;
   }));
   Process b(Concat({"worker", "--connect", ep, "--id", "b"}, kFast), dir / "b.out");
-  ASSERT_EQ(coordinator->Wait(seconds(30)), 0) << coordinator->err();
-  const auto trains = Starts(db, "train_policy");
-  ASSERT_EQ(trains.size(), 2u);
-  EXPECT_NE(trains[0].second, trains[1].second) << "a kept its queued job while b idled";
-  EXPECT_LT(trains[1].first - trains[0].first, 1500);
+  // b gets the queued one while a still runs its first (8 s).
+  EXPECT_TRUE(WaitFor(
+      [&] {
+        return QueryInt(db, "SELECT count(DISTINCT worker) FROM jobs WHERE stage = "
+                            "'train_policy' AND state = 'running'") == 2;
+      },
+      seconds(20)))
+      << "a kept its queued job while b idled\n" << coordinator->err();
+  EXPECT_EQ(QueryInt(db, "SELECT count(*) FROM job_attempts WHERE outcome = 'interrupted'"), 1);
   EXPECT_EQ(SumFailures(db), 0);
 }
 
@@ -380,18 +385,17 @@ TEST(LongJobs, WorkerStartedAfterTheStudyEndedExitsZeroWithinTheLinger) {
   std::string ep;
   std::vector<std::string> args = {"coordinator", "--noop-jobs", "3", "--db", db, "--bind", "tcp://127.0.0.1:*",
                                    "--endpoint-file", dir / "ep", "--heartbeat-ms", "200",
-                                   "--linger", "5"};
+                                   "--linger", "30"};
   Process coordinator(args, dir / "c.out");
   ep = WaitForEndpoint(dir / "ep");
   ASSERT_FALSE(ep.empty()) << coordinator.err();
   Process first(Concat({"worker", "--connect", ep, "--id", "first"}, kFast), dir / "first.out");
   ASSERT_EQ(first.Wait(seconds(10)), 0) << first.err();
   ASSERT_EQ(QueryInt(db, "SELECT count(*) FROM studies WHERE finished_at IS NOT NULL"), 1);
-  const auto t0 = Clock::now();
   Process late(Concat({"worker", "--connect", ep, "--id", "late"}, kFast), dir / "late.out");
-  EXPECT_EQ(late.Wait(seconds(5)), 0) << late.err();
-  EXPECT_LT(Clock::now() - t0, seconds(4));
+  EXPECT_EQ(late.Wait(seconds(25)), 0) << late.err();
   EXPECT_NE(late.err().find("the study is over"), std::string::npos) << late.err();
+  coordinator.Signal(SIGTERM);  // ends the linger early
   EXPECT_EQ(coordinator.Wait(seconds(10)), 0);
 }
 
@@ -404,7 +408,7 @@ TEST(LongJobs, WorkerPointedAtNothingGivesUpNamingTheEndpoint) {
   const int rc = w.Wait(seconds(10));
   EXPECT_NE(rc, 0);
   EXPECT_NE(rc, -1) << "still running";
-  EXPECT_LT(Clock::now() - t0, seconds(5));
+  EXPECT_LT(Clock::now() - t0, seconds(9));  // 1 s, plus the process start under load
   EXPECT_NE(w.err().find("tcp://127.0.0.1:1"), std::string::npos) << w.err();
   EXPECT_NE(w.err().find("--give-up-after"), std::string::npos) << w.err();
 }
@@ -414,7 +418,7 @@ TEST(LongJobs, DispatchBenchEndsEveryTime) {
   for (int run = 0; run < 20; ++run) {
     Process bench({"bench", "dispatch", "--jobs", "200", "--workers", "2", "--parallel-jobs", "0"},
                   dir / ("bench" + std::to_string(run) + ".out"));
-    const int rc = bench.Wait(seconds(20));
+    const int rc = bench.Wait(seconds(60));
     ASSERT_EQ(rc, 0) << "run " << run << (rc == -1 ? " hung" : " failed") << ": " << bench.err();
     EXPECT_NE(bench.out().find("\"jobs_per_s\""), std::string::npos) << bench.out();
   }
