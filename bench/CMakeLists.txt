@@ -8,3 +8,6 @@ target_link_libraries(vabs_bench PUBLIC vabs_shared PRIVATE vabs_coordinator vab
 # `vabs bench dispatch` (orchestrator issue): simulated workers speak the wire protocol.
 target_sources(vabs_bench PRIVATE bench_dispatch.cc)
 target_link_libraries(vabs_bench PRIVATE PkgConfig::ZMQ)
+# `vabs bench train` / `vabs bench eval` (policy issue): the learning jobs' real code paths.
+target_sources(vabs_bench PRIVATE bench_learning.cc)
+target_link_libraries(vabs_bench PRIVATE vabs_jobs)

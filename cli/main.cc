@@ -32,7 +32,7 @@ constexpr Subcommand kSubcommands[] = {
     {"sim", vabs::sim::RunSimCommand, "simulator tools: episode, nocrash, map, render, video"},
     {"drive", vabs::jobs::RunDriveCommand, "watch a trained policy drive a NoCrash episode (AVI)"},
     {"keygen", vabs::coordinator::RunKeygenCommand, "write a CURVE key pair"},
-    {"bench", vabs::bench::RunBenchCommand, "benchmarks (JSON lines): dispatch, sim, render"},
+    {"bench", vabs::bench::RunBenchCommand, "benchmarks (JSON lines): dispatch, sim, render, train, eval"},
 };
 
 void PrintUsage(FILE* out) {

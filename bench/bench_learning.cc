@@ -1,0 +1,458 @@
+// `vabs bench train` / `vabs bench eval`. Both build their data with the real jobs (COLLECT on
+// Town01, then the privileged ABSTRACT) in a temporary store, so what is timed is what a study
+// runs: the TRAIN_POLICY job (its own samples_per_s metric: the training loop with its
+// validations, data loading and model building excluded) and jobs::RunClosedLoop.
+#include "bench/bench_learning.h"
+
+#include <sys/wait.h>
+#include <time.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <string>
+#include <vector>
+
+#include <CLI/CLI.hpp>
+#include <nlohmann/json.hpp>
+
+#include "jobs/dataset/shard.h"
+#include "jobs/evaluation.h"
+#include "jobs/job.h"
+#include "jobs/kinds.h"
+#include "sim/nocrash.h"
+
+namespace vabs::bench {
+namespace {
+
+namespace fs = std::filesystem;
+using Clock = std::chrono::steady_clock;
+
+int Fail(const char* bench, const Status& s) {
+  std::fprintf(stderr, "vabs bench %s: %s\n", bench, s.ToString().c_str());
+  return s.code() == StatusCode::kInvalidArgument || s.code() == StatusCode::kNotFound ? 2 : 1;
+}
+
+double ProcessCpuS() {
+  timespec t;
+  clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &t);
+  return t.tv_sec + 1e-9 * t.tv_nsec;
+}
+
+double Seconds(Clock::time_point since) {
+  return std::chrono::duration<double>(Clock::now() - since).count();
+}
+
+double Round(double v, double unit) { return std::round(v / unit) * unit; }
+
+// A temporary artifact store, removed on exit unless kept.
+class Store {
+ public:
+  explicit Store(std::string keep_dir) {
+    if (!keep_dir.empty()) {
+      root_ = std::move(keep_dir);
+      keep_ = true;
+    } else {
+      root_ = (fs::temp_directory_path() / ("vabs_bench_" + std::to_string(getpid()))).string();
+    }
+    fs::create_directories(root_);
+  }
+  ~Store() {
+    std::error_code ec;
+    if (!keep_) fs::remove_all(root_, ec);
+  }
+  const std::string& root() const { return root_; }
+
+  // Runs one job with its output folder <root>/<key>; a failed result becomes a Status.
+  Result<proto::JobResult> Run(const proto::JobSpec& spec, int threads) const {
+    jobs::JobContext context;
+    context.store_root = root_;
+    context.output_dir = root_ + "/" + spec.key();
+    context.threads = threads;
+    std::error_code ec;
+    fs::remove_all(context.output_dir, ec);
+    fs::create_directories(context.output_dir);
+    VABS_ASSIGN_OR_RETURN(proto::JobResult r, jobs::RunJob(spec, context));
+    if (!r.ok()) return Status::Internal("job " + spec.key() + " failed: " + r.error());
+    return r;
+  }
+
+ private:
+  std::string root_;
+  bool keep_ = false;
+};
+
+double Metric(const proto::JobResult& r, const std::string& name) {
+  for (const auto& m : r.metrics()) {
+    if (m.name() == name) return m.value();
+  }
+  return std::nan("");
+}
+
+Status CheckClasses(int classes) {
+  if (classes == 5 || classes == 6 || classes == 7 || classes == 14) return Status::Ok();
+  return Status::InvalidArgument("--classes " + std::to_string(classes) +
+                                 " is not a class set; use 5, 6, 7 or 14");
+}
+
+// The privileged dataset: the expert's control set (Town01, weather 1) at width×height, then
+// its `classes`-class abstraction. Keys "collect" and "abstract".
+Status BuildPrivilegedDataset(const Store& store, int frames, int width, int height, int classes) {
+  proto::JobSpec collect;
+  collect.set_kind(proto::COLLECT);
+  collect.set_seed(7);
+  collect.set_key("collect");
+  auto* c = collect.mutable_collect();
+  c->set_town("Town01");
+  c->add_weathers(1);
+  c->set_frames(frames);
+  c->set_image_width(width);
+  c->set_image_height(height);
+  VABS_RETURN_IF_ERROR(store.Run(collect, 1).status());
+
+  proto::JobSpec abstract;
+  abstract.set_kind(proto::ABSTRACT);
+  abstract.set_seed(1);
+  abstract.set_key("abstract");
+  auto* v = abstract.mutable_abstract()->mutable_variant();
+  v->set_name("priv" + std::to_string(classes));
+  v->mutable_privileged()->set_classes(static_cast<proto::ClassSet>(classes));
+  abstract.add_input_keys("collect");
+  return store.Run(abstract, 1).status();
+}
+
+proto::JobSpec TrainSpec(const std::string& key, int classes, int iterations, int batch) {
+  proto::JobSpec spec;
+  spec.set_kind(proto::TRAIN_POLICY);
+  spec.set_seed(11);
+  spec.set_key(key);
+  auto* p = spec.mutable_train_policy();
+  p->mutable_variant()->set_name("priv" + std::to_string(classes));
+  p->mutable_variant()->mutable_privileged()->set_classes(static_cast<proto::ClassSet>(classes));
+  p->mutable_policy()->set_backbone("resnet_small");
+  p->mutable_policy()->set_iterations(iterations);
+  p->mutable_policy()->set_batch(batch);
+  spec.add_input_keys("abstract");
+  return spec;
+}
+
+// The abstraction dataset as the raw file bench/train_cilrs.py reads (layout in its docstring),
+// split as the trainer splits it: episodes with index % 10 == 9 are the validation samples.
+Status ExportRaw(const std::string& dataset_dir, const std::string& out_path, int classes,
+                 int64_t* n_train_out) {
+  VABS_ASSIGN_OR_RETURN(jobs::DatasetReader reader, jobs::DatasetReader::Open(dataset_dir));
+  std::vector<jobs::Sample> train, val;
+  for (int i = 0; i < reader.num_shards(); ++i) {
+    VABS_ASSIGN_OR_RETURN(auto samples, reader.ReadShard(i));
+    for (auto& s : samples) (s.episode % 10 != 9 ? train : val).push_back(std::move(s));
+  }
+  const int w = reader.format().width, h = reader.format().height;
+  std::ofstream out(out_path, std::ios::binary);
+  auto put = [&](const void* p, size_t n) { out.write(static_cast<const char*>(p), n); };
+  put("VABSRAW1", 8);
+  const int32_t header[5] = {static_cast<int32_t>(train.size()), static_cast<int32_t>(val.size()),
+                             w, h, classes};
+  put(header, sizeof header);
+  std::vector<const jobs::Sample*> all;
+  for (const auto& s : train) all.push_back(&s);
+  for (const auto& s : val) all.push_back(&s);
+  for (const auto* s : all) {
+    if (s->labels.size() != static_cast<size_t>(w) * h) {
+      return Status::Corruption(dataset_dir + ": a sample without its label map");
+    }
+    put(s->labels.data(), s->labels.size());
+  }
+  for (const auto* s : all) put(&s->speed_mps, 4);
+  for (const auto* s : all) put(&s->command, 1);
+  for (const auto* s : all) {
+    const float c[3] = {s->steer, s->throttle, s->brake};
+    put(c, sizeof c);
+  }
+  if (!out.flush()) return Status::Unavailable("cannot write " + out_path);
+  *n_train_out = static_cast<int64_t>(train.size());
+  return Status::Ok();
+}
+
+std::string Quote(const std::string& s) {
+  std::string q = "'";
+  for (char ch : s) q += ch == '\'' ? std::string("'\\''") : std::string(1, ch);
+  return q + "'";
+}
+
+// bench/train_cilrs.py beside the source tree of this binary (build/cli/vabs → ../../bench).
+std::string FindScript() {
+  std::error_code ec;
+  fs::path dir = fs::read_symlink("/proc/self/exe", ec).parent_path();
+  for (int up = 0; up < 5 && !dir.empty(); ++up, dir = dir.parent_path()) {
+    if (fs::exists(dir / "bench/train_cilrs.py")) return (dir / "bench/train_cilrs.py").string();
+    if (dir == dir.root_path()) break;
+  }
+  return fs::exists("bench/train_cilrs.py") ? "bench/train_cilrs.py" : "";
+}
+
+// Runs the script; its last stdout line is a JSON object.
+Result<nlohmann::json> RunPython(const std::string& python, const std::string& script,
+                                 const std::string& data, int threads, int iterations, int batch) {
+  const std::string cmd = "OPENBLAS_NUM_THREADS=1 OMP_NUM_THREADS=" + std::to_string(threads) +
+                          " " + Quote(python) + " " + Quote(script) + " --data " + Quote(data) +
+                          " --threads " + std::to_string(threads) + " --iterations " +
+                          std::to_string(iterations) + " --batch " + std::to_string(batch);
+  FILE* pipe = popen(cmd.c_str(), "r");
+  if (pipe == nullptr) return Status::Unavailable("cannot run " + python);
+  std::string out;
+  char buf[4096];
+  while (size_t n = fread(buf, 1, sizeof buf, pipe)) out.append(buf, n);
+  const int rc = pclose(pipe);
+  const size_t line = out.rfind('{');
+  if (rc != 0 || line == std::string::npos) {
+    return Status::FailedPrecondition(
+        python + " " + script + " failed (exit " + std::to_string(WEXITSTATUS(rc)) +
+        "); it needs Debian's python3-torch (apt-get install python3-torch) — or pass "
+        "--python with an interpreter that has torch 1.13");
+  }
+  try {
+    return nlohmann::json::parse(out.substr(line));
+  } catch (const std::exception& e) {
+    return Status::Internal(script + " printed no JSON result: " + e.what());
+  }
+}
+
+}  // namespace
+
+int RunBenchTrain(int argc, char** argv) {
+  CLI::App app{"CILRS training samples/s: the TRAIN_POLICY job against the same model and loop "
+               "as a PyTorch script (same libtorch), side by side; one JSON line per thread count"};
+  std::vector<int> threads = {1, 2};
+  int iterations = 30, width = 100, height = 44, classes = 6, frames = 400, repeats = 2;
+  const int batch = 120;
+  std::string python = "/usr/bin/python3", script = FindScript(), keep;
+  bool json = true;
+  app.add_option("--threads", threads, "torch intra-op threads; one line per value")
+      ->capture_default_str();
+  app.add_option("--iterations", iterations, "training iterations of batch 120 per run")
+      ->capture_default_str();
+  app.add_option("--width", width, "image width")->capture_default_str();
+  app.add_option("--height", height, "image height")->capture_default_str();
+  app.add_option("--classes", classes, "privileged class set: 5, 6, 7 or 14")->capture_default_str();
+  app.add_option("--frames", frames, "frames of the collected control set")->capture_default_str();
+  app.add_option("--repeats", repeats, "alternating C++ / Python runs per thread count (best kept)")
+      ->capture_default_str();
+  app.add_option("--python", python, "interpreter with torch 1.13 (Debian's python3-torch)")
+      ->capture_default_str();
+  app.add_option("--script", script, "the PyTorch baseline (bench/train_cilrs.py)");
+  app.add_option("--keep", keep, "build the store in this folder and keep it");
+  app.add_flag("--json", json, "(the output is always JSON lines)");
+  CLI11_PARSE(app, argc, argv);
+  const char* kName = "train";
+  if (Status s = CheckClasses(classes); !s.ok()) return Fail(kName, s);
+  if (threads.empty() || *std::min_element(threads.begin(), threads.end()) < 1 ||
+      iterations < 1 || repeats < 1 || frames < batch) {
+    return Fail(kName, Status::InvalidArgument(
+                           "--threads must be >= 1, --iterations and --repeats >= 1, --frames "
+                           ">= 120 (one batch)"));
+  }
+  if (script.empty() || !fs::exists(script)) {
+    return Fail(kName, Status::NotFound("the PyTorch baseline \"" + script +
+                                        "\" is missing; pass --script bench/train_cilrs.py"));
+  }
+  if (access(python.c_str(), X_OK) != 0) {
+    return Fail(kName, Status::NotFound(python + " is not an executable; install python3-torch "
+                                                 "(Debian) or pass --python"));
+  }
+
+  Store store(keep);
+  const auto t0 = Clock::now();
+  if (Status s = BuildPrivilegedDataset(store, frames, width, height, classes); !s.ok()) {
+    return Fail(kName, s);
+  }
+  const std::string raw = store.root() + "/abstraction.raw";
+  int64_t n_train = 0;
+  if (Status s = ExportRaw(store.root() + "/abstract/abstraction", raw, classes, &n_train);
+      !s.ok()) {
+    return Fail(kName, s);
+  }
+  std::fprintf(stderr, "vabs bench train: %lld training samples at %d×%d, %d classes (%.1f s)\n",
+               static_cast<long long>(n_train), width, height, classes, Seconds(t0));
+
+  for (int t : threads) {
+    std::vector<double> cpp, python_rates, cpp_cpu, python_cpu;
+    double gflop_forward = 0;
+    for (int r = 0; r < repeats; ++r) {
+      const double c0 = ProcessCpuS();
+      auto result = store.Run(TrainSpec("train", classes, iterations, batch), t);
+      const double cpu_s = ProcessCpuS() - c0;
+      if (!result.ok()) return Fail(kName, result.status());
+      cpp.push_back(Metric(*result, "samples_per_s"));
+      cpp_cpu.push_back(double(iterations) * batch / cpu_s);
+      gflop_forward = Metric(*result, "gflop_per_sample_forward");
+
+      auto py = RunPython(python, script, raw, t, iterations, batch);
+      if (!py.ok()) return Fail(kName, py.status());
+      python_rates.push_back(py->at("samples_per_s").get<double>());
+      python_cpu.push_back(double(iterations) * batch / py->at("cpu_s").get<double>());
+    }
+    const double best_cpp = *std::max_element(cpp.begin(), cpp.end());
+    const double best_py = *std::max_element(python_rates.begin(), python_rates.end());
+    const double best_cpp_cpu = *std::max_element(cpp_cpu.begin(), cpp_cpu.end());
+    const double best_py_cpu = *std::max_element(python_cpu.begin(), python_cpu.end());
+    auto rounded = [](std::vector<double> v) {
+      for (double& x : v) x = Round(x, 0.1);
+      return v;
+    };
+    nlohmann::json j = {{"bench", "train"},
+                        {"cpp_samples_per_s", Round(best_cpp, 0.1)},
+                        {"python_samples_per_s", Round(best_py, 0.1)},
+                        {"ratio", Round(best_cpp / best_py, 0.001)},
+                        {"gflops_per_s", Round(3 * gflop_forward * best_cpp, 0.01)},
+                        {"gflop_per_sample_forward", Round(gflop_forward, 1e-5)},
+                        {"cpp_samples_per_cpu_s", Round(best_cpp_cpu, 0.1)},
+                        {"python_samples_per_cpu_s", Round(best_py_cpu, 0.1)},
+                        {"cpu_ratio", Round(best_cpp_cpu / best_py_cpu, 0.001)},
+                        {"cpp_runs", rounded(cpp)},
+                        {"python_runs", rounded(python_rates)},
+                        {"threads", t},
+                        {"width", width},
+                        {"height", height},
+                        {"classes", classes},
+                        {"batch", batch},
+                        {"micro_batch", 30},
+                        {"iterations", iterations},
+                        {"train_samples", n_train},
+                        {"backbone", "resnet_small"}};
+    std::printf("%s\n", j.dump().c_str());
+    std::fflush(stdout);
+  }
+  return 0;
+}
+
+int RunBenchEval(int argc, char** argv) {
+  CLI::App app{"Closed-loop evaluation episodes/s: every episode batched in lockstep against one "
+               "episode at a time, same policy, routes and seeds; one JSON line"};
+  int episodes = 25, max_steps = 300, threads = 1, width = 100, height = 44, classes = 6;
+  int train_iterations = 40, frames = 400;
+  uint64_t eval_seed = 5;
+  std::string town = "Town02", density_name = "regular", model, keep;
+  std::vector<int> weathers = {10, 14};
+  bool json = true;
+  app.add_option("--episodes", episodes, "episodes: NoCrash routes 0..24, then the next weather")
+      ->capture_default_str();
+  app.add_option("--max-steps", max_steps, "steps after which an episode ends as a timeout")
+      ->capture_default_str();
+  app.add_option("--threads", threads, "torch intra-op threads")->capture_default_str();
+  app.add_option("--town", town, "Town01 or Town02")->capture_default_str();
+  app.add_option("--density", density_name, "empty, regular or dense")->capture_default_str();
+  app.add_option("--weathers", weathers, "test weathers, 25 routes each")->capture_default_str();
+  app.add_option("--seed", eval_seed, "evaluation seed")->capture_default_str();
+  app.add_option("--model", model, "a trained policy.ckpt (default: train one briefly here)");
+  app.add_option("--width", width, "image width of the policy trained here")->capture_default_str();
+  app.add_option("--height", height, "image height of the policy trained here")
+      ->capture_default_str();
+  app.add_option("--classes", classes, "class set of the privileged policy trained here")
+      ->capture_default_str();
+  app.add_option("--train-iterations", train_iterations, "iterations of that training")
+      ->capture_default_str();
+  app.add_option("--keep", keep, "build the store in this folder and keep it");
+  app.add_flag("--json", json, "(the output is always one JSON line)");
+  CLI11_PARSE(app, argc, argv);
+  const char* kName = "eval";
+  if (Status s = CheckClasses(classes); !s.ok()) return Fail(kName, s);
+  if (episodes < 1 || episodes > sim::kNoCrashRoutes * static_cast<int>(weathers.size()) ||
+      max_steps < 0 || threads < 1 || train_iterations < 1) {
+    return Fail(kName, Status::InvalidArgument(
+                           "--episodes must be 1.." +
+                           std::to_string(sim::kNoCrashRoutes * weathers.size()) +
+                           " (25 routes per --weathers entry), --max-steps >= 0 (0: the NoCrash "
+                           "time limit), --threads and --train-iterations >= 1"));
+  }
+  auto density = sim::ParseDensity(density_name);
+  if (!density.ok()) return Fail(kName, density.status());
+
+  Store store(keep);
+  std::string policy_desc;
+  if (model.empty()) {
+    const auto t0 = Clock::now();
+    if (Status s = BuildPrivilegedDataset(store, frames, width, height, classes); !s.ok()) {
+      return Fail(kName, s);
+    }
+    auto trained = store.Run(TrainSpec("policy", classes, train_iterations, 120), threads);
+    if (!trained.ok()) return Fail(kName, trained.status());
+    model = store.root() + "/policy/policy.ckpt";
+    policy_desc = "privileged " + std::to_string(classes) + "-class resnet_small, " +
+                  std::to_string(train_iterations) + " iterations";
+    std::fprintf(stderr, "vabs bench eval: trained %s in %.1f s\n", policy_desc.c_str(),
+                 Seconds(t0));
+  } else {
+    policy_desc = model;
+  }
+  auto agent = jobs::LoadAgent(model, store.root());
+  if (!agent.ok()) return Fail(kName, agent.status());
+  jobs::SetComputeThreads(threads);
+
+  std::vector<jobs::EvalEpisode> list;
+  for (int i = 0; i < episodes; ++i) {
+    const int route = i % sim::kNoCrashRoutes, weather = weathers[i / sim::kNoCrashRoutes];
+    list.push_back({route, weather, jobs::EvalEpisodeSeed(eval_seed, route, weather, *density)});
+  }
+  jobs::EvalOptions options;
+  options.town = town;
+  options.density = *density;
+  options.max_steps = max_steps;
+  struct Timed {
+    std::vector<proto::Episode> rows;
+    double wall_s = 0;
+    int64_t steps = 0;
+  };
+  auto run = [&](int max_batch) -> Result<Timed> {
+    options.max_batch = max_batch;
+    Timed t;
+    const auto start = Clock::now();
+    VABS_ASSIGN_OR_RETURN(t.rows, jobs::RunClosedLoop(*agent->policy, agent->perception.get(),
+                                                      list, options));
+    t.wall_s = Seconds(start);
+    for (const auto& r : t.rows) t.steps += r.steps();
+    return t;
+  };
+  auto batched = run(0);
+  if (!batched.ok()) return Fail(kName, batched.status());
+  auto single = run(1);
+  if (!single.ok()) return Fail(kName, single.status());
+
+  bool match = true;
+  int success = 0, collision = 0, timeout = 0;
+  for (size_t i = 0; i < list.size(); ++i) {
+    const auto &b = batched->rows[i], &s = single->rows[i];
+    match = match && b.outcome() == s.outcome() && b.steps() == s.steps() &&
+            b.state_hash() == s.state_hash();
+    success += b.outcome() == proto::SUCCESS;
+    timeout += b.outcome() == proto::TIMEOUT;
+    collision += b.outcome() != proto::SUCCESS && b.outcome() != proto::TIMEOUT;
+  }
+  const double b_eps = episodes / batched->wall_s, s_eps = episodes / single->wall_s;
+  nlohmann::json j = {{"bench", "eval"},
+                      {"batched_episodes_per_s", Round(b_eps, 0.001)},
+                      {"single_episodes_per_s", Round(s_eps, 0.001)},
+                      {"ratio", Round(b_eps / s_eps, 0.01)},
+                      {"batched_steps_per_s", Round(batched->steps / batched->wall_s, 1)},
+                      {"single_steps_per_s", Round(single->steps / single->wall_s, 1)},
+                      {"episodes", episodes},
+                      {"steps", batched->steps},
+                      {"outcomes_match", match},
+                      {"success", success},
+                      {"collision", collision},
+                      {"timeout", timeout},
+                      {"max_steps", max_steps},
+                      {"town", town},
+                      {"density", density_name},
+                      {"threads", threads},
+                      {"width", agent->policy->width()},
+                      {"height", agent->policy->height()},
+                      {"policy", policy_desc}};
+  std::printf("%s\n", j.dump().c_str());
+  return match ? 0 : 1;
+}
+
+}  // namespace vabs::bench
