@@ -24,6 +24,7 @@
 #include "jobs/evaluation.h"
 #include "jobs/job.h"
 #include "jobs/kinds.h"
+#include "jobs/policy.h"
 #include "sim/nocrash.h"
 
 namespace vabs::bench {
@@ -278,6 +279,27 @@ int RunBenchTrain(int argc, char** argv) {
   std::fprintf(stderr, "vabs bench train: %lld training samples at %d×%d, %d classes (%.1f s)\n",
                static_cast<long long>(n_train), width, height, classes, Seconds(t0));
 
+  // The trainer's input building alone (FillPolicyInput, the one-hot fill of MakeBatch): CPU
+  // ms per batch of 120, to set beside the CPU ms of a whole iteration.
+  double fill_ms = 0;
+  {
+    auto reader = jobs::DatasetReader::Open(store.root() + "/abstract/abstraction");
+    if (!reader.ok()) return Fail(kName, reader.status());
+    auto samples = reader->ReadShard(0);
+    if (!samples.ok()) return Fail(kName, samples.status());
+    jobs::PolicyAbstraction a;
+    a.kind = "privileged";
+    a.classes = static_cast<proto::ClassSet>(classes);
+    std::vector<float> buffer(static_cast<size_t>(width) * height * classes);
+    const int rounds = 5;
+    const double c0 = ProcessCpuS();
+    for (int k = 0; k < rounds * batch; ++k) {
+      const auto& s = (*samples)[k % samples->size()];
+      jobs::FillPolicyInput(a, s.labels.data(), width, height, buffer.data());
+    }
+    fill_ms = (ProcessCpuS() - c0) * 1e3 / rounds;
+  }
+
   for (int t : threads) {
     std::vector<double> cpp, python_rates, cpp_cpu, python_cpu;
     double gflop_forward = 0;
@@ -312,6 +334,8 @@ int RunBenchTrain(int argc, char** argv) {
                         {"cpp_samples_per_cpu_s", Round(best_cpp_cpu, 0.1)},
                         {"python_samples_per_cpu_s", Round(best_py_cpu, 0.1)},
                         {"cpu_ratio", Round(best_cpp_cpu / best_py_cpu, 0.001)},
+                        {"cpp_cpu_ms_per_iteration", Round(batch * 1e3 / best_cpp_cpu, 0.1)},
+                        {"fill_input_cpu_ms_per_iteration", Round(fill_ms, 0.01)},
                         {"cpp_runs", rounded(cpp)},
                         {"python_runs", rounded(python_rates)},
                         {"threads", t},
@@ -403,15 +427,17 @@ int RunBenchEval(int argc, char** argv) {
   options.max_steps = max_steps;
   struct Timed {
     std::vector<proto::Episode> rows;
-    double wall_s = 0;
+    double wall_s = 0, cpu_s = 0;
     int64_t steps = 0;
   };
   auto run = [&](int max_batch) -> Result<Timed> {
     options.max_batch = max_batch;
     Timed t;
     const auto start = Clock::now();
+    const double c0 = ProcessCpuS();
     VABS_ASSIGN_OR_RETURN(t.rows, jobs::RunClosedLoop(*agent->policy, agent->perception.get(),
                                                       list, options));
+    t.cpu_s = ProcessCpuS() - c0;
     t.wall_s = Seconds(start);
     for (const auto& r : t.rows) t.steps += r.steps();
     return t;
@@ -420,6 +446,24 @@ int RunBenchEval(int argc, char** argv) {
   if (!batched.ok()) return Fail(kName, batched.status());
   auto single = run(1);
   if (!single.ok()) return Fail(kName, single.status());
+
+  // Where a step's time goes: the policy's forward pass at batch 1 and at the full batch (CPU
+  // time per episode-step, on blank observations: the cost does not depend on the content).
+  const int pw = agent->policy->width(), ph = agent->policy->height();
+  const int channels = agent->policy->abstraction().kind == "rgb" ? 3 : 1;
+  std::vector<uint8_t> blank(static_cast<size_t>(pw) * ph * channels, 0);
+  auto act_cpu_ms = [&](int b, int calls) -> Result<double> {
+    std::vector<jobs::Observation> obs(b, jobs::Observation{blank.data(), 3.0f, 2});
+    std::vector<jobs::PolicyControls> out;
+    VABS_RETURN_IF_ERROR(agent->policy->Act(obs, &out));  // warm-up
+    const double c0 = ProcessCpuS();
+    for (int k = 0; k < calls; ++k) VABS_RETURN_IF_ERROR(agent->policy->Act(obs, &out));
+    return (ProcessCpuS() - c0) * 1e3 / calls / b;
+  };
+  auto act1 = act_cpu_ms(1, 50);
+  auto actn = act_cpu_ms(episodes, std::max(2, 50 / episodes));
+  if (!act1.ok()) return Fail(kName, act1.status());
+  if (!actn.ok()) return Fail(kName, actn.status());
 
   bool match = true;
   int success = 0, collision = 0, timeout = 0;
@@ -438,8 +482,15 @@ int RunBenchEval(int argc, char** argv) {
                       {"ratio", Round(b_eps / s_eps, 0.01)},
                       {"batched_steps_per_s", Round(batched->steps / batched->wall_s, 1)},
                       {"single_steps_per_s", Round(single->steps / single->wall_s, 1)},
+                      {"batched_episodes_per_cpu_s", Round(episodes / batched->cpu_s, 0.001)},
+                      {"single_episodes_per_cpu_s", Round(episodes / single->cpu_s, 0.001)},
+                      {"cpu_ratio", Round(single->cpu_s / batched->cpu_s, 0.01)},
                       {"episodes", episodes},
                       {"steps", batched->steps},
+                      {"single_cpu_ms_per_step", Round(single->cpu_s * 1e3 / single->steps, 0.001)},
+                      {"batched_cpu_ms_per_step", Round(batched->cpu_s * 1e3 / batched->steps, 0.001)},
+                      {"policy_cpu_ms_per_step_batch1", Round(*act1, 0.001)},
+                      {"policy_cpu_ms_per_step_batched", Round(*actn, 0.001)},
                       {"outcomes_match", match},
                       {"success", success},
                       {"collision", collision},
