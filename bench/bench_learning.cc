@@ -48,7 +48,11 @@ double Seconds(Clock::time_point since) {
   return std::chrono::duration<double>(Clock::now() - since).count();
 }
 
-double Round(double v, double unit) { return std::round(v / unit) * unit; }
+// Rounded to `unit` (a power of ten), printed without binary noise.
+double Round(double v, double unit) {
+  const double scale = std::round(1.0 / unit);
+  return unit >= 1 ? std::round(v / unit) * unit : std::round(v * scale) / scale;
+}
 
 // A temporary artifact store, removed on exit unless kept.
 class Store {
