@@ -26,12 +26,19 @@ add_library(vabs_jobs STATIC
   collect.cc
   abstract.cc
   evaluate.cc
+  models/perception_config.cc
+  models/perception_metrics.cc
+  perception_frames.cc
+  perception_bench.cc
+  perception_commands.cc
   # torch from here on
   policy.cc
   train_policy.cc
   train_perception.cc
   models/cilrs.cc
   models/perception.cc
+  models/perception_net.cc
+  models/perception_trainer.cc
   models/torch_util.cc)
 add_library(vabs::jobs ALIAS vabs_jobs)
 target_link_libraries(vabs_jobs

@@ -14,3 +14,8 @@ add_executable(jobs_data_tests
   sample_pool_test.cc)
 target_link_libraries(jobs_data_tests PRIVATE vabs_jobs_data vabs_sim GTest::gtest_main)
 gtest_discover_tests(jobs_data_tests DISCOVERY_TIMEOUT 30)
+
+# Perception models: overfitting, determinism, model file, Hybrid painting, metrics (seconds).
+add_executable(jobs_perception_tests perception_test.cc)
+target_link_libraries(jobs_perception_tests PRIVATE vabs_jobs vabs_sim GTest::gtest_main)
+gtest_discover_tests(jobs_perception_tests DISCOVERY_TIMEOUT 60)

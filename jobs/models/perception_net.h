@@ -1,0 +1,80 @@
+// The perception network (DESIGN §4): a small ResNet-style encoder (strides 2–16) with an
+// FPN-like decoder, a per-pixel classifier at stride 2 upsampled to the image, and for Hybrid
+// CenterNet heads (a heatmap per thing class, box size and centre offset) at stride 4.
+// Trained from scratch. Internal to jobs/ (includes torch).
+#pragma once
+
+#include <torch/torch.h>
+
+#include <cstdint>
+#include <memory>
+#include <vector>
+
+#include "jobs/dataset/shard.h"
+#include "jobs/models/perception.h"
+#include "jobs/models/perception_config.h"
+
+namespace vabs::jobs {
+
+inline constexpr int kDetectorStride = 4;
+
+struct PerceptionNetOutput {
+  torch::Tensor seg;     // [B, S+1, H, W] logits; channel S = outside the class set
+  torch::Tensor heat;    // Hybrid: [B, 4, H/4, W/4] logits of the thing centres
+  torch::Tensor size;    // Hybrid: [B, 2, H/4, W/4] box width, height in stride-4 cells
+  torch::Tensor offset;  // Hybrid: [B, 2, H/4, W/4] centre offset within its cell
+};
+
+class PerceptionNetImpl : public torch::nn::Module {
+ public:
+  explicit PerceptionNetImpl(const PerceptionNetConfig& config);
+  // x: [B, 3, H, W] float (see ImagesToInput), preferably channels-last.
+  PerceptionNetOutput forward(const torch::Tensor& x);
+  double ForwardFlops() const { return flops_; }
+  const PerceptionNetConfig& config() const { return config_; }
+
+ private:
+  PerceptionNetConfig config_;
+  torch::nn::Sequential stem_{nullptr};
+  torch::nn::ModuleList stages_{nullptr};  // strides 4, 8, 16
+  torch::nn::ModuleList lateral_{nullptr};  // 1×1 to the decoder width, strides 4, 8, 16
+  torch::nn::Sequential smooth4_{nullptr}, lateral2_{nullptr}, smooth2_{nullptr};
+  torch::nn::Conv2d reduce4_{nullptr}, classifier_{nullptr};
+  torch::nn::Sequential det_head_{nullptr};
+  double flops_ = 0;
+};
+TORCH_MODULE(PerceptionNet);
+
+// Gives the 4-d weights channels-last strides (oneDNN's fast path with channels-last inputs).
+void ToChannelsLast(torch::nn::Module& module);
+
+// The PerceptionModel interface over a network (jobs/models/perception.cc): Predict and
+// Abstract run it in eval mode without grad. Shares the weights with `net`.
+std::unique_ptr<PerceptionModel> WrapPerceptionNet(PerceptionNet net);
+
+// Images to the network's input: value/255 − 0.5, [B, 3, H, W] float with channels-last strides.
+torch::Tensor ImagesToInput(const std::vector<const uint8_t*>& rgb, int width, int height);
+
+// Per-pixel argmax of seg logits [B, S+1, H, W] → [B, H, W] uint8 with channel S mapped to
+// kOutsideClassSet.
+torch::Tensor SegToLabels(const torch::Tensor& seg_logits);
+
+// CenterNet decoding of one image: 3×3 peaks of the heatmap scoring ≥ min_score, at most
+// max_boxes, as boxes in image pixels.
+std::vector<Detection> DecodeDetections(const PerceptionNetOutput& out, int64_t image,
+                                        float min_score, int max_boxes, int width, int height);
+
+// CenterNet training targets of a batch: the Gaussian-splatted heatmaps [B, 4, h, w], and at
+// each box centre cell its size and offset with a mask [B, 1, h, w]. boxes[b]: the counted
+// thing boxes of image b (SampleBox, sim class ids 2..5), already flipped if the image was.
+struct DetectionTargets {
+  torch::Tensor heat, size, offset, mask;
+};
+DetectionTargets MakeDetectionTargets(const std::vector<std::vector<SampleBox>>& boxes,
+                                      int width, int height);
+
+// Focal loss on the heatmap (CenterNet, α = 2, β = 4, normalised by the number of centres)
+// + 0.1 · L1 on sizes + L1 on offsets at the centres.
+torch::Tensor DetectionLoss(const PerceptionNetOutput& out, const DetectionTargets& t);
+
+}  // namespace vabs::jobs
