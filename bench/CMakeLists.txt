@@ -2,7 +2,8 @@
 add_library(vabs_bench STATIC
   commands.cc
   bench_sim.cc
-  bench_render.cc)
+  bench_render.cc
+  bench_perception.cc)
 add_library(vabs::bench ALIAS vabs_bench)
 target_link_libraries(vabs_bench PUBLIC vabs_shared PRIVATE vabs_coordinator vabs_sim nlohmann_json::nlohmann_json)
 # `vabs bench dispatch` (orchestrator issue): simulated workers speak the wire protocol.
@@ -10,4 +11,5 @@ target_sources(vabs_bench PRIVATE bench_dispatch.cc)
 target_link_libraries(vabs_bench PRIVATE PkgConfig::ZMQ)
 # `vabs bench train` / `vabs bench eval` (policy issue): the learning jobs' real code paths.
 target_sources(vabs_bench PRIVATE bench_learning.cc)
+# `vabs bench perception` (issue 12): the measurement lives in jobs/, torch stays there.
 target_link_libraries(vabs_bench PRIVATE vabs_jobs)

@@ -6,6 +6,7 @@
 
 #include "bench/bench_dispatch.h"
 #include "bench/bench_learning.h"
+#include "bench/bench_perception.h"
 #include "bench/bench_render.h"
 #include "bench/bench_sim.h"
 
@@ -17,6 +18,9 @@ int RunBenchCommand(int argc, char** argv) {
   if (argc >= 2 && std::string(argv[1]) == "render") return RunBenchRender(argc - 1, argv + 1);
   if (argc >= 2 && std::string(argv[1]) == "train") return RunBenchTrain(argc - 1, argv + 1);
   if (argc >= 2 && std::string(argv[1]) == "eval") return RunBenchEval(argc - 1, argv + 1);
+  if (argc >= 2 && std::string(argv[1]) == "perception") {
+    return RunBenchPerception(argc - 1, argv + 1);
+  }
   std::fprintf(stderr, "vabs bench: not built yet\n");
   return 1;
 }

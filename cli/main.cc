@@ -6,6 +6,7 @@
 #include "bench/commands.h"
 #include "coordinator/commands.h"
 #include "jobs/commands.h"
+#include "jobs/perception_commands.h"
 #include "results/commands.h"
 #include "sim/commands.h"
 #include "worker/commands.h"
@@ -31,8 +32,10 @@ constexpr Subcommand kSubcommands[] = {
     {"cost", vabs::results::RunCostCommand, "Table I: annotation cost of a study's variants"},
     {"sim", vabs::sim::RunSimCommand, "simulator tools: episode, nocrash, map, render, video"},
     {"drive", vabs::jobs::RunDriveCommand, "watch a trained policy drive a NoCrash episode (AVI)"},
+    {"perception", vabs::jobs::RunPerceptionCommand,
+     "perception models: show (RGB | ground truth | abstraction of held-out frames)"},
     {"keygen", vabs::coordinator::RunKeygenCommand, "write a CURVE key pair"},
-    {"bench", vabs::bench::RunBenchCommand, "benchmarks (JSON lines): dispatch, sim, render, train, eval"},
+    {"bench", vabs::bench::RunBenchCommand, "benchmarks (JSON lines): dispatch, sim, render, train, eval, perception"},
 };
 
 void PrintUsage(FILE* out) {

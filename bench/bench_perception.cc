@@ -1,0 +1,61 @@
+// Prints one JSON line per thread count: training images/s (the job's own training step),
+// batched and one-at-a-time inference images/s, and the arithmetic rate from the network's
+// counted FLOPs. The measurement lives in jobs/ (torch stays there).
+#include "bench/bench_perception.h"
+
+#include <cmath>
+#include <cstdio>
+#include <string>
+#include <vector>
+
+#include <CLI/CLI.hpp>
+#include <nlohmann/json.hpp>
+
+#include "jobs/perception_bench.h"
+
+namespace vabs::bench {
+
+int RunBenchPerception(int argc, char** argv) {
+  CLI::App app{"Perception network throughput (train, batched and single inference), JSON lines"};
+  std::vector<int> threads = {1, 2};
+  jobs::PerceptionBenchOptions o;
+  bool json = true;
+  app.add_option("--threads", threads, "torch thread counts, one line each");
+  app.add_option("--kind", o.kind, "standard or hybrid");
+  app.add_option("--width", o.width, "image width");
+  app.add_option("--height", o.height, "image height");
+  app.add_option("--train-batch", o.train_batch, "training batch (micro-batches of 8)");
+  app.add_option("--infer-batch", o.infer_batch, "batched inference batch");
+  app.add_option("--seconds", o.seconds, "seconds per measurement");
+  app.add_flag("--json", json, "(the output is always JSON lines)");
+  CLI11_PARSE(app, argc, argv);
+  auto r1 = [](double v) { return std::round(v * 10) / 10; };
+  for (int t : threads) {
+    o.threads = t;
+    auto row = jobs::BenchPerception(o);
+    if (!row.ok()) {
+      std::fprintf(stderr, "vabs bench perception: %s\n", row.status().ToString().c_str());
+      return row.status().code() == StatusCode::kInvalidArgument ? 2 : 1;
+    }
+    const nlohmann::json j = {
+        {"bench", "perception"},
+        {"kind", o.kind},
+        {"width", o.width},
+        {"height", o.height},
+        {"threads", t},
+        {"train_batch", o.train_batch},
+        {"infer_batch", o.infer_batch},
+        {"train_images_per_s", r1(row->train_images_per_s)},
+        {"infer_images_per_s_batched", r1(row->infer_images_per_s_batched)},
+        {"infer_images_per_s_single", r1(row->infer_images_per_s_single)},
+        {"batched_speedup", r1(row->infer_images_per_s_batched / row->infer_images_per_s_single)},
+        {"gflop_per_image", std::round(row->gflop_per_image * 1e4) / 1e4},
+        {"gflops_per_s", r1(row->gflops_per_s)},
+        {"train_gflops_per_s", r1(row->train_gflops_per_s)}};
+    std::printf("%s\n", j.dump().c_str());
+    std::fflush(stdout);
+  }
+  return 0;
+}
+
+}  // namespace vabs::bench
