@@ -125,7 +125,8 @@ int RunBenchDispatch(int argc, char** argv) {
   app.add_option("--prefetch", prefetch, "jobs queued per worker beyond the running one")
       ->check(CLI::Range(0, 1024));
   app.add_option("--parallel-jobs", parallel_jobs,
-                 "jobs for the GNU parallel baseline (default --jobs; 0 skips it)");
+                 "jobs for the GNU parallel baseline (default --jobs; 0 skips it)")
+      ->check(CLI::Range(int64_t{0}, int64_t{10000000}));
   bool json = true;
   app.add_flag("--json", json, "(always JSON)");
   app.add_flag("--keep", keep, "keep the temporary folder (database, logs)");

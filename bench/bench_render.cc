@@ -43,15 +43,22 @@ int RunBenchRender(int argc, char** argv) {
   int frames = 3000, width = 200, height = 88, route = 0;
   std::vector<int> weathers = {1, 3, 6, 8, 10, 14};
   bool json = true;
+  app.option_defaults()->always_capture_default();
   app.add_option("--town", town_name, "Town01 or Town02");
   app.add_option("--density", density_name, "empty, regular or dense");
-  app.add_option("--frames", frames, "frames to time");
-  app.add_option("--width", width, "image width");
-  app.add_option("--height", height, "image height");
-  app.add_option("--route", route, "NoCrash route of the episode");
-  app.add_option("--weathers", weathers, "weathers cycled frame by frame");
+  app.add_option("--frames", frames, "frames to time")->check(CLI::Range(1, 10000000));
+  app.add_option("--width", width, "image width")->check(CLI::Range(16, 2048));
+  app.add_option("--height", height, "image height")->check(CLI::Range(16, 2048));
+  app.add_option("--route", route, "NoCrash route of the episode")
+      ->check(CLI::Range(0, sim::kNoCrashRoutes - 1));
+  app.add_option("--weathers", weathers, "weathers cycled frame by frame")
+      ->check(CLI::Range(0, 14));
   app.add_flag("--json", json, "(the output is always one JSON line)");
-  CLI11_PARSE(app, argc, argv);
+  try {
+    app.parse(argc, argv);
+  } catch (const CLI::ParseError& e) {
+    return app.exit(e) == 0 ? 0 : 2;
+  }
   if (frames < 1 || weathers.empty()) {
     return Fail(Status::InvalidArgument("--frames must be >= 1 and --weathers non-empty"));
   }

@@ -21,10 +21,16 @@ int RunBenchSim(int argc, char** argv) {
   std::string town_name = "Town02";
   std::vector<std::string> densities = {"empty", "regular", "dense"};
   int64_t min_steps = 20000;
+  app.option_defaults()->always_capture_default();
   app.add_option("--town", town_name, "Town01 or Town02");
   app.add_option("--densities", densities, "densities");
-  app.add_option("--steps", min_steps, "world steps to time per density (at least)");
-  CLI11_PARSE(app, argc, argv);
+  app.add_option("--steps", min_steps, "world steps to time per density (at least)")
+      ->check(CLI::Range(int64_t{1}, int64_t{1000000000}));
+  try {
+    app.parse(argc, argv);
+  } catch (const CLI::ParseError& e) {
+    return app.exit(e) == 0 ? 0 : 2;
+  }
   auto town = sim::LoadTown(town_name);
   if (!town.ok()) {
     std::fprintf(stderr, "vabs bench sim: %s\n", town.status().ToString().c_str());

@@ -1,4 +1,4 @@
-// Placeholder implementations until the owning issue lands.
+// `vabs bench NAME ...`: dispatch to one benchmark; without a name (or with -h) the list.
 #include "bench/commands.h"
 
 #include <cstdio>
@@ -9,13 +9,45 @@
 #include "bench/bench_sim.h"
 
 namespace vabs::bench {
+namespace {
+
+struct Bench {
+  const char* name;
+  int (*run)(int argc, char** argv);
+  const char* help;
+};
+
+constexpr Bench kBenches[] = {
+    {"dispatch", RunBenchDispatch, "noop jobs through the real coordinator vs GNU parallel"},
+    {"sim", RunBenchSim, "simulator world steps/s per density (no camera, one thread)"},
+    {"render", RunBenchRender, "front-camera frames/s (RGB + labels + depth + boxes)"},
+};
+
+void PrintUsage(FILE* out) {
+  std::fprintf(out,
+               "usage: vabs bench <name> [options]   (vabs bench <name> --help)\n"
+               "benchmarks print JSON lines; names:\n");
+  for (const auto& b : kBenches) std::fprintf(out, "  %-10s %s\n", b.name, b.help);
+}
+
+}  // namespace
 
 int RunBenchCommand(int argc, char** argv) {
-  if (argc >= 2 && std::string(argv[1]) == "dispatch") return RunBenchDispatch(argc - 1, argv + 1);
-  if (argc >= 2 && std::string(argv[1]) == "sim") return RunBenchSim(argc - 1, argv + 1);
-  if (argc >= 2 && std::string(argv[1]) == "render") return RunBenchRender(argc - 1, argv + 1);
-  std::fprintf(stderr, "vabs bench: not built yet\n");
-  return 1;
+  if (argc < 2) {
+    PrintUsage(stderr);
+    return 2;
+  }
+  const std::string name = argv[1];
+  if (name == "--help" || name == "-h" || name == "help") {
+    PrintUsage(stdout);
+    return 0;
+  }
+  for (const auto& b : kBenches) {
+    if (name == b.name) return b.run(argc - 1, argv + 1);
+  }
+  std::fprintf(stderr, "vabs bench: unknown benchmark \"%s\"\n\n", name.c_str());
+  PrintUsage(stderr);
+  return 2;
 }
 
 }  // namespace vabs::bench

@@ -28,7 +28,7 @@ constexpr Subcommand kSubcommands[] = {
     {"report", vabs::results::RunReportCommand, "print the study's tables (md, latex, csv, html)"},
     {"dashboard", vabs::results::RunDashboardCommand, "serve the dashboard of a study file"},
     {"cost", vabs::results::RunCostCommand, "Table I: annotation cost of a study's variants"},
-    {"sim", vabs::sim::RunSimCommand, "simulator tools: episode, nocrash, map, render, video"},
+    {"sim", vabs::sim::RunSimCommand, "simulator tools: episode, nocrash, map, routes, render, video"},
     {"drive", vabs::jobs::RunDriveCommand, "watch a trained policy drive a NoCrash episode (AVI)"},
     {"keygen", vabs::coordinator::RunKeygenCommand, "write a CURVE key pair"},
     {"bench", vabs::bench::RunBenchCommand, "benchmarks (JSON lines): dispatch, sim, render"},

@@ -4,10 +4,12 @@
 #include <CLI/CLI.hpp>
 #include <csignal>
 #include <cstdio>
+#include <filesystem>
 
 #include "coordinator/curve_auth.h"
 #include "coordinator/serve.h"
 #include "coordinator/study_status.h"
+#include "results/db.h"
 #include "shared/log.h"
 
 namespace vabs::coordinator {
@@ -27,8 +29,10 @@ void InstallSignalHandlers() {
 
 // Flags shared by `local` and `coordinator`.
 void AddServeFlags(CLI::App& app, ServeOptions& o, bool& verbose) {
-  app.add_option("--db", o.db_path, "study file (SQLite); resumed if it exists");
-  app.add_option("--store", o.store_root, "artifact store root (finished keys are reused)");
+  app.add_option("--db", o.db_path,
+                 "study file (SQLite); resumed if it exists; its folder is created");
+  app.add_option("--store", o.store_root,
+                 "artifact store root (finished keys are reused); created if missing");
   app.add_option("--heartbeat-ms", o.heartbeat_ms, "heartbeat interval")
       ->check(CLI::Range(10, 60000));
   app.add_option("--liveness", o.liveness, "missed heartbeats before a worker is lost")
@@ -53,6 +57,37 @@ bool IsLoopback(const std::string& bind) {
   return host.rfind("127.", 0) == 0 || host == "localhost" || host == "[::1]";
 }
 
+// The folders of --db and --store, so that `--db out/study.db` works in a fresh folder.
+int CreateFolders(const char* command, const ServeOptions& o) {
+  auto make = [&](const std::filesystem::path& dir, const char* flag) {
+    if (dir.empty()) return true;
+    std::error_code ec;
+    std::filesystem::create_directories(dir, ec);
+    if (ec) {
+      std::fprintf(stderr, "vabs %s: cannot create the folder %s of %s: %s\n", command,
+                   dir.c_str(), flag, ec.message().c_str());
+      return false;
+    }
+    return true;
+  };
+  if (!make(std::filesystem::path(o.db_path).parent_path(), "--db")) return 2;
+  if (!make(o.store_root, "--store")) return 2;
+  // An existing --db must be a vabs study file: refused here, before the coordinator puts its
+  // lock file beside another program's database. (Opening without migrations changes nothing.)
+  std::error_code ec;
+  if (std::filesystem::exists(o.db_path, ec) && std::filesystem::file_size(o.db_path, ec) > 0) {
+    results::OpenOptions probe;
+    probe.create = false;
+    probe.migrate = false;
+    auto db = results::Db::Open(o.db_path, probe);
+    if (!db.ok() && db.status().code() == StatusCode::kFailedPrecondition) {
+      std::fprintf(stderr, "vabs %s: --db %s\n", command, db.status().message().c_str());
+      return 2;
+    }
+  }
+  return -1;
+}
+
 int Parse(CLI::App& app, int argc, char** argv) {
   try {
     app.parse(argc, argv);
@@ -66,6 +101,7 @@ int Parse(CLI::App& app, int argc, char** argv) {
 
 int RunLocalCommand(int argc, char** argv) {
   CLI::App app{"Run a study on this machine: a coordinator and N one-thread workers on loopback."};
+  app.option_defaults()->always_capture_default();
   ServeOptions o;
   bool verbose = false;
   o.workers = 2;
@@ -79,6 +115,7 @@ int RunLocalCommand(int argc, char** argv) {
   SetLogTag("local");
   SetLogLevel(verbose ? LogLevel::kDebug : LogLevel::kWarning);
   o.progress = !no_progress;
+  if (int rc = CreateFolders("local", o); rc >= 0) return rc;
   o.stop = &g_stop;
   InstallSignalHandlers();
   return ServeStudy(o);
@@ -86,12 +123,18 @@ int RunLocalCommand(int argc, char** argv) {
 
 int RunCoordinatorCommand(int argc, char** argv) {
   CLI::App app{"Serve a study's jobs to workers over ZeroMQ until every job is done or failed."};
+  app.option_defaults()->always_capture_default();
   ServeOptions o;
   bool verbose = false;
-  o.bind = "tcp://0.0.0.0:5555";
+  // Loopback unless told otherwise: a network address needs CURVE or --insecure.
+  o.bind = "tcp://127.0.0.1:5555";
+  o.db_path = "study.db";
   app.add_option("study", o.spec_path, "study spec (.textproto)");
-  app.add_option("--bind", o.bind, "ZeroMQ address to bind (tcp://HOST:PORT, PORT may be *)");
-  app.add_option("--noop-jobs", o.noop_jobs, "instead of a study: N noop jobs (benchmarks)");
+  app.add_option("--bind", o.bind,
+                 "ZeroMQ address to bind (tcp://HOST:PORT, PORT may be *); a non-loopback "
+                 "HOST needs --curve-secret/--allow-list or --insecure");
+  app.add_option("--noop-jobs", o.noop_jobs, "instead of a study: N noop jobs (benchmarks)")
+      ->check(CLI::Range(int64_t{0}, int64_t{100000000}));
   app.add_flag("--progress", o.progress, "progress bar on stderr");
   app.add_option("--curve-secret", o.curve_secret,
                  "CURVE: this coordinator's secret key file (from `vabs keygen`)");
@@ -122,6 +165,7 @@ int RunCoordinatorCommand(int argc, char** argv) {
     return 2;
   }
   if (o.db_path.empty()) o.db_path = "study.db";
+  if (int rc = CreateFolders("coordinator", o); rc >= 0) return rc;
   SetLogTag("coordinator");
   if (verbose) SetLogLevel(LogLevel::kDebug);
   o.stop = &g_stop;
@@ -139,7 +183,11 @@ int RunStatusCommand(int argc, char** argv) {
   auto status = ReadStudyStatus(db);
   if (!status.ok()) {
     std::fprintf(stderr, "vabs status: %s\n", status.status().ToString().c_str());
-    return status.status().code() == StatusCode::kNotFound ? 2 : 1;
+    const StatusCode code = status.status().code();
+    return code == StatusCode::kNotFound || code == StatusCode::kFailedPrecondition ||
+                   code == StatusCode::kInvalidArgument
+               ? 2
+               : 1;
   }
   if (json)
     std::printf("%s\n", status->dump().c_str());

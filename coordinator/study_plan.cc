@@ -3,9 +3,13 @@
 
 #include <google/protobuf/text_format.h>
 
+#include <algorithm>
+#include <cctype>
 #include <map>
 #include <regex>
 #include <set>
+#include <sstream>
+#include <tuple>
 #include <utility>
 
 #include "shared/job_key.h"
@@ -23,11 +27,80 @@ using google::protobuf::TextFormat;
 // A path from StudySpec down to a field: {{"variant", 2}, {"name", -1}}.
 using FieldPath = std::vector<std::pair<std::string, int>>;
 
+// Line starts of a text, to turn (line, column) into offsets and back.
+class TextIndex {
+ public:
+  explicit TextIndex(const std::string& text) : text_(text) {
+    starts_.push_back(0);
+    for (size_t i = 0; i < text.size(); ++i) {
+      if (text[i] == '\n') starts_.push_back(i + 1);
+    }
+  }
+  const std::string& text() const { return text_; }
+  size_t Offset(int line, int col) const {
+    if (line < 0 || static_cast<size_t>(line) >= starts_.size()) return text_.size();
+    return std::min(text_.size(), starts_[line] + static_cast<size_t>(std::max(0, col)));
+  }
+  std::pair<int, int> LineCol(size_t offset) const {
+    const auto it = std::upper_bound(starts_.begin(), starts_.end(), offset);
+    const size_t line = static_cast<size_t>(it - starts_.begin()) - 1;
+    return {static_cast<int>(line), static_cast<int>(offset - starts_[line])};
+  }
+
+ private:
+  const std::string& text_;
+  std::vector<size_t> starts_;
+};
+
+// Skips blanks and # comments from `i`.
+size_t SkipBlank(const std::string& t, size_t i) {
+  while (i < t.size()) {
+    if (std::isspace(static_cast<unsigned char>(t[i]))) {
+      ++i;
+    } else if (t[i] == '#') {
+      while (i < t.size() && t[i] != '\n') ++i;
+    } else {
+      break;
+    }
+  }
+  return i;
+}
+
+// The offsets of the values written by one occurrence of a repeated scalar field that starts
+// at `at` ("name: 3" gives one, "name: [1, 2, 3]" three).
+std::vector<size_t> ValuesOfOccurrence(const std::string& t, size_t at) {
+  size_t i = at;
+  while (i < t.size() && (std::isalnum(static_cast<unsigned char>(t[i])) || t[i] == '_')) ++i;
+  i = SkipBlank(t, i);
+  if (i < t.size() && t[i] == ':') i = SkipBlank(t, i + 1);
+  if (i >= t.size() || t[i] != '[') return {i};
+  std::vector<size_t> values;
+  i = SkipBlank(t, i + 1);
+  while (i < t.size() && t[i] != ']') {
+    values.push_back(i);
+    char quote = 0;
+    while (i < t.size() && (quote != 0 || (t[i] != ',' && t[i] != ']'))) {
+      if (quote == 0 && (t[i] == '"' || t[i] == '\'')) {
+        quote = t[i];
+      } else if (quote != 0 && t[i] == '\\') {
+        ++i;
+      } else if (t[i] == quote) {
+        quote = 0;
+      }
+      ++i;
+    }
+    if (i < t.size() && t[i] == ',') i = SkipBlank(t, i + 1);
+  }
+  return values;
+}
+
 // Turns field paths into "file:line:col: variant[2].name" using the parser's location tree.
+// The parser records one location per written field, so the element `index` of a list
+// `[a, b, c]` is found by reading the text at that location.
 class Locator {
  public:
-  Locator(std::string source, const TextFormat::ParseInfoTree* tree)
-      : source_(std::move(source)), tree_(tree) {}
+  Locator(std::string source, const TextIndex& text, const TextFormat::ParseInfoTree* tree)
+      : source_(std::move(source)), text_(text), tree_(tree) {}
 
   std::string At(const FieldPath& path) const {
     std::string name;
@@ -43,6 +116,12 @@ class Locator {
     for (size_t i = 0; i < path.size() && tree != nullptr && type != nullptr; ++i) {
       const FieldDescriptor* f = type->FindFieldByName(path[i].first);
       if (f == nullptr) break;
+      if (f->is_repeated() && f->type() != FieldDescriptor::TYPE_MESSAGE) {
+        if (const auto at = ScalarElement(*tree, f, std::max(0, path[i].second)); at.first >= 0) {
+          std::tie(line, col) = at;
+        }
+        break;
+      }
       const int index = f->is_repeated() ? std::max(0, path[i].second) : -1;
       const auto loc = tree->GetLocation(f, index);
       if (loc.line >= 0) {
@@ -59,7 +138,24 @@ class Locator {
   }
 
  private:
+  // (line, col) of value `index` of a repeated scalar field, over all its occurrences; the
+  // field's first occurrence if the text cannot be followed.
+  std::pair<int, int> ScalarElement(const TextFormat::ParseInfoTree& tree,
+                                    const FieldDescriptor* f, int index) const {
+    const auto first = tree.GetLocation(f, 0);
+    int seen = 0;
+    for (int k = 0;; ++k) {
+      const auto loc = tree.GetLocation(f, k);
+      if (loc.line < 0) break;
+      for (size_t at : ValuesOfOccurrence(text_.text(), text_.Offset(loc.line, loc.column))) {
+        if (seen++ == index) return text_.LineCol(at);
+      }
+    }
+    return {first.line, first.column};
+  }
+
   std::string source_;
+  const TextIndex& text_;
   const TextFormat::ParseInfoTree* tree_;
 };
 
@@ -88,9 +184,13 @@ void ValidateWeathers(Validator& v, const google::protobuf::RepeatedField<int32_
                       const std::string& parent, const std::string& field, bool required) {
   v.Require(!required || !weathers.empty(), {{parent, -1}, {field, -1}},
             "is empty; list at least one CARLA weather id (0..14)");
+  std::set<int> seen;
   for (int i = 0; i < weathers.size(); ++i) {
     v.Require(weathers[i] >= 0 && weathers[i] <= 14, {{parent, -1}, {field, i}},
               "weather " + std::to_string(weathers[i]) + " is not a CARLA weather id (0..14)");
+    v.Require(seen.insert(weathers[i]).second, {{parent, -1}, {field, i}},
+              "weather " + std::to_string(weathers[i]) +
+                  " is listed twice; list each weather once");
   }
 }
 
@@ -133,7 +233,9 @@ Status Validate(const proto::StudySpec& s, const Locator& at) {
     const auto d = s.densities(i);
     v.Require(d == proto::EMPTY || d == proto::REGULAR || d == proto::DENSE, {{"densities", i}},
               "unknown density; use EMPTY, REGULAR or DENSE");
-    v.Require(densities.insert(d).second, {{"densities", i}}, "is listed twice");
+    v.Require(densities.insert(d).second, {{"densities", i}},
+              std::string("density ") + proto::Density_Name(d) +
+                  " is listed twice; list each density once");
   }
 
   v.Require(!s.training_seeds().empty(), {{"training_seeds", -1}},
@@ -141,7 +243,8 @@ Status Validate(const proto::StudySpec& s, const Locator& at) {
   std::set<uint64_t> seeds;
   for (int i = 0; i < s.training_seeds_size(); ++i) {
     v.Require(seeds.insert(s.training_seeds(i)).second, {{"training_seeds", i}},
-              "seed " + std::to_string(s.training_seeds(i)) + " is listed twice");
+              "seed " + std::to_string(s.training_seeds(i)) +
+                  " is listed twice; list each training seed once");
   }
 
   v.Require(s.policy().iterations() > 0, {{"policy", -1}, {"iterations", -1}}, "must be > 0");
@@ -204,7 +307,7 @@ Status Validate(const proto::StudySpec& s, const Locator& at) {
                 {{"synthetic", -1}, {"fail_stages", i}},
                 "unknown stage \"" + syn.fail_stages(i) +
                     "\"; stages are collect_control, collect_perception, train_perception, "
-                    "abstract, train_policy, evaluate");
+                    "abstract, train_policy, evaluate, e.g. fail_stages: [\"evaluate\"]");
     }
   }
   v.Require(s.retry().max_attempts() >= 0 && s.retry().max_attempts() <= 100,
@@ -389,6 +492,77 @@ class Planner {
   std::set<std::string> keys_;
 };
 
+// The field whose value starts before `offset`: "training_seeds" for "training_seeds: [-1".
+std::string FieldBefore(const std::string& text, size_t offset) {
+  static const std::regex kField(R"(([A-Za-z_][A-Za-z0-9_]*)\s*:\s*(\[[^\]:]*)?$)");
+  std::smatch m;
+  const std::string head = text.substr(0, offset);
+  if (std::regex_search(head, m, kField)) return m[1].str();
+  return "";
+}
+
+// Finds an enum field by name anywhere under StudySpec.
+const FieldDescriptor* FindEnumField(const Descriptor* type, const std::string& name,
+                                     std::set<const Descriptor*>& seen) {
+  if (!seen.insert(type).second) return nullptr;
+  for (int i = 0; i < type->field_count(); ++i) {
+    const FieldDescriptor* f = type->field(i);
+    if (f->name() == name && f->type() == FieldDescriptor::TYPE_ENUM) return f;
+    if (f->type() == FieldDescriptor::TYPE_MESSAGE) {
+      if (const auto* found = FindEnumField(f->message_type(), name, seen)) return found;
+    }
+  }
+  return nullptr;
+}
+
+// Protobuf's parse errors say what the tokenizer saw, not what the spec means: name the field
+// of a negative unsigned number, and list the values of an enum field.
+std::string ExplainParseErrors(const std::string& errors, const TextIndex& text) {
+  static const std::regex kWhere(R"(^(.*):(\d+):(\d+): (.*)$)");
+  static const std::regex kEnum(
+      R"(Unknown enumeration value of \"([^\"]*)\" for field \"([A-Za-z0-9_]+)\")");
+  std::istringstream in(errors);
+  std::string line, out;
+  while (std::getline(in, line)) {
+    std::smatch m, e;
+    if (std::regex_match(line, m, kWhere)) {
+      const std::string what = m[4].str();
+      const int row = std::stoi(m[2].str()) - 1, col = std::stoi(m[3].str()) - 1;
+      const std::string prefix = m[1].str() + ":" + m[2].str() + ":" + m[3].str() + ": ";
+      if (what.rfind("Expected integer, got: -", 0) == 0) {
+        const std::string field = FieldBefore(text.text(), text.Offset(row, col));
+        line = prefix + "field " + (field.empty() ? std::string("?") : field) +
+               ": a negative number, but this field takes whole numbers >= 0";
+      } else if (std::regex_search(what, e, kEnum)) {
+        std::set<const Descriptor*> seen;
+        const std::string value = e[1].str(), field = e[2].str();
+        const FieldDescriptor* f = FindEnumField(proto::StudySpec::descriptor(), field, seen);
+        line = prefix + "field " + field + ": \"" + value + "\" is not a valid value";
+        if (f != nullptr) {
+          std::vector<std::string> names;
+          if (field == "kind") {
+            names = {"NOOP", "SLEEP", "HASH_CHAIN"};  // the kinds `synthetic` can stand in with
+          } else {
+            for (int i = 0; i < f->enum_type()->value_count(); ++i) {
+              const std::string& n = f->enum_type()->value(i)->name();
+              if (n.find("UNSPECIFIED") == std::string::npos) names.push_back(n);
+            }
+          }
+          line += "; use one of ";
+          for (size_t i = 0; i < names.size(); ++i) line += (i ? ", " : "") + names[i];
+          std::string upper = value;
+          for (char& c : upper) c = static_cast<char>(std::toupper(static_cast<unsigned char>(c)));
+          if (upper != value && std::find(names.begin(), names.end(), upper) != names.end()) {
+            line += " (upper case: " + upper + ")";
+          }
+        }
+      }
+    }
+    out += (out.empty() ? "" : "\n") + line;
+  }
+  return out;
+}
+
 }  // namespace
 
 const std::vector<std::string>& StageNames() {
@@ -400,15 +574,18 @@ const std::vector<std::string>& StageNames() {
 
 Result<proto::StudySpec> ParseStudySpec(const std::string& text, const std::string& source_name) {
   proto::StudySpec spec;
+  const TextIndex index(text);
   // First pass: syntax and unknown fields, with "did you mean" hints.
-  VABS_RETURN_IF_ERROR(ParseTextProto(text, source_name, &spec));
+  if (Status s = ParseTextProto(text, source_name, &spec); !s.ok()) {
+    return Status::InvalidArgument(ExplainParseErrors(s.message(), index));
+  }
   // Second pass only to learn where each field is written.
   TextFormat::ParseInfoTree tree;
   TextFormat::Parser parser;
   parser.WriteLocationsTo(&tree);
   proto::StudySpec located;
   VABS_CHECK(parser.ParseFromString(text, &located));
-  VABS_RETURN_IF_ERROR(Validate(spec, Locator(source_name, &tree)));
+  VABS_RETURN_IF_ERROR(Validate(spec, Locator(source_name, index, &tree)));
   return spec;
 }
 

@@ -1,7 +1,10 @@
 // Status queries over the study file.
 #include "coordinator/study_status.h"
 
+#include <fcntl.h>
+#include <sys/file.h>
 #include <sys/stat.h>
+#include <unistd.h>
 
 #include <algorithm>
 #include <cstdio>
@@ -11,6 +14,29 @@
 #include "results/db.h"
 
 namespace vabs::coordinator {
+namespace {
+
+// Who serves the file: a coordinator holds an exclusive flock on <db>.lock for its whole life
+// (StateStore::Open). A shared lock that succeeds here means nobody holds it; it is dropped at
+// once.
+nlohmann::json CoordinatorHolding(const std::string& db_path) {
+  const std::string lock_path = db_path + ".lock";
+  nlohmann::json out = {{"lock_file", lock_path}, {"running", false}, {"pid", nullptr}};
+  const int fd = ::open(lock_path.c_str(), O_RDONLY | O_CLOEXEC);
+  if (fd < 0) return out;  // no lock file: no coordinator ever ran here, or it was removed
+  if (::flock(fd, LOCK_SH | LOCK_NB) == 0) {
+    ::flock(fd, LOCK_UN);
+  } else {
+    out["running"] = true;
+    char pid[32] = {};
+    const ssize_t n = ::pread(fd, pid, sizeof(pid) - 1, 0);
+    if (n > 0) out["pid"] = std::atoll(pid);
+  }
+  ::close(fd);
+  return out;
+}
+
+}  // namespace
 
 Result<nlohmann::json> ReadStudyStatus(const std::string& db_path) {
   struct stat st;
@@ -72,6 +98,12 @@ Result<nlohmann::json> ReadStudyStatus(const std::string& db_path) {
           {{"key", f.ColumnText(0)}, {"stage", f.ColumnText(1)}, {"error", f.ColumnText(2)}});
     }
     s["failures"] = failures;
+    VABS_ASSIGN_OR_RETURN(
+        auto nf, db->Prepare("SELECT count(*) FROM jobs j JOIN study_jobs s ON s.job_key = j.key"
+                             " WHERE s.study_id = ?1 AND j.state = 'failed'"));
+    nf.Bind(1, id);
+    VABS_ASSIGN_OR_RETURN(bool has_count, nf.Step());
+    s["failures_total"] = has_count ? nf.ColumnInt(0) : 0;
     out["studies"].push_back(s);
   }
   auto counts = [&](const char* sql) -> Result<nlohmann::json> {
@@ -87,6 +119,7 @@ Result<nlohmann::json> ReadStudyStatus(const std::string& db_path) {
   VABS_ASSIGN_OR_RETURN(out["workers"],
                         counts("SELECT state, count(*) FROM workers GROUP BY state"));
   VABS_ASSIGN_OR_RETURN(out["protocol_events"], counts("SELECT kind, count FROM protocol_events"));
+  out["coordinator"] = CoordinatorHolding(db_path);
   return out;
 }
 
@@ -129,6 +162,29 @@ std::string FormatStudyStatus(const nlohmann::json& status) {
     for (const auto& f : s["failures"]) {
       out << "  failed " << f["key"].get<std::string>().substr(0, 12) << " ("
           << f["stage"].get<std::string>() << "): " << f["error"].get<std::string>() << "\n";
+    }
+    const int64_t more = s.value("failures_total", int64_t{0}) -
+                         static_cast<int64_t>(s["failures"].size());
+    if (more > 0) {
+      out << "  ... and " << more << " more failed jobs; list them all: sqlite3 "
+          << status["db"].get<std::string>()
+          << " \"SELECT key, stage, error FROM jobs WHERE state = 'failed'\"\n";    }
+  }
+  // "running" rows in a file nobody serves are leftovers of a stopped coordinator.
+  if (status.contains("coordinator")) {
+    const auto& c = status["coordinator"];
+    int64_t running = 0;
+    for (const auto& s : status["studies"]) running += s["jobs"]["running"].get<int64_t>();
+    if (c["running"].get<bool>()) {
+      out << "coordinator: running"
+          << (c["pid"].is_null() ? std::string() : " (pid " + std::to_string(c["pid"].get<int64_t>()) + ")")
+          << ", holds " << c["lock_file"].get<std::string>() << "\n";
+    } else if (running > 0) {
+      out << "coordinator: none holds this file (no lock on " << c["lock_file"].get<std::string>()
+          << "); the " << running
+          << " jobs shown running were left by a coordinator that stopped and no one is running "
+             "them: `vabs local` or `vabs coordinator` on this file resumes the study and "
+             "requeues them\n";
     }
   }
   if (!status["protocol_events"].empty()) {

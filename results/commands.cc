@@ -49,12 +49,15 @@ int RunReportCommand(int argc, char** argv) {
       "success, mean / std / CV / 95% CI), Table IV (evaluation repetitions) and the "
       "success / collision / timeout breakdown.",
       "vabs report"};
+  app.option_defaults()->always_capture_default();
   std::string db_path, format = "md", html_path;
   bool json_lines = false, upgrade = false;
   app.add_option("db", db_path, "study file (SQLite)")->required();
-  app.add_option("--format", format, "md | latex | csv")
-      ->check(CLI::IsMember({"md", "latex", "csv"}));
-  app.add_flag("--json", json_lines, "print the table rows as JSON lines instead");
+  auto* format_option = app.add_option("--format", format, "md | latex | csv")
+                            ->check(CLI::IsMember({"md", "latex", "csv"}));
+  // --json is a format of its own: asking for two is refused rather than one ignored.
+  app.add_flag("--json", json_lines, "print the table rows as JSON lines instead of --format")
+      ->excludes(format_option);
   app.add_option("--html", html_path, "also write a self-contained HTML page with charts");
   app.add_flag("--upgrade", upgrade,
                "migrate an older study file to this vabs's schema first (no coordinator may "
@@ -97,12 +100,14 @@ int RunDashboardCommand(int argc, char** argv) {
       "Serve the dashboard of a study file (progress, tables, charts) over HTTP "
       "until SIGINT / SIGTERM.",
       "vabs dashboard"};
+  app.option_defaults()->always_capture_default();
   std::string db_path, http = "127.0.0.1:8080";
   int poll_ms = 2000;
   app.add_option("db", db_path, "study file (SQLite)")->required();
   app.add_option("--http", http,
-                 "HOST:PORT to listen on; loopback unless told otherwise; "
-                 "port 0 = any free port (the URL is printed)");
+                 "HOST:PORT to listen on; loopback unless told otherwise (another host is "
+                 "warned about: the dashboard has no authentication); port 0 = any free port "
+                 "(the URL is printed)");
   app.add_option("--poll-ms", poll_ms, "page refresh period")->check(CLI::Range(100, 600000));
   try {
     app.parse(argc, argv);

@@ -9,6 +9,7 @@
 #include <thread>
 
 #include "results/report.h"
+#include "shared/log.h"
 
 namespace vabs::results {
 namespace {
@@ -23,12 +24,16 @@ const char* kDashboardPage = R"html(<!DOCTYPE html>
 #progress { display: flex; gap: 1.5em; flex-wrap: wrap; padding: 0.6em 1em; background: #f6f8fa;
             border: 1px solid #ddd; border-radius: 6px; }
 #progress div b { display: block; font-size: 20px; }
-#bar { height: 8px; background: #e0e0e0; border-radius: 4px; margin: 0.6em 0 1em; }
-#bar div { height: 8px; background: #2e7d32; border-radius: 4px; width: 0; }
+#bar { display: flex; height: 8px; background: #e0e0e0; border-radius: 4px; margin: 0.6em 0 1em;
+       overflow: hidden; }
+#bar div { height: 8px; width: 0; }
+#bar-done { background: #2e7d32; }
+#bar-failed { background: #c62828; }
 #updated { font-size: 12px; color: #777; }
 </style></head><body>
 <h1 id="title">vabs dashboard</h1>
-<div id="progress"></div><div id="bar"><div></div></div>
+<div id="progress"></div>
+<div id="bar"><div id="bar-done" title="done"></div><div id="bar-failed" title="failed"></div></div>
 <div id="updated">loading...</div>
 <div id="report"></div>
 <script>
@@ -67,8 +72,10 @@ function showStatus(s) {
     const all = (c.pending || 0) + (c.running || 0) + (c.done || 0) + (c.failed || 0);
     p.appendChild(stat(name, (c.done || 0) + "/" + all, "stage-" + name));
   }
-  const fraction = total ? ((jobs.done || 0) + (jobs.failed || 0)) / total : 0;
-  document.querySelector("#bar div").style.width = (100 * fraction).toFixed(1) + "%";
+  // Done in green, failed in red: a study with many failures must not look healthy.
+  const share = n => (total ? 100 * (n || 0) / total : 0).toFixed(1) + "%";
+  document.getElementById("bar-done").style.width = share(jobs.done);
+  document.getElementById("bar-failed").style.width = share(jobs.failed);
   if (s.study) document.getElementById("title").textContent = "vabs: " + s.study;
 }
 async function poll() {
@@ -171,6 +178,10 @@ std::string DashboardServer::url() const {
   return "http://" + options_.host + ":" + std::to_string(port_) + "/";
 }
 
+bool IsLoopbackHost(const std::string& host) {
+  return host.rfind("127.", 0) == 0 || host == "localhost" || host == "::1" || host == "[::1]";
+}
+
 Result<int> DashboardServer::Start() {
   auto& server = impl_->server;
   const std::string path = db_path_;
@@ -222,6 +233,11 @@ Result<int> DashboardServer::Start() {
                                std::to_string(options_.port) +
                                " (in use, or not an address of this host); pick another "
                                "--http HOST:PORT");
+  }
+  if (!IsLoopbackHost(options_.host)) {
+    VABS_LOG(Warning) << "dashboard: serving the study on " << options_.host << ":" << port_
+                      << ", reachable from the network without authentication; bind "
+                         "127.0.0.1 (and use an SSH tunnel) unless this network is trusted";
   }
   impl_->thread = std::thread([this] { impl_->server.listen_after_bind(); });
   // stop() is a no-op until the loop runs, so a Stop() right after Start() would hang the

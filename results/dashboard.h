@@ -15,6 +15,9 @@
 
 namespace vabs::results {
 
+// True for a host only this machine can reach: 127.x.x.x, localhost, ::1.
+bool IsLoopbackHost(const std::string& host);
+
 struct DashboardOptions {
   std::string host = "127.0.0.1";  // loopback unless told otherwise (DESIGN §5)
   int port = 0;                    // 0 = an ephemeral port; see DashboardServer::port()

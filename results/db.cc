@@ -116,6 +116,29 @@ Result<std::unique_ptr<Db>> Db::Open(const std::string& path, const OpenOptions&
   std::unique_ptr<Db> db(new Db(raw, path));
   sqlite3_busy_timeout(raw, options.busy_timeout_ms);
   sqlite3_extended_result_codes(raw, 1);
+  // What kind of file is it? SQLite reads the header lazily: the first query tells.
+  auto tables = db->QueryInt("SELECT count(*) FROM sqlite_master");
+  if (!tables.ok()) {
+    if ((sqlite3_errcode(raw) & 0xff) == SQLITE_NOTADB) {
+      return Status::FailedPrecondition(path +
+                                        " is not a vabs study file (not SQLite); check the path");
+    }
+    return tables.status().WithContext(path);
+  }
+  VABS_ASSIGN_OR_RETURN(const int found_version, SchemaVersion(*db));
+  if (found_version == 0 && *tables > 0) {
+    // Another program's database: never add vabs's tables to it, never read it as a study.
+    return Status::FailedPrecondition(
+        path + " is not a vabs study file: it is an SQLite database of another program (" +
+        std::to_string(*tables) + " tables or indexes, no vabs schema_version table); " +
+        (options.read_only ? std::string("check the path")
+                           : std::string("give --db a new file name")));
+  }
+  if (options.read_only && found_version == 0) {
+    return Status::FailedPrecondition(path +
+                                      " is not a vabs study file yet: it has no tables (an empty "
+                                      "file, or a coordinator is just creating it)");
+  }
   if (!options.read_only) {
     VABS_RETURN_IF_ERROR(db->Exec("PRAGMA journal_mode=WAL; PRAGMA synchronous=NORMAL;"
                                   " PRAGMA foreign_keys=ON;"));

@@ -79,18 +79,22 @@ Result<Table> BuildTableI(Db& db) {
   t.title = "Table I: annotation cost per variant";
   t.headers = {"Variant", "Kind", "Classes", "Labeled images", "s / image / class", "Cost (hours)"};
   t.note = "Fine masks 300 s per image per class, boxes / coarse polygons 20 s (Zlateski et al.).";
-  std::vector<AnnotationCost> costs;
-  VABS_ASSIGN_OR_RETURN(Statement st,
-                        db.Prepare("SELECT variant, kind, classes, images, seconds_per_unit, "
-                                   "hours FROM annotation_cost ORDER BY study_id, rowid"));
+  std::vector<std::pair<std::string, AnnotationCost>> costs;  // (study, cost)
+  VABS_ASSIGN_OR_RETURN(
+      Statement st,
+      db.Prepare("SELECT coalesce(s.name, ''), a.variant, a.kind, a.classes, a.images, "
+                 "a.seconds_per_unit, a.hours FROM annotation_cost a "
+                 "LEFT JOIN studies s ON s.id = a.study_id ORDER BY a.study_id, a.rowid"));
   while (true) {
     VABS_ASSIGN_OR_RETURN(bool row, st.Step());
     if (!row) break;
-    costs.push_back({st.ColumnText(0), st.ColumnText(1), static_cast<int>(st.ColumnInt(2)),
-                     static_cast<int>(st.ColumnInt(3)), st.ColumnDouble(4), st.ColumnDouble(5)});
+    costs.push_back({st.ColumnText(0),
+                     {st.ColumnText(1), st.ColumnText(2), static_cast<int>(st.ColumnInt(3)),
+                      static_cast<int>(st.ColumnInt(4)), st.ColumnDouble(5), st.ColumnDouble(6)}});
   }
   if (costs.empty()) {
-    VABS_ASSIGN_OR_RETURN(Statement specs, db.Prepare("SELECT name, spec_text FROM studies"));
+    VABS_ASSIGN_OR_RETURN(Statement specs,
+                          db.Prepare("SELECT name, spec_text FROM studies ORDER BY id"));
     while (true) {
       VABS_ASSIGN_OR_RETURN(bool row, specs.Step());
       if (!row) break;
@@ -101,16 +105,25 @@ Result<Table> BuildTableI(Db& db) {
       }
       for (const auto& v : spec.variant()) {
         auto c = AnnotationCostOf(v);
-        if (c.ok()) costs.push_back(*c);
+        if (c.ok()) costs.push_back({specs.ColumnText(0), *c});
       }
     }
   }
-  for (const auto& c : costs) {
+  // Two studies in one file may share variant names: then each row says whose it is.
+  std::set<std::string> studies;
+  for (const auto& [study, c] : costs) studies.insert(study);
+  const bool by_study = studies.size() > 1;
+  if (by_study) t.headers.insert(t.headers.begin(), "Study");
+  for (const auto& [study, c] : costs) {
     char hours[32];
     std::snprintf(hours, sizeof hours, "%.1f", c.hours);
-    t.rows.push_back({c.variant, c.kind, std::to_string(c.classes), std::to_string(c.images),
-                      FormatRate(c.seconds_per_unit), hours});
-    t.records.push_back({{"variant", c.variant},
+    std::vector<std::string> row = {c.variant, c.kind, std::to_string(c.classes),
+                                    std::to_string(c.images), FormatRate(c.seconds_per_unit),
+                                    hours};
+    if (by_study) row.insert(row.begin(), study);
+    t.rows.push_back(std::move(row));
+    t.records.push_back({{"study", study},
+                         {"variant", c.variant},
                          {"kind", c.kind},
                          {"classes", c.classes},
                          {"images", c.images},
@@ -139,6 +152,8 @@ Result<std::vector<StatsRow>> ReadSeedStats(Db& db) {
   while (true) {
     VABS_ASSIGN_OR_RETURN(bool row, st.Step());
     if (!row) break;
+    // A cell with no finished seed (seeds = 0, mean NULL) is built from planned_cells below.
+    if (st.ColumnInt(4) == 0) continue;
     StatsRow r;
     r.variant = st.ColumnText(0);
     r.town = st.ColumnText(1);

@@ -342,6 +342,47 @@ FROM sums;
       R"sql(
 ALTER TABLE episodes ADD COLUMN hit_while_stopped INTEGER NOT NULL DEFAULT 0;
 )sql",
+      // v4: seed_stats has a row for every planned cell, also one with no finished seed yet
+      // (seeds = 0, statistics NULL), so the shell shows "0/3 seeds" where vabs report does.
+      R"sql(
+DROP VIEW seed_stats;
+CREATE VIEW seed_stats AS
+WITH sums AS (
+  SELECT variant, town, weather_split, density, count(*) AS n,
+         sum(success) AS s1, sum(success * success) AS s2,
+         min(success) AS min_success, max(success) AS max_success,
+         sum(collision) AS c1, sum(collision * collision) AS c2,
+         sum(timeout) AS o1, sum(timeout * timeout) AS o2,
+         avg(collision_vehicle) AS collision_vehicle,
+         avg(collision_pedestrian) AS collision_pedestrian,
+         avg(collision_static) AS collision_static
+  FROM seed_rates_all GROUP BY variant, town, weather_split, density),
+moments AS (
+  SELECT *, s1 / n AS mean,
+         CASE WHEN n > 1 THEN sqrt(max(0.0, (s2 - s1 * s1 / n) / (n - 1))) END AS std,
+         c1 / n AS collision,
+         CASE WHEN n > 1 THEN sqrt(max(0.0, (c2 - c1 * c1 / n) / (n - 1))) END AS collision_std,
+         o1 / n AS timeout,
+         CASE WHEN n > 1 THEN sqrt(max(0.0, (o2 - o1 * o1 / n) / (n - 1))) END AS timeout_std
+  FROM sums),
+cells AS (
+  SELECT variant, town, weather_split, density FROM seed_counts
+  UNION
+  SELECT variant, town, weather_split, density FROM sums)
+SELECT c.variant, c.town, c.weather_split, c.density, coalesce(m.n, 0) AS seeds,
+       k.planned_seeds, k.failed_seeds,
+       m.mean, m.std, CASE WHEN m.mean > 0 THEN m.std / m.mean END AS cv,
+       (SELECT t.t975 FROM t_quantiles t WHERE t.df <= m.n - 1 ORDER BY t.df DESC LIMIT 1)
+         * m.std / sqrt(m.n) AS ci95,
+       m.min_success, m.max_success,
+       m.collision, m.collision_std, m.timeout, m.timeout_std,
+       m.collision_vehicle, m.collision_pedestrian, m.collision_static
+FROM cells c
+LEFT JOIN moments m ON m.variant = c.variant AND m.town = c.town
+  AND m.weather_split = c.weather_split AND m.density = c.density
+LEFT JOIN seed_counts k ON k.variant = c.variant AND k.town = c.town
+  AND k.weather_split = c.weather_split AND k.density = c.density;
+)sql",
   };
   return kMigrations;
 }

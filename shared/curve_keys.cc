@@ -196,12 +196,14 @@ Result<std::string> LoadSecretKey(const std::string& path) {
     return Status::NotFound("cannot read secret key file " + path +
                             "; create one with `vabs keygen --out DIR --name NAME`");
   }
+  // The kind first: a .pub given by mistake is the wrong file, not one to chmod.
+  VABS_ASSIGN_OR_RETURN(std::string key, ParseKeyFile(*text, kCurveSecretKeyHeader, path));
   struct stat st;
   if (stat(path.c_str(), &st) == 0 && (st.st_mode & 077) != 0) {
     VABS_LOG(Warning) << "secret key file " << path << " is readable by group or others (mode "
                       << std::oct << (st.st_mode & 0777) << "); run chmod 600 " << path;
   }
-  return ParseKeyFile(*text, kCurveSecretKeyHeader, path);
+  return key;
 }
 
 std::string PublicKeyPath(const std::string& dir, const std::string& name) {

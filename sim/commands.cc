@@ -11,31 +11,48 @@
 
 #include "sim/map_draw.h"
 #include "sim/nocrash.h"
+#include "sim/nocrash.h"
 #include "sim/render_commands.h"
 
 namespace vabs::sim {
 namespace {
+
+// Seeds are unsigned: CLI11 would read "-1" as 2^64 - 1.
+const CLI::Validator kNonNegative(
+    [](std::string& text) {
+      return text.find('-') == std::string::npos ? std::string()
+                                                 : "must be a whole number >= 0, got " + text;
+    },
+    "UINT >= 0");
 
 int Fail(const Status& s) {
   std::fprintf(stderr, "vabs sim: %s\n", s.ToString().c_str());
   return s.code() == StatusCode::kInvalidArgument || s.code() == StatusCode::kNotFound ? 2 : 1;
 }
 
+// The `vabs sim episode` command line that replays one NoCrash episode exactly.
+std::string ReplayCommand(const EpisodeResult& e, const std::string& agent) {
+  return "vabs sim episode --town " + e.town + " --density " + DensityName(e.density) +
+         " --route " + std::to_string(e.route) + " --seed " + std::to_string(e.seed) +
+         " --agent " + agent;
+}
+
 int RunEpisodeCommand(int argc, char** argv) {
   CLI::App app{"Run one NoCrash episode and print a JSON line with its outcome"};
-  std::string town_name = "Town02", density_name = "regular", agent = "expert";
-  int route_id = 0;
-  uint64_t seed = 0;
-  app.add_option("--town", town_name, "Town01 or Town02");
-  app.add_option("--density", density_name, "empty, regular or dense");
-  app.add_option("--route", route_id, "route index, 0..24");
-  app.add_option("--seed", seed, "episode seed (traffic and lights)");
-  app.add_option("--agent", agent, "expert, expert_noisy or straight");
+  app.option_defaults()->always_capture_default();
+  EpisodeFlags e;
+  AddEpisodeFlags(app, e);
   bool json_flag = false;
   int trace_every = 0;
-  app.add_option("--trace", trace_every, "print the ego's state to stderr every N steps");
+  app.add_option("--trace", trace_every, "print the ego's state to stderr every N steps (0: off)")
+      ->check(CLI::Range(0, 100000));
   app.add_flag("--json", json_flag, "(the output is always one JSON line)");
-  CLI11_PARSE(app, argc, argv);
+  if (int rc = ParseFlags(app, argc, argv); rc >= 0) return rc;
+  const std::string& town_name = e.town;
+  const std::string& density_name = e.density;
+  const std::string& agent = e.agent;
+  const int route_id = e.route;
+  const uint64_t seed = e.seed;
   auto town = LoadTown(town_name);
   if (!town.ok()) return Fail(town.status());
   auto density = ParseDensity(density_name);
@@ -83,6 +100,7 @@ int RunEpisodeCommand(int argc, char** argv) {
 
 int RunNoCrashCommand(int argc, char** argv) {
   CLI::App app{"Run the NoCrash benchmark: all routes x densities, success / collision / timeout per density"};
+  app.option_defaults()->always_capture_default();
   std::string town_name = "Town02", agent = "expert";
   std::vector<std::string> density_names = {"empty", "regular", "dense"};
   uint64_t seed = 0;
@@ -91,11 +109,15 @@ int RunNoCrashCommand(int argc, char** argv) {
   app.add_option("--town", town_name, "Town01 or Town02");
   app.add_option("--agent", agent, "expert, expert_noisy or straight");
   app.add_option("--densities", density_names, "densities to run");
-  app.add_option("--seed", seed, "base seed; episode seeds derive from it, the route and the density");
-  app.add_option("--threads", threads, "episodes in parallel (results do not depend on it)");
+  app.add_option("--seed", seed, "base seed; episode seeds derive from it, the route and the density")
+      ->check(kNonNegative);
+  app.add_option("--threads", threads, "episodes in parallel (results do not depend on it)")
+      ->check(CLI::Range(1, 256));
   app.add_flag("--json", json, "one JSON line per density");
-  app.add_flag("--episodes", episodes, "also print one JSON line per episode");
-  CLI11_PARSE(app, argc, argv);
+  app.add_flag("--episodes", episodes,
+               "also print one JSON line per episode, with its seed and the `vabs sim episode` "
+               "command that replays it");
+  if (int rc = ParseFlags(app, argc, argv); rc >= 0) return rc;
   auto town = LoadTown(town_name);
   if (!town.ok()) return Fail(town.status());
   std::vector<Density> densities;
@@ -109,9 +131,16 @@ int RunNoCrashCommand(int argc, char** argv) {
   if (!rows.ok()) return Fail(rows.status());
   if (episodes) {
     for (const auto& e : eps) {
-      nlohmann::json j = {{"town", e.town},       {"route", e.route},   {"density", DensityName(e.density)},
-                          {"outcome", OutcomeName(e.outcome)}, {"steps", e.steps},
-                          {"distance_m", std::round(e.distance_m * 10) / 10}, {"red_lights", e.red_lights}};
+      nlohmann::json j = {{"town", e.town},
+                          {"route", e.route},
+                          {"density", DensityName(e.density)},
+                          {"seed", e.seed},
+                          {"outcome", OutcomeName(e.outcome)},
+                          {"steps", e.steps},
+                          {"distance_m", std::round(e.distance_m * 10) / 10},
+                          {"red_lights", e.red_lights},
+                          {"state_hash", e.state_hash},
+                          {"replay", ReplayCommand(e, agent)}};
       std::printf("%s\n", j.dump().c_str());
     }
   }
@@ -143,24 +172,29 @@ int RunNoCrashCommand(int argc, char** argv) {
 
 int RunMapCommand(int argc, char** argv) {
   CLI::App app{"Draw a top-down picture of a town with its routes, lights and a traffic snapshot"};
-  std::string town_name = "Town01", out = "map.png", density_name = "regular";
-  uint64_t seed = 0;
+  app.option_defaults()->always_capture_default();
+  EpisodeFlags e;
+  std::string out;
   int steps = 100;
   double px_per_m = 2.0;
-  app.add_option("--town", town_name, "Town01 or Town02");
-  app.add_option("--out", out, "image file (.png)");
-  app.add_option("--density", density_name, "traffic of the snapshot: empty, regular or dense");
-  app.add_option("--seed", seed, "seed of the snapshot");
-  app.add_option("--steps", steps, "steps to run (expert on route 0) before the snapshot");
-  app.add_option("--px-per-m", px_per_m, "scale");
-  CLI11_PARSE(app, argc, argv);
+  AddEpisodeFlags(app, e, /*with_agent=*/false);
+  app.add_option("--out", out, "image file (.png)")->required();
+  app.add_option("--steps", steps, "steps to run (expert on --route) before the snapshot")
+      ->check(CLI::Range(0, 100000));
+  app.add_option("--px-per-m", px_per_m, "scale: pixels per metre")->check(CLI::Range(0.25, 10.0));
+  if (int rc = ParseFlags(app, argc, argv); rc >= 0) return rc;
+  const std::string& town_name = e.town;
+  const std::string& density_name = e.density;
+  const uint64_t seed = e.seed;
   auto town = LoadTown(town_name);
   if (!town.ok()) return Fail(town.status());
   auto density = ParseDensity(density_name);
   if (!density.ok()) return Fail(density.status());
   auto routes = LoadRoutes(**town);
   if (!routes.ok()) return Fail(routes.status());
-  auto world = World::Create(*town, *density, seed, routes->front());
+  auto route = LoadRoute(**town, e.route);
+  if (!route.ok()) return Fail(route.status());
+  auto world = World::Create(*town, *density, seed, *route);
   if (!world.ok()) return Fail(world.status());
   auto agent = MakeAgent("expert", seed);
   for (int i = 0; i < steps && !world->done(); ++i) world->Step((*agent)(*world));
@@ -175,9 +209,11 @@ int RunRoutesCommand(int argc, char** argv) {
   CLI::App app{"Generate the NoCrash routes of both towns (what sim/data/routes.json stores)"};
   uint64_t seed = kRouteSeed;
   std::string out;
-  app.add_option("--seed", seed, "generator seed (the stored routes use 2020)");
+  app.option_defaults()->always_capture_default();
+  app.add_option("--seed", seed, "generator seed (the stored routes use 2020)")
+      ->check(kNonNegative);
   app.add_option("--out", out, "write here instead of stdout");
-  CLI11_PARSE(app, argc, argv);
+  if (int rc = ParseFlags(app, argc, argv); rc >= 0) return rc;
   std::vector<std::shared_ptr<const Town>> towns;
   std::vector<std::pair<const Town*, std::vector<Route>>> all;
   for (const auto& name : TownNames()) {
@@ -208,7 +244,37 @@ void PrintUsage(FILE* out) {
                "  video     render an episode video (renderer)\n");
 }
 
+int Dispatch(const std::string& sub, int argc, char** argv) {
+  if (sub == "episode") return RunEpisodeCommand(argc, argv);
+  if (sub == "nocrash") return RunNoCrashCommand(argc, argv);
+  if (sub == "map") return RunMapCommand(argc, argv);
+  if (sub == "routes") return RunRoutesCommand(argc, argv);
+  if (sub == "render") return RunSimRenderCommand(argc, argv);
+  if (sub == "video") return RunSimVideoCommand(argc, argv);
+  std::fprintf(stderr, "vabs sim: unknown command \"%s\"\n\n", sub.c_str());
+  PrintUsage(stderr);
+  return 2;
+}
+
 }  // namespace
+
+int ParseFlags(CLI::App& app, int argc, char** argv) {
+  try {
+    app.parse(argc, argv);
+  } catch (const CLI::ParseError& e) {
+    return app.exit(e) == 0 ? 0 : 2;
+  }
+  return -1;
+}
+
+void AddEpisodeFlags(CLI::App& app, EpisodeFlags& flags, bool with_agent) {
+  app.add_option("--town", flags.town, "Town01 or Town02");
+  app.add_option("--density", flags.density, "empty, regular or dense");
+  app.add_option("--route", flags.route, "NoCrash route index")->check(CLI::Range(0, kNoCrashRoutes - 1));
+  app.add_option("--seed", flags.seed, "episode seed (traffic, lights, noise)")
+      ->check(kNonNegative);
+  if (with_agent) app.add_option("--agent", flags.agent, "expert, expert_noisy or straight");
+}
 
 int RunSimCommand(int argc, char** argv) {
   if (argc < 2) {
@@ -220,15 +286,13 @@ int RunSimCommand(int argc, char** argv) {
     PrintUsage(stdout);
     return 0;
   }
-  if (sub == "episode") return RunEpisodeCommand(argc - 1, argv + 1);
-  if (sub == "nocrash") return RunNoCrashCommand(argc - 1, argv + 1);
-  if (sub == "map") return RunMapCommand(argc - 1, argv + 1);
-  if (sub == "routes") return RunRoutesCommand(argc - 1, argv + 1);
-  if (sub == "render") return RunSimRenderCommand(argc - 1, argv + 1);
-  if (sub == "video") return RunSimVideoCommand(argc - 1, argv + 1);
-  std::fprintf(stderr, "vabs sim: unknown command \"%s\"\n\n", sub.c_str());
-  PrintUsage(stderr);
-  return 2;
+  // No exception (OpenCV's, say) may escape a command: say what failed instead of aborting.
+  try {
+    return Dispatch(sub, argc - 1, argv + 1);
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "vabs sim %s: internal error: %s\n", sub.c_str(), e.what());
+    return 1;
+  }
 }
 
 }  // namespace vabs::sim

@@ -24,6 +24,48 @@ cv::Scalar ClassColour(ClassId c) {
   }
 }
 
+cv::Scalar RouteColour(int id) { return cv::Scalar(255, 200 - (id * 7) % 150, 50 + (id * 37) % 200); }
+
+// The map with a legend panel on its right: what each mark means and each route's colour.
+cv::Mat WithLegend(const cv::Mat& map, const std::vector<Route>& routes) {
+  constexpr int kWidth = 210, kRow = 16;
+  const int rows = 9 + static_cast<int>(routes.size());
+  cv::Mat panel(std::max(map.rows, 12 + rows * kRow), kWidth, CV_8UC3, cv::Scalar(30, 30, 30));
+  int y = 14;
+  auto text = [&](const std::string& t, int x) {
+    cv::putText(panel, t, {x, y + 4}, cv::FONT_HERSHEY_SIMPLEX, 0.4, {230, 230, 230}, 1, cv::LINE_AA);
+    y += kRow;
+  };
+  auto dot = [&](cv::Scalar c, const std::string& t) {
+    cv::circle(panel, {14, y}, 4, c, cv::FILLED);
+    text(t, 26);
+  };
+  auto swatch = [&](cv::Scalar c, const std::string& t) {
+    cv::rectangle(panel, {8, y - 4}, {20, y + 4}, c, cv::FILLED);
+    text(t, 26);
+  };
+  text("legend", 8);
+  dot({0, 255, 0}, "route start (number = route)");
+  dot({0, 0, 255}, "route goal");
+  swatch({0, 220, 0}, "light green (stop line, pole)");
+  swatch({0, 220, 255}, "light yellow");
+  swatch({0, 0, 230}, "light red");
+  swatch({255, 255, 255}, "vehicle");
+  dot({0, 140, 255}, "pedestrian");
+  swatch({0, 255, 255}, "ego (on --route)");
+  for (const Route& r : routes) {
+    cv::line(panel, {8, y}, {20, y}, RouteColour(r.id), 2, cv::LINE_AA);
+    text("route " + std::to_string(r.id), 26);
+  }
+  cv::Mat tall = map;
+  if (map.rows < panel.rows) {
+    cv::copyMakeBorder(map, tall, 0, panel.rows - map.rows, 0, 0, cv::BORDER_CONSTANT, cv::Scalar(30, 30, 30));
+  }
+  cv::Mat out;
+  cv::hconcat(tall, panel, out);
+  return out;
+}
+
 }  // namespace
 
 Status DrawMap(const Town& town, const std::vector<Route>& routes, const World* world,
@@ -57,15 +99,21 @@ Status DrawMap(const Town& town, const std::vector<Route>& routes, const World* 
   for (const Route& r : routes) {
     auto plan = PlanRoute(town, r.start, r.goal);
     if (!plan.ok()) continue;
-    const cv::Scalar colour(255, 200 - (r.id * 7) % 150, 50 + (r.id * 37) % 200);
+    const cv::Scalar colour = RouteColour(r.id);
     for (size_t i = 0; i < plan->lanes.size(); ++i) {
       const Lane& lane = town.lanes[plan->lanes[i]];
       const double s0 = i == 0 ? plan->start_s_m : 0, s1 = i + 1 == plan->lanes.size() ? plan->goal_s_m : lane.length_m;
       for (double s = s0; s < s1; s += 2.0)
         cv::line(img, px(lane.At(s).position), px(lane.At(std::min(s + 2.0, s1)).position), colour, 1, cv::LINE_AA);
     }
-    cv::circle(img, px(town.lanes[r.start.lane].At(r.start.s_m).position), 3, {0, 255, 0}, cv::FILLED);
+    const cv::Point start = px(town.lanes[r.start.lane].At(r.start.s_m).position);
+    cv::circle(img, start, 3, {0, 255, 0}, cv::FILLED);
     cv::circle(img, px(town.lanes[r.goal.lane].At(r.goal.s_m).position), 3, {0, 0, 255}, cv::FILLED);
+    // The route's number at its start, in its colour, so that routes can be told apart.
+    cv::putText(img, std::to_string(r.id), start + cv::Point(4, -4), cv::FONT_HERSHEY_SIMPLEX, 0.4,
+                {0, 0, 0}, 3, cv::LINE_AA);
+    cv::putText(img, std::to_string(r.id), start + cv::Point(4, -4), cv::FONT_HERSHEY_SIMPLEX, 0.4,
+                colour, 1, cv::LINE_AA);
   }
   for (const TrafficLightHead& head : town.light_heads) {
     cv::Scalar colour(0, 0, 230);
@@ -86,6 +134,7 @@ Status DrawMap(const Town& town, const std::vector<Route>& routes, const World* 
     box({e.pose.position, e.pose.yaw_rad, e.length_m / 2, e.width_m / 2}, {0, 255, 255});
   }
   cv::putText(img, town.name, {10, 30}, cv::FONT_HERSHEY_SIMPLEX, 1.0, {255, 255, 255}, 2);
+  img = WithLegend(img, routes);
   try {
     if (!cv::imwrite(path, img)) return Status::Unavailable("could not write the map to " + path + "; check the folder exists and the extension");
   } catch (const cv::Exception& e) {

@@ -11,7 +11,6 @@
 #include <nlohmann/json.hpp>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
-#include <opencv2/videoio.hpp>
 
 #include "sim/camera.h"
 #include "sim/nocrash.h"
@@ -44,18 +43,180 @@ struct Episode {
   AgentFn agent;
 };
 
-Result<Episode> StartEpisode(const std::string& town_name, const std::string& density_name,
-                             int route_id, uint64_t seed, const std::string& agent) {
+Result<Episode> StartEpisode(const EpisodeFlags& flags) {
   Episode e;
-  VABS_ASSIGN_OR_RETURN(e.town, LoadTown(town_name));
-  VABS_ASSIGN_OR_RETURN(const Density density, ParseDensity(density_name));
-  VABS_ASSIGN_OR_RETURN(const Route route, LoadRoute(*e.town, route_id));
-  VABS_ASSIGN_OR_RETURN(World world, World::Create(e.town, density, seed, route));
+  VABS_ASSIGN_OR_RETURN(e.town, LoadTown(flags.town));
+  VABS_ASSIGN_OR_RETURN(const Density density, ParseDensity(flags.density));
+  VABS_ASSIGN_OR_RETURN(const Route route, LoadRoute(*e.town, flags.route));
+  VABS_ASSIGN_OR_RETURN(World world, World::Create(e.town, density, flags.seed, route));
   e.world = std::make_unique<World>(std::move(world));
-  VABS_ASSIGN_OR_RETURN(e.agent, MakeAgent(agent, seed));
+  VABS_ASSIGN_OR_RETURN(e.agent, MakeAgent(flags.agent, flags.seed));
   e.scene = BuildStaticScene(*e.town);
   return e;
 }
+
+bool EndsWith(const std::string& s, const std::string& suffix) {
+  return s.size() >= suffix.size() && s.compare(s.size() - suffix.size(), suffix.size(), suffix) == 0;
+}
+
+// An MJPEG AVI written frame by frame: each frame a JPEG from libjpeg (cv::imencode), in a
+// RIFF AVI with an idx1 index. OpenCV 4.6's own MJPEG writer (CAP_OPENCV_MJPEG) drops the last
+// 4 bytes of a frame whose entropy-coded data ends on a 32-bit boundary (about 1 frame in 32;
+// fixed upstream in OpenCV 4.9, PR #24209), which libjpeg reports as "premature end of data
+// segment"; this writer stores each JPEG whole.
+class MjpegAviWriter {
+ public:
+  ~MjpegAviWriter() {
+    if (file_ != nullptr) std::fclose(file_);
+  }
+
+  Status Open(const std::string& path, int width, int height, double frame_s) {
+    path_ = path;
+    file_ = std::fopen(path.c_str(), "wb");
+    if (file_ == nullptr) {
+      return Status::Unavailable("cannot open " + path +
+                                 " for writing; check that its folder exists and is writable");
+    }
+    width_ = width;
+    height_ = height;
+    us_per_frame_ = static_cast<uint32_t>(std::lround(frame_s * 1e6));
+    WriteHeaders(0, 0);
+    movi_at_ = std::ftell(file_) - 4;  // the "movi" fourcc: idx1 offsets count from it
+    return Check();
+  }
+
+  Status Write(const cv::Mat& bgr) {
+    std::vector<uint8_t> jpeg;
+    if (!cv::imencode(".jpg", bgr, jpeg, {cv::IMWRITE_JPEG_QUALITY, 90})) {
+      return Status::Internal("JPEG encoding of frame " + std::to_string(index_.size()) +
+                              " failed");
+    }
+    index_.push_back({static_cast<uint32_t>(std::ftell(file_) - movi_at_),
+                      static_cast<uint32_t>(jpeg.size())});
+    Chunk("00dc", jpeg.data(), jpeg.size());
+    max_frame_ = std::max<uint32_t>(max_frame_, static_cast<uint32_t>(jpeg.size()));
+    return Check();
+  }
+
+  // Writes the index and the sizes and frame count into the headers.
+  Status Close() {
+    if (file_ == nullptr) return Status::Ok();
+    const long movi_end = std::ftell(file_);
+    std::vector<uint8_t> idx;
+    for (const auto& [offset, size] : index_) {
+      Append(idx, "00dc");
+      Append32(idx, 0x10);  // AVIIF_KEYFRAME: every MJPEG frame is one
+      Append32(idx, offset);
+      Append32(idx, size);
+    }
+    Chunk("idx1", idx.data(), idx.size());
+    const long end = std::ftell(file_);
+    std::fseek(file_, 0, SEEK_SET);
+    WriteHeaders(static_cast<uint32_t>(end - 8), static_cast<uint32_t>(movi_end - movi_at_));
+    Status s = Check();
+    if (std::fclose(file_) != 0 && s.ok()) s = Status::Unavailable("cannot finish " + path_);
+    file_ = nullptr;
+    return s;
+  }
+
+ private:
+  static void Append(std::vector<uint8_t>& b, const char* fourcc) { b.insert(b.end(), fourcc, fourcc + 4); }
+  static void Append32(std::vector<uint8_t>& b, uint32_t v) {
+    for (int i = 0; i < 4; ++i) b.push_back(static_cast<uint8_t>(v >> (8 * i)));
+  }
+  static void Append16(std::vector<uint8_t>& b, uint16_t v) {
+    b.push_back(static_cast<uint8_t>(v));
+    b.push_back(static_cast<uint8_t>(v >> 8));
+  }
+
+  void Chunk(const char* fourcc, const uint8_t* data, size_t size) {
+    std::vector<uint8_t> head;
+    Append(head, fourcc);
+    Append32(head, static_cast<uint32_t>(size));
+    std::fwrite(head.data(), 1, head.size(), file_);
+    std::fwrite(data, 1, size, file_);
+    if (size % 2 == 1) std::fputc(0, file_);  // RIFF chunks are word aligned
+  }
+
+  // RIFF 'AVI ' { LIST hdrl { avih, LIST strl { strh, strf } }, LIST movi ... }. Sizes are 0
+  // while open and patched by Close().
+  void WriteHeaders(uint32_t riff_size, uint32_t movi_size) {
+    const uint32_t frames = static_cast<uint32_t>(index_.size());
+    std::vector<uint8_t> avih;
+    Append32(avih, us_per_frame_);
+    Append32(avih, 0);           // max bytes per second (unknown)
+    Append32(avih, 0);           // padding granularity
+    Append32(avih, 0x10);        // AVIF_HASINDEX
+    Append32(avih, frames);
+    Append32(avih, 0);           // initial frames
+    Append32(avih, 1);           // streams
+    Append32(avih, max_frame_);  // suggested buffer size
+    Append32(avih, static_cast<uint32_t>(width_));
+    Append32(avih, static_cast<uint32_t>(height_));
+    for (int i = 0; i < 4; ++i) Append32(avih, 0);
+    std::vector<uint8_t> strh;
+    Append(strh, "vids");
+    Append(strh, "MJPG");
+    Append32(strh, 0);  // flags
+    Append16(strh, 0);  // priority
+    Append16(strh, 0);  // language
+    Append32(strh, 0);  // initial frames
+    Append32(strh, us_per_frame_);  // scale / rate = seconds per frame
+    Append32(strh, 1000000);
+    Append32(strh, 0);  // start
+    Append32(strh, frames);
+    Append32(strh, max_frame_);
+    Append32(strh, 0xFFFFFFFFu);  // quality: default
+    Append32(strh, 0);            // sample size: varies
+    Append16(strh, 0);
+    Append16(strh, 0);
+    Append16(strh, static_cast<uint16_t>(width_));
+    Append16(strh, static_cast<uint16_t>(height_));
+    std::vector<uint8_t> strf;  // BITMAPINFOHEADER
+    Append32(strf, 40);
+    Append32(strf, static_cast<uint32_t>(width_));
+    Append32(strf, static_cast<uint32_t>(height_));
+    Append16(strf, 1);   // planes
+    Append16(strf, 24);  // bits per pixel
+    Append(strf, "MJPG");
+    Append32(strf, static_cast<uint32_t>(width_ * height_ * 3));
+    for (int i = 0; i < 4; ++i) Append32(strf, 0);
+    std::vector<uint8_t> strl;
+    Append(strl, "strl");
+    auto sub = [](std::vector<uint8_t>& into, const char* fourcc, const std::vector<uint8_t>& body) {
+      Append(into, fourcc);
+      Append32(into, static_cast<uint32_t>(body.size()));
+      into.insert(into.end(), body.begin(), body.end());
+    };
+    sub(strl, "strh", strh);
+    sub(strl, "strf", strf);
+    std::vector<uint8_t> hdrl;
+    Append(hdrl, "hdrl");
+    sub(hdrl, "avih", avih);
+    sub(hdrl, "LIST", strl);
+    std::vector<uint8_t> out;
+    Append(out, "RIFF");
+    Append32(out, riff_size);
+    Append(out, "AVI ");
+    sub(out, "LIST", hdrl);
+    Append(out, "LIST");
+    Append32(out, movi_size);
+    Append(out, "movi");
+    std::fwrite(out.data(), 1, out.size(), file_);
+  }
+
+  Status Check() const {
+    if (std::ferror(file_) != 0) return Status::Unavailable("cannot write " + path_ + " (disk full?)");
+    return Status::Ok();
+  }
+
+  std::string path_;
+  std::FILE* file_ = nullptr;
+  int width_ = 0, height_ = 0;
+  uint32_t us_per_frame_ = 100000, max_frame_ = 0;
+  long movi_at_ = 0;
+  std::vector<std::pair<uint32_t, uint32_t>> index_;  // (offset from "movi", size) per frame
+};
 
 Result<CameraSpec> ParseCamera(const std::string& name, int width, int height) {
   if (name == "front") return FrontCamera(width, height);
@@ -136,35 +297,31 @@ nlohmann::json BoxesJson(const Frame& f) {
 
 int RunSimRenderCommand(int argc, char** argv) {
   CLI::App app{"Render one camera frame of an episode: RGB | colourised labels | boxes, as a PNG"};
-  std::string town_name = "Town02", density_name = "regular", agent = "expert";
-  std::string camera_name = "front", out_path = "frame.png";
-  int weather = 1, route = 0, width = 200, height = 88, scale = 2;
+  app.option_defaults()->always_capture_default();
+  EpisodeFlags e;
+  std::string camera_name = "front", out_path;
+  int weather = 1, width = 200, height = 88, scale = 2;
   int64_t step = 0;
-  uint64_t seed = 1;
   bool json = false;
-  app.add_option("--town", town_name, "Town01 or Town02");
-  app.add_option("--weather", weather, "CARLA weather id 0..14 (train 1,3,6,8; test 10,14)");
-  app.add_option("--seed", seed, "episode seed (traffic, lights, rain, sensor noise)");
-  app.add_option("--step", step, "render after this many world steps driven by --agent");
-  app.add_option("--density", density_name, "empty, regular or dense");
-  app.add_option("--route", route, "NoCrash route index 0..24 (the ego's start)");
-  app.add_option("--agent", agent, "who drives until --step: expert, expert_noisy, straight");
+  AddEpisodeFlags(app, e);
+  app.add_option("--weather", weather, "CARLA weather id (train 1,3,6,8; test 10,14)")
+      ->check(CLI::Range(0, 14));
+  app.add_option("--step", step, "render after this many world steps driven by --agent")
+      ->check(CLI::Range(int64_t{0}, int64_t{100000}));
   app.add_option("--camera", camera_name, "front, left (+30 deg) or right (-30 deg)");
-  app.add_option("--width", width, "image width (CILRS crop: 200)");
-  app.add_option("--height", height, "image height (CILRS crop: 88)");
-  app.add_option("--scale", scale, "upscale factor of the PNG (nearest neighbour)");
-  app.add_option("--out", out_path, "output PNG");
+  app.add_option("--width", width, "image width (CILRS crop: 200)")->check(CLI::Range(16, 2048));
+  app.add_option("--height", height, "image height (CILRS crop: 88)")->check(CLI::Range(16, 2048));
+  app.add_option("--scale", scale, "upscale factor of the PNG (nearest neighbour)")
+      ->check(CLI::Range(1, 16));
+  app.add_option("--out", out_path, "output PNG")->required();
   app.add_flag("--json", json, "print one JSON line with the frame's boxes");
-  CLI11_PARSE(app, argc, argv);
-  if (scale < 1 || scale > 16) {
-    return Fail("render", Status::InvalidArgument("--scale " + std::to_string(scale) +
-                                                  ": out of range; use 1..16"));
-  }
-  if (step < 0) return Fail("render", Status::InvalidArgument("--step must be >= 0"));
+  if (int rc = ParseFlags(app, argc, argv); rc >= 0) return rc;
+  const std::string& town_name = e.town;
+  const uint64_t seed = e.seed;
   if (auto w = GetWeather(weather); !w.ok()) return Fail("render", w.status());
   auto camera = ParseCamera(camera_name, width, height);
   if (!camera.ok()) return Fail("render", camera.status());
-  auto episode = StartEpisode(town_name, density_name, route, seed, agent);
+  auto episode = StartEpisode(e);
   if (!episode.ok()) return Fail("render", episode.status());
   World& world = *episode->world;
   for (int64_t k = 0; k < step && !world.done(); ++k) world.Step(episode->agent(world));
@@ -207,41 +364,45 @@ int RunSimRenderCommand(int argc, char** argv) {
 
 int RunSimVideoCommand(int argc, char** argv) {
   CLI::App app{"Record an episode as an AVI (MJPEG): RGB | labels with boxes, command and controls"};
-  std::string town_name = "Town01", density_name = "regular", agent = "expert";
-  std::string out_path = "episode.avi";
-  int weather = 1, route = 0, width = 200, height = 88, scale = 3;
+  app.option_defaults()->always_capture_default();
+  EpisodeFlags e;
+  std::string out_path;
+  int weather = 1, width = 200, height = 88, scale = 3;
   int64_t max_steps = 0;
-  uint64_t seed = 1;
   bool json = false;
-  app.add_option("--agent", agent, "expert, expert_noisy or straight");
-  app.add_option("--town", town_name, "Town01 or Town02");
-  app.add_option("--density", density_name, "empty, regular or dense");
-  app.add_option("--route", route, "NoCrash route index 0..24");
-  app.add_option("--seed", seed, "episode seed");
-  app.add_option("--weather", weather, "CARLA weather id 0..14");
-  app.add_option("--width", width, "image width (CILRS crop: 200)");
-  app.add_option("--height", height, "image height (CILRS crop: 88)");
-  app.add_option("--scale", scale, "upscale factor of the video (nearest neighbour)");
-  app.add_option("--max-steps", max_steps, "stop after this many steps (0: the episode's end)");
-  app.add_option("--out", out_path, "output .avi");
+  AddEpisodeFlags(app, e);
+  app.add_option("--weather", weather, "CARLA weather id (train 1,3,6,8; test 10,14)")
+      ->check(CLI::Range(0, 14));
+  app.add_option("--width", width, "image width (CILRS crop: 200)")->check(CLI::Range(16, 2048));
+  app.add_option("--height", height, "image height (CILRS crop: 88)")->check(CLI::Range(16, 2048));
+  app.add_option("--scale", scale, "upscale factor of the video (nearest neighbour)")
+      ->check(CLI::Range(1, 8));
+  app.add_option("--max-steps", max_steps, "stop after this many steps (0: the episode's end)")
+      ->check(CLI::Range(int64_t{0}, int64_t{100000}));
+  app.add_option("--out", out_path, "output file: MJPEG in an AVI container, so name it .avi")
+      ->required();
   app.add_flag("--json", json, "print one JSON line with the episode's outcome");
-  CLI11_PARSE(app, argc, argv);
-  if (scale < 1 || scale > 8) {
-    return Fail("video", Status::InvalidArgument("--scale " + std::to_string(scale) +
-                                                 ": out of range; use 1..8"));
+  if (int rc = ParseFlags(app, argc, argv); rc >= 0) return rc;
+  const std::string& town_name = e.town;
+  const std::string& density_name = e.density;
+  const std::string& agent = e.agent;
+  const int route = e.route;
+  const uint64_t seed = e.seed;
+  if (!EndsWith(out_path, ".avi") && !EndsWith(out_path, ".AVI")) {
+    return Fail("video", Status::InvalidArgument(
+                             "--out " + out_path +
+                             ": vabs sim video writes MJPEG in an AVI container; give a file "
+                             "name ending in .avi"));
   }
-  if (auto w = GetWeather(weather); !w.ok()) return Fail("video", w.status());
-  auto episode = StartEpisode(town_name, density_name, route, seed, agent);
+  auto episode = StartEpisode(e);
   if (!episode.ok()) return Fail("video", episode.status());
   World& world = *episode->world;
   const CameraSpec camera = FrontCamera(width, height);
   const int strip = 14 * std::max(1, scale / 2) + 8;  // text rows under the images
   const cv::Size size(2 * width * scale, height * scale + strip);
-  cv::VideoWriter writer(out_path, cv::CAP_OPENCV_MJPEG, cv::VideoWriter::fourcc('M', 'J', 'P', 'G'),
-                         1.0 / kStepS, size);
-  if (!writer.isOpened()) {
-    return Fail("video", Status::Unavailable("cannot open " + out_path +
-                                             " for writing (MJPEG AVI); check the path"));
+  MjpegAviWriter writer;
+  if (Status s = writer.Open(out_path, size.width, size.height, kStepS); !s.ok()) {
+    return Fail("video", s);
   }
   Renderer renderer;
   Frame frame;
@@ -268,11 +429,11 @@ int RunSimVideoCommand(int argc, char** argv) {
                   controls.throttle, controls.brake, world.ego().speed_mps * 3.6);
     cv::putText(img, text, cv::Point(4, height * scale + strip - 6), cv::FONT_HERSHEY_SIMPLEX,
                 font, cv::Scalar(255, 255, 255), 1, cv::LINE_AA);
-    writer.write(img);
+    if (Status s = writer.Write(img); !s.ok()) return Fail("video", s);
     ++frames;
     world.Step(controls);
   }
-  writer.release();
+  if (Status s = writer.Close(); !s.ok()) return Fail("video", s);
   nlohmann::json j = {{"town", town_name}, {"route", route},
                       {"density", density_name}, {"seed", seed},
                       {"weather", weather},      {"agent", agent},

@@ -108,6 +108,13 @@ try {
   assert.equal(std6.E[2], "failed");
   assert.equal(std6.O.at(-1), "2/3 seeds (1 failed)");
   assert.equal(await page.textContent("#eta b"), "done");
+  // Failed jobs are a red segment of the progress bar, not part of the green one (issue 10).
+  const segment = async (id) => page.$eval(id, (e) => ({
+    width: e.getBoundingClientRect().width, colour: getComputedStyle(e).backgroundColor }));
+  const red = await segment("#bar-failed"), green = await segment("#bar-done");
+  assert.ok(red.width > 0, "failed jobs drawn in the bar: " + JSON.stringify(red));
+  assert.equal(red.colour, "rgb(198, 40, 40)");
+  assert.equal(green.colour, "rgb(46, 125, 50)");
 
   // 3. The charts: stacked bars with drawn segments, one loss curve per trained model.
   const bars = await page.$$eval("svg.stacked-bars rect.bar-success",

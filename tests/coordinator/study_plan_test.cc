@@ -116,5 +116,72 @@ TEST(StudyPlan, ValidationNamesFileLineAndField) {
   }
 }
 
+// Issue 10: the messages a person meets for the usual mistakes, each with file:line:col.
+std::string SpecWith(const std::string& seeds, const std::string& densities,
+                     const std::string& weathers) {
+  return "name: \"s\"\n"                                                       // line 1
+         "collect { town: \"Town01\" weathers: [1, 3] control_frames: 10 }\n"  // line 2
+         "evaluate { town: \"Town02\" weathers: " + weathers + " routes: 5 repetitions: 1 }\n"
+         "densities: " + densities + "\n"                                        // line 4
+         "training_seeds: " + seeds + "\n"                                       // line 5
+         "policy { iterations: 10 batch: 4 }\n"
+         "variant { name: \"rgb\" rgb {} }\n"
+         "synthetic { kind: NOOP }\n";
+}
+
+std::string Error(const std::string& text) {
+  auto r = ParseStudySpec(text, "s.textproto");
+  EXPECT_FALSE(r.ok());
+  return r.ok() ? "" : r.status().message();
+}
+
+TEST(StudyPlan, NegativeSeedNamesTheField) {
+  const std::string e = Error(SpecWith("[-1, 2, 3]", "[EMPTY]", "[10]"));
+  EXPECT_NE(e.find("s.textproto:5:18: field training_seeds: a negative number"), std::string::npos)
+      << e;
+  EXPECT_NE(e.find(">= 0"), std::string::npos) << e;
+}
+
+TEST(StudyPlan, UnknownDensityListsTheValidValues) {
+  const std::string e = Error(SpecWith("[1]", "[empty]", "[10]"));
+  EXPECT_NE(e.find("s.textproto:4:"), std::string::npos) << e;
+  EXPECT_NE(e.find("field densities: \"empty\" is not a valid value; use one of EMPTY, REGULAR, "
+                   "DENSE (upper case: EMPTY)"),
+            std::string::npos)
+      << e;
+}
+
+TEST(StudyPlan, DuplicatesAreReportedAtTheirLineAndColumn) {
+  // "training_seeds: [1, 2, 1]": the second 1 is at column 24.
+  std::string e = Error(SpecWith("[1, 2, 1]", "[EMPTY]", "[10]"));
+  EXPECT_NE(e.find("s.textproto:5:24: field training_seeds[2]: seed 1 is listed twice"),
+            std::string::npos)
+      << e;
+  // Also over two occurrences of the field: "training_seeds: 1 training_seeds: [2, 1]".
+  e = Error(SpecWith("1 training_seeds: [2, 1]", "[EMPTY]", "[10]"));
+  EXPECT_NE(e.find("s.textproto:5:39: field training_seeds[2]: seed 1 is listed twice"),
+            std::string::npos)
+      << e;
+  e = Error(SpecWith("[1]", "[EMPTY, DENSE, EMPTY]", "[10]"));
+  EXPECT_NE(e.find("s.textproto:4:27: field densities[2]: density EMPTY is listed twice"),
+            std::string::npos)
+      << e;
+}
+
+TEST(StudyPlan, DuplicateWeathersAreRefused) {
+  const std::string e = Error(SpecWith("[1]", "[EMPTY]", "[10, 10]"));
+  EXPECT_NE(e.find("field evaluate.weathers[1]: weather 10 is listed twice"), std::string::npos)
+      << e;
+  EXPECT_NE(e.find("s.textproto:3:42:"), std::string::npos) << e;
+}
+
+TEST(StudyPlan, UnknownFailStageShowsTheSyntax) {
+  std::string text = SpecWith("[1]", "[EMPTY]", "[10]");
+  text.replace(text.find("synthetic { kind: NOOP }"), 24,
+               "synthetic { kind: NOOP fail_stages: [\"eval\"] }");
+  const std::string e = Error(text);
+  EXPECT_NE(e.find("fail_stages: [\"evaluate\"]"), std::string::npos) << e;
+}
+
 }  // namespace
 }  // namespace vabs::coordinator

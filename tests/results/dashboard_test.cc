@@ -32,6 +32,10 @@ TEST_F(DashboardTest, ServesThePageStatusAndTables) {
   ASSERT_TRUE(page);
   EXPECT_EQ(page->status, 200);
   EXPECT_NE(page->body.find("/api/fragment"), std::string::npos);
+  // The progress bar has a red segment for failed jobs beside the green one (issue 10).
+  EXPECT_NE(page->body.find("#bar-failed { background: #c62828; }"), std::string::npos);
+  EXPECT_NE(page->body.find("getElementById(\"bar-failed\").style.width = share(jobs.failed)"),
+            std::string::npos);
   // Self-contained: nothing loaded from elsewhere.
   EXPECT_EQ(page->body.find("src=\"http"), std::string::npos);
   EXPECT_EQ(page->body.find("href=\"http"), std::string::npos);

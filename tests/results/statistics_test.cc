@@ -184,6 +184,39 @@ TEST(SeedStatsView, AFailedTrainingFailsItsEvaluations) {
   }
 }
 
+// Issue 10: a cell none of whose seeds finished is a row of seed_stats (seeds 0, statistics
+// NULL), so the documented shell query lists the cells the report prints as "0/5 seeds".
+TEST(SeedStatsView, ACellWithNoFinishedSeedIsARow) {
+  auto db = OpenFixture(/*cilrs_seeds=*/3);  // hybrid: no seed finished
+  for (const char* density : {"empty", "overall"}) {
+    auto st = db->Prepare(
+        "SELECT seeds, planned_seeds, mean IS NULL, std IS NULL FROM seed_stats "
+        "WHERE variant = 'hybrid' AND density = ?");
+    ASSERT_TRUE(st.ok());
+    st->Bind(1, std::string(density));
+    ASSERT_TRUE(*st->Step()) << density << ": no row for a cell with no finished seed";
+    EXPECT_EQ(st->ColumnInt(0), 0) << density;
+    EXPECT_EQ(st->ColumnInt(1), 5) << density;
+    EXPECT_EQ(st->ColumnInt(2), 1) << density;
+    EXPECT_EQ(st->ColumnInt(3), 1) << density;
+  }
+  // The report says the same of that cell.
+  auto report = BuildReport(*db);
+  ASSERT_TRUE(report.ok()) << report.status().ToString();
+  bool found = false;
+  for (const auto& t : report->tables) {
+    for (const auto& r : t.records) {
+      if (t.id == "table3" && r["variant"] == "hybrid" && r["density"] == "empty") {
+        found = true;
+        EXPECT_EQ(r["seeds"], 0);
+        EXPECT_EQ(r["planned_seeds"], 5);
+        EXPECT_TRUE(r["mean"].is_null());
+      }
+    }
+  }
+  EXPECT_TRUE(found);
+}
+
 TEST(AnnotationCost, PaperTableI) {
   const auto rows = PaperTableI();
   ASSERT_EQ(rows.size(), 5u);
