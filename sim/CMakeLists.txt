@@ -16,6 +16,7 @@ add_library(vabs_sim STATIC
   nocrash.cc
   map_draw.cc
   render_commands.cc
+  mjpeg_avi.cc
   ${CMAKE_CURRENT_BINARY_DIR}/embedded_data.cc)
 add_library(vabs::sim ALIAS vabs_sim)
 target_link_libraries(vabs_sim PUBLIC vabs_shared Eigen3::Eigen PRIVATE ${OpenCV_LIBS} nlohmann_json::nlohmann_json)

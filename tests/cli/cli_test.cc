@@ -8,6 +8,7 @@
 #include <cstdio>
 #include <nlohmann/json.hpp>
 #include <opencv2/imgcodecs.hpp>
+#include <opencv2/videoio.hpp>
 #include <sstream>
 
 #include "tests/e2e/process.h"
@@ -433,6 +434,15 @@ TEST(Cli, VideoFramesAllDecodeWithoutJpegWarnings) {
     EXPECT_EQ(DecodeJpeg(frames[i], &w, &h, &first), 0) << "frame " << i << ": " << first;
     EXPECT_EQ(w, 2 * 200 * 2);
   }
+  // A player reads the container: OpenCV's AVI reader finds every frame.
+  cv::VideoCapture capture(dir / "v.avi");
+  ASSERT_TRUE(capture.isOpened());
+  int read = 0;
+  for (cv::Mat frame; capture.read(frame);) {
+    EXPECT_EQ(frame.cols, 800);
+    ++read;
+  }
+  EXPECT_EQ(read, 150);
 }
 
 }  // namespace
