@@ -64,8 +64,8 @@ int CreateFolders(const char* command, const ServeOptions& o) {
     std::error_code ec;
     std::filesystem::create_directories(dir, ec);
     if (ec) {
-      std::fprintf(stderr, "vabs %s: cannot create the folder %s of %s: %s\n", command,
-                   dir.c_str(), flag, ec.message().c_str());
+      std::fprintf(stderr, "vabs %s: cannot create the folder %s of %s: %s\n", command, dir.c_str(),
+                   flag, ec.message().c_str());
       return false;
     }
     return true;

@@ -140,8 +140,8 @@ class Locator {
  private:
   // (line, col) of value `index` of a repeated scalar field, over all its occurrences; the
   // field's first occurrence if the text cannot be followed.
-  std::pair<int, int> ScalarElement(const TextFormat::ParseInfoTree& tree,
-                                    const FieldDescriptor* f, int index) const {
+  std::pair<int, int> ScalarElement(const TextFormat::ParseInfoTree& tree, const FieldDescriptor* f,
+                                    int index) const {
     const auto first = tree.GetLocation(f, 0);
     int seen = 0;
     for (int k = 0;; ++k) {
@@ -188,9 +188,9 @@ void ValidateWeathers(Validator& v, const google::protobuf::RepeatedField<int32_
   for (int i = 0; i < weathers.size(); ++i) {
     v.Require(weathers[i] >= 0 && weathers[i] <= 14, {{parent, -1}, {field, i}},
               "weather " + std::to_string(weathers[i]) + " is not a CARLA weather id (0..14)");
-    v.Require(seen.insert(weathers[i]).second, {{parent, -1}, {field, i}},
-              "weather " + std::to_string(weathers[i]) +
-                  " is listed twice; list each weather once");
+    v.Require(
+        seen.insert(weathers[i]).second, {{parent, -1}, {field, i}},
+        "weather " + std::to_string(weathers[i]) + " is listed twice; list each weather once");
   }
 }
 

@@ -163,12 +163,13 @@ std::string FormatStudyStatus(const nlohmann::json& status) {
       out << "  failed " << f["key"].get<std::string>().substr(0, 12) << " ("
           << f["stage"].get<std::string>() << "): " << f["error"].get<std::string>() << "\n";
     }
-    const int64_t more = s.value("failures_total", int64_t{0}) -
-                         static_cast<int64_t>(s["failures"].size());
+    const int64_t more =
+        s.value("failures_total", int64_t{0}) - static_cast<int64_t>(s["failures"].size());
     if (more > 0) {
       out << "  ... and " << more << " more failed jobs; list them all: sqlite3 "
           << status["db"].get<std::string>()
-          << " \"SELECT key, stage, error FROM jobs WHERE state = 'failed'\"\n";    }
+          << " \"SELECT key, stage, error FROM jobs WHERE state = 'failed'\"\n";
+    }
   }
   // "running" rows in a file nobody serves are leftovers of a stopped coordinator.
   if (status.contains("coordinator")) {
@@ -177,7 +178,8 @@ std::string FormatStudyStatus(const nlohmann::json& status) {
     for (const auto& s : status["studies"]) running += s["jobs"]["running"].get<int64_t>();
     if (c["running"].get<bool>()) {
       out << "coordinator: running"
-          << (c["pid"].is_null() ? std::string() : " (pid " + std::to_string(c["pid"].get<int64_t>()) + ")")
+          << (c["pid"].is_null() ? std::string()
+                                 : " (pid " + std::to_string(c["pid"].get<int64_t>()) + ")")
           << ", holds " << c["lock_file"].get<std::string>() << "\n";
     } else if (running > 0) {
       out << "coordinator: none holds this file (no lock on " << c["lock_file"].get<std::string>()

@@ -117,8 +117,11 @@ Result<Table> BuildTableI(Db& db) {
   for (const auto& [study, c] : costs) {
     char hours[32];
     std::snprintf(hours, sizeof hours, "%.1f", c.hours);
-    std::vector<std::string> row = {c.variant, c.kind, std::to_string(c.classes),
-                                    std::to_string(c.images), FormatRate(c.seconds_per_unit),
+    std::vector<std::string> row = {c.variant,
+                                    c.kind,
+                                    std::to_string(c.classes),
+                                    std::to_string(c.images),
+                                    FormatRate(c.seconds_per_unit),
                                     hours};
     if (by_study) row.insert(row.begin(), study);
     t.rows.push_back(std::move(row));

@@ -11,7 +11,6 @@
 
 #include "sim/map_draw.h"
 #include "sim/nocrash.h"
-#include "sim/nocrash.h"
 #include "sim/render_commands.h"
 
 namespace vabs::sim {
@@ -33,8 +32,8 @@ int Fail(const Status& s) {
 // The `vabs sim episode` command line that replays one NoCrash episode exactly.
 std::string ReplayCommand(const EpisodeResult& e, const std::string& agent) {
   return "vabs sim episode --town " + e.town + " --density " + DensityName(e.density) +
-         " --route " + std::to_string(e.route) + " --seed " + std::to_string(e.seed) +
-         " --agent " + agent;
+         " --route " + std::to_string(e.route) + " --seed " + std::to_string(e.seed) + " --agent " +
+         agent;
 }
 
 int RunEpisodeCommand(int argc, char** argv) {
@@ -109,7 +108,8 @@ int RunNoCrashCommand(int argc, char** argv) {
   app.add_option("--town", town_name, "Town01 or Town02");
   app.add_option("--agent", agent, "expert, expert_noisy or straight");
   app.add_option("--densities", density_names, "densities to run");
-  app.add_option("--seed", seed, "base seed; episode seeds derive from it, the route and the density")
+  app.add_option("--seed", seed,
+                 "base seed; episode seeds derive from it, the route and the density")
       ->check(kNonNegative);
   app.add_option("--threads", threads, "episodes in parallel (results do not depend on it)")
       ->check(CLI::Range(1, 256));
@@ -270,7 +270,8 @@ int ParseFlags(CLI::App& app, int argc, char** argv) {
 void AddEpisodeFlags(CLI::App& app, EpisodeFlags& flags, bool with_agent) {
   app.add_option("--town", flags.town, "Town01 or Town02");
   app.add_option("--density", flags.density, "empty, regular or dense");
-  app.add_option("--route", flags.route, "NoCrash route index")->check(CLI::Range(0, kNoCrashRoutes - 1));
+  app.add_option("--route", flags.route, "NoCrash route index")
+      ->check(CLI::Range(0, kNoCrashRoutes - 1));
   app.add_option("--seed", flags.seed, "episode seed (traffic, lights, noise)")
       ->check(kNonNegative);
   if (with_agent) app.add_option("--agent", flags.agent, "expert, expert_noisy or straight");

@@ -24,7 +24,9 @@ cv::Scalar ClassColour(ClassId c) {
   }
 }
 
-cv::Scalar RouteColour(int id) { return cv::Scalar(255, 200 - (id * 7) % 150, 50 + (id * 37) % 200); }
+cv::Scalar RouteColour(int id) {
+  return cv::Scalar(255, 200 - (id * 7) % 150, 50 + (id * 37) % 200);
+}
 
 // The map with a legend panel on its right: what each mark means and each route's colour.
 cv::Mat WithLegend(const cv::Mat& map, const std::vector<Route>& routes) {
@@ -33,7 +35,8 @@ cv::Mat WithLegend(const cv::Mat& map, const std::vector<Route>& routes) {
   cv::Mat panel(std::max(map.rows, 12 + rows * kRow), kWidth, CV_8UC3, cv::Scalar(30, 30, 30));
   int y = 14;
   auto text = [&](const std::string& t, int x) {
-    cv::putText(panel, t, {x, y + 4}, cv::FONT_HERSHEY_SIMPLEX, 0.4, {230, 230, 230}, 1, cv::LINE_AA);
+    cv::putText(panel, t, {x, y + 4}, cv::FONT_HERSHEY_SIMPLEX, 0.4, {230, 230, 230}, 1,
+                cv::LINE_AA);
     y += kRow;
   };
   auto dot = [&](cv::Scalar c, const std::string& t) {
@@ -59,7 +62,8 @@ cv::Mat WithLegend(const cv::Mat& map, const std::vector<Route>& routes) {
   }
   cv::Mat tall = map;
   if (map.rows < panel.rows) {
-    cv::copyMakeBorder(map, tall, 0, panel.rows - map.rows, 0, 0, cv::BORDER_CONSTANT, cv::Scalar(30, 30, 30));
+    cv::copyMakeBorder(map, tall, 0, panel.rows - map.rows, 0, 0, cv::BORDER_CONSTANT,
+                       cv::Scalar(30, 30, 30));
   }
   cv::Mat out;
   cv::hconcat(tall, panel, out);

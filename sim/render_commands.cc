@@ -2,15 +2,14 @@
 // `vabs sim video` (an episode as an AVI with the command and controls overlaid).
 #include "sim/render_commands.h"
 
+#include <CLI/CLI.hpp>
 #include <cmath>
 #include <cstdio>
-#include <string>
-#include <vector>
-
-#include <CLI/CLI.hpp>
 #include <nlohmann/json.hpp>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
+#include <string>
+#include <vector>
 
 #include "sim/camera.h"
 #include "sim/mjpeg_avi.h"
@@ -57,9 +56,9 @@ Result<Episode> StartEpisode(const EpisodeFlags& flags) {
 }
 
 bool EndsWith(const std::string& s, const std::string& suffix) {
-  return s.size() >= suffix.size() && s.compare(s.size() - suffix.size(), suffix.size(), suffix) == 0;
+  return s.size() >= suffix.size() &&
+         s.compare(s.size() - suffix.size(), suffix.size(), suffix) == 0;
 }
-
 
 Result<CameraSpec> ParseCamera(const std::string& name, int width, int height) {
   if (name == "front") return FrontCamera(width, height);

@@ -23,7 +23,7 @@ struct Ran {
 
 // Runs `vabs ARGS...` to its end.
 Ran Vabs(const TempDir& dir, const std::vector<std::string>& args,
-        std::chrono::milliseconds timeout = std::chrono::seconds(60)) {
+         std::chrono::milliseconds timeout = std::chrono::seconds(60)) {
   static int n = 0;
   const std::string out = dir / ("run" + std::to_string(n++) + ".out");
   Process p(args, out);
@@ -38,8 +38,10 @@ bool Has(const std::string& text, const std::string& part) {
   return text.find(part) != std::string::npos;
 }
 
-#define EXPECT_HAS(text, part) EXPECT_TRUE(Has(text, part)) << "missing \"" << (part) << "\" in:\n" << (text)
-#define EXPECT_LACKS(text, part) EXPECT_FALSE(Has(text, part)) << "unexpected \"" << (part) << "\" in:\n" << (text)
+#define EXPECT_HAS(text, part) \
+  EXPECT_TRUE(Has(text, part)) << "missing \"" << (part) << "\" in:\n" << (text)
+#define EXPECT_LACKS(text, part) \
+  EXPECT_FALSE(Has(text, part)) << "unexpected \"" << (part) << "\" in:\n" << (text)
 
 void Sql(const std::string& path, const std::string& sql) {
   sqlite3* db = nullptr;
@@ -141,8 +143,9 @@ TEST(Cli, ForeignSqliteFileIsRefusedByReadersAndNotTouchedByLocal) {
 TEST(Cli, LocalCreatesTheFoldersOfDbAndStore) {
   TempDir dir;
   WriteText(dir / "study.textproto", SmallStudy("folders", "synthetic { kind: NOOP }", 1));
-  const Ran r = Vabs(dir, {"local", dir / "study.textproto", "--workers", "1", "--db",
-                          dir / "out/nested/quick.db", "--store", dir / "out/store", "--no-progress"});
+  const Ran r =
+      Vabs(dir, {"local", dir / "study.textproto", "--workers", "1", "--db",
+                 dir / "out/nested/quick.db", "--store", dir / "out/store", "--no-progress"});
   EXPECT_EQ(r.rc, 0) << r.err;
   EXPECT_TRUE(std::filesystem::exists(dir / "out/nested/quick.db"));
   EXPECT_TRUE(std::filesystem::is_directory(dir / "out/store"));
@@ -154,8 +157,8 @@ TEST(Cli, StatusSaysWhoHoldsTheFileAndHowManyMoreFailed) {
   WriteText(dir / "study.textproto",
             SmallStudy("failing", "synthetic { kind: NOOP fail_stages: [\"evaluate\"] }", 4));
   const std::string db = dir / "study.db";
-  const Ran local = Vabs(dir, {"local", dir / "study.textproto", "--workers", "1", "--db", db,
-                              "--no-progress"});
+  const Ran local =
+      Vabs(dir, {"local", dir / "study.textproto", "--workers", "1", "--db", db, "--no-progress"});
   EXPECT_EQ(local.rc, 1) << local.err;  // the study has failed jobs
   Ran status = Vabs(dir, {"status", db});
   EXPECT_EQ(status.rc, 0) << status.err;
@@ -188,7 +191,9 @@ TEST(Cli, TableOneNamesTheStudyWhenAFileHoldsTwo) {
   const std::string db = dir / "two.db";
   for (const char* name : {"alpha", "beta"}) {
     WriteText(dir / "s.textproto", SmallStudy(name, "synthetic { kind: NOOP }", 1));
-    EXPECT_EQ(Vabs(dir, {"local", dir / "s.textproto", "--workers", "1", "--db", db, "--no-progress"}).rc, 0);
+    EXPECT_EQ(
+        Vabs(dir, {"local", dir / "s.textproto", "--workers", "1", "--db", db, "--no-progress"}).rc,
+        0);
   }
   const Ran md = Vabs(dir, {"report", db});
   EXPECT_EQ(md.rc, 0) << md.err;
@@ -210,9 +215,13 @@ TEST(Cli, ReportRefusesJsonWithFormat) {
 TEST(Cli, DashboardOnAllInterfacesWarns) {
   TempDir dir;
   WriteText(dir / "s.textproto", SmallStudy("dash", "synthetic { kind: NOOP }", 1));
-  ASSERT_EQ(Vabs(dir, {"local", dir / "s.textproto", "--workers", "1", "--db", dir / "d.db", "--no-progress"}).rc, 0);
+  ASSERT_EQ(Vabs(dir, {"local", dir / "s.textproto", "--workers", "1", "--db", dir / "d.db",
+                       "--no-progress"})
+                .rc,
+            0);
   Process dashboard({"dashboard", dir / "d.db", "--http", "0.0.0.0:0"}, dir / "dashboard.out");
-  EXPECT_TRUE(WaitFor([&] { return Has(dashboard.out(), "dashboard: http://"); })) << dashboard.err();
+  EXPECT_TRUE(WaitFor([&] { return Has(dashboard.out(), "dashboard: http://"); }))
+      << dashboard.err();
   EXPECT_HAS(dashboard.err(), "reachable from the network without authentication");
   dashboard.Signal(SIGTERM);
   EXPECT_EQ(dashboard.Wait(), 0);
@@ -222,11 +231,13 @@ TEST(Cli, PublicKeyGivenAsSecretIsNamedBeforeItsMode) {
   TempDir dir;
   ASSERT_EQ(Vabs(dir, {"keygen", "--out", dir / "keys", "--name", "coordinator"}).rc, 0);
   ASSERT_EQ(Vabs(dir, {"keygen", "--out", dir / "keys", "--name", "w", "--allow-list",
-                      dir / "keys/allowed"}).rc, 0);
+                       dir / "keys/allowed"})
+                .rc,
+            0);
   WriteText(dir / "s.textproto", SmallStudy("keys", "synthetic { kind: NOOP }", 1));
-  const Ran r = Vabs(dir, {"coordinator", dir / "s.textproto", "--db", dir / "k.db", "--bind",
-                          "tcp://127.0.0.1:*", "--curve-secret", dir / "keys/coordinator.pub",
-                          "--allow-list", dir / "keys/allowed"});
+  const Ran r = Vabs(
+      dir, {"coordinator", dir / "s.textproto", "--db", dir / "k.db", "--bind", "tcp://127.0.0.1:*",
+            "--curve-secret", dir / "keys/coordinator.pub", "--allow-list", dir / "keys/allowed"});
   EXPECT_NE(r.rc, 0);
   EXPECT_HAS(r.err, "this is a public key file, expected the secret one");
   EXPECT_LACKS(r.err, "chmod");
@@ -260,7 +271,8 @@ TEST(Cli, NegativeAndOutOfRangeNumbersAreRefused) {
     EXPECT_LACKS(r.err, "OpenCV");
     EXPECT_TRUE(Has(r.err, args[args.size() - 2] + ": ")) << line << "\n" << r.err;
     EXPECT_TRUE(Has(r.err, "not in range") || Has(r.err, "must be a whole number >= 0"))
-        << line << "\n" << r.err;
+        << line << "\n"
+        << r.err;
   }
   EXPECT_FALSE(std::filesystem::exists(dir / "v.avi"));
 }
@@ -284,7 +296,8 @@ TEST(Cli, SimImageCommandsNeedOutAndNameTheirFormat) {
 
 TEST(Cli, MapHasALegendPanel) {
   TempDir dir;
-  const Ran r = Vabs(dir, {"sim", "map", "--town", "Town01", "--out", dir / "m.png", "--steps", "0"});
+  const Ran r =
+      Vabs(dir, {"sim", "map", "--town", "Town01", "--out", dir / "m.png", "--steps", "0"});
   ASSERT_EQ(r.rc, 0) << r.err;
   const cv::Mat img = cv::imread(dir / "m.png");
   ASSERT_FALSE(img.empty());
@@ -314,7 +327,7 @@ std::vector<std::string> Split(const std::string& line) {
 TEST(Cli, NoCrashEpisodeLinesReplayWithSimEpisode) {
   TempDir dir;
   const Ran nocrash = Vabs(dir, {"sim", "nocrash", "--town", "Town02", "--densities", "dense",
-                                "--episodes", "--json", "--threads", "2"});
+                                 "--episodes", "--json", "--threads", "2"});
   ASSERT_EQ(nocrash.rc, 0) << nocrash.err;
   std::vector<nlohmann::json> episodes;
   std::istringstream lines(nocrash.out);
@@ -396,7 +409,8 @@ uint32_t Le32(const std::string& b, size_t at) {
 // The frames of an MJPEG AVI: the 00dc chunks of its movi list, walked from the RIFF header.
 std::vector<std::string> AviFrames(const std::string& avi, uint32_t* header_frames) {
   std::vector<std::string> frames;
-  if (avi.size() < 12 || avi.compare(0, 4, "RIFF") != 0 || avi.compare(8, 4, "AVI ") != 0) return frames;
+  if (avi.size() < 12 || avi.compare(0, 4, "RIFF") != 0 || avi.compare(8, 4, "AVI ") != 0)
+    return frames;
   *header_frames = 0;
   std::function<void(size_t, size_t)> walk = [&](size_t at, size_t end) {
     while (at + 8 <= end) {
@@ -421,7 +435,7 @@ TEST(Cli, VideoFramesAllDecodeWithoutJpegWarnings) {
   TempDir dir;
   // 150 frames: OpenCV 4.6's MJPEG writer cut about one frame in 32 short; this would see ~5.
   const Ran r = Vabs(dir, {"sim", "video", "--town", "Town01", "--density", "dense", "--route", "3",
-                          "--max-steps", "150", "--scale", "2", "--out", dir / "v.avi", "--json"});
+                           "--max-steps", "150", "--scale", "2", "--out", dir / "v.avi", "--json"});
   ASSERT_EQ(r.rc, 0) << r.err;
   EXPECT_EQ(nlohmann::json::parse(r.out)["frames"], 150);
   uint32_t header_frames = 0;
