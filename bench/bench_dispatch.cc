@@ -113,6 +113,7 @@ void RunSimulatedWorkers(const std::string& endpoint, int k) {
 
 int RunBenchDispatch(int argc, char** argv) {
   CLI::App app{"Dispatch throughput: noop jobs through the coordinator vs GNU parallel."};
+  app.option_defaults()->always_capture_default();
   int64_t jobs = 20000;
   int workers = 2, simulated = 0, prefetch = 32;
   int64_t parallel_jobs = -1;
