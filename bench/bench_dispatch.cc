@@ -135,6 +135,7 @@ void RunSimulatedWorkers(const std::string& endpoint, int k) {
 
 int RunBenchDispatch(int argc, char** argv) {
   CLI::App app{"Dispatch throughput: noop jobs through the coordinator vs GNU parallel."};
+  app.option_defaults()->always_capture_default();
   int64_t jobs = 20000;
   int workers = 2, simulated = 0, prefetch = 32;
   int64_t parallel_jobs = -1;
@@ -147,7 +148,8 @@ int RunBenchDispatch(int argc, char** argv) {
   app.add_option("--prefetch", prefetch, "jobs queued per worker beyond the running one")
       ->check(CLI::Range(0, 1024));
   app.add_option("--parallel-jobs", parallel_jobs,
-                 "jobs for the GNU parallel baseline (default --jobs; 0 skips it)");
+                 "jobs for the GNU parallel baseline (default --jobs; 0 skips it)")
+      ->check(CLI::Range(int64_t{0}, int64_t{10000000}));
   bool json = true;
   app.add_flag("--json", json, "(always JSON)");
   app.add_flag("--keep", keep, "keep the temporary folder (database, logs)");

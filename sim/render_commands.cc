@@ -2,18 +2,17 @@
 // `vabs sim video` (an episode as an AVI with the command and controls overlaid).
 #include "sim/render_commands.h"
 
+#include <CLI/CLI.hpp>
 #include <cmath>
 #include <cstdio>
-#include <string>
-#include <vector>
-
-#include <CLI/CLI.hpp>
 #include <nlohmann/json.hpp>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
-#include <opencv2/videoio.hpp>
+#include <string>
+#include <vector>
 
 #include "sim/camera.h"
+#include "sim/mjpeg_avi.h"
 #include "sim/nocrash.h"
 #include "sim/scene.h"
 #include "sim/weather.h"
@@ -44,17 +43,21 @@ struct Episode {
   AgentFn agent;
 };
 
-Result<Episode> StartEpisode(const std::string& town_name, const std::string& density_name,
-                             int route_id, uint64_t seed, const std::string& agent) {
+Result<Episode> StartEpisode(const EpisodeFlags& flags) {
   Episode e;
-  VABS_ASSIGN_OR_RETURN(e.town, LoadTown(town_name));
-  VABS_ASSIGN_OR_RETURN(const Density density, ParseDensity(density_name));
-  VABS_ASSIGN_OR_RETURN(const Route route, LoadRoute(*e.town, route_id));
-  VABS_ASSIGN_OR_RETURN(World world, World::Create(e.town, density, seed, route));
+  VABS_ASSIGN_OR_RETURN(e.town, LoadTown(flags.town));
+  VABS_ASSIGN_OR_RETURN(const Density density, ParseDensity(flags.density));
+  VABS_ASSIGN_OR_RETURN(const Route route, LoadRoute(*e.town, flags.route));
+  VABS_ASSIGN_OR_RETURN(World world, World::Create(e.town, density, flags.seed, route));
   e.world = std::make_unique<World>(std::move(world));
-  VABS_ASSIGN_OR_RETURN(e.agent, MakeAgent(agent, seed));
+  VABS_ASSIGN_OR_RETURN(e.agent, MakeAgent(flags.agent, flags.seed));
   e.scene = BuildStaticScene(*e.town);
   return e;
+}
+
+bool EndsWith(const std::string& s, const std::string& suffix) {
+  return s.size() >= suffix.size() &&
+         s.compare(s.size() - suffix.size(), suffix.size(), suffix) == 0;
 }
 
 Result<CameraSpec> ParseCamera(const std::string& name, int width, int height) {
@@ -136,35 +139,31 @@ nlohmann::json BoxesJson(const Frame& f) {
 
 int RunSimRenderCommand(int argc, char** argv) {
   CLI::App app{"Render one camera frame of an episode: RGB | colourised labels | boxes, as a PNG"};
-  std::string town_name = "Town02", density_name = "regular", agent = "expert";
-  std::string camera_name = "front", out_path = "frame.png";
-  int weather = 1, route = 0, width = 200, height = 88, scale = 2;
+  app.option_defaults()->always_capture_default();
+  EpisodeFlags e;
+  std::string camera_name = "front", out_path;
+  int weather = 1, width = 200, height = 88, scale = 2;
   int64_t step = 0;
-  uint64_t seed = 1;
   bool json = false;
-  app.add_option("--town", town_name, "Town01 or Town02");
-  app.add_option("--weather", weather, "CARLA weather id 0..14 (train 1,3,6,8; test 10,14)");
-  app.add_option("--seed", seed, "episode seed (traffic, lights, rain, sensor noise)");
-  app.add_option("--step", step, "render after this many world steps driven by --agent");
-  app.add_option("--density", density_name, "empty, regular or dense");
-  app.add_option("--route", route, "NoCrash route index 0..24 (the ego's start)");
-  app.add_option("--agent", agent, "who drives until --step: expert, expert_noisy, straight");
+  AddEpisodeFlags(app, e);
+  app.add_option("--weather", weather, "CARLA weather id (train 1,3,6,8; test 10,14)")
+      ->check(CLI::Range(0, 14));
+  app.add_option("--step", step, "render after this many world steps driven by --agent")
+      ->check(CLI::Range(int64_t{0}, int64_t{100000}));
   app.add_option("--camera", camera_name, "front, left (+30 deg) or right (-30 deg)");
-  app.add_option("--width", width, "image width (CILRS crop: 200)");
-  app.add_option("--height", height, "image height (CILRS crop: 88)");
-  app.add_option("--scale", scale, "upscale factor of the PNG (nearest neighbour)");
-  app.add_option("--out", out_path, "output PNG");
+  app.add_option("--width", width, "image width (CILRS crop: 200)")->check(CLI::Range(16, 2048));
+  app.add_option("--height", height, "image height (CILRS crop: 88)")->check(CLI::Range(16, 2048));
+  app.add_option("--scale", scale, "upscale factor of the PNG (nearest neighbour)")
+      ->check(CLI::Range(1, 16));
+  app.add_option("--out", out_path, "output PNG")->required();
   app.add_flag("--json", json, "print one JSON line with the frame's boxes");
-  CLI11_PARSE(app, argc, argv);
-  if (scale < 1 || scale > 16) {
-    return Fail("render", Status::InvalidArgument("--scale " + std::to_string(scale) +
-                                                  ": out of range; use 1..16"));
-  }
-  if (step < 0) return Fail("render", Status::InvalidArgument("--step must be >= 0"));
+  if (int rc = ParseFlags(app, argc, argv); rc >= 0) return rc;
+  const std::string& town_name = e.town;
+  const uint64_t seed = e.seed;
   if (auto w = GetWeather(weather); !w.ok()) return Fail("render", w.status());
   auto camera = ParseCamera(camera_name, width, height);
   if (!camera.ok()) return Fail("render", camera.status());
-  auto episode = StartEpisode(town_name, density_name, route, seed, agent);
+  auto episode = StartEpisode(e);
   if (!episode.ok()) return Fail("render", episode.status());
   World& world = *episode->world;
   for (int64_t k = 0; k < step && !world.done(); ++k) world.Step(episode->agent(world));
@@ -207,41 +206,45 @@ int RunSimRenderCommand(int argc, char** argv) {
 
 int RunSimVideoCommand(int argc, char** argv) {
   CLI::App app{"Record an episode as an AVI (MJPEG): RGB | labels with boxes, command and controls"};
-  std::string town_name = "Town01", density_name = "regular", agent = "expert";
-  std::string out_path = "episode.avi";
-  int weather = 1, route = 0, width = 200, height = 88, scale = 3;
+  app.option_defaults()->always_capture_default();
+  EpisodeFlags e;
+  std::string out_path;
+  int weather = 1, width = 200, height = 88, scale = 3;
   int64_t max_steps = 0;
-  uint64_t seed = 1;
   bool json = false;
-  app.add_option("--agent", agent, "expert, expert_noisy or straight");
-  app.add_option("--town", town_name, "Town01 or Town02");
-  app.add_option("--density", density_name, "empty, regular or dense");
-  app.add_option("--route", route, "NoCrash route index 0..24");
-  app.add_option("--seed", seed, "episode seed");
-  app.add_option("--weather", weather, "CARLA weather id 0..14");
-  app.add_option("--width", width, "image width (CILRS crop: 200)");
-  app.add_option("--height", height, "image height (CILRS crop: 88)");
-  app.add_option("--scale", scale, "upscale factor of the video (nearest neighbour)");
-  app.add_option("--max-steps", max_steps, "stop after this many steps (0: the episode's end)");
-  app.add_option("--out", out_path, "output .avi");
+  AddEpisodeFlags(app, e);
+  app.add_option("--weather", weather, "CARLA weather id (train 1,3,6,8; test 10,14)")
+      ->check(CLI::Range(0, 14));
+  app.add_option("--width", width, "image width (CILRS crop: 200)")->check(CLI::Range(16, 2048));
+  app.add_option("--height", height, "image height (CILRS crop: 88)")->check(CLI::Range(16, 2048));
+  app.add_option("--scale", scale, "upscale factor of the video (nearest neighbour)")
+      ->check(CLI::Range(1, 8));
+  app.add_option("--max-steps", max_steps, "stop after this many steps (0: the episode's end)")
+      ->check(CLI::Range(int64_t{0}, int64_t{100000}));
+  app.add_option("--out", out_path, "output file: MJPEG in an AVI container, so name it .avi")
+      ->required();
   app.add_flag("--json", json, "print one JSON line with the episode's outcome");
-  CLI11_PARSE(app, argc, argv);
-  if (scale < 1 || scale > 8) {
-    return Fail("video", Status::InvalidArgument("--scale " + std::to_string(scale) +
-                                                 ": out of range; use 1..8"));
+  if (int rc = ParseFlags(app, argc, argv); rc >= 0) return rc;
+  const std::string& town_name = e.town;
+  const std::string& density_name = e.density;
+  const std::string& agent = e.agent;
+  const int route = e.route;
+  const uint64_t seed = e.seed;
+  if (!EndsWith(out_path, ".avi") && !EndsWith(out_path, ".AVI")) {
+    return Fail("video", Status::InvalidArgument(
+                             "--out " + out_path +
+                             ": vabs sim video writes MJPEG in an AVI container; give a file "
+                             "name ending in .avi"));
   }
-  if (auto w = GetWeather(weather); !w.ok()) return Fail("video", w.status());
-  auto episode = StartEpisode(town_name, density_name, route, seed, agent);
+  auto episode = StartEpisode(e);
   if (!episode.ok()) return Fail("video", episode.status());
   World& world = *episode->world;
   const CameraSpec camera = FrontCamera(width, height);
   const int strip = 14 * std::max(1, scale / 2) + 8;  // text rows under the images
   const cv::Size size(2 * width * scale, height * scale + strip);
-  cv::VideoWriter writer(out_path, cv::CAP_OPENCV_MJPEG, cv::VideoWriter::fourcc('M', 'J', 'P', 'G'),
-                         1.0 / kStepS, size);
-  if (!writer.isOpened()) {
-    return Fail("video", Status::Unavailable("cannot open " + out_path +
-                                             " for writing (MJPEG AVI); check the path"));
+  MjpegAviWriter writer;
+  if (Status s = writer.Open(out_path, size.width, size.height, kStepS); !s.ok()) {
+    return Fail("video", s);
   }
   Renderer renderer;
   Frame frame;
@@ -268,11 +271,11 @@ int RunSimVideoCommand(int argc, char** argv) {
                   controls.throttle, controls.brake, world.ego().speed_mps * 3.6);
     cv::putText(img, text, cv::Point(4, height * scale + strip - 6), cv::FONT_HERSHEY_SIMPLEX,
                 font, cv::Scalar(255, 255, 255), 1, cv::LINE_AA);
-    writer.write(img);
+    if (Status s = writer.Write(img.data, img.step[0]); !s.ok()) return Fail("video", s);
     ++frames;
     world.Step(controls);
   }
-  writer.release();
+  if (Status s = writer.Close(); !s.ok()) return Fail("video", s);
   nlohmann::json j = {{"town", town_name}, {"route", route},
                       {"density", density_name}, {"seed", seed},
                       {"weather", weather},      {"agent", agent},

@@ -179,7 +179,8 @@ TEST(Orchestrator, BadSpecExitsTwoNamingFileLineAndFieldWithoutWritingADatabase)
       {SmallStudy("bad", "synthetic { kind: NOOP }") + "variant { name: \"rgb\" rgb {} }\n",
        "variant[1].name"},
       {SmallStudy("bad", "synthetic { kind: NOOP }", 2, "[EMPTY, EMPTY]"), "densities[1]"},
-      {SmallStudy("bad", ""), "not built yet"},
+      {SmallStudy("bad", "synthetic { kind: NOOP }") + "retry { max_attempts: 500 }\n",
+       "retry.max_attempts"},
   };
   for (size_t i = 0; i < cases.size(); ++i) {
     const std::string spec = dir / ("bad" + std::to_string(i) + ".textproto");
