@@ -67,15 +67,16 @@ TEST(Jobs, SleepStopsWhenCancelled) {
   EXPECT_LT(std::chrono::steady_clock::now() - t0, std::chrono::seconds(5));
 }
 
-TEST(Jobs, RealKindsAreNotBuiltYet) {
+TEST(Jobs, RealKindWithBadParamsIsADeterministicFailure) {
   proto::JobSpec spec;
   spec.set_kind(proto::TRAIN_POLICY);
-  spec.mutable_train_policy();
+  spec.mutable_train_policy();  // no iterations, no input
   FinalizeJobSpec(&spec);
   auto r = RunJob(spec, JobContext());
-  ASSERT_TRUE(r.ok());
+  ASSERT_TRUE(r.ok()) << r.status().ToString();
   EXPECT_FALSE(r->ok());
-  EXPECT_NE(r->error().find("not built yet"), std::string::npos);
+  EXPECT_EQ(r->failure(), proto::DETERMINISTIC);
+  EXPECT_NE(r->error().find("iterations must be > 0"), std::string::npos) << r->error();
 }
 
 }  // namespace
