@@ -7,12 +7,12 @@
 #include <filesystem>
 #include <nlohmann/json.hpp>
 #include <opencv2/imgproc.hpp>
-#include <opencv2/videoio.hpp>
 
 #include "jobs/dataset/annotation.h"
 #include "jobs/evaluation.h"
 #include "jobs/kinds.h"
 #include "sim/classes.h"
+#include "sim/mjpeg_avi.h"
 #include "sim/nocrash.h"
 
 namespace vabs::jobs {
@@ -78,11 +78,11 @@ int RunDriveCommand(int argc, char** argv) {
   const auto palette = AbstractionPalette(abs);
 
   const int w = agent->policy->width(), h = agent->policy->height();
-  cv::VideoWriter video;
+  // vabs writes its AVIs itself (sim/mjpeg_avi.h: OpenCV 4.6's MJPEG encoder drops bytes).
+  sim::MjpegAviWriter video;
   const cv::Size size(2 * w * scale, h * scale + 40);
-  if (!video.open(out, cv::VideoWriter::fourcc('M', 'J', 'P', 'G'), 10.0, size)) {
-    return Fail(Status::Unavailable("cannot open " + out + " for writing; check its folder"));
-  }
+  if (Status s = video.Open(out, size.width, size.height, 0.1); !s.ok()) return Fail(s);
+  Status write_status;
   EvalOptions options;
   options.town = town;
   options.density = *density;
@@ -114,7 +114,7 @@ int RunDriveCommand(int argc, char** argv) {
                   v.controls.steer, v.controls.throttle, v.controls.brake, v.world->time_s());
     cv::putText(canvas, text, {8, h * scale + 26}, cv::FONT_HERSHEY_SIMPLEX, 0.5,
                 cv::Scalar(230, 230, 230), 1, cv::LINE_AA);
-    video.write(canvas);
+    if (write_status.ok()) write_status = video.Write(canvas.data, canvas.step);
   };
   const std::vector<EvalEpisode> episodes = {
       {route, weather, EvalEpisodeSeed(seed, route, weather, *density)}};
@@ -126,7 +126,8 @@ int RunDriveCommand(int argc, char** argv) {
   } catch (const std::exception& e) {
     return Fail(Status::Internal(std::string("drive: ") + e.what()));
   }
-  video.release();
+  if (!write_status.ok()) return Fail(write_status);
+  if (Status s = video.Close(); !s.ok()) return Fail(s);
   const auto& e = rows[0];
   nlohmann::json j = {{"model", path},
                       {"abstraction", abs.kind},

@@ -9,8 +9,8 @@
 
 namespace vabs::jobs {
 
-// Sets torch's intra-op threads for this job (OpenMP / OpenBLAS stay at one thread each: the
-// `vabs` main sets OMP_NUM_THREADS / OPENBLAS_NUM_THREADS = 1 before anything starts).
+// Sets torch's intra-op threads for this job (its OpenMP pool) and OpenBLAS's own pool to one
+// thread (openblas_set_num_threads at run time: OPENBLAS_NUM_THREADS is read before main).
 void UseTorchThreads(int threads);
 
 // Module (and optionally optimizer) state to and from bytes, through torch's archives.
