@@ -13,3 +13,5 @@ target_link_libraries(vabs_bench PRIVATE PkgConfig::ZMQ)
 target_sources(vabs_bench PRIVATE bench_learning.cc)
 # `vabs bench perception` (issue 12): the measurement lives in jobs/, torch stays there.
 target_link_libraries(vabs_bench PRIVATE vabs_jobs)
+# `vabs bench collect` (issue 12): the real collect job, peak RSS per size.
+target_sources(vabs_bench PRIVATE bench_collect.cc)

@@ -4,6 +4,7 @@
 #include <cstdio>
 #include <string>
 
+#include "bench/bench_collect.h"
 #include "bench/bench_dispatch.h"
 #include "bench/bench_learning.h"
 #include "bench/bench_perception.h"
@@ -26,6 +27,7 @@ constexpr Bench kBenches[] = {
     {"train", RunBenchTrain, "CILRS training samples/s: our trainer vs the same model in PyTorch"},
     {"eval", RunBenchEval, "closed-loop evaluation episodes/s: batched vs one at a time"},
     {"perception", RunBenchPerception, "perception train / inference images/s and GFLOP/s"},
+    {"collect", RunBenchCollect, "the collect job's peak RSS and frames/s at several sizes"},
 };
 
 void PrintUsage(FILE* out) {

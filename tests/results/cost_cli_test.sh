@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
-# `vabs cost` as a user runs it: Table I of studies/quick.textproto, the paper's rows, --json,
-# and exit code 2 with a message naming the file for a missing spec or a bad variant.
+# `vabs cost` as a user runs it: Table I of a study's variants, the paper's rows, --json, exit
+# code 2 with a message naming the file for a missing spec or a bad variant, and every study
+# shipped in studies/ prices.
 # usage: cost_cli_test.sh VABS SOURCE_DIR
 set -euo pipefail
 vabs=$1
@@ -9,18 +10,25 @@ tmp=$(mktemp -d)
 trap 'rm -rf "$tmp"' EXIT
 fail() { echo "FAIL: $*" >&2; exit 1; }
 
-"$vabs" cost "$src/studies/quick.textproto" >"$tmp/cost.md"
-grep -q '^| std6 .*| standard |.*6 |.*400 |.*300 |.*200.0 |$' "$tmp/cost.md" || fail "std6 row: $(cat "$tmp/cost.md")"
-grep -q '^| hybrid .*| hybrid .*|.*6 |.*400 |.*20 |.*13.3 |$' "$tmp/cost.md" || fail "hybrid row"
-grep -q '^| rgb .*| rgb .*|.*0 |.*0.0 |$' "$tmp/cost.md" || fail "rgb row"
+cat >"$tmp/study.textproto" <<'SPEC'
+name: "costs"
+variant { name: "rgb"    rgb {} }
+variant { name: "priv6"  privileged { classes: SIX } }
+variant { name: "std6"   standard { classes: SIX labelled_images: 400 } }
+variant { name: "hybrid" hybrid { labelled_images: 400 label_error_px: 32 } }
+SPEC
+"$vabs" cost "$tmp/study.textproto" >"$tmp/cost.md"
+grep -qE '^\| std6 +\| standard +\| +6 \| +400 \| +300 \| +200\.0 \|$' "$tmp/cost.md" || fail "std6 row"
+grep -qE '^\| hybrid +\| hybrid +\| +6 \| +400 \| +20 \| +13\.3 \|$' "$tmp/cost.md" || fail "hybrid row"
+grep -qE '^\| rgb +\| rgb +\| +0 \| +0 \| +0 \| +0\.0 \|$' "$tmp/cost.md" || fail "rgb row"
 # The paper's five rows: our formula, then the paper's printed hours.
-grep -q '| 7466.7 | *7500 |$' "$tmp/cost.md" || fail "paper row 14 x 6400"
-grep -q '| 3200.0 | *3200 |$' "$tmp/cost.md" || fail "paper row 6 x 6400"
-grep -q '|  *800.0 | *800 |$' "$tmp/cost.md" || fail "paper row 6 x 1600"
-grep -q '|  *200.0 | *200 |$' "$tmp/cost.md" || fail "paper row 6 x 400"
-grep -q '|  *53.3 | *50 |$' "$tmp/cost.md" || fail "paper row hybrid"
+grep -qE '\| +7466\.7 \| +7500 \|$' "$tmp/cost.md" || fail "paper row 14 x 6400"
+grep -qE '\| +3200\.0 \| +3200 \|$' "$tmp/cost.md" || fail "paper row 6 x 6400"
+grep -qE '\| +800\.0 \| +800 \|$' "$tmp/cost.md" || fail "paper row 6 x 1600"
+grep -qE '\| +200\.0 \| +200 \|$' "$tmp/cost.md" || fail "paper row 6 x 400"
+grep -qE '\| +53\.3 \| +50 \|$' "$tmp/cost.md" || fail "paper row hybrid"
 
-"$vabs" cost "$src/studies/quick.textproto" --json >"$tmp/cost.jsonl"
+"$vabs" cost "$tmp/study.textproto" --json >"$tmp/cost.jsonl"
 python3 - "$tmp/cost.jsonl" <<'PY' || fail "json lines"
 import json, sys
 rows = [json.loads(line) for line in open(sys.argv[1])]
@@ -43,4 +51,7 @@ set +e
 set -e
 [ "$rc" = 2 ] || fail "bad variant: exit $rc"
 grep -q 'bad.textproto.*"std"' "$tmp/err" || fail "bad variant: $(cat "$tmp/err")"
+for study in "$src"/studies/*.textproto; do
+  "$vabs" cost "$study" >/dev/null || fail "vabs cost $study"
+done
 echo "cost_cli: ok"
