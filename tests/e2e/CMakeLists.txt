@@ -15,6 +15,7 @@ set_tests_properties(LongJobs.DispatchBenchEndsEveryTime PROPERTIES LABELS e2e T
 # The smoke study (studies/smoke.textproto): every real job kind end to end, a few minutes.
 add_executable(e2e_smoke_tests smoke_study_test.cc)
 target_link_libraries(e2e_smoke_tests PRIVATE SQLite::SQLite3 GTest::gtest_main)
+target_include_directories(e2e_smoke_tests PRIVATE ${CMAKE_SOURCE_DIR})
 target_compile_definitions(e2e_smoke_tests PRIVATE VABS_BINARY="$<TARGET_FILE:vabs>"
                            VABS_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
 add_dependencies(e2e_smoke_tests vabs)

@@ -42,7 +42,9 @@ TEST(SmokeStudy, EveryRealKindRunsFillsTableIIIAndReusesItsKeys) {
                                        "stage = '") + kind + "'"), 0) << kind;
   }
   // Every planned Table III cell has all its seeds and a mean.
-  EXPECT_EQ(QueryInt(db, "SELECT count(*) FROM seed_stats"), 2);
+  // 2 variants × (empty + the overall "O" row).
+  EXPECT_EQ(QueryInt(db, "SELECT count(*) FROM seed_stats WHERE density != 'overall'"), 2);
+  EXPECT_EQ(QueryInt(db, "SELECT count(*) FROM seed_stats"), 4);
   EXPECT_EQ(QueryInt(db, "SELECT count(*) FROM seed_stats WHERE mean IS NULL OR "
                          "seeds != planned_seeds"), 0);
   EXPECT_EQ(QueryInt(db, "SELECT count(*) FROM episodes"), 2 * 2 * 2);  // variants × seeds × routes
