@@ -1,6 +1,8 @@
 // PerceptionModel over the torch network: loading the model file and batched inference.
 #include "jobs/models/perception.h"
 
+#include <algorithm>
+
 #include "jobs/dataset/annotation.h"
 #include "jobs/models/checkpoint.h"
 #include "jobs/models/perception_metrics.h"
@@ -13,6 +15,7 @@ namespace {
 // Peaks below this are not worth returning, even for the AP's precision–recall sweep.
 constexpr float kMinDetectionScore = 0.05f;
 constexpr int kMaxDetections = 64;
+constexpr size_t kInferenceChunk = 8;
 
 class TorchPerceptionModel : public PerceptionModel {
  public:
@@ -42,18 +45,24 @@ class TorchPerceptionModel : public PerceptionModel {
     try {
       torch::NoGradGuard no_grad;
       net_->eval();
-      const auto output = net_->forward(ImagesToInput(rgb, c.width, c.height));
-      const auto labels = SegToLabels(output.seg);  // [B, H, W] uint8
-      const uint8_t* lp = labels.data_ptr<uint8_t>();
       out->resize(rgb.size());
-      for (size_t i = 0; i < rgb.size(); ++i) {
-        PerceptionPrediction& p = (*out)[i];
-        p.labels.assign(lp + i * px, lp + (i + 1) * px);
-        if (!c.detector) continue;
-        p.seg_labels = p.labels;  // road 0, lane marking 1: already SIX ids
-        p.detections = DecodeDetections(output, static_cast<int64_t>(i), kMinDetectionScore,
-                                        kMaxDetections, c.width, c.height);
-        PaintDetections(p.detections, c.paint_threshold, c.width, c.height, p.labels.data());
+      // The batch goes through in chunks: a whole batch of 64 at 200×88 is cache-bound and
+      // ran 3× slower per image than one image at a time (`vabs bench perception`).
+      for (size_t from = 0; from < rgb.size(); from += kInferenceChunk) {
+        const std::vector<const uint8_t*> chunk(
+            rgb.begin() + from, rgb.begin() + std::min(rgb.size(), from + kInferenceChunk));
+        const auto output = net_->forward(ImagesToInput(chunk, c.width, c.height));
+        const auto labels = SegToLabels(output.seg);  // [b, H, W] uint8
+        const uint8_t* lp = labels.data_ptr<uint8_t>();
+        for (size_t i = 0; i < chunk.size(); ++i) {
+          PerceptionPrediction& p = (*out)[from + i];
+          p.labels.assign(lp + i * px, lp + (i + 1) * px);
+          if (!c.detector) continue;
+          p.seg_labels = p.labels;  // road 0, lane marking 1: already SIX ids
+          p.detections = DecodeDetections(output, static_cast<int64_t>(i), kMinDetectionScore,
+                                          kMaxDetections, c.width, c.height);
+          PaintDetections(p.detections, c.paint_threshold, c.width, c.height, p.labels.data());
+        }
       }
     } catch (const std::exception& e) {
       return Status::Internal(std::string("perception forward pass failed: ") + e.what());
