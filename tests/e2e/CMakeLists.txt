@@ -20,3 +20,10 @@ target_compile_definitions(e2e_smoke_tests PRIVATE VABS_BINARY="$<TARGET_FILE:va
                            VABS_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
 add_dependencies(e2e_smoke_tests vabs)
 gtest_discover_tests(e2e_smoke_tests DISCOVERY_TIMEOUT 30 PROPERTIES LABELS e2e TIMEOUT 600)
+
+# The learning jobs with real data through `vabs local` (issue 12): a tiny study at 64x32.
+add_executable(e2e_learning_tests learning_test.cc)
+target_link_libraries(e2e_learning_tests PRIVATE vabs_results vabs_jobs_data GTest::gtest_main)
+target_compile_definitions(e2e_learning_tests PRIVATE VABS_BINARY="$<TARGET_FILE:vabs>")
+add_dependencies(e2e_learning_tests vabs)
+gtest_discover_tests(e2e_learning_tests DISCOVERY_TIMEOUT 30 PROPERTIES LABELS e2e TIMEOUT 300)
