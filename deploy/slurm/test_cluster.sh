@@ -110,7 +110,12 @@ if "$vabs" report --help >/dev/null 2>&1; then
   (cd "$tmp" && "$vabs" local "$study" --workers 2 --db "$tmp/local.db" >/dev/null 2>&1) ||
     fail "vabs local $study"
   "$vabs" report "$tmp/local.db" >"$tmp/local_report.md" || fail "vabs report $tmp/local.db"
-  diff -u "$tmp/local_report.md" "$tmp/report.md" >&2 ||
+  # Every table but the schedule, which holds the measured wall times of two different runs.
+  for f in report local_report; do
+    sed '/^## Schedule:/,$d' "$tmp/$f.md" >"$tmp/$f.tables.md"
+  done
+  grep -q '^## Table III' "$tmp/report.tables.md" || fail "the report has no Table III"
+  diff -u "$tmp/local_report.tables.md" "$tmp/report.tables.md" >&2 ||
     fail "the Slurm run's report differs from the local run's"
   echo "ok: vabs report ($(wc -l <"$tmp/report.md") lines) equals the local run's"
 fi

@@ -1,9 +1,10 @@
 // The fault test that stays (issue 9): a study of 99 short sleep jobs, two workers, kill -9 of
-// a random worker about every second (restarted at once, same id; each connected first) and of the coordinator three
-// times (restarted on the same file and address). Every job must end done with exactly one
-// accepted result, none failed, and a restart must not count as a failure.
+// a random worker about every second (restarted at once, same id; each connected first) and of the
+// coordinator three times (restarted on the same file and address). Every job must end done with
+// exactly one accepted result, none failed, and a restart must not count as a failure.
 #include <gtest/gtest.h>
 
+#include <optional>
 #include <random>
 
 #include "tests/e2e/study_db.h"
@@ -42,9 +43,9 @@ TEST(KillSchedule, EveryJobDoneOnceDespiteKilledWorkersAndCoordinators) {
     const std::string n = std::to_string(coordinator_runs);
     std::remove((dir / "ep").c_str());
     return std::make_unique<Process>(
-        std::vector<std::string>{"coordinator", spec, "--db", db, "--bind", bind,
-                                 "--endpoint-file", dir / "ep", "--resume-grace-ms", "5000",
-                                 "--heartbeat-ms", "500", "--liveness", "4",
+        std::vector<std::string>{"coordinator", spec, "--db", db, "--bind", bind, "--endpoint-file",
+                                 dir / "ep", "--resume-grace-ms", "5000", "--heartbeat-ms", "500",
+                                 "--liveness", "4",
                                  // the last run tells a worker restarted just then that it is over
                                  "--linger", "3"},
         dir / ("coordinator" + n + ".out"));
@@ -64,15 +65,17 @@ TEST(KillSchedule, EveryJobDoneOnceDespiteKilledWorkersAndCoordinators) {
         dir / ("worker" + std::to_string(slot) + "-" + std::to_string(worker_runs) + ".out"));
   };
   std::unique_ptr<Process> workers[2] = {start_worker(0), start_worker(1)};
-  // A worker is killed only once it has connected and been up 1 s, so it gets to run a job even
-  // where a process start takes seconds (a loaded machine); otherwise every second or so.
-  std::chrono::steady_clock::time_point started[2] = {std::chrono::steady_clock::now(),
-                                                      std::chrono::steady_clock::now()};
+  // A worker is killed only once it has been connected for 1.5 s, so it gets to run a job even
+  // where a process start takes seconds (a loaded machine: CI runs this beside the torch
+  // tests); otherwise every second or so. Counting from the process start instead let a worker
+  // that took over a second to start be killed the moment it connected, holding the first job,
+  // again and again until the job ran out of attempts.
+  std::optional<std::chrono::steady_clock::time_point> connected[2];
 
   const int kJobs = 99;
   const int coordinator_kill_at[3] = {20, 45, 70};  // done jobs
   int coordinator_kills = 0, worker_kills = 0;
-  const auto deadline = std::chrono::steady_clock::now() + seconds(90);
+  const auto deadline = std::chrono::steady_clock::now() + seconds(180);
   auto next_worker_kill = std::chrono::steady_clock::now() + milliseconds(700 + rng() % 600);
   int rc = -1;
   while (std::chrono::steady_clock::now() < deadline) {
@@ -88,20 +91,24 @@ TEST(KillSchedule, EveryJobDoneOnceDespiteKilledWorkersAndCoordinators) {
     }
     // Once every job is done the coordinator only lingers: a worker started now could miss it.
     const auto now = std::chrono::steady_clock::now();
+    for (int w = 0; w < 2; ++w) {
+      if (!connected[w] && workers[w]->err().find("connected to") != std::string::npos)
+        connected[w] = now;
+    }
     const int slot = static_cast<int>(rng() % 2);
-    if (done < kJobs && now >= next_worker_kill && now - started[slot] >= seconds(1) &&
-        workers[slot]->err().find("connected to") != std::string::npos) {
+    if (done < kJobs && now >= next_worker_kill && connected[slot] &&
+        now - *connected[slot] >= milliseconds(1500)) {
       workers[slot]->Signal(SIGKILL);
       workers[slot]->Wait(seconds(5));
       ++worker_kills;
       workers[slot] = start_worker(slot);
-      started[slot] = std::chrono::steady_clock::now();
+      connected[slot].reset();
       next_worker_kill = std::chrono::steady_clock::now() + milliseconds(700 + rng() % 600);
     }
   }
   ASSERT_EQ(rc, 0) << "coordinator " << coordinator_runs << ": " << coordinator->err();
   const double study_s =
-      std::chrono::duration<double>(std::chrono::steady_clock::now() - (deadline - seconds(90)))
+      std::chrono::duration<double>(std::chrono::steady_clock::now() - (deadline - seconds(180)))
           .count();
   std::printf("kill schedule: %d jobs, %d worker kills, %d coordinator kills, %.1f s\n", kJobs,
               worker_kills, coordinator_kills, study_s);

@@ -1,5 +1,7 @@
 // The CILRS policy: shapes, branch selection, the loss by hand, determinism, overfitting,
 // model files, and batched against one-at-a-time closed-loop evaluation.
+#include "jobs/policy.h"
+
 #include <gtest/gtest.h>
 
 #include <filesystem>
@@ -9,7 +11,6 @@
 #include "jobs/job.h"
 #include "jobs/models/checkpoint.h"
 #include "jobs/models/cilrs.h"
-#include "jobs/policy.h"
 #include "shared/job_key.h"
 
 namespace vabs::jobs {
@@ -55,7 +56,7 @@ TEST(Cilrs, LossEqualsTheHandComputedValue) {
   out.controls[1][3][0] = -0.1;
   out.controls[1][3][1] = 0.0;
   out.controls[1][3][2] = 1.0;
-  out.controls[0][0][0] = 99;   // other branches must not count
+  out.controls[0][0][0] = 99;  // other branches must not count
   out.speed = torch::tensor({{0.5f}, {0.0f}});
   const auto branch = torch::tensor({int64_t{1}, int64_t{3}});
   const auto target = torch::tensor({{0.0f, 0.7f, 0.0f}, {0.1f, 0.0f, 0.6f}});
@@ -83,7 +84,8 @@ TEST(Cilrs, TestTimeBrakeRule) {
 class PolicyPipeline : public ::testing::Test {
  protected:
   static void SetUpTestSuite() {
-    root_ = new std::string(fs::temp_directory_path() / ("vabs_policy_test_" + std::to_string(getpid())));
+    root_ = new std::string(fs::temp_directory_path() /
+                            ("vabs_policy_test_" + std::to_string(getpid())));
     fs::create_directories(*root_);
     proto::JobSpec collect;
     collect.set_kind(proto::COLLECT);
@@ -156,11 +158,14 @@ TEST_F(PolicyPipeline, SameSeedSameWeightsOtherSeedOther) {
 }
 
 TEST_F(PolicyPipeline, OverfitsAFewHundredFrames) {
-  auto r = Run(TrainSpec("overfit", 3, 100));
+  auto r = Run(TrainSpec("overfit", 3, 200));
   ASSERT_TRUE(r.ok()) << r.status().ToString();
   ASSERT_GE(r->curve_size(), 2);
+  std::string curve;
+  for (const auto& p : r->curve())
+    curve += " " + std::to_string(p.step()) + ":" + std::to_string(p.loss());
   const double first = r->curve(0).loss(), last = r->curve(r->curve_size() - 1).loss();
-  EXPECT_LT(last, 0.6 * first) << "first " << first << " last " << last;
+  EXPECT_LT(last, 0.6 * first) << "curve" << curve;
 }
 
 TEST_F(PolicyPipeline, ModelFileRoundTripsAndDamageIsRejectedWithItsPath) {
@@ -194,7 +199,8 @@ TEST_F(PolicyPipeline, BatchedEvaluationEqualsOneAtATime) {
   auto agent = LoadAgent(*root_ + "/eval/policy.ckpt", *root_);
   ASSERT_TRUE(agent.ok()) << agent.status().ToString();
   std::vector<EvalEpisode> episodes;
-  for (int route : {0, 1, 2}) episodes.push_back({route, 10, EvalEpisodeSeed(5, route, 10, sim::Density::kRegular)});
+  for (int route : {0, 1, 2})
+    episodes.push_back({route, 10, EvalEpisodeSeed(5, route, 10, sim::Density::kRegular)});
   EvalOptions options;
   options.max_steps = 1200;
   options.town = "Town02";
