@@ -6,6 +6,7 @@
 #include "bench/commands.h"
 #include "coordinator/commands.h"
 #include "jobs/commands.h"
+#include "jobs/dataset_commands.h"
 #include "jobs/perception_commands.h"
 #include "results/commands.h"
 #include "sim/commands.h"
@@ -35,6 +36,8 @@ constexpr Subcommand kSubcommands[] = {
     {"drive", vabs::jobs::RunDriveCommand, "watch a trained policy drive a NoCrash episode (AVI)"},
     {"perception", vabs::jobs::RunPerceptionCommand,
      "perception models: show (RGB | ground truth | abstraction of held-out frames)"},
+    {"dataset", vabs::jobs::RunDatasetCommand,
+     "datasets: stats (samples, speeds, stops, starts, commands of a collected dataset)"},
     {"keygen", vabs::coordinator::RunKeygenCommand, "write a CURVE key pair"},
     {"bench", vabs::bench::RunBenchCommand, "benchmarks (JSON lines): dispatch, sim, render, train, eval, perception"},
 };

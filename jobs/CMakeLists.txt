@@ -31,6 +31,7 @@ add_library(vabs_jobs STATIC
   perception_frames.cc
   perception_bench.cc
   perception_commands.cc
+  dataset_commands.cc
   # torch from here on
   policy.cc
   train_policy.cc

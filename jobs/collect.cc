@@ -1,8 +1,8 @@
 // collect: the expert drives, the cameras record (DESIGN §3, §4; after CARLA 0.8.4's data
 // collector). Control set: Town01 in the train weathers with 30–60 vehicles and 50–100
 // pedestrians, noise injected into the executed controls while the clean expert controls are
-// the labels, three cameras with the side-camera steering correction, the first frames of every
-// episode and every failed episode dropped. Perception set: front-camera images with labels and
+// the labels, three cameras with the side-camera steering correction, long waits thinned out
+// and every failed episode dropped. Perception set: front-camera images with labels and
 // boxes, sparser in time so that n images cover many scenes.
 #include <cmath>
 #include <filesystem>
@@ -18,10 +18,26 @@ namespace vabs::jobs {
 namespace {
 
 struct CollectPlan {
-  int skip_first_steps = 5;   // the first 0.5 s (traffic settling) is not recorded; the start is
+  // The first 0.2 s are not recorded (the data collector drops an episode's first frames), but
+  // the rest of the start from standstill is: it is the only place the expert drives off with
+  // a clear road ahead, and an agent that never saw it stays where NoCrash puts it. (Dropping
+  // 0.5 s left 0.7 % of the frames with throttle at standstill.)
+  int skip_first_steps = 2;
   int record_every = 3;       // control set: a frame every 0.3 s
   int max_steps = 600;        // an episode lasts at most 60 s (bounds the per-episode buffer)
   bool three_cameras = true;
+  // Waiting (< 0.5 m/s for over 1 s: a red light, a queue) is recorded at a fifth of the rate.
+  // Recorded at the full rate it was 46 % of a 12,000-frame quick-study set (`vabs dataset
+  // stats`), every such frame labelled "no throttle at speed zero", and the policies trained on
+  // it stood still at the start of half the routes (the inertia problem of the CILRS paper).
+  int standing_after_steps = 10;
+  int standing_record_every = 5;  // in records: one of every five
+  // Longitudinal noise at the start (control set): the ego is held on the brake for 0.5–2 s
+  // while the clean expert wants to drive off, and every step of the hold is recorded — the
+  // "standing, road clear: go" frames that NoCrash's standing starts need. Without it 0.2 % of
+  // the frames stood with throttle (`vabs dataset stats`), and a priv6 agent stood still at
+  // the start of 3 of 8 Town02 routes.
+  int hold_min_steps = 0, hold_max_steps = 0;
 };
 
 CollectPlan PlanFor(bool perception) {
@@ -30,6 +46,9 @@ CollectPlan PlanFor(bool perception) {
     p.record_every = 10;
     p.max_steps = 400;
     p.three_cameras = false;
+  } else {
+    p.hold_min_steps = 5;
+    p.hold_max_steps = 20;
   }
   return p;
 }
@@ -108,9 +127,19 @@ Result<proto::JobResult> RunCollect(const proto::JobSpec& spec, const JobContext
     const int weather = p.weathers(static_cast<int>(erng.Int(0, p.weathers_size() - 1)));
 
     episode_samples.clear();
+    const int hold_steps =
+        plan.hold_max_steps > 0 ? static_cast<int>(erng.Int(plan.hold_min_steps, plan.hold_max_steps)) : 0;
+    int standing_steps = 0;  // how long the ego has been standing, in steps
+    int64_t standing_records = 0;
     for (int step = 0; step < plan.max_steps && !world.done(); ++step) {
       const sim::Controls clean = expert.Act(world);
-      if (step >= plan.skip_first_steps && step % plan.record_every == 0) {
+      const bool holding = step < hold_steps;
+      standing_steps = world.ego().speed_mps < 0.5 && !holding ? standing_steps + 1 : 0;
+      bool record = step >= plan.skip_first_steps && (holding || step % plan.record_every == 0);
+      if (record && standing_steps > plan.standing_after_steps) {
+        record = standing_records++ % plan.standing_record_every == 0;
+      }
+      if (record) {
         sim::BuildDynamicScene(world, scene, &dynamic);
         for (const auto& cam : cameras) {
           sim::RenderOptions options;
@@ -140,7 +169,11 @@ Result<proto::JobResult> RunCollect(const proto::JobSpec& spec, const JobContext
           episode_samples.push_back(std::move(s));
         }
       }
-      world.Step(p.perception() ? clean : noise.Apply(clean));
+      if (holding) {
+        world.Step({clean.steer, 0.0, 1.0});
+      } else {
+        world.Step(p.perception() ? clean : noise.Apply(clean));
+      }
       ++steps_total;
     }
     ++episodes;

@@ -1,0 +1,154 @@
+// `vabs dataset stats DIR`: what a collected dataset holds — how much the expert drives, stops,
+// starts and turns — so a user can see what a policy will learn from before training it.
+#include "jobs/dataset_commands.h"
+
+#include <cmath>
+#include <cstdio>
+#include <map>
+#include <set>
+#include <string>
+
+#include <CLI/CLI.hpp>
+#include <nlohmann/json.hpp>
+
+#include "jobs/dataset/shard.h"
+
+namespace vabs::jobs {
+namespace {
+
+struct Stats {
+  int64_t samples = 0;
+  std::set<std::pair<uint32_t, uint32_t>> episodes;  // (episode, 0): distinct episodes
+  std::map<int, int64_t> by_camera, by_command, by_weather;
+  // Speed classes: standing (< 0.5 m/s), slow (< 3 m/s), moving.
+  int64_t standing = 0, standing_braking = 0, standing_throttle = 0, slow = 0;
+  int64_t braking = 0;  // brake > 0.5
+  double speed_sum = 0, throttle_sum = 0, abs_steer_sum = 0;
+  int64_t steer_over_0_1 = 0;
+};
+
+void Add(const Sample& s, Stats* st) {
+  ++st->samples;
+  st->episodes.insert({s.episode, 0});
+  ++st->by_camera[static_cast<int>(s.camera)];
+  ++st->by_command[s.command];
+  ++st->by_weather[s.weather];
+  st->speed_sum += s.speed_mps;
+  st->throttle_sum += s.throttle;
+  st->abs_steer_sum += std::fabs(s.steer);
+  st->steer_over_0_1 += std::fabs(s.steer) > 0.1f;
+  st->braking += s.brake > 0.5f;
+  if (s.speed_mps < 0.5f) {
+    ++st->standing;
+    st->standing_braking += s.brake > 0.5f;
+    st->standing_throttle += s.throttle > 0.3f;
+  } else if (s.speed_mps < 3.0f) {
+    ++st->slow;
+  }
+}
+
+std::string CommandName(int c) {
+  switch (c) {
+    case 2: return "follow";
+    case 3: return "left";
+    case 4: return "right";
+    case 5: return "straight";
+    default: return std::to_string(c);
+  }
+}
+
+std::string CameraName(int c) { return c == 0 ? "centre" : c == 1 ? "left" : "right"; }
+
+int RunStats(int argc, char** argv) {
+  CLI::App app{"What a dataset holds: samples, episodes, speeds, stops, starts, commands"};
+  std::string dir;
+  bool json = false;
+  app.add_option("dir", dir, "dataset folder (with index.json), e.g. STORE/<collect key>/control")
+      ->required();
+  app.add_flag("--json", json, "one JSON line");
+  try {
+    app.parse(argc, argv);
+  } catch (const CLI::ParseError& e) {
+    return app.exit(e);
+  }
+  auto reader = DatasetReader::Open(dir);
+  if (!reader.ok()) {
+    std::fprintf(stderr, "vabs dataset stats: %s\n", reader.status().ToString().c_str());
+    return reader.status().code() == StatusCode::kNotFound ? 2 : 1;
+  }
+  Stats st;
+  for (int i = 0; i < reader->num_shards(); ++i) {
+    auto shard = reader->ReadShard(i);
+    if (!shard.ok()) {
+      std::fprintf(stderr, "vabs dataset stats: %s\n", shard.status().ToString().c_str());
+      return 1;
+    }
+    for (const auto& s : *shard) Add(s, &st);
+  }
+  const double n = std::max<int64_t>(1, st.samples);
+  auto share = [&](int64_t k) { return double(k) / n; };
+  nlohmann::json doc = {
+      {"dataset", dir},
+      {"width", reader->format().width},
+      {"height", reader->format().height},
+      {"labels", reader->format().labels_kind},
+      {"samples", st.samples},
+      {"episodes", st.episodes.size()},
+      {"mean_speed_mps", st.speed_sum / n},
+      {"mean_throttle", st.throttle_sum / n},
+      {"mean_abs_steer", st.abs_steer_sum / n},
+      {"share_steer_over_0_1", share(st.steer_over_0_1)},
+      {"share_braking", share(st.braking)},
+      {"share_standing", share(st.standing)},
+      {"share_standing_braking", share(st.standing_braking)},
+      {"share_standing_throttle", share(st.standing_throttle)},
+      {"share_slow", share(st.slow)}};
+  nlohmann::json cams = nlohmann::json::object(), cmds = nlohmann::json::object(),
+                 weathers = nlohmann::json::object();
+  for (auto [k, v] : st.by_camera) cams[CameraName(k)] = v;
+  for (auto [k, v] : st.by_command) cmds[CommandName(k)] = v;
+  for (auto [k, v] : st.by_weather) weathers[std::to_string(k)] = v;
+  doc["cameras"] = cams;
+  doc["commands"] = cmds;
+  doc["weathers"] = weathers;
+  if (json) {
+    std::printf("%s\n", doc.dump().c_str());
+    return 0;
+  }
+  std::printf("dataset %s: %lld samples of %d×%d (%s), %zu episodes\n", dir.c_str(),
+              static_cast<long long>(st.samples), reader->format().width,
+              reader->format().height, reader->format().labels_kind.c_str(), st.episodes.size());
+  std::printf("  mean speed %.2f m/s, mean throttle %.2f, mean |steer| %.3f (%.1f %% over 0.1)\n",
+              st.speed_sum / n, st.throttle_sum / n, st.abs_steer_sum / n,
+              100 * share(st.steer_over_0_1));
+  std::printf("  standing (< 0.5 m/s) %.1f %%: braking %.1f %%, throttle > 0.3 %.1f %% (starts)\n",
+              100 * share(st.standing), 100 * share(st.standing_braking),
+              100 * share(st.standing_throttle));
+  std::printf("  slow (0.5–3 m/s) %.1f %%, braking overall %.1f %%\n", 100 * share(st.slow),
+              100 * share(st.braking));
+  std::printf("  cameras:");
+  for (auto [k, v] : st.by_camera) std::printf(" %s %lld", CameraName(k).c_str(), (long long)v);
+  std::printf("\n  commands:");
+  for (auto [k, v] : st.by_command) std::printf(" %s %lld", CommandName(k).c_str(), (long long)v);
+  std::printf("\n  weathers:");
+  for (auto [k, v] : st.by_weather) std::printf(" %d: %lld", k, (long long)v);
+  std::printf("\n");
+  return 0;
+}
+
+}  // namespace
+
+int RunDatasetCommand(int argc, char** argv) {
+  if (argc < 2 || std::string(argv[1]) == "--help" || std::string(argv[1]) == "-h") {
+    std::fprintf(argc < 2 ? stderr : stdout,
+                 "usage: vabs dataset stats DIR [--json]\n"
+                 "  stats  samples, episodes, speeds, stops, starts and commands of a dataset\n");
+    return argc < 2 ? 2 : 0;
+  }
+  if (std::string(argv[1]) == "stats") return RunStats(argc - 1, argv + 1);
+  std::fprintf(stderr, "vabs dataset: unknown subcommand '%s' (try: vabs dataset stats DIR)\n",
+               argv[1]);
+  return 2;
+}
+
+}  // namespace vabs::jobs
