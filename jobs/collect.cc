@@ -26,12 +26,13 @@ struct CollectPlan {
   int record_every = 3;       // control set: a frame every 0.3 s
   int max_steps = 600;        // an episode lasts at most 60 s (bounds the per-episode buffer)
   bool three_cameras = true;
-  // Waiting (< 0.5 m/s for over 1 s: a red light, a queue) is recorded at a fifth of the rate.
-  // Recorded at the full rate it was 46 % of a 12,000-frame quick-study set (`vabs dataset
-  // stats`), every such frame labelled "no throttle at speed zero", and the policies trained on
-  // it stood still at the start of half the routes (the inertia problem of the CILRS paper).
-  int standing_after_steps = 10;
-  int standing_record_every = 5;  // in records: one of every five
+  // Waiting (< 0.5 m/s for over 0.5 s: a red light, a queue) is recorded at a tenth of the
+  // rate. Recorded at the full rate it was 46 % of a 12,000-frame quick-study set (`vabs
+  // dataset stats`), every such frame labelled "no throttle at speed zero", and the policies
+  // trained on it stood still at the start of half the routes (the inertia problem of the
+  // CILRS paper); at a fifth after 1 s (16 % waiting) they still did on 3 of 8.
+  int standing_after_steps = 5;
+  int standing_record_every = 10;  // in records: one of every ten
   // Longitudinal noise at the start (control set): the ego is held on the brake for 0.5–2 s
   // while the clean expert wants to drive off, and every step of the hold is recorded — the
   // "standing, road clear: go" frames that NoCrash's standing starts need. Without it 0.2 % of

@@ -11,7 +11,7 @@ const std::vector<JobKindInfo>& AllJobKinds() {
       {proto::FAIL, "fail", 1},
       {proto::CRASH, "crash", 1},
       {proto::HASH_CHAIN, "hash_chain", 1},
-      {proto::COLLECT, "collect", 3},  // 3: start hold recorded, waits thinned
+      {proto::COLLECT, "collect", 4},  // 4: start hold recorded, waits thinned
       {proto::TRAIN_PERCEPTION, "train_perception", 1},
       {proto::ABSTRACT, "abstract", 1},
       {proto::TRAIN_POLICY, "train_policy", 1},

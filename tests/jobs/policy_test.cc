@@ -6,7 +6,11 @@
 
 #include <filesystem>
 #include <fstream>
+#include <map>
+#include <nlohmann/json.hpp>
 
+#include "jobs/dataset/shard.h"
+#include "jobs/dataset_commands.h"
 #include "jobs/evaluation.h"
 #include "jobs/job.h"
 #include "jobs/models/checkpoint.h"
@@ -166,6 +170,52 @@ TEST_F(PolicyPipeline, OverfitsAFewHundredFrames) {
     curve += " " + std::to_string(p.step()) + ":" + std::to_string(p.loss());
   const double first = r->curve(0).loss(), last = r->curve(r->curve_size() - 1).loss();
   EXPECT_LT(last, 0.6 * first) << "curve" << curve;
+}
+
+// The control set holds the standing starts a NoCrash episode begins with (the start hold,
+// every step recorded) and only a thinned share of the waiting; `vabs dataset stats` reads it.
+TEST_F(PolicyPipeline, CollectRecordsStandingStartsAndThinsTheWaits) {
+  auto reader = DatasetReader::Open(*root_ + "/collect/control");
+  ASSERT_TRUE(reader.ok()) << reader.status().ToString();
+  int64_t n = 0, standing_go = 0, standing_wait = 0;
+  std::map<uint32_t, int> first_step;
+  for (int i = 0; i < reader->num_shards(); ++i) {
+    auto shard = reader->ReadShard(i);
+    ASSERT_TRUE(shard.ok()) << shard.status().ToString();
+    for (const auto& s : *shard) {
+      ++n;
+      if (s.speed_mps < 0.5f) (s.throttle > 0.3f ? standing_go : standing_wait)++;
+      auto [it, fresh] = first_step.emplace(s.episode, s.step);
+      if (!fresh) it->second = std::min<int>(it->second, s.step);
+    }
+  }
+  EXPECT_EQ(n, 360);
+  for (auto [episode, step] : first_step) {
+    EXPECT_EQ(step, 2) << "episode " << episode << " starts recording at step " << step;
+  }
+  // A hold of at least 5 steps, recorded from step 2 on, on three cameras.
+  EXPECT_GE(standing_go, 9) << "standing starts " << standing_go << " of " << n;
+  EXPECT_LT(standing_wait, n / 4) << "waiting " << standing_wait << " of " << n;
+
+  const std::string dir = *root_ + "/collect/control";
+  std::vector<std::string> args = {"dataset", "stats", dir, "--json"};
+  std::vector<char*> argv;
+  for (auto& a : args) argv.push_back(a.data());
+  testing::internal::CaptureStdout();
+  const int rc = RunDatasetCommand(static_cast<int>(argv.size()), argv.data());
+  const std::string out = testing::internal::GetCapturedStdout();
+  ASSERT_EQ(rc, 0) << out;
+  const auto doc = nlohmann::json::parse(out);
+  EXPECT_EQ(doc.at("samples").get<int64_t>(), 360);
+  EXPECT_NEAR(doc.at("share_standing_throttle").get<double>(), double(standing_go) / n, 1e-9);
+  EXPECT_EQ(doc.at("cameras").at("left").get<int64_t>(), 120);
+
+  std::vector<std::string> bad = {"dataset", "stats", *root_ + "/no_such_dataset"};
+  std::vector<char*> bad_argv;
+  for (auto& a : bad) bad_argv.push_back(a.data());
+  testing::internal::CaptureStderr();
+  EXPECT_EQ(RunDatasetCommand(static_cast<int>(bad_argv.size()), bad_argv.data()), 2);
+  EXPECT_NE(testing::internal::GetCapturedStderr().find("no_such_dataset"), std::string::npos);
 }
 
 TEST_F(PolicyPipeline, ModelFileRoundTripsAndDamageIsRejectedWithItsPath) {
