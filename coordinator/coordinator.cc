@@ -6,6 +6,7 @@
 #include <sys/resource.h>
 
 #include <algorithm>
+#include <cmath>
 #include <deque>
 #include <mutex>
 #include <random>
@@ -56,7 +57,42 @@ struct Lease {
   Clock::time_point run_started = Clock::time_point::max();
   bool restored = false;  // from the file after a restart, not yet claimed by its worker
   bool revoking = false;  // asked back (queued, not started) for an idle worker
+  // For the running list: the job's grid labels (from its spec) and its latest progress.
+  std::string variant;
+  int64_t training_seed = -1;  // -1: none
+  bool has_progress = false;
+  ProgressRow progress;
+  Clock::time_point progress_at;
 };
+
+void SetLabels(const proto::JobLabels& labels, Lease* lease) {
+  lease->variant = labels.variant();
+  lease->training_seed =
+      labels.has_training_seed() ? static_cast<int64_t>(labels.training_seed()) : -1;
+}
+
+// Why a PROGRESS cannot be right ("" if it can): the field and its value.
+std::string BadProgressField(const proto::Progress& p) {
+  auto real = [](const char* name, double v, bool non_negative) -> std::string {
+    if (std::isnan(v)) return std::string(name) + " is NaN";
+    if (!std::isfinite(v)) return std::string(name) + " is infinite";
+    if (non_negative && v < 0)
+      return std::string(name) + " is negative (" + std::to_string(v) + ")";
+    return "";
+  };
+  if (p.step() < 0) return "step is negative (" + std::to_string(p.step()) + ")";
+  if (p.total_steps() < 0)
+    return "total_steps is negative (" + std::to_string(p.total_steps()) + ")";
+  if (p.step() > p.total_steps()) {
+    return "step " + std::to_string(p.step()) + " is past total_steps " +
+           std::to_string(p.total_steps());
+  }
+  for (std::string bad : {real("loss", p.loss(), false), real("eta_s", p.eta_s(), true),
+                          real("samples_per_s", p.samples_per_s(), true)}) {
+    if (!bad.empty()) return bad;
+  }
+  return "";
+}
 
 // A worker runs one job at a time (worker/worker.h); its `threads` are the threads of that job.
 constexpr int kJobsPerWorker = 1;
@@ -144,6 +180,9 @@ struct Coordinator::Impl {
   int64_t iterations = 0, commits = 0;
   double drain_s = 0, commit_s = 0, send_s = 0;
   std::map<std::string, int64_t> events_pending, events_total;
+  // Progress accepted since the last write to job_progress, by jobs.id (key, row).
+  std::unordered_map<int64_t, std::pair<std::string, ProgressRow>> progress_pending;
+  Clock::time_point next_progress_flush;
 
   zmq::context_t context{1};
   zmq::socket_t router;
@@ -238,6 +277,9 @@ struct Coordinator::Impl {
         lease.run_started = now;
         lease.restored = true;
         ++restored_of[row.worker];
+        proto::JobSpec spec;
+        auto bytes = store->LoadSpecBytes(row.id);
+        if (bytes.ok() && spec.ParseFromString(*bytes)) SetLabels(spec.labels(), &lease);
       }
     }
     VABS_RETURN_IF_ERROR(ImportFromArtifactStore());
@@ -354,6 +396,7 @@ struct Coordinator::Impl {
           }
         }
         if (HeldLeases() == 0 || now >= stop_deadline) {
+          VABS_RETURN_IF_ERROR(FlushProgress(now, /*force=*/true));
           VABS_RETURN_IF_ERROR(store->Commit());
           SendOutbox();
           Publish(now);
@@ -390,6 +433,7 @@ struct Coordinator::Impl {
       if (!stopping) VABS_RETURN_IF_ERROR(AssignReadyJobs(now));
       VABS_RETURN_IF_ERROR(store->AddProtocolEvents(events_pending));
       events_pending.clear();
+      VABS_RETURN_IF_ERROR(FlushProgress(now));
       if (store->InTransaction() && commit_due == Clock::time_point::max()) {
         commit_due = now + options.commit_window;
       }
@@ -548,7 +592,8 @@ struct Coordinator::Impl {
       case proto::Envelope::kHeartbeat:
         return OnHeartbeat(identity, worker, env.heartbeat(), now);
       case proto::Envelope::kProgress:
-        return Status::Ok();  // being heard is what counts (Touch)
+        OnProgress(identity, worker, env.progress(), now);
+        return Status::Ok();
       case proto::Envelope::kResult:
         return OnResult(identity, worker, env.result(), now);
       case proto::Envelope::kRelease:
@@ -647,6 +692,58 @@ struct Coordinator::Impl {
       Queue(identity, revoke);
     }
     if (!w.registered && named.empty()) AskToRegister(identity);
+    return Status::Ok();
+  }
+
+  // PROGRESS is kept (in memory now, in job_progress with the next batch) only from the
+  // worker holding the lease and only with values that can be right. A refusal is counted and
+  // logged, naming the worker and the field; the progress stored before it stays.
+  void OnProgress(const std::string& identity, const Worker& w, const proto::Progress& p,
+                  Clock::time_point now) {
+    const std::string who = "worker " + (w.id.empty() ? std::string("(unregistered)") : w.id);
+    auto it = leases.find(p.lease_token());
+    if (it == leases.end()) {
+      CountEvent("stale_progress",
+                 who + " sent PROGRESS for lease " + p.lease_token() + ", which is not current");
+      return;
+    }
+    Lease& lease = it->second;
+    const Job& job = jobs[lease.job];
+    if (lease.identity != identity) {
+      CountEvent("progress_from_non_holder",
+                 who + " sent PROGRESS for job " + job.key.substr(0, 12) + ", whose lease " +
+                     p.lease_token() + " is held by " + lease.attempt.worker);
+      return;
+    }
+    if (const std::string bad = BadProgressField(p); !bad.empty()) {
+      CountEvent("bad_progress",
+                 who + ": PROGRESS of job " + job.key.substr(0, 12) + " refused: " + bad);
+      return;
+    }
+    lease.has_progress = true;
+    lease.progress_at = now;
+    ProgressRow& row = lease.progress;
+    row.attempt = lease.attempt.number;
+    row.worker = lease.attempt.worker;
+    row.step = p.step();
+    row.total_steps = p.total_steps();
+    row.loss = p.loss();
+    row.samples_per_s = p.samples_per_s();
+    row.eta_s = p.eta_s();
+    row.updated_at = store->now();
+    progress_pending[job.id] = {job.key, lease.progress};
+  }
+
+  // Writes the progress accepted since the last call: with a batch that is open anyway (no
+  // commit of its own), else at most once per heartbeat interval, however many workers report.
+  Status FlushProgress(Clock::time_point now, bool force = false) {
+    if (progress_pending.empty()) return Status::Ok();
+    if (!force && !store->InTransaction() && now < next_progress_flush) return Status::Ok();
+    for (const auto& [id, row] : progress_pending) {
+      VABS_RETURN_IF_ERROR(store->WriteProgress(id, row.first, row.second));
+    }
+    progress_pending.clear();
+    next_progress_flush = now + options.heartbeat_interval;
     return Status::Ok();
   }
 
@@ -1107,7 +1204,9 @@ struct Coordinator::Impl {
     job.attempts = attempt;
     job.lease = token;
     w.leases.push_back(token);
-    leases[token] = Lease{i, identity, Attempt{attempt, w.id, token, store->now()}, now + expiry()};
+    Lease& lease = leases[token] =
+        Lease{i, identity, Attempt{attempt, w.id, token, store->now()}, now + expiry()};
+    SetLabels(assign->job().labels(), &lease);
     MarkRunning(w, now);
     SetState(i, JobState::kRunning);
     assign->set_lease_token(token);
@@ -1118,6 +1217,7 @@ struct Coordinator::Impl {
   }
 
   Status FinishStudy() {
+    VABS_RETURN_IF_ERROR(FlushProgress(Clock::now(), /*force=*/true));
     VABS_RETURN_IF_ERROR(store->FinishStudy(study_id));
     for (const auto& [identity, w] : workers) {
       if (w.registered) {
@@ -1334,6 +1434,32 @@ struct Coordinator::Impl {
     s.elapsed_s = std::chrono::duration<double>(now - started).count();
     s.finished = Finished();
     s.stopping = stopping;
+    // Jobs started on their workers (a queued lease waits behind its worker's running job).
+    std::vector<const Lease*> started_leases;
+    for (const auto& [token, lease] : leases) {
+      if (lease.run_started != Clock::time_point::max()) started_leases.push_back(&lease);
+    }
+    std::sort(started_leases.begin(), started_leases.end(),
+              [](const Lease* a, const Lease* b) { return a->job < b->job; });
+    for (const Lease* lease : started_leases) {
+      const Job& job = jobs[lease->job];
+      RunningJob& r = s.running.emplace_back();
+      r.key = job.key;
+      r.stage = stage_names[job.stage];
+      r.variant = lease->variant;
+      r.training_seed = lease->training_seed;
+      r.worker = lease->attempt.worker;
+      r.attempt = lease->attempt.number;
+      if (!lease->has_progress) continue;
+      const ProgressRow& p = lease->progress;
+      r.has_progress = true;
+      r.step = p.step;
+      r.total_steps = p.total_steps;
+      r.loss = p.loss;
+      r.samples_per_s = p.samples_per_s;
+      r.eta_s = p.eta_s;
+      r.age_s = std::chrono::duration<double>(now - lease->progress_at).count();
+    }
     {
       std::lock_guard<std::mutex> lock(snapshot_mu);
       last_snapshot = s;

@@ -26,6 +26,23 @@ struct StateCounts {
   int64_t total() const { return pending + running + done + failed; }
 };
 
+// A job its worker runs now, with the latest PROGRESS its lease holder sent.
+struct RunningJob {
+  std::string key;
+  std::string stage;
+  std::string variant;         // "" if the job has none
+  int64_t training_seed = -1;  // -1: none
+  std::string worker;
+  int attempt = 0;
+  bool has_progress = false;  // false until the first accepted PROGRESS of this attempt
+  int64_t step = 0;
+  int64_t total_steps = 0;
+  double loss = 0.0;           // 0: the kind reports no loss
+  double samples_per_s = 0.0;  // 0: the kind measures no throughput
+  double eta_s = 0.0;
+  double age_s = 0.0;  // seconds since the update arrived
+};
+
 // Where a study stands: what the progress bar, `vabs status` and the dashboard show.
 struct Snapshot {
   std::string study;
@@ -44,6 +61,7 @@ struct Snapshot {
   double elapsed_s = 0.0;
   bool finished = false;
   bool stopping = false;  // stop was set: waiting for the workers' RELEASE
+  std::vector<RunningJob> running;  // jobs started on their workers (not queued), plan order
 };
 
 struct CoordinatorOptions {

@@ -6,6 +6,7 @@
 #include <google/protobuf/text_format.h>
 #include <signal.h>
 #include <spawn.h>
+#include <sys/ioctl.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
@@ -145,18 +146,41 @@ class WorkerPool {
   bool terminated_ = false;
 };
 
-std::string FormatDuration(double s) {
-  if (s < 0) return "?";
-  char buf[32];
-  if (s < 60)
-    std::snprintf(buf, sizeof(buf), "%.0fs", s);
-  else if (s < 3600)
-    std::snprintf(buf, sizeof(buf), "%dm%02ds", int(s) / 60, int(s) % 60);
-  else
-    std::snprintf(buf, sizeof(buf), "%dh%02dm", int(s) / 3600, (int(s) / 60) % 60);
-  return buf;
+// A running job as `vabs status --json` and the dashboard list it (results/progress.h).
+nlohmann::json RunningJobJson(const RunningJob& r) {
+  auto known = [&r](auto v) {
+    return r.has_progress ? nlohmann::json(v) : nlohmann::json(nullptr);
+  };
+  return {{"key", r.key},
+          {"stage", r.stage},
+          {"variant", r.variant},
+          {"training_seed",
+           r.training_seed < 0 ? nlohmann::json(nullptr) : nlohmann::json(r.training_seed)},
+          {"worker", r.worker},
+          {"attempt", r.attempt},
+          {"step", known(r.step)},
+          {"total_steps", known(r.total_steps)},
+          {"loss", known(r.loss)},
+          {"samples_per_s", known(r.samples_per_s)},
+          {"eta_s", known(r.eta_s)},
+          {"age_s", known(r.age_s)}};
 }
 
+// The running job that holds the study up: the longest ETA, else the least done; null if no
+// running job has reported progress.
+const RunningJob* Slowest(const std::vector<RunningJob>& running) {
+  auto left = [](const RunningJob& r) {
+    const double done = r.total_steps > 0 ? double(r.step) / double(r.total_steps) : 0.0;
+    return std::make_pair(r.eta_s, 1.0 - done);
+  };
+  const RunningJob* slowest = nullptr;
+  for (const auto& r : running) {
+    if (r.has_progress && (slowest == nullptr || left(r) > left(*slowest))) slowest = &r;
+  }
+  return slowest;
+}
+
+// One line on stderr: the study's counts, then its slowest running job, cut to the terminal.
 class ProgressBar {
  public:
   ProgressBar() : tty_(::isatty(2)) {}
@@ -169,18 +193,34 @@ class ProgressBar {
     const int filled = static_cast<int>(width * (s.jobs.done + s.jobs.failed) / total);
     std::string bar(filled, '#');
     bar.resize(width, '.');
-    std::fprintf(
-        stderr,
-        "%s[%s] %lld done / %lld running / %lld failed / %lld total  %.1f jobs/s  ETA %s   %s",
-        tty_ ? "\r" : "", bar.c_str(), static_cast<long long>(s.jobs.done),
-        static_cast<long long>(s.jobs.running), static_cast<long long>(s.jobs.failed),
-        static_cast<long long>(s.jobs.total()), s.jobs_per_s, FormatDuration(s.eta_s).c_str(),
-        tty_ ? "" : "\n");
+    char head[256];
+    std::snprintf(head, sizeof(head),
+                  "[%s] %lld done / %lld running / %lld failed / %lld total  %.1f jobs/s  ETA %s",
+                  bar.c_str(), static_cast<long long>(s.jobs.done),
+                  static_cast<long long>(s.jobs.running), static_cast<long long>(s.jobs.failed),
+                  static_cast<long long>(s.jobs.total()), s.jobs_per_s,
+                  FormatSeconds(s.eta_s).c_str());
+    std::string line = head;
+    if (const RunningJob* slowest = Slowest(s.running); slowest != nullptr && !s.finished) {
+      line += "  | " + FormatRunningJob(RunningJobJson(*slowest));
+      if (s.running.size() > 1) line += " (+" + std::to_string(s.running.size() - 1) + ")";
+    }
+    const size_t columns = Columns();
+    if (line.size() > columns) line.resize(columns);
+    // On a terminal: back to the start, the line, then erase what a longer line left.
+    std::fprintf(stderr, "%s%s%s", tty_ ? "\r" : "", line.c_str(), tty_ ? "\x1b[K" : "\n");
     if (tty_ && s.finished) std::fprintf(stderr, "\n");
     std::fflush(stderr);
   }
 
  private:
+  // The terminal's width less one (a full line would wrap on some terminals); 160 otherwise.
+  size_t Columns() const {
+    struct winsize ws {};
+    if (tty_ && ::ioctl(2, TIOCGWINSZ, &ws) == 0 && ws.ws_col > 20) return ws.ws_col - 1;
+    return 160;
+  }
+
   bool tty_;
   std::chrono::steady_clock::time_point last_{};
 };
@@ -208,6 +248,8 @@ Result<StudyInput> BuildStudy(const ServeOptions& options) {
 }
 
 nlohmann::json SnapshotJson(const Snapshot& s) {
+  nlohmann::json running = nlohmann::json::array();
+  for (const auto& r : s.running) running.push_back(RunningJobJson(r));
   nlohmann::json stages = nlohmann::json::object();
   for (const auto& [name, c] : s.by_stage) {
     stages[name] = {
@@ -225,15 +267,15 @@ nlohmann::json SnapshotJson(const Snapshot& s) {
           {"workers_alive", s.workers_alive},
           {"protocol_errors", s.protocol_errors},
           {"peers_banned", s.peers_banned},
-          {"curve",
-           s.curve ? nlohmann::json{{"accepted", s.curve_accepted},
-                                    {"refused", s.curve_refused},
-                                    {"handshake_failures", s.handshake_failures}}
-                   : nlohmann::json(nullptr)},
+          {"curve", s.curve ? nlohmann::json{{"accepted", s.curve_accepted},
+                                             {"refused", s.curve_refused},
+                                             {"handshake_failures", s.handshake_failures}}
+                            : nlohmann::json(nullptr)},
           {"jobs_per_s", s.jobs_per_s},
           {"eta_s", s.eta_s},
           {"elapsed_s", s.elapsed_s},
-          {"finished", s.finished}};
+          {"finished", s.finished},
+          {"running", running}};
 }
 
 }  // namespace

@@ -51,7 +51,7 @@ struct StateStore::Statements {
   Statement done, result, metric, artifact;
   Statement end_pending, end_failed;
   Statement blocked, imported, worker, event, spec;
-  Statement episode, curve, perception;
+  Statement episode, curve, perception, progress;
 };
 
 namespace {
@@ -135,6 +135,10 @@ Result<std::unique_ptr<StateStore>> StateStore::Open(const std::string& db_path)
   VABS_PREP(perception,
             "INSERT OR REPLACE INTO perception_metrics(job_key, variant, training_seed, name, value)"
             " SELECT key, variant, coalesce(training_seed, 0), ?2, ?3 FROM jobs WHERE id=?1");
+  VABS_PREP(progress,
+            "INSERT OR REPLACE INTO job_progress(job_id, job_key, attempt, worker, step,"
+            " total_steps, loss, samples_per_s, eta_s, updated_at)"
+            " VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10)");
 #undef VABS_PREP
   store->st_ = std::move(st);
   store->Tick();
@@ -485,6 +489,21 @@ Status StateStore::AddProtocolEvents(const std::map<std::string, int64_t>& count
     VABS_RETURN_IF_ERROR(st_->event.Bind(1, kind).Bind(2, n).Run());
   }
   return Status::Ok();
+}
+
+Status StateStore::WriteProgress(int64_t id, const std::string& key, const ProgressRow& p) {
+  VABS_RETURN_IF_ERROR(Begin());
+  return st_->progress.Bind(1, id)
+      .Bind(2, key)
+      .Bind(3, p.attempt)
+      .Bind(4, p.worker)
+      .Bind(5, p.step)
+      .Bind(6, p.total_steps)
+      .Bind(7, p.loss)
+      .Bind(8, p.samples_per_s)
+      .Bind(9, p.eta_s)
+      .Bind(10, p.updated_at)
+      .Run();
 }
 
 Status StateStore::FinishStudy(int64_t study_id) {

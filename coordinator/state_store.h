@@ -48,6 +48,18 @@ struct Attempt {
 // lost before it started) and counts as neither.
 enum class AttemptEnd { kFailed, kLost, kPreempted, kInterrupted };
 
+// The latest accepted PROGRESS of an attempt (a job_progress row).
+struct ProgressRow {
+  int attempt = 0;
+  std::string worker;
+  int64_t step = 0;
+  int64_t total_steps = 0;
+  double loss = 0.0;
+  double samples_per_s = 0.0;
+  double eta_s = 0.0;
+  std::string updated_at;  // when the coordinator accepted it (NowIso)
+};
+
 // Not thread safe: the coordinator's loop thread owns it.
 class StateStore {
  public:
@@ -101,6 +113,9 @@ class StateStore {
   Status UpsertWorker(const std::string& id, const std::string& hostname, int threads,
                       const std::string& state, int64_t jobs_done);
   Status AddProtocolEvents(const std::map<std::string, int64_t>& counts);
+  // Replaces the job's progress row, inside the batch transaction (opened if none is): the
+  // caller batches updates so that progress never costs a commit of its own per message.
+  Status WriteProgress(int64_t id, const std::string& key, const ProgressRow& progress);
   Status FinishStudy(int64_t study_id);
 
   // Call once per loop iteration: refreshes the timestamp written into rows.

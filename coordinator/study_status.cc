@@ -12,6 +12,7 @@
 
 #include "coordinator/study_plan.h"
 #include "results/db.h"
+#include "results/progress.h"
 #include "results/schedule.h"
 
 namespace vabs::coordinator {
@@ -112,6 +113,7 @@ Result<nlohmann::json> ReadStudyStatus(const std::string& db_path) {
     nf.Bind(1, id);
     VABS_ASSIGN_OR_RETURN(bool has_count, nf.Step());
     s["failures_total"] = has_count ? nf.ColumnInt(0) : 0;
+    VABS_ASSIGN_OR_RETURN(s["running"], results::ReadRunningJobs(*db, id));
     out["studies"].push_back(s);
   }
   auto counts = [&](const char* sql) -> Result<nlohmann::json> {
@@ -128,6 +130,49 @@ Result<nlohmann::json> ReadStudyStatus(const std::string& db_path) {
                         counts("SELECT state, count(*) FROM workers GROUP BY state"));
   VABS_ASSIGN_OR_RETURN(out["protocol_events"], counts("SELECT kind, count FROM protocol_events"));
   out["coordinator"] = CoordinatorHolding(db_path);
+  return out;
+}
+
+std::string FormatSeconds(double s) {
+  if (s < 0) return "?";
+  char buf[32];
+  if (s < 60)
+    std::snprintf(buf, sizeof(buf), "%.0fs", s);
+  else if (s < 3600)
+    std::snprintf(buf, sizeof(buf), "%dm%02ds", int(s) / 60, int(s) % 60);
+  else
+    std::snprintf(buf, sizeof(buf), "%dh%02dm", int(s) / 3600, (int(s) / 60) % 60);
+  return buf;
+}
+
+std::string FormatRunningJob(const nlohmann::json& job) {
+  auto text = [&job](const char* field) {
+    return job.contains(field) && job[field].is_string() ? job[field].get<std::string>() : "";
+  };
+  auto number = [&job](const char* field) {
+    return job.contains(field) && job[field].is_number() ? job[field].get<double>() : 0.0;
+  };
+  std::string out = text("stage");
+  if (out.empty()) out = "job " + text("key").substr(0, 12);
+  if (!text("variant").empty()) out += " " + text("variant");
+  if (job.contains("training_seed") && job["training_seed"].is_number()) {
+    out += " s" + std::to_string(job["training_seed"].get<int64_t>());
+  }
+  if (!job.contains("step") || !job["step"].is_number()) return out + " (no progress yet)";
+  const int64_t step = job["step"].get<int64_t>();
+  const int64_t total = job.value("total_steps", int64_t{0});
+  out += " " + std::to_string(step) + "/" + std::to_string(total);
+  char buf[64];
+  if (const double loss = number("loss"); loss != 0) {
+    std::snprintf(buf, sizeof(buf), " loss %.3g", loss);
+    out += buf;
+  }
+  if (const double rate = number("samples_per_s"); rate > 0) {
+    std::snprintf(buf, sizeof(buf), " %.0f samples/s", rate);
+    out += buf;
+  }
+  // Kinds without an estimate report 0; a finished count needs none.
+  if (const double eta = number("eta_s"); eta > 0) out += " ETA " + FormatSeconds(eta);
   return out;
 }
 
@@ -176,6 +221,21 @@ std::string FormatStudyStatus(const nlohmann::json& status) {
                     m["ratio"].get<double>(), m["job_seconds"].get<double>(),
                     m["worker_threads"].get<int>(), m["critical_path_s"].get<double>());
       out << line;
+    }
+    const auto running = s.value("running", nlohmann::json::array());
+    constexpr size_t kListed = 20;
+    for (size_t i = 0; i < running.size() && i < kListed; ++i) {
+      const auto& r = running[i];
+      out << "  running " << r["key"].get<std::string>().substr(0, 12) << " on "
+          << (r["worker"].get<std::string>().empty() ? "?" : r["worker"].get<std::string>()) << ": "
+          << FormatRunningJob(r);
+      if (r["age_s"].is_number()) {
+        out << " (updated " << FormatSeconds(std::max(0.0, r["age_s"].get<double>())) << " ago)";
+      }
+      out << "\n";
+    }
+    if (running.size() > kListed) {
+      out << "  ... and " << running.size() - kListed << " more running jobs\n";
     }
     for (const auto& f : s["failures"]) {
       out << "  failed " << f["key"].get<std::string>().substr(0, 12) << " ("

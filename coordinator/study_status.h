@@ -9,11 +9,20 @@
 namespace vabs::coordinator {
 
 // {"db", "studies": [{"name", "finished", "jobs": {"pending", "running", "done", "failed",
-// "total"}, "stages": {stage: {state: n}}, "failures": [{"key", "stage", "error"}...]}],
+// "total"}, "stages": {stage: {state: n}}, "failures": [{"key", "stage", "error"}...],
+// "running": [the running jobs with their latest committed progress, results/progress.h]}],
 // "workers": {state: n}, "protocol_events": {kind: n}}. NotFound if the file is missing.
 Result<nlohmann::json> ReadStudyStatus(const std::string& db_path);
 
-// The status as a table for people: one line per stage with its counts.
+// The status as a table for people: one line per stage with its counts, then the running jobs.
 std::string FormatStudyStatus(const nlohmann::json& status);
+
+// One running job (an object of the "running" list) for people, e.g.
+// "train_policy priv6 s1 240/400 loss 0.091 372 samples/s ETA 41s"; loss, samples/s and ETA
+// are left out where the kind reports none, and a job without progress yet says so.
+std::string FormatRunningJob(const nlohmann::json& job);
+
+// Seconds as "41s", "6m02s" or "2h05m"; "?" when negative (unknown).
+std::string FormatSeconds(double s);
 
 }  // namespace vabs::coordinator

@@ -17,6 +17,7 @@ struct ProgressUpdate {
   int64_t total_steps = 0;
   double loss = 0.0;
   double eta_s = 0.0;
+  double samples_per_s = 0.0;  // training samples (images) per second; 0: not measured
 };
 
 // What the runner gives a job. Owned by the caller, valid for the duration of RunJob.

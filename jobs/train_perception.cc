@@ -225,7 +225,8 @@ Result<proto::JobResult> RunTrainPerception(const proto::JobSpec& spec, const Jo
     }
     if ((it + 1) % 10 == 0 || last) {
       const double elapsed = std::chrono::duration<double>(Clock::now() - start).count();
-      context.Report({it + 1, iterations, loss, elapsed / (it + 1) * (iterations - it - 1)});
+      context.Report({it + 1, iterations, loss, elapsed / (it + 1) * (iterations - it - 1),
+                      double(options.batch) * (it + 1) / std::max(elapsed, 1e-9)});
     }
   }
   const double train_s = std::chrono::duration<double>(Clock::now() - start).count();

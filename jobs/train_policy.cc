@@ -292,7 +292,8 @@ Result<proto::JobResult> RunTrainPolicy(const proto::JobSpec& spec, const JobCon
     const double elapsed = std::chrono::duration<double>(Clock::now() - start).count();
     if ((it + 1) % 10 == 0 || last) {
       const double per_it = elapsed / double(it + 1 - resumed_from);
-      context.Report({it + 1, iterations, batch_loss, per_it * double(iterations - it - 1)});
+      context.Report({it + 1, iterations, batch_loss, per_it * double(iterations - it - 1),
+                      double(batch) / std::max(per_it, 1e-9)});
     }
     if (Clock::now() - last_checkpoint > std::chrono::seconds(60) && !last) {
       std::error_code ec;

@@ -7,6 +7,7 @@ add_library(vabs_results STATIC
   report.cc
   dashboard.cc
   cost_table.cc
+  progress.cc
   commands.cc)
 add_library(vabs::results ALIAS vabs_results)
 target_link_libraries(vabs_results PUBLIC vabs_shared nlohmann_json::nlohmann_json

@@ -8,6 +8,7 @@
 #include <mutex>
 #include <thread>
 
+#include "results/progress.h"
 #include "results/report.h"
 #include "shared/log.h"
 
@@ -30,11 +31,15 @@ const char* kDashboardPage = R"html(<!DOCTYPE html>
 #bar-done { background: #2e7d32; }
 #bar-failed { background: #c62828; }
 #updated { font-size: 12px; color: #777; }
+.pbar { display: inline-block; width: 8em; height: 8px; background: #e0e0e0; border-radius: 4px;
+        vertical-align: middle; margin-right: 0.5em; overflow: hidden; }
+.pbar div { height: 8px; background: #1565c0; }
 </style></head><body>
 <h1 id="title">vabs dashboard</h1>
 <div id="progress"></div>
 <div id="bar"><div id="bar-done" title="done"></div><div id="bar-failed" title="failed"></div></div>
 <div id="updated">loading...</div>
+<div id="running"></div>
 <div id="report"></div>
 <script>
 "use strict";
@@ -78,12 +83,60 @@ function showStatus(s) {
   document.getElementById("bar-failed").style.width = share(jobs.failed);
   if (s.study) document.getElementById("title").textContent = "vabs: " + s.study;
 }
+// Running jobs: step / total as a bar, loss, samples/s, ETA (from the coordinator's PROGRESS).
+function showRunning(running) {
+  const box = document.getElementById("running");
+  box.replaceChildren();
+  if (!running || running.length === 0) return;
+  const h = document.createElement("h2");
+  h.textContent = "Running jobs (" + running.length + ")";
+  box.appendChild(h);
+  const table = document.createElement("table");
+  table.id = "running-table";
+  const head = table.createTHead().insertRow();
+  for (const title of ["job", "worker", "progress", "loss", "samples / s", "ETA", "updated"]) {
+    const th = document.createElement("th");
+    th.textContent = title;
+    head.appendChild(th);
+  }
+  const body = table.createTBody();
+  const num = v => typeof v === "number" && isFinite(v);
+  for (const r of running) {
+    const row = body.insertRow();
+    row.dataset.key = r.key;
+    let label = r.stage || r.key.slice(0, 12);
+    if (r.variant) label += " " + r.variant;
+    if (num(r.training_seed)) label += " s" + r.training_seed;
+    row.insertCell().textContent = label;
+    row.insertCell().textContent = r.worker || "-";
+    const cell = row.insertCell();
+    cell.className = "progress";
+    if (num(r.step) && num(r.total_steps)) {
+      const pct = r.total_steps > 0 ? 100 * r.step / r.total_steps : 0;
+      const bar = document.createElement("span");
+      bar.className = "pbar";
+      const fill = document.createElement("div");
+      fill.style.width = pct.toFixed(1) + "%";
+      bar.appendChild(fill);
+      cell.appendChild(bar);
+      cell.appendChild(document.createTextNode(r.step + "/" + r.total_steps + " (" + pct.toFixed(0) + "%)"));
+    } else {
+      cell.textContent = "no progress yet";
+    }
+    row.insertCell().textContent = num(r.loss) && r.loss !== 0 ? r.loss.toPrecision(3) : "-";
+    row.insertCell().textContent = num(r.samples_per_s) && r.samples_per_s > 0 ? r.samples_per_s.toFixed(0) : "-";
+    row.insertCell().textContent = num(r.eta_s) && r.eta_s > 0 ? fmtSeconds(r.eta_s) : "-";
+    row.insertCell().textContent = num(r.age_s) ? fmtSeconds(r.age_s) + " ago" : "-";
+  }
+  box.appendChild(table);
+}
 async function poll() {
   try {
     const [status, fragment] = await Promise.all([
       fetch("/api/status", {cache: "no-store"}).then(r => r.json()),
       fetch("/api/fragment", {cache: "no-store"}).then(r => r.text())]);
     showStatus(status);
+    showRunning(status.running);
     document.getElementById("report").innerHTML = fragment;
     document.getElementById("updated").textContent = "updated " + new Date().toLocaleTimeString();
     document.body.dataset.loaded = "true";
@@ -300,6 +353,7 @@ Result<json> StudyStatusFromDb(Db& db) {
   VABS_ASSIGN_OR_RETURN(bool has_study, study.Step());
   status["study"] = has_study ? study.ColumnText(0) : "";
   status["finished"] = (has_study && study.ColumnInt(1) != 0) || (total > 0 && finished == total);
+  VABS_ASSIGN_OR_RETURN(status["running"], ReadRunningJobs(db));
   return status;
 }
 

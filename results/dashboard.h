@@ -21,7 +21,8 @@ bool IsLoopbackHost(const std::string& host);
 struct DashboardOptions {
   std::string host = "127.0.0.1";  // loopback unless told otherwise (DESIGN §5)
   int port = 0;                    // 0 = an ephemeral port; see DashboardServer::port()
-  // Live progress as a JSON object text (jobs by state, workers alive, jobs/s, ETA), called
+  // Live progress as a JSON object text (jobs by state, workers alive, jobs/s, ETA, the
+  // "running" jobs with their progress, as StudyStatusFromDb), called
   // from the server's threads: must be thread safe. Empty: progress is read from the file.
   std::function<std::string()> live_status;
   int poll_ms = 2000;  // how often the page refreshes
@@ -60,7 +61,8 @@ class DashboardServer {
 };
 
 // Progress read from the study file: {"source": "db", "jobs": {state: n}, "total",
-// "done", "failed", "workers_alive", "jobs_per_s", "eta_s", "finished"}.
+// "done", "failed", "workers_alive", "jobs_per_s", "eta_s", "finished", "running": [the
+// running jobs with their latest committed progress, results/progress.h]}.
 Result<nlohmann::json> StudyStatusFromDb(Db& db);
 
 // The report as the JSON object /api/tables serves.

@@ -401,6 +401,22 @@ LEFT JOIN moments m ON m.variant = c.variant AND m.town = c.town
 LEFT JOIN seed_counts k ON k.variant = c.variant AND k.town = c.town
   AND k.weather_split = c.weather_split AND k.density = c.density;
 )sql",
+      // v6: the latest progress of each job's latest attempt (issue 13), as the coordinator
+      // last committed it; `vabs status` and the dashboard show it for the running jobs.
+      R"sql(
+CREATE TABLE job_progress (
+  job_id        INTEGER PRIMARY KEY REFERENCES jobs(id),
+  job_key       TEXT NOT NULL,
+  attempt       INTEGER NOT NULL,     -- the attempt it belongs to (jobs.attempts while running)
+  worker        TEXT,
+  step          INTEGER NOT NULL,
+  total_steps   INTEGER NOT NULL,
+  loss          REAL,                 -- 0: the kind reports no loss
+  samples_per_s REAL,                 -- 0: the kind measures no throughput
+  eta_s         REAL,
+  updated_at    TEXT NOT NULL
+);
+)sql",
   };
   return kMigrations;
 }

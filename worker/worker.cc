@@ -118,8 +118,12 @@ class ComputeThread {
     return o;
   }
 
-  // Latest progress of the running job, once.
-  std::optional<jobs::ProgressUpdate> TakeProgress() {
+  // Latest progress of the running job (with its lease), once.
+  struct LeaseProgress {
+    std::string lease;
+    jobs::ProgressUpdate update;
+  };
+  std::optional<LeaseProgress> TakeProgress() {
     std::lock_guard<std::mutex> lock(mu_);
     auto p = progress_;
     progress_.reset();
@@ -157,9 +161,11 @@ class ComputeThread {
     context.store_root = assign.store_root();
     context.threads = threads_;
     context.cancelled = &cancelled_;
-    context.progress = [this](const jobs::ProgressUpdate& p) {
+    // Tagged with its lease: an update the coordinator has not seen when the job ends must
+    // never go out under the next job's lease.
+    context.progress = [this, lease = assign.lease_token()](const jobs::ProgressUpdate& p) {
       std::lock_guard<std::mutex> lock(mu_);
-      progress_ = p;
+      progress_ = LeaseProgress{lease, p};
     };
     std::optional<ArtifactStore> store;
     std::string staging;
@@ -216,7 +222,7 @@ class ComputeThread {
   std::atomic<bool> cancelled_{false};
   std::deque<proto::Assign> queue_;
   std::vector<Outcome> outcomes_;
-  std::optional<jobs::ProgressUpdate> progress_;
+  std::optional<LeaseProgress> progress_;
   std::thread thread_;  // last: starts after the members it uses
 };
 
@@ -366,18 +372,26 @@ class Session {
     for (const auto& token : leases_) hb->add_lease_tokens(token);
     for (const auto& [token, u] : unacked_) hb->add_lease_tokens(token);
     Send(env);
-    auto progress = compute_->TakeProgress();
-    if (!leases_.empty() && progress) {
-      proto::Envelope penv;
-      auto* p = penv.mutable_progress();
-      p->set_lease_token(leases_.front());
-      p->set_step(progress->step);
-      p->set_total_steps(progress->total_steps);
-      p->set_loss(progress->loss);
-      p->set_eta_s(progress->eta_s);
-      Send(penv);
-    }
+    SendProgress();
     next_heartbeat_ = now + options_.heartbeat_interval;
+  }
+
+  // The running job's latest progress, if it has news and its lease is still held.
+  void SendProgress() {
+    auto progress = compute_->TakeProgress();
+    if (!progress || std::find(leases_.begin(), leases_.end(), progress->lease) == leases_.end()) {
+      return;
+    }
+    const jobs::ProgressUpdate& u = progress->update;
+    proto::Envelope env;
+    auto* p = env.mutable_progress();
+    p->set_lease_token(progress->lease);
+    p->set_step(u.step);
+    p->set_total_steps(u.total_steps);
+    p->set_loss(u.loss);
+    p->set_eta_s(u.eta_s);
+    p->set_samples_per_s(u.samples_per_s);
+    Send(env);
   }
 
   // Re-sends the results not acknowledged: all of them (after a reconnect), or those
@@ -484,6 +498,9 @@ class Session {
       for (auto& outcome : compute_->Take()) {
         if (revoked_.erase(outcome.lease) > 0) continue;  // the coordinator dropped it
         if (!outcome.result && Terminating()) continue;   // HandBack releases it
+        // The last update goes before the RESULT (one connection keeps the order), so the
+        // coordinator records where the job ended, not where the last heartbeat found it.
+        if (outcome.result) SendProgress();
         leases_.erase(std::remove(leases_.begin(), leases_.end(), outcome.lease), leases_.end());
         proto::Envelope env;
         if (outcome.result) {

@@ -1,7 +1,8 @@
 // Headless Chromium (Debian's, through playwright-core) over the vabs dashboard; saves
 // screenshots in OUT_DIR.
 //   local:   the dashboard of a running `vabs local` study (synthetic jobs, so no episodes):
-//            live progress, workers, Table I and the planned Table III blocks.
+//            live progress, workers, the running jobs, Table I and the planned Table III
+//            blocks.
 //   fixture: `vabs dashboard` over the results tests' fixture study in progress: table values
 //            and charts; then the study finishes (the file is replaced by the finished one)
 //            and the page fills in by itself.
@@ -69,6 +70,17 @@ try {
     await page.waitForFunction((d) => Number(document.querySelector("#jobs-done b").textContent) > d,
                                done, { timeout: 30000 });
     assert.ok(await page.locator("#stage-evaluate").count() === 1, "per-stage progress shown");
+    // The running jobs, one row each, and one of them with its progress bar (the hash chains
+    // report their step; a job shows it between a heartbeat and its end).
+    const heads = await (await page.waitForFunction(() => {
+      const t = document.querySelector("#running-table");
+      return t && t.tBodies[0].rows.length > 0 && [...t.tHead.rows[0].cells].map((c) => c.textContent);
+    }, null, { timeout: 20000 })).jsonValue();
+    assert.deepEqual(heads, ["job", "worker", "progress", "loss", "samples / s", "ETA", "updated"]);
+    const cell = await (await page.waitForFunction(
+      () => document.querySelector("#running-table td.progress .pbar")?.parentElement.textContent,
+      null, { timeout: 20000 })).jsonValue();
+    assert.match(cell, /^\d+\/\d+ \(\d+%\)$/, "progress cell: " + cell);
     // Table I from the study's spec; Table III blocks planned for every variant, no episodes
     // yet (the quick study's jobs are synthetic).
     const tableI = await page.$$eval("table[data-table=table1] tbody tr",

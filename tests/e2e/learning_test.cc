@@ -93,6 +93,14 @@ TEST(Learning, TinyStudyRunsTheRealJobsThroughVabsLocal) {
             1);
   EXPECT_GE(Count(**db, "SELECT count(*) FROM episodes"), 1);
   EXPECT_GE(Count(**db, "SELECT count(*) FROM training_curves"), 1);
+  // Progress (issue 13): the worker's last PROGRESS goes out before its RESULT, so the file
+  // holds where training ended (4 of 4 iterations) and its throughput, of that attempt.
+  EXPECT_EQ(Count(**db,
+                  "SELECT count(*) FROM job_progress p JOIN jobs j ON j.id = p.job_id"
+                  " WHERE j.stage = 'train_policy' AND j.variant = 'priv6'"
+                  " AND p.attempt = j.attempts AND p.step = 4 AND p.total_steps = 4"
+                  " AND p.samples_per_s > 0 AND p.loss > 0"),
+            1);
 
   // The privileged abstraction in the store: the control set's frames, reduced to 6 classes.
   const Job* abstract = Find(jobs, "abstract", "priv6");

@@ -81,6 +81,51 @@ TEST_F(DashboardTest, ServesThePageStatusAndTables) {
   EXPECT_FALSE(client.Get("/api/status"));
 }
 
+// A running job's committed progress reaches the DB-only status (a dashboard in another
+// process than the coordinator's), and the page has the table that shows it.
+TEST_F(DashboardTest, StatusListsRunningJobsWithTheirProgress) {
+  {
+    auto db = Db::Open(path_);
+    ASSERT_TRUE(db.ok());
+    ASSERT_TRUE((*db)
+                    ->Exec("INSERT INTO jobs(key, kind, kind_version, seed, spec, state, attempts,"
+                           " worker, created_at, stage, variant, training_seed) VALUES ('run1',"
+                           " 'train_policy', 1, 4, x'', 'running', 2, 'w7', '2026-01-01', "
+                           "'train_policy', 'std6', 4), ('run2', 'evaluate', 1, 5, x'', 'running',"
+                           " 1, 'w8', '2026-01-01', 'evaluate', 'std6', 4);"
+                           "INSERT INTO job_progress SELECT id, key, 2, 'w7', 240, 400, 0.091,"
+                           " 372.0, 41.0, strftime('%Y-%m-%dT%H:%M:%fZ', 'now') FROM jobs"
+                           " WHERE key = 'run1'")
+                    .ok());
+  }
+  DashboardServer server(path_, {});
+  auto port = server.Start();
+  ASSERT_TRUE(port.ok()) << port.status().ToString();
+  httplib::Client client("127.0.0.1", *port);
+  auto page = client.Get("/");
+  ASSERT_TRUE(page);
+  EXPECT_NE(page->body.find("table.id = \"running-table\""), std::string::npos);
+  EXPECT_NE(page->body.find("showRunning(status.running)"), std::string::npos);
+  auto status = client.Get("/api/status");
+  ASSERT_TRUE(status);
+  ASSERT_EQ(status->status, 200) << status->body;
+  const json s = json::parse(status->body);
+  ASSERT_EQ(s["running"].size(), 2u) << s.dump();
+  const json& r = s["running"][0];
+  EXPECT_EQ(r["key"], "run1");
+  EXPECT_EQ(r["stage"], "train_policy");
+  EXPECT_EQ(r["variant"], "std6");
+  EXPECT_EQ(r["training_seed"], 4);
+  EXPECT_EQ(r["worker"], "w7");
+  EXPECT_EQ(r["step"], 240);
+  EXPECT_EQ(r["total_steps"], 400);
+  EXPECT_DOUBLE_EQ(r["loss"].get<double>(), 0.091);
+  EXPECT_DOUBLE_EQ(r["samples_per_s"].get<double>(), 372.0);
+  EXPECT_DOUBLE_EQ(r["eta_s"].get<double>(), 41.0);
+  EXPECT_EQ(s["running"][1]["key"], "run2");
+  EXPECT_TRUE(s["running"][1]["step"].is_null());
+}
+
 // The tables fill in as results arrive: a poll after new episode rows sees them (the
 // server's report cache is keyed on the results, not on time).
 TEST(Dashboard, TablesFillInAsResultsArrive) {

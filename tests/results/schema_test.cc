@@ -9,6 +9,7 @@
 #include <filesystem>
 
 #include "results/db.h"
+#include "results/progress.h"
 #include "results/report.h"
 #include "study_fixture.h"
 
@@ -45,6 +46,91 @@ TEST(Schema, UpgradesAVersion1File) {
   auto upgraded = OpenStudyForReading(path);
   ASSERT_TRUE(upgraded.ok()) << upgraded.status().ToString();
   EXPECT_EQ(*(*upgraded)->QueryInt("SELECT count(*) FROM seed_stats WHERE variant = 'cilrs'"), 4);
+}
+
+// A file as a vabs of schema version 5 left it (before job_progress), with one study whose
+// first job runs and second is done.
+void WriteVersion5File(const std::string& path) {
+  sqlite3* raw = nullptr;
+  ASSERT_EQ(sqlite3_open(path.c_str(), &raw), SQLITE_OK);
+  for (int v = 1; v <= 5; ++v) {
+    ASSERT_EQ(sqlite3_exec(raw, Migrations()[v - 1].c_str(), nullptr, nullptr, nullptr), SQLITE_OK)
+        << "migration " << v;
+    const std::string row =
+        "INSERT INTO schema_version VALUES (" + std::to_string(v) + ", '2026-01-01T00:00:00Z')";
+    ASSERT_EQ(sqlite3_exec(raw, row.c_str(), nullptr, nullptr, nullptr), SQLITE_OK);
+  }
+  const char* rows = R"sql(
+INSERT INTO studies(id, name, seed, spec_text, spec_sha256, created_at)
+  VALUES (1, 'old', 1, '', '', '2026-01-01T00:00:00Z');
+INSERT INTO jobs(id, key, kind, kind_version, seed, spec, state, attempts, worker, created_at,
+                 stage, variant, training_seed)
+  VALUES (1, 'k1', 'train_policy', 1, 1, x'', 'running', 1, 'w1', '2026-01-01T00:00:00Z',
+          'train_policy', 'priv6', 1),
+         (2, 'k2', 'train_policy', 1, 2, x'', 'done', 1, 'w1', '2026-01-01T00:00:00Z',
+          'train_policy', 'priv6', 2);
+INSERT INTO study_jobs VALUES (1, 'k1'), (1, 'k2');
+)sql";
+  ASSERT_EQ(sqlite3_exec(raw, rows, nullptr, nullptr, nullptr), SQLITE_OK);
+  sqlite3_close(raw);
+}
+
+TEST(Schema, UpgradesAVersion5FileToJobProgress) {
+  const std::string path = testing::MakeTempDir() + "/v5.db";
+  WriteVersion5File(path);
+  // `vabs status` on the old file (read-only, no upgrade): the running job, no progress.
+  {
+    OpenOptions ro;
+    ro.read_only = true;
+    auto db = Db::Open(path, ro);
+    ASSERT_TRUE(db.ok()) << db.status().ToString();
+    EXPECT_EQ(*SchemaVersion(**db), 5);
+    auto running = ReadRunningJobs(**db);
+    ASSERT_TRUE(running.ok()) << running.status().ToString();
+    ASSERT_EQ(running->size(), 1u) << running->dump();
+    EXPECT_EQ((*running)[0]["key"], "k1");
+    EXPECT_EQ((*running)[0]["variant"], "priv6");
+    EXPECT_EQ((*running)[0]["training_seed"], 1);
+    EXPECT_TRUE((*running)[0]["step"].is_null());
+  }
+  // A writer migrates it: job_progress appears, the old rows stay.
+  {
+    auto db = Db::Open(path);
+    ASSERT_TRUE(db.ok()) << db.status().ToString();
+    EXPECT_EQ(*SchemaVersion(**db), 6);
+    EXPECT_EQ(*(*db)->QueryInt("SELECT count(*) FROM job_progress"), 0);
+    EXPECT_EQ(*(*db)->QueryInt("SELECT count(*) FROM jobs"), 2);
+    ASSERT_TRUE((*db)
+                    ->Exec("INSERT INTO job_progress VALUES (1, 'k1', 1, 'w1', 240, 400, 0.091,"
+                           " 372.0, 41.0, strftime('%Y-%m-%dT%H:%M:%fZ', 'now'));"
+                           // an earlier attempt's row is not the running attempt's progress
+                           "INSERT INTO job_progress VALUES (2, 'k2', 0, 'w0', 5, 400, 1.0,"
+                           " 300.0, 90.0, '2026-01-01T00:00:00Z')")
+                    .ok());
+  }
+  auto reader = OpenStudyForReading(path);
+  ASSERT_TRUE(reader.ok()) << reader.status().ToString();
+  auto running = ReadRunningJobs(**reader);
+  ASSERT_TRUE(running.ok()) << running.status().ToString();
+  ASSERT_EQ(running->size(), 1u);
+  const auto& r = (*running)[0];
+  EXPECT_EQ(r["step"], 240);
+  EXPECT_EQ(r["total_steps"], 400);
+  EXPECT_DOUBLE_EQ(r["loss"].get<double>(), 0.091);
+  EXPECT_DOUBLE_EQ(r["samples_per_s"].get<double>(), 372.0);
+  EXPECT_DOUBLE_EQ(r["eta_s"].get<double>(), 41.0);
+  EXPECT_GE(r["age_s"].get<double>(), 0.0);
+  EXPECT_LT(r["age_s"].get<double>(), 60.0);
+  // A new attempt that has not reported yet shows no progress, not the old attempt's.
+  {
+    auto db = Db::Open(path);
+    ASSERT_TRUE(db.ok());
+    ASSERT_TRUE((*db)->Exec("UPDATE jobs SET attempts = 2 WHERE id = 1").ok());
+  }
+  auto again = ReadRunningJobs(**reader);
+  ASSERT_TRUE(again.ok());
+  ASSERT_EQ(again->size(), 1u);
+  EXPECT_TRUE((*again)[0]["step"].is_null()) << again->dump();
 }
 
 TEST(Schema, RefusesANewerFile) {
