@@ -93,6 +93,7 @@ function showRunning(running) {
   box.appendChild(h);
   const table = document.createElement("table");
   table.id = "running-table";
+  table.className = "vabs";
   const head = table.createTHead().insertRow();
   for (const title of ["job", "worker", "progress", "loss", "samples / s", "ETA", "updated"]) {
     const th = document.createElement("th");
@@ -123,10 +124,15 @@ function showRunning(running) {
     } else {
       cell.textContent = "no progress yet";
     }
-    row.insertCell().textContent = num(r.loss) && r.loss !== 0 ? r.loss.toPrecision(3) : "-";
-    row.insertCell().textContent = num(r.samples_per_s) && r.samples_per_s > 0 ? r.samples_per_s.toFixed(0) : "-";
-    row.insertCell().textContent = num(r.eta_s) && r.eta_s > 0 ? fmtSeconds(r.eta_s) : "-";
-    row.insertCell().textContent = num(r.age_s) ? fmtSeconds(r.age_s) + " ago" : "-";
+    const figure = text => {
+      const c = row.insertCell();
+      c.className = "num";
+      c.textContent = text;
+    };
+    figure(num(r.loss) && r.loss !== 0 ? r.loss.toPrecision(3) : "-");
+    figure(num(r.samples_per_s) && r.samples_per_s > 0 ? r.samples_per_s.toFixed(0) : "-");
+    figure(num(r.eta_s) && r.eta_s > 0 ? fmtSeconds(r.eta_s) : "-");
+    figure(num(r.age_s) ? fmtSeconds(r.age_s) + " ago" : "-");
   }
   box.appendChild(table);
 }
