@@ -715,6 +715,14 @@ struct Coordinator::Impl {
                      p.lease_token() + " is held by " + lease.attempt.worker);
       return;
     }
+    AcceptProgress(lease, p, who, now);
+  }
+
+  // Keeps `p` as the lease's latest progress if its values can be right, else counts the
+  // refusal (naming `who` and the field) and keeps what was there.
+  void AcceptProgress(Lease& lease, const proto::Progress& p, const std::string& who,
+                      Clock::time_point now) {
+    const Job& job = jobs[lease.job];
     if (const std::string bad = BadProgressField(p); !bad.empty()) {
       CountEvent("bad_progress",
                  who + ": PROGRESS of job " + job.key.substr(0, 12) + " refused: " + bad);
@@ -771,6 +779,8 @@ struct Coordinator::Impl {
                      (msg.worker_id().empty() ? w.id : msg.worker_id()));
       return Status::Ok();
     }
+    // Where the job ended, if no heartbeat carried it; written with the result's batch.
+    if (msg.has_progress()) AcceptProgress(it->second, msg.progress(), "worker " + w.id, now);
     const Lease lease = it->second;
     Unrestore(it->second);
     leases.erase(it);

@@ -108,6 +108,8 @@ Status CheckEnvelope(const proto::Envelope& e) {
     case proto::Envelope::kResult:
       VABS_RETURN_IF_ERROR(
           CheckLength("result.lease_token", e.result().lease_token(), kMaxIdBytes));
+      VABS_RETURN_IF_ERROR(CheckLength("result.progress.lease_token",
+                                       e.result().progress().lease_token(), kMaxIdBytes));
       return CheckLength("result.worker_id", e.result().worker_id(), kMaxIdBytes);
     case proto::Envelope::kRelease:
       VABS_RETURN_IF_ERROR(

@@ -118,13 +118,15 @@ class ComputeThread {
     return o;
   }
 
-  // Latest progress of the running job (with its lease), once.
+  // Latest progress of the running job (with its lease), once; with `lease`, only if it is
+  // that lease's.
   struct LeaseProgress {
     std::string lease;
     jobs::ProgressUpdate update;
   };
-  std::optional<LeaseProgress> TakeProgress() {
+  std::optional<LeaseProgress> TakeProgress(const std::string& lease = "") {
     std::lock_guard<std::mutex> lock(mu_);
+    if (!lease.empty() && progress_ && progress_->lease != lease) return std::nullopt;
     auto p = progress_;
     progress_.reset();
     return p;
@@ -382,16 +384,19 @@ class Session {
     if (!progress || std::find(leases_.begin(), leases_.end(), progress->lease) == leases_.end()) {
       return;
     }
-    const jobs::ProgressUpdate& u = progress->update;
     proto::Envelope env;
-    auto* p = env.mutable_progress();
-    p->set_lease_token(progress->lease);
+    FillProgress(*progress, env.mutable_progress());
+    Send(env);
+  }
+
+  static void FillProgress(const ComputeThread::LeaseProgress& from, proto::Progress* p) {
+    const jobs::ProgressUpdate& u = from.update;
+    p->set_lease_token(from.lease);
     p->set_step(u.step);
     p->set_total_steps(u.total_steps);
     p->set_loss(u.loss);
     p->set_eta_s(u.eta_s);
     p->set_samples_per_s(u.samples_per_s);
-    Send(env);
   }
 
   // Re-sends the results not acknowledged: all of them (after a reconnect), or those
@@ -498,9 +503,6 @@ class Session {
       for (auto& outcome : compute_->Take()) {
         if (revoked_.erase(outcome.lease) > 0) continue;  // the coordinator dropped it
         if (!outcome.result && Terminating()) continue;   // HandBack releases it
-        // The last update goes before the RESULT (one connection keeps the order), so the
-        // coordinator records where the job ended, not where the last heartbeat found it.
-        if (outcome.result) SendProgress();
         leases_.erase(std::remove(leases_.begin(), leases_.end(), outcome.lease), leases_.end());
         proto::Envelope env;
         if (outcome.result) {
@@ -508,6 +510,11 @@ class Session {
           r->set_lease_token(outcome.lease);
           r->set_worker_id(id_);
           *r->mutable_result() = std::move(*outcome.result);
+          // The update no heartbeat carried: the coordinator records where the job ended, not
+          // where the last heartbeat found it.
+          if (auto last = compute_->TakeProgress(outcome.lease)) {
+            FillProgress(*last, r->mutable_progress());
+          }
           ++jobs_done_;
           Unacked& u = unacked_[outcome.lease];
           u.frame = EncodeEnvelope(env);

@@ -58,9 +58,11 @@ class Client {
     Send(env);
   }
 
-  void SendResult() {
+  // A RESULT for the held lease, with the job's last progress if given (as a worker sends it).
+  void SendResult(std::optional<proto::Progress> last = std::nullopt) {
     proto::Envelope env;
     auto* r = env.mutable_result();
+    if (last) *r->mutable_progress() = *last;
     r->set_lease_token(assign_->lease_token());
     r->set_worker_id(id_);
     r->mutable_result()->set_key(assign_->job().key());
@@ -282,11 +284,17 @@ TEST(Progress, HolderUpdatesAreKeptAndBadOnesRefusedWhileTheStudyGoesOn) {
     EXPECT_EQ(ReadRow(options.db_path, key_b)->worker, "worker-b");
   }
 
-  // The coordinator still serves: the last update goes out before the result, as a worker
-  // sends it, and lands with the result's commit.
-  a.SendProgress(a.lease(), 10, 10, 0.25, 120.0, 0.0);
-  a.SendResult();
-  b.SendResult();
+  // The coordinator still serves. A result carries its job's last update (one no heartbeat
+  // took), which lands with the result's commit; a bad one is refused, the result kept.
+  proto::Progress ended;
+  ended.set_step(10);
+  ended.set_total_steps(10);
+  ended.set_loss(0.25);
+  ended.set_samples_per_s(120.0);
+  a.SendResult(ended);
+  proto::Progress bad = ended;
+  bad.set_loss(nan);
+  b.SendResult(bad);
   ASSERT_TRUE(until([&] { return a.shutdown() && b.shutdown(); }));
   serve.join();
   EXPECT_TRUE(run.ok()) << run.ToString();
@@ -296,12 +304,13 @@ TEST(Progress, HolderUpdatesAreKeptAndBadOnesRefusedWhileTheStudyGoesOn) {
   EXPECT_EQ(last.step, 10);
   EXPECT_EQ(last.total_steps, 10);
   EXPECT_DOUBLE_EQ(last.samples_per_s, 120.0);
+  EXPECT_EQ(ReadRow(options.db_path, key_b)->step, 2);
   created->reset();
   auto status = ReadStudyStatus(options.db_path);
   ASSERT_TRUE(status.ok());
   EXPECT_TRUE((*status)["studies"][0]["running"].empty());
   const auto& events = (*status)["protocol_events"];
-  EXPECT_EQ(events.value("bad_progress", 0), 4) << events.dump();
+  EXPECT_EQ(events.value("bad_progress", 0), 5) << events.dump();
   EXPECT_EQ(events.value("progress_from_non_holder", 0), 1) << events.dump();
   EXPECT_EQ(events.value("stale_progress", 0), 1) << events.dump();
   std::filesystem::remove_all(dir);
