@@ -23,8 +23,8 @@ struct CollectPlan {
   // a clear road ahead, and an agent that never saw it stays where NoCrash puts it. (Dropping
   // 0.5 s left 0.7 % of the frames with throttle at standstill.)
   int skip_first_steps = 2;
-  int record_every = 3;       // control set: a frame every 0.3 s
-  int max_steps = 600;        // an episode lasts at most 60 s (bounds the per-episode buffer)
+  int record_every = 3;  // control set: a frame every 0.3 s
+  int max_steps = 600;   // an episode lasts at most 60 s (bounds the per-episode buffer)
   bool three_cameras = true;
   // Waiting (< 0.5 m/s for over 0.5 s: a red light, a queue) is recorded at a tenth of the
   // rate. Recorded at the full rate it was 46 % of a 12,000-frame quick-study set (`vabs
@@ -89,10 +89,10 @@ Result<proto::JobResult> RunCollect(const proto::JobSpec& spec, const JobContext
   std::vector<Camera> cameras = {
       {sim::FrontCamera(p.image_width(), p.image_height()), CameraSlot::kCentre, 0.0}};
   if (plan.three_cameras) {
-    cameras.push_back({sim::SideCamera(30.0f, p.image_width(), p.image_height()),
-                       CameraSlot::kLeft, +1.0});
-    cameras.push_back({sim::SideCamera(-30.0f, p.image_width(), p.image_height()),
-                       CameraSlot::kRight, -1.0});
+    cameras.push_back(
+        {sim::SideCamera(30.0f, p.image_width(), p.image_height()), CameraSlot::kLeft, +1.0});
+    cameras.push_back(
+        {sim::SideCamera(-30.0f, p.image_width(), p.image_height()), CameraSlot::kRight, -1.0});
   }
 
   DatasetFormat format;
@@ -129,7 +129,9 @@ Result<proto::JobResult> RunCollect(const proto::JobSpec& spec, const JobContext
 
     episode_samples.clear();
     const int hold_steps =
-        plan.hold_max_steps > 0 ? static_cast<int>(erng.Int(plan.hold_min_steps, plan.hold_max_steps)) : 0;
+        plan.hold_max_steps > 0
+            ? static_cast<int>(erng.Int(plan.hold_min_steps, plan.hold_max_steps))
+            : 0;
     int standing_steps = 0;  // how long the ego has been standing, in steps
     int64_t standing_records = 0;
     for (int step = 0; step < plan.max_steps && !world.done(); ++step) {
@@ -159,7 +161,8 @@ Result<proto::JobResult> RunCollect(const proto::JobSpec& spec, const JobContext
           }
           s.speed_mps = static_cast<float>(world.ego().speed_mps);
           s.command = static_cast<uint8_t>(RecordedCommand(world.command()));
-          const double correction = cam.steer_sign * SideCameraSteerCorrection(world.ego().speed_mps);
+          const double correction =
+              cam.steer_sign * SideCameraSteerCorrection(world.ego().speed_mps);
           s.steer = static_cast<float>(std::clamp(clean.steer + correction, -1.0, 1.0));
           s.throttle = static_cast<float>(clean.throttle);
           s.brake = static_cast<float>(clean.brake);
@@ -178,8 +181,8 @@ Result<proto::JobResult> RunCollect(const proto::JobSpec& spec, const JobContext
       ++steps_total;
     }
     ++episodes;
-    const bool failed = world.outcome() != sim::Outcome::kRunning &&
-                        world.outcome() != sim::Outcome::kSuccess;
+    const bool failed =
+        world.outcome() != sim::Outcome::kRunning && world.outcome() != sim::Outcome::kSuccess;
     if (failed) {
       ++dropped_episodes;
       continue;

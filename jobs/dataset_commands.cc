@@ -2,14 +2,13 @@
 // starts and turns — so a user can see what a policy will learn from before training it.
 #include "jobs/dataset_commands.h"
 
+#include <CLI/CLI.hpp>
 #include <cmath>
 #include <cstdio>
 #include <map>
+#include <nlohmann/json.hpp>
 #include <set>
 #include <string>
-
-#include <CLI/CLI.hpp>
-#include <nlohmann/json.hpp>
 
 #include "jobs/dataset/shard.h"
 
@@ -49,11 +48,16 @@ void Add(const Sample& s, Stats* st) {
 
 std::string CommandName(int c) {
   switch (c) {
-    case 2: return "follow";
-    case 3: return "left";
-    case 4: return "right";
-    case 5: return "straight";
-    default: return std::to_string(c);
+    case 2:
+      return "follow";
+    case 3:
+      return "left";
+    case 4:
+      return "right";
+    case 5:
+      return "straight";
+    default:
+      return std::to_string(c);
   }
 }
 
@@ -87,22 +91,21 @@ int RunStats(int argc, char** argv) {
   }
   const double n = std::max<int64_t>(1, st.samples);
   auto share = [&](int64_t k) { return double(k) / n; };
-  nlohmann::json doc = {
-      {"dataset", dir},
-      {"width", reader->format().width},
-      {"height", reader->format().height},
-      {"labels", reader->format().labels_kind},
-      {"samples", st.samples},
-      {"episodes", st.episodes.size()},
-      {"mean_speed_mps", st.speed_sum / n},
-      {"mean_throttle", st.throttle_sum / n},
-      {"mean_abs_steer", st.abs_steer_sum / n},
-      {"share_steer_over_0_1", share(st.steer_over_0_1)},
-      {"share_braking", share(st.braking)},
-      {"share_standing", share(st.standing)},
-      {"share_standing_braking", share(st.standing_braking)},
-      {"share_standing_throttle", share(st.standing_throttle)},
-      {"share_slow", share(st.slow)}};
+  nlohmann::json doc = {{"dataset", dir},
+                        {"width", reader->format().width},
+                        {"height", reader->format().height},
+                        {"labels", reader->format().labels_kind},
+                        {"samples", st.samples},
+                        {"episodes", st.episodes.size()},
+                        {"mean_speed_mps", st.speed_sum / n},
+                        {"mean_throttle", st.throttle_sum / n},
+                        {"mean_abs_steer", st.abs_steer_sum / n},
+                        {"share_steer_over_0_1", share(st.steer_over_0_1)},
+                        {"share_braking", share(st.braking)},
+                        {"share_standing", share(st.standing)},
+                        {"share_standing_braking", share(st.standing_braking)},
+                        {"share_standing_throttle", share(st.standing_throttle)},
+                        {"share_slow", share(st.slow)}};
   nlohmann::json cams = nlohmann::json::object(), cmds = nlohmann::json::object(),
                  weathers = nlohmann::json::object();
   for (auto [k, v] : st.by_camera) cams[CameraName(k)] = v;
@@ -116,8 +119,8 @@ int RunStats(int argc, char** argv) {
     return 0;
   }
   std::printf("dataset %s: %lld samples of %d×%d (%s), %zu episodes\n", dir.c_str(),
-              static_cast<long long>(st.samples), reader->format().width,
-              reader->format().height, reader->format().labels_kind.c_str(), st.episodes.size());
+              static_cast<long long>(st.samples), reader->format().width, reader->format().height,
+              reader->format().labels_kind.c_str(), st.episodes.size());
   std::printf("  mean speed %.2f m/s, mean throttle %.2f, mean |steer| %.3f (%.1f %% over 0.1)\n",
               st.speed_sum / n, st.throttle_sum / n, st.abs_steer_sum / n,
               100 * share(st.steer_over_0_1));

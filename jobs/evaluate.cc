@@ -31,7 +31,8 @@ Result<LoadedAgent> LoadAgent(const std::string& policy_path, const std::string&
   const auto& abs = a.policy->abstraction();
   if (abs.kind == "standard" || abs.kind == "hybrid") {
     if (abs.perception_model.empty()) {
-      return Status::Corruption(policy_path + ": a " + abs.kind + " policy without its perception model");
+      return Status::Corruption(policy_path + ": a " + abs.kind +
+                                " policy without its perception model");
     }
     VABS_ASSIGN_OR_RETURN(a.perception,
                           PerceptionModel::Load(store_root + "/" + abs.perception_model));
@@ -56,13 +57,14 @@ Result<std::vector<proto::Episode>> RunClosedLoop(Policy& policy, PerceptionMode
   VABS_ASSIGN_OR_RETURN(auto routes, sim::LoadRoutes(*town));
   const sim::StaticScene scene = sim::BuildStaticScene(*town);
   const sim::CameraSpec camera = sim::FrontCamera(policy.width(), policy.height());
-  const auto reduction = abs.kind == "privileged" ? ClassReduction(abs.classes)
-                                                  : std::array<uint8_t, 256>{};
+  const auto reduction =
+      abs.kind == "privileged" ? ClassReduction(abs.classes) : std::array<uint8_t, 256>{};
   sim::Renderer renderer;
   sim::DynamicScene dynamic;
 
   std::vector<proto::Episode> rows(episodes.size());
-  const int max_batch = options.max_batch > 0 ? options.max_batch : static_cast<int>(episodes.size());
+  const int max_batch =
+      options.max_batch > 0 ? options.max_batch : static_cast<int>(episodes.size());
   int64_t steps_done = 0;
   for (size_t group = 0; group < episodes.size(); group += max_batch) {
     std::vector<Running> running;
@@ -155,6 +157,10 @@ Result<std::vector<proto::Episode>> RunClosedLoop(Policy& policy, PerceptionMode
         options.context->Report({finished, static_cast<int64_t>(episodes.size()), 0.0, 0.0});
       }
     }
+  }
+  if (options.context != nullptr) {
+    const auto n = static_cast<int64_t>(episodes.size());
+    options.context->Report({n, n, 0.0, 0.0});  // the last word: every episode ended
   }
   return rows;
 }
