@@ -66,6 +66,18 @@ double SideCameraSteerCorrection(double speed_mps) {
   return std::min(c, 0.3);
 }
 
+Sample SampleOfFrame(const sim::Frame& frame) {
+  Sample s;
+  s.rgb = frame.rgb;
+  s.labels = frame.labels;
+  for (const auto& b : frame.boxes) {
+    s.boxes.push_back({b.class_id, static_cast<uint16_t>(b.x0), static_cast<uint16_t>(b.y0),
+                       static_cast<uint16_t>(b.x1), static_cast<uint16_t>(b.y1),
+                       b.visible_fraction});
+  }
+  return s;
+}
+
 Result<proto::JobResult> RunCollect(const proto::JobSpec& spec, const JobContext& context) {
   proto::JobResult result = StartResult(spec);
   const auto& p = spec.collect();
@@ -151,14 +163,7 @@ Result<proto::JobResult> RunCollect(const proto::JobSpec& spec, const JobContext
           options.step = step;
           VABS_RETURN_IF_ERROR(
               renderer.Render(scene, dynamic, EgoPose2D(world), cam.spec, options, &frame));
-          Sample s;
-          s.rgb = frame.rgb;
-          s.labels = frame.labels;
-          for (const auto& b : frame.boxes) {
-            s.boxes.push_back({b.class_id, static_cast<uint16_t>(b.x0), static_cast<uint16_t>(b.y0),
-                               static_cast<uint16_t>(b.x1), static_cast<uint16_t>(b.y1),
-                               b.visible_fraction});
-          }
+          Sample s = SampleOfFrame(frame);
           s.speed_mps = static_cast<float>(world.ego().speed_mps);
           s.command = static_cast<uint8_t>(RecordedCommand(world.command()));
           const double correction =

@@ -61,14 +61,7 @@ Result<std::vector<Sample>> RenderExpertFrames(const FrameSetSpec& spec) {
         options.step = step;
         VABS_RETURN_IF_ERROR(
             renderer.Render(scene, dynamic, EgoPose2D(world), camera, options, &frame));
-        Sample s;
-        s.rgb = frame.rgb;
-        s.labels = frame.labels;
-        for (const auto& b : frame.boxes) {
-          s.boxes.push_back({b.class_id, static_cast<uint16_t>(b.x0), static_cast<uint16_t>(b.y0),
-                             static_cast<uint16_t>(b.x1), static_cast<uint16_t>(b.y1),
-                             b.visible_fraction});
-        }
+        Sample s = SampleOfFrame(frame);
         s.weather = static_cast<uint8_t>(weather);
         s.episode = episode;
         s.step = static_cast<uint32_t>(step);
