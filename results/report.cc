@@ -145,6 +145,7 @@ struct StatsRow {
   double mean = 0;
   std::optional<double> std, cv, ci95;
   double collision = 0, timeout = 0, vehicle = 0, pedestrian = 0, static_ = 0;
+  double hit_while_stopped = 0;  // collisions while the ego stood still (issue 11), % of episodes
 };
 
 Result<std::vector<StatsRow>> ReadSeedStats(Db& db) {
@@ -178,6 +179,36 @@ Result<std::vector<StatsRow>> ReadSeedStats(Db& db) {
     r.pedestrian = st.ColumnDouble(14);
     r.static_ = st.ColumnDouble(15);
     rows.push_back(std::move(r));
+  }
+  // Collisions that hit a standing ego (the world's fault, not the agent's), as a % of the
+  // episodes: per model the mean over its repetitions, then the mean over training seeds, as
+  // seed_stats averages the other rates. Study files before schema v3 have no such column.
+  auto has_column = db.Prepare("SELECT hit_while_stopped FROM episodes LIMIT 0");
+  if (!has_column.ok()) return rows;
+  VABS_ASSIGN_OR_RETURN(
+      Statement hs,
+      db.Prepare("WITH runs AS (SELECT variant, training_seed, town, weather_split,"
+                 " lower(density) AS density, repetition,"
+                 " 100.0 * sum(hit_while_stopped != 0 AND outcome LIKE 'collision%') / count(*) AS r"
+                 " FROM episodes GROUP BY 1, 2, 3, 4, 5, 6),"
+                 " seeds AS (SELECT variant, training_seed, town, weather_split, density, avg(r) AS r"
+                 " FROM runs GROUP BY 1, 2, 3, 4, 5),"
+                 " overall AS (SELECT variant, training_seed, town, weather_split, avg(r) AS r"
+                 " FROM seeds GROUP BY 1, 2, 3, 4)"
+                 " SELECT variant, town, weather_split, density, avg(r) FROM seeds"
+                 " GROUP BY 1, 2, 3, 4"
+                 " UNION ALL SELECT variant, town, weather_split, 'overall', avg(r) FROM overall"
+                 " GROUP BY 1, 2, 3"));
+  std::map<std::tuple<std::string, std::string, std::string, std::string>, double> hit;
+  while (true) {
+    VABS_ASSIGN_OR_RETURN(bool row, hs.Step());
+    if (!row) break;
+    hit[{hs.ColumnText(0), hs.ColumnText(1), hs.ColumnText(2), hs.ColumnText(3)}] =
+        hs.ColumnDouble(4);
+  }
+  for (StatsRow& r : rows) {
+    auto it = hit.find({r.variant, r.town, r.split, r.density});
+    if (it != hit.end()) r.hit_while_stopped = it->second;
   }
   return rows;
 }
@@ -385,7 +416,7 @@ Table BuildBreakdown(const std::vector<std::string>& variants, std::vector<Stats
   t.id = "breakdown";
   t.title = "Success / collision / timeout (%), mean over training seeds (Figs. 3, 5, 6)";
   t.headers = {"Variant", "Town",    "Weather",    "Task",   "Success", "Collision",
-               "Timeout", "Vehicle", "Pedestrian", "Static", "Seeds"};
+               "Timeout", "Vehicle", "Pedestrian", "Static", "Hit stopped", "Seeds"};
   auto rank = [&](const std::string& v) {
     return std::find(variants.begin(), variants.end(), v) - variants.begin();
   };
@@ -396,7 +427,7 @@ Table BuildBreakdown(const std::vector<std::string>& variants, std::vector<Stats
   for (const auto& r : stats) {
     t.rows.push_back({r.variant, r.town, SplitLabel(r.split), DensityLetter(r.density),
                       Fixed2(r.mean), Fixed2(r.collision), Fixed2(r.timeout), Fixed2(r.vehicle),
-                      Fixed2(r.pedestrian), Fixed2(r.static_),
+                      Fixed2(r.pedestrian), Fixed2(r.static_), Fixed2(r.hit_while_stopped),
                       SeedsCell(r.seeds, r.planned, r.failed)});
     t.records.push_back({{"variant", r.variant},
                          {"town", r.town},
@@ -408,6 +439,7 @@ Table BuildBreakdown(const std::vector<std::string>& variants, std::vector<Stats
                          {"collision_vehicle", r.vehicle},
                          {"collision_pedestrian", r.pedestrian},
                          {"collision_static", r.static_},
+                         {"hit_while_stopped", r.hit_while_stopped},
                          {"seeds", r.seeds},
                          {"planned_seeds", r.planned},
                          {"failed_seeds", r.failed}});

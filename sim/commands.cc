@@ -92,6 +92,7 @@ int RunEpisodeCommand(int argc, char** argv) {
   j["distance_m"] = std::round(r->distance_m * 100) / 100;
   j["route_length_m"] = std::round(r->route_length_m * 100) / 100;
   j["red_lights"] = r->red_lights;
+  j["hit_while_stopped"] = r->hit_while_stopped;
   j["state_hash"] = r->state_hash;
   std::printf("%s\n", j.dump().c_str());
   return 0;
@@ -139,6 +140,7 @@ int RunNoCrashCommand(int argc, char** argv) {
                           {"steps", e.steps},
                           {"distance_m", std::round(e.distance_m * 10) / 10},
                           {"red_lights", e.red_lights},
+                          {"hit_while_stopped", e.hit_while_stopped},
                           {"state_hash", e.state_hash},
                           {"replay", ReplayCommand(e, agent)}};
       std::printf("%s\n", j.dump().c_str());
@@ -155,18 +157,24 @@ int RunNoCrashCommand(int argc, char** argv) {
                           {"timeout_rate", r.timeout_rate()},
                           {"collision_vehicle", r.collision_vehicle},
                           {"collision_pedestrian", r.collision_pedestrian},
-                          {"collision_static", r.collision_static}};
+                          {"collision_static", r.collision_static},
+                          {"hit_while_stopped", r.hit_while_stopped},
+                          {"red_lights", r.red_lights}};
       std::printf("%s\n", j.dump().c_str());
     }
     return 0;
   }
   std::printf("NoCrash %s, agent %s, seed %llu\n", town_name.c_str(), agent.c_str(),
               static_cast<unsigned long long>(seed));
-  std::printf("%-8s %9s %9s %9s   %s\n", "density", "success", "collision", "timeout", "collisions (veh/ped/static)");
+  std::printf("%-8s %9s %9s %9s   %-28s %12s %10s\n", "density", "success", "collision", "timeout",
+              "collisions (veh/ped/static)", "hit stopped", "red lights");
   for (const NoCrashRow& r : *rows)
-    std::printf("%-8s %8.0f%% %8.0f%% %8.0f%%   %d/%d/%d of %d\n", DensityName(r.density), 100 * r.success_rate(),
-                100 * r.collision_rate(), 100 * r.timeout_rate(), r.collision_vehicle, r.collision_pedestrian,
-                r.collision_static, r.episodes);
+    std::printf("%-8s %8.0f%% %8.0f%% %8.0f%%   %-28s %12d %10d\n", DensityName(r.density), 100 * r.success_rate(),
+                100 * r.collision_rate(), 100 * r.timeout_rate(),
+                (std::to_string(r.collision_vehicle) + "/" + std::to_string(r.collision_pedestrian) + "/" +
+                 std::to_string(r.collision_static) + " of " + std::to_string(r.episodes))
+                    .c_str(),
+                r.hit_while_stopped, r.red_lights);
   return 0;
 }
 

@@ -108,20 +108,20 @@ Model: the variant's training seed with the highest mean success (the paper's be
 
 ## Success / collision / timeout (%), mean over training seeds (Figs. 3, 5, 6)
 
-| Variant | Town   | Weather      | Task | Success | Collision | Timeout | Vehicle | Pedestrian | Static | Seeds                |
-|---------|--------|--------------|------|---------|-----------|---------|---------|------------|--------|----------------------|
-| cilrs   | Town02 | test weather | E    |   41.20 |     42.80 |   16.00 |   28.80 |       0.00 |  14.00 |            5/5 seeds |
-| cilrs   | Town02 | test weather | R    |   30.40 |     50.80 |   18.80 |   34.40 |       0.00 |  16.40 |            5/5 seeds |
-| cilrs   | Town02 | test weather | D    |    5.60 |     70.00 |   24.40 |   46.80 |       0.00 |  23.20 |            5/5 seeds |
-| cilrs   | Town02 | test weather | O    |   25.73 |     54.53 |   19.73 |   36.67 |       0.00 |  17.87 |            5/5 seeds |
-| hybrid  | Town02 | test weather | E    |   81.20 |     12.80 |    6.00 |    8.80 |       0.00 |   4.00 |            5/5 seeds |
-| hybrid  | Town02 | test weather | R    |   69.60 |     22.00 |    8.40 |   15.20 |       0.00 |   6.80 |            5/5 seeds |
-| hybrid  | Town02 | test weather | D    |   24.80 |     54.80 |   20.40 |   36.80 |       0.00 |  18.00 |            5/5 seeds |
-| hybrid  | Town02 | test weather | O    |   58.53 |     29.87 |   11.60 |   20.27 |       0.00 |   9.60 |            5/5 seeds |
-| std6    | Town02 | test weather | E    |   85.00 |      9.67 |    5.33 |    7.00 |       0.00 |   2.67 | 2/3 seeds (1 failed) |
-| std6    | Town02 | test weather | R    |   67.00 |     23.67 |    9.33 |   16.00 |       0.00 |   7.67 | 2/3 seeds (1 failed) |
-| std6    | Town02 | test weather | D    |   25.00 |     55.33 |   19.67 |   37.00 |       0.00 |  18.33 | 2/3 seeds (1 failed) |
-| std6    | Town02 | test weather | O    |   59.00 |     29.56 |   11.44 |   20.00 |       0.00 |   9.56 | 2/3 seeds (1 failed) |
+| Variant | Town   | Weather      | Task | Success | Collision | Timeout | Vehicle | Pedestrian | Static | Hit stopped | Seeds                |
+|---------|--------|--------------|------|---------|-----------|---------|---------|------------|--------|-------------|----------------------|
+| cilrs   | Town02 | test weather | E    |   41.20 |     42.80 |   16.00 |   28.80 |       0.00 |  14.00 |        0.80 |            5/5 seeds |
+| cilrs   | Town02 | test weather | R    |   30.40 |     50.80 |   18.80 |   34.40 |       0.00 |  16.40 |        0.80 |            5/5 seeds |
+| cilrs   | Town02 | test weather | D    |    5.60 |     70.00 |   24.40 |   46.80 |       0.00 |  23.20 |        0.80 |            5/5 seeds |
+| cilrs   | Town02 | test weather | O    |   25.73 |     54.53 |   19.73 |   36.67 |       0.00 |  17.87 |        0.80 |            5/5 seeds |
+| hybrid  | Town02 | test weather | E    |   81.20 |     12.80 |    6.00 |    8.80 |       0.00 |   4.00 |        0.80 |            5/5 seeds |
+| hybrid  | Town02 | test weather | R    |   69.60 |     22.00 |    8.40 |   15.20 |       0.00 |   6.80 |        0.80 |            5/5 seeds |
+| hybrid  | Town02 | test weather | D    |   24.80 |     54.80 |   20.40 |   36.80 |       0.00 |  18.00 |        0.80 |            5/5 seeds |
+| hybrid  | Town02 | test weather | O    |   58.53 |     29.87 |   11.60 |   20.27 |       0.00 |   9.60 |        0.80 |            5/5 seeds |
+| std6    | Town02 | test weather | E    |   85.00 |      9.67 |    5.33 |    7.00 |       0.00 |   2.67 |        1.00 | 2/3 seeds (1 failed) |
+| std6    | Town02 | test weather | R    |   67.00 |     23.67 |    9.33 |   16.00 |       0.00 |   7.67 |        1.00 | 2/3 seeds (1 failed) |
+| std6    | Town02 | test weather | D    |   25.00 |     55.33 |   19.67 |   37.00 |       0.00 |  18.33 |        1.00 | 2/3 seeds (1 failed) |
+| std6    | Town02 | test weather | O    |   59.00 |     29.56 |   11.44 |   20.00 |       0.00 |   9.56 |        1.00 | 2/3 seeds (1 failed) |
 
 ## Perception: held-out metrics per variant, mean and std over perception seeds
 

@@ -75,8 +75,8 @@ Status AddRun(Db& db, const std::string& variant, int seed, const std::string& d
       Statement st,
       db.Prepare("INSERT INTO episodes(job_key, variant, training_seed, town, weather_split, "
                  "weather, density, repetition, route, outcome, steps, distance_m, "
-                 "route_length_m, seed) VALUES (?, ?, ?, 'Town02', 'test', ?, ?, ?, ?, ?, "
-                 "100, 50.0, 400.0, ?)"));
+                 "route_length_m, seed, hit_while_stopped) VALUES (?, ?, ?, 'Town02', 'test', ?, ?, ?, "
+                 "?, ?, 100, 50.0, 400.0, ?, ?)"));
   for (int i = 0; i < kEpisodesPerRun; ++i) {
     const char* outcome = "timeout";
     if (i < successes) {
@@ -88,6 +88,9 @@ Status AddRun(Db& db, const std::string& variant, int seed, const std::string& d
     }
     st.Bind(1, key).Bind(2, variant).Bind(3, seed).Bind(4, i < 25 ? 10 : 14);
     st.Bind(5, density).Bind(6, repetition).Bind(7, i % 25).Bind(8, outcome).Bind(9, 1000 + i);
+    // For even training seeds the first vehicle collision of a run hit a standing ego: 1 of
+    // 50 episodes = 2 % for those seeds, so the mean over seeds tells the seeds apart.
+    st.Bind(10, static_cast<int64_t>(seed % 2 == 0 && vehicle > 0 && i == successes));
     VABS_RETURN_IF_ERROR(st.Run());
   }
   return Status::Ok();
