@@ -534,8 +534,14 @@ bool World::CarInTheWay(Vec2 here, Vec2 next, double radius) const {
     const Vec2 u = FromYaw(v.pose.yaw_rad);
     if (blocks({v.pose.position + u * (ahead / 2), v.pose.yaw_rad, v.length_m / 2 + ahead / 2, v.width_m / 2})) return true;
   }
-  return (ego_.pose.position - next).SquaredNorm() < 16.0 &&
-         blocks({ego_.pose.position, ego_.pose.yaw_rad, ego_.length_m / 2, ego_.width_m / 2});
+  return EgoInTheWay(here, next, radius);
+}
+
+bool World::EgoInTheWay(Vec2 here, Vec2 next, double radius) const {
+  if ((ego_.pose.position - next).SquaredNorm() >= 16.0) return false;
+  const Box2 box{ego_.pose.position, ego_.pose.yaw_rad, ego_.length_m / 2, ego_.width_m / 2};
+  const double dn = SignedDistanceToBox(next, box);
+  return dn < radius + 0.4 && dn <= SignedDistanceToBox(here, box);
 }
 
 bool World::CrossingBlocked(Vec2 from, Vec2 to, double radius) const {
@@ -546,6 +552,12 @@ bool World::CrossingBlocked(Vec2 from, Vec2 to, double radius) const {
   for (const Vehicle& v : vehicles_) {
     if ((v.pose.position - mid).SquaredNorm() > (len / 2 + 6) * (len / 2 + 6)) continue;
     const Box2 box{v.pose.position, v.pose.yaw_rad, v.length_m / 2, v.width_m / 2};
+    for (double t = 0; t <= len; t += 0.5)
+      if (SignedDistanceToBox(from + d * (t / len), box) < reach) return true;
+  }
+  // The ego standing on the crossing (a learned agent may stop on it): wait for it too.
+  if ((ego_.pose.position - mid).SquaredNorm() <= (len / 2 + 6) * (len / 2 + 6)) {
+    const Box2 box{ego_.pose.position, ego_.pose.yaw_rad, ego_.length_m / 2, ego_.width_m / 2};
     for (double t = 0; t <= len; t += 0.5)
       if (SignedDistanceToBox(from + d * (t / len), box) < reach) return true;
   }
@@ -628,6 +640,22 @@ void World::StepPedestrians() {
       p.moving = !car_close;
       p.state = car_close ? PedestrianState::kPaused : PedestrianState::kWalking;
       if (car_close) continue;
+    }
+    // Along the sidewalk (or stepping off the kerb): never into the ego, wherever it stands.
+    {
+      const Vec2 next = a + dir * (p.t_m + p.speed_mps * kStepS);
+      if (EgoInTheWay(p.pose.position, next, p.radius_m)) {
+        p.moving = false;
+        if (++p.blocked_steps > kTurnBackSteps) {
+          // It does not move off: walk back the way it came.
+          p.blocked_steps = 0;
+          p.forward = !p.forward;
+          p.t_m = std::max(0.0, l.length_m - p.t_m);
+          p.pose.yaw_rad = WrapAngle(p.pose.yaw_rad + 3.14159265358979323846);
+        }
+        continue;
+      }
+      if (p.state != PedestrianState::kCrossing) p.blocked_steps = 0;
     }
     p.moving = true;
     p.t_m += p.speed_mps * kStepS;

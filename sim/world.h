@@ -222,7 +222,10 @@ class World {
   void StepPedestrians();
   void CheckEgo(const Pose& previous);
   bool CarInTheWay(Vec2 here, Vec2 next, double radius) const;
-  // Whether a traffic car stands on the crossing from `from` to `to`.
+  // The ego's part of CarInTheWay: stepping to `next` would walk into the ego. Checked on the
+  // sidewalk too: a learned agent may stand with a wheel on the kerb.
+  bool EgoInTheWay(Vec2 here, Vec2 next, double radius) const;
+  // Whether a car (traffic or the ego) stands on the crossing from `from` to `to`.
   bool CrossingBlocked(Vec2 from, Vec2 to, double radius) const;
   double VehicleGap(int i, double horizon_m, double* leader_speed);
   // How far vehicle i can drive along its path before its front touches the ego (1e9: not

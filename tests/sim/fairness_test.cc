@@ -369,3 +369,48 @@ TEST(FairnessTest, NoActorsPassThroughEachOtherInDenseTraffic) {
 
 }  // namespace
 }  // namespace vabs::sim
+
+namespace vabs::sim {
+namespace {
+
+TEST(FairnessTest, PedestriansNeverWalkIntoAStandingEgo) {
+  // A learned agent stops in odd places: on a crossing, at a kerb, part way onto a sidewalk.
+  // The ego drives with the noisy expert for a while and then stands for good; dense
+  // pedestrians walk around it. None may walk into it (the quick study's first run had 9 of
+  // its 11 "hit while stopped" collisions from pedestrians walking into a standing ego; before
+  // the fix 8 of the 12 egos standing with a wheel on the kerb here were walked into).
+  int stood = 0, hit = 0;
+  for (const char* name : {"Town02", "Town01"}) {
+    auto town = TownOrDie(name);
+    auto routes = *LoadRoutes(*town);
+    for (const Route& r : routes) {
+      const int stop_at = 30 + 25 * (r.id % 8);
+      WorldConfig config;
+      config.density = Density::kDense;
+      config.seed = EpisodeSeed(7, r.id, Density::kDense);
+      config.vehicles = 0;  // pedestrians only: cars add their own (tested) hazards
+      config.time_limit_s = 100;
+      auto noisy = *MakeAgent("expert_noisy", config.seed);
+      // Half of them instead pull off from the start onto the kerb on the right (or across the
+      // road onto the far one) and stand there, a wheel on the sidewalk.
+      const double veer = r.id % 4 == 1 ? 0.45 : r.id % 4 == 3 ? -0.9 : 0.0;
+      AgentFn agent = [&](const World& w) {
+        if (veer != 0) return w.step_count() < 28 ? Controls{veer, 0.35, 0} : Controls{0, 0, 1};
+        return w.step_count() < stop_at ? noisy(w) : Controls{0, 0, 1};
+      };
+      auto e = RunEpisode(town, r, config, agent);
+      ASSERT_TRUE(e.ok()) << e.status().ToString();
+      if (e->outcome == Outcome::kTimeout || e->hit_while_stopped) ++stood;
+      if (e->hit_while_stopped) {
+        ++hit;
+        ADD_FAILURE() << name << " route " << r.id << ": " << OutcomeName(e->outcome)
+                      << " at step " << e->steps << " while the ego stood";
+      }
+    }
+  }
+  EXPECT_GT(stood, 30);
+  EXPECT_EQ(hit, 0);
+}
+
+}  // namespace
+}  // namespace vabs::sim
