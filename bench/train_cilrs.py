@@ -62,19 +62,24 @@ def mlp(sizes, dropout, last_plain):
 
 
 class CilrsNet(nn.Module):
-    """resnet_small: stem 5x5/2 16 ch, one BasicBlock per stage 16-32-64-128, avg pool."""
+    """resnet_small: stem 5x5/2 16 ch, one BasicBlock per stage 16-32-64-128, the last feature
+    map flattened (the paper's "we flatten the output of the embedding branch")."""
 
-    def __init__(self, in_channels, dropout=0.5):
+    def __init__(self, in_channels, width, height, dropout=0.5):
         super().__init__()
         layers = [nn.Conv2d(in_channels, 16, 5, stride=2, padding=2, bias=False),
                   nn.BatchNorm2d(16), nn.ReLU()]
         cin = 16
-        for stage, width in enumerate([16, 32, 64, 128]):
-            layers.append(BasicBlock(cin, width, 2 if stage > 0 else 1))
-            cin = width
-        layers += [nn.AdaptiveAvgPool2d((1, 1)), nn.Flatten()]
+        for stage, cout in enumerate([16, 32, 64, 128]):
+            layers.append(BasicBlock(cin, cout, 2 if stage > 0 else 1))
+            cin = cout
+        layers.append(nn.Flatten())
         self.backbone = nn.Sequential(*layers)
-        self.image_fc = nn.Linear(cin, 512)
+        conv_out = lambda n, k, s, p: (n + 2 * p - k) // s + 1
+        h, w = conv_out(height, 5, 2, 2), conv_out(width, 5, 2, 2)
+        for _ in range(3):
+            h, w = conv_out(h, 3, 2, 1), conv_out(w, 3, 2, 1)
+        self.image_fc = nn.Linear(cin * h * w, 512)
         self.speed_in = mlp([1, 128, 128], 0.0, False)
         self.join = mlp([512 + 128, 512], 0.0, False)
         self.branches = nn.ModuleList([mlp([512, 256, 256, 3], dropout, True) for _ in range(4)])
@@ -161,7 +166,7 @@ def main():
     if data.n_train < args.batch:
         sys.exit(f'{args.data}: {data.n_train} training samples, fewer than one batch')
 
-    net = CilrsNet(data.classes).to(memory_format=torch.channels_last)
+    net = CilrsNet(data.classes, data.width, data.height).to(memory_format=torch.channels_last)
     net.train()
     optimizer = torch.optim.Adam(net.parameters(), lr=args.lr)
     # Validation on the held-out samples, or on the training samples when there are none.

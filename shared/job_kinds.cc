@@ -11,11 +11,11 @@ const std::vector<JobKindInfo>& AllJobKinds() {
       {proto::FAIL, "fail", 1},
       {proto::CRASH, "crash", 1},
       {proto::HASH_CHAIN, "hash_chain", 1},
-      {proto::COLLECT, "collect", 4},  // 4: start hold recorded, waits thinned
+      {proto::COLLECT, "collect", 5},  // 4: start hold recorded, waits thinned; 5: pedestrians never walk into the ego
       {proto::TRAIN_PERCEPTION, "train_perception", 1},
       {proto::ABSTRACT, "abstract", 1},
-      {proto::TRAIN_POLICY, "train_policy", 1},
-      {proto::EVALUATE, "evaluate", 1},
+      {proto::TRAIN_POLICY, "train_policy", 2},  // 2: the last feature map flattened, not pooled
+      {proto::EVALUATE, "evaluate", 2},  // 2: pedestrians never walk into a standing ego
   };
   return kKinds;
 }

@@ -130,11 +130,16 @@ CilrsNetImpl::CilrsNetImpl(const CilrsConfig& config) : config_(config) {
       in = out;
     }
   }
-  backbone_->push_back(nn::AdaptiveAvgPool2d(nn::AdaptiveAvgPool2dOptions({1, 1})));
+  // The paper: "we flatten the output of the embedding branch". A global average pool here
+  // (torchvision's ResNet head) throws away where things are in the image — where the lane
+  // edge is, how far the junction — which the small nets of a quick study cannot recover
+  // from their channels: with the pool, priv6 at the quick budget reached 12.5 % on empty
+  // Town02 (train_policy v1).
   backbone_->push_back(nn::Flatten());
   register_module("backbone", backbone_);
-  // CILRS: the perception module outputs 512 features (ResNet's pooled output, or a projection).
-  image_fc_ = register_module("image_fc", nn::Linear(in, 512));
+  // CILRS: the perception module outputs 512 features, a projection of the flattened map.
+  image_fc_ = register_module("image_fc", nn::Linear(in * h * w, 512));
+  flops_ += 2.0 * in * h * w * 512;
   speed_in_ = register_module("speed_in", Mlp({1, 128, 128}, 0.0, false));
   join_ = register_module("join", Mlp({512 + 128, 512}, 0.0, false));
   branches_ = register_module("branches", nn::ModuleList());
