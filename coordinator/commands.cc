@@ -70,6 +70,11 @@ bool IsLoopback(const std::string& bind) {
 
 // The folders of --db and --store, so that `--db out/study.db` works in a fresh folder.
 int CreateFolders(const char* command, const ServeOptions& o) {
+  // A bad spec stops before anything is made.
+  if (Status s = CheckStudy(o); !s.ok()) {
+    std::fprintf(stderr, "%s\n", s.message().c_str());
+    return 2;
+  }
   auto make = [&](const std::filesystem::path& dir, const char* flag) {
     if (dir.empty()) return true;
     std::error_code ec;

@@ -280,6 +280,8 @@ nlohmann::json SnapshotJson(const Snapshot& s) {
 
 }  // namespace
 
+Status CheckStudy(const ServeOptions& options) { return BuildStudy(options).status(); }
+
 int ServeStudy(const ServeOptions& options) {
   // Everything about the spec is checked before the study file is touched.
   auto study = BuildStudy(options);

@@ -7,6 +7,8 @@
 #include <cstdint>
 #include <string>
 
+#include "shared/status.h"
+
 namespace vabs::coordinator {
 
 struct ServeOptions {
@@ -35,5 +37,9 @@ struct ServeOptions {
 // Returns the process exit code: 0 when every job is done, 1 when some failed or the
 // coordinator could not run (message on stderr), 2 for a bad spec (nothing is written).
 int ServeStudy(const ServeOptions& options);
+// The checks ServeStudy makes of the spec before it touches anything (parse, plan, runnable
+// kinds): commands call it before they create the folders of --db and --store, so that a bad
+// spec leaves nothing behind.
+Status CheckStudy(const ServeOptions& options);
 
 }  // namespace vabs::coordinator

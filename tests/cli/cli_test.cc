@@ -151,6 +151,20 @@ TEST(Cli, LocalCreatesTheFoldersOfDbAndStore) {
   EXPECT_TRUE(std::filesystem::is_directory(dir / "out/store"));
 }
 
+TEST(Cli, ABadSpecCreatesNoFolders) {
+  // A bad study spec stops before anything starts: no folder of --db or --store is made.
+  TempDir dir;
+  WriteText(dir / "bad.textproto", "name: \"bad\"\nseed: 1\ntraining_seeds: [-1, 2]\n");
+  for (const char* command : {"local", "coordinator"}) {
+    const Ran r = Vabs(dir, {command, dir / "bad.textproto", "--db", dir / "out/a.db", "--store",
+                             dir / "store"});
+    EXPECT_EQ(r.rc, 2) << command;
+    EXPECT_HAS(r.err, "bad.textproto:3:18: field training_seeds");
+    EXPECT_FALSE(std::filesystem::exists(dir / "out")) << command;
+    EXPECT_FALSE(std::filesystem::exists(dir / "store")) << command;
+  }
+}
+
 TEST(Cli, StatusSaysWhoHoldsTheFileAndHowManyMoreFailed) {
   TempDir dir;
   // 4 seeds x 3 densities x 1 split = 12 evaluate jobs, all failing: more than the 10 listed.
