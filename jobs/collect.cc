@@ -30,9 +30,12 @@ struct CollectPlan {
   // rate. Recorded at the full rate it was 46 % of a 12,000-frame quick-study set (`vabs
   // dataset stats`), every such frame labelled "no throttle at speed zero", and the policies
   // trained on it stood still at the start of half the routes (the inertia problem of the
-  // CILRS paper); at a fifth after 1 s (16 % waiting) they still did on 3 of 8.
-  int standing_after_steps = 5;
-  int standing_record_every = 10;  // in records: one of every ten
+  // CILRS paper); at a fifth after 1 s (16 % waiting) they still did on 3 of 8. At a tenth
+  // after 0.5 s (collect v4/v5) priv6 agents still timed out standing on 3–8 of 16 empty
+  // Town02 episodes; at a thirtieth after 0.2 s (v6: 13.2 % of a 24,000-frame set standing,
+  // against 17.7 %) on 3 of 16 (two seeds, exp e4 against e1/e3 of session 4).
+  int standing_after_steps = 2;
+  int standing_record_every = 30;  // in records: one of every thirty
   // Longitudinal noise at the start (control set): the ego is held on the brake for 0.5–2 s
   // while the clean expert wants to drive off, and every step of the hold is recorded — the
   // "standing, road clear: go" frames that NoCrash's standing starts need. Without it 0.2 % of
