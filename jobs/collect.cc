@@ -31,9 +31,9 @@ struct CollectPlan {
   // dataset stats`), every such frame labelled "no throttle at speed zero", and the policies
   // trained on it stood still at the start of half the routes (the inertia problem of the
   // CILRS paper); at a fifth after 1 s (16 % waiting) they still did on 3 of 8. At a tenth
-  // after 0.5 s (collect v4/v5) priv6 agents still timed out standing on 3–8 of 16 empty
-  // Town02 episodes; at a thirtieth after 0.2 s (v6: 13.2 % of a 24,000-frame set standing,
-  // against 17.7 %) on 3 of 16 (two seeds, exp e4 against e1/e3 of session 4).
+  // after 0.5 s (collect v4/v5) priv6 agents still timed out on 6–14 of 32 empty Town02
+  // episodes (two seeds); at a thirtieth after 0.2 s (v6: 13.2 % of a 24,000-frame set
+  // standing, against 17.7 %) on 4 of 32 (README, "Policy quality against the budget").
   int standing_after_steps = 2;
   int standing_record_every = 30;  // in records: one of every thirty
   // Longitudinal noise at the start (control set): the ego is held on the brake for 0.5–2 s
