@@ -57,6 +57,9 @@ CollectPlan PlanFor(bool perception) {
   return p;
 }
 
+// CARLA 0.8's full steering lock (70°) over ours (sim::Ego::max_wheel_angle_rad, 35°).
+constexpr double kCarlaToOurSteer = 70.0 / 35.0;
+
 sim::Command RecordedCommand(sim::Command c) {
   return c == sim::Command::kReachGoal ? sim::Command::kFollowLane : c;
 }
@@ -65,8 +68,11 @@ sim::Command RecordedCommand(sim::Command c) {
 
 double SideCameraSteerCorrection(double speed_mps) {
   const double v_kmh = std::max(0.0, speed_mps) * 3.6;
+  // The data collector's correction is in CARLA 0.8's steer units, where full lock is 70° of
+  // wheel; our ego's full lock is 35° (sim/world.h), so the same wheel angle is twice the
+  // steer value here.
   const double c = 6.0 * std::atan(0.5236 * 6.0 / (v_kmh + 0.05)) / M_PI;
-  return std::min(c, 0.3);
+  return kCarlaToOurSteer * std::min(c, 0.3);
 }
 
 Sample SampleOfFrame(const sim::Frame& frame) {

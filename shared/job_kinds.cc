@@ -11,7 +11,7 @@ const std::vector<JobKindInfo>& AllJobKinds() {
       {proto::FAIL, "fail", 1},
       {proto::CRASH, "crash", 1},
       {proto::HASH_CHAIN, "hash_chain", 1},
-      {proto::COLLECT, "collect", 6},  // 4: start hold recorded, waits thinned; 5: pedestrians never walk into the ego; 6: waits thinned to 1 in 30 after 0.2 s
+      {proto::COLLECT, "collect", 7},  // 4: start hold recorded, waits thinned; 5: pedestrians never walk into the ego; 6: waits thinned to 1 in 30 after 0.2 s; 7: side-camera correction in our steer units
       {proto::TRAIN_PERCEPTION, "train_perception", 1},
       {proto::ABSTRACT, "abstract", 1},
       {proto::TRAIN_POLICY, "train_policy", 2},  // 2: the last feature map flattened, not pooled
