@@ -25,9 +25,10 @@ uint64_t EvalEpisodeSeed(uint64_t eval_seed, int route, int weather, sim::Densit
   return sim::EpisodeSeed(DeriveSeed(eval_seed, static_cast<uint64_t>(weather)), route, density);
 }
 
-Result<LoadedAgent> LoadAgent(const std::string& policy_path, const std::string& store_root) {
+Result<LoadedAgent> LoadAgent(const std::string& policy_path, const std::string& store_root,
+                              const std::string& device) {
   LoadedAgent a;
-  VABS_ASSIGN_OR_RETURN(a.policy, Policy::Load(policy_path));
+  VABS_ASSIGN_OR_RETURN(a.policy, Policy::Load(policy_path, device));
   const auto& abs = a.policy->abstraction();
   if (abs.kind == "standard" || abs.kind == "hybrid") {
     if (abs.perception_model.empty()) {
@@ -169,7 +170,9 @@ Result<proto::JobResult> RunEvaluate(const proto::JobSpec& spec, const JobContex
   proto::JobResult result = StartResult(spec);
   const auto& p = spec.evaluate();
   VABS_ASSIGN_OR_RETURN(const std::string policy_dir, InputWithFile(spec, context, "policy.ckpt"));
-  auto agent_or = LoadAgent(policy_dir + "/policy.ckpt", context.store_root);
+  if (Status s = CheckComputeDevice(context.device); !s.ok()) return s;
+  auto agent_or = LoadAgent(policy_dir + "/policy.ckpt", context.store_root,
+                            context.device);
   if (!agent_or.ok()) return Deterministic(result, agent_or.status().ToString());
   LoadedAgent agent = std::move(agent_or).value();
   SetComputeThreads(context.threads);

@@ -57,6 +57,8 @@ struct LoadedAgent {
   std::unique_ptr<Policy> policy;
   std::unique_ptr<PerceptionModel> perception;
 };
-Result<LoadedAgent> LoadAgent(const std::string& policy_path, const std::string& store_root);
+// The policy runs on `device` (the worker's --device); the perception model on the CPU.
+Result<LoadedAgent> LoadAgent(const std::string& policy_path, const std::string& store_root,
+                              const std::string& device = "cpu");
 
 }  // namespace vabs::jobs

@@ -1,6 +1,7 @@
 #include "jobs/policy.h"
 
 #include <cmath>
+#include <optional>
 #include <nlohmann/json.hpp>
 
 #include "jobs/dataset/annotation.h"
@@ -52,9 +53,11 @@ namespace {
 
 class TorchPolicy : public Policy {
  public:
-  TorchPolicy(PolicyAbstraction a, CilrsConfig c) : abstraction_(std::move(a)), net_(c) {
+  TorchPolicy(PolicyAbstraction a, CilrsConfig c, torch::Device device)
+      : abstraction_(std::move(a)), net_(c), device_(device) {
     net_->eval();
   }
+  void MoveToDevice() { net_->to(device_); }
   const PolicyAbstraction& abstraction() const override { return abstraction_; }
   int width() const override { return net_->config().width; }
   int height() const override { return net_->config().height; }
@@ -74,10 +77,13 @@ class TorchPolicy : public Policy {
       speed[i][0] = batch[i].speed_mps / kSpeedNormMps;
       branch[i] = CommandBranch(batch[i].command);
     }
-    const auto nchw = images.permute({0, 3, 1, 2});  // [B, C, H, W], channels-last strides
-    const auto result = net_->forward(nchw, speed);
-    const auto chosen =
-        SelectBranch(result.controls, torch::tensor(branch, torch::kInt64)).contiguous();
+    // [B, C, H, W] with channels-last strides; built on the CPU, run on the policy's device.
+    const auto nchw = images.permute({0, 3, 1, 2}).to(device_);
+    const auto result = net_->forward(nchw, speed.to(device_));
+    const auto chosen = SelectBranch(result.controls,
+                                     torch::tensor(branch, torch::kInt64).to(device_))
+                            .to(torch::kCPU)
+                            .contiguous();
     const float* p = chosen.data_ptr<float>();
     out->resize(b);
     for (int i = 0; i < b; ++i) {
@@ -97,16 +103,24 @@ class TorchPolicy : public Policy {
  private:
   PolicyAbstraction abstraction_;
   CilrsNet net_;
+  torch::Device device_;
 };
 
 }  // namespace
 
-Result<std::unique_ptr<Policy>> Policy::Load(const std::string& path) {
+Result<std::unique_ptr<Policy>> Policy::Load(const std::string& path, const std::string& device) {
   VABS_ASSIGN_OR_RETURN(CheckpointFile file, ReadCheckpoint(path, kPolicyModelKind));
   PolicyConfig config;
   VABS_RETURN_IF_ERROR(ParsePolicyConfig(file.config_json, path, &config));
-  auto policy = std::make_unique<TorchPolicy>(config.abstraction, config.net);
+  std::optional<torch::Device> dev;
+  try {
+    dev.emplace(device);
+  } catch (const std::exception&) {
+    return Status::InvalidArgument("device \"" + device + "\" is not a torch device (cpu, cuda:0, …)");
+  }
+  auto policy = std::make_unique<TorchPolicy>(config.abstraction, config.net, *dev);
   VABS_RETURN_IF_ERROR(LoadModuleBytes(file.payload, path, *policy->net()));
+  policy->MoveToDevice();
   policy->net()->eval();
   return std::unique_ptr<Policy>(std::move(policy));
 }

@@ -40,8 +40,10 @@ struct PolicyControls {
 class Policy {
  public:
   virtual ~Policy() = default;
-  // Loads `policy.ckpt` (weights only are used). NotFound / Corruption naming the path.
-  static Result<std::unique_ptr<Policy>> Load(const std::string& path);
+  // Loads `policy.ckpt` (weights only are used) onto `device` ("cpu", "cuda:0", …; checked
+  // by the caller with CheckComputeDevice). NotFound / Corruption naming the path.
+  static Result<std::unique_ptr<Policy>> Load(const std::string& path,
+                                              const std::string& device = "cpu");
 
   virtual const PolicyAbstraction& abstraction() const = 0;
   virtual int width() const = 0;

@@ -225,6 +225,12 @@ TEST_F(PolicyPipeline, ModelFileRoundTripsAndDamageIsRejectedWithItsPath) {
   ASSERT_TRUE(policy.ok()) << policy.status().ToString();
   EXPECT_EQ((*policy)->abstraction().kind, "privileged");
   EXPECT_EQ((*policy)->width(), 64);
+  // The evaluation's policy goes to the worker's --device: a name torch does not know is
+  // refused, naming it.
+  auto bad_device = Policy::Load(path, "tpu:7");
+  ASSERT_FALSE(bad_device.ok());
+  EXPECT_EQ(bad_device.status().code(), StatusCode::kInvalidArgument);
+  EXPECT_NE(bad_device.status().message().find("tpu:7"), std::string::npos);
 
   std::string bytes;
   {
