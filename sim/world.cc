@@ -549,19 +549,17 @@ bool World::CrossingBlocked(Vec2 from, Vec2 to, double radius) const {
   const Vec2 d = to - from;
   const double len = d.Norm();
   const Vec2 mid = from + d * 0.5;
-  for (const Vehicle& v : vehicles_) {
-    if ((v.pose.position - mid).SquaredNorm() > (len / 2 + 6) * (len / 2 + 6)) continue;
-    const Box2 box{v.pose.position, v.pose.yaw_rad, v.length_m / 2, v.width_m / 2};
+  auto stands_on = [&](const Pose& pose, double length_m, double width_m) {
+    if ((pose.position - mid).SquaredNorm() > (len / 2 + 6) * (len / 2 + 6)) return false;
+    const Box2 box{pose.position, pose.yaw_rad, length_m / 2, width_m / 2};
     for (double t = 0; t <= len; t += 0.5)
       if (SignedDistanceToBox(from + d * (t / len), box) < reach) return true;
-  }
-  // The ego standing on the crossing (a learned agent may stop on it): wait for it too.
-  if ((ego_.pose.position - mid).SquaredNorm() <= (len / 2 + 6) * (len / 2 + 6)) {
-    const Box2 box{ego_.pose.position, ego_.pose.yaw_rad, ego_.length_m / 2, ego_.width_m / 2};
-    for (double t = 0; t <= len; t += 0.5)
-      if (SignedDistanceToBox(from + d * (t / len), box) < reach) return true;
-  }
-  return false;
+    return false;
+  };
+  for (const Vehicle& v : vehicles_)
+    if (stands_on(v.pose, v.length_m, v.width_m)) return true;
+  // The ego on the crossing too (a learned agent may stop on it).
+  return stands_on(ego_.pose, ego_.length_m, ego_.width_m);
 }
 
 void World::StepPedestrians() {
