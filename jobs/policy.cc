@@ -1,10 +1,10 @@
 #include "jobs/policy.h"
 
 #include <cmath>
-#include <optional>
 #include <nlohmann/json.hpp>
 
 #include "jobs/dataset/annotation.h"
+#include "jobs/job.h"
 #include "jobs/models/checkpoint.h"
 #include "jobs/models/cilrs.h"
 #include "jobs/models/torch_util.h"
@@ -112,13 +112,9 @@ Result<std::unique_ptr<Policy>> Policy::Load(const std::string& path, const std:
   VABS_ASSIGN_OR_RETURN(CheckpointFile file, ReadCheckpoint(path, kPolicyModelKind));
   PolicyConfig config;
   VABS_RETURN_IF_ERROR(ParsePolicyConfig(file.config_json, path, &config));
-  std::optional<torch::Device> dev;
-  try {
-    dev.emplace(device);
-  } catch (const std::exception&) {
-    return Status::InvalidArgument("device \"" + device + "\" is not a torch device (cpu, cuda:0, …)");
-  }
-  auto policy = std::make_unique<TorchPolicy>(config.abstraction, config.net, *dev);
+  VABS_RETURN_IF_ERROR(CheckComputeDevice(device));
+  auto policy =
+      std::make_unique<TorchPolicy>(config.abstraction, config.net, torch::Device(device));
   VABS_RETURN_IF_ERROR(LoadModuleBytes(file.payload, path, *policy->net()));
   policy->MoveToDevice();
   policy->net()->eval();
