@@ -16,6 +16,8 @@ add_library(vabs_sim STATIC
   nocrash.cc
   map_draw.cc
   render_commands.cc
+  weather_commands.cc
+  weather_contrast.cc
   mjpeg_avi.cc
   ${CMAKE_CURRENT_BINARY_DIR}/embedded_data.cc)
 add_library(vabs::sim ALIAS vabs_sim)

@@ -1,4 +1,4 @@
-// `vabs sim <episode|nocrash|map|routes|render|video>`: the simulator's tools.
+// `vabs sim <episode|nocrash|map|routes|render|video|weathers>`: the simulator's tools.
 #include "sim/commands.h"
 
 #include <cstdio>
@@ -249,7 +249,8 @@ void PrintUsage(FILE* out) {
                "  map       draw a top-down picture of a town\n"
                "  routes    generate the NoCrash routes (sim/data/routes.json)\n"
                "  render    render camera frames (renderer)\n"
-               "  video     render an episode video (renderer)\n");
+               "  video     render an episode video (renderer)\n"
+               "  weathers  measure every weather's road, lane-marking and sidewalk contrast\n");
 }
 
 int Dispatch(const std::string& sub, int argc, char** argv) {
@@ -259,6 +260,7 @@ int Dispatch(const std::string& sub, int argc, char** argv) {
   if (sub == "routes") return RunRoutesCommand(argc, argv);
   if (sub == "render") return RunSimRenderCommand(argc, argv);
   if (sub == "video") return RunSimVideoCommand(argc, argv);
+  if (sub == "weathers") return RunSimWeathersCommand(argc, argv);
   std::fprintf(stderr, "vabs sim: unknown command \"%s\"\n\n", sub.c_str());
   PrintUsage(stderr);
   return 2;

@@ -31,5 +31,7 @@ int ParseFlags(CLI::App& app, int argc, char** argv);
 // Return the process exit code (0 ok, 2 bad usage or input, 1 failure).
 int RunSimRenderCommand(int argc, char** argv);
 int RunSimVideoCommand(int argc, char** argv);
+// `vabs sim weathers` (sim/weather_commands.cc).
+int RunSimWeathersCommand(int argc, char** argv);
 
 }  // namespace vabs::sim

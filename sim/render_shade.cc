@@ -399,10 +399,13 @@ GroundTable MakeGroundTable(const Style& style, const Lighting& l) {
   GroundTable t;
   const Col light = l.ambient + std::max(0.0f, l.sun.z) * l.sun_colour;
   for (int cls = 0; cls < 16; ++cls) {
-    const float reflectivity = cls == label::kRoad          ? 1.0f
-                               : cls == label::kLaneMarking ? 0.8f
-                               : cls == label::kSidewalk    ? 0.5f
-                                                            : 0.15f;
+    // How much of the sky a soaked surface mirrors: wet asphalt is glossy, not a mirror (a
+    // water film reflects 0.2–0.6 of the light at the camera's grazing angles), and lane paint
+    // is raised and rough, so it sheds the water and keeps its brightness.
+    const float reflectivity = cls == label::kRoad          ? 0.6f
+                               : cls == label::kLaneMarking ? 0.25f
+                               : cls == label::kSidewalk    ? 0.35f
+                                                            : 0.1f;
     const float wet = l.wetness * reflectivity;
     t.wet[cls] = wet;
     for (int shade = 0; shade < 16; ++shade) {
@@ -605,6 +608,7 @@ void Shade(const GBuffer& g, const CameraModel& cam, int style_id, const Weather
       DeriveSeed(DeriveSeed(seed, HashName("sensor_noise")), static_cast<uint64_t>(step)));
   const float* noise = Tables().sensor.data();
   const float amp = weather.noise_std;  // table values have unit std, in 8-bit levels
+  const float gain = 255.0f * weather.exposure;  // linear colour → 8-bit levels
   const size_t m = 3 * n;
   size_t k = 0;
   while (k < m) {
@@ -618,12 +622,13 @@ void Shade(const GBuffer& g, const CameraModel& cam, int style_id, const Weather
 #if defined(__SSE2__)
     // 16 values at a time: maxps / minps clamp (GCC compiles std::min / std::max here to
     // compares and blends), truncate, then saturating packs; the same bytes as the plain loop.
-    const __m128 k255 = _mm_set1_ps(255.0f), kAmp = _mm_set1_ps(amp), kHalf = _mm_set1_ps(0.5f);
+    const __m128 k255 = _mm_set1_ps(255.0f), kGain = _mm_set1_ps(gain), kAmp = _mm_set1_ps(amp);
+    const __m128 kHalf = _mm_set1_ps(0.5f);
     const __m128 kZero = _mm_setzero_ps();
     for (; q + 16 <= len; q += 16) {
       __m128i v[4];
       for (int u = 0; u < 4; ++u) {
-        __m128 x = _mm_add_ps(_mm_add_ps(_mm_mul_ps(_mm_loadu_ps(src + q + 4 * u), k255),
+        __m128 x = _mm_add_ps(_mm_add_ps(_mm_mul_ps(_mm_loadu_ps(src + q + 4 * u), kGain),
                                          _mm_mul_ps(kAmp, _mm_loadu_ps(nz + q + 4 * u))),
                               kHalf);
         x = _mm_min_ps(_mm_max_ps(x, kZero), k255);
@@ -634,7 +639,7 @@ void Shade(const GBuffer& g, const CameraModel& cam, int style_id, const Weather
     }
 #endif
     for (; q < len; ++q) {
-      const float v = src[q] * 255.0f + amp * nz[q] + 0.5f;
+      const float v = src[q] * gain + amp * nz[q] + 0.5f;
       dst[q] = static_cast<uint8_t>(static_cast<int32_t>(std::min(std::max(v, 0.0f), 255.0f)));
     }
     k += len;

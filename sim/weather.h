@@ -35,6 +35,7 @@ struct WeatherParams {
   float fog_density = 0;         // extinction per metre
   Rgb3 fog_colour;
   float noise_std = 0;           // sensor noise, in 8-bit levels
+  float exposure = 1;            // camera gain on the linear colour (auto exposure)
 };
 
 // Parameters of weather `id` (0..14). InvalidArgument for any other id.

@@ -14,7 +14,7 @@ target_link_libraries(sim_e2e_tests PRIVATE vabs_sim GTest::gtest_main)
 gtest_discover_tests(sim_e2e_tests DISCOVERY_TIMEOUT 30 PROPERTIES LABELS e2e)
 
 # The camera renderer (issue 4): labels, boxes, occlusion, weathers, rasteriser vs reference.
-add_executable(sim_render_tests render_test.cc)
+add_executable(sim_render_tests render_test.cc weather_test.cc)
 target_link_libraries(sim_render_tests PRIVATE vabs_sim GTest::gtest_main)
 gtest_discover_tests(sim_render_tests DISCOVERY_TIMEOUT 30)
 
