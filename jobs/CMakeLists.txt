@@ -32,6 +32,7 @@ add_library(vabs_jobs STATIC
   perception_bench.cc
   perception_commands.cc
   dataset_commands.cc
+  models/photometric.cc
   # torch from here on
   policy.cc
   train_policy.cc

@@ -3,7 +3,7 @@
 // pedestrians, noise injected into the executed controls while the clean expert controls are
 // the labels, three cameras with the side-camera steering correction, long waits thinned out
 // and every failed episode dropped. Perception set: front-camera images with labels and
-// boxes, sparser in time so that n images cover many scenes.
+// boxes from the three cameras, sparse in time so that n images cover many scenes.
 #include <cmath>
 #include <filesystem>
 
@@ -26,6 +26,9 @@ struct CollectPlan {
   int record_every = 3;  // control set: a frame every 0.3 s
   int max_steps = 600;   // an episode lasts at most 60 s (bounds the per-episode buffer)
   bool three_cameras = true;
+  // Perception set: each record is one of the three cameras, drawn at random, so that the
+  // perception net sees the side views the control set holds, in the same proportions.
+  bool one_camera_per_record = false;
   // Waiting (< 0.5 m/s for over 0.5 s: a red light, a queue) is recorded at a tenth of the
   // rate. Recorded at the full rate it was 46 % of a 12,000-frame quick-study set (`vabs
   // dataset stats`), every such frame labelled "no throttle at speed zero", and the policies
@@ -47,9 +50,12 @@ struct CollectPlan {
 CollectPlan PlanFor(bool perception) {
   CollectPlan p;
   if (perception) {
-    p.record_every = 10;
+    // A frame every 3 s over at most 40 s: about 13 images an episode, so that 1,600 images
+    // come from over a hundred scenes, weathers and traffic draws (at a frame per second, 400
+    // images were 10 episodes and the nets learnt those streets).
+    p.record_every = 30;
     p.max_steps = 400;
-    p.three_cameras = false;
+    p.one_camera_per_record = true;
   } else {
     p.hold_min_steps = 5;
     p.hold_max_steps = 20;
@@ -153,6 +159,7 @@ Result<proto::JobResult> RunCollect(const proto::JobSpec& spec, const JobContext
         plan.hold_max_steps > 0
             ? static_cast<int>(erng.Int(plan.hold_min_steps, plan.hold_max_steps))
             : 0;
+    Rng camera_rng(DeriveSeed(episode_seed, 2));
     int standing_steps = 0;  // how long the ego has been standing, in steps
     int64_t standing_records = 0;
     for (int step = 0; step < plan.max_steps && !world.done(); ++step) {
@@ -165,7 +172,10 @@ Result<proto::JobResult> RunCollect(const proto::JobSpec& spec, const JobContext
       }
       if (record) {
         sim::BuildDynamicScene(world, scene, &dynamic);
-        for (const auto& cam : cameras) {
+        const size_t only = plan.one_camera_per_record ? camera_rng.Below(cameras.size()) : 0;
+        for (size_t c = 0; c < cameras.size(); ++c) {
+          if (plan.one_camera_per_record && c != only) continue;
+          const Camera& cam = cameras[c];
           sim::RenderOptions options;
           options.weather = weather;
           options.seed = episode_seed;

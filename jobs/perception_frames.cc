@@ -25,11 +25,15 @@ Result<std::vector<Sample>> RenderExpertFrames(const FrameSetSpec& spec) {
   for (int w : spec.weathers) VABS_RETURN_IF_ERROR(sim::GetWeather(w).status());
   VABS_ASSIGN_OR_RETURN(std::shared_ptr<const sim::Town> town, sim::LoadTown(spec.town));
   const sim::StaticScene scene = sim::BuildStaticScene(*town);
-  const sim::CameraSpec camera = sim::FrontCamera(spec.width, spec.height);
+  // The three cameras in turn (front, left, right), as the control set holds them.
+  const sim::CameraSpec cameras[3] = {sim::FrontCamera(spec.width, spec.height),
+                                      sim::SideCamera(30.0f, spec.width, spec.height),
+                                      sim::SideCamera(-30.0f, spec.width, spec.height)};
+  const CameraSlot slots[3] = {CameraSlot::kCentre, CameraSlot::kLeft, CameraSlot::kRight};
   sim::Renderer renderer;
   sim::DynamicScene dynamic;
   sim::Frame frame;
-  constexpr int kSkipSteps = 20, kEvery = 10, kMaxSteps = 400;
+  constexpr int kSkipSteps = 20, kEvery = 20, kMaxSteps = 400;
   std::vector<Sample> out;
   for (uint32_t episode = 0; static_cast<int>(out.size()) < spec.frames; ++episode) {
     if (episode > 10000) return Status::Internal("frame set " + spec.name + ": no episode starts");
@@ -59,9 +63,11 @@ Result<std::vector<Sample>> RenderExpertFrames(const FrameSetSpec& spec) {
         options.weather = weather;
         options.seed = seed;
         options.step = step;
+        const size_t view = spec.three_cameras ? out.size() % 3 : 0;
         VABS_RETURN_IF_ERROR(
-            renderer.Render(scene, dynamic, EgoPose2D(world), camera, options, &frame));
+            renderer.Render(scene, dynamic, EgoPose2D(world), cameras[view], options, &frame));
         Sample s = SampleOfFrame(frame);
+        s.camera = slots[view];
         s.weather = static_cast<uint8_t>(weather);
         s.episode = episode;
         s.step = static_cast<uint32_t>(step);

@@ -19,6 +19,7 @@ struct FrameSetSpec {
   int frames = 200;
   int width = 200, height = 88;
   uint64_t seed = 0;           // episode e: DeriveSeed(seed, e)
+  bool three_cameras = true;   // frame k from camera k % 3 (front, left, right); else front
 };
 
 // The held-out sets of train_perception: Town02 in the test weathers 10 and 14, and Town01 in
@@ -26,7 +27,7 @@ struct FrameSetSpec {
 // derive from the study seed), so every perception model of every study meets the same images.
 std::vector<FrameSetSpec> HeldOutFrameSets(int width, int height, int frames_per_set);
 
-// Front-camera frames (RGB, 14-class labels, boxes) every 10th step after the first 20 of
+// Camera frames (RGB, 14-class labels, boxes; the three cameras in turn) every 20th step after the first 20 of
 // expert-driven episodes in regular-to-dense traffic, until `spec.frames` are collected.
 // InvalidArgument naming a bad town or weather.
 Result<std::vector<Sample>> RenderExpertFrames(const FrameSetSpec& spec);

@@ -9,6 +9,7 @@
 // training images. The same seed and thread count give the same weights.
 #include <algorithm>
 #include <chrono>
+#include <map>
 #include <cmath>
 #include <nlohmann/json.hpp>
 
@@ -63,17 +64,59 @@ void AddMetric(proto::JobResult* r, const std::string& name, double v) {
   m->set_value(v);
 }
 
+// What one group of held-out frames (all of a set, one weather, one camera) adds up to.
+struct HeldOutTally {
+  explicit HeldOutTally(int k) : abstraction(k), segmentation(2), dets(kDetectorClasses),
+                                 truth(kDetectorClasses) {}
+  ConfusionMatrix abstraction, segmentation;
+  std::vector<std::vector<ScoredBox>> dets;
+  std::vector<std::vector<TruthBox>> truth;
+};
+
+void AddTallyMetrics(const HeldOutTally& t, const PerceptionNetConfig& config,
+                     const std::string& prefix, proto::JobResult* result) {
+  const int k = config.num_classes();
+  const auto names = ClassNames(config.classes);
+  for (int c = 0; c < k; ++c) AddMetric(result, prefix + "/iou/" + names[c], t.abstraction.IoU(c));
+  AddMetric(result, prefix + "/miou", t.abstraction.MeanIoU());
+  // Road ∪ lane marking (the FIVE set has no lane marking: its road already is the union).
+  AddMetric(result, prefix + "/iou/road_or_lane_marking",
+            config.classes == proto::FIVE ? t.abstraction.IoU(0) : t.abstraction.IoUOf({0, 1}));
+  if (!config.detector) return;
+  AddMetric(result, prefix + "/seg_iou/road", t.segmentation.IoU(0));
+  AddMetric(result, prefix + "/seg_iou/lane_marking", t.segmentation.IoU(1));
+  double sum = 0;
+  int n = 0;
+  for (int c = 0; c < kDetectorClasses; ++c) {
+    const double ap = AveragePrecision(t.dets[c], t.truth[c], 0.5);
+    AddMetric(result, prefix + "/ap50/" + names[kFirstThingId + c], ap);
+    if (!std::isnan(ap)) sum += ap, ++n;
+  }
+  if (n > 0) AddMetric(result, prefix + "/map50", sum / n);
+}
+
+const char* CameraName(CameraSlot c) {
+  switch (c) {
+    case CameraSlot::kLeft: return "left";
+    case CameraSlot::kRight: return "right";
+    default: return "centre";
+  }
+}
+
 // IoU per class, mIoU and road ∪ lane marking of `model` on one held-out set; for Hybrid also
-// its segmentation alone and the detector's AP at IoU 0.5 per thing class.
+// its segmentation alone and the detector's AP at IoU 0.5 per thing class. Each figure is
+// reported for the whole set (`set/...`), per weather (`set/weather10/...`) and per camera
+// (`set/camera_left/...`): a pooled number can hide a weather or a view that fails.
 Status MeasureHeldOut(PerceptionModel& model, const PerceptionNetConfig& config,
                       const std::string& set_name, const std::vector<Sample>& frames,
                       proto::JobResult* result) {
   const int k = config.num_classes();
   const auto table = ClassReduction(config.classes);
   const size_t px = static_cast<size_t>(config.width) * config.height;
-  ConfusionMatrix abstraction(k), segmentation(2);
-  std::vector<std::vector<ScoredBox>> dets(kDetectorClasses);
-  std::vector<std::vector<TruthBox>> truth(kDetectorClasses);
+  std::map<std::string, HeldOutTally> tallies;  // by metric prefix
+  auto tally = [&](const std::string& prefix) -> HeldOutTally& {
+    return tallies.try_emplace(prefix, k).first->second;
+  };
   constexpr size_t kChunk = 32;
   for (size_t from = 0; from < frames.size(); from += kChunk) {
     std::vector<const uint8_t*> rgb;
@@ -84,45 +127,33 @@ Status MeasureHeldOut(PerceptionModel& model, const PerceptionNetConfig& config,
     VABS_RETURN_IF_ERROR(model.Predict(rgb, &pred));
     for (size_t j = 0; j < pred.size(); ++j) {
       const Sample& s = frames[from + j];
+      HeldOutTally* groups[3] = {
+          &tally(set_name), &tally(set_name + "/weather" + std::to_string(s.weather)),
+          &tally(set_name + "/camera_" + CameraName(s.camera))};
       std::vector<uint8_t> gt = s.labels;
       ReduceLabels(table, &gt);
-      abstraction.Add(gt.data(), pred[j].labels.data(), px);
+      for (HeldOutTally* t : groups) t->abstraction.Add(gt.data(), pred[j].labels.data(), px);
       if (!config.detector) continue;
       // The segmentation alone against the fine road / lane-marking masks.
       for (auto& v : gt) v = v <= 1 ? v : kOutsideClassSet;
-      segmentation.Add(gt.data(), pred[j].seg_labels.data(), px);
+      for (HeldOutTally* t : groups) t->segmentation.Add(gt.data(), pred[j].seg_labels.data(), px);
       const int image = static_cast<int>(from + j);
       for (const Detection& d : pred[j].detections) {
-        dets[d.class_id - kFirstThingId].push_back({image, d.score, d.x0, d.y0, d.x1, d.y1});
+        for (HeldOutTally* t : groups) {
+          t->dets[d.class_id - kFirstThingId].push_back({image, d.score, d.x0, d.y0, d.x1, d.y1});
+        }
       }
       for (const SampleBox& b : s.boxes) {
         const int c = b.class_id - kFirstThingId;
         if (c < 0 || c >= kDetectorClasses) continue;
-        truth[c].push_back({image, float(b.x0), float(b.y0), float(b.x1), float(b.y1),
-                            !CountsAsTruth(b)});
+        for (HeldOutTally* t : groups) {
+          t->truth[c].push_back({image, float(b.x0), float(b.y0), float(b.x1), float(b.y1),
+                                 !CountsAsTruth(b)});
+        }
       }
     }
   }
-  const auto names = ClassNames(config.classes);
-  for (int c = 0; c < k; ++c) {
-    AddMetric(result, set_name + "/iou/" + names[c], abstraction.IoU(c));
-  }
-  AddMetric(result, set_name + "/miou", abstraction.MeanIoU());
-  // Road ∪ lane marking (the FIVE set has no lane marking: its road already is the union).
-  AddMetric(result, set_name + "/iou/road_or_lane_marking",
-            config.classes == proto::FIVE ? abstraction.IoU(0) : abstraction.IoUOf({0, 1}));
-  if (config.detector) {
-    AddMetric(result, set_name + "/seg_iou/road", segmentation.IoU(0));
-    AddMetric(result, set_name + "/seg_iou/lane_marking", segmentation.IoU(1));
-    double sum = 0;
-    int n = 0;
-    for (int c = 0; c < kDetectorClasses; ++c) {
-      const double ap = AveragePrecision(dets[c], truth[c], 0.5);
-      AddMetric(result, set_name + "/ap50/" + names[kFirstThingId + c], ap);
-      if (!std::isnan(ap)) sum += ap, ++n;
-    }
-    if (n > 0) AddMetric(result, set_name + "/map50", sum / n);
-  }
+  for (const auto& [prefix, t] : tallies) AddTallyMetrics(t, config, prefix, result);
   return Status::Ok();
 }
 

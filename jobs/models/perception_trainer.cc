@@ -5,6 +5,7 @@
 
 #include "jobs/dataset/annotation.h"
 #include "jobs/models/perception_net.h"
+#include "jobs/models/photometric.h"
 #include "jobs/models/torch_util.h"
 #include "shared/rng.h"
 
@@ -13,22 +14,16 @@ namespace {
 
 namespace F = torch::nn::functional;
 
-// How one example is shown in one iteration.
+// How one example is shown in one iteration: mirrored or not, and its photometric draw.
 struct Augment {
   bool flip = false;
-  float contrast = 1, offset = 0;
-  float gain[3] = {1, 1, 1};
+  Photometric photometric = IdentityPhotometric();
 };
 
 Augment DrawAugment(Rng& rng) {
   Augment a;
   a.flip = rng.Bernoulli(0.5);
-  // Brightness, contrast and a colour cast: the test weathers (wet and rainy sunsets) are
-  // darker and redder than the train ones.
-  const double brightness = rng.Uniform(0.6, 1.4);
-  a.contrast = static_cast<float>(rng.Uniform(0.7, 1.3));
-  a.offset = static_cast<float>(rng.Uniform(-20, 20));
-  for (float& g : a.gain) g = static_cast<float>(brightness * rng.Uniform(0.8, 1.2));
+  a.photometric = DrawPhotometric(rng);
   return a;
 }
 
@@ -57,22 +52,17 @@ struct PerceptionTrainer::State {
     auto x = torch::empty({n, h, w, 3});             // [n, H, W, 3]
     auto seg = torch::empty({n, h, w}, torch::kInt64);  // [n, H, W]
     std::vector<std::vector<SampleBox>> boxes(static_cast<size_t>(n));
+    std::vector<float> scratch(static_cast<size_t>(3) * w * h);
     for (int64_t i = 0; i < n; ++i) {
       const PerceptionExample& e = *ex[i];
       const Augment& a = augments[i];
-      float* xp = x[i].data_ptr<float>();
+      ApplyPhotometric(a.photometric, e.rgb.data(), w, h, a.flip, x[i].data_ptr<float>(),
+                       scratch.data());
       int64_t* sp = seg[i].data_ptr<int64_t>();
       for (int yy = 0; yy < h; ++yy) {
         for (int xx = 0; xx < w; ++xx) {
-          const int src = yy * w + (a.flip ? w - 1 - xx : xx);
-          const int dst = yy * w + xx;
-          for (int c = 0; c < 3; ++c) {
-            float v = e.rgb[3 * src + c];
-            v = ((v - 128.0f) * a.contrast + 128.0f) * a.gain[c] + a.offset;
-            xp[3 * dst + c] = std::clamp(v, 0.0f, 255.0f) * (1.0f / 255.0f) - 0.5f;
-          }
-          const uint8_t t = e.seg[src];
-          sp[dst] = t < outside ? t : outside;
+          const uint8_t t = e.seg[yy * w + (a.flip ? w - 1 - xx : xx)];
+          sp[yy * w + xx] = t < outside ? t : outside;
         }
       }
       for (SampleBox bx : e.boxes) {

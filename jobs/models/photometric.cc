@@ -1,0 +1,111 @@
+#include "jobs/models/photometric.h"
+
+#include <algorithm>
+#include <cmath>
+
+namespace vabs::jobs {
+namespace {
+
+// The ranges, chosen to span `vabs sim weathers` (road luma and lane contrast of every
+// weather at the study resolutions) with margin: ClearNoon's frames darkened to the rainy
+// sunsets' exposure, HardRainNoon's brightened to ClearNoon's, noon light warmed to a sunset's.
+constexpr double kExposureMin = 0.45, kExposureMax = 1.6;    // log-uniform gain
+constexpr double kContrastMin = 0.55, kContrastMax = 1.3;    // about mid-grey
+constexpr double kGammaMin = 0.7, kGammaMax = 1.5;           // log-uniform
+constexpr double kTemperature = 0.22;                        // red +t, blue −t, t ∈ ±this
+constexpr double kCast = 0.06;                               // independent gain per channel
+constexpr double kOffset = 12.0 / 255.0;                     // haze / black level
+constexpr double kNoiseShare = 0.5, kNoiseMax = 8.0 / 255.0; // sensor noise std, when drawn
+constexpr double kBlurShare = 0.25;
+
+double LogUniform(Rng& rng, double lo, double hi) {
+  return std::exp(rng.Uniform(std::log(lo), std::log(hi)));
+}
+
+// A cheap deterministic stream of uniform values in [−√3, √3) (unit std) for the noise.
+struct NoiseStream {
+  uint64_t s;
+  float Next() {
+    s ^= s << 13;
+    s ^= s >> 7;
+    s ^= s << 17;
+    return static_cast<float>((s >> 40) * (1.0 / 16777216.0) * 3.4641016 - 1.7320508);
+  }
+};
+
+}  // namespace
+
+Photometric IdentityPhotometric() {
+  Photometric p;
+  for (auto& lut : p.lut) {
+    for (int v = 0; v < 256; ++v) lut[v] = v * (1.0f / 255.0f) - 0.5f;
+  }
+  return p;
+}
+
+Photometric DrawPhotometric(Rng& rng) {
+  Photometric p;
+  const double exposure = LogUniform(rng, kExposureMin, kExposureMax);
+  const double contrast = rng.Uniform(kContrastMin, kContrastMax);
+  const double gamma = LogUniform(rng, kGammaMin, kGammaMax);
+  const double t = rng.Uniform(-kTemperature, kTemperature);
+  const double offset = rng.Uniform(-kOffset, kOffset);
+  double gain[3] = {1 + t, 1 + 0.2 * t, 1 - t};
+  for (double& g : gain) g *= rng.Uniform(1 - kCast, 1 + kCast);
+  const bool noisy = rng.Bernoulli(kNoiseShare);
+  const double noise = rng.Uniform(0, kNoiseMax);
+  p.noise_std = noisy ? static_cast<float>(noise) : 0.0f;
+  p.blur = rng.Bernoulli(kBlurShare);
+  p.noise_seed = rng.NextU64() | 1;  // xorshift needs a non-zero state
+  for (int c = 0; c < 3; ++c) {
+    for (int v = 0; v < 256; ++v) {
+      double x = std::pow(v / 255.0, gamma);
+      x = (x - 0.5) * contrast + 0.5;
+      x = x * exposure * gain[c] + offset;
+      p.lut[c][v] = static_cast<float>(std::clamp(x, 0.0, 1.0) - 0.5);
+    }
+  }
+  return p;
+}
+
+void ApplyPhotometric(const Photometric& p, const uint8_t* rgb, int width, int height, bool flip,
+                      float* out, float* scratch) {
+  float* dst = p.blur ? scratch : out;
+  for (int y = 0; y < height; ++y) {
+    const uint8_t* row = rgb + static_cast<size_t>(y) * width * 3;
+    float* o = dst + static_cast<size_t>(y) * width * 3;
+    for (int x = 0; x < width; ++x) {
+      const uint8_t* s = row + 3 * (flip ? width - 1 - x : x);
+      o[3 * x + 0] = p.lut[0][s[0]];
+      o[3 * x + 1] = p.lut[1][s[1]];
+      o[3 * x + 2] = p.lut[2][s[2]];
+    }
+  }
+  if (p.blur) {
+    // 3×3 box, edges clamped.
+    for (int y = 0; y < height; ++y) {
+      for (int x = 0; x < width; ++x) {
+        float acc[3] = {0, 0, 0};
+        for (int dy = -1; dy <= 1; ++dy) {
+          const int yy = std::clamp(y + dy, 0, height - 1);
+          for (int dx = -1; dx <= 1; ++dx) {
+            const int xx = std::clamp(x + dx, 0, width - 1);
+            const float* s = scratch + (static_cast<size_t>(yy) * width + xx) * 3;
+            acc[0] += s[0], acc[1] += s[1], acc[2] += s[2];
+          }
+        }
+        float* o = out + (static_cast<size_t>(y) * width + x) * 3;
+        for (int c = 0; c < 3; ++c) o[c] = acc[c] * (1.0f / 9.0f);
+      }
+    }
+  }
+  if (p.noise_std > 0) {
+    NoiseStream noise{p.noise_seed};
+    const size_t n = static_cast<size_t>(width) * height * 3;
+    for (size_t i = 0; i < n; ++i) {
+      out[i] = std::clamp(out[i] + p.noise_std * noise.Next(), -0.5f, 0.5f);
+    }
+  }
+}
+
+}  // namespace vabs::jobs
