@@ -194,6 +194,35 @@ void ValidateWeathers(Validator& v, const google::protobuf::RepeatedField<int32_
   }
 }
 
+// evaluate { cross_perception } needs a privileged variant and a perception variant of the same
+// class set (a Hybrid's is SIX), and densities from the study's.
+void ValidateCrossPerception(Validator& v, const proto::StudySpec& s) {
+  const auto& e = s.evaluate();
+  v.Require(e.cross_perception() || e.cross_perception_densities().empty(),
+            {{"evaluate", -1}, {"cross_perception_densities", -1}},
+            "is set without cross_perception: true; add it or drop the densities");
+  if (!e.cross_perception()) return;
+  bool pair = false;
+  for (const auto& p : s.variant()) {
+    if (!p.has_privileged()) continue;
+    for (const auto& m : s.variant()) {
+      const proto::ClassSet c = m.has_hybrid() ? proto::SIX
+                                : m.has_standard() ? m.standard().classes()
+                                                   : proto::CLASS_SET_UNSPECIFIED;
+      pair = pair || c == p.privileged().classes();
+    }
+  }
+  v.Require(pair, {{"evaluate", -1}, {"cross_perception", -1}},
+            "needs a privileged variant and a standard or hybrid variant of the same class set "
+            "(a hybrid's is SIX), e.g. privileged { classes: SIX } with hybrid {}");
+  for (int i = 0; i < e.cross_perception_densities_size(); ++i) {
+    const int d = e.cross_perception_densities(i);
+    v.Require(std::find(s.densities().begin(), s.densities().end(), d) != s.densities().end(),
+              {{"evaluate", -1}, {"cross_perception_densities", i}},
+              "must be one of the study's densities");
+  }
+}
+
 Status Validate(const proto::StudySpec& s, const Locator& at) {
   Validator v(at);
   static const std::regex kStudyName("[a-z0-9_-]+");
@@ -311,6 +340,8 @@ Status Validate(const proto::StudySpec& s, const Locator& at) {
               "must be > 0: a standard or hybrid variant trains perception");
   }
 
+  ValidateCrossPerception(v, s);
+
   if (s.has_synthetic()) {
     const auto& syn = s.synthetic();
     v.Require(
@@ -390,6 +421,7 @@ class Planner {
         job.add_input_keys(perception_set);
         SetLabels(&job, "train_perception", v.name());
         abstract_inputs.push_back(Add(std::move(job), seed));
+        perception_models_.push_back({v, abstract_inputs.back()});
       }
       if (!v.has_rgb()) {
         proto::JobSpec job;
@@ -404,6 +436,7 @@ class Planner {
         PlanSeed(v, training_seed, abstraction);
       }
     }
+    if (spec_.evaluate().cross_perception()) AddCrossPerception();
     return std::move(jobs_);
   }
 
@@ -438,6 +471,7 @@ class Planner {
             Add(std::move(job),
                 DeriveSeed(DeriveSeed(spec_.seed(), HashName("train_policy")), training_seed));
         AddEvaluations(v, training_seed, policy);
+        if (v.has_privileged()) privileged_policies_.push_back({v, training_seed, policy});
       }
     }
   }
@@ -445,15 +479,59 @@ class Planner {
   std::vector<proto::JobSpec> TakeJobs() { return std::move(jobs_); }
 
  private:
+  struct PerceptionModel {
+    proto::Variant variant;
+    std::string key;  // its train_perception job
+  };
+  struct PrivilegedPolicy {
+    proto::Variant variant;
+    uint64_t training_seed;
+    std::string key;  // its train_policy job
+  };
+
+  // Every privileged policy on every perception variant of its class set (a Hybrid's is SIX):
+  // the test split, the cross-perception densities, labelled "<policy> on <perception>".
+  void AddCrossPerception() {
+    const auto& e = spec_.evaluate();
+    std::vector<int> densities(e.cross_perception_densities().begin(),
+                               e.cross_perception_densities().end());
+    if (densities.empty()) densities.push_back(proto::EMPTY);
+    for (const PrivilegedPolicy& p : privileged_policies_) {
+      for (const PerceptionModel& m : perception_models_) {
+        if (PerceptionClasses(m.variant) != p.variant.privileged().classes()) continue;
+        const std::string label = p.variant.name() + " on " + m.variant.name();
+        AddEvaluations(p.variant, p.training_seed, p.key, {m.variant.name(), m.key, label},
+                       densities, /*test_only=*/true);
+      }
+    }
+  }
+
+  static proto::ClassSet PerceptionClasses(const proto::Variant& v) {
+    return v.has_hybrid() ? proto::SIX : v.standard().classes();
+  }
+
+  struct CrossPerception {
+    std::string variant;  // the perception's variant
+    std::string key;      // its train_perception job
+    std::string label;    // the rows' variant label
+  };
+
   void AddEvaluations(const proto::Variant& v, uint64_t training_seed, const std::string& policy) {
+    std::vector<int> densities(spec_.densities().begin(), spec_.densities().end());
+    AddEvaluations(v, training_seed, policy, {}, densities, /*test_only=*/false);
+  }
+
+  void AddEvaluations(const proto::Variant& v, uint64_t training_seed, const std::string& policy,
+                      const CrossPerception& cross, const std::vector<int>& densities,
+                      bool test_only) {
     const auto& e = spec_.evaluate();
     std::vector<std::pair<std::string, std::vector<int>>> splits = {
         {"test", {e.weathers().begin(), e.weathers().end()}}};
-    if (!e.train_weathers().empty()) {
+    if (!e.train_weathers().empty() && !test_only) {
       splits.push_back({"train", {e.train_weathers().begin(), e.train_weathers().end()}});
     }
     for (const auto& [split, weathers] : splits) {
-      for (int d : spec_.densities()) {
+      for (int d : densities) {
         const auto density = static_cast<proto::Density>(d);
         for (int rep = 0; rep < e.repetitions(); ++rep) {
           proto::JobSpec job;
@@ -467,7 +545,11 @@ class Planner {
           p->set_repetition(rep);
           p->set_reckless_share(e.reckless_share());
           job.add_input_keys(policy);
-          SetLabels(&job, "evaluate", v.name());
+          if (!cross.key.empty()) {
+            p->set_perception_variant(cross.variant);
+            job.add_input_keys(cross.key);
+          }
+          SetLabels(&job, "evaluate", cross.label.empty() ? v.name() : cross.label);
           auto* l = job.mutable_labels();
           l->set_training_seed(training_seed);
           l->set_has_training_seed(true);
@@ -530,6 +612,8 @@ class Planner {
   const proto::StudySpec& spec_;
   std::vector<proto::JobSpec> jobs_;
   std::set<std::string> keys_;
+  std::vector<PerceptionModel> perception_models_;
+  std::vector<PrivilegedPolicy> privileged_policies_;
 };
 
 // The field whose value starts before `offset`: "training_seeds" for "training_seeds: [-1".

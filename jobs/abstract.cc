@@ -3,7 +3,9 @@
 // through the class reduction. Standard / Hybrid: the trained perception model's output on the
 // RGB images. Output: `abstraction/` (a dataset of reduced label maps with the measurements and
 // clean controls) and `abstraction/abstraction.json` (what the policy will see).
+#include <cmath>
 #include <filesystem>
+#include <map>
 #include <fstream>
 #include <nlohmann/json.hpp>
 
@@ -11,6 +13,7 @@
 #include "jobs/dataset/shard.h"
 #include "jobs/kinds.h"
 #include "jobs/models/perception.h"
+#include "jobs/models/perception_metrics.h"
 
 namespace vabs::jobs {
 
@@ -61,9 +64,13 @@ Result<proto::JobResult> RunAbstract(const proto::JobSpec& spec, const JobContex
   DatasetWriter writer(out_dir, format);
   const auto table = ClassReduction(classes);
   int64_t done = 0;
-  // Pixel agreement with the reduced ground truth, for the record (not a held-out metric:
-  // these are the policy's training frames).
-  int64_t agree = 0, pixels = 0;
+  // Per-class IoU of the abstraction against the reduced ground truth on the control set itself,
+  // pooled and per camera: what the policy will actually train on (not a held-out metric).
+  const int k = ClassCount(classes);
+  std::map<std::string, ConfusionMatrix> fidelity;
+  auto tally = [&](const std::string& prefix) -> ConfusionMatrix& {
+    return fidelity.try_emplace(prefix, k).first->second;
+  };
   for (int shard = 0; shard < reader.num_shards(); ++shard) {
     if (context.IsCancelled()) return Status::Cancelled("abstract cancelled");
     auto samples_or = reader.ReadShard(shard);
@@ -88,8 +95,11 @@ Result<proto::JobResult> RunAbstract(const proto::JobSpec& spec, const JobContex
       s.boxes.clear();
       ReduceLabels(table, &s.labels);
       if (model) {
-        for (size_t px = 0; px < s.labels.size(); ++px) agree += s.labels[px] == predicted[i][px];
-        pixels += static_cast<int64_t>(s.labels.size());
+        const char* camera = s.camera == CameraSlot::kLeft    ? "control/camera_left"
+                             : s.camera == CameraSlot::kRight ? "control/camera_right"
+                                                              : "control/camera_centre";
+        tally("control").Add(s.labels.data(), predicted[i].data(), s.labels.size());
+        tally(camera).Add(s.labels.data(), predicted[i].data(), s.labels.size());
         s.labels = std::move(predicted[i]);
       }
       VABS_RETURN_IF_ERROR(writer.Add(std::move(s)));
@@ -106,10 +116,16 @@ Result<proto::JobResult> RunAbstract(const proto::JobSpec& spec, const JobContex
   auto* m = result.add_metrics();
   m->set_name("samples");
   m->set_value(static_cast<double>(done));
-  if (pixels > 0) {
-    m = result.add_metrics();
-    m->set_name("train_pixel_agreement");
-    m->set_value(double(agree) / double(pixels));
+  const auto names = ClassNames(classes);
+  auto add = [&](const std::string& name, double value) {
+    if (std::isnan(value)) return;  // a class that never occurs has no IoU
+    auto* pm = result.add_perception();
+    pm->set_name(name);
+    pm->set_value(value);
+  };
+  for (const auto& [prefix, cm] : fidelity) {
+    for (int c = 0; c < k; ++c) add(prefix + "/iou/" + names[c], cm.IoU(c));
+    add(prefix + "/miou", cm.MeanIoU());
   }
   result.set_ok(true);
   return result;

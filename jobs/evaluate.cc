@@ -49,10 +49,22 @@ Result<std::vector<proto::Episode>> RunClosedLoop(Policy& policy, PerceptionMode
                                                   const std::vector<EvalEpisode>& episodes,
                                                   const EvalOptions& options) {
   const PolicyAbstraction& abs = policy.abstraction();
-  const bool needs_rgb = abs.kind != "privileged";
-  const bool needs_perception = abs.kind == "standard" || abs.kind == "hybrid";
+  // A privileged policy given a perception model drives on its output (cross perception).
+  const bool cross = abs.kind == "privileged" && perception != nullptr;
+  const bool needs_rgb = abs.kind != "privileged" || cross;
+  const bool needs_perception = abs.kind == "standard" || abs.kind == "hybrid" || cross;
   if (needs_perception && perception == nullptr) {
     return Status::InvalidArgument("a " + abs.kind + " policy needs its perception model");
+  }
+  if (cross && (perception->num_classes() != ClassCount(abs.classes) ||
+                perception->width() != policy.width() ||
+                perception->height() != policy.height())) {
+    return Status::InvalidArgument(
+        "the perception model (" + std::to_string(perception->width()) + "×" +
+        std::to_string(perception->height()) + ", " + std::to_string(perception->num_classes()) +
+        " classes) does not fit the privileged policy (" + std::to_string(policy.width()) + "×" +
+        std::to_string(policy.height()) + ", " + std::to_string(ClassCount(abs.classes)) +
+        " classes)");
   }
   VABS_ASSIGN_OR_RETURN(auto town, sim::LoadTown(options.town));
   VABS_ASSIGN_OR_RETURN(auto routes, sim::LoadRoutes(*town));
@@ -103,7 +115,7 @@ Result<std::vector<proto::Episode>> RunClosedLoop(Policy& policy, PerceptionMode
         ro.rgb = needs_rgb;
         VABS_RETURN_IF_ERROR(
             renderer.Render(scene, dynamic, EgoPose2D(*r.world), camera, ro, &r.frame));
-        if (abs.kind == "privileged") {
+        if (abs.kind == "privileged" && !cross) {
           r.image = r.frame.labels;
           ReduceLabels(reduction, &r.image);
         }
@@ -175,6 +187,18 @@ Result<proto::JobResult> RunEvaluate(const proto::JobSpec& spec, const JobContex
                             context.device);
   if (!agent_or.ok()) return Deterministic(result, agent_or.status().ToString());
   LoadedAgent agent = std::move(agent_or).value();
+  if (!p.perception_variant().empty()) {
+    // Cross perception: the privileged policy drives on another variant's perception output.
+    if (agent.policy->abstraction().kind != "privileged") {
+      return Deterministic(result, "evaluate: perception_variant " + p.perception_variant() +
+                                       " is set but the policy is not privileged");
+    }
+    VABS_ASSIGN_OR_RETURN(const std::string model_dir,
+                          InputWithFile(spec, context, "perception.ckpt"));
+    auto model_or = PerceptionModel::Load(model_dir + "/perception.ckpt");
+    if (!model_or.ok()) return Deterministic(result, model_or.status().ToString());
+    agent.perception = std::move(model_or).value();
+  }
   SetComputeThreads(context.threads);
 
   const auto density = static_cast<sim::Density>(p.density());

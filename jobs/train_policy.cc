@@ -20,6 +20,7 @@
 #include "jobs/kinds.h"
 #include "jobs/models/checkpoint.h"
 #include "jobs/models/cilrs.h"
+#include "jobs/models/photometric.h"
 #include "jobs/models/torch_util.h"
 #include "jobs/policy_config.h"
 #include "jobs/sample_pool.h"
@@ -66,20 +67,28 @@ struct Batch {
   }
 };
 
+// `augment` (RGB only): the photometric draw of each sample, in idx order; empty = none.
 Batch MakeBatch(const SamplePool& pool, const std::vector<int64_t>& idx, size_t from, size_t n,
-                const PolicyAbstraction& a, int width, int height) {
+                const PolicyAbstraction& a, int width, int height,
+                const std::vector<Photometric>& augment = {}) {
   const int c = a.channels();
   Batch b;
   auto images = torch::empty({static_cast<int64_t>(n), height, width, c});  // [B, H, W, C]
   b.speed = torch::empty({static_cast<int64_t>(n), 1});
   b.controls = torch::empty({static_cast<int64_t>(n), 3});
   std::vector<int64_t> branch(n);
+  std::vector<float> scratch(augment.empty() ? 0 : static_cast<size_t>(3) * width * height);
   auto speed = b.speed.accessor<float, 2>();
   auto controls = b.controls.accessor<float, 2>();
   for (size_t i = 0; i < n; ++i) {
     const Sample& s = pool.at(idx[from + i]);
-    FillPolicyInput(a, a.kind == "rgb" ? s.rgb.data() : s.labels.data(), width, height,
-                    images[static_cast<int64_t>(i)].data_ptr<float>());
+    float* image = images[static_cast<int64_t>(i)].data_ptr<float>();
+    if (a.kind == "rgb" && !augment.empty()) {
+      ApplyPhotometric(augment[from + i], s.rgb.data(), width, height, /*flip=*/false, image,
+                       scratch.data());
+    } else {
+      FillPolicyInput(a, a.kind == "rgb" ? s.rgb.data() : s.labels.data(), width, height, image);
+    }
     speed[i][0] = s.speed_mps / kSpeedNormMps;
     controls[i][0] = s.steer;
     controls[i][1] = s.throttle;
@@ -230,6 +239,8 @@ Result<proto::JobResult> RunTrainPolicy(const proto::JobSpec& spec, const JobCon
   double loss_sum = 0;
   int loss_count = 0;
   std::vector<int64_t> idx(batch);
+  const bool augment_rgb = p.policy().rgb_augment() && abstraction.kind == "rgb";
+  std::vector<Photometric> augments(augment_rgb ? batch : 0);
   for (; state.iteration < iterations; ++state.iteration) {
     if (context.IsCancelled()) {
       // Preempted: keep the work done so far for the next attempt.
@@ -248,13 +259,18 @@ Result<proto::JobResult> RunTrainPolicy(const proto::JobSpec& spec, const JobCon
     }
     Rng rng(DeriveSeed(seed, static_cast<uint64_t>(it)));
     for (auto& i : idx) i = static_cast<int64_t>(rng.Below(static_cast<uint64_t>(train.size())));
+    if (augment_rgb) {
+      // Drawn after the minibatch, from the same stream: without augmentation nothing changes.
+      for (auto& a : augments) a = DrawPhotometric(rng);
+    }
     torch::manual_seed(DeriveSeed(seed ^ 0x5eed, static_cast<uint64_t>(it)));  // dropout masks
 
     optimizer.zero_grad();
     double batch_loss = 0;
     for (int from = 0; from < batch; from += kMicroBatch) {
       const int n = std::min(kMicroBatch, batch - from);
-      const Batch b = MakeBatch(train, idx, from, n, abstraction, width, height).To(device);
+      const Batch b =
+          MakeBatch(train, idx, from, n, abstraction, width, height, augments).To(device);
       const auto out = net->forward(b.images, b.speed);
       const auto loss = CilrsLoss(out, b.branch, b.controls, b.speed) * (double(n) / batch);
       loss.backward();

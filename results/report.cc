@@ -449,45 +449,111 @@ Table BuildBreakdown(const std::vector<std::string>& variants, std::vector<Stats
   return t;
 }
 
-// The perception models' held-out metrics per variant: mean and sample std over seeds, with
-// the registered stddev_samp aggregate.
+// A perception metric's name split into where it was measured (the scope: "town02_test",
+// "town02_test/weather10", "control/camera_left"; "" for none) and what it measures
+// ("miou", "iou/lane_marking", "ap50/vehicle", ...).
+std::pair<std::string, std::string> SplitPerceptionMetric(const std::string& name) {
+  for (const char* kind : {"iou/", "seg_iou/", "ap50/", "ap/"}) {
+    const std::string k = kind;
+    if (name.rfind(k, 0) == 0) return {"", name};
+    const size_t at = name.rfind("/" + k);
+    if (at != std::string::npos) return {name.substr(0, at), name.substr(at + 1)};
+  }
+  const size_t slash = name.rfind('/');
+  if (slash == std::string::npos) return {"", name};
+  return {name.substr(0, slash), name.substr(slash + 1)};
+}
+
+// Column order of the perception table: the summaries, then every class, then the detector.
+int PerceptionColumnRank(const std::string& metric) {
+  static const std::vector<std::string> kOrder = {
+      "miou",           "iou/road_or_lane_marking", "iou/road",       "iou/lane_marking",
+      "iou/vehicle",    "iou/pedestrian",           "iou/green_light", "iou/red_light",
+      "iou/sidewalk",   "seg_iou/road",             "seg_iou/lane_marking", "map50",
+      "ap50/vehicle",   "ap50/pedestrian",          "ap50/green_light", "ap50/red_light"};
+  const auto it = std::find(kOrder.begin(), kOrder.end(), metric);
+  if (it != kOrder.end()) return static_cast<int>(it - kOrder.begin());
+  return metric.rfind("iou/", 0) == 0 ? 9 : 100;  // other classes after sidewalk; the rest last
+}
+
+std::string PerceptionHeader(const std::string& metric) {
+  if (metric == "miou") return "mIoU";
+  if (metric == "map50") return "mAP50";
+  if (metric == "iou/road_or_lane_marking") return "road∪lane";
+  for (const auto& [prefix, shown] : std::vector<std::pair<std::string, std::string>>{
+           {"iou/", ""}, {"seg_iou/", "seg "}, {"ap50/", "AP50 "}, {"ap/", "AP "}}) {
+    if (metric.rfind(prefix, 0) == 0) return shown + metric.substr(prefix.size());
+  }
+  return metric;
+}
+
+// The perception models' metrics per variant and scope: one row per (variant, where measured:
+// the held-out sets, per weather and per camera, and the control set the abstraction labelled),
+// one column per metric (mIoU, every class's IoU, the detector's AP), each the mean over
+// perception seeds (± the sample std, registered stddev_samp aggregate, when there are two).
 Result<Table> BuildPerception(Db& db, const std::vector<std::string>& variants) {
   Table t;
   t.id = "perception";
-  t.title = "Perception: held-out metrics per variant, mean and std over perception seeds";
-  t.headers = {"Variant", "Metric", "Mean", "Std", "Seeds"};
+  t.title = "Perception: IoU per class and detector AP per variant, where measured";
+  t.note = "town02_test: held-out Town02 frames in the test weathers; town01_train: held-out "
+           "Town01 frames in the train weathers (never training images); control: the "
+           "abstraction of the policy's own training frames. Mean over perception seeds (± std).";
   VABS_ASSIGN_OR_RETURN(Statement st,
                         db.Prepare("SELECT variant, name, avg(value), stddev_samp(value), "
                                    "count(*) FROM perception_metrics GROUP BY variant, name "
                                    "ORDER BY variant, name"));
-  std::vector<std::pair<size_t, std::vector<std::string>>> rows;
-  std::vector<std::pair<size_t, json>> records;
+  struct Cell {
+    double mean;
+    std::optional<double> sd;
+    int seeds;
+  };
+  // (variant rank, variant, scope) -> metric -> cell
+  std::map<std::tuple<size_t, std::string, std::string>, std::map<std::string, Cell>> rows;
+  std::map<std::string, int> columns;  // metric -> rank
   while (true) {
     VABS_ASSIGN_OR_RETURN(bool row, st.Step());
     if (!row) break;
     const std::string variant = st.ColumnText(0);
     const size_t rank = std::find(variants.begin(), variants.end(), variant) - variants.begin();
-    const std::optional<double> sd = OptDouble(st, 3);
-    char mean[32], std_text[32] = "-";
-    std::snprintf(mean, sizeof mean, "%.3f", st.ColumnDouble(2));
-    if (sd) std::snprintf(std_text, sizeof std_text, "%.3f", *sd);
-    rows.push_back(
-        {rank, {variant, st.ColumnText(1), mean, std_text, std::to_string(st.ColumnInt(4))}});
-    records.push_back({rank,
-                       {{"variant", variant},
-                        {"metric", st.ColumnText(1)},
-                        {"mean", st.ColumnDouble(2)},
-                        {"std", OptJson(sd)},
-                        {"seeds", st.ColumnInt(4)}}});
+    const auto [scope, metric] = SplitPerceptionMetric(st.ColumnText(1));
+    const Cell cell{st.ColumnDouble(2), OptDouble(st, 3), static_cast<int>(st.ColumnInt(4))};
+    rows[{rank, variant, scope}][metric] = cell;
+    columns.emplace(metric, PerceptionColumnRank(metric));
+    t.records.push_back({{"variant", variant},
+                         {"scope", scope},
+                         {"metric", metric},
+                         {"mean", cell.mean},
+                         {"std", OptJson(cell.sd)},
+                         {"seeds", cell.seeds}});
   }
-  // Study order of the variants, metrics by name (a stable sort keeps the SQL order).
-  std::vector<size_t> order(rows.size());
-  for (size_t i = 0; i < order.size(); ++i) order[i] = i;
-  std::stable_sort(order.begin(), order.end(),
-                   [&](size_t a, size_t b) { return rows[a].first < rows[b].first; });
-  for (size_t i : order) {
-    t.rows.push_back(rows[i].second);
-    t.records.push_back(records[i].second);
+  std::vector<std::string> order;
+  for (const auto& [metric, rank] : columns) order.push_back(metric);
+  std::stable_sort(order.begin(), order.end(), [&](const std::string& a, const std::string& b) {
+    return columns[a] < columns[b];
+  });
+  t.headers = {"Variant", "Measured on"};
+  for (const auto& m : order) t.headers.push_back(PerceptionHeader(m));
+  t.headers.push_back("Seeds");
+  for (const auto& [key, cells] : rows) {
+    std::vector<std::string> r = {std::get<1>(key), std::get<2>(key).empty() ? "-" : std::get<2>(key)};
+    int seeds = 0;
+    for (const auto& m : order) {
+      const auto it = cells.find(m);
+      if (it == cells.end()) {
+        r.push_back("");
+        continue;
+      }
+      char text[64];
+      if (it->second.sd) {
+        std::snprintf(text, sizeof text, "%.3f ± %.3f", it->second.mean, *it->second.sd);
+      } else {
+        std::snprintf(text, sizeof text, "%.3f", it->second.mean);
+      }
+      r.push_back(text);
+      seeds = std::max(seeds, it->second.seeds);
+    }
+    r.push_back(std::to_string(seeds));
+    t.rows.push_back(std::move(r));
   }
   return t;
 }

@@ -123,13 +123,16 @@ Model: the variant's training seed with the highest mean success (the paper's be
 | std6    | Town02 | test weather | D    |   25.00 |     55.33 |   19.67 |   37.00 |       0.00 |  18.33 |        1.00 | 2/3 seeds (1 failed) |
 | std6    | Town02 | test weather | O    |   59.00 |     29.56 |   11.44 |   20.00 |       0.00 |   9.56 |        1.00 | 2/3 seeds (1 failed) |
 
-## Perception: held-out metrics per variant, mean and std over perception seeds
+## Perception: IoU per class and detector AP per variant, where measured
 
-| Variant | Metric     | Mean  | Std   | Seeds |
-|---------|------------|-------|-------|-------|
-| hybrid  | ap/vehicle | 0.550 | -     |     1 |
-| hybrid  | miou       | 0.800 | -     |     1 |
-| std6    | miou       | 0.700 | 0.028 |     2 |
+| Variant | Measured on           | mIoU          | lane_marking  | vehicle | AP50 vehicle | Seeds |
+|---------|-----------------------|---------------|---------------|---------|--------------|-------|
+| hybrid  | control               |               |               |   0.610 |              |     1 |
+| hybrid  | town02_test           |         0.800 |               |         |        0.550 |     1 |
+| std6    | town02_test           | 0.700 ± 0.028 | 0.350 ± 0.071 |         |              |     2 |
+| std6    | town02_test/weather14 |               |         0.100 |         |              |     1 |
+
+town02_test: held-out Town02 frames in the test weathers; town01_train: held-out Town01 frames in the train weathers (never training images); control: the abstraction of the policy's own training frames. Mean over perception seeds (± std).
 )golden";
 
 TEST(Report, MarkdownGolden) {

@@ -173,17 +173,22 @@ Status WriteFixtureStudy(Db& db, int only_cilrs_seeds) {
       VABS_RETURN_IF_ERROR(
           AddRun(db, "std6", 3, density, 0, 0, only_cilrs_seeds >= 5 ? "failed" : "pending"));
     }
-    // Perception models: std6 seeds 1 and 2 (mIoU 0.72, 0.68), hybrid seed 1 (mIoU 0.80,
-    // vehicle box AP 0.55).
+    // Perception models: std6 seeds 1 and 2 (held-out mIoU 0.72, 0.68; lane marking 0.40 and
+    // 0.30 overall, 0.10 in weather 14 for seed 1 only), hybrid seed 1 (mIoU 0.80, vehicle box
+    // AP 0.55, its abstraction's vehicle IoU on the control set 0.61).
     const struct {
       const char* variant;
       int seed;
       const char* name;
       double value;
-    } kPerception[] = {{"std6", 1, "miou", 0.72},
-                       {"std6", 2, "miou", 0.68},
-                       {"hybrid", 1, "miou", 0.80},
-                       {"hybrid", 1, "ap/vehicle", 0.55}};
+    } kPerception[] = {{"std6", 1, "town02_test/miou", 0.72},
+                       {"std6", 2, "town02_test/miou", 0.68},
+                       {"std6", 1, "town02_test/iou/lane_marking", 0.40},
+                       {"std6", 2, "town02_test/iou/lane_marking", 0.30},
+                       {"std6", 1, "town02_test/weather14/iou/lane_marking", 0.10},
+                       {"hybrid", 1, "town02_test/miou", 0.80},
+                       {"hybrid", 1, "town02_test/ap50/vehicle", 0.55},
+                       {"hybrid", 1, "control/iou/vehicle", 0.61}};
     for (const auto& m : kPerception) {
       const std::string key =
           std::string("train_perception/") + m.variant + "/" + std::to_string(m.seed);
