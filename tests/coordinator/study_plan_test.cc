@@ -183,5 +183,62 @@ TEST(StudyPlan, UnknownFailStageShowsTheSyntax) {
   EXPECT_NE(e.find("fail_stages: [\"evaluate\"]"), std::string::npos) << e;
 }
 
+// evaluate { cross_perception }: every privileged policy on each perception variant of its class
+// set, test weathers only, the cross densities, the perception model as a second input.
+TEST(StudyPlan, CrossPerceptionDrivesPrivilegedPoliciesOnEachPerception) {
+  const std::string text =
+      "name: \"x\"\nseed: 1\n"
+      "collect { town: \"Town01\" weathers: [1] control_frames: 10 perception_images: 8 }\n"
+      "evaluate { town: \"Town02\" weathers: [10, 14] train_weathers: [1] routes: 2 "
+      "repetitions: 1 cross_perception: true cross_perception_densities: [EMPTY, DENSE] }\n"
+      "densities: [EMPTY, REGULAR, DENSE]\ntraining_seeds: [1, 2]\n"
+      "policy { iterations: 1 batch: 1 }\nperception { iterations: 1 }\n"
+      "variant { name: \"priv6\" privileged { classes: SIX } }\n"
+      "variant { name: \"priv7\" privileged { classes: SEVEN } }\n"
+      "variant { name: \"std6\" standard { classes: SIX labelled_images: 8 } }\n"
+      "variant { name: \"hybrid\" hybrid { labelled_images: 8 } }\n";
+  auto spec = ParseStudySpec(text, "s.textproto");
+  ASSERT_TRUE(spec.ok()) << spec.status().ToString();
+  const auto jobs = PlanStudy(*spec);
+  std::map<std::string, std::string> perception_key;  // variant -> train_perception key
+  std::map<std::string, std::string> policy_key;      // variant/seed -> train_policy key
+  for (const auto& j : jobs) {
+    if (j.labels().stage() == "train_perception") perception_key[j.labels().variant()] = j.key();
+    if (j.labels().stage() == "train_policy") {
+      policy_key[j.labels().variant() + "/" + std::to_string(j.labels().training_seed())] = j.key();
+    }
+  }
+  std::map<std::string, int> cross;  // label -> jobs
+  for (const auto& j : jobs) {
+    if (j.labels().stage() != "evaluate" || j.evaluate().perception_variant().empty()) continue;
+    const std::string& label = j.labels().variant();
+    ++cross[label];
+    EXPECT_EQ(j.labels().weather_split(), "test") << label;
+    EXPECT_NE(j.labels().density(), proto::REGULAR) << label;
+    ASSERT_EQ(j.input_keys_size(), 2) << label;
+    EXPECT_EQ(j.input_keys(0),
+              policy_key["priv6/" + std::to_string(j.labels().training_seed())]) << label;
+    EXPECT_EQ(j.input_keys(1), perception_key[j.evaluate().perception_variant()]) << label;
+  }
+  // priv7 has no SEVEN-class perception variant: no rows of its own.
+  EXPECT_EQ(cross, (std::map<std::string, int>{{"priv6 on std6", 4}, {"priv6 on hybrid", 4}}));
+
+  // Without a privileged variant of a perception variant's class set, the spec is refused.
+  std::string bad = text;
+  bad.replace(bad.find("classes: SIX } }"), 16, "classes: FIVE } }");
+  auto r = ParseStudySpec(bad, "s.textproto");
+  ASSERT_FALSE(r.ok());
+  EXPECT_NE(r.status().message().find("field evaluate.cross_perception: needs a privileged"),
+            std::string::npos)
+      << r.status().message();
+  bad = text;
+  bad.replace(bad.find("cross_perception: true "), 23, "");
+  r = ParseStudySpec(bad, "s.textproto");
+  ASSERT_FALSE(r.ok());
+  EXPECT_NE(r.status().message().find("cross_perception_densities: is set without"),
+            std::string::npos)
+      << r.status().message();
+}
+
 }  // namespace
 }  // namespace vabs::coordinator
