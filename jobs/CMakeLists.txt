@@ -8,13 +8,14 @@ find_package(PkgConfig REQUIRED)
 pkg_check_modules(ZSTD REQUIRED IMPORTED_TARGET libzstd)
 
 # vabs_jobs_data: the dataset side without torch (shards, class reductions, coarse labels, the
-# model-file envelope, the sample pool), for the tests and tools that need no network.
+# model-file envelope, the sample pool, photometric augmentation), for the tests and tools that need no network.
 add_library(vabs_jobs_data STATIC
   sample_pool.cc
   dataset/shard.cc
   dataset/annotation.cc
   dataset/coarse_labels.cc
-  models/checkpoint.cc)
+  models/checkpoint.cc
+  models/photometric.cc)
 target_link_libraries(vabs_jobs_data
   PUBLIC vabs_shared vabs_sim
   PRIVATE PkgConfig::ZSTD nlohmann_json::nlohmann_json ${OpenCV_LIBS})
@@ -32,7 +33,6 @@ add_library(vabs_jobs STATIC
   perception_bench.cc
   perception_commands.cc
   dataset_commands.cc
-  models/photometric.cc
   # torch from here on
   policy.cc
   train_policy.cc

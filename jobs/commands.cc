@@ -43,13 +43,16 @@ std::vector<cv::Vec3b> AbstractionPalette(const PolicyAbstraction& a) {
 int RunDriveCommand(int argc, char** argv) {
   CLI::App app{"Drive one NoCrash episode with a trained policy and record it (MJPEG AVI): "
                "RGB | abstraction | command, speed, controls"};
-  std::string model, town = "Town02", density_name = "regular", out = "drive.avi";
+  std::string model, perception_path, town = "Town02", density_name = "regular", out = "drive.avi";
   int weather = 14, route = 0, scale = 3, threads = 1;
   uint64_t seed = 0;
   bool json_flag = false;
   app.add_option("MODEL", model,
                  "a policy: <store>/<key>/policy.ckpt or its folder <store>/<key>")
       ->required();
+  app.add_option("--perception", perception_path,
+                 "a privileged policy drives on this perception model's output instead of the "
+                 "ground truth: <store>/<key>/perception.ckpt (cross perception)");
   app.add_option("--town", town, "Town01 or Town02")->capture_default_str();
   app.add_option("--weather", weather, "CARLA weather id (test: 10, 14)")
       ->check(CLI::Range(0, 14))
@@ -75,6 +78,17 @@ int RunDriveCommand(int argc, char** argv) {
   auto agent = LoadAgent(path, store_root);
   if (!agent.ok()) return Fail(agent.status());
   const PolicyAbstraction& abs = agent->policy->abstraction();
+  if (!perception_path.empty()) {
+    if (abs.kind != "privileged") {
+      return Fail(Status::InvalidArgument("--perception " + perception_path + ": the policy is " +
+                                          abs.kind + "; only a privileged policy takes another "
+                                          "perception"));
+    }
+    if (fs::is_directory(perception_path)) perception_path += "/perception.ckpt";
+    auto perception = PerceptionModel::Load(perception_path);
+    if (!perception.ok()) return Fail(perception.status());
+    agent->perception = std::move(perception).value();
+  }
   const auto palette = AbstractionPalette(abs);
 
   const int w = agent->policy->width(), h = agent->policy->height();
@@ -87,6 +101,7 @@ int RunDriveCommand(int argc, char** argv) {
   options.town = town;
   options.density = *density;
   options.max_batch = 1;
+  options.always_rgb = true;
   options.on_step = [&](const StepView& v) {
     cv::Mat canvas(size, CV_8UC3, cv::Scalar(20, 20, 20));
     if (!v.frame->rgb.empty()) {
@@ -131,6 +146,7 @@ int RunDriveCommand(int argc, char** argv) {
   const auto& e = rows[0];
   nlohmann::json j = {{"model", path},
                       {"abstraction", abs.kind},
+                      {"perception", perception_path},
                       {"town", town},
                       {"weather", weather},
                       {"density", density_name},

@@ -112,7 +112,7 @@ Result<std::vector<proto::Episode>> RunClosedLoop(Policy& policy, PerceptionMode
         ro.weather = episodes[r.index].weather;
         ro.seed = r.world->seed();
         ro.step = r.world->step_count();
-        ro.rgb = needs_rgb;
+        ro.rgb = needs_rgb || options.always_rgb;
         VABS_RETURN_IF_ERROR(
             renderer.Render(scene, dynamic, EgoPose2D(*r.world), camera, ro, &r.frame));
         if (abs.kind == "privileged" && !cross) {

@@ -40,13 +40,16 @@ struct EvalOptions {
   // NoCrash time limit applies otherwise).
   int max_steps = 0;
   std::function<void(const StepView&)> on_step;  // may be empty
+  // Render RGB even where the policy does not look at it (a privileged policy's video).
+  bool always_rgb = false;
   const JobContext* context = nullptr;           // cancel flag and progress; may be null
 };
 
 // The episode seed of (evaluation seed, route, weather): the same for every variant.
 uint64_t EvalEpisodeSeed(uint64_t eval_seed, int route, int weather, sim::Density density);
 
-// Runs the episodes to their ends. `perception` is required for standard / hybrid policies.
+// Runs the episodes to their ends. `perception` is required for standard / hybrid policies;
+// given to a privileged policy, it drives on the perception's output (cross perception).
 // Episode rows carry the NoCrash outcome, steps, distances, red lights, seed and state hash.
 Result<std::vector<proto::Episode>> RunClosedLoop(Policy& policy, PerceptionModel* perception,
                                                   const std::vector<EvalEpisode>& episodes,

@@ -15,6 +15,8 @@ constexpr double kGammaMin = 0.7, kGammaMax = 1.5;           // log-uniform
 constexpr double kTemperature = 0.22;                        // red +t, blue −t, t ∈ ±this
 constexpr double kCast = 0.06;                               // independent gain per channel
 constexpr double kOffset = 12.0 / 255.0;                     // haze / black level
+constexpr double kSaturationMin = 0.4, kSaturationMax = 1.5;
+constexpr double kHueMaxDeg = 35.0;                          // rotation about the grey axis
 constexpr double kNoiseShare = 0.5, kNoiseMax = 8.0 / 255.0; // sensor noise std, when drawn
 constexpr double kBlurShare = 0.25;
 
@@ -52,11 +54,27 @@ Photometric DrawPhotometric(Rng& rng) {
   const double offset = rng.Uniform(-kOffset, kOffset);
   double gain[3] = {1 + t, 1 + 0.2 * t, 1 - t};
   for (double& g : gain) g *= rng.Uniform(1 - kCast, 1 + kCast);
+  const double saturation = rng.Uniform(kSaturationMin, kSaturationMax);
+  const double hue = rng.Uniform(-kHueMaxDeg, kHueMaxDeg) * M_PI / 180.0;
   const bool noisy = rng.Bernoulli(kNoiseShare);
   const double noise = rng.Uniform(0, kNoiseMax);
   p.noise_std = noisy ? static_cast<float>(noise) : 0.0f;
   p.blur = rng.Bernoulli(kBlurShare);
   p.noise_seed = rng.NextU64() | 1;  // xorshift needs a non-zero state
+  // Hue: Rodrigues' rotation by `hue` about the unit grey axis g = (1, 1, 1) / √3; saturation:
+  // x → grey + s (x − grey), grey the mean of the channels. Both keep grey grey.
+  const double c = std::cos(hue), sn = std::sin(hue), k = (1 - c) / 3, q = sn / std::sqrt(3.0);
+  const double rot[9] = {c + k, k - q, k + q, k + q, c + k, k - q, k - q, k + q, c + k};
+  double sat[9];
+  for (int i = 0; i < 9; ++i) sat[i] = (1 - saturation) / 3 + (i % 4 == 0 ? saturation : 0);
+  for (int i = 0; i < 3; ++i) {
+    for (int j = 0; j < 3; ++j) {
+      double m = 0;
+      for (int l = 0; l < 3; ++l) m += rot[i * 3 + l] * sat[l * 3 + j];
+      p.colour[i * 3 + j] = static_cast<float>(m);
+    }
+  }
+  p.mix = true;
   for (int c = 0; c < 3; ++c) {
     for (int v = 0; v < 256; ++v) {
       double x = std::pow(v / 255.0, gamma);
@@ -76,9 +94,16 @@ void ApplyPhotometric(const Photometric& p, const uint8_t* rgb, int width, int h
     float* o = dst + static_cast<size_t>(y) * width * 3;
     for (int x = 0; x < width; ++x) {
       const uint8_t* s = row + 3 * (flip ? width - 1 - x : x);
-      o[3 * x + 0] = p.lut[0][s[0]];
-      o[3 * x + 1] = p.lut[1][s[1]];
-      o[3 * x + 2] = p.lut[2][s[2]];
+      const float r = p.lut[0][s[0]], g = p.lut[1][s[1]], b = p.lut[2][s[2]];
+      if (!p.mix) {
+        o[3 * x + 0] = r, o[3 * x + 1] = g, o[3 * x + 2] = b;
+        continue;
+      }
+      // The matrix keeps grey grey, so it applies to the centred values as to 0..1.
+      const float* m = p.colour.data();
+      o[3 * x + 0] = std::clamp(m[0] * r + m[1] * g + m[2] * b, -0.5f, 0.5f);
+      o[3 * x + 1] = std::clamp(m[3] * r + m[4] * g + m[5] * b, -0.5f, 0.5f);
+      o[3 * x + 2] = std::clamp(m[6] * r + m[7] * g + m[8] * b, -0.5f, 0.5f);
     }
   }
   if (p.blur) {

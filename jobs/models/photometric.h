@@ -1,5 +1,5 @@
 // Photometric augmentation that spans the weather table: exposure, contrast, gamma, colour
-// temperature, a colour cast, sensor noise and blur, drawn per image from a seeded Rng. The
+// temperature, a colour cast, saturation and hue, sensor noise and blur, drawn per image from a seeded Rng. The
 // test weathers (wet and rainy sunsets: warm light, low sun, a darker, reflective road, rain
 // noise) lie inside what it draws from the train weathers (noon and sunset, dry and rainy), so
 // a network trained on it has seen their look. Torch-free: it writes the float input the
@@ -17,6 +17,11 @@ namespace vabs::jobs {
 struct Photometric {
   // Per channel: 8-bit value → network input (exposure, contrast, gamma, temperature, cast).
   std::array<std::array<float, 256>, 3> lut;
+  // Then a colour matrix on the 0..1 values: saturation and a hue rotation about the grey
+  // axis, so that a surface's tint is no cue to its class (Town02's reddish pavement is
+  // sidewalk, not road).
+  std::array<float, 9> colour = {1, 0, 0, 0, 1, 0, 0, 0, 1};
+  bool mix = false;        // colour is not the identity
   float noise_std = 0;     // in input units (8-bit levels / 255)
   bool blur = false;       // 3×3 box blur after the colour map
   uint64_t noise_seed = 0;

@@ -11,6 +11,7 @@ add_executable(jobs_data_tests
   annotation_test.cc
   coarse_labels_test.cc
   checkpoint_test.cc
+  photometric_test.cc
   sample_pool_test.cc)
 target_link_libraries(jobs_data_tests PRIVATE vabs_jobs_data vabs_sim GTest::gtest_main)
 gtest_discover_tests(jobs_data_tests DISCOVERY_TIMEOUT 30)
