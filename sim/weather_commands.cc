@@ -69,7 +69,11 @@ Status WriteMontage(const std::string& path, int width, int height, int scale) {
   }
   cv::Mat out;
   cv::vconcat(rows, out);
-  if (!cv::imwrite(path, out, {cv::IMWRITE_PNG_COMPRESSION, 9})) {
+  const bool jpeg = path.size() > 4 && (path.substr(path.size() - 4) == ".jpg" ||
+                                         path.substr(path.size() - 5) == ".jpeg");
+  const std::vector<int> params = jpeg ? std::vector<int>{cv::IMWRITE_JPEG_QUALITY, 80}
+                                       : std::vector<int>{cv::IMWRITE_PNG_COMPRESSION, 9};
+  if (!cv::imwrite(path, out, params)) {
     return Status::Unavailable("cannot write " + path + "; check the directory exists");
   }
   return Status::Ok();
@@ -94,7 +98,7 @@ int RunSimWeathersCommand(int argc, char** argv) {
   app.add_option("--per-route", per_route, "frames per route (every 4 s of expert driving)")
       ->check(CLI::Range(1, 20));
   app.add_option("--montage", montage,
-                 "also write a PNG with all 15 weathers side by side (both towns, 200x88)");
+                 "also write a picture (.png or .jpg) of all 15 weathers side by side (both towns, 200x88)");
   app.add_option("--montage-scale", montage_scale, "upscale factor of the montage tiles")
       ->check(CLI::Range(1, 8));
   app.add_flag("--json", json, "one JSON line per (town, size, weather)");
