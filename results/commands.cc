@@ -45,9 +45,9 @@ Status ParseHostPort(const std::string& text, std::string* host, int* port) {
 
 int RunReportCommand(int argc, char** argv) {
   CLI::App app{
-      "Print the study's tables: Table I (annotation cost), Table III (per-seed "
+      "Print the study's tables: Table I (annotation cost), Table II (per-seed "
       "success, mean / std / CV / 95% CI), the comparison of each variant with the first, "
-      "Table IV (evaluation repetitions) and the success / collision / timeout breakdown.",
+      "Table III (evaluation repetitions) and the success / collision / timeout breakdown.",
       "vabs report"};
   app.option_defaults()->always_capture_default();
   std::string db_path, format = "md", html_path;

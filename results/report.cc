@@ -49,7 +49,7 @@ std::string SplitLabel(const std::string& split) {
   return split.empty() ? "all weathers" : split + " weather";
 }
 
-// (variant, town, weather split): one block of Table III.
+// (variant, town, weather split): one block of Table II.
 struct BlockKey {
   std::string variant, town, split;
   auto operator<=>(const BlockKey&) const = default;
@@ -219,8 +219,8 @@ std::string SeedsCell(int finished, int planned, int failed) {
   return s;
 }
 
-// Table III: one block per (variant, town, weather split), rows E / R / D / O.
-Result<std::vector<Table>> BuildTableIII(Db& db, const std::vector<std::string>& variants,
+// Table II: one block per (variant, town, weather split), rows E / R / D / O.
+Result<std::vector<Table>> BuildTableII(Db& db, const std::vector<std::string>& variants,
                                          const std::vector<StatsRow>& stats) {
   // Planned seeds and densities per block, from the jobs and the episodes.
   std::map<BlockKey, std::set<int64_t>> seeds;
@@ -265,8 +265,8 @@ Result<std::vector<Table>> BuildTableIII(Db& db, const std::vector<std::string>&
   std::vector<Table> tables;
   for (const auto& key : blocks) {
     Table t;
-    t.id = "table3";
-    t.title = "Table III: " + key.variant + " - " + key.town + ", " + SplitLabel(key.split) +
+    t.id = "table2";
+    t.title = "Table II: " + key.variant + " - " + key.town + ", " + SplitLabel(key.split) +
               " - success rate (%) per training seed";
     t.headers = {"Task"};
     for (int64_t s : seeds[key]) t.headers.push_back("Seed " + std::to_string(s));
@@ -332,11 +332,11 @@ Result<std::vector<Table>> BuildTableIII(Db& db, const std::vector<std::string>&
   return tables;
 }
 
-// Table IV: per variant, its best model (highest mean success) over evaluation repetitions.
-Result<Table> BuildTableIV(Db& db, const std::vector<std::string>& variants) {
+// Table III: per variant, its best model (highest mean success) over evaluation repetitions.
+Result<Table> BuildTableIII(Db& db, const std::vector<std::string>& variants) {
   Table t;
-  t.id = "table4";
-  t.title = "Table IV: success rate (%) over evaluation repetitions of one model, mean ± std";
+  t.id = "table3";
+  t.title = "Table III: success rate (%) over evaluation repetitions of one model, mean ± std";
   t.headers = {"Variant", "Model", "Town", "Weather", "E", "R", "D", "Repetitions"};
   t.note =
       "Model: the variant's training seed with the highest mean success (the paper's "
@@ -907,8 +907,8 @@ Result<Report> BuildReport(Db& db) {
   VABS_ASSIGN_OR_RETURN(std::vector<StatsRow> stats, ReadSeedStats(db));
   VABS_ASSIGN_OR_RETURN(Table table1, BuildTableI(db));
   report.tables.push_back(std::move(table1));
-  VABS_ASSIGN_OR_RETURN(std::vector<Table> table3, BuildTableIII(db, variants, stats));
-  for (auto& t : table3) report.tables.push_back(std::move(t));
+  VABS_ASSIGN_OR_RETURN(std::vector<Table> table2, BuildTableII(db, variants, stats));
+  for (auto& t : table2) report.tables.push_back(std::move(t));
   // Every variant against the study's first (the paper's baseline row).
   VABS_ASSIGN_OR_RETURN(auto seed_values, ReadSeedValues(db));
   for (size_t i = 1; i < variants.size(); ++i) {
@@ -916,8 +916,8 @@ Result<Report> BuildReport(Db& db) {
   }
   VABS_ASSIGN_OR_RETURN(std::optional<Table> decisions, BuildSeedDecisions(db));
   if (decisions) report.tables.push_back(std::move(*decisions));
-  VABS_ASSIGN_OR_RETURN(Table table4, BuildTableIV(db, variants));
-  report.tables.push_back(std::move(table4));
+  VABS_ASSIGN_OR_RETURN(Table table3, BuildTableIII(db, variants));
+  report.tables.push_back(std::move(table3));
   report.tables.push_back(BuildBreakdown(variants, stats, &report.bars));
   VABS_ASSIGN_OR_RETURN(Table perception, BuildPerception(db, variants));
   report.tables.push_back(std::move(perception));

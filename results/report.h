@@ -1,6 +1,6 @@
 // The study's tables, read from the statistics views of a study file (DESIGN §6): Table I
-// (annotation cost), Table III (success per training seed with mean / std / CV / 95 % CI and
-// planned vs finished seeds), Table IV (mean +- std over evaluation repetitions), the success /
+// (annotation cost), Table II (success per training seed with mean / std / CV / 95 % CI and
+// planned vs finished seeds), Table III (mean +- std over evaluation repetitions), the success /
 // collision / timeout breakdown behind Figs. 3, 5, 6, the perception models' metrics and the
 // training-loss curves; rendered as Markdown, LaTeX, CSV, JSON lines or HTML (tables + inline
 // SVG charts).
@@ -21,7 +21,7 @@ namespace vabs::results {
 // A table ready to print: cells are formatted text; `records` holds the same rows with typed
 // values (numbers as numbers, missing as null) for --json and the dashboard.
 struct Table {
-  std::string id;  // table1 | table3 | comparison | table4 | breakdown | perception
+  std::string id;  // table1 | table2 | comparison | table3 | breakdown | perception
   std::string title;
   std::vector<std::string> headers;
   std::vector<std::vector<std::string>> rows;

@@ -291,7 +291,7 @@ LEFT JOIN finished f ON f.variant = c.variant AND f.town = c.town
   AND f.weather_split = c.weather_split AND f.density = c.density
 GROUP BY c.variant, c.town, c.weather_split, c.density;
 
--- Paper Table III: across training seeds, per (variant, town, weather split, density).
+-- Paper Table II: across training seeds, per (variant, town, weather split, density).
 -- std = sqrt((sum x^2 - (sum x)^2 / n) / (n - 1)); cv = std / mean; ci95 is the half-width
 -- of the 95 % t interval of the mean. NULL where undefined (n < 2, mean 0).
 CREATE VIEW seed_stats AS
@@ -325,7 +325,7 @@ FROM moments m
 LEFT JOIN seed_counts k ON k.variant = m.variant AND k.town = m.town
   AND k.weather_split = m.weather_split AND k.density = m.density;
 
--- Paper Table IV: the spread over evaluation repetitions of one model, kept apart from the
+-- Paper Table III: the spread over evaluation repetitions of one model, kept apart from the
 -- spread over training seeds.
 CREATE VIEW repetition_stats AS
 WITH sums AS (

@@ -1,4 +1,4 @@
-// Statistics across training seeds (paper Table III) and annotation cost (paper Table I).
+// Statistics across training seeds (paper Table II) and annotation cost (paper Table I).
 // The study file's views compute the same figures in plain SQL (results/schema.cc, v2); this
 // is the reference implementation they are tested against, plus the SQL functions that plain
 // SQLite lacks, registered on vabs's own connections.

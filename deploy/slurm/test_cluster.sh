@@ -114,7 +114,7 @@ if "$vabs" report --help >/dev/null 2>&1; then
   for f in report local_report; do
     sed '/^## Schedule:/,$d' "$tmp/$f.md" >"$tmp/$f.tables.md"
   done
-  grep -q '^## Table III' "$tmp/report.tables.md" || fail "the report has no Table III"
+  grep -q '^## Table II' "$tmp/report.tables.md" || fail "the report has no Table II"
   diff -u "$tmp/local_report.tables.md" "$tmp/report.tables.md" >&2 ||
     fail "the Slurm run's report differs from the local run's"
   echo "ok: vabs report ($(wc -l <"$tmp/report.md") lines) equals the local run's"

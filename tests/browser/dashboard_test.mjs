@@ -1,7 +1,7 @@
 // Headless Chromium (Debian's, through playwright-core) over the vabs dashboard; saves
 // screenshots in OUT_DIR.
 //   local:   the dashboard of a running `vabs local` study (synthetic jobs, so no episodes):
-//            live progress, workers, the running jobs, Table I and the planned Table III
+//            live progress, workers, the running jobs, Table I and the planned Table II
 //            blocks.
 //   fixture: `vabs dashboard` over the results tests' fixture study in progress: table values
 //            and charts; then the study finishes (the file is replaced by the finished one)
@@ -43,11 +43,11 @@ try {
   await page.goto(url);
   await page.waitForSelector("body[data-loaded=true]", { timeout: 15000 });
 
-  // Rows of the Table III block of a variant, as {task: [cells]}.
-  async function tableIII(variant) {
+  // Rows of the Table II block of a variant, as {task: [cells]}.
+  async function tableII(variant) {
     return page.evaluate((v) => {
       for (const h of document.querySelectorAll("#report h2")) {
-        if (!h.textContent.startsWith("Table III: " + v + " ")) continue;
+        if (!h.textContent.startsWith("Table II: " + v + " ")) continue;
         const rows = {};
         for (const tr of h.nextElementSibling.querySelectorAll("tbody tr")) {
           const cells = [...tr.children].map((td) => td.textContent);
@@ -81,15 +81,15 @@ try {
       () => document.querySelector("#running-table td.progress .pbar")?.parentElement.textContent,
       null, { timeout: 20000 })).jsonValue();
     assert.match(cell, /^\d+\/\d+ \(\d+%\)$/, "progress cell: " + cell);
-    // Table I from the study's spec; Table III blocks planned for every variant, no episodes
+    // Table I from the study's spec; Table II blocks planned for every variant, no episodes
     // yet (the quick study's jobs are synthetic).
     const tableI = await page.$$eval("table[data-table=table1] tbody tr",
                                      (trs) => trs.map((tr) => [...tr.children].map((td) => td.textContent)));
     assert.deepEqual(tableI.map((r) => [r[0], r.at(-1)]),
                      [["rgb", "0.0"], ["priv6", "0.0"], ["std6", "200.0"], ["hybrid", "13.3"]]);
     for (const v of ["rgb", "priv6", "std6", "hybrid"]) {
-      const block = await tableIII(v);
-      assert.ok(block, "Table III block for " + v);
+      const block = await tableII(v);
+      assert.ok(block, "Table II block for " + v);
       assert.equal(block.E.at(-1), "0/3 seeds");
     }
     await page.screenshot({ path: path.join(outDir, "dashboard_local_study.png"), fullPage: true });
@@ -98,10 +98,10 @@ try {
     process.exitCode = 0;
   } else {
   // 1. In progress: CILRS has 3 of its 5 seeds, the others nothing yet.
-  let cilrs = await tableIII("cilrs");
-  assert.ok(cilrs, "no Table III block for cilrs");
+  let cilrs = await tableII("cilrs");
+  assert.ok(cilrs, "no Table II block for cilrs");
   assert.deepEqual(cilrs.E, ["26", "44", "42", "-", "-", "37.33", "9.87", "0.26", "±24.51", "3/5 seeds"]);
-  assert.equal((await tableIII("hybrid")).E.at(-1), "0/5 seeds");
+  assert.equal((await tableII("hybrid")).E.at(-1), "0/5 seeds");
   const pending = Number(await page.textContent("#jobs-pending b"));
   assert.ok(pending > 0, "a study in progress shows pending jobs, got " + pending);
   assert.equal(await page.textContent("#workers b"), "1");
@@ -111,12 +111,12 @@ try {
   fs.renameSync(finishedDb, studyDb);
   await page.waitForFunction(() => document.querySelector("#report").textContent.includes("41.20"),
                              null, { timeout: 15000 });
-  cilrs = await tableIII("cilrs");
+  cilrs = await tableII("cilrs");
   assert.deepEqual(cilrs.E, ["26", "44", "42", "48", "46", "41.20", "8.79", "0.21", "±10.91", "5/5 seeds"]);
   assert.deepEqual(cilrs.D.slice(5, 8), ["5.60", "7.13", "1.27"]);
-  const hybrid = await tableIII("hybrid");
+  const hybrid = await tableII("hybrid");
   assert.deepEqual(hybrid.E.slice(5, 8), ["81.20", "5.40", "0.07"]);
-  const std6 = await tableIII("std6");
+  const std6 = await tableII("std6");
   assert.equal(std6.E[2], "failed");
   assert.equal(std6.O.at(-1), "2/3 seeds (1 failed)");
   assert.equal(await page.textContent("#eta b"), "done");

@@ -1,5 +1,5 @@
 // The smallest real study (studies/smoke.textproto) end to end through `vabs local`: every
-// real job kind runs, Table III has numbers in every planned cell, and a second run on the
+// real job kind runs, Table II has numbers in every planned cell, and a second run on the
 // same store reuses every finished key.
 #include <gtest/gtest.h>
 #include <sqlite3.h>
@@ -41,7 +41,7 @@ TEST(SmokeStudy, EveryRealKindRunsFillsTableIIIAndReusesItsKeys) {
     EXPECT_GT(QueryInt(db, std::string("SELECT count(*) FROM jobs WHERE state = 'done' AND "
                                        "stage = '") + kind + "'"), 0) << kind;
   }
-  // Every planned Table III cell has all its seeds and a mean.
+  // Every planned Table II cell has all its seeds and a mean.
   // 2 variants × (empty + the overall "O" row).
   EXPECT_EQ(QueryInt(db, "SELECT count(*) FROM seed_stats WHERE density != 'overall'"), 2);
   EXPECT_EQ(QueryInt(db, "SELECT count(*) FROM seed_stats"), 4);

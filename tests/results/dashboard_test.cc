@@ -60,7 +60,7 @@ TEST_F(DashboardTest, ServesThePageStatusAndTables) {
   bool found = false;
   for (const auto& table : t["tables"]) {
     for (const auto& r : table["records"]) {
-      if (table["id"] == "table3" && r["variant"] == "cilrs" && r["density"] == "empty") {
+      if (table["id"] == "table2" && r["variant"] == "cilrs" && r["density"] == "empty") {
         EXPECT_NEAR(r["mean"].get<double>(), 41.2, 1e-9);
         EXPECT_NEAR(r["std"].get<double>(), 8.786353, 1e-6);
         found = true;
@@ -148,7 +148,7 @@ TEST(Dashboard, TablesFillInAsResultsArrive) {
     const json report = json::parse(res->body);
     for (const auto& table : report["tables"]) {
       for (const auto& r : table["records"]) {
-        if (table["id"] == "table3" && r["variant"] == "cilrs" && r["density"] == "empty") return r;
+        if (table["id"] == "table2" && r["variant"] == "cilrs" && r["density"] == "empty") return r;
       }
     }
     return nullptr;

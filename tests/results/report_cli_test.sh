@@ -12,18 +12,18 @@ fail() { echo "FAIL: $*" >&2; exit 1; }
 "$fixture" "$tmp/study.db"
 "$vabs" report "$tmp/study.db" >"$tmp/report.md"
 grep -q '^| E    |     26 |     44 |     42 |     48 |     46 | 41.20 | 8.79 | 0.21 | ±10.91 | 5/5 seeds |$' "$tmp/report.md" \
-  || fail "markdown Table III row for CILRS E"
+  || fail "markdown Table II row for CILRS E"
 grep -q '2/3 seeds (1 failed)' "$tmp/report.md" || fail "missing seeds not reported"
 # (Output to files, not pipes: with pipefail an early-exiting grep -q would fail the pipe.)
 "$vabs" report "$tmp/study.db" --format latex >"$tmp/report.tex"
 grep -qF '41.20 & 8.79 & 0.21 & $\pm$10.91' "$tmp/report.tex" || fail "latex"
 "$vabs" report "$tmp/study.db" --format csv >"$tmp/report.csv"
-grep -q '^table3,E,26,44,42,48,46,41.20,8.79,0.21' "$tmp/report.csv" || fail "csv"
+grep -q '^table2,E,26,44,42,48,46,41.20,8.79,0.21' "$tmp/report.csv" || fail "csv"
 "$vabs" report "$tmp/study.db" --json >"$tmp/report.jsonl"
 python3 - "$tmp/report.jsonl" <<'PY' || fail "json lines"
 import json, sys
 rows = [json.loads(line) for line in open(sys.argv[1])]
-cell = [r for r in rows if r["table"] == "table3" and r["variant"] == "hybrid" and r["density"] == "regular"]
+cell = [r for r in rows if r["table"] == "table2" and r["variant"] == "hybrid" and r["density"] == "regular"]
 assert len(cell) == 1 and abs(cell[0]["std"] - 3.5777087639996634) < 1e-12, cell
 PY
 "$vabs" report "$tmp/study.db" --html "$tmp/report.html" >/dev/null
@@ -33,7 +33,7 @@ grep -q '<svg class="stacked-bars"' "$tmp/report.html" || fail "html page withou
 "$vabs" report "$tmp/study.db" --compare hybrid cilrs >"$tmp/compare.md"
 grep -qF '| Town02 | test weather | D    |       24.80 |       5.60 | 19.20 | [9.39, 29.01]  |      7.9 |' \
   "$tmp/compare.md" || fail "compare markdown: $(cat "$tmp/compare.md")"
-grep -q 'Table III' "$tmp/compare.md" && fail "compare prints only the comparison"
+grep -q 'Table II' "$tmp/compare.md" && fail "compare prints only the comparison"
 "$vabs" report "$tmp/study.db" --compare hybrid cilrs --json >"$tmp/compare.jsonl"
 python3 - "$tmp/compare.jsonl" <<'PY' || fail "compare json"
 import json, sys

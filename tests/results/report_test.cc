@@ -26,7 +26,7 @@ Report FixtureReport(int cilrs_seeds = 5) {
 
 // Every number below was checked against an independent computation (Python's statistics
 // module over the fixture's outcome rule, study_fixture.h): per-seed rates, mean, std (n - 1),
-// CV, 95 % t intervals, the O rows, Table IV's repetition spread and the breakdown; the
+// CV, 95 % t intervals, the O rows, Table III's repetition spread and the breakdown; the
 // comparisons' Welch intervals, df, P(A > B) and seeds needed against mpmath's t quantiles,
 // their bootstrap intervals against Python's random.choices bootstrap (within its noise).
 const char* kGolden = R"golden(# Study fixture
@@ -41,7 +41,7 @@ const char* kGolden = R"golden(# Study fixture
 
 Fine masks 300 s per image per class, boxes / coarse polygons 20 s (Zlateski et al.).
 
-## Table III: cilrs - Town02, test weather - success rate (%) per training seed
+## Table II: cilrs - Town02, test weather - success rate (%) per training seed
 
 | Task | Seed 1 | Seed 2 | Seed 3 | Seed 4 | Seed 5 | Mean  | Std  | CV   | 95% CI | Seeds     |
 |------|--------|--------|--------|--------|--------|-------|------|------|--------|-----------|
@@ -52,7 +52,7 @@ Fine masks 300 s per image per class, boxes / coarse polygons 20 s (Zlateski et 
 
 Std is the sample standard deviation (n - 1) across training seeds, CV = std / mean, 95% CI the half-width of the t interval of the mean; O is the mean of the densities of each seed.
 
-## Table III: hybrid - Town02, test weather - success rate (%) per training seed
+## Table II: hybrid - Town02, test weather - success rate (%) per training seed
 
 | Task | Seed 1 | Seed 2 | Seed 3 | Seed 4 | Seed 5 | Mean  | Std  | CV   | 95% CI | Seeds     |
 |------|--------|--------|--------|--------|--------|-------|------|------|--------|-----------|
@@ -63,7 +63,7 @@ Std is the sample standard deviation (n - 1) across training seeds, CV = std / m
 
 Std is the sample standard deviation (n - 1) across training seeds, CV = std / mean, 95% CI the half-width of the t interval of the mean; O is the mean of the densities of each seed.
 
-## Table III: std6 - Town02, test weather - success rate (%) per training seed
+## Table II: std6 - Town02, test weather - success rate (%) per training seed
 
 | Task | Seed 1 | Seed 2 | Seed 3 | Mean  | Std  | CV   | 95% CI | Seeds                |
 |------|--------|--------|--------|-------|------|------|--------|----------------------|
@@ -96,7 +96,7 @@ Diff = mean(hybrid) - mean(cilrs) across training seeds. Welch: t interval with 
 
 Diff = mean(std6) - mean(cilrs) across training seeds. Welch: t interval with Welch-Satterthwaite df. Bootstrap: percentile interval of 10000 stratified resamples (each variant's seeds resampled with replacement; seeded, deterministic). P(A > B): share of all seed pairs where A beats B, ties 1/2. Seeds needed: smallest n per side with t(0.975, df(n)) * sqrt((sA^2 + sB^2) / n) < |Diff|, df(n) = (n - 1) (sA^2 + sB^2)^2 / (sA^4 + sB^4): the Welch interval would exclude 0 if the observed difference and spreads held (about 50 % power, not a power analysis).
 
-## Table IV: success rate (%) over evaluation repetitions of one model, mean ± std
+## Table III: success rate (%) over evaluation repetitions of one model, mean ± std
 
 | Variant | Model  | Town   | Weather      | E            | R            | D            | Repetitions |
 |---------|--------|--------|--------------|--------------|--------------|--------------|-------------|
@@ -162,13 +162,13 @@ TEST(Report, AStudyInProgressSaysWhichSeedsAreMissing) {
 TEST(Report, JsonLinesAreTypedRecords) {
   std::istringstream lines(RenderJsonLines(FixtureReport()));
   std::string line;
-  int table3 = 0;
+  int table2 = 0;
   bool saw_std6_overall = false;
   while (std::getline(lines, line)) {
     const json j = json::parse(line);  // throws (fails the test) on a bad line
     ASSERT_TRUE(j.contains("table"));
-    if (j["table"] != "table3") continue;
-    ++table3;
+    if (j["table"] != "table2") continue;
+    ++table2;
     if (j["variant"] == "cilrs" && j["density"] == "dense") {
       EXPECT_NEAR(j["mean"].get<double>(), 5.6, 1e-9);
       EXPECT_NEAR(j["cv"].get<double>(), 1.2727521, 1e-6);
@@ -182,14 +182,14 @@ TEST(Report, JsonLinesAreTypedRecords) {
       EXPECT_TRUE(j["per_seed"]["3"].is_null());
     }
   }
-  EXPECT_EQ(table3, 12);  // 3 variants x E/R/D/O
+  EXPECT_EQ(table2, 12);  // 3 variants x E/R/D/O
   EXPECT_TRUE(saw_std6_overall);
 }
 
 TEST(Report, CsvLatexAndHtml) {
   const Report report = FixtureReport();
   const std::string csv = RenderCsv(report);
-  EXPECT_NE(csv.find("table3,E,26,44,42,48,46,41.20,8.79,0.21,±10.91,5/5 seeds"), std::string::npos)
+  EXPECT_NE(csv.find("table2,E,26,44,42,48,46,41.20,8.79,0.21,±10.91,5/5 seeds"), std::string::npos)
       << csv;
   const std::string latex = RenderLatex(report);
   EXPECT_NE(latex.find("E & 26 & 44 & 42 & 48 & 46 & 41.20 & 8.79 & 0.21 & $\\pm$10.91"),

@@ -1,4 +1,4 @@
-// Statistics: the paper's Table III through our statistics (golden), the SQL aggregates and
+// Statistics: the paper's Table II through our statistics (golden), the SQL aggregates and
 // views against the reference implementation, and annotation cost (Table I).
 #include "results/statistics.h"
 
@@ -36,7 +36,7 @@ std::unique_ptr<Db> OpenFixture(int cilrs_seeds = 5) {
 }
 
 TEST(Summarize, PaperTableIIIGolden) {
-  auto rows = testing::PaperTableIII();
+  auto rows = testing::PaperTableII();
   for (const auto& r : testing::PaperTableIIIOverall()) rows.push_back(r);
   for (const PaperRow& row : rows) {
     const Summary s = Summarize(row.per_seed);
@@ -70,7 +70,7 @@ TEST(Summarize, EdgeCases) {
 // The paper's E / R / D rows put through the study file's views give its printed figures.
 TEST(SeedStatsView, PaperTableIIIGoldenThroughTheDatabase) {
   auto db = OpenFixture();
-  for (const PaperRow& row : testing::PaperTableIII()) {
+  for (const PaperRow& row : testing::PaperTableII()) {
     const std::string what = std::string(row.variant) + " " + row.density;
     auto per_seed = db->Prepare(
         "SELECT training_seed, success FROM seed_rates WHERE variant = ? AND density = ? "
@@ -206,7 +206,7 @@ TEST(SeedStatsView, ACellWithNoFinishedSeedIsARow) {
   bool found = false;
   for (const auto& t : report->tables) {
     for (const auto& r : t.records) {
-      if (t.id == "table3" && r["variant"] == "hybrid" && r["density"] == "empty") {
+      if (t.id == "table2" && r["variant"] == "hybrid" && r["density"] == "empty") {
         found = true;
         EXPECT_EQ(r["seeds"], 0);
         EXPECT_EQ(r["planned_seeds"], 5);
@@ -269,7 +269,7 @@ TEST(StudentTQuantile, MatchesIndependentValues) {
   }
 }
 
-// Welch on the paper's Table III, Empty: Hybrid 76 80 82 78 90 against CILRS 26 44 42 48 46.
+// Welch on the paper's Table II, Empty: Hybrid 76 80 82 78 90 against CILRS 26 44 42 48 46.
 // By hand: means 81.2 and 41.2, variances 29.2 and 77.2, se^2 = 29.2/5 + 77.2/5 = 21.28,
 // df = 21.28^2 / (5.84^2/4 + 15.44^2/4) = 6.6472, t(0.975, 6.6472) = 2.3910:
 // 40 +- 11.0265.

@@ -113,7 +113,7 @@ Status AddTraining(Db& db, const std::string& variant, int seed) {
 
 }  // namespace
 
-const std::vector<PaperRow>& PaperTableIII() {
+const std::vector<PaperRow>& PaperTableII() {
   static const std::vector<PaperRow> kRows = {
       {"cilrs", "empty", {26, 44, 42, 48, 46}, 41.20, 8.79, 0.21},
       {"cilrs", "regular", {24, 26, 30, 32, 40}, 30.40, 6.23, 0.20},
@@ -145,7 +145,7 @@ Status WriteFixtureStudy(Db& db, int only_cilrs_seeds) {
     study.Bind(1, std::string(kSpecText));
     VABS_RETURN_IF_ERROR(study.Run());
     VABS_RETURN_IF_ERROR(RecordAnnotationCosts(db, 1, spec));
-    for (const auto& row : PaperTableIII()) {
+    for (const auto& row : PaperTableII()) {
       const bool cilrs = std::string(row.variant) == "cilrs";
       for (int s = 0; s < 5; ++s) {
         const bool written = only_cilrs_seeds >= 5 || (cilrs && s < only_cilrs_seeds);

@@ -10,7 +10,7 @@
 
 namespace vabs::results::testing {
 
-// The per-seed success rates (%) of the paper's Table III; E / R / D are rates of 50
+// The per-seed success rates (%) of the paper's Table II; E / R / D are rates of 50
 // episodes (25 routes x 2 test weathers), so every value is a multiple of 2.
 struct PaperRow {
   const char* variant;
@@ -18,7 +18,7 @@ struct PaperRow {
   std::vector<double> per_seed;  // seeds 1..5
   double mean, std, cv;          // as printed
 };
-const std::vector<PaperRow>& PaperTableIII();
+const std::vector<PaperRow>& PaperTableII();
 // The printed "O" rows (their per-seed values are printed rounded, so they are not rates of
 // the fixture's episodes): {variant, per-seed, mean, std, cv}.
 const std::vector<PaperRow>& PaperTableIIIOverall();
