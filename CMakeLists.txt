@@ -37,7 +37,7 @@ find_package(nlohmann_json REQUIRED)
 find_package(CLI11 QUIET)
 find_package(httplib QUIET)
 
-# The git describe of the tree, recorded by every job result (DESIGN §2: the code version it ran).
+# The git describe of the tree, recorded by every job result (the code version it ran).
 execute_process(COMMAND git describe --always --dirty
                 WORKING_DIRECTORY ${CMAKE_SOURCE_DIR}
                 OUTPUT_VARIABLE VABS_GIT_VERSION OUTPUT_STRIP_TRAILING_WHITESPACE

@@ -11,7 +11,7 @@ target_sources(vabs_bench PRIVATE bench_dispatch.cc)
 target_link_libraries(vabs_bench PRIVATE PkgConfig::ZMQ)
 # `vabs bench train` / `vabs bench eval` (policy issue): the learning jobs' real code paths.
 target_sources(vabs_bench PRIVATE bench_learning.cc)
-# `vabs bench perception` (issue 12): the measurement lives in jobs/, torch stays there.
+# `vabs bench perception`: the measurement lives in jobs/, torch stays there.
 target_link_libraries(vabs_bench PRIVATE vabs_jobs)
-# `vabs bench collect` (issue 12): the real collect job, peak RSS per size.
+# `vabs bench collect`: the real collect job, peak RSS per size.
 target_sources(vabs_bench PRIVATE bench_collect.cc)

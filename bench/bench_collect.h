@@ -1,6 +1,6 @@
 // `vabs bench collect`: the real collect job (expert driving, three cameras, shards written)
 // at two or more sizes, each in its own process so that its peak RSS is its own: a collect
-// job's resident memory must stay flat as its frame count grows (issue 12).
+// job's resident memory must stay flat as its frame count grows.
 #pragma once
 
 namespace vabs::bench {

@@ -1,5 +1,5 @@
 # vabs_coordinator: study spec -> job DAG, scheduler, ZeroMQ broker, local mode.
-# Links neither torch nor the simulator (DESIGN §1).
+# Links neither torch nor the simulator (docs/design.md).
 add_library(vabs_coordinator STATIC
   commands.cc
   study_plan.cc

@@ -1,4 +1,4 @@
-// Adaptive training seeds (issue 14, `seeds { min max ci95_below }` in the study spec): once
+// Adaptive training seeds (`seeds { min max ci95_below }` in the study spec): once
 // every evaluation of a variant's planned seeds has ended, the coordinator asks Decide whether
 // the variant's success rate is known well enough — the 95 % interval half-width of every
 // evaluated cell (town, weather split, density) at most ci95_below percentage points — and if

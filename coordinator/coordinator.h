@@ -1,4 +1,4 @@
-// The coordinator (DESIGN §5): serves a study's job DAG to workers over a ZeroMQ ROUTER
+// The coordinator (docs/design.md): serves a study's job DAG to workers over a ZeroMQ ROUTER
 // socket, with leases, heartbeats, retries and the study's durable state in SQLite.
 // The loop reads top to bottom in coordinator.cc (Impl::Run); Paranoid Pirate on the wire.
 #pragma once

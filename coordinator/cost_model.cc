@@ -9,7 +9,7 @@
 namespace vabs::coordinator {
 namespace {
 
-// The expert's mean NoCrash episode length on Town02 (DESIGN §8); agents that time out take
+// The expert's mean NoCrash episode length on Town02 (docs/benchmarks.md); agents that time out take
 // longer, so these are a floor for a learned policy.
 double StepsPerEpisode(proto::Density density) {
   switch (density) {
@@ -94,7 +94,7 @@ std::vector<JobWork> WorkOfPlan(const std::vector<proto::JobSpec>& jobs) {
 }
 
 Rate StaticRate(const std::string& kind) {
-  // Per unit, one worker thread, the 2-core development machine (DESIGN §8).
+  // Per unit, one worker thread, the 2-core development machine (docs/benchmarks.md).
   static const std::map<std::string, Rate> kRates = {
       {"collect",
        {1.0e-3,

@@ -1,7 +1,7 @@
-// What a job costs, in CPU seconds on one worker thread, before it runs (issue 14): a unit of
+// What a job costs, in CPU seconds on one worker thread, before it runs: a unit of
 // work per kind (collected frame, training sample, evaluated episode step) times a rate. The
 // scheduler ranks ready jobs by it (coordinator/scheduler.h) and `vabs plan` sizes a study
-// with it. Static rates are estimates from the measurements in DESIGN.md §8 until a study
+// with it. Static rates are estimates from the measurements in docs/benchmarks.md until a study
 // file gives measured ones (MeasuredRates).
 #pragma once
 
@@ -27,7 +27,7 @@ struct JobWork {
 
 // The unit and amount of work of a job spec. Training samples are counted at the 200x88
 // CILRS crop: a larger image counts proportionally more. Evaluation steps are the expert's
-// mean NoCrash episode length per density (Town02: 865 / 1,020 / 1,922 steps, DESIGN §8).
+// mean NoCrash episode length per density (Town02: 865 / 1,020 / 1,922 steps, docs/benchmarks.md).
 // An abstract job's frames are those of the control set it labels: `input_frames`.
 JobWork WorkOf(const proto::JobSpec& spec, double input_frames = 0.0);
 

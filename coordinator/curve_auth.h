@@ -1,4 +1,4 @@
-// CURVE security for the coordinator socket (DESIGN §5): key generation, socket setup, and a
+// CURVE security for the coordinator socket (docs/design.md): key generation, socket setup, and a
 // ZAP handler (ZeroMQ RFC 27) that admits only workers whose public key is on an allow-list.
 // This file is the adapter where raw zmq_* calls are allowed.
 //

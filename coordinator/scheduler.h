@@ -1,4 +1,4 @@
-// Which ready job goes out next (issue 14): the one with the longest remaining path to a sink
+// Which ready job goes out next: the one with the longest remaining path to a sink
 // of the DAG, by estimated cost, so that long chains (collect -> train -> evaluate) start
 // early and short independent jobs fill the cores around them. Ties keep queue order.
 #pragma once

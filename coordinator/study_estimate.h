@@ -1,4 +1,4 @@
-// `vabs plan`: what a study will cost before it is submitted (issue 14) — the jobs of each
+// `vabs plan`: what a study will cost before it is submitted — the jobs of each
 // kind and their CPU hours, from per-kind rates (coordinator/cost_model.h): measured in a
 // finished study file when one is given, else the static estimates, each marked as such.
 #pragma once

@@ -1,4 +1,4 @@
-// Study spec -> job DAG (DESIGN §2). Loading validates the whole spec first, so a bad spec
+// Study spec -> job DAG (docs/design.md). Loading validates the whole spec first, so a bad spec
 // stops before anything runs, with file:line:col and the field named.
 #pragma once
 

@@ -1,4 +1,4 @@
-# libFuzzer targets, one per decoder of untrusted bytes (issue 6). Configure a separate build
+# libFuzzer targets, one per decoder of untrusted bytes. Configure a separate build
 # with clang: fuzz/run_all.sh does it, or
 #   cmake -S . -B build-fuzz -G Ninja -DVABS_FUZZ=ON -DVABS_BUILD_TESTS=OFF \
 #         -DCMAKE_C_COMPILER=clang -DCMAKE_CXX_COMPILER=clang++

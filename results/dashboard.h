@@ -19,7 +19,7 @@ namespace vabs::results {
 bool IsLoopbackHost(const std::string& host);
 
 struct DashboardOptions {
-  std::string host = "127.0.0.1";  // loopback unless told otherwise (DESIGN §5)
+  std::string host = "127.0.0.1";  // loopback unless told otherwise (docs/design.md)
   int port = 0;                    // 0 = an ephemeral port; see DashboardServer::port()
   // Live progress as a JSON object text (jobs by state, workers alive, jobs/s, ETA, the
   // "running" jobs with their progress, as StudyStatusFromDb), called

@@ -1,4 +1,4 @@
-// A thin RAII wrapper over SQLite and the study file's schema migrations (DESIGN §6).
+// A thin RAII wrapper over SQLite and the study file's schema migrations (docs/design.md).
 // The coordinator is the only writer of a study file; readers (report, dashboard, status)
 // open it read-only.
 #pragma once

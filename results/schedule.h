@@ -1,4 +1,4 @@
-// How well a finished study used its cores (issue 14): its makespan against the lower bound
+// How well a finished study used its cores: its makespan against the lower bound
 // max(total job time / worker threads, the DAG's critical path with each job's measured time).
 // Read from the jobs, job_inputs and workers tables of the study file.
 #pragma once

@@ -114,7 +114,7 @@ CREATE TABLE artifacts (
   PRIMARY KEY (job_key, path)
 ) WITHOUT ROWID;
 
--- One row per evaluated episode (DESIGN §6).
+-- One row per evaluated episode (docs/design.md).
 CREATE TABLE episodes (
   id             INTEGER PRIMARY KEY,
   job_key        TEXT NOT NULL REFERENCES jobs(key),
@@ -189,7 +189,7 @@ CREATE TABLE protocol_events (
 
 -- One coordinator at a time holds the file: an flock on <db>.lock (coordinator/state_store.h).
 )sql",
-      // v2: statistics views (DESIGN §6). Plain SQL plus sqrt(), so the sqlite3 shell can query
+      // v2: statistics views (docs/design.md). Plain SQL plus sqrt(), so the sqlite3 shell can query
       // them too; rates are percentages; std is the sample std (n - 1). docs/schema.md.
       R"sql(
 -- Two-sided 95 % Student t quantiles t(0.975, df); a df between rows uses the row below it
@@ -338,11 +338,11 @@ SELECT variant, training_seed, town, weather_split, density, n AS repetitions,
 FROM sums;
 )sql",
       // v3: whether the ego stood still when it was hit (sim: CollisionEvent::ego_standing), so
-      // that a report can show collisions that traffic caused apart (issue 11).
+      // that a report can show collisions that traffic caused apart.
       R"sql(
 ALTER TABLE episodes ADD COLUMN hit_while_stopped INTEGER NOT NULL DEFAULT 0;
 )sql",
-      // v4: adaptive training seeds (issue 14): each seed the coordinator added to a variant,
+      // v4: adaptive training seeds: each seed the coordinator added to a variant,
       // and why (the widest 95 % interval of its success rate against the study's target).
       R"sql(
 CREATE TABLE seed_decisions (
@@ -401,7 +401,7 @@ LEFT JOIN moments m ON m.variant = c.variant AND m.town = c.town
 LEFT JOIN seed_counts k ON k.variant = c.variant AND k.town = c.town
   AND k.weather_split = c.weather_split AND k.density = c.density;
 )sql",
-      // v6: the latest progress of each job's latest attempt (issue 13), as the coordinator
+      // v6: the latest progress of each job's latest attempt, as the coordinator
       // last committed it; `vabs status` and the dashboard show it for the running jobs.
       R"sql(
 CREATE TABLE job_progress (

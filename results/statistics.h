@@ -34,8 +34,8 @@ double StudentT975(int df);
 // regularized incomplete beta function; accurate to ~1e-10). Welch's df is not an integer.
 double StudentTQuantile(double q, double df);
 
-// The difference of two variants' mean success rates across training seeds (DESIGN §6,
-// issue 14): a comparison of A against B in one cell (town, weather split, density).
+// The difference of two variants' mean success rates across training seeds (docs/results.md):
+// a comparison of A against B in one cell (town, weather split, density).
 struct Comparison {
   int n_a = 0, n_b = 0;
   double mean_a = 0.0, mean_b = 0.0;
@@ -97,7 +97,7 @@ struct AnnotationCost {
 };
 
 // Fine masks cost 300 s per image per class, boxes / 32-px polygons 20 s (Zlateski et al.,
-// DESIGN §2). A hybrid variant annotates 6 classes (2 coarse polygons + 4 box classes).
+// docs/design.md). A hybrid variant annotates 6 classes (2 coarse polygons + 4 box classes).
 constexpr double kFineSecondsPerImageClass = 300.0;
 constexpr double kCoarseSecondsPerImageClass = 20.0;
 

@@ -38,7 +38,7 @@ add_library(vabs_shared STATIC
 add_library(vabs::shared ALIAS vabs_shared)
 target_include_directories(vabs_shared PUBLIC ${CMAKE_SOURCE_DIR})
 target_link_libraries(vabs_shared PUBLIC vabs_proto Threads::Threads PkgConfig::ZMQ)
-# Orchestrator (issue 2): wire codec and artifact store.
+# Orchestrator: wire codec and artifact store.
 target_sources(vabs_shared PRIVATE wire.cc artifact_store.cc)
 
 

@@ -1,4 +1,4 @@
-// The content-addressed artifact store (DESIGN §2): <root>/<key>/ holds a job's output files,
+// The content-addressed artifact store (docs/design.md): <root>/<key>/ holds a job's output files,
 // its serialized JobResult (result.pb) and a MANIFEST with the sha256 of every file. A key's
 // folder appears atomically (staging folder + rename), so a reader never sees half of it.
 #pragma once

@@ -1,4 +1,4 @@
-// CURVE keys over libzmq and the client side of a CURVE socket (DESIGN §5, Security): what a
+// CURVE keys over libzmq and the client side of a CURVE socket (docs/cluster.md): what a
 // worker needs to connect to a coordinator that requires CURVE. Shared, so the worker does not
 // link the coordinator; the server side (ZAP handler, allow-list) is coordinator/curve_auth.h.
 #pragma once

@@ -1,4 +1,4 @@
-// CURVE key files and the coordinator's allow-list of worker keys (DESIGN §5, Security).
+// CURVE key files and the coordinator's allow-list of worker keys (docs/cluster.md).
 // Pure file formats: no ZeroMQ here (shared/curve_client.h generates keys and uses them).
 //
 // A key is 32 bytes written as Z85 text (40 characters, ZeroMQ's zmq_z85_encode). Each key

@@ -1,4 +1,4 @@
-// Content-hash keys of jobs (DESIGN §2): same key => same result, so a finished key never
+// Content-hash keys of jobs (docs/design.md): same key => same result, so a finished key never
 // runs again.
 #pragma once
 

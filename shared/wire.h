@@ -1,4 +1,4 @@
-// The versioned wire envelope between coordinator and workers (DESIGN §5): every ZeroMQ
+// The versioned wire envelope between coordinator and workers (docs/design.md): every ZeroMQ
 // frame is the 4-byte magic "VABS" followed by a serialized proto::Envelope.
 #pragma once
 

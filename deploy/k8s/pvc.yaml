@@ -1,4 +1,4 @@
-# Storage (DESIGN §2, §5): the artifact store is shared by the coordinator and every worker
+# Storage (docs/design.md): the artifact store is shared by the coordinator and every worker
 # (ReadWriteMany: NFS, CephFS, EFS, Filestore ...); the SQLite study file lives on the
 # coordinator's own ReadWriteOnce disk (WAL needs a local filesystem, one writer).
 apiVersion: v1

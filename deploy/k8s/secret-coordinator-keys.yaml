@@ -1,5 +1,5 @@
 # TEMPLATE, not applied by kustomization.yaml: the coordinator's CURVE secret key and the
-# allow-list of worker public keys (DESIGN §5). Create the real Secret from `vabs keygen`
+# allow-list of worker public keys (docs/design.md). Create the real Secret from `vabs keygen`
 # output (deploy/k8s/README.md):
 #   kubectl create secret generic vabs-coordinator-keys \
 #     --from-file=coordinator.secret=keys/coordinator.secret \

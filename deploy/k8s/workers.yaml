@@ -41,7 +41,7 @@ spec:
             - --server-key
             - /etc/vabs/keys/coordinator.pub
           env:
-            # The job's thread pools get --threads; BLAS stays single-threaded (DESIGN §8).
+            # The job's thread pools get --threads; BLAS stays single-threaded (docs/benchmarks.md).
             - name: OPENBLAS_NUM_THREADS
               value: "1"
             - name: OMP_NUM_THREADS

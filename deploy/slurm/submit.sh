@@ -66,7 +66,7 @@ else
   cp "$study" "$run_dir/study.textproto"
 fi
 
-# CURVE (DESIGN §5): one server key pair, one worker key pair shared by the array tasks, and
+# CURVE (docs/design.md): one server key pair, one worker key pair shared by the array tasks, and
 # the allow-list holding the worker key. The sbatch scripts pass them when the files exist.
 if [ "$curve" = 1 ] && [ ! -f "$run_dir/keys/coordinator.secret" ]; then
   "$vabs" coordinator --help 2>/dev/null | grep -q -- "--curve-secret" ||

@@ -120,7 +120,7 @@ try {
   assert.equal(std6.E[2], "failed");
   assert.equal(std6.O.at(-1), "2/3 seeds (1 failed)");
   assert.equal(await page.textContent("#eta b"), "done");
-  // Failed jobs are a red segment of the progress bar, not part of the green one (issue 10).
+  // Failed jobs are a red segment of the progress bar, not part of the green one.
   const segment = async (id) => page.$eval(id, (e) => ({
     width: e.getBoundingClientRect().width, colour: getComputedStyle(e).backgroundColor }));
   const red = await segment("#bar-failed"), green = await segment("#bar-done");

@@ -1,4 +1,4 @@
-// The study's traffic parameters (issue 11): reckless_share reaches the collect and evaluate
+// The study's traffic parameters: reckless_share reaches the collect and evaluate
 // jobs, and a share outside [0, 1] is refused naming the field.
 #include <gtest/gtest.h>
 

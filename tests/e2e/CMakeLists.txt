@@ -7,7 +7,7 @@ target_compile_definitions(e2e_tests PRIVATE VABS_BINARY="$<TARGET_FILE:vabs>")
 add_dependencies(e2e_tests vabs)
 gtest_discover_tests(e2e_tests DISCOVERY_TIMEOUT 30 PROPERTIES LABELS e2e TIMEOUT 120
                      TEST_FILTER "-LongJobs.DispatchBenchEndsEveryTime")
-# 20 dispatch benches in a row (issue 9: it used to hang in 5 of 12): longer than the others.
+# 20 dispatch benches in a row (a hang would show in a few of them): longer than the others.
 add_test(NAME LongJobs.DispatchBenchEndsEveryTime
          COMMAND e2e_tests --gtest_filter=LongJobs.DispatchBenchEndsEveryTime)
 set_tests_properties(LongJobs.DispatchBenchEndsEveryTime PROPERTIES LABELS e2e TIMEOUT 900)
@@ -21,7 +21,7 @@ target_compile_definitions(e2e_smoke_tests PRIVATE VABS_BINARY="$<TARGET_FILE:va
 add_dependencies(e2e_smoke_tests vabs)
 gtest_discover_tests(e2e_smoke_tests DISCOVERY_TIMEOUT 30 PROPERTIES LABELS e2e TIMEOUT 600)
 
-# The learning jobs with real data through `vabs local` (issue 12): a tiny study at 64x32.
+# The learning jobs with real data through `vabs local`: a tiny study at 64x32.
 add_executable(e2e_learning_tests learning_test.cc)
 target_link_libraries(e2e_learning_tests PRIVATE vabs_results vabs_jobs_data GTest::gtest_main)
 target_compile_definitions(e2e_learning_tests PRIVATE VABS_BINARY="$<TARGET_FILE:vabs>")

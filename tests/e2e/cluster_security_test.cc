@@ -1,4 +1,4 @@
-// End-to-end tests of the cluster hardening (issue 6) with real `vabs` processes on loopback:
+// End-to-end tests of the cluster hardening with real `vabs` processes on loopback:
 // CURVE with an allow-list admits only the allowed worker; a flooding peer is dropped while
 // the study completes; both sides drop a peer that sends a frame over ZMQ_MAXMSGSIZE.
 #include <gtest/gtest.h>

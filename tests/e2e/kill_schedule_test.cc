@@ -1,4 +1,4 @@
-// The fault test that stays (issue 9): a study of 99 short sleep jobs, two workers, kill -9 of
+// The fault test that stays: a study of 99 short sleep jobs, two workers, kill -9 of
 // a random worker about every second (restarted at once, same id; each connected first) and of the
 // coordinator three times (restarted on the same file and address). Every job must end done with
 // exactly one accepted result, none failed, and a restart must not count as a failure.

@@ -1,4 +1,4 @@
-// The learning jobs end to end with real data (issue 12): a tiny study through `vabs local`
+// The learning jobs end to end with real data: a tiny study through `vabs local`
 // (collect → train_perception → abstract → train_policy → evaluate at 64×32), then the SQLite
 // rows and the stored abstraction checked. While train_perception is not built, the Standard
 // variant's chain fails deterministically and the test checks the privileged chain only.
@@ -93,7 +93,7 @@ TEST(Learning, TinyStudyRunsTheRealJobsThroughVabsLocal) {
             1);
   EXPECT_GE(Count(**db, "SELECT count(*) FROM episodes"), 1);
   EXPECT_GE(Count(**db, "SELECT count(*) FROM training_curves"), 1);
-  // Progress (issue 13): the worker's last PROGRESS goes out before its RESULT, so the file
+  // Progress: the worker's last PROGRESS goes out before its RESULT, so the file
   // holds where training ended (4 of 4 iterations) and its throughput, of that attempt.
   EXPECT_EQ(Count(**db,
                   "SELECT count(*) FROM job_progress p JOIN jobs j ON j.id = p.job_id"

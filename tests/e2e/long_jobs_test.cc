@@ -1,4 +1,4 @@
-// End-to-end tests of the orchestrator's correctness for long jobs (issue 9), with real `vabs`
+// End-to-end tests of the orchestrator's correctness for long jobs, with real `vabs`
 // processes and, where a test needs a message no real worker sends, a hand-written worker on a
 // real socket: results are never lost and never crash the coordinator, one message never
 // stops a study, no worker idles while another hoards, a late worker never waits forever.

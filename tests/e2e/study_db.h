@@ -1,5 +1,5 @@
 // Helpers of the end-to-end tests: read-only looks into a study file, small study specs,
-// and a hand-written worker that speaks the wire protocol (DESIGN §5) over a real socket.
+// and a hand-written worker that speaks the wire protocol (docs/design.md) over a real socket.
 #pragma once
 
 #include <map>

@@ -1,4 +1,4 @@
-# Layering (STYLE.md, DESIGN §1): the coordinator links neither torch nor the simulator, and
+# Layering (docs/design.md): the coordinator links neither torch nor the simulator, and
 # the worker does not link the coordinator. The link closure of each library is written at
 # configure time (every target exists by now: tests/ is added last); the test reads it.
 function(vabs_link_closure target out_var)

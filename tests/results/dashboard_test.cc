@@ -32,7 +32,7 @@ TEST_F(DashboardTest, ServesThePageStatusAndTables) {
   ASSERT_TRUE(page);
   EXPECT_EQ(page->status, 200);
   EXPECT_NE(page->body.find("/api/fragment"), std::string::npos);
-  // The progress bar has a red segment for failed jobs beside the green one (issue 10).
+  // The progress bar has a red segment for failed jobs beside the green one.
   EXPECT_NE(page->body.find("#bar-failed { background: #c62828; }"), std::string::npos);
   EXPECT_NE(page->body.find("getElementById(\"bar-failed\").style.width = share(jobs.failed)"),
             std::string::npos);

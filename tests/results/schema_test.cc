@@ -162,7 +162,7 @@ TEST(Schema, RefusesAFileThatIsNotAStudy) {
   EXPECT_FALSE(OpenStudyForReading(testing::MakeTempDir() + "/missing.db").ok());
 }
 
-// DESIGN §6: anyone can query the file with the sqlite3 shell. The views use only built-in
+// docs/design.md: anyone can query the file with the sqlite3 shell. The views use only built-in
 // SQL (and sqrt), so the shell gives the paper's CILRS Empty figures.
 TEST(Schema, ViewsWorkInTheSqlite3Shell) {
   if (std::system("command -v sqlite3 >/dev/null 2>&1") != 0) {

@@ -161,7 +161,7 @@ TEST(SeedStatsView, ConfidenceIntervalMatchesReference) {
 }
 
 // A seed whose training failed will never be evaluated: its cells count it as failed, not
-// as still to come (DESIGN §5: a dropped seed must not silently shrink the std).
+// as still to come (docs/design.md: a dropped seed must not silently shrink the std).
 TEST(SeedStatsView, AFailedTrainingFailsItsEvaluations) {
   auto db = OpenFixture(/*cilrs_seeds=*/3);
   ASSERT_TRUE(db->Exec("UPDATE jobs SET state = 'failed' WHERE key = 'train_policy/cilrs/5'").ok());
@@ -184,7 +184,7 @@ TEST(SeedStatsView, AFailedTrainingFailsItsEvaluations) {
   }
 }
 
-// Issue 10: a cell none of whose seeds finished is a row of seed_stats (seeds 0, statistics
+// A cell none of whose seeds finished is a row of seed_stats (seeds 0, statistics
 // NULL), so the documented shell query lists the cells the report prints as "0/5 seeds".
 TEST(SeedStatsView, ACellWithNoFinishedSeedIsARow) {
   auto db = OpenFixture(/*cilrs_seeds=*/3);  // hybrid: no seed finished

@@ -5,5 +5,5 @@ add_executable(shared_tests
   job_key_test.cc)
 target_link_libraries(shared_tests PRIVATE vabs_shared GTest::gtest_main)
 gtest_discover_tests(shared_tests DISCOVERY_TIMEOUT 30)
-# Orchestrator (issue 2): wire codec and artifact store.
+# Orchestrator: wire codec and artifact store.
 target_sources(shared_tests PRIVATE wire_test.cc artifact_store_test.cc)
