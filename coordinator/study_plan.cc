@@ -194,6 +194,23 @@ void ValidateWeathers(Validator& v, const google::protobuf::RepeatedField<int32_
   }
 }
 
+// One side of collect's image: 0 (the CILRS crop's size) or kMinImageSide..max. The policy
+// network's stem and four stride-2 stages need at least 16 pixels a side (jobs/models/cilrs.cc).
+constexpr int kMinImageSide = 16;
+void ValidateImageSide(Validator& v, int value, const char* field, int default_px, int max_px) {
+  const std::string allowed = "use 0 (" + std::to_string(default_px) + ") or " +
+                              std::to_string(kMinImageSide) + ".." + std::to_string(max_px);
+  if (value > 0 && value < kMinImageSide) {
+    v.Require(false, {{"collect", -1}, {field, -1}},
+              std::to_string(value) + " is too small: the policy network needs at least " +
+                  std::to_string(kMinImageSide) + "×" + std::to_string(kMinImageSide) +
+                  " pixels; " + allowed);
+    return;
+  }
+  v.Require(value >= 0 && value <= max_px, {{"collect", -1}, {field, -1}},
+            std::to_string(value) + " is out of range; " + allowed);
+}
+
 Status Validate(const proto::StudySpec& s, const Locator& at) {
   Validator v(at);
   static const std::regex kStudyName("[a-z0-9_-]+");
@@ -208,14 +225,23 @@ Status Validate(const proto::StudySpec& s, const Locator& at) {
   ValidateWeathers(v, s.collect().weathers(), "collect", "weathers", true);
   v.Require(s.collect().control_frames() > 0, {{"collect", -1}, {"control_frames", -1}},
             "must be > 0");
-  v.Require(s.collect().image_width() >= 0 && s.collect().image_height() >= 0,
-            {{"collect", -1}, {"image_width", -1}}, "image sizes must be >= 0 (0 = 200x88)");
+  ValidateImageSide(v, s.collect().image_width(), "image_width", 200, 800);
+  ValidateImageSide(v, s.collect().image_height(), "image_height", 88, 600);
 
   v.Require(s.has_evaluate(), {{"evaluate", -1}},
             "is missing; add evaluate { town: \"Town02\" ... }");
   v.Require(kTowns.count(s.evaluate().town()) > 0, {{"evaluate", -1}, {"town", -1}},
             "\"" + s.evaluate().town() + "\" is not a town; use Town01 or Town02");
   ValidateWeathers(v, s.evaluate().weathers(), "evaluate", "weathers", true);
+  const std::set<int> train(s.collect().weathers().begin(), s.collect().weathers().end());
+  for (int i = 0; i < s.evaluate().weathers_size(); ++i) {
+    const int w = s.evaluate().weathers(i);
+    v.Require(train.count(w) == 0, {{"evaluate", -1}, {"weathers", i}},
+              "weather " + std::to_string(w) +
+                  " is a training weather (collect.weathers); a test weather must be unseen in "
+                  "training: use one of 0..14 outside collect.weathers (NoCrash: 10, 14), or "
+                  "list it in evaluate.train_weathers");
+  }
   ValidateWeathers(v, s.evaluate().train_weathers(), "evaluate", "train_weathers", false);
   v.Require(s.evaluate().routes() > 0 && s.evaluate().routes() <= 25,
             {{"evaluate", -1}, {"routes", -1}}, "must be in 1..25 (NoCrash has 25 routes)");
@@ -263,6 +289,10 @@ Status Validate(const proto::StudySpec& s, const Locator& at) {
                   " is listed twice; list each training seed once");
   }
 
+  static const std::set<std::string> kBackbones = {"", "resnet_small", "resnet18", "resnet34"};
+  v.Require(kBackbones.count(s.policy().backbone()) > 0, {{"policy", -1}, {"backbone", -1}},
+            "\"" + s.policy().backbone() +
+                "\" is not a backbone; use resnet_small (the default), resnet18 or resnet34");
   v.Require(s.policy().iterations() > 0, {{"policy", -1}, {"iterations", -1}}, "must be > 0");
   v.Require(s.policy().batch() > 0, {{"policy", -1}, {"batch", -1}}, "must be > 0");
   v.Require(s.policy().learning_rate() >= 0, {{"policy", -1}, {"learning_rate", -1}},

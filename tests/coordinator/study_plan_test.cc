@@ -1,4 +1,4 @@
-// The study planner: the DAG shape of DESIGN §2, distinct keys, seeds, and spec validation.
+// The study planner: the DAG shape (docs/design.md), distinct keys, seeds, and spec validation.
 #include "coordinator/study_plan.h"
 
 #include <gtest/gtest.h>
@@ -116,7 +116,7 @@ TEST(StudyPlan, ValidationNamesFileLineAndField) {
   }
 }
 
-// Issue 10: the messages a person meets for the usual mistakes, each with file:line:col.
+// The messages a person meets for the usual mistakes, each with file:line:col.
 std::string SpecWith(const std::string& seeds, const std::string& densities,
                      const std::string& weathers) {
   return "name: \"s\"\n"                                                       // line 1
@@ -181,6 +181,63 @@ TEST(StudyPlan, UnknownFailStageShowsTheSyntax) {
                "synthetic { kind: NOOP fail_stages: [\"eval\"] }");
   const std::string e = Error(text);
   EXPECT_NE(e.find("fail_stages: [\"evaluate\"]"), std::string::npos) << e;
+}
+
+}  // namespace
+}  // namespace vabs::coordinator
+
+namespace vabs::coordinator {
+namespace {
+
+// What would fail only once jobs run stops at the spec: an image too small for the policy
+// network, an unknown backbone, a training weather among the test weathers. Each names the
+// field at its line and column and the allowed values.
+TEST(StudyPlan, SpecsThatWouldFailInAJobStopAtTheSpec) {
+  const std::string base =
+      "name: \"x\"\nseed: 1\n"
+      "collect { town: \"Town01\" weathers: [1, 3] control_frames: 10 }\n"      // line 3
+      "evaluate { town: \"Town02\" weathers: [10] routes: 2 repetitions: 1 }\n"  // line 4
+      "densities: [EMPTY]\ntraining_seeds: [1]\n"
+      "policy { iterations: 1 batch: 1 }\n"  // line 7
+      "variant { name: \"rgb\" rgb {} }\n";
+  ASSERT_TRUE(ParseStudySpec(base, "s.textproto").ok());
+  struct Case {
+    std::string find, replace;
+    std::vector<std::string> expect;
+  };
+  for (const Case& c : std::vector<Case>{
+           {"control_frames: 10", "control_frames: 10 image_width: 7 image_height: 3",
+            {"s.textproto:3:", "field collect.image_width: 7 is too small",
+             "field collect.image_height: 3 is too small", "at least 16×16",
+             "use 0 (200) or 16..800", "use 0 (88) or 16..600"}},
+           {"control_frames: 10", "control_frames: 10 image_width: 16 image_height: 8",
+            {"s.textproto:3:78: field collect.image_height: 8 is too small"}},
+           {"control_frames: 10", "control_frames: 10 image_width: 5000",
+            {"field collect.image_width: 5000 is out of range; use 0 (200) or 16..800"}},
+           {"iterations: 1", "backbone: \"resnet50\" iterations: 1",
+            {"s.textproto:7:10: field policy.backbone: \"resnet50\" is not a backbone",
+             "resnet_small (the default), resnet18 or resnet34"}},
+           {"weathers: [10]", "weathers: [10, 3]",
+            {"s.textproto:4:42: field evaluate.weathers[1]: weather 3 is a training weather",
+             "outside collect.weathers", "evaluate.train_weathers"}},
+       }) {
+    std::string text = base;
+    text.replace(text.find(c.find), c.find.size(), c.replace);
+    auto r = ParseStudySpec(text, "s.textproto");
+    ASSERT_FALSE(r.ok()) << c.replace;
+    EXPECT_EQ(r.status().code(), StatusCode::kInvalidArgument);
+    for (const auto& e : c.expect) {
+      EXPECT_NE(r.status().message().find(e), std::string::npos)
+          << "missing \"" << e << "\" in: " << r.status().message();
+    }
+  }
+  // The smallest size the network takes, the backbones it has, and a train weather evaluated
+  // as such are accepted.
+  std::string ok = base;
+  ok.replace(ok.find("control_frames: 10"), 18, "control_frames: 10 image_width: 16 image_height: 16");
+  ok.replace(ok.find("iterations: 1"), 13, "backbone: \"resnet34\" iterations: 1");
+  ok.replace(ok.find("repetitions: 1"), 14, "repetitions: 1 train_weathers: [1, 3]");
+  EXPECT_TRUE(ParseStudySpec(ok, "s.textproto").ok()) << ParseStudySpec(ok, "s.textproto").status().message();
 }
 
 }  // namespace
