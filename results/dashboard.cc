@@ -386,7 +386,8 @@ json ReportJson(const Report& report) {
   }
   for (const auto& c : report.curves) {
     out["curves"].push_back(
-        {{"variant", c.variant}, {"training_seed", c.training_seed}, {"points", c.points}});
+        {{"variant", c.variant}, {"training_seed", c.training_seed}, {"stage", c.stage},
+         {"points", c.points}});
   }
   return out;
 }

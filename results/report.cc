@@ -4,6 +4,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
+#include <functional>
 #include <map>
 #include <optional>
 #include <set>
@@ -145,7 +146,7 @@ struct StatsRow {
   double mean = 0;
   std::optional<double> std, cv, ci95;
   double collision = 0, timeout = 0, vehicle = 0, pedestrian = 0, static_ = 0;
-  double hit_while_stopped = 0;  // collisions while the ego stood still (issue 11), % of episodes
+  double hit_while_stopped = 0;  // collisions while the ego stood still, % of episodes
 };
 
 Result<std::vector<StatsRow>> ReadSeedStats(Db& db) {
@@ -669,16 +670,20 @@ Result<std::optional<Table>> BuildSchedule(Db& db) {
 }
 
 Result<std::vector<Curve>> ReadCurves(Db& db) {
-  VABS_ASSIGN_OR_RETURN(Statement st,
-                        db.Prepare("SELECT variant, training_seed, step, loss FROM "
-                                   "training_curves ORDER BY variant, training_seed, step"));
+  // The job's stage tells a policy's curve from its variant's perception net's.
+  VABS_ASSIGN_OR_RETURN(
+      Statement st,
+      db.Prepare("SELECT c.variant, c.training_seed, c.step, c.loss,"
+                 " coalesce(j.stage, 'train_policy') AS stage"
+                 " FROM training_curves c LEFT JOIN jobs j ON j.key = c.job_key"
+                 " ORDER BY stage, c.variant, c.training_seed, c.step"));
   std::vector<Curve> curves;
   while (true) {
     VABS_ASSIGN_OR_RETURN(bool row, st.Step());
     if (!row) break;
     if (curves.empty() || curves.back().variant != st.ColumnText(0) ||
-        curves.back().training_seed != st.ColumnInt(1)) {
-      curves.push_back({st.ColumnText(0), st.ColumnInt(1), {}});
+        curves.back().training_seed != st.ColumnInt(1) || curves.back().stage != st.ColumnText(4)) {
+      curves.push_back({st.ColumnText(0), st.ColumnInt(1), st.ColumnText(4), {}});
     }
     curves.back().points.emplace_back(st.ColumnInt(2), st.ColumnDouble(3));
   }
@@ -796,8 +801,10 @@ std::string StackedBarsSvg(const std::vector<Bar>& bars, const std::string& titl
   return svg.str();
 }
 
-// Loss curves of one variant: one polyline per training seed.
-std::string LossCurvesSvg(const std::vector<const Curve*>& curves, const std::string& title) {
+// Loss curves of one kind in one chart: one polyline per curve, named by `name_of` (its seed,
+// or its variant).
+std::string LossCurvesSvg(const std::vector<const Curve*>& curves, const std::string& title,
+                          const std::function<std::string(const Curve&)>& name_of) {
   const int width = 360, height = 160, left = 44, top = 22, right = 10, bottom = 22;
   int64_t max_step = 1;
   double lo = 1e300, hi = -1e300;
@@ -833,7 +840,7 @@ std::string LossCurvesSvg(const std::vector<const Curve*>& curves, const std::st
       std::snprintf(label, sizeof label, "%.1f,%.1f ", x, y);
       svg << label;
     }
-    svg << "\"><title>seed " << c->training_seed << "</title></polyline>";
+    svg << "\"><title>" << HtmlEscape(name_of(*c)) << "</title></polyline>";
   }
   svg << "</svg>";
   return svg.str();
@@ -1072,12 +1079,27 @@ std::string RenderHtmlFragment(const Report& report) {
   }
   if (groups.empty()) out << "<p>no episodes yet</p>";
   out << "</div>\n<h2>Training loss</h2>\n<div class=\"charts\" id=\"curves\">";
-  std::map<std::string, std::vector<const Curve*>> by_variant;
-  for (const auto& c : report.curves) by_variant[c.variant].push_back(&c);
-  for (const auto& [variant, curves] : by_variant) {
-    out << LossCurvesSvg(curves, variant + ": policy loss per seed");
+  // One chart per kind of curve: a perception net's loss (another net, another scale) would
+  // flatten the policies' curves beside it.
+  std::map<std::string, std::vector<const Curve*>> policy_by_variant;
+  std::vector<const Curve*> perception;
+  for (const auto& c : report.curves) {
+    if (c.stage == "train_perception") {
+      perception.push_back(&c);
+    } else {
+      policy_by_variant[c.variant].push_back(&c);
+    }
   }
-  if (by_variant.empty()) out << "<p>no training curves yet</p>";
+  for (const auto& [variant, curves] : policy_by_variant) {
+    out << LossCurvesSvg(curves, variant + ": policy loss per seed", [](const Curve& c) {
+      return "seed " + std::to_string(c.training_seed);
+    });
+  }
+  if (!perception.empty()) {
+    out << LossCurvesSvg(perception, "perception loss per variant",
+                         [](const Curve& c) { return c.variant; });
+  }
+  if (report.curves.empty()) out << "<p>no training curves yet</p>";
   out << "</div>\n";
   return out.str();
 }

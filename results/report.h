@@ -1,4 +1,4 @@
-// The study's tables, read from the statistics views of a study file (DESIGN §6): Table I
+// The study's tables, read from the statistics views of a study file (docs/design.md): Table I
 // (annotation cost), Table II (success per training seed with mean / std / CV / 95 % CI and
 // planned vs finished seeds), Table III (mean +- std over evaluation repetitions), the success /
 // collision / timeout breakdown behind Figs. 3, 5, 6, the perception models' metrics and the
@@ -36,10 +36,12 @@ struct Bar {
   int seeds = 0;
 };
 
-// A training-loss curve of one trained model.
+// A training-loss curve of one trained model: a policy (stage "train_policy", one per
+// training seed) or a variant's perception net (stage "train_perception").
 struct Curve {
   std::string variant;
   int64_t training_seed = 0;
+  std::string stage = "train_policy";
   std::vector<std::pair<int64_t, double>> points;  // (step, loss), at most ~200
 };
 

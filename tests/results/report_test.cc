@@ -6,6 +6,7 @@
 
 #include <sstream>
 
+#include "results/dashboard.h"
 #include "results/statistics.h"
 #include "study_fixture.h"
 
@@ -206,6 +207,44 @@ TEST(Report, CsvLatexAndHtml) {
   EXPECT_EQ(html.find("src="), std::string::npos);
   EXPECT_EQ(html.find("href="), std::string::npos);
   EXPECT_EQ(html.find("@import"), std::string::npos);
+}
+
+TEST(Report, PerceptionCurvesHaveTheirOwnChart) {
+  // A perception net's curve (stored under training seed 0) is another kind of curve: it is
+  // not drawn among the policies' seeds.
+  auto db = Db::Open(":memory:");
+  ASSERT_TRUE(db.ok());
+  ASSERT_TRUE(RegisterStatisticsFunctions(**db).ok());
+  ASSERT_TRUE(testing::WriteFixtureStudy(**db).ok());
+  ASSERT_TRUE((*db)->Exec("INSERT INTO jobs(key, kind, kind_version, seed, spec, state, attempts,"
+                          " created_at, stage, variant) VALUES ('tp/hybrid', 'train_perception',"
+                          " 1, 9, x'', 'done', 1, '2026-01-01T00:00:00Z', 'train_perception',"
+                          " 'hybrid');"
+                          "INSERT INTO training_curves(job_key, variant, training_seed, step, loss)"
+                          " VALUES ('tp/hybrid', 'hybrid', 0, 0, 5.09), ('tp/hybrid', 'hybrid', 0,"
+                          " 600, 1.2);")
+                  .ok());
+  auto report = BuildReport(**db);
+  ASSERT_TRUE(report.ok()) << report.status().ToString();
+  const std::string html = RenderHtmlFragment(*report);
+  const size_t policy = html.find("hybrid: policy loss per seed");
+  const size_t perception = html.find("perception loss per variant");
+  ASSERT_NE(policy, std::string::npos) << html;
+  ASSERT_NE(perception, std::string::npos) << html;
+  const std::string policy_chart = html.substr(policy, html.find("</svg>", policy) - policy);
+  EXPECT_EQ(policy_chart.find("<title>seed 0</title>"), std::string::npos) << policy_chart;
+  EXPECT_NE(policy_chart.find("<title>seed 5</title>"), std::string::npos) << policy_chart;
+  const std::string perception_chart =
+      html.substr(perception, html.find("</svg>", perception) - perception);
+  EXPECT_NE(perception_chart.find("<title>hybrid</title>"), std::string::npos);
+  EXPECT_EQ(perception_chart.find("<title>seed"), std::string::npos);
+  // The dashboard's JSON says which kind each curve is.
+  int perception_curves = 0;
+  const json report_json = ReportJson(*report);
+  for (const auto& c : report_json["curves"]) {
+    perception_curves += c["stage"] == "train_perception";
+  }
+  EXPECT_EQ(perception_curves, 1);
 }
 
 TEST(Report, CompareTwoVariants) {
