@@ -317,7 +317,9 @@ int ServeStudy(const ServeOptions& options) {
   auto coordinator = Coordinator::Create(std::move(copts), std::move(study).value());
   if (!coordinator.ok()) {
     std::fprintf(stderr, "vabs: %s\n", coordinator.status().ToString().c_str());
-    return 1;
+    // A file that belongs to another study or another coordinator is refused before any
+    // job runs: a usage error, like a bad spec.
+    return coordinator.status().code() == StatusCode::kFailedPrecondition ? 2 : 1;
   }
   const Coordinator& c = **coordinator;
   const double setup_s =

@@ -7,6 +7,7 @@
 
 #include <chrono>
 #include <ctime>
+#include <filesystem>
 
 #include "results/db.h"
 #include "results/statistics.h"
@@ -171,6 +172,24 @@ Result<int64_t> StateStore::RegisterStudy(const std::string& name, uint64_t seed
             "give the changed study a new name or a new --db");
       }
       return q.ColumnInt(0);
+    }
+  }
+  {
+    // A file holds one study: the views group by variant, so a second study's rows would
+    // merge into the first's tables ("2/2 seeds" of two different models averaged).
+    VABS_ASSIGN_OR_RETURN(
+        Statement q, db_->Prepare("SELECT name, spec_sha256 FROM studies ORDER BY id LIMIT 1"));
+    VABS_ASSIGN_OR_RETURN(bool row, q.Step());
+    if (row) {
+      const std::filesystem::path db_path(db_->path());
+      const std::string suggestion = (db_path.parent_path() / (name + ".db")).string();
+      return Status::FailedPrecondition(
+          db_->path() + " holds study \"" + q.ColumnText(0) + "\" (spec sha256 " +
+          q.ColumnText(1).substr(0, 12) + "); it cannot also hold study \"" + name +
+          "\" (spec sha256 " + sha.substr(0, 12) +
+          "): a study file holds one study, so that no table mixes two. Run \"" + name +
+          "\" with a new --db, e.g. --db " + suggestion +
+          " (the --store can be shared: common jobs are reused)");
     }
   }
   VABS_RETURN_IF_ERROR(Begin());

@@ -1,4 +1,4 @@
-// The coordinator's durable state in the study's SQLite file (DESIGN §5): the coordinator is
+// The coordinator's durable state in the study's SQLite file (docs/design.md): the coordinator is
 // the only writer; every state change goes through here, inside the caller's batch
 // transaction, and is committed before the message announcing it is sent.
 #pragma once
@@ -71,8 +71,9 @@ class StateStore {
   ~StateStore();
 
   // Registers a study and its jobs; idempotent, so a restart finds its rows. Jobs already in
-  // the file (same key, from an earlier run or another study) keep their state.
-  // FailedPrecondition if a study of that name was planned from a different spec.
+  // the file (same key, from an earlier run) keep their state. A file holds one study:
+  // FailedPrecondition, naming both studies and suggesting a new --db, if it holds another
+  // study, or if a study of that name was planned from a different spec.
   Result<int64_t> RegisterStudy(const std::string& name, uint64_t seed,
                                 const std::string& spec_text,
                                 const std::vector<proto::JobSpec>& jobs);

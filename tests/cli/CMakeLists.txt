@@ -1,4 +1,4 @@
-# The vabs binary as a user meets it (issue 10): error paths (exit code and message), README
+# The vabs binary as a user meets it: error paths (exit code and message), documented
 # commands as written, replays and video frames. Real processes; each test takes seconds.
 find_package(JPEG REQUIRED)
 add_executable(cli_tests cli_test.cc)

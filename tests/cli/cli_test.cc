@@ -1,6 +1,6 @@
-// What a new user trips over (issue 10): every error path of the vabs binary as a user meets
-// it — real `vabs` processes, their exit codes and the words of their messages — and the
-// README's commands as written.
+// What a new user trips over: every error path of the vabs binary as a user meets it — real
+// `vabs` processes, their exit codes and the words of their messages — and the documented
+// commands as written.
 #include <gtest/gtest.h>
 #include <jpeglib.h>
 #include <sqlite3.h>
@@ -97,8 +97,6 @@ TEST(Cli, HelpShowsDefaults) {
   EXPECT_HAS(Vabs(dir, {"dashboard", "--help"}).out, "127.0.0.1:8080");
   EXPECT_HAS(Vabs(dir, {"sim", "episode", "--help"}).out, "Town02");
 }
-
-// ---- study files that are not vabs's ----
 
 TEST(Cli, ReportAndStatusRefuseAFileThatIsNotSqlite) {
   TempDir dir;
@@ -200,22 +198,34 @@ TEST(Cli, StatusSaysWhoHoldsTheFileAndHowManyMoreFailed) {
   coordinator.Wait();
 }
 
-TEST(Cli, TableOneNamesTheStudyWhenAFileHoldsTwo) {
+TEST(Cli, AFileHoldsOneStudy) {
+  // A second study on a file would merge into the first's tables: refused before any job
+  // runs, naming both studies and the fix; the first study's file is left as it was.
   TempDir dir;
-  const std::string db = dir / "two.db";
-  for (const char* name : {"alpha", "beta"}) {
-    WriteText(dir / "s.textproto", SmallStudy(name, "synthetic { kind: NOOP }", 1));
-    EXPECT_EQ(
-        Vabs(dir, {"local", dir / "s.textproto", "--workers", "1", "--db", db, "--no-progress"}).rc,
-        0);
+  const std::string db = dir / "one.db";
+  WriteText(dir / "alpha.textproto", SmallStudy("alpha", "synthetic { kind: NOOP }", 1));
+  WriteText(dir / "beta.textproto", SmallStudy("beta", "synthetic { kind: NOOP }", 1));
+  const Ran alpha = Vabs(dir, {"local", dir / "alpha.textproto", "--workers", "1", "--db", db,
+                               "--no-progress"});
+  ASSERT_EQ(alpha.rc, 0) << alpha.err;
+  const Ran before = Vabs(dir, {"report", db, "--json"});
+  for (const char* command : {"local", "coordinator"}) {
+    std::vector<std::string> args = {command, dir / "beta.textproto", "--db", db};
+    if (std::string(command) == "local") args.push_back("--no-progress");
+    if (std::string(command) == "coordinator") {
+      for (const char* a : {"--bind", "tcp://127.0.0.1:*", "--linger", "0"}) args.push_back(a);
+    }
+    const Ran beta = Vabs(dir, args);
+    EXPECT_EQ(beta.rc, 2) << command << ": " << beta.err;
+    EXPECT_HAS(beta.err, "holds study \"alpha\"");
+    EXPECT_HAS(beta.err, "cannot also hold study \"beta\"");
+    EXPECT_HAS(beta.err, "a new --db, e.g. --db " + (dir / "beta.db"));
   }
-  const Ran md = Vabs(dir, {"report", db});
-  EXPECT_EQ(md.rc, 0) << md.err;
-  EXPECT_HAS(md.out, "| Study ");
-  EXPECT_HAS(md.out, "| alpha ");
-  EXPECT_HAS(md.out, "| beta ");
-  const Ran json = Vabs(dir, {"report", db, "--json"});
-  EXPECT_HAS(json.out, "\"study\":\"alpha\"");
+  EXPECT_EQ(Vabs(dir, {"report", db, "--json"}).out, before.out);
+  // The first study resumes on its file as before (nothing left to run).
+  EXPECT_EQ(Vabs(dir, {"local", dir / "alpha.textproto", "--workers", "1", "--db", db,
+                       "--no-progress"}).rc,
+            0);
 }
 
 TEST(Cli, ReportRefusesJsonWithFormat) {
