@@ -76,9 +76,12 @@ int RunBenchCollect(int argc, char** argv) {
   bool child = false, json = true;
   int child_frames = 0;
   std::string child_dir;
-  app.add_option("--frames", o.frames, "frame counts to collect, one run each")->expected(1, 16);
-  app.add_option("--width", o.width, "image width");
-  app.add_option("--height", o.height, "image height");
+  app.option_defaults()->always_capture_default();
+  app.add_option("--frames", o.frames, "frame counts to collect, one run each")
+      ->expected(1, 16)
+      ->check(CLI::Range(1, 100000000));
+  app.add_option("--width", o.width, "image width")->check(CLI::Range(16, 2048));
+  app.add_option("--height", o.height, "image height")->check(CLI::Range(16, 2048));
   app.add_flag("--perception", o.perception, "the perception set (front camera) instead");
   app.add_option("--seed", o.seed, "job seed");
   app.add_option("--scratch", o.scratch, "folder for the temporary datasets");
@@ -86,7 +89,11 @@ int RunBenchCollect(int argc, char** argv) {
   app.add_flag("--child", child)->group("");
   app.add_option("--child-frames", child_frames)->group("");
   app.add_option("--child-dir", child_dir)->group("");
-  CLI11_PARSE(app, argc, argv);
+  try {
+    app.parse(argc, argv);
+  } catch (const CLI::ParseError& e) {
+    return app.exit(e) == 0 ? 0 : 2;
+  }
   if (child) return RunChild(o, child_frames, child_dir);
   for (int f : o.frames) {
     if (f < 1) return Fail("--frames must be >= 1");

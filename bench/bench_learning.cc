@@ -237,21 +237,34 @@ int RunBenchTrain(int argc, char** argv) {
   std::string python = "/usr/bin/python3", script = FindScript(), keep;
   bool json = true;
   app.add_option("--threads", threads, "torch intra-op threads; one line per value")
-      ->capture_default_str();
+      ->capture_default_str()
+      ->check(CLI::Range(1, 256));
   app.add_option("--iterations", iterations, "training iterations of batch 120 per run")
-      ->capture_default_str();
-  app.add_option("--width", width, "image width")->capture_default_str();
-  app.add_option("--height", height, "image height")->capture_default_str();
-  app.add_option("--classes", classes, "privileged class set: 5, 6, 7 or 14")->capture_default_str();
-  app.add_option("--frames", frames, "frames of the collected control set")->capture_default_str();
+      ->capture_default_str()
+      ->check(CLI::Range(1, 1000000));
+  app.add_option("--width", width, "image width")->capture_default_str()->check(CLI::Range(16, 2048));
+  app.add_option("--height", height, "image height")
+      ->capture_default_str()
+      ->check(CLI::Range(16, 2048));
+  app.add_option("--classes", classes, "privileged class set: 5, 6, 7 or 14")
+      ->capture_default_str()
+      ->check(CLI::IsMember({5, 6, 7, 14}));
+  app.add_option("--frames", frames, "frames of the collected control set (at least one batch)")
+      ->capture_default_str()
+      ->check(CLI::Range(120, 100000000));
   app.add_option("--repeats", repeats, "alternating C++ / Python runs per thread count (best kept)")
-      ->capture_default_str();
+      ->capture_default_str()
+      ->check(CLI::Range(1, 100));
   app.add_option("--python", python, "interpreter with torch 1.13 (Debian's python3-torch)")
       ->capture_default_str();
   app.add_option("--script", script, "the PyTorch baseline (bench/train_cilrs.py)");
   app.add_option("--keep", keep, "build the store in this folder and keep it");
   app.add_flag("--json", json, "(the output is always JSON lines)");
-  CLI11_PARSE(app, argc, argv);
+  try {
+    app.parse(argc, argv);
+  } catch (const CLI::ParseError& e) {
+    return app.exit(e) == 0 ? 0 : 2;
+  }
   const char* kName = "train";
   if (Status s = CheckClasses(classes); !s.ok()) return Fail(kName, s);
   if (threads.empty() || *std::min_element(threads.begin(), threads.end()) < 1 ||
@@ -366,26 +379,43 @@ int RunBenchEval(int argc, char** argv) {
   std::string town = "Town02", density_name = "regular", model, keep;
   std::vector<int> weathers = {10, 14};
   bool json = true;
-  app.add_option("--episodes", episodes, "episodes: NoCrash routes 0..24, then the next weather")
-      ->capture_default_str();
-  app.add_option("--max-steps", max_steps, "steps after which an episode ends as a timeout")
-      ->capture_default_str();
-  app.add_option("--threads", threads, "torch intra-op threads")->capture_default_str();
+  app.add_option("--episodes", episodes,
+                 "episodes: NoCrash routes 0..24, then the next weather (at most 25 per weather)")
+      ->capture_default_str()
+      ->check(CLI::Range(1, 375));
+  app.add_option("--max-steps", max_steps,
+                 "steps after which an episode ends as a timeout (0: the NoCrash time limit)")
+      ->capture_default_str()
+      ->check(CLI::Range(0, 1000000));
+  app.add_option("--threads", threads, "torch intra-op threads")
+      ->capture_default_str()
+      ->check(CLI::Range(1, 256));
   app.add_option("--town", town, "Town01 or Town02")->capture_default_str();
   app.add_option("--density", density_name, "empty, regular or dense")->capture_default_str();
-  app.add_option("--weathers", weathers, "test weathers, 25 routes each")->capture_default_str();
+  app.add_option("--weathers", weathers, "test weathers, 25 routes each")
+      ->capture_default_str()
+      ->check(CLI::Range(0, 14));
   app.add_option("--seed", eval_seed, "evaluation seed")->capture_default_str();
   app.add_option("--model", model, "a trained policy.ckpt (default: train one briefly here)");
-  app.add_option("--width", width, "image width of the policy trained here")->capture_default_str();
+  app.add_option("--width", width, "image width of the policy trained here")
+      ->capture_default_str()
+      ->check(CLI::Range(16, 2048));
   app.add_option("--height", height, "image height of the policy trained here")
-      ->capture_default_str();
+      ->capture_default_str()
+      ->check(CLI::Range(16, 2048));
   app.add_option("--classes", classes, "class set of the privileged policy trained here")
-      ->capture_default_str();
+      ->capture_default_str()
+      ->check(CLI::IsMember({5, 6, 7, 14}));
   app.add_option("--train-iterations", train_iterations, "iterations of that training")
-      ->capture_default_str();
+      ->capture_default_str()
+      ->check(CLI::Range(1, 1000000));
   app.add_option("--keep", keep, "build the store in this folder and keep it");
   app.add_flag("--json", json, "(the output is always one JSON line)");
-  CLI11_PARSE(app, argc, argv);
+  try {
+    app.parse(argc, argv);
+  } catch (const CLI::ParseError& e) {
+    return app.exit(e) == 0 ? 0 : 2;
+  }
   const char* kName = "eval";
   if (Status s = CheckClasses(classes); !s.ok()) return Fail(kName, s);
   if (episodes < 1 || episodes > sim::kNoCrashRoutes * static_cast<int>(weathers.size()) ||

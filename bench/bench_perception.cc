@@ -20,15 +20,25 @@ int RunBenchPerception(int argc, char** argv) {
   std::vector<int> threads = {1, 2};
   jobs::PerceptionBenchOptions o;
   bool json = true;
-  app.add_option("--threads", threads, "torch thread counts, one line each");
-  app.add_option("--kind", o.kind, "standard or hybrid");
-  app.add_option("--width", o.width, "image width");
-  app.add_option("--height", o.height, "image height");
-  app.add_option("--train-batch", o.train_batch, "training batch (micro-batches of 8)");
-  app.add_option("--infer-batch", o.infer_batch, "batched inference batch");
-  app.add_option("--seconds", o.seconds, "seconds per measurement");
+  app.option_defaults()->always_capture_default();
+  app.add_option("--threads", threads, "torch thread counts, one line each")
+      ->check(CLI::Range(1, 256));
+  app.add_option("--kind", o.kind, "standard or hybrid")
+      ->check(CLI::IsMember({"standard", "hybrid"}));
+  app.add_option("--width", o.width, "image width")->check(CLI::Range(16, 2048));
+  app.add_option("--height", o.height, "image height")->check(CLI::Range(16, 2048));
+  app.add_option("--train-batch", o.train_batch, "training batch (micro-batches of 8)")
+      ->check(CLI::Range(1, 1024));
+  app.add_option("--infer-batch", o.infer_batch, "batched inference batch")
+      ->check(CLI::Range(1, 1024));
+  app.add_option("--seconds", o.seconds, "seconds per measurement")
+      ->check(CLI::Range(0.1, 3600.0));
   app.add_flag("--json", json, "(the output is always JSON lines)");
-  CLI11_PARSE(app, argc, argv);
+  try {
+    app.parse(argc, argv);
+  } catch (const CLI::ParseError& e) {
+    return app.exit(e) == 0 ? 0 : 2;
+  }
   auto r1 = [](double v) { return std::round(v * 10) / 10; };
   for (int t : threads) {
     o.threads = t;

@@ -50,7 +50,11 @@ int RunBenchCommand(int argc, char** argv) {
     return 0;
   }
   for (const auto& b : kBenches) {
-    if (name == b.name) return b.run(argc - 1, argv + 1);
+    if (name == b.name) {
+      std::string full = "vabs bench " + name;  // the benchmark's usage line names it so
+      argv[1] = full.data();
+      return b.run(argc - 1, argv + 1);
+    }
   }
   std::fprintf(stderr, "vabs bench: unknown benchmark \"%s\"\n\n", name.c_str());
   PrintUsage(stderr);

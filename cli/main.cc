@@ -1,6 +1,7 @@
 // The vabs binary: git-style subcommands, each implemented by the folder that owns it.
 #include <cstdio>
 #include <cstring>
+#include <exception>
 #include <string>
 
 #include "bench/commands.h"
@@ -9,6 +10,7 @@
 #include "jobs/dataset_commands.h"
 #include "jobs/perception_commands.h"
 #include "results/commands.h"
+#include "shared/version.h"
 #include "sim/commands.h"
 #include "worker/commands.h"
 
@@ -39,12 +41,15 @@ constexpr Subcommand kSubcommands[] = {
     {"dataset", vabs::jobs::RunDatasetCommand,
      "datasets: stats (samples, speeds, stops, starts, commands of a collected dataset)"},
     {"keygen", vabs::coordinator::RunKeygenCommand, "write a CURVE key pair"},
-    {"bench", vabs::bench::RunBenchCommand, "benchmarks (JSON lines): dispatch, sim, render, train, eval, perception"},
+    {"bench", vabs::bench::RunBenchCommand, "benchmarks (JSON lines): dispatch, sim, render, train, eval, perception, collect"},
 };
 
 void PrintUsage(FILE* out) {
-  std::fprintf(out, "usage: vabs <command> [options]   (vabs <command> --help)\n\ncommands:\n");
+  std::fprintf(out,
+               "usage: vabs <command> [options]   (vabs <command> --help, vabs --version)\n\n"
+               "commands:\n");
   for (const auto& c : kSubcommands) std::fprintf(out, "  %-12s %s\n", c.name, c.help);
+  std::fprintf(out, "\nexit status: 0 done, 1 the work failed, 2 a usage error or a bad input\n");
 }
 
 }  // namespace
@@ -59,9 +64,27 @@ int main(int argc, char** argv) {
     PrintUsage(stdout);
     return 0;
   }
+  if (name == "--version" || name == "version") {
+    std::printf("vabs %s (%s)\n", vabs::ProductVersion(), vabs::CodeVersion());
+    return 0;
+  }
   for (const auto& c : kSubcommands) {
-    // The subcommand sees argv[0] = "vabs <command>" style: its own name first.
-    if (name == c.name) return c.run(argc - 1, argv + 1);
+    // The subcommand sees argv[0] = "vabs <command>", so that its usage line names it so.
+    if (name == c.name) {
+      std::string full = "vabs " + name;
+      argv[1] = full.data();
+      // Commands return their errors as exit codes; an exception that still escapes (a library
+      // the command did not guard) is reported with the command line, not as an abort.
+      try {
+        return c.run(argc - 1, argv + 1);
+      } catch (const std::exception& e) {
+        std::string args;
+        for (int i = 2; i < argc; ++i) args += std::string(" ") + argv[i];
+        std::fprintf(stderr, "vabs %s: unexpected error: %s (running: vabs %s%s)\n",
+                     name.c_str(), e.what(), name.c_str(), args.c_str());
+        return 1;
+      }
+    }
   }
   std::fprintf(stderr, "vabs: unknown command \"%s\"\n\n", name.c_str());
   PrintUsage(stderr);

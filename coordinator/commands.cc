@@ -35,18 +35,17 @@ void InstallSignalHandlers() {
 }
 
 // Flags shared by `local` and `coordinator`.
-void AddServeFlags(CLI::App& app, ServeOptions& o, bool& verbose) {
+void AddServeFlags(CLI::App& app, ServeOptions& o, bool& verbose, const std::string& store_help) {
   app.add_option("--db", o.db_path,
                  "study file (SQLite); resumed if it exists; its folder is created");
-  app.add_option("--store", o.store_root,
-                 "artifact store root (finished keys are reused); created if missing");
+  app.add_option("--store", o.store_root, store_help);
   app.add_option("--heartbeat-ms", o.heartbeat_ms, "heartbeat interval")
       ->check(CLI::Range(10, 60000));
   app.add_option("--liveness", o.liveness, "missed heartbeats before a worker is lost")
       ->check(CLI::Range(1, 100));
   app.add_option("--resume-grace-ms", o.resume_grace_ms,
-                 "after a restart, how long a running job waits for its worker to reconnect "
-                 "(default 32 s + twice the liveness window)")
+                 "after a restart, how long a running job waits for its worker to reconnect; "
+                 "0 = auto: 32 s + twice the liveness window")
       ->check(CLI::Range(0, 3600000));
   app.add_option("--prefetch", o.prefetch, "jobs queued on a worker beyond the one it runs")
       ->check(CLI::Range(0, 64));
@@ -116,7 +115,8 @@ int Parse(CLI::App& app, int argc, char** argv) {
 }  // namespace
 
 int RunLocalCommand(int argc, char** argv) {
-  CLI::App app{"Run a study on this machine: a coordinator and N one-thread workers on loopback."};
+  CLI::App app{"Run a study on this machine: a coordinator and N one-thread workers on loopback.",
+               "vabs local"};
   app.option_defaults()->always_capture_default();
   ServeOptions o;
   bool verbose = false;
@@ -124,13 +124,19 @@ int RunLocalCommand(int argc, char** argv) {
   o.db_path = "study.db";
   app.add_option("study", o.spec_path, "study spec (.textproto)")->required();
   app.add_option("--workers", o.workers, "worker processes")->check(CLI::Range(1, 256));
-  AddServeFlags(app, o, verbose);
+  AddServeFlags(app, o, verbose,
+                "artifact store root (finished keys are reused); created if missing; default: "
+                "the folder \"store\" beside --db");
   bool no_progress = false;
   app.add_flag("--no-progress", no_progress, "no progress bar on stderr");
   if (int rc = Parse(app, argc, argv); rc >= 0) return rc;
   SetLogTag("local");
   SetLogLevel(verbose ? LogLevel::kDebug : LogLevel::kWarning);
   o.progress = !no_progress;
+  // The store beside the study file: `--db out/quick.db` keeps its artifacts in out/store.
+  if (o.store_root.empty()) {
+    o.store_root = (std::filesystem::path(o.db_path).parent_path() / "store").string();
+  }
   if (int rc = CreateFolders("local", o); rc >= 0) return rc;
   o.stop = &g_stop;
   InstallSignalHandlers();
@@ -138,7 +144,8 @@ int RunLocalCommand(int argc, char** argv) {
 }
 
 int RunCoordinatorCommand(int argc, char** argv) {
-  CLI::App app{"Serve a study's jobs to workers over ZeroMQ until every job is done or failed."};
+  CLI::App app{"Serve a study's jobs to workers over ZeroMQ until every job is done or failed.",
+               "vabs coordinator"};
   app.option_defaults()->always_capture_default();
   ServeOptions o;
   bool verbose = false;
@@ -163,7 +170,10 @@ int RunCoordinatorCommand(int argc, char** argv) {
   bool insecure = false;
   app.add_flag("--insecure", insecure,
                "allow a non-loopback --bind without CURVE (only on a network you trust)");
-  AddServeFlags(app, o, verbose);
+  AddServeFlags(app, o, verbose,
+                "artifact store root, on a filesystem every worker reaches (finished keys are "
+                "reused); created if missing; a study of real jobs needs it, unless every "
+                "worker is given its own --store");
   if (int rc = Parse(app, argc, argv); rc >= 0) return rc;
   if (o.spec_path.empty() == (o.noop_jobs == 0)) {
     std::fprintf(stderr, "vabs coordinator: give a study spec or --noop-jobs N (one of them)\n");
@@ -196,7 +206,7 @@ int RunCoordinatorCommand(int argc, char** argv) {
 }
 
 int RunStatusCommand(int argc, char** argv) {
-  CLI::App app{"Print where the studies of a study file stand."};
+  CLI::App app{"Print where the study of a study file stands.", "vabs status"};
   std::string db;
   bool json = false;
   app.add_option("db", db, "study file (SQLite)")->required();
@@ -222,7 +232,9 @@ int RunPlanCommand(int argc, char** argv) {
   CLI::App app{
       "Print the jobs of each kind of a study and an estimate of their CPU hours, to size an "
       "allocation before submitting. Rates are measured in --from DB where it has finished "
-      "jobs of a kind, else static estimates (marked \"estimate\")."};
+      "jobs of a kind, else static estimates (marked \"estimate\").",
+      "vabs plan"};
+  app.option_defaults()->always_capture_default();
   std::string spec_path, from;
   bool json = false;
   app.add_option("study", spec_path, "study spec (.textproto)")->required();

@@ -5,6 +5,7 @@
 #include <csignal>
 #include <cstdio>
 
+#include "jobs/job.h"
 #include "shared/log.h"
 #include "worker/worker.h"
 
@@ -19,7 +20,9 @@ void OnSignal(int) { g_terminate = true; }
 }  // namespace
 
 int RunWorkerCommand(int argc, char** argv) {
-  CLI::App app{"Connect to a coordinator and run jobs until it says the study is over."};
+  CLI::App app{"Connect to a coordinator and run jobs until it says the study is over.",
+               "vabs worker"};
+  app.option_defaults()->always_capture_default();
   WorkerOptions options;
   int heartbeat_ms = 1000, reconnect_max_ms = 32000;
   double give_up_after_s = 900;
@@ -31,6 +34,9 @@ int RunWorkerCommand(int argc, char** argv) {
                  "artifact store root (default: the one the coordinator names)");
   app.add_option("--threads", options.threads, "compute threads per job")
       ->check(CLI::Range(1, 256));
+  app.add_option("--device", options.device,
+                 "torch device of training and evaluation: cpu, cuda or cuda:N (a CUDA build "
+                 "of libtorch: deploy/build.sh -DTorch_DIR=...)");
   app.add_option("--heartbeat-ms", heartbeat_ms, "heartbeat interval")
       ->check(CLI::Range(10, 60000));
   app.add_option("--liveness", options.liveness, "missed heartbeats before reconnecting")
@@ -49,6 +55,10 @@ int RunWorkerCommand(int argc, char** argv) {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {
     return app.exit(e) == 0 ? 0 : 2;
+  }
+  if (Status s = jobs::CheckComputeDevice(options.device); !s.ok()) {
+    std::fprintf(stderr, "vabs worker: %s\n", s.message().c_str());
+    return 2;
   }
   SetLogTag("worker");
   if (verbose) SetLogLevel(LogLevel::kDebug);

@@ -59,10 +59,11 @@ class ComputeThread {
     std::optional<proto::JobResult> result;  // empty: cancelled, hand the job back
   };
 
-  ComputeThread(zmq::context_t& context, std::string address, int threads)
+  ComputeThread(zmq::context_t& context, std::string address, int threads, std::string device)
       : context_(context),
         address_(std::move(address)),
         threads_(threads),
+        device_(std::move(device)),
         thread_([this] { Loop(); }) {}
 
   ~ComputeThread() {
@@ -162,6 +163,7 @@ class ComputeThread {
     jobs::JobContext context;
     context.store_root = assign.store_root();
     context.threads = threads_;
+    context.device = device_;
     context.cancelled = &cancelled_;
     // Tagged with its lease: an update the coordinator has not seen when the job ends must
     // never go out under the next job's lease.
@@ -216,6 +218,7 @@ class ComputeThread {
   zmq::context_t& context_;
   std::string address_;
   int threads_;
+  std::string device_;
   std::mutex mu_;
   std::condition_variable cv_;
   bool quit_ = false;
@@ -244,7 +247,8 @@ class Session {
         signal_(context_, zmq::socket_type::pair),
         signal_address_("inproc://compute-" + std::to_string(reinterpret_cast<uintptr_t>(this))) {
     signal_.bind(signal_address_);
-    compute_ = std::make_unique<ComputeThread>(context_, signal_address_, options.threads);
+    compute_ = std::make_unique<ComputeThread>(context_, signal_address_, options.threads,
+                                               options.device);
   }
 
   Status Run() {

@@ -1,4 +1,4 @@
-// The worker process (DESIGN §5): a DEALER socket on its I/O thread (this thread), one
+// The worker process (docs/design.md): a DEALER socket on its I/O thread (this thread), one
 // compute thread that runs jobs, heartbeats every interval while a job runs, reconnect with
 // backoff, and RELEASE on SIGTERM.
 #pragma once
@@ -20,6 +20,7 @@ struct WorkerOptions {
   std::string curve_secret_path;
   std::string server_key_path;
   int threads = 1;         // compute threads a job may use
+  std::string device = "cpu";  // torch device of the training and evaluation jobs ("cuda:0")
   std::chrono::milliseconds heartbeat_interval{1000};
   int liveness = 3;  // silent heartbeats before reconnecting
   std::chrono::milliseconds reconnect_min{1000};

@@ -98,6 +98,57 @@ TEST(Cli, HelpShowsDefaults) {
   EXPECT_HAS(Vabs(dir, {"sim", "episode", "--help"}).out, "Town02");
 }
 
+TEST(Cli, VersionAndHelpOfEveryCommand) {
+  TempDir dir;
+  const Ran version = Vabs(dir, {"--version"});
+  EXPECT_EQ(version.rc, 0);
+  EXPECT_EQ(version.out.rfind("vabs 0.", 0), 0u) << version.out;
+  EXPECT_HAS(Vabs(dir, {"--help"}).out, "--version");
+  // --help exits 0, and its usage line names the command as a user types it.
+  for (const auto& command :
+       std::vector<std::vector<std::string>>{{"local"}, {"coordinator"}, {"worker"}, {"status"},
+                                             {"plan"}, {"report"}, {"dashboard"}, {"cost"},
+                                             {"keygen"}, {"drive"}, {"bench", "dispatch"},
+                                             {"bench", "sim"}, {"bench", "render"},
+                                             {"bench", "train"}, {"bench", "eval"},
+                                             {"bench", "perception"}, {"bench", "collect"}}) {
+    std::vector<std::string> args = command;
+    args.push_back("--help");
+    const Ran r = Vabs(dir, args);
+    std::string name = "vabs";
+    for (const auto& a : command) name += " " + a;
+    EXPECT_EQ(r.rc, 0) << name << "\n" << r.err;
+    EXPECT_HAS(r.out, "Usage: " + name + " ");
+  }
+  // The top-level help lists every benchmark.
+  EXPECT_HAS(Vabs(dir, {"--help"}).out, "perception, collect");
+}
+
+TEST(Cli, NumericOptionsShowTheirDefaultAndRange) {
+  TempDir dir;
+  const Ran worker = Vabs(dir, {"worker", "--help"});
+  EXPECT_HAS(worker.out, "--threads INT:INT in [1 - 256]=1");
+  EXPECT_HAS(worker.out, "--device TEXT=cpu");
+  const Ran local = Vabs(dir, {"local", "--help"});
+  EXPECT_HAS(local.out, "0 = auto: 32 s + twice the liveness window");
+  EXPECT_HAS(local.out, "beside --db");
+  EXPECT_HAS(Vabs(dir, {"bench", "perception", "--help"}).out, "--infer-batch INT:INT in [1 - 1024]=64");
+  EXPECT_HAS(Vabs(dir, {"bench", "train", "--help"}).out, "--iterations INT:INT in [1 - 1000000]=30");
+  EXPECT_HAS(Vabs(dir, {"bench", "collect", "--help"}).out, "--width INT:INT in [16 - 2048]=200");
+  // A bad value is a usage error (2), from every bench as from every command.
+  EXPECT_EQ(Vabs(dir, {"bench", "eval", "--episodes", "0"}).rc, 2);
+  EXPECT_EQ(Vabs(dir, {"bench", "collect", "--width", "4"}).rc, 2);
+}
+
+TEST(Cli, WorkerRefusesADeviceItCannotUse) {
+  TempDir dir;
+  const Ran r = Vabs(dir, {"worker", "--connect", "tcp://127.0.0.1:1", "--device", "tpu"});
+  EXPECT_EQ(r.rc, 2) << r.err;
+  EXPECT_HAS(r.err, "--device tpu");
+}
+
+// ---- study files that are not vabs's ----
+
 TEST(Cli, ReportAndStatusRefuseAFileThatIsNotSqlite) {
   TempDir dir;
   WriteText(dir / "notdb.txt", "just some text, long enough to be read as a header......\n");
@@ -147,6 +198,21 @@ TEST(Cli, LocalCreatesTheFoldersOfDbAndStore) {
   EXPECT_EQ(r.rc, 0) << r.err;
   EXPECT_TRUE(std::filesystem::exists(dir / "out/nested/quick.db"));
   EXPECT_TRUE(std::filesystem::is_directory(dir / "out/store"));
+}
+
+TEST(Cli, LocalKeepsItsStoreBesideTheDbByDefault) {
+  TempDir dir;
+  WriteText(dir / "study.textproto", SmallStudy("beside", "synthetic { kind: HASH_CHAIN iterations: 10 }", 1));
+  const Ran r = Vabs(dir, {"local", dir / "study.textproto", "--workers", "1", "--db",
+                           dir / "out/beside.db", "--no-progress"});
+  EXPECT_EQ(r.rc, 0) << r.err;
+  // Every job's result was published there, so a new file over the same store reuses them.
+  EXPECT_TRUE(std::filesystem::is_directory(dir / "out/store"));
+  int results = 0;
+  for (const auto& e : std::filesystem::directory_iterator(dir / "out/store")) {
+    results += std::filesystem::exists(e.path() / "result.pb");
+  }
+  EXPECT_EQ(results, 5);  // collect, train_policy, an evaluation per density
 }
 
 TEST(Cli, ABadSpecCreatesNoFolders) {
