@@ -1,10 +1,15 @@
-// `vabs report` and `vabs dashboard`: the study file's tables for people and for tools.
+// `vabs report`, `vabs dashboard`, `vabs cost`, `vabs models`: the study file's tables for
+// people and for tools.
 #include "results/commands.h"
 
 #include <CLI/CLI.hpp>
+#include <algorithm>
 #include <csignal>
 #include <cstdio>
+#include <filesystem>
 #include <iostream>
+#include <nlohmann/json.hpp>
+#include <set>
 
 #include "results/cost_table.h"
 #include "results/dashboard.h"
@@ -168,6 +173,190 @@ int RunCostCommand(int argc, char** argv) {
   auto report = BuildCostReport(spec, study_path);
   if (!report.ok()) return Fail("cost", report.status());
   std::cout << (json_lines ? RenderJsonLines(*report) : RenderMarkdown(*report));
+  return 0;
+}
+
+int RunModelsCommand(int argc, char** argv) {
+  CLI::App app{
+      "List the trained models of a study file: the policy of every variant and training seed, "
+      "and each variant's perception net, with the path of its model file in the store.",
+      "vabs models"};
+  app.option_defaults()->always_capture_default();
+  std::string db_path, store;
+  bool json_lines = false;
+  app.add_option("db", db_path, "study file (SQLite)")->required();
+  app.add_option("--store", store,
+                 "the study's artifact store (default: the folder \"store\" beside the study "
+                 "file, where `vabs local` puts it)");
+  app.add_flag("--json", json_lines, "one JSON object per model");
+  try {
+    app.parse(argc, argv);
+  } catch (const CLI::ParseError& e) {
+    return app.exit(e) == 0 ? 0 : 2;
+  }
+  if (store.empty()) store = (std::filesystem::path(db_path).parent_path() / "store").string();
+  auto db = OpenStudyForReading(db_path);
+  if (!db.ok()) return Fail("models", db.status());
+  auto st = (*db)->Prepare(
+      "SELECT stage, variant, training_seed, key FROM jobs WHERE state = 'done' AND stage IN "
+      "('train_policy', 'train_perception') ORDER BY variant, stage DESC, training_seed, id");
+  if (!st.ok()) return Fail("models", st.status());
+  struct Model {
+    std::string kind, variant, seed, key, path;
+    bool exists;
+  };
+  std::vector<Model> models;
+  while (true) {
+    auto row = st->Step();
+    if (!row.ok()) return Fail("models", row.status());
+    if (!*row) break;
+    Model m;
+    m.kind = st->ColumnText(0) == "train_policy" ? "policy" : "perception";
+    m.variant = st->ColumnText(1);
+    m.seed = st->ColumnIsNull(2) ? "-" : std::to_string(st->ColumnInt(2));
+    m.key = st->ColumnText(3);
+    m.path = (std::filesystem::path(store) / m.key / (m.kind + ".ckpt")).string();
+    std::error_code ec;
+    m.exists = std::filesystem::exists(m.path, ec);
+    models.push_back(std::move(m));
+  }
+  if (json_lines) {
+    for (const auto& m : models) {
+      nlohmann::json j = {{"kind", m.kind}, {"variant", m.variant}, {"key", m.key},
+                          {"path", m.path}, {"exists", m.exists}};
+      j["training_seed"] = m.seed == "-" ? nlohmann::json(nullptr) : nlohmann::json(std::stoll(m.seed));
+      std::printf("%s\n", j.dump().c_str());
+    }
+    return 0;
+  }
+  size_t variant_w = 7;
+  for (const auto& m : models) variant_w = std::max(variant_w, m.variant.size());
+  std::printf("%-10s  %-*s  %4s  %s\n", "model", static_cast<int>(variant_w), "variant", "seed",
+              "path");
+  for (const auto& m : models) {
+    std::printf("%-10s  %-*s  %4s  %s%s\n", m.kind.c_str(), static_cast<int>(variant_w),
+                m.variant.c_str(), m.seed.c_str(), m.path.c_str(),
+                m.exists ? "" : "  (not in this store; give --store)");
+  }
+  if (models.empty()) std::printf("no trained model in %s yet\n", db_path.c_str());
+  return 0;
+}
+
+namespace {
+
+// A CSV field (RFC 4180): quoted when it holds a comma, a quote or a line break.
+std::string CsvField(const std::string& v) {
+  if (v.find_first_of(",\"\n\r") == std::string::npos) return v;
+  std::string q = "\"";
+  for (char c : v) q += c == '"' ? std::string("\"\"") : std::string(1, c);
+  return q + "\"";
+}
+
+// Prints every row of `sql` as CSV with a header line, or as JSON lines with typed values.
+// Columns named in `unsigned_columns` hold uint64 values stored as SQLite's signed integers.
+Status PrintRows(Db& db, const std::string& sql, bool json_lines,
+                 const std::set<std::string>& unsigned_columns,
+                 const std::set<std::string>& text_columns) {
+  VABS_ASSIGN_OR_RETURN(Statement st, db.Prepare(sql));
+  std::vector<std::string> names;
+  for (int c = 0; c < st.ColumnCount(); ++c) names.push_back(st.ColumnName(c));
+  if (!json_lines) {
+    for (size_t c = 0; c < names.size(); ++c) std::printf("%s%s", c ? "," : "", names[c].c_str());
+    std::printf("\n");
+  }
+  while (true) {
+    VABS_ASSIGN_OR_RETURN(bool row, st.Step());
+    if (!row) break;
+    nlohmann::json j = nlohmann::json::object();
+    std::string line;
+    for (int c = 0; c < static_cast<int>(names.size()); ++c) {
+      std::string text;
+      nlohmann::json value;
+      if (st.ColumnIsNull(c)) {
+        value = nullptr;
+      } else if (unsigned_columns.count(names[c])) {
+        const uint64_t u = static_cast<uint64_t>(st.ColumnInt(c));
+        text = std::to_string(u);
+        value = u;
+      } else if (text_columns.count(names[c])) {
+        text = st.ColumnText(c);
+        value = text;
+      } else {
+        text = st.ColumnText(c);
+        value = st.ColumnDouble(c);
+        if (text.find_first_of(".eE") == std::string::npos) value = st.ColumnInt(c);
+      }
+      j[names[c]] = value;
+      line += (c ? "," : "") + CsvField(text);
+    }
+    std::printf("%s\n", json_lines ? j.dump().c_str() : line.c_str());
+  }
+  return Status::Ok();
+}
+
+}  // namespace
+
+int RunExportCommand(int argc, char** argv) {
+  CLI::App app{
+      "Export a study file's results as tidy rows with a header (CSV) or JSON lines, one "
+      "observation per row, for pandas, R or a spreadsheet.",
+      "vabs export"};
+  std::string db_path;
+  bool episodes = false, seeds = false, csv = false, json_lines = false;
+  app.add_option("db", db_path, "study file (SQLite)")->required();
+  auto* episodes_flag = app.add_flag(
+      "--episodes", episodes,
+      "one row per evaluated episode; `vabs drive STORE/<policy_key>/policy.ckpt --town T "
+      "--weather W --density D --route R --seed <eval_seed>` drives it again");
+  auto* seeds_flag = app.add_flag("--seeds", seeds,
+                                  "one row per trained model and condition: rates (%) over its "
+                                  "evaluation repetitions");
+  episodes_flag->excludes(seeds_flag);
+  auto* csv_flag = app.add_flag("--csv", csv, "CSV with a header line (the default)");
+  app.add_flag("--json", json_lines, "JSON lines instead of CSV")->excludes(csv_flag);
+  try {
+    app.parse(argc, argv);
+  } catch (const CLI::ParseError& e) {
+    return app.exit(e) == 0 ? 0 : 2;
+  }
+  if (!episodes && !seeds) {
+    return Fail("export", Status::InvalidArgument("say what to export: --episodes or --seeds"));
+  }
+  auto db = OpenStudyForReading(db_path);
+  if (!db.ok()) return Fail("export", db.status());
+  const std::string study =
+      "(SELECT s.name FROM study_jobs sj JOIN studies s ON s.id = sj.study_id"
+      " WHERE sj.job_key = %s ORDER BY s.id LIMIT 1) AS study";
+  auto study_of = [&](const std::string& key) {
+    std::string q = study;
+    q.replace(q.find("%s"), 2, key);
+    return q;
+  };
+  const std::set<std::string> text = {"study",   "variant", "town",       "weather_split",
+                                      "density", "outcome", "policy_key", "job_key",
+                                      "state_hash"};
+  Status s;
+  if (episodes) {
+    s = PrintRows(**db,
+                  "SELECT " + study_of("e.job_key") +
+                      ", e.variant, e.training_seed, e.town, e.weather_split, e.weather,"
+                      " e.density, e.repetition, e.route, e.outcome, e.steps, e.distance_m,"
+                      " e.route_length_m, e.red_lights, e.hit_while_stopped,"
+                      " e.seed AS episode_seed, j.seed AS eval_seed,"
+                      " (SELECT input_key FROM job_inputs i WHERE i.job_key = e.job_key"
+                      " ORDER BY input_key LIMIT 1) AS policy_key,"
+                      " e.state_hash, e.job_key FROM episodes e LEFT JOIN jobs j ON j.key = e.job_key"
+                      " ORDER BY e.id",
+                  json_lines, {"episode_seed", "eval_seed"}, text);
+  } else {
+    s = PrintRows(**db,
+                  "SELECT (SELECT name FROM studies ORDER BY id LIMIT 1) AS study, variant,"
+                  " training_seed, town, weather_split, density, repetitions, episodes, success,"
+                  " collision, collision_vehicle, collision_pedestrian, collision_static, timeout"
+                  " FROM seed_rates ORDER BY variant, training_seed, town, weather_split, density",
+                  json_lines, {}, text);
+  }
+  if (!s.ok()) return Fail("export", s);
   return 0;
 }
 

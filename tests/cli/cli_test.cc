@@ -215,6 +215,33 @@ TEST(Cli, LocalKeepsItsStoreBesideTheDbByDefault) {
   EXPECT_EQ(results, 5);  // collect, train_policy, an evaluation per density
 }
 
+TEST(Cli, ModelsListsEveryTrainedPolicyWithItsPath) {
+  TempDir dir;
+  WriteText(dir / "study.textproto", SmallStudy("models", "synthetic { kind: NOOP }", 2));
+  ASSERT_EQ(Vabs(dir, {"local", dir / "study.textproto", "--workers", "1", "--db", dir / "m.db",
+                       "--no-progress"})
+                .rc,
+            0);
+  const Ran json = Vabs(dir, {"models", dir / "m.db", "--json"});
+  ASSERT_EQ(json.rc, 0) << json.err;
+  std::istringstream lines(json.out);
+  std::string line;
+  std::vector<nlohmann::json> models;
+  while (std::getline(lines, line)) models.push_back(nlohmann::json::parse(line));
+  ASSERT_EQ(models.size(), 2u) << json.out;
+  for (int i = 0; i < 2; ++i) {
+    EXPECT_EQ(models[i]["kind"], "policy");
+    EXPECT_EQ(models[i]["variant"], "rgb");
+    EXPECT_EQ(models[i]["training_seed"], i + 1);
+    EXPECT_EQ(models[i]["path"],
+              dir / ("store/" + models[i]["key"].get<std::string>() + "/policy.ckpt"));
+  }
+  const Ran text = Vabs(dir, {"models", dir / "m.db"});
+  EXPECT_EQ(text.rc, 0);
+  EXPECT_HAS(text.out, "policy      rgb         1  " + dir / "store/");
+  EXPECT_EQ(Vabs(dir, {"models", dir / "none.db"}).rc, 2);
+}
+
 TEST(Cli, ABadSpecCreatesNoFolders) {
   // A bad study spec stops before anything starts: no folder of --db or --store is made.
   TempDir dir;
