@@ -324,9 +324,11 @@ int RunExportCommand(int argc, char** argv) {
   }
   auto db = OpenStudyForReading(db_path);
   if (!db.ok()) return Fail("export", db.status());
+  // The study that planned the row's job; a file written without study_jobs rows: its study.
   const std::string study =
-      "(SELECT s.name FROM study_jobs sj JOIN studies s ON s.id = sj.study_id"
-      " WHERE sj.job_key = %s ORDER BY s.id LIMIT 1) AS study";
+      "coalesce((SELECT s.name FROM study_jobs sj JOIN studies s ON s.id = sj.study_id"
+      " WHERE sj.job_key = %s ORDER BY s.id LIMIT 1),"
+      " (SELECT name FROM studies ORDER BY id LIMIT 1)) AS study";
   auto study_of = [&](const std::string& key) {
     std::string q = study;
     q.replace(q.find("%s"), 2, key);

@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
-# `vabs report` as a user runs it: formats, --json, --html, exit codes, and the upgrade of an
-# older study file.
+# `vabs report` and `vabs export` as a user runs them: formats, --json, --html, exit codes, and
+# the upgrade of an older study file.
 # usage: report_cli_test.sh VABS FIXTURE_TOOL
 set -euo pipefail
 vabs=$1
@@ -49,6 +49,25 @@ set +e
 set -e
 [ "$rc" = 2 ] || fail "unknown variant: exit $rc"
 grep -q 'its variants are: cilrs, hybrid, std6' "$tmp/err" || fail "unknown variant: $(cat "$tmp/err")"
+
+# vabs export: tidy rows with a header, as csv.reader / pandas read them; --json the same rows.
+"$vabs" export "$tmp/study.db" --episodes >"$tmp/episodes.csv"
+"$vabs" export "$tmp/study.db" --seeds --json >"$tmp/seeds.jsonl"
+python3 - "$tmp/episodes.csv" "$tmp/seeds.jsonl" <<'PY' || fail "export"
+import csv, json, sys
+rows = list(csv.DictReader(open(sys.argv[1])))
+cilrs = [r for r in rows if r["variant"] == "cilrs" and r["training_seed"] == "1" and r["density"] == "empty"]
+assert len(cilrs) == 50 and sum(r["outcome"] == "success" for r in cilrs) == 13, len(cilrs)
+assert all(r["study"] == "fixture" and int(r["episode_seed"]) >= 0 for r in rows), rows[0]
+seeds = [json.loads(line) for line in open(sys.argv[2])]
+cell = [r for r in seeds if r["variant"] == "cilrs" and r["training_seed"] == 1 and r["density"] == "empty"]
+assert len(cell) == 1 and cell[0]["success"] == 26.0 and cell[0]["episodes"] == 50, cell
+PY
+set +e
+"$vabs" export "$tmp/study.db" 2>"$tmp/err"; rc=$?
+set -e
+[ "$rc" = 2 ] || fail "export without a choice: exit $rc"
+grep -q -- '--episodes or --seeds' "$tmp/err" || fail "export: $(cat "$tmp/err")"
 
 # Errors: exit code 2 and a message naming the file.
 set +e
