@@ -72,7 +72,8 @@ Result<std::unique_ptr<StateStore>> StateStore::Open(const std::string& db_path)
   }
   if (::flock(store->lock_fd_, LOCK_EX | LOCK_NB) != 0) {
     auto holder = ReadFile(lock_path);
-    return Status::FailedPrecondition(
+    // Unavailable: the file is busy now (exit 1), not a wrong input like another study's file.
+    return Status::Unavailable(
         db_path + ": another coordinator (pid " + (holder.ok() ? *holder : std::string("?")) +
         ") is serving this study file (lock " + lock_path + "); stop it first or use another --db");
   }

@@ -64,7 +64,7 @@ struct ProgressRow {
 class StateStore {
  public:
   // Opens (creating and migrating) the study file and takes an exclusive flock on
-  // `db_path + ".lock"` for the life of the object. FailedPrecondition if another coordinator
+  // `db_path + ".lock"` for the life of the object. Unavailable if another coordinator
   // holds it (naming its pid), so two coordinators never share one file. The kernel drops the
   // lock when the process dies, so a kill -9 leaves nothing stale.
   static Result<std::unique_ptr<StateStore>> Open(const std::string& db_path);

@@ -15,11 +15,21 @@
 namespace vabs::testing {
 namespace {
 
-// Runs a study without faults; returns key -> digest.
+// Runs a study without faults, as the runs it is compared with run (a coordinator without an
+// artifact store and two workers: a stored result also lists its artifacts, so its digest
+// differs); returns key -> digest.
 std::map<std::string, std::string> ReferenceDigests(const TempDir& dir, const std::string& spec) {
-  Process local({"local", spec, "--workers", "2", "--db", dir / "reference.db", "--no-progress"},
-                dir / "reference.out");
-  EXPECT_EQ(local.Wait(), 0) << local.err();
+  Process coordinator(Concat({"coordinator", spec, "--db", dir / "reference.db", "--bind",
+                              "tcp://127.0.0.1:*", "--endpoint-file", dir / "reference.ep"},
+                             kFastCoordinator),
+                      dir / "reference.out");
+  const std::string ep = WaitForEndpoint(dir / "reference.ep");
+  EXPECT_FALSE(ep.empty()) << coordinator.err();
+  Process w1(Concat({"worker", "--connect", ep, "--id", "r1"}, kFast), dir / "r1.out");
+  Process w2(Concat({"worker", "--connect", ep, "--id", "r2"}, kFast), dir / "r2.out");
+  EXPECT_EQ(coordinator.Wait(), 0) << coordinator.err();
+  w1.Wait();
+  w2.Wait();
   std::map<std::string, std::string> out;
   for (const auto& [key, row] : ReadJobs(dir / "reference.db")) out[key] = row.digest;
   return out;
