@@ -12,6 +12,7 @@
 
 #include <chrono>
 #include <cstdio>
+#include <ctime>
 #include <memory>
 #include <nlohmann/json.hpp>
 #include <thread>
@@ -180,13 +181,23 @@ const RunningJob* Slowest(const std::vector<RunningJob>& running) {
   return slowest;
 }
 
-// One line on stderr: the study's counts, then its slowest running job, cut to the terminal.
+// One line on stderr: the study's counts, then its slowest running job. On a terminal, a bar
+// redrawn in place and cut to its width; into a file, a timestamped line every 20 s, whole.
 class ProgressBar {
  public:
   ProgressBar() : tty_(::isatty(2)) {}
+  static std::string UtcNow() {
+    const std::time_t t = std::chrono::system_clock::to_time_t(std::chrono::system_clock::now());
+    std::tm tm{};
+    gmtime_r(&t, &tm);
+    char buf[32];
+    std::strftime(buf, sizeof buf, "%Y-%m-%dT%H:%M:%SZ", &tm);
+    return buf;
+  }
   void Show(const Snapshot& s) {
     const auto now = std::chrono::steady_clock::now();
-    if (!tty_ && !s.finished && now - last_ < std::chrono::seconds(2)) return;
+    if (!tty_ && !s.finished && printed_ && now - last_ < std::chrono::seconds(20)) return;
+    printed_ = true;
     last_ = now;
     const int64_t total = std::max<int64_t>(1, s.jobs.total());
     const int width = 30;
@@ -200,13 +211,14 @@ class ProgressBar {
                   static_cast<long long>(s.jobs.running), static_cast<long long>(s.jobs.failed),
                   static_cast<long long>(s.jobs.total()), s.jobs_per_s,
                   FormatSeconds(s.eta_s).c_str());
-    std::string line = head;
+    // A log has no use for the bar; it wants the time of each line.
+    std::string line = tty_ ? std::string(head) : UtcNow() + " " + (head + width + 3);
     if (const RunningJob* slowest = Slowest(s.running); slowest != nullptr && !s.finished) {
       line += "  | " + FormatRunningJob(RunningJobJson(*slowest));
       if (s.running.size() > 1) line += " (+" + std::to_string(s.running.size() - 1) + ")";
     }
     const size_t columns = Columns();
-    if (line.size() > columns) line.resize(columns);
+    if (tty_ && line.size() > columns) line.resize(columns);
     // On a terminal: back to the start, the line, then erase what a longer line left.
     std::fprintf(stderr, "%s%s%s", tty_ ? "\r" : "", line.c_str(), tty_ ? "\x1b[K" : "\n");
     if (tty_ && s.finished) std::fprintf(stderr, "\n");
@@ -222,6 +234,7 @@ class ProgressBar {
   }
 
   bool tty_;
+  bool printed_ = false;
   std::chrono::steady_clock::time_point last_{};
 };
 

@@ -9,6 +9,7 @@
 #include <nlohmann/json.hpp>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/videoio.hpp>
+#include <regex>
 #include <sstream>
 
 #include "tests/e2e/process.h"
@@ -240,6 +241,21 @@ TEST(Cli, ModelsListsEveryTrainedPolicyWithItsPath) {
   EXPECT_EQ(text.rc, 0);
   EXPECT_HAS(text.out, "policy      rgb         1  " + dir / "store/");
   EXPECT_EQ(Vabs(dir, {"models", dir / "none.db"}).rc, 2);
+}
+
+TEST(Cli, ProgressIntoAFileIsTimestampedLinesNotABar) {
+  TempDir dir;
+  WriteText(dir / "study.textproto", SmallStudy("log", "synthetic { kind: NOOP }", 1));
+  const Ran r = Vabs(dir, {"local", dir / "study.textproto", "--workers", "1", "--db",
+                           dir / "log.db"});
+  ASSERT_EQ(r.rc, 0) << r.err;
+  static const std::regex kLine(R"(^\d{4}-\d\d-\d\dT\d\d:\d\d:\d\dZ \d+ done / )");
+  int lines = 0;
+  std::istringstream err(r.err);
+  for (std::string line; std::getline(err, line);) lines += std::regex_search(line, kLine);
+  EXPECT_GE(lines, 2) << r.err;  // the first update and the last
+  EXPECT_LACKS(r.err, "[#");
+  EXPECT_HAS(r.err, "Z 5 done / 0 running / 0 failed / 5 total");
 }
 
 TEST(Cli, ABadSpecCreatesNoFolders) {
