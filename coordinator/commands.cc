@@ -127,12 +127,12 @@ int RunLocalCommand(int argc, char** argv) {
   AddServeFlags(app, o, verbose,
                 "artifact store root (finished keys are reused); created if missing; default: "
                 "the folder \"store\" beside --db");
-  bool no_progress = false;
-  app.add_flag("--no-progress", no_progress, "no progress bar on stderr");
+  o.progress = true;
+  app.add_flag("--progress,!--no-progress", o.progress,
+               "progress on stderr (a bar on a terminal, timestamped lines into a file)");
   if (int rc = Parse(app, argc, argv); rc >= 0) return rc;
   SetLogTag("local");
   SetLogLevel(verbose ? LogLevel::kDebug : LogLevel::kWarning);
-  o.progress = !no_progress;
   // The store beside the study file: `--db out/quick.db` keeps its artifacts in out/store.
   if (o.store_root.empty()) {
     o.store_root = (std::filesystem::path(o.db_path).parent_path() / "store").string();
@@ -158,7 +158,8 @@ int RunCoordinatorCommand(int argc, char** argv) {
                  "HOST needs --curve-secret/--allow-list or --insecure");
   app.add_option("--noop-jobs", o.noop_jobs, "instead of a study: N noop jobs (benchmarks)")
       ->check(CLI::Range(int64_t{0}, int64_t{100000000}));
-  app.add_flag("--progress", o.progress, "progress bar on stderr");
+  app.add_flag("--progress,!--no-progress", o.progress,
+               "progress on stderr (a bar on a terminal, timestamped lines into a file)");
   app.add_option("--curve-secret", o.curve_secret,
                  "CURVE: this coordinator's secret key file (from `vabs keygen`)");
   app.add_option("--allow-list", o.allow_list,
