@@ -195,6 +195,7 @@ struct Coordinator::Impl {
   std::mt19937_64 token_rng{std::random_device{}()};
 
   Clock::time_point started = Clock::now();
+  int64_t done_at_start = 0;  // jobs already done (earlier runs, the store) when Run began
   std::deque<std::pair<Clock::time_point, int64_t>> rate_samples;
   mutable std::mutex snapshot_mu;
   Snapshot last_snapshot;
@@ -378,6 +379,7 @@ struct Coordinator::Impl {
 
   Status Run() {
     started = Clock::now();
+    done_at_start = counts.done;
     auto next_heartbeat = started;
     auto next_expiry = started + options.heartbeat_interval / 2;
     auto next_tick = started;
@@ -1435,7 +1437,9 @@ struct Coordinator::Impl {
       s.handshake_failures = static_cast<int64_t>(curve->monitor().handshake_failures());
     }
     const double window = std::chrono::duration<double>(now - rate_samples.front().first).count();
-    if (window > 0.2) s.jobs_per_s = (counts.done - rate_samples.front().second) / window;
+    s.jobs_per_s = CompletionRate(counts.done - rate_samples.front().second, window,
+                                  counts.done - done_at_start,
+                                  std::chrono::duration<double>(now - started).count());
     const int64_t left = counts.pending + counts.running;
     if (left == 0)
       s.eta_s = 0;
@@ -1451,6 +1455,7 @@ struct Coordinator::Impl {
     }
     std::sort(started_leases.begin(), started_leases.end(),
               [](const Lease* a, const Lease* b) { return a->job < b->job; });
+    s.queued = static_cast<int64_t>(leases.size() - started_leases.size());
     for (const Lease* lease : started_leases) {
       const Job& job = jobs[lease->job];
       RunningJob& r = s.running.emplace_back();
@@ -1505,6 +1510,12 @@ double Coordinator::PeakRssMb() {
   struct rusage usage;
   getrusage(RUSAGE_SELF, &usage);
   return usage.ru_maxrss / 1024.0;  // KiB on Linux
+}
+
+double CompletionRate(int64_t done_in_window, double window_s, int64_t done_in_run, double run_s) {
+  if (window_s > 0.2 && done_in_window > 0) return static_cast<double>(done_in_window) / window_s;
+  if (run_s > 0.2 && done_in_run > 0) return static_cast<double>(done_in_run) / run_s;
+  return 0.0;
 }
 
 }  // namespace vabs::coordinator

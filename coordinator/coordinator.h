@@ -56,13 +56,19 @@ struct Snapshot {
   int64_t curve_accepted = 0;   // handshakes of allowed worker keys
   int64_t curve_refused = 0;    // ZAP refusals (unknown key, or no CURVE)
   int64_t handshake_failures = 0;  // failed before ZAP (no CURVE, wrong server key, garbage)
-  double jobs_per_s = 0.0;      // over the last few seconds
+  double jobs_per_s = 0.0;      // CompletionRate: the last few seconds, else this run
   double eta_s = -1.0;          // -1 while unknown
   double elapsed_s = 0.0;
   bool finished = false;
   bool stopping = false;  // stop was set: waiting for the workers' RELEASE
   std::vector<RunningJob> running;  // jobs started on their workers (not queued), plan order
+  int64_t queued = 0;  // of jobs.running: leased to a worker, waiting behind its running job
 };
+
+// Jobs finished per second for the progress line and the ETA: over the last few seconds, or,
+// when no job finished in that window (long jobs), since this run started; 0 before the run
+// has finished any job.
+double CompletionRate(int64_t done_in_window, double window_s, int64_t done_in_run, double run_s);
 
 struct CoordinatorOptions {
   std::string db_path;

@@ -204,12 +204,17 @@ class ProgressBar {
     const int filled = static_cast<int>(width * (s.jobs.done + s.jobs.failed) / total);
     std::string bar(filled, '#');
     bar.resize(width, '.');
+    // Long jobs finish a few an hour: three decimals below one job a second.
+    char rate[32];
+    std::snprintf(rate, sizeof rate, s.jobs_per_s < 1 ? "%.3f" : "%.1f", s.jobs_per_s);
     char head[256];
     std::snprintf(head, sizeof(head),
-                  "[%s] %lld done / %lld running / %lld failed / %lld total  %.1f jobs/s  ETA %s",
+                  "[%s] %lld done / %lld running / %lld queued / %lld failed / %lld total  "
+                  "%s jobs/s  ETA %s",
                   bar.c_str(), static_cast<long long>(s.jobs.done),
-                  static_cast<long long>(s.jobs.running), static_cast<long long>(s.jobs.failed),
-                  static_cast<long long>(s.jobs.total()), s.jobs_per_s,
+                  static_cast<long long>(std::max<int64_t>(0, s.jobs.running - s.queued)),
+                  static_cast<long long>(s.queued), static_cast<long long>(s.jobs.failed),
+                  static_cast<long long>(s.jobs.total()), rate,
                   FormatSeconds(s.eta_s).c_str());
     // A log has no use for the bar; it wants the time of each line.
     std::string line = tty_ ? std::string(head) : UtcNow() + " " + (head + width + 3);
@@ -288,6 +293,7 @@ nlohmann::json SnapshotJson(const Snapshot& s) {
           {"eta_s", s.eta_s},
           {"elapsed_s", s.elapsed_s},
           {"finished", s.finished},
+          {"queued", s.queued},
           {"running", running}};
 }
 

@@ -255,7 +255,7 @@ TEST(Cli, ProgressIntoAFileIsTimestampedLinesNotABar) {
   for (std::string line; std::getline(err, line);) lines += std::regex_search(line, kLine);
   EXPECT_GE(lines, 2) << r.err;  // the first update and the last
   EXPECT_LACKS(r.err, "[#");
-  EXPECT_HAS(r.err, "Z 5 done / 0 running / 0 failed / 5 total");
+  EXPECT_HAS(r.err, "Z 5 done / 0 running / 0 queued / 0 failed / 5 total");
 }
 
 TEST(Cli, ABadSpecCreatesNoFolders) {

@@ -152,6 +152,14 @@ const RunningJob* FindRunning(const Snapshot& s, const std::string& key) {
   return nullptr;
 }
 
+TEST(Progress, CompletionRateFallsBackToTheRunWhenTheWindowIsQuiet) {
+  EXPECT_DOUBLE_EQ(CompletionRate(10, 5.0, 100, 60.0), 2.0);   // the last few seconds
+  // Long jobs: none finished in the window, 17 in the 10 minutes of this run.
+  EXPECT_DOUBLE_EQ(CompletionRate(0, 5.0, 17, 600.0), 17.0 / 600.0);
+  EXPECT_DOUBLE_EQ(CompletionRate(0, 5.0, 0, 600.0), 0.0);    // nothing finished yet: unknown
+  EXPECT_DOUBLE_EQ(CompletionRate(3, 0.1, 0, 0.1), 0.0);      // too short to say
+}
+
 TEST(Progress, HolderUpdatesAreKeptAndBadOnesRefusedWhileTheStudyGoesOn) {
   const std::string dir = TempDir();
   StudyInput study;
