@@ -4,6 +4,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
+#include <functional>
 #include <map>
 #include <optional>
 #include <set>
@@ -49,7 +50,7 @@ std::string SplitLabel(const std::string& split) {
   return split.empty() ? "all weathers" : split + " weather";
 }
 
-// (variant, town, weather split): one block of Table III.
+// (variant, town, weather split): one block of Table II.
 struct BlockKey {
   std::string variant, town, split;
   auto operator<=>(const BlockKey&) const = default;
@@ -145,7 +146,7 @@ struct StatsRow {
   double mean = 0;
   std::optional<double> std, cv, ci95;
   double collision = 0, timeout = 0, vehicle = 0, pedestrian = 0, static_ = 0;
-  double hit_while_stopped = 0;  // collisions while the ego stood still (issue 11), % of episodes
+  double hit_while_stopped = 0;  // collisions while the ego stood still, % of episodes
 };
 
 Result<std::vector<StatsRow>> ReadSeedStats(Db& db) {
@@ -219,8 +220,8 @@ std::string SeedsCell(int finished, int planned, int failed) {
   return s;
 }
 
-// Table III: one block per (variant, town, weather split), rows E / R / D / O.
-Result<std::vector<Table>> BuildTableIII(Db& db, const std::vector<std::string>& variants,
+// Table II: one block per (variant, town, weather split), rows E / R / D / O.
+Result<std::vector<Table>> BuildTableII(Db& db, const std::vector<std::string>& variants,
                                          const std::vector<StatsRow>& stats) {
   // Planned seeds and densities per block, from the jobs and the episodes.
   std::map<BlockKey, std::set<int64_t>> seeds;
@@ -265,8 +266,8 @@ Result<std::vector<Table>> BuildTableIII(Db& db, const std::vector<std::string>&
   std::vector<Table> tables;
   for (const auto& key : blocks) {
     Table t;
-    t.id = "table3";
-    t.title = "Table III: " + key.variant + " - " + key.town + ", " + SplitLabel(key.split) +
+    t.id = "table2";
+    t.title = "Table II: " + key.variant + " - " + key.town + ", " + SplitLabel(key.split) +
               " - success rate (%) per training seed";
     t.headers = {"Task"};
     for (int64_t s : seeds[key]) t.headers.push_back("Seed " + std::to_string(s));
@@ -332,11 +333,11 @@ Result<std::vector<Table>> BuildTableIII(Db& db, const std::vector<std::string>&
   return tables;
 }
 
-// Table IV: per variant, its best model (highest mean success) over evaluation repetitions.
-Result<Table> BuildTableIV(Db& db, const std::vector<std::string>& variants) {
+// Table III: per variant, its best model (highest mean success) over evaluation repetitions.
+Result<Table> BuildTableIII(Db& db, const std::vector<std::string>& variants) {
   Table t;
-  t.id = "table4";
-  t.title = "Table IV: success rate (%) over evaluation repetitions of one model, mean ± std";
+  t.id = "table3";
+  t.title = "Table III: success rate (%) over evaluation repetitions of one model, mean ± std";
   t.headers = {"Variant", "Model", "Town", "Weather", "E", "R", "D", "Repetitions"};
   t.note =
       "Model: the variant's training seed with the highest mean success (the paper's "
@@ -735,16 +736,20 @@ Result<std::optional<Table>> BuildSchedule(Db& db) {
 }
 
 Result<std::vector<Curve>> ReadCurves(Db& db) {
-  VABS_ASSIGN_OR_RETURN(Statement st,
-                        db.Prepare("SELECT variant, training_seed, step, loss FROM "
-                                   "training_curves ORDER BY variant, training_seed, step"));
+  // The job's stage tells a policy's curve from its variant's perception net's.
+  VABS_ASSIGN_OR_RETURN(
+      Statement st,
+      db.Prepare("SELECT c.variant, c.training_seed, c.step, c.loss,"
+                 " coalesce(j.stage, 'train_policy') AS stage"
+                 " FROM training_curves c LEFT JOIN jobs j ON j.key = c.job_key"
+                 " ORDER BY stage, c.variant, c.training_seed, c.step"));
   std::vector<Curve> curves;
   while (true) {
     VABS_ASSIGN_OR_RETURN(bool row, st.Step());
     if (!row) break;
     if (curves.empty() || curves.back().variant != st.ColumnText(0) ||
-        curves.back().training_seed != st.ColumnInt(1)) {
-      curves.push_back({st.ColumnText(0), st.ColumnInt(1), {}});
+        curves.back().training_seed != st.ColumnInt(1) || curves.back().stage != st.ColumnText(4)) {
+      curves.push_back({st.ColumnText(0), st.ColumnInt(1), st.ColumnText(4), {}});
     }
     curves.back().points.emplace_back(st.ColumnInt(2), st.ColumnDouble(3));
   }
@@ -862,8 +867,10 @@ std::string StackedBarsSvg(const std::vector<Bar>& bars, const std::string& titl
   return svg.str();
 }
 
-// Loss curves of one variant: one polyline per training seed.
-std::string LossCurvesSvg(const std::vector<const Curve*>& curves, const std::string& title) {
+// Loss curves of one kind in one chart: one polyline per curve, named by `name_of` (its seed,
+// or its variant).
+std::string LossCurvesSvg(const std::vector<const Curve*>& curves, const std::string& title,
+                          const std::function<std::string(const Curve&)>& name_of) {
   const int width = 360, height = 160, left = 44, top = 22, right = 10, bottom = 22;
   int64_t max_step = 1;
   double lo = 1e300, hi = -1e300;
@@ -899,7 +906,7 @@ std::string LossCurvesSvg(const std::vector<const Curve*>& curves, const std::st
       std::snprintf(label, sizeof label, "%.1f,%.1f ", x, y);
       svg << label;
     }
-    svg << "\"><title>seed " << c->training_seed << "</title></polyline>";
+    svg << "\"><title>" << HtmlEscape(name_of(*c)) << "</title></polyline>";
   }
   svg << "</svg>";
   return svg.str();
@@ -973,8 +980,8 @@ Result<Report> BuildReport(Db& db) {
   VABS_ASSIGN_OR_RETURN(std::vector<StatsRow> stats, ReadSeedStats(db));
   VABS_ASSIGN_OR_RETURN(Table table1, BuildTableI(db));
   report.tables.push_back(std::move(table1));
-  VABS_ASSIGN_OR_RETURN(std::vector<Table> table3, BuildTableIII(db, variants, stats));
-  for (auto& t : table3) report.tables.push_back(std::move(t));
+  VABS_ASSIGN_OR_RETURN(std::vector<Table> table2, BuildTableII(db, variants, stats));
+  for (auto& t : table2) report.tables.push_back(std::move(t));
   // Every variant against the study's first (the paper's baseline row).
   VABS_ASSIGN_OR_RETURN(auto seed_values, ReadSeedValues(db));
   for (size_t i = 1; i < variants.size(); ++i) {
@@ -982,8 +989,8 @@ Result<Report> BuildReport(Db& db) {
   }
   VABS_ASSIGN_OR_RETURN(std::optional<Table> decisions, BuildSeedDecisions(db));
   if (decisions) report.tables.push_back(std::move(*decisions));
-  VABS_ASSIGN_OR_RETURN(Table table4, BuildTableIV(db, variants));
-  report.tables.push_back(std::move(table4));
+  VABS_ASSIGN_OR_RETURN(Table table3, BuildTableIII(db, variants));
+  report.tables.push_back(std::move(table3));
   report.tables.push_back(BuildBreakdown(variants, stats, &report.bars));
   VABS_ASSIGN_OR_RETURN(Table perception, BuildPerception(db, variants));
   report.tables.push_back(std::move(perception));
@@ -1138,12 +1145,27 @@ std::string RenderHtmlFragment(const Report& report) {
   }
   if (groups.empty()) out << "<p>no episodes yet</p>";
   out << "</div>\n<h2>Training loss</h2>\n<div class=\"charts\" id=\"curves\">";
-  std::map<std::string, std::vector<const Curve*>> by_variant;
-  for (const auto& c : report.curves) by_variant[c.variant].push_back(&c);
-  for (const auto& [variant, curves] : by_variant) {
-    out << LossCurvesSvg(curves, variant + ": policy loss per seed");
+  // One chart per kind of curve: a perception net's loss (another net, another scale) would
+  // flatten the policies' curves beside it.
+  std::map<std::string, std::vector<const Curve*>> policy_by_variant;
+  std::vector<const Curve*> perception;
+  for (const auto& c : report.curves) {
+    if (c.stage == "train_perception") {
+      perception.push_back(&c);
+    } else {
+      policy_by_variant[c.variant].push_back(&c);
+    }
   }
-  if (by_variant.empty()) out << "<p>no training curves yet</p>";
+  for (const auto& [variant, curves] : policy_by_variant) {
+    out << LossCurvesSvg(curves, variant + ": policy loss per seed", [](const Curve& c) {
+      return "seed " + std::to_string(c.training_seed);
+    });
+  }
+  if (!perception.empty()) {
+    out << LossCurvesSvg(perception, "perception loss per variant",
+                         [](const Curve& c) { return c.variant; });
+  }
+  if (report.curves.empty()) out << "<p>no training curves yet</p>";
   out << "</div>\n";
   return out.str();
 }

@@ -1,4 +1,4 @@
-// Statistics across training seeds (paper Table III) and annotation cost (paper Table I).
+// Statistics across training seeds (paper Table II) and annotation cost (paper Table I).
 // The study file's views compute the same figures in plain SQL (results/schema.cc, v2); this
 // is the reference implementation they are tested against, plus the SQL functions that plain
 // SQLite lacks, registered on vabs's own connections.
@@ -34,8 +34,8 @@ double StudentT975(int df);
 // regularized incomplete beta function; accurate to ~1e-10). Welch's df is not an integer.
 double StudentTQuantile(double q, double df);
 
-// The difference of two variants' mean success rates across training seeds (DESIGN §6,
-// issue 14): a comparison of A against B in one cell (town, weather split, density).
+// The difference of two variants' mean success rates across training seeds (docs/results.md):
+// a comparison of A against B in one cell (town, weather split, density).
 struct Comparison {
   int n_a = 0, n_b = 0;
   double mean_a = 0.0, mean_b = 0.0;
@@ -97,7 +97,7 @@ struct AnnotationCost {
 };
 
 // Fine masks cost 300 s per image per class, boxes / 32-px polygons 20 s (Zlateski et al.,
-// DESIGN §2). A hybrid variant annotates 6 classes (2 coarse polygons + 4 box classes).
+// docs/design.md). A hybrid variant annotates 6 classes (2 coarse polygons + 4 box classes).
 constexpr double kFineSecondsPerImageClass = 300.0;
 constexpr double kCoarseSecondsPerImageClass = 20.0;
 

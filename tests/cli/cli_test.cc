@@ -1,6 +1,6 @@
-// What a new user trips over (issue 10): every error path of the vabs binary as a user meets
-// it — real `vabs` processes, their exit codes and the words of their messages — and the
-// README's commands as written.
+// What a new user trips over: every error path of the vabs binary as a user meets it — real
+// `vabs` processes, their exit codes and the words of their messages — and the documented
+// commands as written.
 #include <gtest/gtest.h>
 #include <jpeglib.h>
 #include <sqlite3.h>
@@ -9,6 +9,7 @@
 #include <nlohmann/json.hpp>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/videoio.hpp>
+#include <regex>
 #include <sstream>
 
 #include "tests/e2e/process.h"
@@ -98,6 +99,55 @@ TEST(Cli, HelpShowsDefaults) {
   EXPECT_HAS(Vabs(dir, {"sim", "episode", "--help"}).out, "Town02");
 }
 
+TEST(Cli, VersionAndHelpOfEveryCommand) {
+  TempDir dir;
+  const Ran version = Vabs(dir, {"--version"});
+  EXPECT_EQ(version.rc, 0);
+  EXPECT_EQ(version.out.rfind("vabs 0.", 0), 0u) << version.out;
+  EXPECT_HAS(Vabs(dir, {"--help"}).out, "--version");
+  // --help exits 0, and its usage line names the command as a user types it.
+  for (const auto& command :
+       std::vector<std::vector<std::string>>{{"local"}, {"coordinator"}, {"worker"}, {"status"},
+                                             {"plan"}, {"report"}, {"dashboard"}, {"cost"},
+                                             {"keygen"}, {"drive"}, {"bench", "dispatch"},
+                                             {"bench", "sim"}, {"bench", "render"},
+                                             {"bench", "train"}, {"bench", "eval"},
+                                             {"bench", "perception"}, {"bench", "collect"}}) {
+    std::vector<std::string> args = command;
+    args.push_back("--help");
+    const Ran r = Vabs(dir, args);
+    std::string name = "vabs";
+    for (const auto& a : command) name += " " + a;
+    EXPECT_EQ(r.rc, 0) << name << "\n" << r.err;
+    EXPECT_HAS(r.out, "Usage: " + name + " ");
+  }
+  // The top-level help lists every benchmark.
+  EXPECT_HAS(Vabs(dir, {"--help"}).out, "perception, collect");
+}
+
+TEST(Cli, NumericOptionsShowTheirDefaultAndRange) {
+  TempDir dir;
+  const Ran worker = Vabs(dir, {"worker", "--help"});
+  EXPECT_HAS(worker.out, "--threads INT:INT in [1 - 256]=1");
+  EXPECT_HAS(worker.out, "--device TEXT=cpu");
+  const Ran local = Vabs(dir, {"local", "--help"});
+  EXPECT_HAS(local.out, "0 = auto: 32 s + twice the liveness window");
+  EXPECT_HAS(local.out, "beside --db");
+  EXPECT_HAS(Vabs(dir, {"bench", "perception", "--help"}).out, "--infer-batch INT:INT in [1 - 1024]=64");
+  EXPECT_HAS(Vabs(dir, {"bench", "train", "--help"}).out, "--iterations INT:INT in [1 - 1000000]=30");
+  EXPECT_HAS(Vabs(dir, {"bench", "collect", "--help"}).out, "--width INT:INT in [16 - 2048]=200");
+  // A bad value is a usage error (2), from every bench as from every command.
+  EXPECT_EQ(Vabs(dir, {"bench", "eval", "--episodes", "0"}).rc, 2);
+  EXPECT_EQ(Vabs(dir, {"bench", "collect", "--width", "4"}).rc, 2);
+}
+
+TEST(Cli, WorkerRefusesADeviceItCannotUse) {
+  TempDir dir;
+  const Ran r = Vabs(dir, {"worker", "--connect", "tcp://127.0.0.1:1", "--device", "tpu"});
+  EXPECT_EQ(r.rc, 2) << r.err;
+  EXPECT_HAS(r.err, "--device tpu");
+}
+
 // ---- study files that are not vabs's ----
 
 TEST(Cli, ReportAndStatusRefuseAFileThatIsNotSqlite) {
@@ -151,6 +201,63 @@ TEST(Cli, LocalCreatesTheFoldersOfDbAndStore) {
   EXPECT_TRUE(std::filesystem::is_directory(dir / "out/store"));
 }
 
+TEST(Cli, LocalKeepsItsStoreBesideTheDbByDefault) {
+  TempDir dir;
+  WriteText(dir / "study.textproto", SmallStudy("beside", "synthetic { kind: HASH_CHAIN iterations: 10 }", 1));
+  const Ran r = Vabs(dir, {"local", dir / "study.textproto", "--workers", "1", "--db",
+                           dir / "out/beside.db", "--no-progress"});
+  EXPECT_EQ(r.rc, 0) << r.err;
+  // Every job's result was published there, so a new file over the same store reuses them.
+  EXPECT_TRUE(std::filesystem::is_directory(dir / "out/store"));
+  int results = 0;
+  for (const auto& e : std::filesystem::directory_iterator(dir / "out/store")) {
+    results += std::filesystem::exists(e.path() / "result.pb");
+  }
+  EXPECT_EQ(results, 5);  // collect, train_policy, an evaluation per density
+}
+
+TEST(Cli, ModelsListsEveryTrainedPolicyWithItsPath) {
+  TempDir dir;
+  WriteText(dir / "study.textproto", SmallStudy("models", "synthetic { kind: NOOP }", 2));
+  ASSERT_EQ(Vabs(dir, {"local", dir / "study.textproto", "--workers", "1", "--db", dir / "m.db",
+                       "--no-progress"})
+                .rc,
+            0);
+  const Ran json = Vabs(dir, {"models", dir / "m.db", "--json"});
+  ASSERT_EQ(json.rc, 0) << json.err;
+  std::istringstream lines(json.out);
+  std::string line;
+  std::vector<nlohmann::json> models;
+  while (std::getline(lines, line)) models.push_back(nlohmann::json::parse(line));
+  ASSERT_EQ(models.size(), 2u) << json.out;
+  for (int i = 0; i < 2; ++i) {
+    EXPECT_EQ(models[i]["kind"], "policy");
+    EXPECT_EQ(models[i]["variant"], "rgb");
+    EXPECT_EQ(models[i]["training_seed"], i + 1);
+    EXPECT_EQ(models[i]["path"],
+              dir / ("store/" + models[i]["key"].get<std::string>() + "/policy.ckpt"));
+  }
+  const Ran text = Vabs(dir, {"models", dir / "m.db"});
+  EXPECT_EQ(text.rc, 0);
+  EXPECT_HAS(text.out, "policy      rgb         1  " + dir / "store/");
+  EXPECT_EQ(Vabs(dir, {"models", dir / "none.db"}).rc, 2);
+}
+
+TEST(Cli, ProgressIntoAFileIsTimestampedLinesNotABar) {
+  TempDir dir;
+  WriteText(dir / "study.textproto", SmallStudy("log", "synthetic { kind: NOOP }", 1));
+  const Ran r = Vabs(dir, {"local", dir / "study.textproto", "--workers", "1", "--db",
+                           dir / "log.db"});
+  ASSERT_EQ(r.rc, 0) << r.err;
+  static const std::regex kLine(R"(^\d{4}-\d\d-\d\dT\d\d:\d\d:\d\dZ \d+ done / )");
+  int lines = 0;
+  std::istringstream err(r.err);
+  for (std::string line; std::getline(err, line);) lines += std::regex_search(line, kLine);
+  EXPECT_GE(lines, 2) << r.err;  // the first update and the last
+  EXPECT_LACKS(r.err, "[#");
+  EXPECT_HAS(r.err, "Z 5 done / 0 running / 0 queued / 0 failed / 5 total");
+}
+
 TEST(Cli, ABadSpecCreatesNoFolders) {
   // A bad study spec stops before anything starts: no folder of --db or --store is made.
   TempDir dir;
@@ -200,22 +307,34 @@ TEST(Cli, StatusSaysWhoHoldsTheFileAndHowManyMoreFailed) {
   coordinator.Wait();
 }
 
-TEST(Cli, TableOneNamesTheStudyWhenAFileHoldsTwo) {
+TEST(Cli, AFileHoldsOneStudy) {
+  // A second study on a file would merge into the first's tables: refused before any job
+  // runs, naming both studies and the fix; the first study's file is left as it was.
   TempDir dir;
-  const std::string db = dir / "two.db";
-  for (const char* name : {"alpha", "beta"}) {
-    WriteText(dir / "s.textproto", SmallStudy(name, "synthetic { kind: NOOP }", 1));
-    EXPECT_EQ(
-        Vabs(dir, {"local", dir / "s.textproto", "--workers", "1", "--db", db, "--no-progress"}).rc,
-        0);
+  const std::string db = dir / "one.db";
+  WriteText(dir / "alpha.textproto", SmallStudy("alpha", "synthetic { kind: NOOP }", 1));
+  WriteText(dir / "beta.textproto", SmallStudy("beta", "synthetic { kind: NOOP }", 1));
+  const Ran alpha = Vabs(dir, {"local", dir / "alpha.textproto", "--workers", "1", "--db", db,
+                               "--no-progress"});
+  ASSERT_EQ(alpha.rc, 0) << alpha.err;
+  const Ran before = Vabs(dir, {"report", db, "--json"});
+  for (const char* command : {"local", "coordinator"}) {
+    std::vector<std::string> args = {command, dir / "beta.textproto", "--db", db};
+    if (std::string(command) == "local") args.push_back("--no-progress");
+    if (std::string(command) == "coordinator") {
+      for (const char* a : {"--bind", "tcp://127.0.0.1:*", "--linger", "0"}) args.push_back(a);
+    }
+    const Ran beta = Vabs(dir, args);
+    EXPECT_EQ(beta.rc, 2) << command << ": " << beta.err;
+    EXPECT_HAS(beta.err, "holds study \"alpha\"");
+    EXPECT_HAS(beta.err, "cannot also hold study \"beta\"");
+    EXPECT_HAS(beta.err, "a new --db, e.g. --db " + (dir / "beta.db"));
   }
-  const Ran md = Vabs(dir, {"report", db});
-  EXPECT_EQ(md.rc, 0) << md.err;
-  EXPECT_HAS(md.out, "| Study ");
-  EXPECT_HAS(md.out, "| alpha ");
-  EXPECT_HAS(md.out, "| beta ");
-  const Ran json = Vabs(dir, {"report", db, "--json"});
-  EXPECT_HAS(json.out, "\"study\":\"alpha\"");
+  EXPECT_EQ(Vabs(dir, {"report", db, "--json"}).out, before.out);
+  // The first study resumes on its file as before (nothing left to run).
+  EXPECT_EQ(Vabs(dir, {"local", dir / "alpha.textproto", "--workers", "1", "--db", db,
+                       "--no-progress"}).rc,
+            0);
 }
 
 TEST(Cli, ReportRefusesJsonWithFormat) {

@@ -6,6 +6,7 @@
 
 #include <sstream>
 
+#include "results/dashboard.h"
 #include "results/statistics.h"
 #include "study_fixture.h"
 
@@ -26,7 +27,7 @@ Report FixtureReport(int cilrs_seeds = 5) {
 
 // Every number below was checked against an independent computation (Python's statistics
 // module over the fixture's outcome rule, study_fixture.h): per-seed rates, mean, std (n - 1),
-// CV, 95 % t intervals, the O rows, Table IV's repetition spread and the breakdown; the
+// CV, 95 % t intervals, the O rows, Table III's repetition spread and the breakdown; the
 // comparisons' Welch intervals, df, P(A > B) and seeds needed against mpmath's t quantiles,
 // their bootstrap intervals against Python's random.choices bootstrap (within its noise).
 const char* kGolden = R"golden(# Study fixture
@@ -41,7 +42,7 @@ const char* kGolden = R"golden(# Study fixture
 
 Fine masks 300 s per image per class, boxes / coarse polygons 20 s (Zlateski et al.).
 
-## Table III: cilrs - Town02, test weather - success rate (%) per training seed
+## Table II: cilrs - Town02, test weather - success rate (%) per training seed
 
 | Task | Seed 1 | Seed 2 | Seed 3 | Seed 4 | Seed 5 | Mean  | Std  | CV   | 95% CI | Seeds     |
 |------|--------|--------|--------|--------|--------|-------|------|------|--------|-----------|
@@ -52,7 +53,7 @@ Fine masks 300 s per image per class, boxes / coarse polygons 20 s (Zlateski et 
 
 Std is the sample standard deviation (n - 1) across training seeds, CV = std / mean, 95% CI the half-width of the t interval of the mean; O is the mean of the densities of each seed.
 
-## Table III: hybrid - Town02, test weather - success rate (%) per training seed
+## Table II: hybrid - Town02, test weather - success rate (%) per training seed
 
 | Task | Seed 1 | Seed 2 | Seed 3 | Seed 4 | Seed 5 | Mean  | Std  | CV   | 95% CI | Seeds     |
 |------|--------|--------|--------|--------|--------|-------|------|------|--------|-----------|
@@ -63,7 +64,7 @@ Std is the sample standard deviation (n - 1) across training seeds, CV = std / m
 
 Std is the sample standard deviation (n - 1) across training seeds, CV = std / mean, 95% CI the half-width of the t interval of the mean; O is the mean of the densities of each seed.
 
-## Table III: std6 - Town02, test weather - success rate (%) per training seed
+## Table II: std6 - Town02, test weather - success rate (%) per training seed
 
 | Task | Seed 1 | Seed 2 | Seed 3 | Mean  | Std  | CV   | 95% CI | Seeds                |
 |------|--------|--------|--------|-------|------|------|--------|----------------------|
@@ -96,7 +97,7 @@ Diff = mean(hybrid) - mean(cilrs) across training seeds. Welch: t interval with 
 
 Diff = mean(std6) - mean(cilrs) across training seeds. Welch: t interval with Welch-Satterthwaite df. Bootstrap: percentile interval of 10000 stratified resamples (each variant's seeds resampled with replacement; seeded, deterministic). P(A > B): share of all seed pairs where A beats B, ties 1/2. Seeds needed: smallest n per side with t(0.975, df(n)) * sqrt((sA^2 + sB^2) / n) < |Diff|, df(n) = (n - 1) (sA^2 + sB^2)^2 / (sA^4 + sB^4): the Welch interval would exclude 0 if the observed difference and spreads held (about 50 % power, not a power analysis).
 
-## Table IV: success rate (%) over evaluation repetitions of one model, mean ± std
+## Table III: success rate (%) over evaluation repetitions of one model, mean ± std
 
 | Variant | Model  | Town   | Weather      | E            | R            | D            | Repetitions |
 |---------|--------|--------|--------------|--------------|--------------|--------------|-------------|
@@ -165,13 +166,13 @@ TEST(Report, AStudyInProgressSaysWhichSeedsAreMissing) {
 TEST(Report, JsonLinesAreTypedRecords) {
   std::istringstream lines(RenderJsonLines(FixtureReport()));
   std::string line;
-  int table3 = 0;
+  int table2 = 0;
   bool saw_std6_overall = false;
   while (std::getline(lines, line)) {
     const json j = json::parse(line);  // throws (fails the test) on a bad line
     ASSERT_TRUE(j.contains("table"));
-    if (j["table"] != "table3") continue;
-    ++table3;
+    if (j["table"] != "table2") continue;
+    ++table2;
     if (j["variant"] == "cilrs" && j["density"] == "dense") {
       EXPECT_NEAR(j["mean"].get<double>(), 5.6, 1e-9);
       EXPECT_NEAR(j["cv"].get<double>(), 1.2727521, 1e-6);
@@ -185,14 +186,14 @@ TEST(Report, JsonLinesAreTypedRecords) {
       EXPECT_TRUE(j["per_seed"]["3"].is_null());
     }
   }
-  EXPECT_EQ(table3, 12);  // 3 variants x E/R/D/O
+  EXPECT_EQ(table2, 12);  // 3 variants x E/R/D/O
   EXPECT_TRUE(saw_std6_overall);
 }
 
 TEST(Report, CsvLatexAndHtml) {
   const Report report = FixtureReport();
   const std::string csv = RenderCsv(report);
-  EXPECT_NE(csv.find("table3,E,26,44,42,48,46,41.20,8.79,0.21,±10.91,5/5 seeds"), std::string::npos)
+  EXPECT_NE(csv.find("table2,E,26,44,42,48,46,41.20,8.79,0.21,±10.91,5/5 seeds"), std::string::npos)
       << csv;
   const std::string latex = RenderLatex(report);
   EXPECT_NE(latex.find("E & 26 & 44 & 42 & 48 & 46 & 41.20 & 8.79 & 0.21 & $\\pm$10.91"),
@@ -209,6 +210,44 @@ TEST(Report, CsvLatexAndHtml) {
   EXPECT_EQ(html.find("src="), std::string::npos);
   EXPECT_EQ(html.find("href="), std::string::npos);
   EXPECT_EQ(html.find("@import"), std::string::npos);
+}
+
+TEST(Report, PerceptionCurvesHaveTheirOwnChart) {
+  // A perception net's curve (stored under training seed 0) is another kind of curve: it is
+  // not drawn among the policies' seeds.
+  auto db = Db::Open(":memory:");
+  ASSERT_TRUE(db.ok());
+  ASSERT_TRUE(RegisterStatisticsFunctions(**db).ok());
+  ASSERT_TRUE(testing::WriteFixtureStudy(**db).ok());
+  ASSERT_TRUE((*db)->Exec("INSERT INTO jobs(key, kind, kind_version, seed, spec, state, attempts,"
+                          " created_at, stage, variant) VALUES ('tp/hybrid', 'train_perception',"
+                          " 1, 9, x'', 'done', 1, '2026-01-01T00:00:00Z', 'train_perception',"
+                          " 'hybrid');"
+                          "INSERT INTO training_curves(job_key, variant, training_seed, step, loss)"
+                          " VALUES ('tp/hybrid', 'hybrid', 0, 0, 5.09), ('tp/hybrid', 'hybrid', 0,"
+                          " 600, 1.2);")
+                  .ok());
+  auto report = BuildReport(**db);
+  ASSERT_TRUE(report.ok()) << report.status().ToString();
+  const std::string html = RenderHtmlFragment(*report);
+  const size_t policy = html.find("hybrid: policy loss per seed");
+  const size_t perception = html.find("perception loss per variant");
+  ASSERT_NE(policy, std::string::npos) << html;
+  ASSERT_NE(perception, std::string::npos) << html;
+  const std::string policy_chart = html.substr(policy, html.find("</svg>", policy) - policy);
+  EXPECT_EQ(policy_chart.find("<title>seed 0</title>"), std::string::npos) << policy_chart;
+  EXPECT_NE(policy_chart.find("<title>seed 5</title>"), std::string::npos) << policy_chart;
+  const std::string perception_chart =
+      html.substr(perception, html.find("</svg>", perception) - perception);
+  EXPECT_NE(perception_chart.find("<title>hybrid</title>"), std::string::npos);
+  EXPECT_EQ(perception_chart.find("<title>seed"), std::string::npos);
+  // The dashboard's JSON says which kind each curve is.
+  int perception_curves = 0;
+  const json report_json = ReportJson(*report);
+  for (const auto& c : report_json["curves"]) {
+    perception_curves += c["stage"] == "train_perception";
+  }
+  EXPECT_EQ(perception_curves, 1);
 }
 
 TEST(Report, CompareTwoVariants) {
