@@ -1,4 +1,4 @@
-// collect: the expert drives, the cameras record (DESIGN §3, §4; after CARLA 0.8.4's data
+// collect: the expert drives, the cameras record (docs/design.md; after CARLA 0.8.4's data
 // collector). Control set: Town01 in the train weathers with 30–60 vehicles and 50–100
 // pedestrians, noise injected into the executed controls while the clean expert controls are
 // the labels, three cameras with the side-camera steering correction, long waits thinned out
@@ -36,7 +36,7 @@ struct CollectPlan {
   // CILRS paper); at a fifth after 1 s (16 % waiting) they still did on 3 of 8. At a tenth
   // after 0.5 s (collect v4/v5) priv6 agents still timed out on 6–14 of 32 empty Town02
   // episodes (two seeds); at a thirtieth after 0.2 s (v6: 13.2 % of a 24,000-frame set
-  // standing, against 17.7 %) on 4 of 32 (README, "Policy quality against the budget").
+  // standing, against 17.7 %) on 4 of 32 (docs/experiments.md).
   int standing_after_steps = 2;
   int standing_record_every = 30;  // in records: one of every thirty
   // Longitudinal noise at the start (control set): the ego is held on the brake for 0.5–2 s

@@ -148,7 +148,11 @@ int RunDatasetCommand(int argc, char** argv) {
                  "  stats  samples, episodes, speeds, stops, starts and commands of a dataset\n");
     return argc < 2 ? 2 : 0;
   }
-  if (std::string(argv[1]) == "stats") return RunStats(argc - 1, argv + 1);
+  if (std::string(argv[1]) == "stats") {
+    std::string name = "vabs dataset stats";  // the usage line's name
+    argv[1] = name.data();
+    return RunStats(argc - 1, argv + 1);
+  }
   std::fprintf(stderr, "vabs dataset: unknown subcommand '%s' (try: vabs dataset stats DIR)\n",
                argv[1]);
   return 2;

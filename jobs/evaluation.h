@@ -1,4 +1,4 @@
-// Closed-loop NoCrash evaluation of a policy (DESIGN §4): many episodes stepped in lockstep so
+// Closed-loop NoCrash evaluation of a policy (docs/design.md): many episodes stepped in lockstep so
 // that the perception network and the policy run batched across every episode still driving.
 // Torch-free interface; used by the evaluate job, `vabs drive` and `vabs bench eval`.
 #pragma once

@@ -1,5 +1,5 @@
 // The job contract: every job kind is a pure function of its spec and its input artifacts
-// (DESIGN §2). The worker calls RunJob; a kind never sees sockets or the database.
+// (docs/design.md). The worker calls RunJob; a kind never sees sockets or the database.
 #pragma once
 
 #include <atomic>

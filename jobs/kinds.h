@@ -1,4 +1,4 @@
-// The study's job kinds (DESIGN §4), one file each; RunJob (jobs/job.cc) dispatches to them.
+// The study's job kinds (docs/design.md), one file each; RunJob (jobs/job.cc) dispatches to them.
 // Internal to jobs/. Each returns a JobResult (ok, or a failure with its class) or a Status:
 // Cancelled means "hand the job back"; any other Status is a transient failure.
 #pragma once

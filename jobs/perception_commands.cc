@@ -62,14 +62,15 @@ int RunShow(int argc, char** argv) {
   int frames = 3, scale = 2, skip = 0, threads = 1;
   uint64_t seed = 7;
   bool json = false;
+  app.option_defaults()->always_capture_default();
   app.add_option("model", model_path, "perception.ckpt (<store>/<key>/perception.ckpt)")->required();
   app.add_option("--town", town, "Town01 or Town02");
   app.add_option("--weathers", weathers, "weathers, one per episode in turn (test: 10 14)");
-  app.add_option("--frames", frames, "frames to show, one row each");
-  app.add_option("--skip", skip, "frames to skip first");
+  app.add_option("--frames", frames, "frames to show, one row each")->check(CLI::Range(1, 64));
+  app.add_option("--skip", skip, "frames to skip first")->check(CLI::Range(0, 100000));
   app.add_option("--seed", seed, "episode seed of the frame set");
-  app.add_option("--scale", scale, "upscale factor (nearest neighbour)");
-  app.add_option("--threads", threads, "torch threads");
+  app.add_option("--scale", scale, "upscale factor (nearest neighbour)")->check(CLI::Range(1, 16));
+  app.add_option("--threads", threads, "torch threads")->check(CLI::Range(1, 256));
   app.add_option("--out", out_path, "output PNG");
   app.add_flag("--json", json, "print one JSON line: per-frame pixel agreement and boxes");
   CLI11_PARSE(app, argc, argv);
@@ -136,7 +137,11 @@ int RunShow(int argc, char** argv) {
 }  // namespace
 
 int RunPerceptionCommand(int argc, char** argv) {
-  if (argc >= 2 && std::string(argv[1]) == "show") return RunShow(argc - 1, argv + 1);
+  if (argc >= 2 && std::string(argv[1]) == "show") {
+    std::string name = "vabs perception show";  // the usage line's name
+    argv[1] = name.data();
+    return RunShow(argc - 1, argv + 1);
+  }
   std::fprintf(stderr,
                "usage: vabs perception show MODEL [--town T] [--weathers W..] [--frames N] "
                "[--out PNG] [--json]\n");

@@ -1,4 +1,4 @@
-// train_perception: the perception model of a Standard or Hybrid variant (DESIGN §2, §4), on
+// train_perception: the perception model of a Standard or Hybrid variant (docs/design.md), on
 // the first `labelled_images` images of the perception set. Standard: fine masks of its K
 // classes. Hybrid: coarse road / lane-marking polygons (simplified to label_error_px) and the
 // boxes of vehicles, pedestrians and traffic lights. The mainline reads top to bottom: load the

@@ -1,5 +1,5 @@
 // train_policy: CILRS behaviour cloning on one abstraction of the control set, for one training
-// seed (DESIGN §4). The mainline reads top to bottom: load the data, build the net, loop over
+// seed (docs/design.md). The mainline reads top to bottom: load the data, build the net, loop over
 // minibatches (uniform with replacement), validate, drop the LR on a plateau, checkpoint.
 //
 // The training seed fixes the initialisation, the minibatch order (indices of iteration i are
@@ -8,7 +8,7 @@
 // thread count gives the same weights.
 //
 // A batch of 120 goes through as micro-batches of 30 with gradient accumulation: at 200×88 a
-// whole batch is cache-bound (DESIGN §8: 52 → 268 samples/s). BatchNorm statistics therefore
+// whole batch is cache-bound (docs/design.md: 52 → 268 samples/s). BatchNorm statistics therefore
 // come from micro-batches of 30 — a deliberate choice.
 #include <chrono>
 #include <filesystem>

@@ -24,7 +24,7 @@ add_library(vabs::sim ALIAS vabs_sim)
 target_link_libraries(vabs_sim PUBLIC vabs_shared Eigen3::Eigen PRIVATE ${OpenCV_LIBS} nlohmann_json::nlohmann_json)
 target_include_directories(vabs_sim PRIVATE ${OpenCV_INCLUDE_DIRS})
 
-# The camera renderer (issue 4): scene primitives, rasteriser, reference ray caster, shading.
+# The camera renderer: scene primitives, rasteriser, reference ray caster, shading.
 target_sources(vabs_sim PRIVATE
   scene.cc
   weather.cc

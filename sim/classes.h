@@ -1,4 +1,4 @@
-// The 14 semantic classes of the simulator (DESIGN §2), shared by the world's geometry, the
+// The 14 semantic classes of the simulator (docs/design.md), shared by the world's geometry, the
 // renderer's label image and the abstraction class sets.
 #pragma once
 
@@ -8,7 +8,7 @@
 
 namespace vabs::sim {
 
-// Class ids in DESIGN §2 order, so that the class sets are prefixes: SIX = ids 0..5,
+// Class ids in docs/design.md order, so that the class sets are prefixes: SIX = ids 0..5,
 // SEVEN = ids 0..6 (adds sidewalk), FOURTEEN = all. FIVE = SIX with kLaneMarking relabelled
 // kRoad. Yellow lights are labelled kRedLight. kOther is the sky and everything else.
 enum class ClassId : uint8_t {

@@ -299,6 +299,8 @@ int RunSimCommand(int argc, char** argv) {
   }
   // No exception (OpenCV's, say) may escape a command: say what failed instead of aborting.
   try {
+    std::string name = "vabs sim " + sub;  // the usage line's name
+    argv[1] = name.data();
     return Dispatch(sub, argc - 1, argv + 1);
   } catch (const std::exception& e) {
     std::fprintf(stderr, "vabs sim %s: internal error: %s\n", sub.c_str(), e.what());

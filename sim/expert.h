@@ -1,4 +1,4 @@
-// The expert autopilot (DESIGN §3, after CARLA 0.8.4's data collector) and the noise injected
+// The expert autopilot (docs/design.md, after CARLA 0.8.4's data collector) and the noise injected
 // into its controls for recovery data. Uses privileged world state only.
 #pragma once
 
@@ -15,7 +15,7 @@ struct ExpertParams {
   double sharp_turn_kmh = 15.0;   // tight turns (radius < 8 m)
   double kp = 0.25, ki = 0.20, kd = 0.0;  // speed PID on m/s error
   double max_throttle = 0.75;
-  double red_light_stop_m = 10.0;      // stop for a red light within this distance (DESIGN §3)
+  double red_light_stop_m = 10.0;      // stop for a red light within this distance (docs/design.md)
   double light_decel_mps2 = 5.0;       // …or within the room to stop at this deceleration
   double pedestrian_stop_m = 12.0;     // stop for a pedestrian on the road in the path
   double pedestrian_slow_m = 35.0;     // slow from here
@@ -42,7 +42,7 @@ class Expert {
   bool yellow_stop_ = false;
 };
 
-// Data-collection noise (DESIGN §3): ≈20% of episodes get steering noise, ≈20% throttle/brake
+// Data-collection noise (docs/design.md): ≈20% of episodes get steering noise, ≈20% throttle/brake
 // noise. Within a noisy episode, noise events start at a rate per second and last a random
 // duration, ramping up then down. The clean controls stay the label.
 struct NoiseParams {

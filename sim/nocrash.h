@@ -1,4 +1,4 @@
-// The NoCrash protocol (DESIGN §3): the stored routes, episodes and the routes × densities
+// The NoCrash protocol (docs/design.md): the stored routes, episodes and the routes × densities
 // benchmark, for any agent that maps a World to Controls.
 #pragma once
 

@@ -1,4 +1,4 @@
-// Route planning over a town's lane network and CARLA's high-level commands (DESIGN §3).
+// Route planning over a town's lane network and CARLA's high-level commands (docs/design.md).
 #pragma once
 
 #include <string>

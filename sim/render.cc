@@ -496,7 +496,7 @@ Status Renderer::RenderReference(const StaticScene& scene, const DynamicScene& d
 }
 
 void LabelColour(uint8_t class_id, uint8_t rgb[3]) {
-  // CARLA's CityScapes-like palette for the classes of DESIGN §2.
+  // CARLA's CityScapes-like palette for the classes of docs/design.md.
   static constexpr uint8_t kPalette[label::kNumClasses][3] = {
       {128, 64, 128},  // road
       {157, 234, 50},  // lane marking

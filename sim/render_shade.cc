@@ -115,7 +115,7 @@ inline float ValueNoise(float x, float y, float freq, uint32_t salt) {
 }
 inline float Frac(float v) { return v - static_cast<float>(FloorI(v)); }
 
-// A town's look: palettes and facade patterns (DESIGN §3: Town02 differs from Town01).
+// A town's look: palettes and facade patterns (docs/design.md: Town02 differs from Town01).
 struct Style {
   std::array<Col, 6> facades;
   Col roof, asphalt, pavement, grass, brick;

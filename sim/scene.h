@@ -13,7 +13,7 @@ namespace vabs::sim {
 struct Town;
 class World;
 
-// The 14 semantic classes of DESIGN §2 (sim/classes.h) as the uint8 ids of label images.
+// The 14 semantic classes of docs/design.md (sim/classes.h) as the uint8 ids of label images.
 namespace label {
 inline constexpr uint8_t Id(ClassId c) { return static_cast<uint8_t>(c); }
 inline constexpr uint8_t kRoad = Id(ClassId::kRoad);

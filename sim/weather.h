@@ -11,7 +11,7 @@
 namespace vabs::sim {
 
 inline constexpr int kNumWeathers = 15;
-// NoCrash splits (DESIGN §3).
+// NoCrash splits (docs/design.md).
 inline constexpr std::array<int, 4> kTrainWeathers = {1, 3, 6, 8};
 inline constexpr std::array<int, 2> kTestWeathers = {10, 14};
 

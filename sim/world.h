@@ -129,7 +129,7 @@ struct CollisionEvent {
 inline constexpr double kStandingMps = 0.1;
 inline constexpr double kStandingS = 1.0;
 
-// NoCrash traffic counts per town and density (DESIGN §3).
+// NoCrash traffic counts per town and density (docs/design.md).
 struct TrafficCounts {
   int vehicles = 0;
   int pedestrians = 0;
@@ -146,8 +146,8 @@ struct WorldConfig {
   int pedestrians = -1;
   bool end_on_collision = true;  // NoCrash: any collision ends the episode
   double time_limit_s = 0;       // > 0 overrides NoCrashTimeLimitS
-  // Behaviour of the traffic (a study may set them; see README): the share of reckless drivers
-  // (who run red lights; 0 by default: DESIGN §3 has traffic stop at red lights), how often a
+  // Behaviour of the traffic (a study may set them; see docs/study-spec.md): the share of reckless drivers
+  // (who run red lights; 0 by default: docs/design.md has traffic stop at red lights), how often a
   // pedestrian walking along a road crosses it away from a zebra, and the share of those who do
   // not look first.
   double reckless_share = 0.0;

@@ -1,4 +1,4 @@
-// Annotation models (DESIGN §2): the class sets of the abstractions. (What labels cost is
+// Annotation models (docs/design.md): the class sets of the abstractions. (What labels cost is
 // results::AnnotationCostOf.) No torch.
 #pragma once
 

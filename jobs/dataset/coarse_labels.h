@@ -1,4 +1,4 @@
-// Coarse annotation simulated from ground truth (DESIGN §2, paper Table I): what a person
+// Coarse annotation simulated from ground truth (docs/design.md, paper Table I): what a person
 // clicking polygons at a label-error bound would produce. Each class mask's contours are
 // simplified by Douglas–Peucker (cv::approxPolyDP) to `error_px` and re-filled. The Hybrid
 // variant's 2-class (road, lane marking) training labels come from here; its boxes come from

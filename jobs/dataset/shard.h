@@ -1,4 +1,4 @@
-// The dataset format of the learning jobs (DESIGN §4): a dataset is a folder of shards plus an
+// The dataset format of the learning jobs (docs/design.md): a dataset is a folder of shards plus an
 // index. A shard holds up to a few hundred samples (camera images with their labels and
 // measurements), zstd-compressed, behind a magic, a version and a SHA-256 of the payload, so a
 // corrupt or truncated shard is reported as Corruption with its path. Readers hold one shard at

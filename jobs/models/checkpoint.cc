@@ -110,6 +110,11 @@ Status WriteCheckpoint(const std::string& path, const CheckpointFile& file) {
 }
 
 Result<CheckpointFile> ReadCheckpoint(const std::string& path, const std::string& expected_kind) {
+  std::error_code ec;
+  if (std::filesystem::is_directory(path, ec)) {
+    return Status::InvalidArgument(path + ": is a folder, not a model file; give the .ckpt file "
+                                          "in it (perception.ckpt or policy.ckpt)");
+  }
   std::ifstream in(path, std::ios::binary);
   if (!in) return Status::NotFound(path + ": model file not found");
   std::string bytes((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());

@@ -1,4 +1,4 @@
-// The CILRS policy (DESIGN §4, Codevilla et al. 2019): a ResNet image branch, a speed input,
+// The CILRS policy (docs/design.md, Codevilla et al. 2019): a ResNet image branch, a speed input,
 // a join, four command branches and a speed head. Internal to jobs/ (includes torch).
 #pragma once
 

@@ -1,4 +1,4 @@
-// The perception front end of the Standard and Hybrid abstractions (DESIGN §4), behind a
+// The perception front end of the Standard and Hybrid abstractions (docs/design.md), behind a
 // torch-free interface: the abstract and evaluate jobs and the tools call it without seeing
 // the network. A model maps camera images to label maps in its variant's reduced class set
 // (jobs/dataset/annotation.h): Standard predicts its K classes per pixel; Hybrid segments road

@@ -39,7 +39,7 @@ struct PerceptionNetConfig {
 };
 
 // The default network of a variant at a resolution. The quick study's budget is measured with
-// it (jobs/README or notes): widths 16-32-48-64, decoder 32.
+// it: widths 16-32-48-64, decoder 32.
 PerceptionNetConfig DefaultPerceptionConfig(const std::string& kind, proto::ClassSet classes,
                                             int width, int height);
 

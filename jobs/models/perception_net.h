@@ -1,4 +1,4 @@
-// The perception network (DESIGN §4): a small ResNet-style encoder (strides 2–16) with an
+// The perception network (docs/design.md): a small ResNet-style encoder (strides 2–16) with an
 // FPN-like decoder, a per-pixel classifier at stride 2 upsampled to the image, and for Hybrid
 // CenterNet heads (a heatmap per thing class, box size and centre offset) at stride 4.
 // Trained from scratch. Internal to jobs/ (includes torch).

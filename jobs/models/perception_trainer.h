@@ -29,7 +29,7 @@ struct PerceptionTrainOptions {
   int iterations = 1000;
   int batch = 16;
   // A batch goes through in micro-batches with gradient accumulation (cache-bound otherwise,
-  // DESIGN §8); BatchNorm statistics come from the micro-batch.
+  // docs/design.md); BatchNorm statistics come from the micro-batch.
   int micro_batch = 8;
   double learning_rate = 2e-3;  // Adam; linear warm-up, then cosine decay to 5 %
   bool augment = true;          // horizontal flips and colour jitter (the test weathers differ)

@@ -1,4 +1,4 @@
-// Class reductions (jobs/dataset/annotation.h) against DESIGN §2, written out by class name
+// Class reductions (jobs/dataset/annotation.h) against docs/design.md, written out by class name
 // so that a reordering of the simulator's ids cannot pass unnoticed.
 #include "jobs/dataset/annotation.h"
 
@@ -22,7 +22,7 @@ const char* const kAll14[] = {"road",       "lane_marking", "vehicle", "pedestri
                               "fence",      "pole",         "vegetation", "wall",
                               "traffic_sign", "other"};
 
-// DESIGN §2: 6 = road, lane marking, vehicle, pedestrian, green light, red light; 7 = the 6 +
+// docs/design.md: 6 = road, lane marking, vehicle, pedestrian, green light, red light; 7 = the 6 +
 // sidewalk; 5 = the 6 with lane marking relabelled road; 14 = all. Name → reduced id; a class
 // not listed is outside the set.
 std::map<std::string, int> Expected(proto::ClassSet set) {

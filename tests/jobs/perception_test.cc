@@ -1,4 +1,4 @@
-// Perception models (issue 12): a tiny segmentation net overfits a handful of rendered frames,
+// Perception models: a tiny segmentation net overfits a handful of rendered frames,
 // training is deterministic, the model file round-trips and rejects damage, the Hybrid paints
 // its boxes in priority order, and the metrics match hand-computed values.
 #include <gtest/gtest.h>

@@ -13,12 +13,12 @@ add_executable(sim_e2e_tests calibration_test.cc)
 target_link_libraries(sim_e2e_tests PRIVATE vabs_sim GTest::gtest_main)
 gtest_discover_tests(sim_e2e_tests DISCOVERY_TIMEOUT 30 PROPERTIES LABELS e2e)
 
-# The camera renderer (issue 4): labels, boxes, occlusion, weathers, rasteriser vs reference.
+# The camera renderer: labels, boxes, occlusion, weathers, rasteriser vs reference.
 add_executable(sim_render_tests render_test.cc weather_test.cc)
 target_link_libraries(sim_render_tests PRIVATE vabs_sim GTest::gtest_main)
 gtest_discover_tests(sim_render_tests DISCOVERY_TIMEOUT 30)
 
-# Issue 11's measurement: the expert's NoCrash table with collisions while standing, red lights
+# The expert's fairness measurement: its NoCrash table with collisions while standing, red lights
 # run and actor overlaps (a tool, not a test: `build/tests/sim/sim_fairness_report --help`).
 add_executable(sim_fairness_report fairness_report.cc)
 target_link_libraries(sim_fairness_report PRIVATE vabs_sim)

@@ -20,9 +20,9 @@ TEST(CalibrationTest, ExpertOnBothTowns) {
     EXPECT_GE(dense.success_rate(), 0.35) << name;
     EXPECT_LE(dense.success_rate(), regular.success_rate()) << name;
     if (std::string(name) == "Town02") {
-      // Dense is harder than regular (more collisions or timeouts). Since issue 11 the world is
+      // Dense is harder than regular (more collisions or timeouts). The world is
       // not tuned towards the paper's 41 % dense: traffic obeys the lights, does not drive into
-      // the ego or through other actors, so dense is easier than the paper's (README).
+      // the ego or through other actors, so dense is easier than the paper's (docs/simulator.md).
       EXPECT_GT(dense.collision + dense.timeout, regular.collision + regular.timeout) << name;
     }
   }

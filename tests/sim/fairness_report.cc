@@ -1,4 +1,4 @@
-// sim_fairness_report: the expert's NoCrash table with what issue 11 asks to see apart —
+// sim_fairness_report: the expert's NoCrash table with what a fair evaluation must see apart —
 // success, each collision kind, timeouts, collisions while the ego stood still, red lights the
 // ego ran — and the overlaps between actors that the world should never show (a pedestrian's
 // centre inside a traffic car; two traffic cars' boxes overlapping). Uses only the World's

@@ -1,4 +1,4 @@
-// Issue 11: what would blame a learned agent for what it did not do. Traffic does not drive
+// Fairness: what would blame a learned agent for what it did not do. Traffic does not drive
 // into the ego; a standing ego's collision is recorded as such; traffic obeys the lights by
 // default; a missed turn is replanned; the expert stops at the spec's distances and commits to
 // a yellow decision; actors do not pass through each other.
@@ -246,7 +246,7 @@ TEST(FairnessTest, TheExpertRunsNoRedLightsInAnEmptyTown) {
 
 TEST(FairnessTest, TheExpertStopsForRedWithinTenMetresAndOnTheLine) {
   // Straight at 36 km/h towards a signalised junction: it brakes for the red no earlier than
-  // 10 m (front bumper to stop line; DESIGN §3) and stands before the line.
+  // 10 m (front bumper to stop line; docs/design.md) and stands before the line.
   auto town = TownOrDie("Town01");
   const Lane* approach = nullptr;
   int straight = -1;
@@ -294,7 +294,7 @@ TEST(FairnessTest, TheExpertStopsForRedWithinTenMetresAndOnTheLine) {
 
 TEST(FairnessTest, TheExpertStandsSevenAndAHalfMetresBehindALeadCar) {
   // A car waits at a red light; the expert comes up behind it and stands 7.5 m (bumper to
-  // bumper) behind it (DESIGN §3).
+  // bumper) behind it (docs/design.md).
   auto town = TownOrDie("Town01");
   const Lane* approach = nullptr;
   for (const Lane& l : town->lanes)
