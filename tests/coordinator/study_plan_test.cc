@@ -50,7 +50,7 @@ TEST(StudyPlan, ShippedStudiesValidateAndPlan) {
   auto quick = LoadStudySpec(std::string(SourceDir()) + "/studies/quick.textproto");
   ASSERT_TRUE(quick.ok());
   EXPECT_FALSE(quick->has_synthetic()) << "the quick study runs the real job kinds";
-  EXPECT_EQ(PlanStudy(*quick).size(), 55u);
+  EXPECT_EQ(PlanStudy(*quick).size(), 61u);  // 55 + 6 cross-perception cells (3 seeds x 2)
 }
 
 TEST(StudyPlan, PlanIsDeterministicAndSeedChangesKeys) {
