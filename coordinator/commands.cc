@@ -242,8 +242,12 @@ int RunPlanCommand(int argc, char** argv) {
   app.add_option("--from", from, "a study file whose finished jobs give measured rates");
   int workers = 0;
   app.add_option("--workers", workers,
-                 "also simulate the schedule on this many one-thread workers")
+                 "also simulate the schedule on this many workers (of --threads each)")
       ->check(CLI::Range(0, 100000));
+  int threads = 1;
+  app.add_option("--threads", threads,
+                 "torch threads of each worker (a job runs 1.43x faster on 2, bench train)")
+      ->check(CLI::Range(1, 256));
   app.add_flag("--json", json, "one JSON object");
   if (int rc = Parse(app, argc, argv); rc >= 0) return rc;
   auto spec = LoadStudySpec(spec_path);
@@ -252,12 +256,14 @@ int RunPlanCommand(int argc, char** argv) {
     return 2;
   }
   std::map<std::string, Rate> measured;
+  std::vector<std::string> measured_configurations;
   if (!from.empty()) {
     results::OpenOptions ro;
     ro.read_only = true;
     auto db = results::Db::Open(from, ro);
     Result<std::map<std::string, Rate>> rates =
-        db.ok() ? MeasuredRates(**db) : Result<std::map<std::string, Rate>>(db.status());
+        db.ok() ? MeasuredRates(**db, &measured_configurations)
+                : Result<std::map<std::string, Rate>>(db.status());
     if (!rates.ok()) {
       std::fprintf(stderr, "vabs plan: --from %s: %s\n", from.c_str(),
                    rates.status().ToString().c_str());
@@ -265,7 +271,7 @@ int RunPlanCommand(int argc, char** argv) {
     }
     measured = std::move(rates).value();
   }
-  const PlanEstimate plan = EstimatePlan(*spec, measured, workers);
+  const PlanEstimate plan = EstimatePlan(*spec, measured, workers, threads, measured_configurations);
   if (json)
     std::printf("%s\n", PlanEstimateJson(plan).dump().c_str());
   else

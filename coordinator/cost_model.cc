@@ -1,6 +1,8 @@
 // Units of work per job kind and the rates that turn them into seconds.
 #include "coordinator/cost_model.h"
 
+#include <algorithm>
+#include <cmath>
 #include <unordered_map>
 
 #include "results/db.h"
@@ -24,41 +26,65 @@ double StepsPerEpisode(proto::Density density) {
   }
 }
 
-double PixelsRelativeToCilrsCrop(int width, int height) {
-  if (width <= 0 || height <= 0) return 1.0;
-  return static_cast<double>(width) * height / (200.0 * 88.0);
+// Pixels against the 100x44 the static rates were measured at; 0 means the CILRS crop.
+double PixelFactor(int width, int height) {
+  if (width <= 0) width = 200;
+  if (height <= 0) height = 88;
+  return static_cast<double>(width) * height / (100.0 * 44.0);
+}
+
+std::string Configuration(const std::string& backbone, int width, int height) {
+  return (backbone.empty() ? std::string("resnet_small") : backbone) + " " +
+         std::to_string(width > 0 ? width : 200) + "x" + std::to_string(height > 0 ? height : 88);
 }
 
 }  // namespace
 
-JobWork WorkOf(const proto::JobSpec& spec, double input_frames) {
+double PolicyCostFactor(const std::string& backbone, int width, int height) {
+  const double net = backbone == "resnet18" ? 23.0 : backbone == "resnet34" ? 46.0 : 1.0;
+  return net * PixelFactor(width, height);
+}
+
+double ThreadSpeedup(int threads) {
+  if (threads <= 1) return 1.0;
+  if (threads == 2) return 1.43;
+  return 1.43 * std::sqrt(threads / 2.0);
+}
+
+JobWork WorkOf(const proto::JobSpec& spec, const WorkInput& input) {
   JobWork w;
   w.kind = GetJobKind(spec.kind()).name;
   switch (spec.kind()) {
     case proto::COLLECT:
       w.unit = "frame";
       w.units = static_cast<double>(spec.collect().frames()) *
-                PixelsRelativeToCilrsCrop(spec.collect().image_width(),
-                                          spec.collect().image_height());
+                PixelFactor(spec.collect().image_width(), spec.collect().image_height());
       break;
     case proto::TRAIN_PERCEPTION:
       w.unit = "sample";
       w.units = static_cast<double>(spec.train_perception().perception().iterations()) *
-                std::max(1, spec.train_perception().perception().batch());
+                std::max(1, spec.train_perception().perception().batch()) *
+                PixelFactor(input.width, input.height);
       break;
     case proto::ABSTRACT:
       w.unit = "frame";
-      w.units = input_frames;
+      w.units = input.frames * PixelFactor(input.width, input.height);
       break;
     case proto::TRAIN_POLICY:
       w.unit = "sample";
       w.units = static_cast<double>(spec.train_policy().policy().iterations()) *
-                std::max(1, spec.train_policy().policy().batch());
+                std::max(1, spec.train_policy().policy().batch()) *
+                PolicyCostFactor(spec.train_policy().policy().backbone(), input.width,
+                                 input.height);
       break;
     case proto::EVALUATE:
       w.unit = "episode step";
+      // Rendering scales with the pixels, the policy with its backbone too: a third of a small
+      // net's step is the renderer (docs/benchmarks.md).
       w.units = static_cast<double>(spec.evaluate().routes()) * spec.evaluate().weathers_size() *
-                StepsPerEpisode(spec.evaluate().density());
+                StepsPerEpisode(spec.evaluate().density()) *
+                (PixelFactor(input.width, input.height) / 3.0 +
+                 2.0 * PolicyCostFactor(input.backbone, input.width, input.height) / 3.0);
       break;
     case proto::SLEEP:
       w.unit = "ms";
@@ -77,18 +103,62 @@ JobWork WorkOf(const proto::JobSpec& spec, double input_frames) {
 }
 
 std::vector<JobWork> WorkOfPlan(const std::vector<proto::JobSpec>& jobs) {
-  std::unordered_map<std::string, double> frames;  // collect key -> frames of its set
+  // What each job's output carries to the jobs that read it: a collect's frames and image size,
+  // passed on by abstract and train_perception; a policy's backbone.
+  std::unordered_map<std::string, WorkInput> outputs;
   std::vector<JobWork> out;
   out.reserve(jobs.size());
   for (const auto& job : jobs) {
-    double input_frames = 0.0;
+    WorkInput input;
+    bool first = true;
     for (const auto& in : job.input_keys()) {
-      auto it = frames.find(in);
-      if (it != frames.end()) input_frames = std::max(input_frames, it->second);
+      auto it = outputs.find(in);
+      if (it == outputs.end()) continue;
+      // The control set is the largest collect input of an abstract job.
+      if (first || it->second.frames > input.frames) {
+        const std::string backbone = input.backbone;
+        input = it->second;
+        if (!first) input.backbone = backbone;
+      }
+      first = false;
     }
-    // The control set is the largest collect input of an abstract job.
-    if (job.kind() == proto::COLLECT) frames[job.key()] = job.collect().frames();
-    out.push_back(WorkOf(job, input_frames));
+    if (job.kind() == proto::COLLECT) {
+      WorkInput o;
+      o.frames = job.collect().frames();
+      o.width = job.collect().image_width() > 0 ? job.collect().image_width() : 200;
+      o.height = job.collect().image_height() > 0 ? job.collect().image_height() : 88;
+      outputs[job.key()] = o;
+    } else if (job.kind() == proto::TRAIN_POLICY) {
+      WorkInput o = input;
+      o.backbone = job.train_policy().policy().backbone().empty()
+                       ? "resnet_small"
+                       : job.train_policy().policy().backbone();
+      outputs[job.key()] = o;
+    } else {
+      outputs[job.key()] = input;
+    }
+    out.push_back(WorkOf(job, input));
+  }
+  return out;
+}
+
+std::vector<std::string> PolicyConfigurations(const std::vector<proto::JobSpec>& jobs) {
+  std::unordered_map<std::string, std::pair<int, int>> sizes;  // key -> image size read
+  std::vector<std::string> out;
+  for (const auto& job : jobs) {
+    std::pair<int, int> size = {0, 0};
+    for (const auto& in : job.input_keys()) {
+      auto it = sizes.find(in);
+      if (it != sizes.end()) size = it->second;
+    }
+    if (job.kind() == proto::COLLECT) {
+      size = {job.collect().image_width(), job.collect().image_height()};
+    }
+    sizes[job.key()] = size;
+    if (job.kind() != proto::TRAIN_POLICY) continue;
+    const std::string c =
+        Configuration(job.train_policy().policy().backbone(), size.first, size.second);
+    if (std::find(out.begin(), out.end(), c) == out.end()) out.push_back(c);
   }
   return out;
 }
@@ -99,17 +169,18 @@ Rate StaticRate(const std::string& kind) {
       {"collect",
        {1.0e-3,
         "estimate: 3 cameras at bench render's ~3,490 frames/s plus simulation and shard "
-        "writing"}},
+        "writing (per 100x44 frame)"}},
       {"train_perception",
-       {5.4e-3, "estimate: twice the policy's 2.7 ms per sample (a segmentation decoder)"}},
+       {3.0e-3, "estimate: quick-study runs trained ~330 samples/s at 100x44 on one thread"}},
       {"abstract",
-       {3.3e-3, "estimate: 3 cameras x ~1.1 ms per image of batched inference"}},
+       {1.3e-3, "estimate: quick-study runs labelled 72,000 frames at 100x44 in 64-114 s"}},
       {"train_policy",
-       {2.7e-3,
-        "estimate: small CILRS ResNet, 369 samples/s at 200x88 on one thread (python3-torch, "
-        "micro-batches, channels_last)"}},
+       {1.8e-3,
+        "estimate: small CILRS ResNet (resnet_small) at 100x44, ~550 samples/s on one thread "
+        "(bench train, quick study); x23 for resnet18, x46 for resnet34, x pixels / (100x44)"}},
       {"evaluate",
-       {1.4e-3, "estimate: 0.3 ms render + 1.1 ms batched small CILRS inference per step"}},
+       {0.6e-3, "estimate: ~1,700 batched steps/s (bench eval, resnet_small 100x44; render a "
+                "third, the policy two thirds, scaled by pixels and backbone)"}},
       {"sleep", {1.0e-3, "exact: the job sleeps its ms"}},
       {"hash_chain", {4.0e-7, "estimate: one SHA-256 of 32 bytes per hash"}},
       {"noop", {2.0e-4, "estimate: one round trip through the coordinator"}},
@@ -125,7 +196,8 @@ double EstimateSeconds(const JobWork& work) {
   return work.units * StaticRate(work.kind).seconds_per_unit;
 }
 
-Result<std::map<std::string, Rate>> MeasuredRates(results::Db& db) {
+Result<std::map<std::string, Rate>> MeasuredRates(results::Db& db,
+                                                  std::vector<std::string>* configurations) {
   // Every spec of the file (abstract jobs need their input's frames), in plan order.
   VABS_ASSIGN_OR_RETURN(
       results::Statement q,
@@ -145,6 +217,7 @@ Result<std::map<std::string, Rate>> MeasuredRates(results::Db& db) {
     ran.emplace_back(q.ColumnInt(1) != 0, q.ColumnDouble(2));
   }
   const std::vector<JobWork> work = WorkOfPlan(specs);
+  if (configurations != nullptr) *configurations = PolicyConfigurations(specs);
   std::map<std::string, std::pair<double, double>> sums;  // kind -> (seconds, units)
   std::map<std::string, int> jobs;
   for (size_t i = 0; i < specs.size(); ++i) {

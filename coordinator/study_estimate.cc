@@ -108,8 +108,10 @@ double SimulateMakespan(const std::vector<proto::JobSpec>& jobs,
 }
 
 PlanEstimate EstimatePlan(const proto::StudySpec& spec, const std::map<std::string, Rate>& measured,
-                          int workers) {
+                          int workers, int threads,
+                          const std::vector<std::string>& measured_configurations) {
   PlanEstimate plan;
+  plan.threads = std::max(1, threads);
   plan.study = spec.name();
   plan.synthetic = spec.has_synthetic();
   plan.adaptive_seeds = spec.has_seeds();
@@ -117,6 +119,24 @@ PlanEstimate EstimatePlan(const proto::StudySpec& spec, const std::map<std::stri
   real.clear_synthetic();
   const std::vector<proto::JobSpec> jobs = PlanStudy(real);
   Accumulate(jobs, measured, &plan.kinds, false);
+  plan.configurations = PolicyConfigurations(jobs);
+  if (measured.count("train_policy") > 0 && !measured_configurations.empty()) {
+    for (const std::string& c : plan.configurations) {
+      if (std::find(measured_configurations.begin(), measured_configurations.end(), c) !=
+          measured_configurations.end()) {
+        continue;
+      }
+      std::string from;
+      for (const auto& m : measured_configurations) from += (from.empty() ? "" : ", ") + m;
+      plan.warnings.push_back("--from measured policies of " + from + "; this study trains " + c +
+                              ": its rate is scaled by pixels and backbone, an estimate; a short "
+                              "run of " + c + " measures it");
+    }
+  }
+  for (const auto& k : plan.kinds) {
+    if (k.kind != "train_policy") continue;
+    plan.gpu_days_policy_training = k.units * kFlopsPerSmallSample / kAssumedGpuFlops / 86400.0;
+  }
   if (plan.adaptive_seeds) {
     // The same study with every variant at seeds.max.
     proto::StudySpec grown = real;
@@ -148,12 +168,24 @@ PlanEstimate EstimatePlan(const proto::StudySpec& spec, const std::map<std::stri
     plan.jobs_at_max_seeds += k.jobs_at_max_seeds;
     plan.cpu_hours_at_max_seeds += k.cpu_hours_at_max_seeds;
   }
+  // With T threads per worker a job runs ThreadSpeedup(T) times faster on T cores.
+  const double speedup = ThreadSpeedup(plan.threads);
+  if (plan.threads > 1) {
+    const double core_factor = plan.threads / speedup;
+    for (auto& k : plan.kinds) {
+      k.cpu_hours *= core_factor;
+      k.cpu_hours_at_max_seeds *= core_factor;
+    }
+    plan.cpu_hours *= core_factor;
+    plan.cpu_hours_at_max_seeds *= core_factor;
+  }
   if (workers > 0) {
     std::vector<double> seconds;
     for (const JobWork& w : WorkOfPlan(jobs)) {
       auto m = measured.find(w.kind);
       seconds.push_back(w.units *
-                        (m != measured.end() ? m->second : StaticRate(w.kind)).seconds_per_unit);
+                        (m != measured.end() ? m->second : StaticRate(w.kind)).seconds_per_unit /
+                        speedup);
     }
     ScheduleEstimate s;
     s.workers = workers;
@@ -161,7 +193,7 @@ PlanEstimate EstimatePlan(const proto::StudySpec& spec, const std::map<std::stri
     const std::vector<double> remaining = RemainingPathSeconds(
         seconds, [&](size_t i) -> const std::vector<uint32_t>& { return dependents[i]; });
     for (double r : remaining) s.critical_path_h = std::max(s.critical_path_h, r / 3600.0);
-    s.lower_bound_h = std::max(plan.cpu_hours / workers, s.critical_path_h);
+    s.lower_bound_h = std::max(plan.cpu_hours / plan.threads / workers, s.critical_path_h);
     s.makespan_h = SimulateMakespan(jobs, seconds, workers, true) / 3600.0;
     s.fifo_makespan_h = SimulateMakespan(jobs, seconds, workers, false) / 3600.0;
     plan.schedule = s;
@@ -197,11 +229,39 @@ std::string FormatPlanEstimate(const PlanEstimate& plan) {
   if (plan.schedule) {
     const ScheduleEstimate& s = *plan.schedule;
     std::snprintf(line, sizeof line,
-                  "  on %d one-thread workers: makespan %.2f h by critical path (plan order "
+                  "  on %d workers of %d thread%s: makespan %.2f h by critical path (plan order "
                   "%.2f h), lower bound %.2f h (critical path %.2f h)\n",
-                  s.workers, s.makespan_h, s.fifo_makespan_h, s.lower_bound_h, s.critical_path_h);
+                  s.workers, plan.threads, plan.threads == 1 ? "" : "s", s.makespan_h,
+                  s.fifo_makespan_h, s.lower_bound_h, s.critical_path_h);
     out << line;
   }
+  std::string configs;
+  for (const auto& c : plan.configurations) configs += (configs.empty() ? "" : ", ") + c;
+  if (!configs.empty()) out << "  policies: " << configs << "\n";
+  if (plan.cpu_hours > 24 * 365 / 12.0) {
+    std::snprintf(line, sizeof line, "  = %.1f CPU-years (%.0f CPU-days)\n",
+                  plan.cpu_hours / (24 * 365), plan.cpu_hours / 24);
+    out << line;
+  }
+  if (plan.gpu_days_policy_training > 0) {
+    std::snprintf(line, sizeof line,
+                  "  GPU, not measured (no GPU here): assuming %.0f TFLOP/s sustained, training "
+                  "the policies takes about %.2f GPU-days on one GPU (%.2g GFLOP per unit, one "
+                  "resnet_small sample at 100x44); collection, rendering and evaluation stay CPU "
+                  "work\n",
+                  kAssumedGpuFlops / 1e12, plan.gpu_days_policy_training,
+                  kFlopsPerSmallSample / 1e9);
+    out << line;
+  }
+  // A one-machine user: two cores, one thread each.
+  if (plan.cpu_hours / 2 > 24) {
+    std::snprintf(line, sizeof line,
+                  "  on one 2-core machine this is %.0f days: run studies/quick.textproto "
+                  "(about 20 minutes) or cut routes, seeds, iterations and resolution\n",
+                  plan.cpu_hours / 2 / 24);
+    out << line;
+  }
+  for (const auto& w : plan.warnings) out << "  warning: " << w << "\n";
   return out.str();
 }
 
@@ -229,6 +289,11 @@ nlohmann::json PlanEstimateJson(const PlanEstimate& plan) {
   }
   return {{"study", plan.study},
           {"schedule", schedule},
+          {"threads", plan.threads},
+          {"configurations", plan.configurations},
+          {"warnings", plan.warnings},
+          {"gpu_days_policy_training_estimate", plan.gpu_days_policy_training},
+          {"assumed_gpu_flops", kAssumedGpuFlops},
           {"synthetic", plan.synthetic},
           {"adaptive_seeds", plan.adaptive_seeds},
           {"kinds", kinds},

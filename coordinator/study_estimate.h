@@ -45,13 +45,29 @@ struct PlanEstimate {
   int64_t jobs = 0, jobs_at_max_seeds = 0;
   double cpu_hours = 0.0, cpu_hours_at_max_seeds = 0.0;
   std::optional<ScheduleEstimate> schedule;  // with workers > 0
+  int threads = 1;                           // torch threads of each worker
+  std::vector<std::string> configurations;   // the policy configurations it trains
+  std::vector<std::string> warnings;         // e.g. rates measured on another configuration
+  // Training the policies on one GPU, assuming kAssumedGpuFlops sustained (no GPU here to
+  // measure one): an estimate, said as one.
+  double gpu_days_policy_training = 0.0;
 };
+
+// The GPU the estimate assumes: 10 TFLOP/s of fp32 sustained on a CILRS training step.
+inline constexpr double kAssumedGpuFlops = 10e12;
+// One resnet_small sample at 100x44, forward and backward: 77.8 GFLOP/s at 580 samples/s
+// (`vabs bench train`, one thread).
+inline constexpr double kFlopsPerSmallSample = 0.134e9;
 
 // Estimates the real kinds' jobs of `spec` (its synthetic substitution, if any, left out).
 // `measured` rates (MeasuredRates) take precedence over the static ones.
 // With workers > 0 also simulates the schedule on that many one-thread workers.
+// `threads`: torch threads per worker (ThreadSpeedup); `measured_configurations`: the policy
+// configurations the measured rates come from (a warning when the plan trains another).
 PlanEstimate EstimatePlan(const proto::StudySpec& spec,
-                          const std::map<std::string, Rate>& measured = {}, int workers = 0);
+                          const std::map<std::string, Rate>& measured = {}, int workers = 0,
+                          int threads = 1,
+                          const std::vector<std::string>& measured_configurations = {});
 
 // List scheduling of jobs (inputs before dependents, `seconds` each) on `workers` workers;
 // by longest remaining path when `critical_path`, else in plan order. Returns the makespan.

@@ -107,12 +107,24 @@ TEST(CostModel, WorkAndStaticRates) {
   EXPECT_EQ(w.kind, "evaluate");
   EXPECT_EQ(w.unit, "episode step");
   EXPECT_DOUBLE_EQ(w.units, 25 * 2 * 1922.0);
-  EXPECT_NEAR(EstimateSeconds(w), 25 * 2 * 1922.0 * 1.4e-3, 1e-9);
+  EXPECT_NEAR(EstimateSeconds(w), 25 * 2 * 1922.0 * 0.6e-3, 1e-9);
+  // A ResNet-18 policy at 200x88: the render a third at 4x the pixels, the policy two thirds
+  // at 4 x 23.
+  WorkInput big;
+  big.width = 200;
+  big.height = 88;
+  big.backbone = "resnet18";
+  EXPECT_NEAR(WorkOf(eval, big).units, 25 * 2 * 1922.0 * (4.0 / 3 + 2.0 * 92 / 3), 1e-6);
   proto::JobSpec train;
   train.set_kind(proto::TRAIN_POLICY);
   train.mutable_train_policy()->mutable_policy()->set_iterations(5000);
   train.mutable_train_policy()->mutable_policy()->set_batch(120);
   EXPECT_DOUBLE_EQ(WorkOf(train).units, 600000.0);
+  train.mutable_train_policy()->mutable_policy()->set_backbone("resnet18");
+  EXPECT_DOUBLE_EQ(WorkOf(train, big).units, 600000.0 * 92);
+  EXPECT_DOUBLE_EQ(PolicyCostFactor("resnet34", 100, 44), 46.0);
+  EXPECT_DOUBLE_EQ(ThreadSpeedup(1), 1.0);
+  EXPECT_DOUBLE_EQ(ThreadSpeedup(2), 1.43);
   for (const auto& kind : {"collect", "train_perception", "abstract", "train_policy", "evaluate"}) {
     const Rate r = StaticRate(kind);
     EXPECT_GT(r.seconds_per_unit, 0) << kind;

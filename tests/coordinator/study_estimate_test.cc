@@ -43,18 +43,19 @@ TEST(PlanEstimate, JobsAndHoursPerKind) {
   EXPECT_EQ(kinds, (std::vector<std::string>{"collect", "train_perception", "abstract",
                                              "train_policy", "evaluate"}));
   EXPECT_EQ(Kind(plan, "collect").jobs, 2);
-  EXPECT_DOUBLE_EQ(Kind(plan, "collect").units, 2400);
+  // Work in units of resnet_small at 100x44: the spec's 200x88 counts 4 a frame or sample.
+  EXPECT_DOUBLE_EQ(Kind(plan, "collect").units, 2400 * 4);
   EXPECT_EQ(Kind(plan, "abstract").jobs, 1);
-  EXPECT_DOUBLE_EQ(Kind(plan, "abstract").units, 2000);  // the control set's frames
+  EXPECT_DOUBLE_EQ(Kind(plan, "abstract").units, 2000 * 4);  // the control set's frames
   const KindEstimate& train = Kind(plan, "train_policy");
   EXPECT_EQ(train.jobs, 6);
-  EXPECT_DOUBLE_EQ(train.units, 6 * 1000 * 100.0);
-  EXPECT_NEAR(train.cpu_hours, 6e5 * 2.7e-3 / 3600, 1e-12);
+  EXPECT_DOUBLE_EQ(train.units, 6 * 1000 * 100.0 * 4);
+  EXPECT_NEAR(train.cpu_hours, 2.4e6 * 1.8e-3 / 3600, 1e-12);
   EXPECT_FALSE(train.rate.measured);
   // 2 variants x 3 seeds x 2 densities; 25 routes x 2 weathers x (865 + 1922) / 2 steps.
   const KindEstimate& eval = Kind(plan, "evaluate");
   EXPECT_EQ(eval.jobs, 12);
-  EXPECT_DOUBLE_EQ(eval.units, 6 * 50 * (865.0 + 1922.0));
+  EXPECT_DOUBLE_EQ(eval.units, 6 * 50 * (865.0 + 1922.0) * 4);
   EXPECT_EQ(plan.jobs, 2 + 1 + 1 + 6 + 12);
   double hours = 0;
   for (const auto& k : plan.kinds) hours += k.cpu_hours;
@@ -71,7 +72,7 @@ TEST(PlanEstimate, MeasuredRatesAndAdaptiveSeeds) {
       EstimatePlan(Spec("seeds { min: 3 max: 5 ci95_below: 5 }"), measured);
   const KindEstimate& train = Kind(plan, "train_policy");
   EXPECT_TRUE(train.rate.measured);
-  EXPECT_NEAR(train.cpu_hours, 6e5 * 1e-3 / 3600, 1e-12);
+  EXPECT_NEAR(train.cpu_hours, 2.4e6 * 1e-3 / 3600, 1e-12);
   EXPECT_TRUE(plan.adaptive_seeds);
   EXPECT_EQ(train.jobs, 6);               // 1..3 at first
   EXPECT_EQ(train.jobs_at_max_seeds, 10);  // 5 seeds in both variants
@@ -145,11 +146,41 @@ TEST(MeasuredRates, SecondsPerUnitOfJobsThatRan) {
   }
   auto rates = MeasuredRates(**db);
   ASSERT_TRUE(rates.ok()) << rates.status().ToString();
-  EXPECT_DOUBLE_EQ(rates->at("collect").seconds_per_unit, 2.0 / 1000);  // imported one left out
-  EXPECT_DOUBLE_EQ(rates->at("abstract").seconds_per_unit, 3.0 / 1000);
+  // Per unit of 100x44 (the specs' 0 x 0 is the 200x88 crop: 4 units a frame).
+  EXPECT_DOUBLE_EQ(rates->at("collect").seconds_per_unit, 2.0 / 4000);  // imported one left out
+  EXPECT_DOUBLE_EQ(rates->at("abstract").seconds_per_unit, 3.0 / 4000);
   EXPECT_TRUE(rates->at("collect").measured);
   EXPECT_NE(rates->at("collect").source.find("measured: 1 jobs"), std::string::npos);
   EXPECT_EQ(rates->count("evaluate"), 0u);
+}
+
+// The estimate follows the backbone, the resolution and the threads, and says when --from's
+// rates were measured on another policy configuration.
+TEST(PlanEstimate, ScalesWithBackboneResolutionAndThreads) {
+  proto::StudySpec small = Spec("training_seeds: [1, 2, 3]");
+  small.mutable_collect()->set_image_width(100);
+  small.mutable_collect()->set_image_height(44);
+  proto::StudySpec big = Spec("training_seeds: [1, 2, 3]");
+  big.mutable_policy()->set_backbone("resnet18");  // at the spec's 200x88
+  const PlanEstimate a = EstimatePlan(small), b = EstimatePlan(big);
+  EXPECT_EQ(a.configurations, std::vector<std::string>{"resnet_small 100x44"});
+  EXPECT_EQ(b.configurations, std::vector<std::string>{"resnet18 200x88"});
+  EXPECT_NEAR(Kind(b, "train_policy").cpu_hours / Kind(a, "train_policy").cpu_hours, 92.0, 1e-9);
+  EXPECT_GT(b.gpu_days_policy_training, a.gpu_days_policy_training);
+  const std::string text = FormatPlanEstimate(b);
+  EXPECT_NE(text.find("GPU, not measured (no GPU here)"), std::string::npos) << text;
+  EXPECT_NE(text.find("policies: resnet18 200x88"), std::string::npos) << text;
+  // Rates measured on the small net: the ResNet-18 plan is warned, the small one is not.
+  const std::map<std::string, Rate> measured = {{"train_policy", {2e-3, "measured: 3 jobs", true}}};
+  const PlanEstimate warned = EstimatePlan(big, measured, 0, 1, {"resnet_small 100x44"});
+  ASSERT_EQ(warned.warnings.size(), 1u);
+  EXPECT_NE(warned.warnings[0].find("this study trains resnet18 200x88"), std::string::npos)
+      << warned.warnings[0];
+  EXPECT_TRUE(EstimatePlan(small, measured, 0, 1, {"resnet_small 100x44"}).warnings.empty());
+  // Two threads per worker: each job 1.43x faster, on twice the cores.
+  const PlanEstimate one = EstimatePlan(small, {}, 2, 1), two = EstimatePlan(small, {}, 2, 2);
+  EXPECT_NEAR(two.schedule->makespan_h, one.schedule->makespan_h / 1.43, 1e-9);
+  EXPECT_NEAR(two.cpu_hours, one.cpu_hours * 2 / 1.43, 1e-9);
 }
 
 }  // namespace
