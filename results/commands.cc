@@ -58,7 +58,11 @@ int RunReportCommand(int argc, char** argv) {
   std::string db_path, format = "md", html_path;
   bool json_lines = false, upgrade = false;
   std::vector<std::string> compare;
+  std::string other_path;
   app.add_option("db", db_path, "study file (SQLite)")->required();
+  app.add_option("other", other_path,
+                 "a second study file: compare every variant both files hold, this file's "
+                 "seeds against the other's (difference of means, Welch and bootstrap 95% CI)");
   auto* format_option = app.add_option("--format", format, "md | latex | csv")
                             ->check(CLI::IsMember({"md", "latex", "csv"}));
   // --json is a format of its own: asking for two is refused rather than one ignored.
@@ -87,8 +91,20 @@ int RunReportCommand(int argc, char** argv) {
   }
   auto db = OpenStudyForReading(db_path);
   if (!db.ok()) return Fail("report", db.status());
-  auto report = compare.empty() ? BuildReport(**db)
-                                : BuildComparisonReport(**db, compare[0], compare[1]);
+  std::unique_ptr<Db> other;
+  if (!other_path.empty()) {
+    if (!compare.empty()) {
+      return Fail("report", Status::InvalidArgument(
+                                "--compare takes variants of one file; with two files every "
+                                "shared variant is compared, so drop --compare or the second file"));
+    }
+    auto o = OpenStudyForReading(other_path);
+    if (!o.ok()) return Fail("report", o.status());
+    other = std::move(o).value();
+  }
+  auto report = other ? BuildFilesComparisonReport(**db, *other, db_path, other_path)
+                : compare.empty() ? BuildReport(**db)
+                                  : BuildComparisonReport(**db, compare[0], compare[1]);
   if (!report.ok()) return Fail("report", report.status().WithContext(db_path));
 
   if (json_lines) {

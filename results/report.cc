@@ -1030,6 +1030,34 @@ Result<Report> BuildComparisonReport(Db& db, const std::string& a, const std::st
   return report;
 }
 
+Result<Report> BuildFilesComparisonReport(Db& a, Db& b, const std::string& label_a,
+                                          const std::string& label_b) {
+  VABS_RETURN_IF_ERROR(RegisterStatisticsFunctions(a));
+  VABS_RETURN_IF_ERROR(RegisterStatisticsFunctions(b));
+  VABS_ASSIGN_OR_RETURN(std::vector<std::string> variants_a, VariantOrder(a));
+  VABS_ASSIGN_OR_RETURN(std::vector<std::string> variants_b, VariantOrder(b));
+  VABS_ASSIGN_OR_RETURN(auto values_a, ReadSeedValues(a));
+  VABS_ASSIGN_OR_RETURN(auto values_b, ReadSeedValues(b));
+  Report report;
+  report.study = label_a + " against " + label_b;
+  for (const std::string& v : variants_a) {
+    if (std::find(variants_b.begin(), variants_b.end(), v) == variants_b.end()) continue;
+    // The same variant name in two files: one side each, named by its file.
+    const std::string name_a = v + " (" + label_a + ")", name_b = v + " (" + label_b + ")";
+    std::map<std::string, SeedValues> both = {{name_a, values_a[v]}, {name_b, values_b[v]}};
+    report.tables.push_back(ComparisonTable(name_a, name_b, both));
+  }
+  if (report.tables.empty()) {
+    std::string names_a, names_b;
+    for (const auto& v : variants_a) names_a += (names_a.empty() ? "" : ", ") + v;
+    for (const auto& v : variants_b) names_b += (names_b.empty() ? "" : ", ") + v;
+    return Status::NotFound("no variant is in both " + label_a + " (" + names_a + ") and " +
+                            label_b + " (" + names_b + "); compare files of studies that share "
+                            "variant names");
+  }
+  return report;
+}
+
 std::string RenderMarkdown(const Report& report) {
   std::ostringstream out;
   out << "# Study " << (report.study.empty() ? "(unnamed)" : report.study) << "\n";

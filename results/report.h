@@ -67,6 +67,11 @@ Result<Report> BuildReport(Db& db);
 // (results/statistics.h). NotFound naming the study's variants if one is not in the file;
 // InvalidArgument if a == b.
 Result<Report> BuildComparisonReport(Db& db, const std::string& a, const std::string& b);
+// Two study files side by side: for every variant name both hold, the comparison of its seeds
+// in `a` against its seeds in `b` (labelled by `label_a` / `label_b`, e.g. the file names).
+// NotFound when they share no variant.
+Result<Report> BuildFilesComparisonReport(Db& a, Db& b, const std::string& label_a,
+                                          const std::string& label_b);
 
 std::string RenderMarkdown(const Report& report);
 std::string RenderLatex(const Report& report);

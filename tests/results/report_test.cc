@@ -287,6 +287,37 @@ TEST(Report, CompareTwoVariants) {
             std::string::npos);
 }
 
+// Two study files: every variant both hold, this file's seeds against the other's. The full
+// fixture against one with only 3 CILRS seeds: only cilrs is shared with seeds on both sides.
+TEST(Report, CompareTwoFiles) {
+  auto full = Db::Open(":memory:"), part = Db::Open(":memory:");
+  ASSERT_TRUE(full.ok() && part.ok());
+  ASSERT_TRUE(testing::WriteFixtureStudy(**full).ok());
+  ASSERT_TRUE(testing::WriteFixtureStudy(**part, 3).ok());
+  auto report = BuildFilesComparisonReport(**full, **part, "a.db", "b.db");
+  ASSERT_TRUE(report.ok()) << report.status().ToString();
+  bool cilrs = false;
+  for (const Table& t : report->tables) {
+    EXPECT_EQ(t.id, "comparison");
+    if (t.title.find("cilrs (a.db) - cilrs (b.db)") == std::string::npos) continue;
+    cilrs = true;
+    ASSERT_FALSE(t.records.empty());
+    const json& empty = t.records[0];
+    EXPECT_EQ(empty["density"], "empty");
+    // CILRS E seeds 26, 44, 42, 48, 46 (mean 41.2) against the first three (mean 37.33).
+    EXPECT_NEAR(empty["diff"].get<double>(), 41.2 - (26.0 + 44 + 42) / 3, 1e-9);
+  }
+  EXPECT_TRUE(cilrs) << RenderMarkdown(*report);
+  // A file against itself: every difference is 0.
+  auto same = BuildFilesComparisonReport(**full, **full, "a.db", "a.db");
+  ASSERT_TRUE(same.ok());
+  for (const Table& t : same->tables) {
+    for (const json& r : t.records) {
+      if (!r["diff"].is_null()) EXPECT_NEAR(r["diff"].get<double>(), 0.0, 1e-9) << t.title;
+    }
+  }
+}
+
 TEST(Report, CompareNamesTheVariantsOnAMistake) {
   auto db = Db::Open(":memory:");
   ASSERT_TRUE(db.ok());
