@@ -60,7 +60,7 @@ int RunDriveCommand(int argc, char** argv) {
   app.add_option("--density", density_name, "empty, regular or dense")->capture_default_str();
   app.add_option("--route", route, "NoCrash route 0..24")->check(CLI::Range(0, 24))->capture_default_str();
   app.add_option("--seed", seed, "evaluation seed (traffic, lights)")->capture_default_str();
-  app.add_option("--out", out, "output video (.avi, MJPEG)")->capture_default_str();
+  app.add_option("--out", out, "output video (.avi, MJPEG)")->required();
   app.add_option("--scale", scale, "upscale factor of the video")->check(CLI::Range(1, 8))->capture_default_str();
   app.add_option("--threads", threads, "torch threads")->check(CLI::Range(1, 256))->capture_default_str();
   app.add_flag("--json", json_flag, "(the summary is always one JSON line)");

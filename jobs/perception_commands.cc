@@ -71,7 +71,7 @@ int RunShow(int argc, char** argv) {
   app.add_option("--seed", seed, "episode seed of the frame set");
   app.add_option("--scale", scale, "upscale factor (nearest neighbour)")->check(CLI::Range(1, 16));
   app.add_option("--threads", threads, "torch threads")->check(CLI::Range(1, 256));
-  app.add_option("--out", out_path, "output PNG");
+  app.add_option("--out", out_path, "output PNG")->required();
   app.add_flag("--json", json, "print one JSON line: per-frame pixel agreement and boxes");
   CLI11_PARSE(app, argc, argv);
   if (frames < 1 || frames > 64 || skip < 0 || scale < 1 || scale > 16) {

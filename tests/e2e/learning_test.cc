@@ -1,7 +1,7 @@
 // The learning jobs end to end with real data: a tiny study through `vabs local`
 // (collect → train_perception → abstract → train_policy → evaluate at 64×32), then the SQLite
-// rows and the stored abstraction checked. While train_perception is not built, the Standard
-// variant's chain fails deterministically and the test checks the privileged chain only.
+// rows and the stored abstraction checked: the privileged and the Standard chains, the
+// perception metrics per weather, camera and class, and the cross-perception row.
 #include <gtest/gtest.h>
 
 #include <map>
@@ -19,7 +19,7 @@ constexpr char kStudy[] = R"(name: "tiny-learning"
 seed: 11
 collect { town: "Town01" weathers: [1, 8] control_frames: 90 perception_images: 24
           image_width: 64 image_height: 32 }
-evaluate { town: "Town02" weathers: [10] routes: 1 repetitions: 1 }
+evaluate { town: "Town02" weathers: [10] routes: 1 repetitions: 1 cross_perception: true }
 densities: [EMPTY]
 training_seeds: [1]
 policy { backbone: "resnet_small" iterations: 4 batch: 8 learning_rate: 2e-4 }
@@ -129,13 +129,6 @@ TEST(Learning, TinyStudyRunsTheRealJobsThroughVabsLocal) {
 
   const Job* train = Find(jobs, "train_perception", "std6");
   ASSERT_NE(train, nullptr);
-  if (train->state == "failed" && train->error.find("not built yet") != std::string::npos) {
-    // The failure must be deterministic and block its dependents, not loop.
-    EXPECT_EQ(rc, 1);
-    EXPECT_EQ(Find(jobs, "abstract", "std6")->state, "failed");
-    GTEST_SKIP() << "train_perception is not built yet: checked collect → abstract → "
-                    "train_policy → evaluate for the privileged variant only";
-  }
   EXPECT_EQ(rc, 0) << local.err();
   EXPECT_EQ(train->state, "done") << train->error;
   EXPECT_EQ(Find(jobs, "abstract", "std6")->state, "done");
@@ -143,6 +136,25 @@ TEST(Learning, TinyStudyRunsTheRealJobsThroughVabsLocal) {
   EXPECT_GE(Count(**db, "SELECT count(*) FROM perception_metrics WHERE variant = 'std6'"
                        " AND name LIKE '%/miou' AND value BETWEEN 0 AND 1"),
             1);
+  // Per weather and per camera on the held-out sets; per class on the control set (abstract).
+  EXPECT_GE(Count(**db, "SELECT count(*) FROM perception_metrics WHERE variant = 'std6'"
+                       " AND name = 'town02_test/weather10/iou/road'"),
+            1);
+  EXPECT_GE(Count(**db, "SELECT count(*) FROM perception_metrics WHERE variant = 'std6'"
+                       " AND name = 'town02_test/camera_left/iou/road'"),
+            1);
+  EXPECT_EQ(Count(**db, "SELECT count(*) FROM perception_metrics m JOIN jobs j"
+                       " ON j.key = m.job_key WHERE j.stage = 'abstract' AND m.variant = 'std6'"
+                       " AND m.name = 'control/iou/road' AND m.value BETWEEN 0 AND 1"),
+            1);
+  // Cross perception: the priv6 policy drove on std6's perception, its own row.
+  const Job* cross = Find(jobs, "evaluate", "priv6 on std6");
+  ASSERT_NE(cross, nullptr);
+  EXPECT_EQ(cross->state, "done") << cross->error;
+  EXPECT_EQ(Count(**db, "SELECT count(*) FROM episodes WHERE variant = 'priv6 on std6'"), 1);
+  EXPECT_EQ(Count(**db, "SELECT count(*) FROM job_inputs i JOIN jobs j ON j.key = i.job_key"
+                       " WHERE j.variant = 'priv6 on std6'"),
+            2);
 }
 
 }  // namespace
