@@ -25,23 +25,26 @@ struct CarlaPreset {
 
 // CARLA 0.9.5's presets (cloudiness, precipitation, precipitation deposits, sun altitude);
 // Default is CloudyNoon's light at CARLA 0.8's default cloud.
+// clang-format off
 constexpr CarlaPreset kPresets[kNumWeathers] = {
-    {0, "Default", 30, 0, 0, 75},
-    {1, "ClearNoon", 15, 0, 0, 75},
-    {2, "CloudyNoon", 80, 0, 0, 75},
-    {3, "WetNoon", 20, 0, 50, 75},
-    {4, "WetCloudyNoon", 80, 0, 50, 75},
-    {5, "MidRainyNoon", 80, 30, 50, 75},
-    {6, "HardRainNoon", 90, 60, 100, 75},
-    {7, "SoftRainNoon", 70, 15, 50, 75},
-    {8, "ClearSunset", 15, 0, 0, 15},
-    {9, "CloudySunset", 80, 0, 0, 15},
-    {10, "WetSunset", 20, 0, 50, 15},
-    {11, "WetCloudySunset", 80, 0, 50, 15},
-    {12, "MidRainSunset", 80, 30, 50, 15},
-    {13, "HardRainSunset", 80, 60, 100, 15},
-    {14, "SoftRainSunset", 90, 15, 50, 15},
+    // id  name               cloud  rain  deposits  sun
+    {0,  "Default",          30,    0,    0,        75},
+    {1,  "ClearNoon",        15,    0,    0,        75},
+    {2,  "CloudyNoon",       80,    0,    0,        75},
+    {3,  "WetNoon",          20,    0,    50,       75},
+    {4,  "WetCloudyNoon",    80,    0,    50,       75},
+    {5,  "MidRainyNoon",     80,    30,   50,       75},
+    {6,  "HardRainNoon",     90,    60,   100,      75},
+    {7,  "SoftRainNoon",     70,    15,   50,       75},
+    {8,  "ClearSunset",      15,    0,    0,        15},
+    {9,  "CloudySunset",     80,    0,    0,        15},
+    {10, "WetSunset",        20,    0,    50,       15},
+    {11, "WetCloudySunset",  80,    0,    50,       15},
+    {12, "MidRainSunset",    80,    30,   50,       15},
+    {13, "HardRainSunset",   80,    60,   100,      15},
+    {14, "SoftRainSunset",   90,    15,   50,       15},
 };
+// clang-format on
 
 // CARLA's heaviest rain (60 %) is our hardest rain (1.0).
 constexpr float kHardestPrecipitation = 60.0f;

@@ -46,9 +46,8 @@ Status WriteMontage(const std::string& path, int width, int height, int scale) {
       RenderOptions options;
       options.weather = w;
       options.seed = 1;
-      VABS_RETURN_IF_ERROR(
-          renderer.Render(scene, DynamicScene{}, poses.at(0), FrontCamera(width, height), options,
-                          &frame));
+      VABS_RETURN_IF_ERROR(renderer.Render(scene, DynamicScene{}, poses.at(0),
+                                           FrontCamera(width, height), options, &frame));
       cv::Mat rgb(frame.height, frame.width, CV_8UC3, frame.rgb.data()), bgr;
       cv::cvtColor(rgb, bgr, cv::COLOR_RGB2BGR);
       cv::resize(bgr, bgr, cv::Size(), scale, scale, cv::INTER_NEAREST);
@@ -70,7 +69,7 @@ Status WriteMontage(const std::string& path, int width, int height, int scale) {
   cv::Mat out;
   cv::vconcat(rows, out);
   const bool jpeg = path.size() > 4 && (path.substr(path.size() - 4) == ".jpg" ||
-                                         path.substr(path.size() - 5) == ".jpeg");
+                                        path.substr(path.size() - 5) == ".jpeg");
   const std::vector<int> params = jpeg ? std::vector<int>{cv::IMWRITE_JPEG_QUALITY, 80}
                                        : std::vector<int>{cv::IMWRITE_PNG_COMPRESSION, 9};
   if (!cv::imwrite(path, out, params)) {
@@ -97,8 +96,9 @@ int RunSimWeathersCommand(int argc, char** argv) {
       ->check(CLI::Range(1, 25));
   app.add_option("--per-route", per_route, "frames per route (every 4 s of expert driving)")
       ->check(CLI::Range(1, 20));
-  app.add_option("--montage", montage,
-                 "also write a picture (.png or .jpg) of all 15 weathers side by side (both towns, 200x88)");
+  app.add_option(
+      "--montage", montage,
+      "also write a picture (.png or .jpg) of all 15 weathers side by side (both towns, 200x88)");
   app.add_option("--montage-scale", montage_scale, "upscale factor of the montage tiles")
       ->check(CLI::Range(1, 8));
   app.add_flag("--json", json, "one JSON line per (town, size, weather)");
@@ -109,8 +109,8 @@ int RunSimWeathersCommand(int argc, char** argv) {
   for (const std::string& size : sizes) {
     int w = 0, h = 0;
     char rest = 0;
-    if (std::sscanf(size.c_str(), "%dx%d%c", &w, &h, &rest) != 2 || w < 16 || h < 16 ||
-        w > 2048 || h > 2048) {
+    if (std::sscanf(size.c_str(), "%dx%d%c", &w, &h, &rest) != 2 || w < 16 || h < 16 || w > 2048 ||
+        h > 2048) {
       return Fail(Status::InvalidArgument("--sizes " + size +
                                           ": use WIDTHxHEIGHT, each 16..2048, e.g. 100x44"));
     }

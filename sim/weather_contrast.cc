@@ -69,8 +69,10 @@ Result<std::vector<WeatherLook>> MeasureWeathers(const WeatherProbe& probe,
         const uint8_t* c = &frame.rgb[3 * p];
         for (int ch = 0; ch < 3; ++ch) rgb_sum[ch] += c[ch];
         const uint8_t l = frame.labels[p];
-        const int slot = l == label::kRoad ? 0 : l == label::kLaneMarking ? 1
-                         : l == label::kSidewalk ? 2 : -1;
+        const int slot = l == label::kRoad          ? 0
+                         : l == label::kLaneMarking ? 1
+                         : l == label::kSidewalk    ? 2
+                                                    : -1;
         if (slot < 0) continue;
         sum[slot] += Luma(c);
         ++count[slot];

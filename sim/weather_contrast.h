@@ -18,8 +18,8 @@ struct WeatherLook {
   std::string name;
   double sun_elevation_deg = 0;
   double road_luma = 0;
-  double lane_minus_road = 0;      // lane-marking luma − road luma
-  double sidewalk_minus_road = 0;  // sidewalk luma − road luma
+  double lane_minus_road = 0;                 // lane-marking luma − road luma
+  double sidewalk_minus_road = 0;             // sidewalk luma − road luma
   double mean_r = 0, mean_g = 0, mean_b = 0;  // the whole image, 0..255
   int frames = 0;
 };

@@ -9,15 +9,15 @@ namespace {
 // The ranges, chosen to span `vabs sim weathers` (road luma and lane contrast of every
 // weather at the study resolutions) with margin: ClearNoon's frames darkened to the rainy
 // sunsets' exposure, HardRainNoon's brightened to ClearNoon's, noon light warmed to a sunset's.
-constexpr double kExposureMin = 0.45, kExposureMax = 1.6;    // log-uniform gain
-constexpr double kContrastMin = 0.55, kContrastMax = 1.3;    // about mid-grey
-constexpr double kGammaMin = 0.7, kGammaMax = 1.5;           // log-uniform
-constexpr double kTemperature = 0.22;                        // red +t, blue −t, t ∈ ±this
-constexpr double kCast = 0.06;                               // independent gain per channel
-constexpr double kOffset = 12.0 / 255.0;                     // haze / black level
+constexpr double kExposureMin = 0.45, kExposureMax = 1.6;  // log-uniform gain
+constexpr double kContrastMin = 0.55, kContrastMax = 1.3;  // about mid-grey
+constexpr double kGammaMin = 0.7, kGammaMax = 1.5;         // log-uniform
+constexpr double kTemperature = 0.22;                      // red +t, blue −t, t ∈ ±this
+constexpr double kCast = 0.06;                             // independent gain per channel
+constexpr double kOffset = 12.0 / 255.0;                   // haze / black level
 constexpr double kSaturationMin = 0.4, kSaturationMax = 1.5;
-constexpr double kHueMaxDeg = 35.0;                          // rotation about the grey axis
-constexpr double kNoiseShare = 0.5, kNoiseMax = 8.0 / 255.0; // sensor noise std, when drawn
+constexpr double kHueMaxDeg = 35.0;                           // rotation about the grey axis
+constexpr double kNoiseShare = 0.5, kNoiseMax = 8.0 / 255.0;  // sensor noise std, when drawn
 constexpr double kBlurShare = 0.25;
 
 double LogUniform(Rng& rng, double lo, double hi) {

@@ -1,8 +1,8 @@
 // Photometric augmentation that spans the weather table: exposure, contrast, gamma, colour
-// temperature, a colour cast, saturation and hue, sensor noise and blur, drawn per image from a seeded Rng. The
-// test weathers (wet and rainy sunsets: warm light, low sun, a darker, reflective road, rain
-// noise) lie inside what it draws from the train weathers (noon and sunset, dry and rainy), so
-// a network trained on it has seen their look. Torch-free: it writes the float input the
+// temperature, a colour cast, saturation and hue, sensor noise and blur, drawn per image from a
+// seeded Rng. The test weathers (wet and rainy sunsets: warm light, low sun, a darker, reflective
+// road, rain noise) lie inside what it draws from the train weathers (noon and sunset, dry and
+// rainy), so a network trained on it has seen their look. Torch-free: it writes the float input the
 // networks take ([H][W][3], v / 255 − 0.5), for perception training and, as an option, for
 // the RGB policy.
 #pragma once
@@ -21,9 +21,9 @@ struct Photometric {
   // axis, so that a surface's tint is no cue to its class (Town02's reddish pavement is
   // sidewalk, not road).
   std::array<float, 9> colour = {1, 0, 0, 0, 1, 0, 0, 0, 1};
-  bool mix = false;        // colour is not the identity
-  float noise_std = 0;     // in input units (8-bit levels / 255)
-  bool blur = false;       // 3×3 box blur after the colour map
+  bool mix = false;     // colour is not the identity
+  float noise_std = 0;  // in input units (8-bit levels / 255)
+  bool blur = false;    // 3×3 box blur after the colour map
   uint64_t noise_seed = 0;
 };
 

@@ -2,13 +2,14 @@
 // stands out from the road (at least a quarter of ClearNoon's contrast, in both towns and at
 // both study resolutions), sunsets are a low, warm sun in daylight, and `vabs sim weathers`
 // prints one JSON line per (town, size, weather).
+#include "sim/weather.h"
+
 #include <gtest/gtest.h>
 
 #include <string>
 #include <vector>
 
 #include "sim/render_commands.h"
-#include "sim/weather.h"
 #include "sim/weather_contrast.h"
 
 namespace vabs::sim {
@@ -96,8 +97,8 @@ TEST(WeatherTable, DimWeathersAreExposedLongerButStayDarker) {
 }
 
 TEST(WeathersCommand, PrintsOneJsonLinePerTownSizeAndWeather) {
-  const char* argv[] = {"weathers", "--sizes", "64x32", "--routes", "1", "--per-route", "1",
-                        "--json"};
+  const char* argv[] = {"weathers", "--sizes",     "64x32", "--routes",
+                        "1",        "--per-route", "1",     "--json"};
   ::testing::internal::CaptureStdout();
   const int rc = RunSimWeathersCommand(8, const_cast<char**>(argv));
   const std::string out = ::testing::internal::GetCapturedStdout();
