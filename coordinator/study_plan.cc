@@ -457,6 +457,9 @@ class Planner {
         proto::JobSpec job;
         job.set_kind(proto::ABSTRACT);
         *job.mutable_abstract()->mutable_variant() = v;
+        if (NeedsPerception(v)) {
+          job.mutable_abstract()->set_photometric(spec_.perception().augment_control());
+        }
         for (const auto& k : abstract_inputs) job.add_input_keys(k);
         SetLabels(&job, "abstract", v.name());
         abstraction =

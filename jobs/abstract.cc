@@ -14,6 +14,8 @@
 #include "jobs/kinds.h"
 #include "jobs/models/perception.h"
 #include "jobs/models/perception_metrics.h"
+#include "jobs/models/photometric.h"
+#include "shared/rng.h"
 
 namespace vabs::jobs {
 
@@ -64,6 +66,7 @@ Result<proto::JobResult> RunAbstract(const proto::JobSpec& spec, const JobContex
   DatasetWriter writer(out_dir, format);
   const auto table = ClassReduction(classes);
   int64_t done = 0;
+  std::vector<float> scratch;
   // Per-class IoU of the abstraction against the reduced ground truth on the control set itself,
   // pooled and per camera: what the policy will actually train on (not a held-out metric).
   const int k = ClassCount(classes);
@@ -82,6 +85,12 @@ Result<proto::JobResult> RunAbstract(const proto::JobSpec& spec, const JobContex
       for (size_t from = 0; from < samples.size(); from += kChunk) {
         std::vector<const uint8_t*> rgb;
         for (size_t i = from; i < std::min(samples.size(), from + kChunk); ++i) {
+          if (spec.abstract().photometric()) {
+            // One draw per frame, from the job seed and the frame's place in the set.
+            Rng rng(DeriveSeed(spec.seed(), static_cast<uint64_t>(done + i)));
+            AugmentRgb8(DrawPhotometric(rng), reader.format().width, reader.format().height,
+                        &samples[i].rgb, &scratch);
+          }
           rgb.push_back(samples[i].rgb.data());
         }
         std::vector<std::vector<uint8_t>> out;

@@ -133,4 +133,15 @@ void ApplyPhotometric(const Photometric& p, const uint8_t* rgb, int width, int h
   }
 }
 
+void AugmentRgb8(const Photometric& p, int width, int height, std::vector<uint8_t>* rgb,
+                 std::vector<float>* scratch) {
+  const size_t n = static_cast<size_t>(3) * width * height;
+  scratch->resize(2 * n);
+  float* out = scratch->data();
+  ApplyPhotometric(p, rgb->data(), width, height, /*flip=*/false, out, out + n);
+  for (size_t i = 0; i < n; ++i) {
+    (*rgb)[i] = static_cast<uint8_t>(std::clamp((out[i] + 0.5f) * 255.0f + 0.5f, 0.0f, 255.0f));
+  }
+}
+
 }  // namespace vabs::jobs

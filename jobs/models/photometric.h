@@ -9,6 +9,7 @@
 
 #include <array>
 #include <cstdint>
+#include <vector>
 
 #include "shared/rng.h"
 
@@ -36,5 +37,10 @@ Photometric DrawPhotometric(Rng& rng);
 // floats). `flip` mirrors it left to right. `scratch` holds 3·W·H floats when blurring.
 void ApplyPhotometric(const Photometric& p, const uint8_t* rgb, int width, int height, bool flip,
                       float* out, float* scratch);
+
+// The augmented image back in 8 bits, in place ([H][W][3]); `scratch` is resized as needed.
+// Flips are not applied (labels and controls stay as they are).
+void AugmentRgb8(const Photometric& p, int width, int height, std::vector<uint8_t>* rgb,
+                 std::vector<float>* scratch);
 
 }  // namespace vabs::jobs

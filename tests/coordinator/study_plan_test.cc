@@ -297,5 +297,33 @@ TEST(StudyPlan, SpecsThatWouldFailInAJobStopAtTheSpec) {
   EXPECT_TRUE(ParseStudySpec(ok, "s.textproto").ok()) << ParseStudySpec(ok, "s.textproto").status().message();
 }
 
+// perception { augment_control }: the Standard and Hybrid abstract jobs label augmented frames;
+// the privileged one has nothing to augment. Off, the keys are those of a spec without it.
+TEST(StudyPlan, AugmentControlReachesThePerceptionVariantsAbstractJobs) {
+  std::string text =
+      "name: \"x\"\nseed: 1\n"
+      "collect { town: \"Town01\" weathers: [1] control_frames: 10 perception_images: 8 }\n"
+      "evaluate { town: \"Town02\" weathers: [10] routes: 2 repetitions: 1 }\n"
+      "densities: [EMPTY]\ntraining_seeds: [1]\npolicy { iterations: 1 batch: 1 }\n"
+      "perception { iterations: 1 augment_control: true }\n"
+      "variant { name: \"priv6\" privileged { classes: SIX } }\n"
+      "variant { name: \"std6\" standard { classes: SIX labelled_images: 8 } }\n";
+  auto on = ParseStudySpec(text, "s.textproto");
+  ASSERT_TRUE(on.ok()) << on.status().ToString();
+  std::map<std::string, bool> photometric;
+  for (const auto& j : PlanStudy(*on)) {
+    if (j.labels().stage() == "abstract") {
+      photometric[j.labels().variant()] = j.abstract().photometric();
+    }
+  }
+  EXPECT_EQ(photometric, (std::map<std::string, bool>{{"priv6", false}, {"std6", true}}));
+  text.replace(text.find(" augment_control: true"), 22, "");
+  auto off = ParseStudySpec(text, "s.textproto");
+  ASSERT_TRUE(off.ok());
+  for (const auto& j : PlanStudy(*off)) {
+    if (j.labels().stage() == "abstract") EXPECT_FALSE(j.abstract().photometric());
+  }
+}
+
 }  // namespace
 }  // namespace vabs::coordinator

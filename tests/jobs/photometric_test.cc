@@ -83,5 +83,16 @@ TEST(Photometric, OutputStaysInTheInputRange) {
   }
 }
 
+TEST(Photometric, EightBitRoundTripOfTheIdentityKeepsTheImage) {
+  auto img = Ramp();
+  const auto original = img;
+  std::vector<float> scratch;
+  AugmentRgb8(IdentityPhotometric(), kW, kH, &img, &scratch);
+  EXPECT_EQ(img, original);
+  Rng rng(9);
+  AugmentRgb8(DrawPhotometric(rng), kW, kH, &img, &scratch);
+  EXPECT_NE(img, original);
+}
+
 }  // namespace
 }  // namespace vabs::jobs
