@@ -102,62 +102,61 @@ JobWork WorkOf(const proto::JobSpec& spec, const WorkInput& input) {
   return w;
 }
 
-std::vector<JobWork> WorkOfPlan(const std::vector<proto::JobSpec>& jobs) {
-  // What each job's output carries to the jobs that read it: a collect's frames and image size,
-  // passed on by abstract and train_perception; a policy's backbone.
-  std::unordered_map<std::string, WorkInput> outputs;
-  std::vector<JobWork> out;
-  out.reserve(jobs.size());
+namespace {
+
+// What each job of a plan reads (inputs before dependents): the frames and image size of the
+// largest collect set upstream (an abstract job's control set), passed on by abstract and
+// train_perception, and the backbone of the policy it evaluates (its first input).
+std::vector<WorkInput> InputsOfPlan(const std::vector<proto::JobSpec>& jobs) {
+  std::unordered_map<std::string, WorkInput> outputs;  // job key -> what its output carries
+  std::vector<WorkInput> inputs;
+  inputs.reserve(jobs.size());
   for (const auto& job : jobs) {
     WorkInput input;
     bool first = true;
     for (const auto& in : job.input_keys()) {
       auto it = outputs.find(in);
       if (it == outputs.end()) continue;
-      // The control set is the largest collect input of an abstract job.
+      if (first) input.backbone = it->second.backbone;
       if (first || it->second.frames > input.frames) {
-        const std::string backbone = input.backbone;
-        input = it->second;
-        if (!first) input.backbone = backbone;
+        input.frames = it->second.frames;
+        input.width = it->second.width;
+        input.height = it->second.height;
       }
       first = false;
     }
+    WorkInput output = input;
     if (job.kind() == proto::COLLECT) {
-      WorkInput o;
-      o.frames = job.collect().frames();
-      o.width = job.collect().image_width() > 0 ? job.collect().image_width() : 200;
-      o.height = job.collect().image_height() > 0 ? job.collect().image_height() : 88;
-      outputs[job.key()] = o;
+      output.frames = job.collect().frames();
+      output.width = job.collect().image_width() > 0 ? job.collect().image_width() : 200;
+      output.height = job.collect().image_height() > 0 ? job.collect().image_height() : 88;
     } else if (job.kind() == proto::TRAIN_POLICY) {
-      WorkInput o = input;
-      o.backbone = job.train_policy().policy().backbone().empty()
-                       ? "resnet_small"
-                       : job.train_policy().policy().backbone();
-      outputs[job.key()] = o;
-    } else {
-      outputs[job.key()] = input;
+      const std::string& backbone = job.train_policy().policy().backbone();
+      output.backbone = backbone.empty() ? "resnet_small" : backbone;
     }
-    out.push_back(WorkOf(job, input));
+    outputs[job.key()] = output;
+    inputs.push_back(input);
   }
+  return inputs;
+}
+
+}  // namespace
+
+std::vector<JobWork> WorkOfPlan(const std::vector<proto::JobSpec>& jobs) {
+  const std::vector<WorkInput> inputs = InputsOfPlan(jobs);
+  std::vector<JobWork> out;
+  out.reserve(jobs.size());
+  for (size_t i = 0; i < jobs.size(); ++i) out.push_back(WorkOf(jobs[i], inputs[i]));
   return out;
 }
 
 std::vector<std::string> PolicyConfigurations(const std::vector<proto::JobSpec>& jobs) {
-  std::unordered_map<std::string, std::pair<int, int>> sizes;  // key -> image size read
+  const std::vector<WorkInput> inputs = InputsOfPlan(jobs);
   std::vector<std::string> out;
-  for (const auto& job : jobs) {
-    std::pair<int, int> size = {0, 0};
-    for (const auto& in : job.input_keys()) {
-      auto it = sizes.find(in);
-      if (it != sizes.end()) size = it->second;
-    }
-    if (job.kind() == proto::COLLECT) {
-      size = {job.collect().image_width(), job.collect().image_height()};
-    }
-    sizes[job.key()] = size;
-    if (job.kind() != proto::TRAIN_POLICY) continue;
-    const std::string c =
-        Configuration(job.train_policy().policy().backbone(), size.first, size.second);
+  for (size_t i = 0; i < jobs.size(); ++i) {
+    if (jobs[i].kind() != proto::TRAIN_POLICY) continue;
+    const std::string c = Configuration(jobs[i].train_policy().policy().backbone(),
+                                        inputs[i].width, inputs[i].height);
     if (std::find(out.begin(), out.end(), c) == out.end()) out.push_back(c);
   }
   return out;
