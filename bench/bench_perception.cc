@@ -47,6 +47,23 @@ int RunBenchPerception(int argc, char** argv) {
       std::fprintf(stderr, "vabs bench perception: %s\n", row.status().ToString().c_str());
       return row.status().code() == StatusCode::kInvalidArgument ? 2 : 1;
     }
+    // Milliseconds per trained image in each phase of the training step, and their sum.
+    const jobs::PerceptionStepPhases& ph = row->train_phases;
+    const double per = row->train_images > 0 ? 1e3 / double(row->train_images) : 0;
+    auto ms = [&](double s) { return std::round(s * per * 1e3) / 1e3; };
+    nlohmann::json phases = {{"augment", ms(ph.augment_s)},
+                             {"assemble", ms(ph.assemble_s)},
+                             {"encode", ms(ph.encode_s)},
+                             {"segment", ms(ph.segment_s)},
+                             {"seg_loss", ms(ph.seg_loss_s)},
+                             {"backward", ms(ph.backward_s)},
+                             {"optimizer", ms(ph.optimizer_s)},
+                             {"total", ms(ph.Total())}};
+    if (o.kind == "hybrid") {
+      phases["targets"] = ms(ph.targets_s);
+      phases["detect"] = ms(ph.detect_s);
+      phases["det_loss"] = ms(ph.det_loss_s);
+    }
     const nlohmann::json j = {
         {"bench", "perception"},
         {"kind", o.kind},
@@ -61,7 +78,8 @@ int RunBenchPerception(int argc, char** argv) {
         {"batched_speedup", r1(row->infer_images_per_s_batched / row->infer_images_per_s_single)},
         {"gflop_per_image", std::round(row->gflop_per_image * 1e4) / 1e4},
         {"gflops_per_s", r1(row->gflops_per_s)},
-        {"train_gflops_per_s", r1(row->train_gflops_per_s)}};
+        {"train_gflops_per_s", r1(row->train_gflops_per_s)},
+        {"train_ms_per_image", phases}};
     std::printf("%s\n", j.dump().c_str());
     std::fflush(stdout);
   }

@@ -58,7 +58,14 @@ Result<PerceptionBenchRow> BenchPerception(const PerceptionBenchOptions& o) {
   PerceptionBenchRow row;
   row.threads = o.threads;
   int64_t it = 0;
-  row.train_images_per_s = Throughput(o.seconds, o.train_batch, [&] { (void)trainer->Step(it++); });
+  PerceptionStepPhases phases, warmup;
+  bool warm = false;
+  row.train_images_per_s = Throughput(o.seconds, o.train_batch, [&] {
+    (void)trainer->Step(it++, warm ? &phases : &warmup);
+    warm = true;
+  });
+  row.train_phases = phases;
+  row.train_images = (it - 1) * o.train_batch;
   PerceptionModel& model = trainer->model();
   std::vector<std::vector<uint8_t>> out;
   Status st;

@@ -5,6 +5,8 @@
 
 #include <string>
 
+#include "jobs/models/perception_trainer.h"
+
 #include "shared/status.h"
 
 namespace vabs::jobs {
@@ -26,6 +28,9 @@ struct PerceptionBenchRow {
   double gflop_per_image = 0;   // forward, counted from the layers
   double gflops_per_s = 0;      // batched inference: gflop_per_image × images/s
   double train_gflops_per_s = 0;  // ≈ 3 × forward FLOPs per trained image
+  // Where the timed training steps' time went, and how many images they trained.
+  PerceptionStepPhases train_phases;
+  int64_t train_images = 0;
 };
 
 // InvalidArgument on bad options.

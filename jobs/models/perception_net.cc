@@ -122,6 +122,14 @@ PerceptionNetImpl::PerceptionNetImpl(const PerceptionNetConfig& config) : config
 }
 
 PerceptionNetOutput PerceptionNetImpl::forward(const torch::Tensor& x) {
+  const PerceptionFeatures features = Encode(x);
+  PerceptionNetOutput out;
+  out.seg = Segment(features, x.size(2), x.size(3), /*contiguous=*/false);
+  if (det_head_) Detect(features, &out);
+  return out;
+}
+
+PerceptionFeatures PerceptionNetImpl::Encode(const torch::Tensor& x) {
   const auto c0 = stem_->forward(x);                                      // [B, w0, H/2, W/2]
   const auto c1 = stages_[0]->as<nn::Sequential>()->forward(c0);          // [B, w1, H/4, W/4]
   const auto c2 = stages_[1]->as<nn::Sequential>()->forward(c1);          // [B, w2, H/8, W/8]
@@ -129,22 +137,27 @@ PerceptionNetOutput PerceptionNetImpl::forward(const torch::Tensor& x) {
   auto p = lateral_[2]->as<nn::Conv2d>()->forward(c3);                    // [B, D, H/16, W/16]
   p = lateral_[1]->as<nn::Conv2d>()->forward(c2) + Upsample(p, c2);       // [B, D, H/8, W/8]
   p = lateral_[0]->as<nn::Conv2d>()->forward(c1) + Upsample(p, c1);       // [B, D, H/4, W/4]
-  const auto f4 = smooth4_->forward(p);                                   // [B, D, H/4, W/4]
-  auto f2 = lateral2_->forward(c0) + Upsample(reduce4_(f4), c0);          // [B, D/2, H/2, W/2]
-  f2 = smooth2_->forward(f2);
-  PerceptionNetOutput out;
-  out.seg = F::interpolate(classifier_(f2),
-                           F::InterpolateFuncOptions()
-                               .size(std::vector<int64_t>{x.size(2), x.size(3)})
-                               .mode(torch::kBilinear)
-                               .align_corners(false));                    // [B, S+1, H, W]
-  if (det_head_) {
-    const auto det = det_head_->forward(f4);                              // [B, 4+4, H/4, W/4]
-    out.heat = det.slice(1, 0, kDetectorClasses);
-    out.size = det.slice(1, kDetectorClasses, kDetectorClasses + 2);
-    out.offset = det.slice(1, kDetectorClasses + 2, kDetectorClasses + 4);
-  }
-  return out;
+  PerceptionFeatures f;
+  f.f4 = smooth4_->forward(p);                                            // [B, D, H/4, W/4]
+  f.f2 = smooth2_->forward(lateral2_->forward(c0) + Upsample(reduce4_(f.f4), c0));
+  return f;
+}
+
+torch::Tensor PerceptionNetImpl::Segment(const PerceptionFeatures& features, int64_t height,
+                                         int64_t width, bool contiguous) {
+  auto logits = classifier_(features.f2);
+  if (contiguous) logits = logits.contiguous();
+  return F::interpolate(logits, F::InterpolateFuncOptions()
+                                    .size(std::vector<int64_t>{height, width})
+                                    .mode(torch::kBilinear)
+                                    .align_corners(false));              // [B, S+1, H, W]
+}
+
+void PerceptionNetImpl::Detect(const PerceptionFeatures& features, PerceptionNetOutput* out) {
+  const auto det = det_head_->forward(features.f4);                      // [B, 4+4, H/4, W/4]
+  out->heat = det.slice(1, 0, kDetectorClasses);
+  out->size = det.slice(1, kDetectorClasses, kDetectorClasses + 2);
+  out->offset = det.slice(1, kDetectorClasses + 2, kDetectorClasses + 4);
 }
 
 void ToChannelsLast(torch::nn::Module& module) {

@@ -25,11 +25,26 @@ struct PerceptionNetOutput {
   torch::Tensor offset;  // Hybrid: [B, 2, H/4, W/4] centre offset within its cell
 };
 
+// The decoder's two outputs, which the heads read.
+struct PerceptionFeatures {
+  torch::Tensor f2;  // [B, D/2, H/2, W/2] the segmentation classifier's input
+  torch::Tensor f4;  // [B, D, H/4, W/4] the detector heads' input
+};
+
 class PerceptionNetImpl : public torch::nn::Module {
  public:
   explicit PerceptionNetImpl(const PerceptionNetConfig& config);
-  // x: [B, 3, H, W] float (see ImagesToInput), preferably channels-last.
+  // x: [B, 3, H, W] float (see ImagesToInput), preferably channels-last. forward is Encode,
+  // then Segment and (Hybrid) Detect; the trainer calls the parts to time them.
   PerceptionNetOutput forward(const torch::Tensor& x);
+  PerceptionFeatures Encode(const torch::Tensor& x);
+  // Seg logits at height × width, [B, S+1, H, W]: contiguous for a loss over the channels
+  // (torch's log-softmax over channels-last channels is several times slower), channels-last
+  // for an argmax (faster over the innermost dimension).
+  torch::Tensor Segment(const PerceptionFeatures& features, int64_t height, int64_t width,
+                        bool contiguous);
+  // Fills out's heat, size and offset (Hybrid only).
+  void Detect(const PerceptionFeatures& features, PerceptionNetOutput* out);
   double ForwardFlops() const { return flops_; }
   const PerceptionNetConfig& config() const { return config_; }
 

@@ -1,6 +1,7 @@
 #include "jobs/models/perception_trainer.h"
 
 #include <algorithm>
+#include <chrono>
 #include <cmath>
 
 #include "jobs/dataset/annotation.h"
@@ -18,6 +19,23 @@ namespace F = torch::nn::functional;
 struct Augment {
   bool flip = false;
   Photometric photometric = IdentityPhotometric();
+};
+
+// Adds the seconds since the last call (or construction) to the given phase; a no-op without
+// a phase record.
+class PhaseClock {
+ public:
+  explicit PhaseClock(PerceptionStepPhases* phases) : phases_(phases) {}
+  void Add(double PerceptionStepPhases::*phase) {
+    if (!phases_) return;
+    const auto now = std::chrono::steady_clock::now();
+    phases_->*phase += std::chrono::duration<double>(now - last_).count();
+    last_ = now;
+  }
+
+ private:
+  PerceptionStepPhases* phases_;
+  std::chrono::steady_clock::time_point last_ = std::chrono::steady_clock::now();
 };
 
 Augment DrawAugment(Rng& rng) {
@@ -44,7 +62,7 @@ struct PerceptionTrainer::State {
     DetectionTargets det;
   };
   Batch MakeBatch(const std::vector<const PerceptionExample*>& ex,
-                  const std::vector<Augment>& augments) const {
+                  const std::vector<Augment>& augments, PhaseClock& clock) const {
     const int w = config.width, h = config.height;
     const int64_t n = static_cast<int64_t>(ex.size());
     const int outside = config.seg_classes;
@@ -56,8 +74,10 @@ struct PerceptionTrainer::State {
     for (int64_t i = 0; i < n; ++i) {
       const PerceptionExample& e = *ex[i];
       const Augment& a = augments[i];
+      clock.Add(&PerceptionStepPhases::assemble_s);
       ApplyPhotometric(a.photometric, e.rgb.data(), w, h, a.flip, x[i].data_ptr<float>(),
                        scratch.data());
+      clock.Add(&PerceptionStepPhases::augment_s);
       int64_t* sp = seg[i].data_ptr<int64_t>();
       for (int yy = 0; yy < h; ++yy) {
         for (int xx = 0; xx < w; ++xx) {
@@ -76,14 +96,28 @@ struct PerceptionTrainer::State {
     }
     b.x = x.permute({0, 3, 1, 2});  // channels-last strides
     b.seg = seg;
-    if (config.detector) b.det = MakeDetectionTargets(boxes, w, h);
+    clock.Add(&PerceptionStepPhases::assemble_s);
+    if (config.detector) {
+      b.det = MakeDetectionTargets(boxes, w, h);
+      clock.Add(&PerceptionStepPhases::targets_s);
+    }
     return b;
   }
 
-  torch::Tensor LossOf(const Batch& b) {
-    const auto out = net->forward(b.x);
+  torch::Tensor LossOf(const Batch& b, PhaseClock& clock) {
+    const PerceptionFeatures features = net->Encode(b.x);
+    clock.Add(&PerceptionStepPhases::encode_s);
+    PerceptionNetOutput out;
+    out.seg = net->Segment(features, b.x.size(2), b.x.size(3), /*contiguous=*/true);
+    clock.Add(&PerceptionStepPhases::segment_s);
     auto loss = F::cross_entropy(out.seg, b.seg);
-    if (config.detector) loss = loss + DetectionLoss(out, b.det);
+    clock.Add(&PerceptionStepPhases::seg_loss_s);
+    if (config.detector) {
+      net->Detect(features, &out);
+      clock.Add(&PerceptionStepPhases::detect_s);
+      loss = loss + DetectionLoss(out, b.det);
+      clock.Add(&PerceptionStepPhases::det_loss_s);
+    }
     return loss;
   }
 };
@@ -131,8 +165,9 @@ double PerceptionTrainer::LearningRate(int64_t it) const {
   return base * (0.05 + 0.95 * 0.5 * (1 + std::cos(M_PI * std::min(1.0, t))));
 }
 
-double PerceptionTrainer::Step(int64_t iteration) {
+double PerceptionTrainer::Step(int64_t iteration, PerceptionStepPhases* phases) {
   State& s = *s_;
+  PhaseClock clock(phases);
   s.net->train();
   SetLearningRate(*s.optimizer, LearningRate(iteration));
   Rng rng(DeriveSeed(s.options.seed, static_cast<uint64_t>(iteration)));
@@ -144,18 +179,21 @@ double PerceptionTrainer::Step(int64_t iteration) {
     if (s.options.augment) augments[i] = DrawAugment(rng);
   }
   s.optimizer->zero_grad();
+  clock.Add(&PerceptionStepPhases::optimizer_s);
   double total = 0;
   for (int from = 0; from < batch; from += s.options.micro_batch) {
     const int n = std::min(s.options.micro_batch, batch - from);
     const std::vector<const PerceptionExample*> ex(chosen.begin() + from,
                                                    chosen.begin() + from + n);
     const std::vector<Augment> aug(augments.begin() + from, augments.begin() + from + n);
-    const auto b = s.MakeBatch(ex, aug);
-    const auto loss = s.LossOf(b) * (double(n) / batch);
+    const auto b = s.MakeBatch(ex, aug, clock);
+    const auto loss = s.LossOf(b, clock) * (double(n) / batch);
     loss.backward();
     total += loss.item<double>();
+    clock.Add(&PerceptionStepPhases::backward_s);
   }
   if (std::isfinite(total)) s.optimizer->step();
+  clock.Add(&PerceptionStepPhases::optimizer_s);
   return total;
 }
 
@@ -165,12 +203,13 @@ double PerceptionTrainer::Loss(const std::vector<PerceptionExample>& examples) {
   torch::NoGradGuard no_grad;
   s.net->eval();
   double total = 0;
+  PhaseClock clock(nullptr);
   constexpr size_t kChunk = 16;
   for (size_t from = 0; from < examples.size(); from += kChunk) {
     std::vector<const PerceptionExample*> ex;
     for (size_t i = from; i < std::min(examples.size(), from + kChunk); ++i) ex.push_back(&examples[i]);
-    const auto b = s.MakeBatch(ex, std::vector<Augment>(ex.size()));
-    total += s.LossOf(b).item<double>() * double(ex.size());
+    const auto b = s.MakeBatch(ex, std::vector<Augment>(ex.size()), clock);
+    total += s.LossOf(b, clock).item<double>() * double(ex.size());
   }
   return total / double(examples.size());
 }

@@ -35,6 +35,24 @@ struct PerceptionTrainOptions {
   bool augment = true;          // horizontal flips and colour jitter (the test weathers differ)
 };
 
+// Wall seconds of each phase of the training steps it is passed to, summed over them.
+struct PerceptionStepPhases {
+  double augment_s = 0;    // photometric augmentation and flips of the images
+  double assemble_s = 0;   // label maps, box lists, the input tensor
+  double targets_s = 0;    // Hybrid: the CenterNet targets
+  double encode_s = 0;     // forward: encoder and decoder
+  double segment_s = 0;    // forward: classifier and upsampling to the image
+  double detect_s = 0;     // forward: Hybrid's detector heads
+  double seg_loss_s = 0;   // cross entropy
+  double det_loss_s = 0;   // Hybrid: focal and box losses
+  double backward_s = 0;   // the whole backward pass
+  double optimizer_s = 0;  // zero_grad and Adam's step
+  double Total() const {
+    return augment_s + assemble_s + targets_s + encode_s + segment_s + detect_s + seg_loss_s +
+           det_loss_s + backward_s + optimizer_s;
+  }
+};
+
 class PerceptionTrainer {
  public:
   ~PerceptionTrainer();
@@ -45,7 +63,8 @@ class PerceptionTrainer {
 
   // One optimiser step of iteration `iteration`. Returns the batch's loss; a non-finite loss is
   // returned as is (the weights are then not updated) for the caller to fail on.
-  double Step(int64_t iteration);
+  // `phases`, when given, gains the step's time per phase.
+  double Step(int64_t iteration, PerceptionStepPhases* phases = nullptr);
   double LearningRate(int64_t iteration) const;
   // Mean loss over `examples` without augmentation (eval mode, no grad).
   double Loss(const std::vector<PerceptionExample>& examples);

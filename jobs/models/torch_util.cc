@@ -1,7 +1,11 @@
 #include "jobs/models/torch_util.h"
 
 #include <dlfcn.h>
+#if defined(__GLIBC__)
+#include <malloc.h>
+#endif
 
+#include <cstdlib>
 #include <sstream>
 
 #include "jobs/job.h"
@@ -9,7 +13,26 @@
 
 namespace vabs::jobs {
 
+void KeepTensorMemoryInProcess() {
+#if defined(__GLIBC__)
+  // glibc serves blocks above its mmap threshold (128 KiB, raised only as large blocks are
+  // freed) with fresh mmaps and returns heap tops above 128 KiB to the kernel, so a training
+  // step's activations and gradients (a few MiB each) are new pages every step: the kernel's
+  // page faults and zeroing took 60 % of a perception training step. Blocks below 32 MiB now
+  // come from the heap, and up to 1 GiB of freed heap stays mapped for the next step (the
+  // process keeps its peak working set, which a training job needs again anyway). Set once;
+  // an operator's MALLOC_MMAP_THRESHOLD_ / MALLOC_TRIM_THRESHOLD_ take precedence.
+  static const bool once = [] {
+    if (!std::getenv("MALLOC_MMAP_THRESHOLD_")) mallopt(M_MMAP_THRESHOLD, 32 << 20);
+    if (!std::getenv("MALLOC_TRIM_THRESHOLD_")) mallopt(M_TRIM_THRESHOLD, 1 << 30);
+    return true;
+  }();
+  (void)once;
+#endif
+}
+
 void UseTorchThreads(int threads) {
+  KeepTensorMemoryInProcess();
   // OpenBLAS reads OPENBLAS_NUM_THREADS when it loads, before main: set it at run time (the
   // symbol exists only when libtorch links OpenBLAS, hence dlsym).
   static const bool blas_single = [] {

@@ -9,8 +9,13 @@
 
 namespace vabs::jobs {
 
+// Keeps freed tensor memory in the process (glibc's malloc thresholds) instead of mapping
+// fresh pages every step; called by UseTorchThreads, once per process.
+void KeepTensorMemoryInProcess();
+
 // Sets torch's intra-op threads for this job (its OpenMP pool) and OpenBLAS's own pool to one
-// thread (openblas_set_num_threads at run time: OPENBLAS_NUM_THREADS is read before main).
+// thread (openblas_set_num_threads at run time: OPENBLAS_NUM_THREADS is read before main),
+// after KeepTensorMemoryInProcess.
 void UseTorchThreads(int threads);
 
 // Module (and optionally optimizer) state to and from bytes, through torch's archives.
