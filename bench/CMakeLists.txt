@@ -3,7 +3,8 @@ add_library(vabs_bench STATIC
   commands.cc
   bench_sim.cc
   bench_render.cc
-  bench_perception.cc)
+  bench_perception.cc
+  python_baseline.cc)
 add_library(vabs::bench ALIAS vabs_bench)
 target_link_libraries(vabs_bench PUBLIC vabs_shared PRIVATE vabs_coordinator vabs_sim nlohmann_json::nlohmann_json)
 # `vabs bench dispatch` (orchestrator issue): simulated workers speak the wire protocol.

@@ -20,6 +20,7 @@
 #include <CLI/CLI.hpp>
 #include <nlohmann/json.hpp>
 
+#include "bench/python_baseline.h"
 #include "jobs/dataset/shard.h"
 #include "jobs/evaluation.h"
 #include "jobs/job.h"
@@ -182,48 +183,13 @@ Status ExportRaw(const std::string& dataset_dir, const std::string& out_path, in
   return Status::Ok();
 }
 
-std::string Quote(const std::string& s) {
-  std::string q = "'";
-  for (char ch : s) q += ch == '\'' ? std::string("'\\''") : std::string(1, ch);
-  return q + "'";
-}
-
-// bench/train_cilrs.py beside the source tree of this binary (build/cli/vabs → ../../bench).
-std::string FindScript() {
-  std::error_code ec;
-  fs::path dir = fs::read_symlink("/proc/self/exe", ec).parent_path();
-  for (int up = 0; up < 5 && !dir.empty(); ++up, dir = dir.parent_path()) {
-    if (fs::exists(dir / "bench/train_cilrs.py")) return (dir / "bench/train_cilrs.py").string();
-    if (dir == dir.root_path()) break;
-  }
-  return fs::exists("bench/train_cilrs.py") ? "bench/train_cilrs.py" : "";
-}
-
-// Runs the script; its last stdout line is a JSON object.
+// Runs bench/train_cilrs.py on the exported raw dataset.
 Result<nlohmann::json> RunPython(const std::string& python, const std::string& script,
                                  const std::string& data, int threads, int iterations, int batch) {
-  const std::string cmd = "OPENBLAS_NUM_THREADS=1 OMP_NUM_THREADS=" + std::to_string(threads) +
-                          " " + Quote(python) + " " + Quote(script) + " --data " + Quote(data) +
-                          " --threads " + std::to_string(threads) + " --iterations " +
-                          std::to_string(iterations) + " --batch " + std::to_string(batch);
-  FILE* pipe = popen(cmd.c_str(), "r");
-  if (pipe == nullptr) return Status::Unavailable("cannot run " + python);
-  std::string out;
-  char buf[4096];
-  while (size_t n = fread(buf, 1, sizeof buf, pipe)) out.append(buf, n);
-  const int rc = pclose(pipe);
-  const size_t line = out.rfind('{');
-  if (rc != 0 || line == std::string::npos) {
-    return Status::FailedPrecondition(
-        python + " " + script + " failed (exit " + std::to_string(WEXITSTATUS(rc)) +
-        "); it needs Debian's python3-torch (apt-get install python3-torch) — or pass "
-        "--python with an interpreter that has torch 1.13");
-  }
-  try {
-    return nlohmann::json::parse(out.substr(line));
-  } catch (const std::exception& e) {
-    return Status::Internal(script + " printed no JSON result: " + e.what());
-  }
+  return RunPythonBaseline(python, script,
+                           {"--data", data, "--threads", std::to_string(threads), "--iterations",
+                            std::to_string(iterations), "--batch", std::to_string(batch)},
+                           threads);
 }
 
 }  // namespace
@@ -234,7 +200,7 @@ int RunBenchTrain(int argc, char** argv) {
   std::vector<int> threads = {1, 2};
   int iterations = 30, width = 100, height = 44, classes = 6, frames = 400, repeats = 2;
   const int batch = 120;
-  std::string python = "/usr/bin/python3", script = FindScript(), keep;
+  std::string python = "/usr/bin/python3", script = FindBenchScript("train_cilrs.py"), keep;
   bool json = true;
   app.add_option("--threads", threads, "torch intra-op threads; one line per value")
       ->capture_default_str()

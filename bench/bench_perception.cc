@@ -1,16 +1,21 @@
-// Prints one JSON line per thread count: training images/s (the job's own training step),
-// batched and one-at-a-time inference images/s, and the arithmetic rate from the network's
-// counted FLOPs. The measurement lives in jobs/ (torch stays there).
+// Prints one JSON line per thread count: training images/s (the job's own training step) with
+// its time per phase, beside the same net and loop in PyTorch (bench/train_perception.py, run
+// with the allocator settings of a vabs process and with Python's defaults), batched and
+// one-at-a-time inference images/s, and the arithmetic rates from the network's counted FLOPs.
+// The measurement lives in jobs/ (torch stays there).
 #include "bench/bench_perception.h"
 
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
+#include <filesystem>
 #include <string>
 #include <vector>
 
 #include <CLI/CLI.hpp>
 #include <nlohmann/json.hpp>
 
+#include "bench/python_baseline.h"
 #include "jobs/perception_bench.h"
 
 namespace vabs::bench {
@@ -19,7 +24,9 @@ int RunBenchPerception(int argc, char** argv) {
   CLI::App app{"Perception network throughput (train, batched and single inference), JSON lines"};
   std::vector<int> threads = {1, 2};
   jobs::PerceptionBenchOptions o;
-  bool json = true;
+  bool json = true, no_python = false;
+  int repeats = 1;
+  std::string python = "/usr/bin/python3", script = FindBenchScript("train_perception.py");
   app.option_defaults()->always_capture_default();
   app.add_option("--threads", threads, "torch thread counts, one line each")
       ->check(CLI::Range(1, 256));
@@ -33,19 +40,53 @@ int RunBenchPerception(int argc, char** argv) {
       ->check(CLI::Range(1, 1024));
   app.add_option("--seconds", o.seconds, "seconds per measurement")
       ->check(CLI::Range(0.1, 3600.0));
+  app.add_option("--repeats", repeats, "alternating C++ / PyTorch runs per thread count (best kept)")
+      ->check(CLI::Range(1, 100));
+  app.add_option("--python", python, "interpreter with torch 1.13 (Debian's python3-torch)");
+  app.add_option("--script", script, "the PyTorch baseline (bench/train_perception.py)");
+  app.add_flag("--no-python", no_python, "measure the C++ side only");
   app.add_flag("--json", json, "(the output is always JSON lines)");
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {
     return app.exit(e) == 0 ? 0 : 2;
   }
+  if (!no_python && (script.empty() || !std::filesystem::exists(script))) {
+    std::fprintf(stderr,
+                 "vabs bench perception: the PyTorch baseline \"%s\" is missing; pass --script "
+                 "bench/train_perception.py, or --no-python\n",
+                 script.c_str());
+    return 2;
+  }
   auto r1 = [](double v) { return std::round(v * 10) / 10; };
+  auto r3 = [](double v) { return std::round(v * 1000) / 1000; };
   for (int t : threads) {
     o.threads = t;
-    auto row = jobs::BenchPerception(o);
-    if (!row.ok()) {
-      std::fprintf(stderr, "vabs bench perception: %s\n", row.status().ToString().c_str());
-      return row.status().code() == StatusCode::kInvalidArgument ? 2 : 1;
+    Result<jobs::PerceptionBenchRow> row = Status::Internal("no run");
+    double py = 0, py_default = 0;  // best images/s of the baseline, both allocators
+    for (int r = 0; r < repeats; ++r) {
+      auto run = jobs::BenchPerception(o);
+      if (!run.ok()) {
+        std::fprintf(stderr, "vabs bench perception: %s\n", run.status().ToString().c_str());
+        return run.status().code() == StatusCode::kInvalidArgument ? 2 : 1;
+      }
+      if (!row.ok() || run->train_images_per_s > row->train_images_per_s) row = std::move(run);
+      if (no_python) continue;
+      const std::vector<std::string> args = {
+          "--kind", o.kind, "--width", std::to_string(o.width), "--height",
+          std::to_string(o.height), "--threads", std::to_string(t), "--batch",
+          std::to_string(o.train_batch), "--seconds", std::to_string(o.seconds)};
+      for (bool matched : {true, false}) {
+        auto result = RunPythonBaseline(python, script, args, t,
+                                        matched ? TensorAllocatorEnv() : std::vector<std::string>{});
+        if (!result.ok()) {
+          std::fprintf(stderr, "vabs bench perception: %s\n", result.status().ToString().c_str());
+          return 1;
+        }
+        const double rate = result->at("images_per_s").get<double>();
+        double& best = matched ? py : py_default;
+        best = std::max(best, rate);
+      }
     }
     // Milliseconds per trained image in each phase of the training step, and their sum.
     const jobs::PerceptionStepPhases& ph = row->train_phases;
@@ -64,7 +105,7 @@ int RunBenchPerception(int argc, char** argv) {
       phases["detect"] = ms(ph.detect_s);
       phases["det_loss"] = ms(ph.det_loss_s);
     }
-    const nlohmann::json j = {
+    nlohmann::json j = {
         {"bench", "perception"},
         {"kind", o.kind},
         {"width", o.width},
@@ -80,6 +121,15 @@ int RunBenchPerception(int argc, char** argv) {
         {"gflops_per_s", r1(row->gflops_per_s)},
         {"train_gflops_per_s", r1(row->train_gflops_per_s)},
         {"train_ms_per_image", phases}};
+    if (!no_python) {
+      // ratio: against the baseline with the same allocator settings (the code's own speed);
+      // ratio_default: against PyTorch as a Python process runs it by default.
+      j["python_train_images_per_s"] = r1(py);
+      j["python_default_train_images_per_s"] = r1(py_default);
+      j["python_train_gflops_per_s"] = r1(3 * row->gflop_per_image * py);
+      j["ratio"] = r3(row->train_images_per_s / py);
+      j["ratio_default"] = r3(row->train_images_per_s / py_default);
+    }
     std::printf("%s\n", j.dump().c_str());
     std::fflush(stdout);
   }

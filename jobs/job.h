@@ -12,6 +12,12 @@
 
 namespace vabs::jobs {
 
+// glibc malloc thresholds of every process that runs the learning jobs (set when a job first
+// sets its compute threads; jobs/models/torch_util.cc says why): blocks below this many bytes
+// come from the heap, and this much freed heap stays mapped.
+inline constexpr long kTensorMmapThreshold = 32L << 20;
+inline constexpr long kTensorTrimThreshold = 1L << 30;
+
 struct ProgressUpdate {
   int64_t step = 0;
   int64_t total_steps = 0;

@@ -18,13 +18,13 @@ void KeepTensorMemoryInProcess() {
   // glibc serves blocks above its mmap threshold (128 KiB, raised only as large blocks are
   // freed) with fresh mmaps and returns heap tops above 128 KiB to the kernel, so a training
   // step's activations and gradients (a few MiB each) are new pages every step: the kernel's
-  // page faults and zeroing took 60 % of a perception training step. Blocks below 32 MiB now
-  // come from the heap, and up to 1 GiB of freed heap stays mapped for the next step (the
+  // page faults and zeroing took 60 % of a perception training step. Blocks below
+  // kTensorMmapThreshold now come from the heap, and kTensorTrimThreshold of freed heap stays mapped for the next step (the
   // process keeps its peak working set, which a training job needs again anyway). Set once;
   // an operator's MALLOC_MMAP_THRESHOLD_ / MALLOC_TRIM_THRESHOLD_ take precedence.
   static const bool once = [] {
-    if (!std::getenv("MALLOC_MMAP_THRESHOLD_")) mallopt(M_MMAP_THRESHOLD, 32 << 20);
-    if (!std::getenv("MALLOC_TRIM_THRESHOLD_")) mallopt(M_TRIM_THRESHOLD, 1 << 30);
+    if (!std::getenv("MALLOC_MMAP_THRESHOLD_")) mallopt(M_MMAP_THRESHOLD, kTensorMmapThreshold);
+    if (!std::getenv("MALLOC_TRIM_THRESHOLD_")) mallopt(M_TRIM_THRESHOLD, kTensorTrimThreshold);
     return true;
   }();
   (void)once;

@@ -141,6 +141,46 @@ TEST(Cli, NumericOptionsShowTheirDefaultAndRange) {
   EXPECT_EQ(Vabs(dir, {"bench", "collect", "--width", "4"}).rc, 2);
 }
 
+// The perception bench times the real training step per phase and runs the same net and loop
+// in PyTorch (Debian's python3-torch, a test dependency) under both allocator settings.
+TEST(Cli, BenchPerceptionBreaksTrainingIntoPhasesBesidePyTorch) {
+  TempDir dir;
+  for (const std::string kind : {"standard", "hybrid"}) {
+    const Ran r = Vabs(dir, {"bench", "perception", "--kind", kind, "--threads", "1",
+                             "--seconds", "0.3", "--width", "64", "--height", "32"},
+                       std::chrono::seconds(100));
+    ASSERT_EQ(r.rc, 0) << r.err;
+    const auto j = nlohmann::json::parse(r.out);
+    EXPECT_EQ(j["kind"], kind);
+    EXPECT_GT(j["train_images_per_s"].get<double>(), 0);
+    EXPECT_GT(j["python_train_images_per_s"].get<double>(), 0);
+    EXPECT_GT(j["python_default_train_images_per_s"].get<double>(), 0);
+    EXPECT_NEAR(j["ratio"].get<double>(),
+                j["train_images_per_s"].get<double>() / j["python_train_images_per_s"].get<double>(),
+                0.05 * j["ratio"].get<double>());
+    // The phases account for the step: their sum is the total, and the total is the inverse
+    // of the rate within the timer's slack.
+    const auto& ph = j["train_ms_per_image"];
+    double sum = 0;
+    for (const char* p : {"augment", "assemble", "encode", "segment", "seg_loss", "backward",
+                          "optimizer"}) {
+      ASSERT_TRUE(ph.contains(p)) << p;
+      EXPECT_GT(ph[p].get<double>(), 0) << p;
+      sum += ph[p].get<double>();
+    }
+    ASSERT_EQ(ph.contains("detect"), kind == "hybrid");
+    if (kind == "hybrid") {
+      for (const char* p : {"targets", "detect", "det_loss"}) sum += ph[p].get<double>();
+    }
+    EXPECT_NEAR(sum, ph["total"].get<double>(), 0.02);
+    EXPECT_NEAR(ph["total"].get<double>(), 1e3 / j["train_images_per_s"].get<double>(),
+                0.25 * ph["total"].get<double>());
+  }
+  const Ran bad = Vabs(dir, {"bench", "perception", "--script", (dir / "missing.py")});
+  EXPECT_EQ(bad.rc, 2);
+  EXPECT_HAS(bad.err, "--no-python");
+}
+
 TEST(Cli, WorkerRefusesADeviceItCannotUse) {
   TempDir dir;
   const Ran r = Vabs(dir, {"worker", "--connect", "tcp://127.0.0.1:1", "--device", "tpu"});
