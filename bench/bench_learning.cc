@@ -1,7 +1,8 @@
 // `vabs bench train` / `vabs bench eval`. Both build their data with the real jobs (COLLECT on
-// Town01, then the privileged ABSTRACT) in a temporary store, so what is timed is what a study
-// runs: the TRAIN_POLICY job (its own samples_per_s metric: the training loop with its
-// validations, data loading and model building excluded) and jobs::RunClosedLoop.
+// Town01, then ABSTRACT; for a Standard or Hybrid eval also the perception set and
+// TRAIN_PERCEPTION) in a temporary store, so what is timed is what a study runs: the
+// TRAIN_POLICY job (its own samples_per_s metric: the training loop with its validations, data
+// loading and model building excluded) and jobs::RunClosedLoop.
 #include "bench/bench_learning.h"
 
 #include <sys/wait.h>
@@ -25,6 +26,7 @@
 #include "jobs/evaluation.h"
 #include "jobs/job.h"
 #include "jobs/kinds.h"
+#include "jobs/models/perception.h"
 #include "jobs/policy.h"
 #include "sim/nocrash.h"
 
@@ -105,40 +107,82 @@ Status CheckClasses(int classes) {
                                  " is not a class set; use 5, 6, 7 or 14");
 }
 
-// The privileged dataset: the expert's control set (Town01, weather 1) at width×height, then
-// its `classes`-class abstraction. Keys "collect" and "abstract".
-Status BuildPrivilegedDataset(const Store& store, int frames, int width, int height, int classes) {
-  proto::JobSpec collect;
-  collect.set_kind(proto::COLLECT);
-  collect.set_seed(7);
-  collect.set_key("collect");
-  auto* c = collect.mutable_collect();
-  c->set_town("Town01");
-  c->add_weathers(1);
-  c->set_frames(frames);
-  c->set_image_width(width);
-  c->set_image_height(height);
-  VABS_RETURN_IF_ERROR(store.Run(collect, 1).status());
+// The variant --variant names: "priv" and "std" with `classes` classes, "hybrid" (always SIX),
+// with every perception image labelled and the quick study's polygon error.
+proto::Variant VariantOf(const std::string& name, int classes, int labelled_images) {
+  proto::Variant v;
+  const auto set = static_cast<proto::ClassSet>(classes);
+  if (name == "std") {
+    v.set_name("std" + std::to_string(classes));
+    v.mutable_standard()->set_classes(set);
+    v.mutable_standard()->set_labelled_images(labelled_images);
+  } else if (name == "hybrid") {
+    v.set_name("hybrid");
+    v.mutable_hybrid()->set_labelled_images(labelled_images);
+    v.mutable_hybrid()->set_label_error_px(4);
+  } else {
+    v.set_name("priv" + std::to_string(classes));
+    v.mutable_privileged()->set_classes(set);
+  }
+  return v;
+}
+
+// The policy dataset of `variant`, built as a study plans it (coordinator/study_plan.cc): the
+// expert's control set (Town01, weather 1) at width×height, then its abstraction. Standard and
+// Hybrid first collect a perception set at the same size (perception and policy see the same
+// camera) and train the perception model on it, `perception` iterations and batch; the
+// abstraction runs that model on the control set. Keys "collect", "collect_perception",
+// "perception" and "abstract".
+Status BuildDataset(const Store& store, const proto::Variant& variant, int frames, int width,
+                    int height, const proto::PerceptionSpec& perception) {
+  auto collect = [&](const std::string& key, uint64_t seed, int n, bool perception_set) {
+    proto::JobSpec job;
+    job.set_kind(proto::COLLECT);
+    job.set_seed(seed);
+    job.set_key(key);
+    auto* c = job.mutable_collect();
+    c->set_town("Town01");
+    c->add_weathers(1);
+    c->set_frames(n);
+    c->set_perception(perception_set);
+    c->set_image_width(width);
+    c->set_image_height(height);
+    return store.Run(job, 1).status();
+  };
+  VABS_RETURN_IF_ERROR(collect("collect", 7, frames, false));
 
   proto::JobSpec abstract;
   abstract.set_kind(proto::ABSTRACT);
   abstract.set_seed(1);
   abstract.set_key("abstract");
-  auto* v = abstract.mutable_abstract()->mutable_variant();
-  v->set_name("priv" + std::to_string(classes));
-  v->mutable_privileged()->set_classes(static_cast<proto::ClassSet>(classes));
+  *abstract.mutable_abstract()->mutable_variant() = variant;
   abstract.add_input_keys("collect");
+  if (variant.has_standard() || variant.has_hybrid()) {
+    const int images = variant.has_standard() ? variant.standard().labelled_images()
+                                              : variant.hybrid().labelled_images();
+    VABS_RETURN_IF_ERROR(collect("collect_perception", 8, images, true));
+    proto::JobSpec train;
+    train.set_kind(proto::TRAIN_PERCEPTION);
+    train.set_seed(3);
+    train.set_key("perception");
+    *train.mutable_train_perception()->mutable_variant() = variant;
+    *train.mutable_train_perception()->mutable_perception() = perception;
+    train.mutable_train_perception()->set_training_seed(3);
+    train.add_input_keys("collect_perception");
+    VABS_RETURN_IF_ERROR(store.Run(train, 1).status());
+    abstract.add_input_keys("perception");
+  }
   return store.Run(abstract, 1).status();
 }
 
-proto::JobSpec TrainSpec(const std::string& key, int classes, int iterations, int batch) {
+proto::JobSpec TrainSpec(const std::string& key, const proto::Variant& variant, int iterations,
+                         int batch) {
   proto::JobSpec spec;
   spec.set_kind(proto::TRAIN_POLICY);
   spec.set_seed(11);
   spec.set_key(key);
   auto* p = spec.mutable_train_policy();
-  p->mutable_variant()->set_name("priv" + std::to_string(classes));
-  p->mutable_variant()->mutable_privileged()->set_classes(static_cast<proto::ClassSet>(classes));
+  *p->mutable_variant() = variant;
   p->mutable_policy()->set_backbone("resnet_small");
   p->mutable_policy()->set_iterations(iterations);
   p->mutable_policy()->set_batch(batch);
@@ -250,7 +294,8 @@ int RunBenchTrain(int argc, char** argv) {
 
   Store store(keep);
   const auto t0 = Clock::now();
-  if (Status s = BuildPrivilegedDataset(store, frames, width, height, classes); !s.ok()) {
+  const proto::Variant variant = VariantOf("priv", classes, 0);
+  if (Status s = BuildDataset(store, variant, frames, width, height, {}); !s.ok()) {
     return Fail(kName, s);
   }
   const std::string raw = store.root() + "/abstraction.raw";
@@ -288,7 +333,7 @@ int RunBenchTrain(int argc, char** argv) {
     double gflop_forward = 0;
     for (int r = 0; r < repeats; ++r) {
       const double c0 = ProcessCpuS();
-      auto result = store.Run(TrainSpec("train", classes, iterations, batch), t);
+      auto result = store.Run(TrainSpec("train", variant, iterations, batch), t);
       const double cpu_s = ProcessCpuS() - c0;
       if (!result.ok()) return Fail(kName, result.status());
       cpp.push_back(Metric(*result, "samples_per_s"));
@@ -340,9 +385,10 @@ int RunBenchEval(int argc, char** argv) {
   CLI::App app{"Closed-loop evaluation episodes/s: every episode batched in lockstep against one "
                "episode at a time, same policy, routes and seeds; one JSON line"};
   int episodes = 25, max_steps = 300, threads = 1, width = 100, height = 44, classes = 6;
-  int train_iterations = 40, frames = 400;
+  int train_iterations = 40, frames = 400, perception_iterations = 30;
+  const int perception_images = 48, perception_batch = 8;
   uint64_t eval_seed = 5;
-  std::string town = "Town02", density_name = "regular", model, keep;
+  std::string town = "Town02", density_name = "regular", variant_name = "priv", model, keep;
   std::vector<int> weathers = {10, 14};
   bool json = true;
   app.add_option("--episodes", episodes,
@@ -362,17 +408,29 @@ int RunBenchEval(int argc, char** argv) {
       ->capture_default_str()
       ->check(CLI::Range(0, 14));
   app.add_option("--seed", eval_seed, "evaluation seed")->capture_default_str();
-  app.add_option("--model", model, "a trained policy.ckpt (default: train one briefly here)");
-  app.add_option("--width", width, "image width of the policy trained here")
+  app.add_option("--model", model,
+                 "a trained policy.ckpt in a store, its perception model beside it (default: "
+                 "train one briefly here)");
+  app.add_option("--variant", variant_name,
+                 "abstraction of the policy trained here: priv (privileged), std (Standard: "
+                 "perception in the loop) or hybrid (Hybrid: perception in the loop)")
+      ->capture_default_str()
+      ->check(CLI::IsMember({"priv", "std", "hybrid"}));
+  app.add_option("--width", width, "image width of the policy (and its perception) trained here")
       ->capture_default_str()
       ->check(CLI::Range(16, 2048));
-  app.add_option("--height", height, "image height of the policy trained here")
+  app.add_option("--height", height, "image height of the policy (and its perception) trained here")
       ->capture_default_str()
       ->check(CLI::Range(16, 2048));
-  app.add_option("--classes", classes, "class set of the privileged policy trained here")
+  app.add_option("--classes", classes, "class set of the priv or std policy trained here")
       ->capture_default_str()
       ->check(CLI::IsMember({5, 6, 7, 14}));
-  app.add_option("--train-iterations", train_iterations, "iterations of that training")
+  app.add_option("--train-iterations", train_iterations, "iterations of the policy's training")
+      ->capture_default_str()
+      ->check(CLI::Range(1, 1000000));
+  app.add_option("--perception-iterations", perception_iterations,
+                 "iterations (batch 8, 48 labelled images) of the std or hybrid perception "
+                 "trained here")
       ->capture_default_str()
       ->check(CLI::Range(1, 1000000));
   app.add_option("--keep", keep, "build the store in this folder and keep it");
@@ -385,36 +443,55 @@ int RunBenchEval(int argc, char** argv) {
   const char* kName = "eval";
   if (Status s = CheckClasses(classes); !s.ok()) return Fail(kName, s);
   if (episodes < 1 || episodes > sim::kNoCrashRoutes * static_cast<int>(weathers.size()) ||
-      max_steps < 0 || threads < 1 || train_iterations < 1) {
+      max_steps < 0 || threads < 1 || train_iterations < 1 || perception_iterations < 1) {
     return Fail(kName, Status::InvalidArgument(
                            "--episodes must be 1.." +
                            std::to_string(sim::kNoCrashRoutes * weathers.size()) +
                            " (25 routes per --weathers entry), --max-steps >= 0 (0: the NoCrash "
-                           "time limit), --threads and --train-iterations >= 1"));
+                           "time limit), --threads, --train-iterations and "
+                           "--perception-iterations >= 1"));
   }
   auto density = sim::ParseDensity(density_name);
   if (!density.ok()) return Fail(kName, density.status());
 
   Store store(keep);
-  std::string policy_desc;
+  std::string policy_desc, store_root;
   if (model.empty()) {
     const auto t0 = Clock::now();
-    if (Status s = BuildPrivilegedDataset(store, frames, width, height, classes); !s.ok()) {
+    const proto::Variant variant = VariantOf(variant_name, classes, perception_images);
+    proto::PerceptionSpec perception;
+    perception.set_iterations(perception_iterations);
+    perception.set_batch(perception_batch);
+    if (Status s = BuildDataset(store, variant, frames, width, height, perception); !s.ok()) {
       return Fail(kName, s);
     }
-    auto trained = store.Run(TrainSpec("policy", classes, train_iterations, 120), threads);
+    auto trained = store.Run(TrainSpec("policy", variant, train_iterations, 120), threads);
     if (!trained.ok()) return Fail(kName, trained.status());
     model = store.root() + "/policy/policy.ckpt";
-    policy_desc = "privileged " + std::to_string(classes) + "-class resnet_small, " +
-                  std::to_string(train_iterations) + " iterations";
+    store_root = store.root();
+    policy_desc = variant.name() + " resnet_small, " + std::to_string(train_iterations) +
+                  " iterations";
+    if (variant_name != "priv") {
+      policy_desc += "; perception " + std::to_string(perception_iterations) + " iterations";
+    }
     std::fprintf(stderr, "vabs bench eval: trained %s in %.1f s\n", policy_desc.c_str(),
                  Seconds(t0));
   } else {
     policy_desc = model;
+    // A policy names its perception model relative to its store: <store>/<key>/policy.ckpt.
+    store_root = fs::path(model).parent_path().parent_path().string();
   }
-  auto agent = jobs::LoadAgent(model, store.root());
+  auto agent = jobs::LoadAgent(model, store_root);
   if (!agent.ok()) return Fail(kName, agent.status());
   jobs::SetComputeThreads(threads);
+  jobs::PerceptionModel* perception = agent->perception.get();
+  const std::string kind = agent->policy->abstraction().kind;
+  const std::string variant = kind == "privileged" ? "priv" : kind == "standard" ? "std" : kind;
+  if (perception != nullptr) {
+    std::fprintf(stderr, "vabs bench eval: %s policy at %d×%d, its perception at %d×%d\n",
+                 variant.c_str(), agent->policy->width(), agent->policy->height(),
+                 perception->width(), perception->height());
+  }
 
   std::vector<jobs::EvalEpisode> list;
   for (int i = 0; i < episodes; ++i) {
@@ -435,8 +512,7 @@ int RunBenchEval(int argc, char** argv) {
     Timed t;
     const auto start = Clock::now();
     const double c0 = ProcessCpuS();
-    VABS_ASSIGN_OR_RETURN(t.rows, jobs::RunClosedLoop(*agent->policy, agent->perception.get(),
-                                                      list, options));
+    VABS_ASSIGN_OR_RETURN(t.rows, jobs::RunClosedLoop(*agent->policy, perception, list, options));
     t.cpu_s = ProcessCpuS() - c0;
     t.wall_s = Seconds(start);
     for (const auto& r : t.rows) t.steps += r.steps();
@@ -464,6 +540,25 @@ int RunBenchEval(int argc, char** argv) {
   auto actn = act_cpu_ms(episodes, std::max(2, 50 / episodes));
   if (!act1.ok()) return Fail(kName, act1.status());
   if (!actn.ok()) return Fail(kName, actn.status());
+  // The same for the perception model, on blank RGB frames of its input size.
+  auto perceive_cpu_ms = [&](int b, int calls) -> Result<double> {
+    std::vector<uint8_t> rgb(static_cast<size_t>(perception->width()) * perception->height() * 3, 0);
+    const std::vector<const uint8_t*> images(b, rgb.data());  // [b] × [H][W][3]
+    std::vector<std::vector<uint8_t>> out;
+    VABS_RETURN_IF_ERROR(perception->Abstract(images, &out));  // warm-up
+    const double c0 = ProcessCpuS();
+    for (int k = 0; k < calls; ++k) VABS_RETURN_IF_ERROR(perception->Abstract(images, &out));
+    return (ProcessCpuS() - c0) * 1e3 / calls / b;
+  };
+  double perceive1 = 0, perceiven = 0;
+  if (perception != nullptr) {
+    auto p1 = perceive_cpu_ms(1, 50);
+    if (!p1.ok()) return Fail(kName, p1.status());
+    auto pn = perceive_cpu_ms(episodes, std::max(2, 50 / episodes));
+    if (!pn.ok()) return Fail(kName, pn.status());
+    perceive1 = *p1;
+    perceiven = *pn;
+  }
 
   bool match = true;
   int success = 0, collision = 0, timeout = 0;
@@ -476,6 +571,8 @@ int RunBenchEval(int argc, char** argv) {
     collision += b.outcome() != proto::SUCCESS && b.outcome() != proto::TIMEOUT;
   }
   const double b_eps = episodes / batched->wall_s, s_eps = episodes / single->wall_s;
+  const double single_ms_per_step = single->cpu_s * 1e3 / single->steps;
+  const double batched_ms_per_step = batched->cpu_s * 1e3 / batched->steps;
   nlohmann::json j = {{"bench", "eval"},
                       {"batched_episodes_per_s", Round(b_eps, 0.001)},
                       {"single_episodes_per_s", Round(s_eps, 0.001)},
@@ -487,8 +584,8 @@ int RunBenchEval(int argc, char** argv) {
                       {"cpu_ratio", Round(single->cpu_s / batched->cpu_s, 0.01)},
                       {"episodes", episodes},
                       {"steps", batched->steps},
-                      {"single_cpu_ms_per_step", Round(single->cpu_s * 1e3 / single->steps, 0.001)},
-                      {"batched_cpu_ms_per_step", Round(batched->cpu_s * 1e3 / batched->steps, 0.001)},
+                      {"single_cpu_ms_per_step", Round(single_ms_per_step, 0.001)},
+                      {"batched_cpu_ms_per_step", Round(batched_ms_per_step, 0.001)},
                       {"policy_cpu_ms_per_step_batch1", Round(*act1, 0.001)},
                       {"policy_cpu_ms_per_step_batched", Round(*actn, 0.001)},
                       {"outcomes_match", match},
@@ -501,7 +598,20 @@ int RunBenchEval(int argc, char** argv) {
                       {"threads", threads},
                       {"width", agent->policy->width()},
                       {"height", agent->policy->height()},
+                      {"variant", variant},
                       {"policy", policy_desc}};
+  if (perception != nullptr) {
+    // One image per episode-step: the perception's CPU ms per image against the whole step's.
+    const double gflop = perception->ForwardFlops() / 1e9;
+    j["perception_cpu_ms_per_image_batch1"] = Round(perceive1, 0.001);
+    j["perception_cpu_ms_per_image_batched"] = Round(perceiven, 0.001);
+    j["perception_gflop_per_image"] = Round(gflop, 1e-5);
+    j["perception_gflops_per_s_batched"] = Round(gflop * 1e3 / perceiven, 0.01);
+    j["perception_share_of_step_single"] = Round(perceive1 / single_ms_per_step, 0.001);
+    j["perception_share_of_step_batched"] = Round(perceiven / batched_ms_per_step, 0.001);
+    j["perception_width"] = perception->width();
+    j["perception_height"] = perception->height();
+  }
   std::printf("%s\n", j.dump().c_str());
   return match ? 0 : 1;
 }

@@ -1,5 +1,6 @@
 // `vabs bench train` and `vabs bench eval`: the learning jobs' real code paths, timed on a
-// small privileged dataset built by the real collect and abstract jobs in a temporary store.
+// small dataset built by the real collect, train_perception and abstract jobs in a temporary
+// store.
 #pragma once
 
 namespace vabs::bench {
@@ -10,8 +11,9 @@ namespace vabs::bench {
 int RunBenchTrain(int argc, char** argv);
 
 // Closed-loop evaluation episodes/s, batched (every episode in lockstep) against one episode
-// at a time, same policy, routes and seeds; checks that the outcomes are identical. One JSON
-// line. Returns the process exit code.
+// at a time, same policy, routes and seeds; checks that the outcomes are identical. For a
+// Standard or Hybrid policy (--variant std|hybrid, or such a --model) also the perception's
+// CPU time per image and its share of a step. One JSON line. Returns the process exit code.
 int RunBenchEval(int argc, char** argv);
 
 }  // namespace vabs::bench

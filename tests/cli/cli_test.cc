@@ -136,6 +136,7 @@ TEST(Cli, NumericOptionsShowTheirDefaultAndRange) {
   EXPECT_HAS(Vabs(dir, {"bench", "perception", "--help"}).out, "--infer-batch INT:INT in [1 - 1024]=64");
   EXPECT_HAS(Vabs(dir, {"bench", "train", "--help"}).out, "--iterations INT:INT in [1 - 1000000]=30");
   EXPECT_HAS(Vabs(dir, {"bench", "collect", "--help"}).out, "--width INT:INT in [16 - 2048]=200");
+  EXPECT_HAS(Vabs(dir, {"bench", "eval", "--help"}).out, "--variant TEXT:{priv,std,hybrid}=priv");
   // A bad value is a usage error (2), from every bench as from every command.
   EXPECT_EQ(Vabs(dir, {"bench", "eval", "--episodes", "0"}).rc, 2);
   EXPECT_EQ(Vabs(dir, {"bench", "collect", "--width", "4"}).rc, 2);
@@ -179,6 +180,52 @@ TEST(Cli, BenchPerceptionBreaksTrainingIntoPhasesBesidePyTorch) {
   const Ran bad = Vabs(dir, {"bench", "perception", "--script", (dir / "missing.py")});
   EXPECT_EQ(bad.rc, 2);
   EXPECT_HAS(bad.err, "--no-python");
+}
+
+// The eval bench builds a Standard and a Hybrid policy with the real jobs, as a study does, and
+// reports what perception costs inside the closed loop; a privileged policy has no perception.
+TEST(Cli, BenchEvalMeasuresPerceptionInTheLoop) {
+  TempDir dir;
+  const std::vector<std::string> small = {"--episodes", "4", "--max-steps", "40", "--width",
+                                          "64", "--height", "32", "--train-iterations", "5",
+                                          "--perception-iterations", "5"};
+  for (const std::string variant : {"std", "hybrid"}) {
+    std::vector<std::string> args = {"bench", "eval", "--variant", variant};
+    args.insert(args.end(), small.begin(), small.end());
+    const Ran r = Vabs(dir, args, std::chrono::seconds(100));
+    ASSERT_EQ(r.rc, 0) << r.err;
+    EXPECT_HAS(r.err, variant + " policy at 64×32, its perception at 64×32");
+    const auto j = nlohmann::json::parse(r.out);
+    EXPECT_EQ(j["variant"], variant);
+    EXPECT_EQ(j["outcomes_match"], true);
+    EXPECT_EQ(j["perception_width"], 64);
+    EXPECT_EQ(j["perception_height"], 32);
+    EXPECT_EQ(j["width"], 64);
+    for (const char* share : {"perception_share_of_step_single", "perception_share_of_step_batched"}) {
+      ASSERT_TRUE(j.contains(share)) << share;
+      EXPECT_GT(j[share].get<double>(), 0) << share;
+      EXPECT_LE(j[share].get<double>(), 1) << share;
+    }
+    EXPECT_GT(j["perception_cpu_ms_per_image_batch1"].get<double>(), 0);
+    EXPECT_GT(j["perception_cpu_ms_per_image_batched"].get<double>(), 0);
+    const double gflop = j["perception_gflop_per_image"].get<double>();
+    EXPECT_GT(gflop, 0);
+    // GFLOP/s is the GFLOP of one image over its CPU time.
+    EXPECT_NEAR(j["perception_gflops_per_s_batched"].get<double>(),
+                gflop * 1e3 / j["perception_cpu_ms_per_image_batched"].get<double>(),
+                0.01 * j["perception_gflops_per_s_batched"].get<double>());
+    EXPECT_GT(j["batched_cpu_ms_per_step"].get<double>(), 0);  // existing fields stay
+    EXPECT_GT(j["policy_cpu_ms_per_step_batched"].get<double>(), 0);
+  }
+  const Ran priv = Vabs(dir, {"bench", "eval", "--episodes", "2", "--max-steps", "20",
+                              "--train-iterations", "5"});
+  ASSERT_EQ(priv.rc, 0) << priv.err;
+  const auto j = nlohmann::json::parse(priv.out);
+  EXPECT_EQ(j["variant"], "priv");
+  EXPECT_FALSE(j.contains("perception_share_of_step_batched"));
+  const Ran bad = Vabs(dir, {"bench", "eval", "--variant", "foo"});
+  EXPECT_EQ(bad.rc, 2);
+  EXPECT_HAS(bad.err, "--variant: foo not in {priv,std,hybrid}");
 }
 
 TEST(Cli, WorkerRefusesADeviceItCannotUse) {
