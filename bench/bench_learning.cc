@@ -469,8 +469,8 @@ int RunBenchEval(int argc, char** argv) {
     if (!trained.ok()) return Fail(kName, trained.status());
     model = store.root() + "/policy/policy.ckpt";
     store_root = store.root();
-    policy_desc = variant.name() + " resnet_small, " + std::to_string(train_iterations) +
-                  " iterations";
+    policy_desc =
+        variant.name() + " resnet_small, " + std::to_string(train_iterations) + " iterations";
     if (variant_name != "priv") {
       policy_desc += "; perception " + std::to_string(perception_iterations) + " iterations";
     }
@@ -542,7 +542,8 @@ int RunBenchEval(int argc, char** argv) {
   if (!actn.ok()) return Fail(kName, actn.status());
   // The same for the perception model, on blank RGB frames of its input size.
   auto perceive_cpu_ms = [&](int b, int calls) -> Result<double> {
-    std::vector<uint8_t> rgb(static_cast<size_t>(perception->width()) * perception->height() * 3, 0);
+    const size_t bytes = static_cast<size_t>(perception->width()) * perception->height() * 3;
+    std::vector<uint8_t> rgb(bytes, 0);
     const std::vector<const uint8_t*> images(b, rgb.data());  // [b] × [H][W][3]
     std::vector<std::vector<uint8_t>> out;
     VABS_RETURN_IF_ERROR(perception->Abstract(images, &out));  // warm-up

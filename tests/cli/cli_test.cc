@@ -136,7 +136,8 @@ TEST(Cli, NumericOptionsShowTheirDefaultAndRange) {
   EXPECT_HAS(Vabs(dir, {"bench", "perception", "--help"}).out, "--infer-batch INT:INT in [1 - 1024]=64");
   EXPECT_HAS(Vabs(dir, {"bench", "train", "--help"}).out, "--iterations INT:INT in [1 - 1000000]=30");
   EXPECT_HAS(Vabs(dir, {"bench", "collect", "--help"}).out, "--width INT:INT in [16 - 2048]=200");
-  EXPECT_HAS(Vabs(dir, {"bench", "eval", "--help"}).out, "--variant TEXT:{priv,std,hybrid}=priv");
+  EXPECT_HAS(Vabs(dir, {"bench", "eval", "--help"}).out,
+             "--variant TEXT:{priv,std,hybrid}=priv");
   // A bad value is a usage error (2), from every bench as from every command.
   EXPECT_EQ(Vabs(dir, {"bench", "eval", "--episodes", "0"}).rc, 2);
   EXPECT_EQ(Vabs(dir, {"bench", "collect", "--width", "4"}).rc, 2);
@@ -201,7 +202,8 @@ TEST(Cli, BenchEvalMeasuresPerceptionInTheLoop) {
     EXPECT_EQ(j["perception_width"], 64);
     EXPECT_EQ(j["perception_height"], 32);
     EXPECT_EQ(j["width"], 64);
-    for (const char* share : {"perception_share_of_step_single", "perception_share_of_step_batched"}) {
+    for (const char* share :
+         {"perception_share_of_step_single", "perception_share_of_step_batched"}) {
       ASSERT_TRUE(j.contains(share)) << share;
       EXPECT_GT(j[share].get<double>(), 0) << share;
       EXPECT_LE(j[share].get<double>(), 1) << share;
