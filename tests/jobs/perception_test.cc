@@ -132,6 +132,31 @@ TEST(PerceptionTrainer, SameSeedAndThreadsGiveTheSameWeights) {
   EXPECT_NE(a, c);
 }
 
+// Timing the phases (vabs bench perception) changes nothing in what is trained, and every
+// phase of a Hybrid step is seen.
+TEST(PerceptionTrainer, TimedStepsTrainTheSameWeights) {
+  for (const std::string kind : {"standard", "hybrid"}) {
+    PerceptionStepPhases phases;
+    auto run = [&](PerceptionStepPhases* ph) {
+      PerceptionTrainOptions o = Options(4);
+      o.augment = true;
+      o.micro_batch = 2;
+      auto t = PerceptionTrainer::Create(TinyConfig(kind), o, Examples());
+      EXPECT_TRUE(t.ok());
+      for (int it = 0; it < 4; ++it) (*t)->Step(it, ph);
+      return (*t)->WeightsBytes();
+    };
+    EXPECT_EQ(run(nullptr), run(&phases)) << kind;
+    for (double s : {phases.augment_s, phases.assemble_s, phases.encode_s, phases.segment_s,
+                     phases.seg_loss_s, phases.backward_s, phases.optimizer_s}) {
+      EXPECT_GT(s, 0) << kind;
+    }
+    EXPECT_EQ(phases.detect_s > 0, kind == "hybrid");
+    EXPECT_EQ(phases.det_loss_s > 0, kind == "hybrid");
+    EXPECT_GT(phases.Total(), phases.backward_s);
+  }
+}
+
 TEST(PerceptionTrainer, RejectsBadInput) {
   auto ex = Examples();
   ex[1].seg.pop_back();
