@@ -29,6 +29,8 @@ constexpr Subcommand kSubcommands[] = {
      "serve a study's jobs to workers over ZeroMQ"},
     {"worker", vabs::worker::RunWorkerCommand, "connect to a coordinator and run jobs"},
     {"status", vabs::coordinator::RunStatusCommand, "print where a study stands (DB)"},
+    {"retry", vabs::coordinator::RunRetryCommand,
+     "run failed jobs of a study file again (DB [--stage S | --job KEY])"},
     {"plan", vabs::coordinator::RunPlanCommand, "jobs per kind and CPU hours of a study"},
     {"report", vabs::results::RunReportCommand, "print the study's tables (md, latex, csv, html)"},
     {"dashboard", vabs::results::RunDashboardCommand, "serve the dashboard of a study file"},
@@ -53,7 +55,9 @@ void PrintUsage(FILE* out) {
                "usage: vabs <command> [options]   (vabs <command> --help, vabs --version)\n\n"
                "commands:\n");
   for (const auto& c : kSubcommands) std::fprintf(out, "  %-12s %s\n", c.name, c.help);
-  std::fprintf(out, "\nexit status: 0 done, 1 the work failed, 2 a usage error or a bad input\n");
+  std::fprintf(out,
+               "\nexit status: 0 done, 1 the work failed, 2 a usage error or a bad input, 3 a "
+               "study stopped by a signal (the same command resumes it)\n");
 }
 
 }  // namespace

@@ -5,9 +5,11 @@
 #include <csignal>
 #include <cstdio>
 #include <filesystem>
+#include <nlohmann/json.hpp>
 
 #include "coordinator/curve_auth.h"
 #include "coordinator/serve.h"
+#include "coordinator/state_store.h"
 #include "coordinator/study_estimate.h"
 #include "coordinator/study_plan.h"
 #include "coordinator/study_status.h"
@@ -226,6 +228,62 @@ int RunStatusCommand(int argc, char** argv) {
     std::printf("%s\n", status->dump().c_str());
   else
     std::printf("%s", FormatStudyStatus(*status).c_str());
+  return 0;
+}
+
+int RunRetryCommand(int argc, char** argv) {
+  CLI::App app{"Put failed jobs of a study file back to pending, with the jobs blocked behind "
+               "them, so that the next vabs local / vabs coordinator on the file runs them "
+               "again (after the cause is fixed: a damaged input deleted, space freed).",
+               "vabs retry"};
+  std::string db, stage, key, store_root;
+  bool json = false;
+  app.add_option("db", db, "study file (SQLite)")->required();
+  app.add_option("--store", store_root,
+                 "the study's artifact store, where a deleted (damaged) output is looked for; "
+                 "default: the folder \"store\" beside DB");
+  app.add_option("--stage", stage, "only failed jobs of this stage (e.g. train_policy)");
+  app.add_option("--job", key, "only the failed job whose key starts with this");
+  app.add_flag("--json", json, "one JSON object");
+  if (int rc = Parse(app, argc, argv); rc >= 0) return rc;
+  std::error_code ec;
+  if (!std::filesystem::is_regular_file(db, ec)) {
+    std::fprintf(stderr, "vabs retry: %s: no such study file; pass the --db of a study run\n",
+                 db.c_str());
+    return 2;
+  }
+  if (store_root.empty()) {
+    store_root = (std::filesystem::path(db).parent_path() / "store").string();
+  }
+  // Without the store there is nothing to look in: no output counts as missing.
+  const bool have_store = std::filesystem::is_directory(store_root, ec);
+  auto output_exists = [&](const std::string& k) {
+    std::error_code e;
+    return !have_store || std::filesystem::exists(std::filesystem::path(store_root) / k, e);
+  };
+  auto store = StateStore::Open(db);
+  Result<RetrySummary> summary = store.ok() ? (*store)->RetryFailed(stage, key, output_exists)
+                                            : Result<RetrySummary>(store.status());
+  if (!summary.ok()) {
+    std::fprintf(stderr, "vabs retry: %s\n", summary.status().ToString().c_str());
+    return summary.status().code() == StatusCode::kNotFound ? 2 : 1;
+  }
+  if (json) {
+    const nlohmann::json j = {{"failed", summary->failed},
+                              {"blocked", summary->blocked},
+                              {"missing_outputs", summary->missing},
+                              {"keys", summary->keys}};
+    std::printf("%s\n", j.dump().c_str());
+  } else {
+    std::printf("%d failed job%s, %d blocked behind them and %d whose output was missing from "
+                "%s are pending again:\n",
+                summary->failed, summary->failed == 1 ? "" : "s", summary->blocked,
+                summary->missing, store_root.c_str());
+    for (const auto& k : summary->keys) std::printf("  %s\n", k.substr(0, 12).c_str());
+    std::printf("run the study on %s again (vabs local STUDY --db %s, or vabs coordinator) "
+                "to run them\n",
+                db.c_str(), db.c_str());
+  }
   return 0;
 }
 

@@ -398,6 +398,7 @@ struct Coordinator::Impl {
           }
         }
         if (HeldLeases() == 0 || now >= stop_deadline) {
+          VABS_RETURN_IF_ERROR(StopHeldJobs());
           VABS_RETURN_IF_ERROR(FlushProgress(now, /*force=*/true));
           VABS_RETURN_IF_ERROR(store->Commit());
           SendOutbox();
@@ -1097,6 +1098,35 @@ struct Coordinator::Impl {
       Queue(lease.identity, revoke);
     }
     return FailAttempt(lease.job, lease.attempt, AttemptEnd::kFailed, error, false);
+  }
+
+  // Stopping with jobs still out (`vabs coordinator` on SIGTERM, or workers that did not hand
+  // back in time): each holder is told to stop its job (a training keeps its checkpoint and
+  // resumes from it), and the attempt ends as interrupted, so the job is pending for the next
+  // run of the same command instead of training on for no one.
+  Status StopHeldJobs() {
+    std::vector<std::string> tokens;
+    for (const auto& [token, lease] : leases) tokens.push_back(token);
+    for (const auto& token : tokens) {
+      auto it = leases.find(token);
+      const Lease lease = it->second;
+      Unrestore(it->second);
+      leases.erase(it);
+      DropLease(lease.identity, token);
+      if (!lease.identity.empty()) {
+        proto::Envelope revoke;
+        revoke.mutable_revoke()->add_lease_tokens(token);
+        revoke.mutable_revoke()->set_reason("the coordinator is stopping; the job runs again "
+                                            "when it is started again");
+        Queue(lease.identity, revoke);
+      }
+      VABS_RETURN_IF_ERROR(FailAttempt(lease.job, lease.attempt, AttemptEnd::kInterrupted,
+                                       "interrupted: the coordinator stopped", false));
+    }
+    if (!tokens.empty()) {
+      VABS_LOG(Info) << "stopping: told the workers to stop " << tokens.size() << " jobs";
+    }
+    return Status::Ok();
   }
 
   // ---- scheduling --------------------------------------------------------------------------

@@ -119,9 +119,13 @@ class WorkerPool {
     std::vector<std::string> args = {
         "vabs",           "worker",
         "--connect",      endpoint_,
-        "--id",           "local-" + std::to_string(slot) + "-" + std::to_string(restarts_),
+        // Unique per process: a second `vabs local` on the file never reuses an id.
+        "--id",           "local-" + std::to_string(slot) + "-" + std::to_string(restarts_) +
+                              "-" + std::to_string(::getpid()),
         "--heartbeat-ms", std::to_string(options_.heartbeat_ms),
-        "--liveness",     std::to_string(options_.liveness)};
+        "--liveness",     std::to_string(options_.liveness),
+        // The worker stops (hands its job back) when this process dies, even by kill -9.
+        "--parent-pid",   std::to_string(::getpid())};
     std::vector<char*> argv;
     for (auto& a : args) argv.push_back(a.data());
     argv.push_back(nullptr);
@@ -389,7 +393,8 @@ int ServeStudy(const ServeOptions& options) {
   const Snapshot s = c.snapshot();
   if (!run.ok()) {
     std::fprintf(stderr, "vabs: %s\n", run.ToString().c_str());
-    return 1;
+    // Stopped by a signal: nothing failed, the same command resumes the study.
+    return run.code() == StatusCode::kCancelled ? kExitStopped : kExitFailed;
   }
   const int64_t ran = s.jobs.done - done_before;
   nlohmann::json summary = SnapshotJson(s);
@@ -422,7 +427,15 @@ int ServeStudy(const ServeOptions& options) {
         static_cast<long long>(s.imported), summary["peak_rss_mb"].get<double>());
   }
   std::fflush(stdout);
-  return s.jobs.failed > 0 ? 1 : 0;
+  if (s.jobs.failed > 0) {
+    std::fprintf(stderr,
+                 "vabs: %lld jobs failed (vabs status %s names them and why); once the cause is "
+                 "fixed, vabs retry %s puts them back, and the same command runs them\n",
+                 static_cast<long long>(s.jobs.failed), options.db_path.c_str(),
+                 options.db_path.c_str());
+    return kExitFailed;
+  }
+  return 0;
 }
 
 }  // namespace vabs::coordinator

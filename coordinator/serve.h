@@ -34,8 +34,13 @@ struct ServeOptions {
   std::atomic<bool>* reload = nullptr;  // SIGHUP: re-read the allow-list
 };
 
-// Returns the process exit code: 0 when every job is done, 1 when some failed or the
-// coordinator could not run (message on stderr), 2 for a bad spec (nothing is written).
+// Exit codes of `vabs local` and `vabs coordinator` (docs/operations.md).
+inline constexpr int kExitFailed = 1;   // some jobs failed, or the coordinator could not run
+inline constexpr int kExitUsage = 2;    // a bad spec or flag: nothing was written
+inline constexpr int kExitStopped = 3;  // stopped by SIGINT / SIGTERM: the same command resumes
+
+// Returns the process exit code: 0 when every job is done, else one of the above (with a
+// message on stderr).
 int ServeStudy(const ServeOptions& options);
 // The checks ServeStudy makes of the spec before it touches anything (parse, plan, runnable
 // kinds): commands call it before they create the folders of --db and --store, so that a bad

@@ -532,4 +532,82 @@ Status StateStore::FinishStudy(int64_t study_id) {
   return q.Bind(1, study_id).Bind(2, now_).Run();
 }
 
+Result<RetrySummary> StateStore::RetryFailed(
+    const std::string& stage, const std::string& key_prefix,
+    const std::function<bool(const std::string&)>& output_exists) {
+  // The chosen failed jobs and, through job_inputs, the failed jobs downstream of them.
+  static constexpr char kChosen[] =
+      "WITH RECURSIVE chosen(key) AS ("
+      " SELECT key FROM jobs WHERE state='failed' AND (?1='' OR stage=?1)"
+      "  AND substr(key, 1, length(?2))=?2"
+      " UNION"
+      " SELECT ji.job_key FROM job_inputs ji JOIN chosen c ON ji.input_key=c.key"
+      "  JOIN jobs j ON j.key=ji.job_key WHERE j.state='failed')";
+  RetrySummary summary;
+  VABS_RETURN_IF_ERROR(Begin());
+  {
+    VABS_ASSIGN_OR_RETURN(
+        Statement q, db_->Prepare(std::string(kChosen) +
+                                  " SELECT key, coalesce(error, '') LIKE 'blocked:%' FROM jobs"
+                                  " WHERE key IN chosen ORDER BY id"));
+    q.Bind(1, stage).Bind(2, key_prefix);
+    while (true) {
+      VABS_ASSIGN_OR_RETURN(const bool row, q.Step());
+      if (!row) break;
+      summary.keys.push_back(q.ColumnText(0));
+      ++(q.ColumnInt(1) ? summary.blocked : summary.failed);
+    }
+  }
+  if (summary.keys.empty()) {
+    VABS_RETURN_IF_ERROR(Commit());
+    const std::string of_stage = stage.empty() ? "" : " of stage \"" + stage + "\"";
+    const std::string with_key =
+        key_prefix.empty() ? "" : " with a key starting \"" + key_prefix + "\"";
+    return Status::NotFound("no failed job" + of_stage + with_key +
+                            " in the file; `vabs status DB` lists the failed jobs");
+  }
+  {
+    VABS_ASSIGN_OR_RETURN(
+        Statement u, db_->Prepare(std::string(kChosen) +
+                                  " UPDATE jobs SET state='pending', failures=0, error=NULL,"
+                                  " lease_token=NULL, worker=NULL, finished_at=NULL"
+                                  " WHERE key IN chosen"));
+    VABS_RETURN_IF_ERROR(u.Bind(1, stage).Bind(2, key_prefix).Run());
+  }
+  // Upstream: done inputs whose output is gone, and theirs in turn.
+  {
+    VABS_ASSIGN_OR_RETURN(Statement inputs,
+                          db_->Prepare("SELECT ji.input_key FROM job_inputs ji JOIN jobs j ON"
+                                       " j.key=ji.input_key WHERE ji.job_key=?1 AND"
+                                       " j.state='done'"));
+    VABS_ASSIGN_OR_RETURN(Statement rerun,
+                          db_->Prepare("UPDATE jobs SET state='pending', lease_token=NULL,"
+                                       " worker=NULL, finished_at=NULL, error='its output was"
+                                       " missing from the store at vabs retry' WHERE key=?1"));
+    std::vector<std::string> todo = summary.keys;
+    while (!todo.empty()) {
+      const std::string key = todo.back();
+      todo.pop_back();
+      inputs.Reset();
+      inputs.Bind(1, key);
+      std::vector<std::string> gone;
+      while (true) {
+        VABS_ASSIGN_OR_RETURN(const bool row, inputs.Step());
+        if (!row) break;
+        if (!output_exists(inputs.ColumnText(0))) gone.push_back(inputs.ColumnText(0));
+      }
+      for (const auto& g : gone) {
+        rerun.Reset();
+        VABS_RETURN_IF_ERROR(rerun.Bind(1, g).Run());
+        summary.keys.push_back(g);
+        ++summary.missing;
+        todo.push_back(g);
+      }
+    }
+  }
+  VABS_RETURN_IF_ERROR(db_->Exec("UPDATE studies SET finished_at=NULL"));
+  VABS_RETURN_IF_ERROR(Commit());
+  return summary;
+}
+
 }  // namespace vabs::coordinator

@@ -4,6 +4,7 @@
 #pragma once
 
 #include <cstdint>
+#include <functional>
 #include <map>
 #include <memory>
 #include <string>
@@ -58,6 +59,14 @@ struct ProgressRow {
   double samples_per_s = 0.0;
   double eta_s = 0.0;
   std::string updated_at;  // when the coordinator accepted it (NowIso)
+};
+
+// What RetryFailed put back to pending.
+struct RetrySummary {
+  int failed = 0;   // jobs that had failed themselves
+  int blocked = 0;  // jobs that were blocked behind a failed input
+  int missing = 0;  // done inputs of those whose output folder was gone: they run again too
+  std::vector<std::string> keys;  // all of them, in id (plan) order
 };
 
 // Not thread safe: the coordinator's loop thread owns it.
@@ -118,6 +127,15 @@ class StateStore {
   // caller batches updates so that progress never costs a commit of its own per message.
   Status WriteProgress(int64_t id, const std::string& key, const ProgressRow& progress);
   Status FinishStudy(int64_t study_id);
+  // `vabs retry`: puts the failed jobs of the file whose stage is `stage` ("" = any) and whose
+  // key starts with `key_prefix` ("" = any) back to pending with their failure count reset,
+  // together with every failed job downstream of them (blocked behind them), and marks the
+  // study unfinished, so that the next coordinator on the file runs them. A done job upstream
+  // of them for which `output_exists(key)` is false (its damaged output was deleted) goes back
+  // to pending too. Their attempt history stays. Commits. NotFound, naming the filter, if
+  // nothing matches.
+  Result<RetrySummary> RetryFailed(const std::string& stage, const std::string& key_prefix,
+                                   const std::function<bool(const std::string&)>& output_exists);
 
   // Call once per loop iteration: refreshes the timestamp written into rows.
   void Tick();

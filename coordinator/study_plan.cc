@@ -293,6 +293,8 @@ Status Validate(const proto::StudySpec& s, const Locator& at) {
                   " is listed twice; list each density once");
   }
 
+  v.Require(s.compute_threads() >= 0 && s.compute_threads() <= 256, {{"compute_threads", -1}},
+            "must be 0..256 (0 or 1: one thread per job)");
   v.Require(!s.training_seeds().empty() || s.has_seeds(), {{"training_seeds", -1}},
             "is empty; list the training seeds, e.g. [1, 2, 3], or ask for adaptive seeds "
             "with seeds { min: 3 max: 10 ci95_below: 5.0 }");
@@ -369,6 +371,9 @@ Status Validate(const proto::StudySpec& s, const Locator& at) {
     v.Require(s.perception().iterations() > 0, {{"perception", -1}, {"iterations", -1}},
               "must be > 0: a standard or hybrid variant trains perception");
   }
+  v.Require(s.perception().edge_weight() >= 0 && s.perception().edge_weight() <= 100,
+            {{"perception", -1}, {"edge_weight", -1}},
+            "must be 0..100 (extra loss weight at road edges; 0: none)");
 
   ValidateCrossPerception(v, s);
 
@@ -608,6 +613,7 @@ class Planner {
 
   std::string Add(proto::JobSpec job, uint64_t seed) {
     job.set_seed(seed);
+    if (spec_.compute_threads() > 1) job.set_compute_threads(spec_.compute_threads());
     if (spec_.has_synthetic()) Substitute(&job);
     FinalizeJobSpec(&job);
     VABS_CHECK(keys_.insert(job.key()).second);  // two grid cells with one key: a planner bug

@@ -128,6 +128,9 @@ struct LoopState {
   double best_val = 1e30;
   int bad_evals = 0;
   std::vector<proto::TrainingPoint> curve;
+  // The running train loss since the last curve point: a resumed attempt writes the same curve.
+  double loss_sum = 0;
+  int loss_count = 0;
 };
 
 nlohmann::json LoopStateJson(const LoopState& s, uint64_t seed, const std::string& key) {
@@ -137,7 +140,7 @@ nlohmann::json LoopStateJson(const LoopState& s, uint64_t seed, const std::strin
   }
   return {{"key", key},          {"seed", seed},          {"iteration", s.iteration},
           {"lr", s.lr},          {"best_val", s.best_val}, {"bad_evals", s.bad_evals},
-          {"curve", curve}};
+          {"curve", curve},      {"loss_sum", s.loss_sum}, {"loss_count", s.loss_count}};
 }
 
 }  // namespace
@@ -216,6 +219,8 @@ Result<proto::JobResult> RunTrainPolicy(const proto::JobSpec& spec, const JobCon
         state.lr = j.at("lr");
         state.best_val = j.at("best_val");
         state.bad_evals = j.at("bad_evals");
+        state.loss_sum = j.value("loss_sum", 0.0);
+        state.loss_count = j.value("loss_count", 0);
         for (const auto& c : j.at("curve")) {
           auto& pt = state.curve.emplace_back();
           pt.set_step(c[0]);
@@ -236,20 +241,26 @@ Result<proto::JobResult> RunTrainPolicy(const proto::JobSpec& spec, const JobCon
   const int patience = 5;  // evaluations without improvement before LR × 0.1
   const auto start = Clock::now();
   auto last_checkpoint = start;
-  double loss_sum = 0;
-  int loss_count = 0;
+  double& loss_sum = state.loss_sum;
+  int& loss_count = state.loss_count;
+  // The resumable checkpoint of `state` (the state after its iteration): a failed write fails
+  // the job naming the file, not silently (a full disk would fail the final write anyway).
+  auto save_resume = [&]() -> Status {
+    std::error_code ec;
+    fs::create_directories(resume_dir, ec);
+    return WriteCheckpoint(resume_path, {kResumeKind, LoopStateJson(state, seed, spec.key()).dump(),
+                                         SaveModuleBytes(*net, &optimizer)});
+  };
   std::vector<int64_t> idx(batch);
   const bool augment_rgb = p.policy().rgb_augment() && abstraction.kind == "rgb";
   std::vector<Photometric> augments(augment_rgb ? batch : 0);
   for (; state.iteration < iterations; ++state.iteration) {
     if (context.IsCancelled()) {
       // Preempted: keep the work done so far for the next attempt.
-      std::error_code ec;
-      fs::create_directories(resume_dir, ec);
-      (void)WriteCheckpoint(resume_path, {kResumeKind, LoopStateJson(state, seed, spec.key()).dump(),
-                                          SaveModuleBytes(*net, &optimizer)});
-      return Status::Cancelled("train_policy cancelled at iteration " +
-                               std::to_string(state.iteration));
+      const Status saved = save_resume();
+      return Status::Cancelled(
+          "train_policy cancelled at iteration " + std::to_string(state.iteration) +
+          (saved.ok() ? "" : "; its checkpoint was not kept: " + saved.message()));
     }
     const int64_t it = state.iteration;
     // A dataset larger than the memory budget streams: every 200 iterations the oldest
@@ -312,12 +323,10 @@ Result<proto::JobResult> RunTrainPolicy(const proto::JobSpec& spec, const JobCon
                       double(batch) / std::max(per_it, 1e-9)});
     }
     if (Clock::now() - last_checkpoint > std::chrono::seconds(60) && !last) {
-      std::error_code ec;
-      fs::create_directories(resume_dir, ec);
       ++state.iteration;  // the checkpoint holds the state after this iteration
-      (void)WriteCheckpoint(resume_path, {kResumeKind, LoopStateJson(state, seed, spec.key()).dump(),
-                                          SaveModuleBytes(*net, &optimizer)});
+      const Status saved = save_resume();
       --state.iteration;
+      if (!saved.ok()) return Deterministic(result, "train_policy checkpoint: " + saved.message());
       last_checkpoint = Clock::now();
     }
   }

@@ -8,8 +8,18 @@
 namespace vabs::results {
 namespace {
 
+// A full disk names the file and the fix: the message alone ("database or disk is full")
+// names neither.
+std::string FullDiskHint(sqlite3* db) {
+  if (db == nullptr || sqlite3_errcode(db) != SQLITE_FULL) return "";
+  const char* file = sqlite3_db_filename(db, "main");
+  return std::string(" (") + (file && *file ? file : "the study file") +
+         ": free space on its disk; the study resumes from the file)";
+}
+
 Status SqlError(sqlite3* db, const std::string& what) {
-  return Status::Internal(what + ": " + (db ? sqlite3_errmsg(db) : "sqlite error"));
+  return Status::Internal(what + ": " + (db ? sqlite3_errmsg(db) : "sqlite error") +
+                          FullDiskHint(db));
 }
 
 }  // namespace
@@ -164,7 +174,7 @@ Status Db::Exec(const std::string& sql) {
   if (rc != SQLITE_OK) {
     std::string msg = err ? err : sqlite3_errmsg(db_);
     sqlite3_free(err);
-    return Status::Internal("sql \"" + sql.substr(0, 80) + "\": " + msg);
+    return Status::Internal("sql \"" + sql.substr(0, 80) + "\": " + msg + FullDiskHint(db_));
   }
   return Status::Ok();
 }

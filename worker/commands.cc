@@ -1,6 +1,9 @@
 // `vabs worker`: flags -> WorkerOptions -> RunWorker.
 #include "worker/commands.h"
 
+#include <sys/prctl.h>
+#include <unistd.h>
+
 #include <CLI/CLI.hpp>
 #include <csignal>
 #include <cstdio>
@@ -32,7 +35,9 @@ int RunWorkerCommand(int argc, char** argv) {
   app.add_option("--id", options.worker_id, "worker id (default <hostname>-<pid>)");
   app.add_option("--store", options.store_root,
                  "artifact store root (default: the one the coordinator names)");
-  app.add_option("--threads", options.threads, "compute threads per job")
+  app.add_option("--threads", options.threads,
+                 "threads this worker offers, reported to the coordinator; a job runs with the "
+                 "threads its study fixes (compute_threads), so results never depend on it")
       ->check(CLI::Range(1, 256));
   app.add_option("--device", options.device,
                  "torch device of training and evaluation: cpu, cuda or cuda:N (a CUDA build "
@@ -50,6 +55,10 @@ int RunWorkerCommand(int argc, char** argv) {
                  "CURVE: this worker's secret key file (from `vabs keygen`)");
   app.add_option("--server-key", options.server_key_path,
                  "CURVE: the coordinator's public key file (.pub)");
+  pid_t parent_pid = 0;
+  app.add_option("--parent-pid", parent_pid,
+                 "stop (as on SIGTERM) when this process, the worker's parent, dies: vabs "
+                 "local's workers");
   app.add_flag("-v,--verbose", verbose, "debug logging");
   try {
     app.parse(argc, argv);
@@ -71,6 +80,15 @@ int RunWorkerCommand(int argc, char** argv) {
   sa.sa_handler = OnSignal;
   sigaction(SIGTERM, &sa, nullptr);
   sigaction(SIGINT, &sa, nullptr);
+  if (parent_pid > 0) {
+    // The kernel sends SIGTERM when the parent dies; a parent gone before this line is seen by
+    // getppid (the worker was reparented).
+    ::prctl(PR_SET_PDEATHSIG, SIGTERM);
+    if (::getppid() != parent_pid) {
+      std::fprintf(stderr, "vabs worker: parent %d is gone; not starting\n", int(parent_pid));
+      return 1;
+    }
+  }
   const Status s = RunWorker(options);
   if (!s.ok()) {
     VABS_LOG(Error) << s.ToString();

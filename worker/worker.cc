@@ -59,10 +59,9 @@ class ComputeThread {
     std::optional<proto::JobResult> result;  // empty: cancelled, hand the job back
   };
 
-  ComputeThread(zmq::context_t& context, std::string address, int threads, std::string device)
+  ComputeThread(zmq::context_t& context, std::string address, std::string device)
       : context_(context),
         address_(std::move(address)),
-        threads_(threads),
         device_(std::move(device)),
         thread_([this] { Loop(); }) {}
 
@@ -162,7 +161,9 @@ class ComputeThread {
     const proto::JobSpec& spec = assign.job();
     jobs::JobContext context;
     context.store_root = assign.store_root();
-    context.threads = threads_;
+    // The study fixes a job's threads (they change a learning job's weights), never this
+    // worker's --threads: two workers give one answer.
+    context.threads = spec.compute_threads() > 0 ? spec.compute_threads() : 1;
     context.device = device_;
     context.cancelled = &cancelled_;
     // Tagged with its lease: an update the coordinator has not seen when the job ends must
@@ -217,7 +218,6 @@ class ComputeThread {
 
   zmq::context_t& context_;
   std::string address_;
-  int threads_;
   std::string device_;
   std::mutex mu_;
   std::condition_variable cv_;
@@ -247,8 +247,7 @@ class Session {
         signal_(context_, zmq::socket_type::pair),
         signal_address_("inproc://compute-" + std::to_string(reinterpret_cast<uintptr_t>(this))) {
     signal_.bind(signal_address_);
-    compute_ = std::make_unique<ComputeThread>(context_, signal_address_, options.threads,
-                                               options.device);
+    compute_ = std::make_unique<ComputeThread>(context_, signal_address_, options.device);
   }
 
   Status Run() {
@@ -282,7 +281,8 @@ class Session {
       if (after - last_heard_ > options_.heartbeat_interval * options_.liveness) {
         VABS_LOG(Warning) << "no word from " << options_.connect << " for " << options_.liveness
                           << " heartbeats; reconnecting in " << backoff.count() << " ms"
-                          << (curve_.enabled()
+                          << (heard_ever_ ? ""
+                              : curve_.enabled()
                                   ? " (with CURVE: is this worker's public key on the "
                                     "coordinator's allow-list, and --server-key its key?)"
                                   : " (a coordinator with CURVE ignores a worker without "
@@ -435,6 +435,7 @@ class Session {
       if (!got) return std::nullopt;
       if (!heard_on_this_connection_) {
         heard_on_this_connection_ = true;
+        heard_ever_ = true;
         VABS_LOG(Info) << "connected to " << options_.connect;
       }
       last_heard_ = last_contact_ = Clock::now();
@@ -601,6 +602,9 @@ class Session {
   Clock::time_point next_heartbeat_ = Clock::now();
   Clock::time_point ready_sent_{};
   bool heard_on_this_connection_ = false;
+  // Once a coordinator answered, a silence is an outage, not a key or CURVE mismatch: the
+  // hint about keys goes only with a coordinator never heard.
+  bool heard_ever_ = false;
   int64_t jobs_done_ = 0;
 };
 

@@ -163,8 +163,13 @@ std::string EncodeShard(const DatasetFormat& f, const std::vector<Sample>& sampl
 Result<std::vector<Sample>> DecodeShard(const std::string& bytes, const std::string& source,
                                         DatasetFormat* format_out) {
   auto bad = [&](const std::string& what) {
+    // <store>/<key>/<dataset>/<shard>: the folder of the job that wrote it.
+    const std::string job_dir =
+        std::filesystem::path(source).parent_path().parent_path().string();
     return Status::Corruption(source + ": " + what + " (a damaged or truncated dataset shard; "
-                              "delete the job's store folder to collect it again)");
+                              "delete " + job_dir + ", the output of the job that wrote it, "
+                              "then `vabs retry DB` runs that job and the jobs it failed "
+                              "again)");
   };
   Reader r(bytes.data(), bytes.size());
   char magic[8];

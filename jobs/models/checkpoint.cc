@@ -95,17 +95,26 @@ Result<CheckpointFile> DecodeCheckpoint(const std::string& bytes, const std::str
 
 Status WriteCheckpoint(const std::string& path, const CheckpointFile& file) {
   const std::string tmp = path + ".tmp";
+  std::error_code ec;
   {
     std::ofstream out(tmp, std::ios::binary | std::ios::trunc);
     if (!out) return Status::Unavailable("cannot create " + tmp);
     const std::string bytes = EncodeCheckpoint(file);
     out.write(bytes.data(), static_cast<std::streamsize>(bytes.size()));
     out.flush();
-    if (!out) return Status::Unavailable("cannot write " + tmp + " (disk full?)");
+    if (!out) {
+      out.close();
+      std::filesystem::remove(tmp, ec);  // a partial file would only hold the disk
+      return Status::Unavailable("cannot write " + path + " (" + std::to_string(bytes.size()) +
+                                 " bytes): the disk is full or failing; free space on it");
+    }
   }
-  std::error_code ec;
   std::filesystem::rename(tmp, path, ec);
-  if (ec) return Status::Unavailable("cannot rename " + tmp + ": " + ec.message());
+  if (ec) {
+    const std::string why = ec.message();
+    std::filesystem::remove(tmp, ec);
+    return Status::Unavailable("cannot rename " + tmp + " to " + path + ": " + why);
+  }
   return Status::Ok();
 }
 

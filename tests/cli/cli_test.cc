@@ -109,7 +109,8 @@ TEST(Cli, VersionAndHelpOfEveryCommand) {
   for (const auto& command :
        std::vector<std::vector<std::string>>{{"local"}, {"coordinator"}, {"worker"}, {"status"},
                                              {"plan"}, {"report"}, {"dashboard"}, {"cost"},
-                                             {"keygen"}, {"drive"}, {"bench", "dispatch"},
+                                             {"keygen"}, {"drive"}, {"retry"},
+                                             {"bench", "dispatch"},
                                              {"bench", "sim"}, {"bench", "render"},
                                              {"bench", "train"}, {"bench", "eval"},
                                              {"bench", "perception"}, {"bench", "collect"}}) {
@@ -394,6 +395,82 @@ TEST(Cli, StatusSaysWhoHoldsTheFileAndHowManyMoreFailed) {
   EXPECT_LACKS(status.out, "none holds");
   coordinator.Signal(SIGTERM);
   coordinator.Wait();
+}
+
+int64_t QueryCount(const std::string& path, const std::string& sql) {
+  sqlite3* db = nullptr;
+  int64_t n = -1;
+  if (sqlite3_open_v2(path.c_str(), &db, SQLITE_OPEN_READONLY, nullptr) == SQLITE_OK) {
+    sqlite3_stmt* st = nullptr;
+    if (sqlite3_prepare_v2(db, sql.c_str(), -1, &st, nullptr) == SQLITE_OK &&
+        sqlite3_step(st) == SQLITE_ROW) {
+      n = sqlite3_column_int64(st, 0);
+    }
+    sqlite3_finalize(st);
+  }
+  sqlite3_close(db);
+  return n;
+}
+
+// Failed work is retried on the same file: the failed jobs, those blocked behind them, and a
+// done input whose (damaged) output was deleted run again, and every attempt stays on record.
+TEST(Cli, RetryRunsFailedJobsAgainOnTheSameFile) {
+  TempDir dir;
+  WriteText(dir / "study.textproto",
+            SmallStudy("retry", "synthetic { kind: HASH_CHAIN iterations: 10 fail_stages: "
+                                "[\"train_policy\"] }", 2));
+  const std::string db = dir / "study.db";
+  const std::vector<std::string> local = {"local", dir / "study.textproto", "--workers", "1",
+                                          "--db", db, "--no-progress"};
+  Ran run = Vabs(dir, local);
+  EXPECT_EQ(run.rc, 1) << run.err;
+  EXPECT_HAS(run.err, "vabs retry " + db);
+  // 2 train_policy jobs failed; 6 evaluations (2 seeds x 3 densities) blocked behind them.
+  EXPECT_EQ(QueryCount(db, "SELECT count(*) FROM jobs WHERE state='failed'"), 8);
+  const std::string attempts_sql =
+      "SELECT count(*) FROM job_attempts a JOIN jobs j ON j.id=a.job_id WHERE "
+      "j.stage='train_policy'";
+  const int64_t first_attempts = QueryCount(db, attempts_sql);
+  const int64_t first_failures = QueryCount(db, "SELECT sum(failures) FROM jobs");
+  EXPECT_GE(first_attempts, 2);
+
+  Ran none = Vabs(dir, {"retry", db, "--stage", "collect_control"});
+  EXPECT_EQ(none.rc, 2);
+  EXPECT_HAS(none.err, "no failed job of stage \"collect_control\"");
+
+  // The control set is deleted as if damaged: it is upstream of the failed jobs.
+  const std::string control_key = [&] {
+    sqlite3* h = nullptr;
+    sqlite3_open(db.c_str(), &h);
+    sqlite3_stmt* st = nullptr;
+    sqlite3_prepare_v2(h, "SELECT key FROM jobs WHERE stage='collect_control'", -1, &st, nullptr);
+    std::string k = sqlite3_step(st) == SQLITE_ROW
+                        ? reinterpret_cast<const char*>(sqlite3_column_text(st, 0))
+                        : "";
+    sqlite3_finalize(st);
+    sqlite3_close(h);
+    return k;
+  }();
+  ASSERT_FALSE(control_key.empty());
+  std::filesystem::remove_all(dir / ("store/" + control_key));
+
+  Ran retry = Vabs(dir, {"retry", db, "--json"});
+  ASSERT_EQ(retry.rc, 0) << retry.err;
+  const auto j = nlohmann::json::parse(retry.out);
+  EXPECT_EQ(j["failed"], 2);
+  EXPECT_EQ(j["blocked"], 6);
+  EXPECT_EQ(j["missing_outputs"], 1);
+  EXPECT_EQ(QueryCount(db, "SELECT count(*) FROM jobs WHERE state='pending'"), 9);
+  EXPECT_EQ(QueryCount(db, "SELECT count(*) FROM studies WHERE finished_at IS NULL"), 1);
+
+  run = Vabs(dir, local);
+  EXPECT_EQ(run.rc, 1) << run.err;  // train_policy fails by design, again
+  EXPECT_TRUE(std::filesystem::exists(dir / ("store/" + control_key + "/result.pb")));
+  // The attempts of both runs are on record; the failure counts started again from zero.
+  EXPECT_EQ(QueryCount(db, attempts_sql), 2 * first_attempts);
+  EXPECT_EQ(QueryCount(db, "SELECT sum(failures) FROM jobs"), first_failures);
+  EXPECT_EQ(QueryCount(db, "SELECT count(*) FROM jobs WHERE stage='collect_control' AND "
+                           "state='done'"), 1);
 }
 
 TEST(Cli, AFileHoldsOneStudy) {

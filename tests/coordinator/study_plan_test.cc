@@ -3,6 +3,7 @@
 
 #include <gtest/gtest.h>
 
+#include <fstream>
 #include <map>
 #include <set>
 
@@ -62,6 +63,32 @@ TEST(StudyPlan, PlanIsDeterministicAndSeedChangesKeys) {
   const auto c = PlanStudy(spec);
   EXPECT_NE(a[0].key(), c[0].key());
   EXPECT_NE(a[0].seed(), c[0].seed());
+}
+
+// The study fixes every job's compute threads, and they are part of its key: a thread count
+// changes a training job's weights, so two counts never share a key. One thread (0 or 1)
+// keeps the keys one-thread studies always had.
+TEST(StudyPlan, ComputeThreadsAreFixedByTheStudyAndInTheKeys) {
+  auto spec = Quick();
+  spec.clear_synthetic();
+  const auto unset = PlanStudy(spec);
+  spec.set_compute_threads(1);
+  const auto one = PlanStudy(spec);
+  spec.set_compute_threads(2);
+  const auto two = PlanStudy(spec);
+  ASSERT_EQ(unset.size(), two.size());
+  for (size_t i = 0; i < unset.size(); ++i) {
+    EXPECT_EQ(unset[i].key(), one[i].key());
+    EXPECT_NE(unset[i].key(), two[i].key());
+    EXPECT_EQ(unset[i].compute_threads(), 0);
+    EXPECT_EQ(two[i].compute_threads(), 2);
+  }
+  std::ifstream in(std::string(SourceDir()) + "/studies/quick.textproto");
+  const std::string text((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  const auto bad = ParseStudySpec(text + "\ncompute_threads: 300\n", "quick.textproto");
+  ASSERT_FALSE(bad.ok());
+  EXPECT_NE(bad.status().message().find("compute_threads"), std::string::npos)
+      << bad.status().message();
 }
 
 TEST(StudyPlan, RealKindsArePlannedAndRunnable) {

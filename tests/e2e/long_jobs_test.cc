@@ -5,8 +5,11 @@
 #include <gtest/gtest.h>
 
 #include <algorithm>
+#include <cctype>
 #include <climits>
 #include <cmath>
+#include <filesystem>
+#include <fstream>
 #include <nlohmann/json.hpp>
 
 #include "shared/artifact_store.h"
@@ -231,11 +234,73 @@ TEST(LongJobs, StoppingLocalModeHandsJobsBackWithoutFailures) {
   ASSERT_TRUE(WaitFor([&] { return CountState(ReadJobs(db), "running") >= 1; }));
   std::this_thread::sleep_for(milliseconds(300));
   local.Signal(SIGINT);
-  EXPECT_EQ(local.Wait(seconds(20)), 1) << local.err();
+  EXPECT_EQ(local.Wait(seconds(20)), 3) << local.err();  // stopped, not failed
   const auto jobs = ReadJobs(db);
   EXPECT_EQ(CountState(jobs, "running"), 0) << "a stopped job stays 'running' in the file";
   EXPECT_GE(QueryInt(db, "SELECT count(*) FROM job_attempts WHERE outcome = 'preempted'"), 1);
   EXPECT_EQ(SumFailures(db), 0);
+}
+
+// The pids of processes whose command line holds `needle` (as one argument).
+std::vector<pid_t> ProcessesWithArgument(const std::string& needle) {
+  std::vector<pid_t> found;
+  for (const auto& e : std::filesystem::directory_iterator("/proc")) {
+    const std::string name = e.path().filename().string();
+    if (name.empty() || !std::isdigit(static_cast<unsigned char>(name[0]))) continue;
+    std::ifstream in(e.path() / "cmdline", std::ios::binary);
+    std::string cmdline((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+    size_t at = 0;
+    while (at < cmdline.size()) {
+      const size_t end = cmdline.find('\0', at);
+      if (cmdline.substr(at, end - at) == needle) found.push_back(std::stoi(name));
+      if (end == std::string::npos) break;
+      at = end + 1;
+    }
+  }
+  return found;
+}
+
+// kill -9 of `vabs local` leaves no worker behind: they stop with their parent.
+TEST(LongJobs, KilledLocalModeLeavesNoWorkerBehind) {
+  TempDir dir;
+  const std::string spec = dir / "study.textproto";
+  WriteText(spec, SmallStudy("orphans", Sleep(30000), 2, "[EMPTY]"));
+  const std::string db = dir / "study.db";
+  Process local({"local", spec, "--workers", "2", "--db", db, "--no-progress", "--heartbeat-ms",
+                 "200"},
+                dir / "local.out");
+  ASSERT_TRUE(WaitFor([&] { return CountState(ReadJobs(db), "running") >= 1; }));
+  const std::string parent = std::to_string(local.pid());
+  ASSERT_EQ(ProcessesWithArgument(parent).size(), 2u) << "the two workers name their parent";
+  local.Signal(SIGKILL);
+  local.Wait(seconds(5));
+  EXPECT_TRUE(WaitFor([&] { return ProcessesWithArgument(parent).empty(); }, seconds(15)))
+      << ProcessesWithArgument(parent).size() << " workers outlived vabs local";
+}
+
+// SIGTERM of `vabs coordinator` tells its workers to stop their jobs (a training keeps its
+// checkpoint), records the attempts as interrupted, and exits 3 (stopped, resumable).
+TEST(LongJobs, StoppedCoordinatorStopsTheJobsOfItsWorkers) {
+  TempDir dir;
+  const std::string spec = dir / "study.textproto";
+  WriteText(spec, SmallStudy("stopcoord", Sleep(30000), 1, "[EMPTY]"));
+  const std::string db = dir / "study.db";
+  std::string ep;
+  auto c1 = StartCoordinator(dir, {spec, "--db", db}, "c1", &ep);
+  ASSERT_FALSE(ep.empty()) << c1->err();
+  Process w1(Concat({"worker", "--connect", ep, "--id", "w1"}, kFast), dir / "w1.out");
+  ASSERT_TRUE(WaitFor([&] { return CountState(ReadJobs(db), "running") == 1; }));
+  c1->Signal(SIGTERM);
+  EXPECT_EQ(c1->Wait(seconds(10)), 3) << c1->err();
+  EXPECT_TRUE(WaitFor(
+      [&] { return w1.err().find("the coordinator is stopping") != std::string::npos; },
+      seconds(10)))
+      << w1.err();
+  EXPECT_EQ(CountState(ReadJobs(db), "running"), 0);
+  EXPECT_EQ(QueryInt(db, "SELECT count(*) FROM job_attempts WHERE outcome = 'interrupted'"), 1);
+  EXPECT_EQ(SumFailures(db), 0);
+  w1.Signal(SIGTERM);
+  EXPECT_EQ(w1.Wait(seconds(10)), 0) << w1.err();
 }
 
 TEST(LongJobs, SigtermDuringReconnectBackoffExitsCleanly) {

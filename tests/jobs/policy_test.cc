@@ -4,6 +4,8 @@
 
 #include <gtest/gtest.h>
 
+#include <atomic>
+
 #include <filesystem>
 #include <fstream>
 #include <map>
@@ -159,6 +161,47 @@ TEST_F(PolicyPipeline, SameSeedSameWeightsOtherSeedOther) {
   ASSERT_TRUE(Run(TrainSpec("c", 12, 8)).ok());
   EXPECT_EQ(Weights("a"), Weights("b"));
   EXPECT_NE(Weights("a"), Weights("c"));
+}
+
+// A training stopped mid-way (SIGTERM on a worker) and run again resumes from its checkpoint:
+// the same weights, the same loss curve and the same final train_loss as an uninterrupted run.
+TEST_F(PolicyPipeline, PreemptedTrainingResumesToTheSameWeightsAndCurve) {
+  auto whole = Run(TrainSpec("whole", 21, 60));
+  ASSERT_TRUE(whole.ok()) << whole.status().ToString();
+
+  const proto::JobSpec cut = TrainSpec("cut", 21, 60);
+  std::atomic<bool> cancel{false};
+  JobContext context;
+  context.store_root = *root_;
+  context.output_dir = *root_ + "/cut";
+  fs::create_directories(context.output_dir);
+  context.cancelled = &cancel;
+  context.progress = [&](const ProgressUpdate& p) {
+    if (p.step >= 30) cancel = true;  // between two curve points (25 and 50)
+  };
+  auto stopped = RunJob(cut, context);
+  ASSERT_FALSE(stopped.ok());
+  EXPECT_EQ(stopped.status().code(), StatusCode::kCancelled) << stopped.status().ToString();
+  EXPECT_TRUE(fs::exists(*root_ + "/.resume/cut/policy.ckpt"));
+  EXPECT_FALSE(fs::exists(*root_ + "/.resume/cut/policy.ckpt.tmp"));
+
+  auto resumed = Run(cut);
+  ASSERT_TRUE(resumed.ok()) << resumed.status().ToString();
+  EXPECT_EQ(Weights("cut"), Weights("whole"));
+  ASSERT_EQ(resumed->curve_size(), whole->curve_size());
+  for (int i = 0; i < whole->curve_size(); ++i) {
+    EXPECT_EQ(resumed->curve(i).step(), whole->curve(i).step());
+    EXPECT_EQ(resumed->curve(i).loss(), whole->curve(i).loss()) << "point " << i;
+    EXPECT_EQ(resumed->curve(i).val_loss(), whole->curve(i).val_loss()) << "point " << i;
+  }
+  auto metric = [](const proto::JobResult& r, const std::string& name) {
+    for (const auto& m : r.metrics()) {
+      if (m.name() == name) return m.value();
+    }
+    return -1.0;
+  };
+  EXPECT_EQ(metric(*resumed, "train_loss"), metric(*whole, "train_loss"));
+  EXPECT_EQ(metric(*resumed, "resumed_from"), 30);  // stopped at the top of iteration 30
 }
 
 TEST_F(PolicyPipeline, OverfitsAFewHundredFrames) {
