@@ -371,9 +371,6 @@ Status Validate(const proto::StudySpec& s, const Locator& at) {
     v.Require(s.perception().iterations() > 0, {{"perception", -1}, {"iterations", -1}},
               "must be > 0: a standard or hybrid variant trains perception");
   }
-  v.Require(s.perception().edge_weight() >= 0 && s.perception().edge_weight() <= 100,
-            {{"perception", -1}, {"edge_weight", -1}},
-            "must be 0..100 (extra loss weight at road edges; 0: none)");
 
   ValidateCrossPerception(v, s);
 

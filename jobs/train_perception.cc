@@ -175,7 +175,6 @@ Result<proto::JobResult> RunTrainPerception(const proto::JobSpec& spec, const Jo
   options.seed = spec.seed();
   options.iterations = p.perception().iterations();
   options.batch = p.perception().batch() > 0 ? p.perception().batch() : kDefaultBatch;
-  options.edge_weight = p.perception().edge_weight();
   options.learning_rate =
       p.perception().learning_rate() > 0 ? p.perception().learning_rate() : kDefaultLearningRate;
   if (labelled <= 0 || options.iterations <= 0 || ClassCount(classes) == 0) {
@@ -273,7 +272,6 @@ Result<proto::JobResult> RunTrainPerception(const proto::JobSpec& spec, const Jo
                      {"batch", options.batch},
                      {"micro_batch", options.micro_batch},
                      {"learning_rate", options.learning_rate},
-                     {"edge_weight", options.edge_weight},
                      {"labelled_images", labelled},
                      {"label_error_px", label_error_px},
                      {"threads", context.threads},

@@ -38,16 +38,6 @@ class PhaseClock {
   std::chrono::steady_clock::time_point last_ = std::chrono::steady_clock::now();
 };
 
-// 1 + `extra` within 2 px (a 5×5 window) of a border between road or lane marking (ids 0, 1)
-// and any other label, else 1: [n, H, W].
-torch::Tensor EdgeWeights(const torch::Tensor& seg, double extra) {
-  const auto road = (seg <= 1).to(torch::kFloat32).unsqueeze(1);           // [n, 1, H, W]
-  const auto opts = F::MaxPool2dFuncOptions(5).stride(1).padding(2);
-  const auto any = F::max_pool2d(road, opts);                                // road nearby
-  const auto all = -F::max_pool2d(-road, opts);                              // only road nearby
-  return (1.0 + extra * (any - all)).squeeze(1);
-}
-
 Augment DrawAugment(Rng& rng) {
   Augment a;
   a.flip = rng.Bernoulli(0.5);
@@ -69,7 +59,6 @@ struct PerceptionTrainer::State {
   struct Batch {
     torch::Tensor x;        // [n, 3, H, W] channels-last
     torch::Tensor seg;      // [n, H, W] int64, S = outside
-    torch::Tensor weight;   // [n, H, W] float per-pixel loss weight, when edge_weight > 0
     DetectionTargets det;
   };
   Batch MakeBatch(const std::vector<const PerceptionExample*>& ex,
@@ -107,7 +96,6 @@ struct PerceptionTrainer::State {
     }
     b.x = x.permute({0, 3, 1, 2});  // channels-last strides
     b.seg = seg;
-    if (options.edge_weight > 0) b.weight = EdgeWeights(seg, options.edge_weight);
     clock.Add(&PerceptionStepPhases::assemble_s);
     if (config.detector) {
       b.det = MakeDetectionTargets(boxes, w, h);
@@ -122,13 +110,7 @@ struct PerceptionTrainer::State {
     PerceptionNetOutput out;
     out.seg = net->Segment(features, b.x.size(2), b.x.size(3), /*contiguous=*/true);
     clock.Add(&PerceptionStepPhases::segment_s);
-    auto loss = b.weight.defined()
-                    ? (F::cross_entropy(out.seg, b.seg,
-                                        F::CrossEntropyFuncOptions().reduction(torch::kNone)) *
-                       b.weight)
-                              .sum() /
-                          b.weight.sum()
-                    : F::cross_entropy(out.seg, b.seg);
+    auto loss = F::cross_entropy(out.seg, b.seg);
     clock.Add(&PerceptionStepPhases::seg_loss_s);
     if (config.detector) {
       net->Detect(features, &out);

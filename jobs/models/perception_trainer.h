@@ -33,8 +33,6 @@ struct PerceptionTrainOptions {
   int micro_batch = 8;
   double learning_rate = 2e-3;  // Adam; linear warm-up, then cosine decay to 5 %
   bool augment = true;          // horizontal flips and colour jitter (the test weathers differ)
-  // Extra weight of the segmentation loss within 2 px of a road edge (PerceptionSpec).
-  double edge_weight = 0;
 };
 
 // Wall seconds of each phase of the training steps it is passed to, summed over them.
