@@ -332,7 +332,14 @@ struct Coordinator::Impl {
         Status valid = CheckJobResult(*result);
         if (!valid.ok()) result = valid.WithContext(artifacts.KeyDir(job.key));
       }
-      Status s = result.ok() ? store->ImportDone(job.id, job.key, *result) : result.status();
+      // A job the file says is running was finished by that attempt's worker: its attempt is
+      // the one recorded, not an import.
+      const Attempt* ran = nullptr;
+      if (job.state == JobState::kRunning) {
+        auto lease = leases.find(job.lease);
+        if (lease != leases.end()) ran = &lease->second.attempt;
+      }
+      Status s = result.ok() ? store->ImportDone(job.id, job.key, *result, ran) : result.status();
       if (!s.ok()) {
         VABS_LOG(Warning) << s.ToString() << "; the job runs again";
         continue;
@@ -952,6 +959,13 @@ struct Coordinator::Impl {
   Status Complete(uint32_t i, const Attempt& attempt, Worker& w, const proto::JobResult& r) {
     Job& job = jobs[i];
     VABS_RETURN_IF_ERROR(store->MarkDone(job.id, job.key, attempt, r));
+    for (const auto& m : r.metrics()) {
+      if (m.name() == "resumed_from" && m.value() > 0) {
+        VABS_LOG(Info) << "job " << job.key.substr(0, 12) << " (attempt " << attempt.number
+                       << " on " << attempt.worker << ") resumed from its checkpoint at step "
+                       << static_cast<int64_t>(m.value());
+      }
+    }
     SetState(i, JobState::kDone);
     job.lease.clear();
     ++w.jobs_done;

@@ -472,7 +472,11 @@ Status StateStore::MarkBlocked(int64_t id, const std::string& error) {
   return st_->blocked.Bind(1, id).Bind(2, error).Bind(3, now_).Run();
 }
 
-Status StateStore::ImportDone(int64_t id, const std::string& key, const proto::JobResult& result) {
+Status StateStore::ImportDone(int64_t id, const std::string& key, const proto::JobResult& result,
+                              const Attempt* attempt) {
+  // The attempt that ran it is known (the file says it was running): it is recorded as the
+  // one that finished, as if its RESULT had arrived.
+  if (attempt != nullptr) return MarkDone(id, key, *attempt, result);
   return AllOrNothing([&]() -> Status {
   VABS_RETURN_IF_ERROR(st_->imported.Bind(1, id).Bind(2, now_).Bind(3, result.wall_s()).Run());
   VABS_RETURN_IF_ERROR(st_->result.Bind(1, id)

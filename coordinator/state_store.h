@@ -116,8 +116,10 @@ class StateStore {
   // A job that cannot run because an input failed.
   Status MarkBlocked(int64_t id, const std::string& error);
   // A job whose result was found in the artifact store: done without running. All or nothing,
-  // like MarkDone.
-  Status ImportDone(int64_t id, const std::string& key, const proto::JobResult& result);
+  // like MarkDone. `attempt`: the attempt the file says was running it (a worker finished it
+  // while no coordinator ran), recorded as the one that finished, with its worker.
+  Status ImportDone(int64_t id, const std::string& key, const proto::JobResult& result,
+                    const Attempt* attempt = nullptr);
 
   // Records a worker; a worker without an id (never sent READY) is not recorded.
   Status UpsertWorker(const std::string& id, const std::string& hostname, int threads,

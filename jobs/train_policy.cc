@@ -24,6 +24,7 @@
 #include "jobs/models/torch_util.h"
 #include "jobs/policy_config.h"
 #include "jobs/sample_pool.h"
+#include "shared/log.h"
 #include "shared/rng.h"
 
 namespace vabs::jobs {
@@ -236,6 +237,10 @@ Result<proto::JobResult> RunTrainPolicy(const proto::JobSpec& spec, const JobCon
     }
   }
   const int64_t resumed_from = state.iteration;
+  if (resumed_from > 0) {
+    VABS_LOG(Info) << "train_policy " << spec.key().substr(0, 12) << ": resuming at iteration "
+                   << resumed_from << " of " << iterations << " from " << resume_path;
+  }
 
   const int eval_every = std::max(25, iterations / 20);
   const int patience = 5;  // evaluations without improvement before LR × 0.1

@@ -139,6 +139,11 @@ TEST(LongJobs, RestartImportsTheStoredResultOfAJobTheFileSaysIsRunning) {
   EXPECT_NE(c2->out().find("\"imported\":1"), std::string::npos) << c2->out();
   EXPECT_EQ(QueryText(db, "SELECT digest FROM job_results"), "stored");
   EXPECT_EQ(SumFailures(db), 0);
+  // The attempt that ran it stays on record, with its worker.
+  EXPECT_EQ(QueryText(db, "SELECT worker FROM jobs"), "hand");
+  EXPECT_EQ(QueryInt(db, "SELECT count(*) FROM job_attempts WHERE outcome = 'done' AND "
+                         "worker = 'hand'"),
+            1);
 }
 
 // The coordinator dies while a job runs, and stays down past the worker's liveness and through

@@ -3,7 +3,9 @@
 #include "jobs/models/checkpoint.h"
 
 #include <gtest/gtest.h>
+#include <sys/resource.h>
 
+#include <csignal>
 #include <cstring>
 #include <filesystem>
 
@@ -113,6 +115,31 @@ TEST(Checkpoint, FileRoundTripAndMissingOrDamagedFile) {
 
   const Status unwritable = WriteCheckpoint(dir.path() + "/no/such/folder/m.vck", Example());
   EXPECT_EQ(unwritable.code(), StatusCode::kUnavailable) << unwritable.ToString();
+}
+
+// A full disk (here a file-size limit: writes past it fail as on a full disk) fails the write
+// naming the file and its size, and leaves no partial temp file to fill the disk further.
+TEST(Checkpoint, AFailedWriteNamesTheFileAndLeavesNoTempFile) {
+  ScratchDir dir("checkpoint_full");
+  const std::string path = dir.path() + "/policy.ckpt";
+  CheckpointFile big = Example();
+  big.payload.assign(1 << 20, 'x');
+  rlimit old{};
+  ASSERT_EQ(getrlimit(RLIMIT_FSIZE, &old), 0);
+  const auto old_handler = std::signal(SIGXFSZ, SIG_IGN);  // EFBIG instead of the signal
+  rlimit small = old;
+  small.rlim_cur = 64 << 10;
+  ASSERT_EQ(setrlimit(RLIMIT_FSIZE, &small), 0);
+  const Status full = WriteCheckpoint(path, big);
+  setrlimit(RLIMIT_FSIZE, &old);
+  std::signal(SIGXFSZ, old_handler);
+  ASSERT_FALSE(full.ok());
+  EXPECT_EQ(full.code(), StatusCode::kUnavailable);
+  EXPECT_TRUE(Mentions(full, path)) << full.ToString();
+  EXPECT_TRUE(Mentions(full, "disk is full")) << full.ToString();
+  EXPECT_FALSE(std::filesystem::exists(path + ".tmp")) << "a partial temp file was left";
+  EXPECT_FALSE(std::filesystem::exists(path));
+  ASSERT_TRUE(WriteCheckpoint(path, big).ok()) << "writes again once there is room";
 }
 
 }  // namespace
