@@ -16,6 +16,4 @@ target_link_libraries(vabs_coordinator PRIVATE nlohmann_json::nlohmann_json)
 # CURVE server side (ZAP allow-list handler, handshake monitor) and `vabs keygen`; the key
 # functions and the client side are in shared/curve_client.h, so the worker never links this.
 target_sources(vabs_coordinator PRIVATE curve_auth.cc)
-if(TARGET CLI11::CLI11)
-  target_link_libraries(vabs_coordinator PRIVATE CLI11::CLI11)
-endif()
+target_link_libraries(vabs_coordinator PRIVATE CLI11::CLI11)

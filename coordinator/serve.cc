@@ -21,13 +21,9 @@
 #include "coordinator/coordinator.h"
 #include "coordinator/study_plan.h"
 #include "coordinator/study_status.h"
+#include "results/dashboard.h"
 #include "shared/log.h"
 #include "shared/textproto.h"
-
-#if __has_include("results/dashboard.h")
-#include "results/dashboard.h"
-#define VABS_HAVE_DASHBOARD 1
-#endif
 
 extern char** environ;
 
@@ -357,7 +353,6 @@ int ServeStudy(const ServeOptions& options) {
       return 1;
     }
   }
-#ifdef VABS_HAVE_DASHBOARD
   std::unique_ptr<results::DashboardServer> dashboard;
   if (!options.http.empty()) {
     results::DashboardOptions d;
@@ -373,9 +368,6 @@ int ServeStudy(const ServeOptions& options) {
     }
     std::fprintf(stderr, "dashboard: %s\n", dashboard->url().c_str());
   }
-#else
-  if (!options.http.empty()) VABS_LOG(Warning) << "--http: this build has no dashboard";
-#endif
   const Snapshot at_start = c.snapshot();
   if (options.workers > 0 && at_start.jobs.pending + at_start.jobs.running > 0) {
     pool = std::make_unique<WorkerPool>(c.endpoint(), options);
@@ -404,9 +396,7 @@ int ServeStudy(const ServeOptions& options) {
   summary["jobs_run"] = ran;
   summary["run_jobs_per_s"] = run_s > 0 ? ran / run_s : 0.0;
   summary["peak_rss_mb"] = Coordinator::PeakRssMb();
-#ifdef VABS_HAVE_DASHBOARD
   dashboard.reset();  // it reads the coordinator's snapshot
-#endif
   coordinator.value().reset();  // releases the file before reading it back
   if (options.json) {
     // The makespan against its lower bound, read back from the file like `vabs status`.

@@ -46,6 +46,5 @@ add_library(vabs::jobs ALIAS vabs_jobs)
 target_link_libraries(vabs_jobs
   PUBLIC vabs_shared vabs_sim vabs_jobs_data
   PRIVATE ${TORCH_LIBRARIES} PkgConfig::ZSTD nlohmann_json::nlohmann_json ${OpenCV_LIBS})
-find_package(CLI11 QUIET)
 target_include_directories(vabs_jobs PRIVATE ${OpenCV_INCLUDE_DIRS})
 # Debian's TorchConfig adds -D_GLIBCXX_USE_CXX11_ABI=1 and its include dirs through the target.

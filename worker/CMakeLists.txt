@@ -4,6 +4,4 @@ add_library(vabs_worker STATIC
   commands.cc)
 add_library(vabs::worker ALIAS vabs_worker)
 target_link_libraries(vabs_worker PUBLIC vabs_shared PRIVATE vabs_jobs PkgConfig::ZMQ)
-if(TARGET CLI11::CLI11)
-  target_link_libraries(vabs_worker PRIVATE CLI11::CLI11)
-endif()
+target_link_libraries(vabs_worker PRIVATE CLI11::CLI11)

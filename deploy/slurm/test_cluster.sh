@@ -59,12 +59,12 @@ for t in 0 1 2 3; do
 done
 echo "ok: job array $array (4 tasks) completed"
 
-# 3. The study through submit.sh, if this vabs has the coordinator and worker built.
+# 3. The study through submit.sh (a vabs without a working coordinator or worker fails here).
 if ! "$vabs" coordinator --help >/dev/null 2>&1 || ! "$vabs" worker --help >/dev/null 2>&1 ||
    ! "$vabs" status --help >/dev/null 2>&1; then
-  echo "SKIP: study submission: \`vabs coordinator/worker/status --help\` fail in this build" \
-       "(the orchestrator is not built yet); cluster bring-up, srun and job array passed"
-  exit 0
+  echo "FAIL: \`vabs coordinator/worker/status --help\` fail in this build ($vabs);" \
+       "cluster bring-up, srun and job array passed, the study submission cannot run" >&2
+  exit 1
 fi
 run=$tmp/run
 # The coordinator's "local disk" default ($TMPDIR/vabs-$USER/...) inside the temp folder.
