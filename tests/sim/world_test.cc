@@ -357,3 +357,54 @@ TEST(ExpertTest, NoiseInjectionShares) {
 
 }  // namespace
 }  // namespace vabs::sim
+
+namespace vabs::sim {
+namespace {
+
+// Pinned episodes: the expert on five NoCrash routes of Town02 in regular and dense traffic. Result
+// reuse rests on the job keys, and a key changes only with a kind version: a change of the
+// world's behaviour that no version bump announces would silently mix old and new results in
+// a shared store. This test fails on any such change.
+TEST(WorldGolden, ThePinnedExpertEpisodesAreUnchanged) {
+  struct Pinned {
+    int route;
+    Density density;
+    const char* outcome;
+    int64_t steps;
+    const char* state_hash;
+  };
+  const Pinned pinned[] = {
+      {0, Density::kRegular, "success", 1966,
+       "298107cde24dc0a318424889982e7eab2272c5b809024d68e611badc65a81b0e"},
+      {1, Density::kRegular, "success", 1203,
+       "ea7eb5f52497d967c4a1324d4954810ec7223e59924c9695252ea0d1827945a4"},
+      {2, Density::kRegular, "success", 784,
+       "ecbc3b923d4d7924dbd4f92f0370833c250e4efd8c532cad724fe07f45294eb4"},
+      {3, Density::kDense, "success", 2113,
+       "724c2d529a3fe7ef852218e503bd138d71d534768ef00e53b9556b25654f230e"},
+      {4, Density::kDense, "success", 2494,
+       "a18a1b733e9a1e12c22f60baf78a38addb64a5be33c8e8916615b84c71d7c1b7"},
+  };
+  const Fixture f = Load("Town02");
+  std::string now;
+  bool same = true;
+  for (const Pinned& p : pinned) {
+    auto agent = MakeAgent("expert", 5);
+    ASSERT_TRUE(agent.ok());
+    auto r = RunEpisode(f.town, f.routes[p.route], p.density, 1000 + p.route, *agent);
+    ASSERT_TRUE(r.ok()) << r.status().ToString();
+    const std::string outcome = OutcomeName(r->outcome);
+    now += "      {" + std::to_string(p.route) +
+           (p.density == Density::kDense ? ", Density::kDense, \"" : ", Density::kRegular, \"") +
+           outcome + "\", " + std::to_string(r->steps) + ", \"" + r->state_hash + "\"},\n";
+    same = same && outcome == p.outcome && r->steps == p.steps && r->state_hash == p.state_hash;
+  }
+  EXPECT_TRUE(same)
+      << "the simulator's behaviour changed. If that is intended, bump the versions of the job "
+         "kinds whose results depend on it (collect, evaluate, and the kinds downstream: "
+         "shared/job_kinds.cc) and pin the episodes as they are now:\n"
+      << now;
+}
+
+}  // namespace
+}  // namespace vabs::sim
