@@ -13,6 +13,7 @@
 #include <sys/stat.h>
 #include <unistd.h>
 
+#include "shared/hash.h"
 #include "sim/camera.h"
 #include "sim/nocrash.h"
 #include "sim/render_commands.h"
@@ -214,6 +215,31 @@ TEST_F(StreetTest, RenderingIsDeterministic) {
     EXPECT_NE(a.rgb, c.rgb);
     EXPECT_EQ(a.labels, c.labels);
   }
+}
+
+// Pinned frames (RGB and labels of the street scene in a train and the two test weathers):
+// the collect job's images, and so every result downstream of them, change with the renderer,
+// and only a kind version tells the artifact store so. This test fails on any change.
+TEST_F(StreetTest, ThePinnedFramesAreUnchanged) {
+  const std::pair<int, const char*> pinned[] = {
+      {1, "14be98e0e25b0f82cef880d581ca078c7c5927c03640de47ac75ccbfc1c39419"},
+      {10, "6f98282839e25708ba0667fdc9e097e64b6e44870b583e70ee15e0aba8b6707b"},
+      {14, "2c5c5b534f85d38179174bdac4a33b4c1174fcf1925405858d1c4e8387f9e703"}};
+  std::string now;
+  bool same = true;
+  for (const auto& [weather, digest] : pinned) {
+    const Frame f = RenderOrDie(renderer_, scene_, traffic_, ego_, weather, 33);
+    Sha256 h;
+    h.Update(f.rgb.data(), f.rgb.size());
+    h.Update(f.labels.data(), f.labels.size());
+    const std::string got = h.HexDigest();
+    now += "{" + std::to_string(weather) + ", \"" + got + "\"}, ";
+    same = same && got == digest;
+  }
+  EXPECT_TRUE(same) << "the renderer's output changed. If that is intended, bump the versions "
+                       "of the job kinds that render (collect, evaluate: shared/job_kinds.cc) "
+                       "and pin the frames as they are now: "
+                    << now;
 }
 
 TEST_F(StreetTest, RasterizerMatchesReferenceRayCaster) {
