@@ -113,6 +113,22 @@ Result<nlohmann::json> ReadStudyStatus(const std::string& db_path) {
     nf.Bind(1, id);
     VABS_ASSIGN_OR_RETURN(bool has_count, nf.Step());
     s["failures_total"] = has_count ? nf.ColumnInt(0) : 0;
+    // Jobs whose last attempt resumed from an earlier attempt's checkpoint.
+    nlohmann::json resumed = nlohmann::json::array();
+    VABS_ASSIGN_OR_RETURN(
+        auto rs, db->Prepare("SELECT j.key, j.stage, m.value FROM jobs j JOIN study_jobs s ON"
+                             " s.job_key = j.key JOIN job_metrics m ON m.job_key = j.key WHERE"
+                             " s.study_id = ?1 AND m.name = 'resumed_from' AND m.value > 0"
+                             " ORDER BY j.rowid"));
+    rs.Bind(1, id);
+    while (true) {
+      VABS_ASSIGN_OR_RETURN(bool r, rs.Step());
+      if (!r) break;
+      resumed.push_back({{"key", rs.ColumnText(0)},
+                         {"stage", rs.ColumnText(1)},
+                         {"resumed_from", rs.ColumnInt(2)}});
+    }
+    s["resumed"] = resumed;
     VABS_ASSIGN_OR_RETURN(s["running"], results::ReadRunningJobs(*db, id));
     out["studies"].push_back(s);
   }
@@ -247,6 +263,15 @@ std::string FormatStudyStatus(const nlohmann::json& status) {
       out << "  ... and " << more << " more failed jobs; list them all: sqlite3 "
           << status["db"].get<std::string>()
           << " \"SELECT key, stage, error FROM jobs WHERE state = 'failed'\"\n";
+    }
+    if (s.value("failures_total", int64_t{0}) > 0) {
+      out << "  once the cause is fixed, vabs retry " << status["db"].get<std::string>()
+          << " runs the failed jobs again\n";
+    }
+    for (const auto& r : s.value("resumed", nlohmann::json::array())) {
+      out << "  resumed " << r["key"].get<std::string>().substr(0, 12) << " ("
+          << r["stage"].get<std::string>() << "): from its checkpoint at step "
+          << r["resumed_from"].get<int64_t>() << "\n";
     }
   }
   // "running" rows in a file nobody serves are leftovers of a stopped coordinator.

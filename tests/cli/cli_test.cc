@@ -371,12 +371,19 @@ TEST(Cli, StatusSaysWhoHoldsTheFileAndHowManyMoreFailed) {
   const Ran local =
       Vabs(dir, {"local", dir / "study.textproto", "--workers", "1", "--db", db, "--no-progress"});
   EXPECT_EQ(local.rc, 1) << local.err;  // the study has failed jobs
+  // A job whose last attempt resumed from a checkpoint is listed with the step.
+  Sql(db, "INSERT INTO job_metrics(job_key, name, value) SELECT key, 'resumed_from', 480 FROM "
+          "jobs WHERE stage = 'train_policy' ORDER BY rowid LIMIT 1");
   Ran status = Vabs(dir, {"status", db});
   EXPECT_EQ(status.rc, 0) << status.err;
   EXPECT_HAS(status.out, "... and 2 more failed jobs");
+  EXPECT_HAS(status.out, "vabs retry " + db + " runs the failed jobs again");
+  EXPECT_HAS(status.out, "(train_policy): from its checkpoint at step 480");
   Ran json = Vabs(dir, {"status", db, "--json"});
   const auto j = nlohmann::json::parse(json.out);
   EXPECT_EQ(j["studies"][0]["failures_total"], 12);
+  ASSERT_EQ(j["studies"][0]["resumed"].size(), 1u);
+  EXPECT_EQ(j["studies"][0]["resumed"][0]["resumed_from"], 480);
   EXPECT_EQ(j["coordinator"]["running"], false);
 
   // A coordinator that stopped without cleaning up (as after kill -9): rows say "running".
