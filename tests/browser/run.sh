@@ -32,11 +32,12 @@ cleanup() {
 trap cleanup EXIT
 
 # 1. A running local study. Its jobs are synthetic hash chains, sized so the study runs for
-# some 20 s on two cores: long enough to watch it progress. A job's progress travels with the
+# some 20 s on two quiet cores (at 400,000 iterations it ended in 5 s, before the page had
+# seen a running job): long enough to watch it progress. A job's progress travels with the
 # worker's heartbeats, so with the default 1 s a job shorter than that (most of these, on a
 # quiet machine) may never show its bar and the test failed now and then; at 250 ms (the
 # same 3 s liveness window) every job reports a few times.
-sed 's/iterations: 200000/iterations: 400000/; s/^name: "quick_synthetic"/name: "browser"/' \
+sed 's/iterations: 200000/iterations: 1600000/; s/^name: "quick_synthetic"/name: "browser"/' \
   "$here/../../studies/quick_synthetic.textproto" >"$tmp/browser.textproto"
 (cd "$tmp" && exec "$vabs" local browser.textproto --workers 2 --db local.db --store store \
    --heartbeat-ms 250 --liveness 12 \
