@@ -36,6 +36,11 @@ void InstallSignalHandlers() {
   sigaction(SIGHUP, &hup, nullptr);
 }
 
+// The artifact store's default place: the folder "store" beside the study file.
+std::string StoreBeside(const std::string& db_path) {
+  return (std::filesystem::path(db_path).parent_path() / "store").string();
+}
+
 // Flags shared by `local` and `coordinator`.
 void AddServeFlags(CLI::App& app, ServeOptions& o, bool& verbose, const std::string& store_help) {
   app.add_option("--db", o.db_path,
@@ -137,7 +142,7 @@ int RunLocalCommand(int argc, char** argv) {
   SetLogLevel(verbose ? LogLevel::kDebug : LogLevel::kWarning);
   // The store beside the study file: `--db out/quick.db` keeps its artifacts in out/store.
   if (o.store_root.empty()) {
-    o.store_root = (std::filesystem::path(o.db_path).parent_path() / "store").string();
+    o.store_root = StoreBeside(o.db_path);
   }
   if (int rc = CreateFolders("local", o); rc >= 0) return rc;
   o.stop = &g_stop;
@@ -252,9 +257,7 @@ int RunRetryCommand(int argc, char** argv) {
                  db.c_str());
     return 2;
   }
-  if (store_root.empty()) {
-    store_root = (std::filesystem::path(db).parent_path() / "store").string();
-  }
+  if (store_root.empty()) store_root = StoreBeside(db);
   // Without the store there is nothing to look in: no output counts as missing.
   const bool have_store = std::filesystem::is_directory(store_root, ec);
   auto output_exists = [&](const std::string& k) {
