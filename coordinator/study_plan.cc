@@ -328,6 +328,12 @@ Status Validate(const proto::StudySpec& s, const Locator& at) {
   v.Require(s.policy().batch() > 0, {{"policy", -1}, {"batch", -1}}, "must be > 0");
   v.Require(s.policy().learning_rate() >= 0, {{"policy", -1}, {"learning_rate", -1}},
             "must be >= 0");
+  v.Require(s.policy().brake_loss_weight() >= 0 && s.policy().brake_loss_weight() <= 1,
+            {{"policy", -1}, {"brake_loss_weight", -1}},
+            "must be in [0, 1] (0: CILRS's 0.05)");
+  v.Require(s.policy().brake_oversample() >= 0 && s.policy().brake_oversample() <= 100,
+            {{"policy", -1}, {"brake_oversample", -1}},
+            "must be in [0, 100] (0 or 1: uniform draws)");
 
   v.Require(s.variant_size() > 0, {{"variant", -1}},
             "no variant; add variant { name: \"rgb\" rgb {} }");

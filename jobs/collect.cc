@@ -194,6 +194,8 @@ Result<proto::JobResult> RunCollect(const proto::JobSpec& spec, const JobContext
           s.weather = static_cast<uint8_t>(weather);
           s.episode = episode;
           s.step = static_cast<uint32_t>(step);
+          s.reason = static_cast<uint8_t>(expert.reason());
+          s.lead_gap_m = static_cast<float>(expert.lead_gap_m());
           episode_samples.push_back(std::move(s));
         }
       }

@@ -24,7 +24,27 @@ struct Stats {
   int64_t braking = 0;  // brake > 0.5
   double speed_sum = 0, throttle_sum = 0, abs_steer_sum = 0;
   int64_t steer_over_0_1 = 0;
+  // What the expert reacts to (collect version 9 on; version 1 shards carry none).
+  int64_t with_reason = 0;
+  std::map<int, int64_t> by_reason, standing_by_reason;
+  int64_t lead_within_10 = 0, lead_within_20 = 0;
+  int64_t braking_moving = 0;  // brake > 0 at 0.5 m/s or more: slowing down
+  // Moving with a lead vehicle 5–20 m ahead: how often and how hard the expert brakes there.
+  int64_t lead_5_20_moving = 0, lead_5_20_braking = 0;
+  double lead_5_20_brake_sum = 0, lead_5_20_throttle_sum = 0;
 };
+
+std::string ReasonName(int r) {
+  switch (r) {
+    case 0: return "cruise";
+    case 1: return "turn";
+    case 2: return "light";
+    case 3: return "vehicle";
+    case 4: return "pedestrian";
+    case 5: return "goal";
+    default: return "unknown";
+  }
+}
 
 void Add(const Sample& s, Stats* st) {
   ++st->samples;
@@ -37,6 +57,22 @@ void Add(const Sample& s, Stats* st) {
   st->abs_steer_sum += std::fabs(s.steer);
   st->steer_over_0_1 += std::fabs(s.steer) > 0.1f;
   st->braking += s.brake > 0.5f;
+  const bool moving = s.speed_mps >= 0.5f;
+  st->braking_moving += moving && s.brake > 0.0f;
+  if (s.reason != Sample::kReasonUnknown) {
+    ++st->with_reason;
+    ++st->by_reason[s.reason];
+    if (!moving) ++st->standing_by_reason[s.reason];
+    const float g = s.lead_gap_m;
+    st->lead_within_10 += g >= 0 && g < 10;
+    st->lead_within_20 += g >= 0 && g < 20;
+    if (moving && g >= 5 && g < 20) {
+      ++st->lead_5_20_moving;
+      st->lead_5_20_braking += s.brake > 0.0f;
+      st->lead_5_20_brake_sum += s.brake;
+      st->lead_5_20_throttle_sum += s.throttle;
+    }
+  }
   if (s.speed_mps < 0.5f) {
     ++st->standing;
     st->standing_braking += s.brake > 0.5f;
@@ -114,6 +150,21 @@ int RunStats(int argc, char** argv) {
   doc["cameras"] = cams;
   doc["commands"] = cmds;
   doc["weathers"] = weathers;
+  if (st.with_reason > 0) {
+    const double m = std::max<int64_t>(1, st.lead_5_20_moving);
+    nlohmann::json reasons = nlohmann::json::object(), standing = nlohmann::json::object();
+    for (auto [k, v] : st.by_reason) reasons[ReasonName(k)] = v;
+    for (auto [k, v] : st.standing_by_reason) standing[ReasonName(k)] = v;
+    doc["reasons"] = reasons;
+    doc["standing_by_reason"] = standing;
+    doc["share_lead_within_10m"] = share(st.lead_within_10);
+    doc["share_lead_within_20m"] = share(st.lead_within_20);
+    doc["share_braking_moving"] = share(st.braking_moving);
+    doc["lead_5_20m_moving"] = st.lead_5_20_moving;
+    doc["lead_5_20m_share_braking"] = double(st.lead_5_20_braking) / m;
+    doc["lead_5_20m_mean_brake"] = st.lead_5_20_brake_sum / m;
+    doc["lead_5_20m_mean_throttle"] = st.lead_5_20_throttle_sum / m;
+  }
   if (json) {
     std::printf("%s\n", doc.dump().c_str());
     return 0;
@@ -129,6 +180,24 @@ int RunStats(int argc, char** argv) {
               100 * share(st.standing_throttle));
   std::printf("  slow (0.5–3 m/s) %.1f %%, braking overall %.1f %%\n", 100 * share(st.slow),
               100 * share(st.braking));
+  if (st.with_reason > 0) {
+    std::printf("  slowing down (brake > 0, moving) %.1f %%; a vehicle ahead within 10 m %.1f %%, "
+                "within 20 m %.1f %%\n",
+                100 * share(st.braking_moving), 100 * share(st.lead_within_10),
+                100 * share(st.lead_within_20));
+    const double m = std::max<int64_t>(1, st.lead_5_20_moving);
+    std::printf("  moving, vehicle 5–20 m ahead: %lld frames, expert brakes in %.1f %% (mean brake "
+                "%.3f, throttle %.3f)\n",
+                static_cast<long long>(st.lead_5_20_moving), 100.0 * st.lead_5_20_braking / m,
+                st.lead_5_20_brake_sum / m, st.lead_5_20_throttle_sum / m);
+    std::printf("  standing, by what the expert waits for:");
+    for (auto [k, v] : st.standing_by_reason) {
+      std::printf(" %s %.1f %%", ReasonName(k).c_str(), 100 * share(v));
+    }
+    std::printf(" (cruise/turn: a standing start)\n  target speed set by:");
+    for (auto [k, v] : st.by_reason) std::printf(" %s %.1f %%", ReasonName(k).c_str(), 100 * share(v));
+    std::printf("\n");
+  }
   std::printf("  cameras:");
   for (auto [k, v] : st.by_camera) std::printf(" %s %lld", CameraName(k).c_str(), (long long)v);
   std::printf("\n  commands:");

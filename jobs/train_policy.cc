@@ -101,9 +101,41 @@ Batch MakeBatch(const SamplePool& pool, const std::vector<int64_t>& idx, size_t 
   return b;
 }
 
+// A frame where the expert brakes to slow down (not the brake held while standing, which the
+// collector thins out: drawing it more often would teach the policy to stay put).
+bool BrakingFrame(const Sample& s) { return s.brake > 0.0f && s.speed_mps >= 0.5f; }
+
+// The braking frames of `pool` into `braking`, and the share of minibatch draws that come from
+// them so that each is drawn `oversample` times as often as any other frame: q with
+// (1 + q·N / ((1 − q)·n)) = oversample, n braking frames of N. 0 when oversample <= 1.
+double BrakingDraws(const SamplePool& pool, double oversample, std::vector<int64_t>* braking) {
+  braking->clear();
+  if (oversample <= 1.0) return 0.0;
+  for (int64_t i = 0; i < pool.size(); ++i) {
+    if (BrakingFrame(pool.at(i))) braking->push_back(i);
+  }
+  if (braking->empty()) return 0.0;
+  const double extra = (oversample - 1.0) * static_cast<double>(braking->size());
+  return extra / (extra + static_cast<double>(pool.size()));
+}
+
+// Uniform draws over the pool, or, with a braking share q > 0, each draw from the braking
+// frames with probability q. With q = 0 the draws are exactly the uniform ones.
+void DrawMinibatch(const SamplePool& pool, const std::vector<int64_t>& braking, double q,
+                   Rng& rng, std::vector<int64_t>* idx) {
+  const auto n = static_cast<uint64_t>(pool.size());
+  for (auto& i : *idx) {
+    if (q > 0.0 && rng.Uniform() < q) {
+      i = braking[rng.Below(braking.size())];
+    } else {
+      i = static_cast<int64_t>(rng.Below(n));
+    }
+  }
+}
+
 // Loss on up to `max_samples` validation samples, eval mode, no grad.
 double ValidationLoss(CilrsNet& net, const SamplePool& val, const PolicyAbstraction& a, int w,
-                      int h, int max_samples) {
+                      int h, int max_samples, double brake_weight) {
   if (val.size() == 0) return 0.0;
   torch::NoGradGuard no_grad;
   net->eval();
@@ -116,10 +148,67 @@ double ValidationLoss(CilrsNet& net, const SamplePool& val, const PolicyAbstract
     const Batch b = MakeBatch(val, idx, static_cast<size_t>(from), m, a, w, h)
                         .To(net->parameters()[0].device());
     const auto out = net->forward(b.images, b.speed);
-    total += CilrsLoss(out, b.branch, b.controls, b.speed).item<double>() * m;
+    total += CilrsLoss(out, b.branch, b.controls, b.speed, brake_weight).item<double>() * m;
   }
   net->train();
   return total / n;
+}
+
+// How the trained policy brakes on held-out frames, against the expert: on the frames where
+// it moves with a vehicle 5–20 m ahead in its path, and on those where the expert slows down
+// (the frames that tell a policy that coasts from one that stops). The policy's controls are
+// those it drives with (the commanded branch, after CILRS's test-time rule).
+struct BrakeCheck {
+  int64_t lead_frames = 0;
+  double lead_expert_brakes = 0, lead_policy_brakes = 0;  // shares of lead_frames with brake > 0
+  double lead_expert_throttle = 0, lead_policy_throttle = 0;  // means over lead_frames
+  int64_t braking_frames = 0;
+  double brake_recall = 0;  // share of braking_frames where the policy brakes too
+};
+
+BrakeCheck CheckBraking(CilrsNet& net, const SamplePool& val, const PolicyAbstraction& a, int w,
+                        int h) {
+  BrakeCheck c;
+  auto lead = [](const Sample& s) {
+    return s.speed_mps >= 0.5f && s.lead_gap_m >= 5.0f && s.lead_gap_m < 20.0f;
+  };
+  std::vector<int64_t> idx;
+  for (int64_t i = 0; i < val.size(); ++i) {
+    if (lead(val.at(i)) || BrakingFrame(val.at(i))) idx.push_back(i);
+  }
+  if (idx.empty()) return c;
+  torch::NoGradGuard no_grad;
+  int64_t recalled = 0;
+  for (size_t from = 0; from < idx.size(); from += 60) {
+    const size_t m = std::min<size_t>(60, idx.size() - from);
+    const Batch b = MakeBatch(val, idx, from, m, a, w, h);
+    const auto out = net->forward(b.images, b.speed);
+    const auto chosen = SelectBranch(out.controls, b.branch).contiguous();
+    const float* p = chosen.data_ptr<float>();
+    for (size_t k = 0; k < m; ++k) {
+      const Sample& s = val.at(idx[from + k]);
+      float steer = p[k * 3], throttle = p[k * 3 + 1], brake = p[k * 3 + 2];
+      TestTimeControls(&steer, &throttle, &brake);
+      if (lead(s)) {
+        ++c.lead_frames;
+        c.lead_expert_brakes += s.brake > 0.0f;
+        c.lead_policy_brakes += brake > 0.0f;
+        c.lead_expert_throttle += s.throttle;
+        c.lead_policy_throttle += throttle;
+      }
+      if (BrakingFrame(s)) {
+        ++c.braking_frames;
+        recalled += brake > 0.0f;
+      }
+    }
+  }
+  const double n = static_cast<double>(std::max<int64_t>(1, c.lead_frames));
+  c.lead_expert_brakes /= n;
+  c.lead_policy_brakes /= n;
+  c.lead_expert_throttle /= n;
+  c.lead_policy_throttle /= n;
+  c.brake_recall = double(recalled) / double(std::max<int64_t>(1, c.braking_frames));
+  return c;
 }
 
 // What a resumable checkpoint carries beside the weights and Adam's state.
@@ -257,6 +346,11 @@ Result<proto::JobResult> RunTrainPolicy(const proto::JobSpec& spec, const JobCon
                                          SaveModuleBytes(*net, &optimizer)});
   };
   std::vector<int64_t> idx(batch);
+  const double brake_oversample = p.policy().brake_oversample();
+  std::vector<int64_t> braking;
+  double brake_share = BrakingDraws(train, brake_oversample, &braking);
+  const double brake_weight =
+      p.policy().brake_loss_weight() > 0 ? p.policy().brake_loss_weight() : kCilrsBrakeWeight;
   const bool augment_rgb = p.policy().rgb_augment() && abstraction.kind == "rgb";
   std::vector<Photometric> augments(augment_rgb ? batch : 0);
   for (; state.iteration < iterations; ++state.iteration) {
@@ -270,11 +364,12 @@ Result<proto::JobResult> RunTrainPolicy(const proto::JobSpec& spec, const JobCon
     const int64_t it = state.iteration;
     // A dataset larger than the memory budget streams: every 200 iterations the oldest
     // resident shard makes room for the next one.
-    if (it > 0 && it % 200 == 0) {
+    if (it > 0 && it % 200 == 0 && !train.complete()) {
       if (Status s = train.Rotate(); !s.ok()) return Deterministic(result, s.ToString());
+      brake_share = BrakingDraws(train, brake_oversample, &braking);
     }
     Rng rng(DeriveSeed(seed, static_cast<uint64_t>(it)));
-    for (auto& i : idx) i = static_cast<int64_t>(rng.Below(static_cast<uint64_t>(train.size())));
+    DrawMinibatch(train, braking, brake_share, rng, &idx);
     if (augment_rgb) {
       // Drawn after the minibatch, from the same stream: without augmentation nothing changes.
       for (auto& a : augments) a = DrawPhotometric(rng);
@@ -288,7 +383,8 @@ Result<proto::JobResult> RunTrainPolicy(const proto::JobSpec& spec, const JobCon
       const Batch b =
           MakeBatch(train, idx, from, n, abstraction, width, height, augments).To(device);
       const auto out = net->forward(b.images, b.speed);
-      const auto loss = CilrsLoss(out, b.branch, b.controls, b.speed) * (double(n) / batch);
+      const auto loss =
+          CilrsLoss(out, b.branch, b.controls, b.speed, brake_weight) * (double(n) / batch);
       loss.backward();
       batch_loss += loss.item<double>();
     }
@@ -304,7 +400,7 @@ Result<proto::JobResult> RunTrainPolicy(const proto::JobSpec& spec, const JobCon
     const bool last = it + 1 == iterations;
     if ((it + 1) % eval_every == 0 || last) {
       const double val_loss = ValidationLoss(net, val.size() > 0 ? val : train, abstraction,
-                                             width, height, 600);
+                                             width, height, 600, brake_weight);
       auto& pt = state.curve.emplace_back();
       pt.set_step(it + 1);
       pt.set_loss(loss_sum / std::max(1, loss_count));
@@ -348,6 +444,7 @@ Result<proto::JobResult> RunTrainPolicy(const proto::JobSpec& spec, const JobCon
                      {"threads", context.threads}};
   net->eval();
   net->to(torch::kCPU);  // model files hold CPU tensors: evaluation runs anywhere
+  const BrakeCheck brakes = CheckBraking(net, val, abstraction, width, height);
   VABS_RETURN_IF_ERROR(WriteCheckpoint(context.output_dir + "/policy.ckpt",
                                        {kPolicyModelKind, PolicyConfigJson(config),
                                         SaveModuleBytes(*net)}));
@@ -366,6 +463,13 @@ Result<proto::JobResult> RunTrainPolicy(const proto::JobSpec& spec, const JobCon
   metric("samples_per_s", double(iterations - resumed_from) * batch / std::max(1e-9, train_s));
   metric("resumed_from", static_cast<double>(resumed_from));
   metric("gflop_per_sample_forward", net->ForwardFlops() / 1e9);
+  metric("val_lead_frames", static_cast<double>(brakes.lead_frames));
+  metric("val_lead_expert_brakes", brakes.lead_expert_brakes);
+  metric("val_lead_policy_brakes", brakes.lead_policy_brakes);
+  metric("val_lead_expert_throttle", brakes.lead_expert_throttle);
+  metric("val_lead_policy_throttle", brakes.lead_policy_throttle);
+  metric("val_braking_frames", static_cast<double>(brakes.braking_frames));
+  metric("val_brake_recall", brakes.brake_recall);
   result.set_ok(true);
   return result;
 }

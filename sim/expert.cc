@@ -40,6 +40,18 @@ struct PathSampler {
 
 }  // namespace
 
+const char* ExpertReasonName(ExpertReason r) {
+  switch (r) {
+    case ExpertReason::kCruise: return "cruise";
+    case ExpertReason::kTurn: return "turn";
+    case ExpertReason::kLight: return "light";
+    case ExpertReason::kVehicle: return "vehicle";
+    case ExpertReason::kPedestrian: return "pedestrian";
+    case ExpertReason::kGoal: return "goal";
+  }
+  return "unknown";
+}
+
 Controls Expert::Act(const World& world) {
   const Town& town = world.town();
   const Ego& ego = world.ego();
@@ -57,8 +69,17 @@ Controls Expert::Act(const World& world) {
   Controls c;
   c.steer = Clamp(-wheel / ego.max_wheel_angle_rad, -1, 1);
 
-  // Target speed from the road: cruise, slower in and before turns.
+  // Target speed from the road: cruise, slower in and before turns; each limit below lowers it
+  // and, when it binds, becomes the reason.
   double target_mps = p_.cruise_kmh / 3.6;
+  reason_ = ExpertReason::kCruise;
+  lead_gap_m_ = -1;
+  auto limit = [&](double mps, ExpertReason why) {
+    if (mps < target_mps) {
+      target_mps = mps;
+      reason_ = why;
+    }
+  };
   const double remaining = world.route_remaining_m();
   double begin = -ego.lane_s_m;  // path distance from the ego to the start of lanes[i]
   // Deceleration that a stop (light, lead car) asks for now: braked directly, not through the PID.
@@ -69,7 +90,7 @@ Controls Expert::Act(const World& world) {
     const double end = begin + lane.length_m;
     if (lane.kind == LaneKind::kJunction && lane.turn != Turn::kStraight) {
       const double turn_mps = (lane.turn == Turn::kRight ? p_.sharp_turn_kmh : p_.turn_kmh) / 3.6;
-      target_mps = std::min(target_mps, ApproachSpeed(begin - 1.0, turn_mps, 2.5));
+      limit(ApproachSpeed(begin - 1.0, turn_mps, 2.5), ExpertReason::kTurn);
     }
     // The first light ahead: stop for red, and for yellow if the decision taken when it turned
     // yellow was to stop (there was room to stop at light_decel); a decision to go stands
@@ -95,14 +116,14 @@ Controls Expert::Act(const World& world) {
         stop = !(yellow_head_ == head && !yellow_stop_ && v > 1.0);
       }
       if (stop && stop_d > -0.5 && stop_d < std::max(p_.red_light_stop_m, room)) {
-        target_mps = std::min(target_mps, stop_d < 0.3 ? 0.0 : ApproachSpeed(stop_d - 0.3, 0, p_.light_decel_mps2));
+        limit(stop_d < 0.3 ? 0.0 : ApproachSpeed(stop_d - 0.3, 0, p_.light_decel_mps2), ExpertReason::kLight);
         brake_need = std::max(brake_need, v * v / (2 * std::max(stop_d - 0.3, 0.2)));
       }
     }
     begin = end;
   }
   if (!light_ahead) yellow_head_ = -1;  // past it
-  target_mps = std::min(target_mps, ApproachSpeed(remaining - 0.5, 0, 2.0));
+  limit(ApproachSpeed(remaining - 0.5, 0, 2.0), ExpertReason::kGoal);
 
   // Things in the path: sample it and test the actors' distances to it.
   constexpr int kSamples = 40;
@@ -129,8 +150,8 @@ Controls Expert::Act(const World& world) {
                               path_distance(p.pose.position + vel * 1.0, clearance, p_.pedestrian_slow_m));
     if (d > p_.pedestrian_slow_m) continue;
     const double gap = d - front;
-    if (gap < p_.pedestrian_stop_m) target_mps = std::min(target_mps, gap < 4.0 ? 0.0 : ApproachSpeed(gap - 4.0, 0, kStopDecel));
-    else target_mps = std::min(target_mps, std::max(3.0, ApproachSpeed(gap - p_.pedestrian_stop_m, 2.0, 2.0)));
+    if (gap < p_.pedestrian_stop_m) limit(gap < 4.0 ? 0.0 : ApproachSpeed(gap - 4.0, 0, kStopDecel), ExpertReason::kPedestrian);
+    else limit(std::max(3.0, ApproachSpeed(gap - p_.pedestrian_stop_m, 2.0, 2.0)), ExpertReason::kPedestrian);
   }
   for (const Vehicle& o : world.vehicles()) {
     if ((o.pose.position - ego.pose.position).SquaredNorm() > 45.0 * 45.0) continue;
@@ -157,7 +178,8 @@ Controls Expert::Act(const World& world) {
     const double gap = hit + reach - front;
     // Keep stop distance behind it; follow its speed further out.
     const double keep = p_.vehicle_stop_m;
-    target_mps = std::min(target_mps, gap < keep ? 0.0 : ApproachSpeed(gap - keep, o.speed_mps, kStopDecel));
+    if (lead_gap_m_ < 0 || gap < lead_gap_m_) lead_gap_m_ = gap;
+    limit(gap < keep ? 0.0 : ApproachSpeed(gap - keep, o.speed_mps, kStopDecel), ExpertReason::kVehicle);
     if (gap - keep < 8.0 && v > o.speed_mps)
       brake_need = std::max(brake_need, (v * v - o.speed_mps * o.speed_mps) / (2 * std::max(gap - keep, 0.2)));
   }

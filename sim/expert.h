@@ -23,6 +23,17 @@ struct ExpertParams {
   double vehicle_follow_m = 30.0;      // follow (match speed) from here
 };
 
+// What set the expert's target speed in its last step: the tightest of its limits.
+enum class ExpertReason : uint8_t {
+  kCruise = 0,      // the road's cruise speed
+  kTurn = 1,        // slowing before or in a turn
+  kLight = 2,       // a red or yellow light ahead
+  kVehicle = 3,     // a vehicle ahead in the path
+  kPedestrian = 4,  // a pedestrian on or near the path
+  kGoal = 5,        // the end of the route
+};
+const char* ExpertReasonName(ExpertReason r);
+
 // The expert's state (the PID integral). One per ego; deterministic.
 class Expert {
  public:
@@ -31,11 +42,17 @@ class Expert {
   Controls Act(const World& world);
   // The target speed chosen by the last Act (m/s), for tools and tests.
   double target_speed_mps() const { return target_mps_; }
+  // What set that target speed, and the bumper-to-bumper gap to the nearest vehicle in the path
+  // (m; < 0: none within the look-ahead), for the dataset's statistics.
+  ExpertReason reason() const { return reason_; }
+  double lead_gap_m() const { return lead_gap_m_; }
 
  private:
   ExpertParams p_;
   double integral_ = 0;
   double target_mps_ = 0;
+  ExpertReason reason_ = ExpertReason::kCruise;
+  double lead_gap_m_ = -1;
   // The decision taken when a light first showed yellow, kept until it is green again or the
   // ego has passed it: stop, or go on (through the red that follows).
   int yellow_head_ = -1;

@@ -3,7 +3,7 @@
 //   u16 labels_kind length | labels_kind bytes | u32 samples | u64 raw size |
 //   u64 payload size | 32 bytes sha256(payload) | payload = zstd(samples, one after another)
 // Sample: f32 speed | u8 command | f32 steer, throttle, brake | u8 camera | u8 weather |
-//   u32 episode | u32 step | [H*W*3 rgb] | [H*W labels] | u16 boxes | boxes (u8 class,
+//   u32 episode | u32 step | (version 2:) u8 reason, f32 lead_gap_m | [H*W*3 rgb] | [H*W labels] | u16 boxes | boxes (u8 class,
 //   u16 x0 y0 x1 y1, f32 visible_fraction)
 #include "jobs/dataset/shard.h"
 
@@ -76,6 +76,8 @@ std::string EncodeSamples(const DatasetFormat& f, const std::vector<Sample>& sam
     w.Put(s.weather);
     w.Put(s.episode);
     w.Put(s.step);
+    w.Put(s.reason);
+    w.Put(s.lead_gap_m);
     if (f.has_rgb) w.Bytes(s.rgb.data(), px * 3);
     if (f.has_labels) w.Bytes(s.labels.data(), px);
     w.Put(static_cast<uint16_t>(s.boxes.size()));
@@ -180,9 +182,9 @@ Result<std::vector<Sample>> DecodeShard(const std::string& bytes, const std::str
   uint8_t has_rgb = 0, has_labels = 0;
   uint16_t kind_len = 0;
   if (!r.Get(&version)) return bad("truncated header");
-  if (version != kShardVersion) {
-    return bad("shard version " + std::to_string(version) + ", this build reads version " +
-               std::to_string(kShardVersion));
+  if (version < kOldestShardVersion || version > kShardVersion) {
+    return bad("shard version " + std::to_string(version) + ", this build reads versions " +
+               std::to_string(kOldestShardVersion) + " to " + std::to_string(kShardVersion));
   }
   if (!r.Get(&width) || !r.Get(&height) || !r.Get(&has_rgb) || !r.Get(&has_labels) ||
       !r.Get(&kind_len)) {
@@ -232,7 +234,8 @@ Result<std::vector<Sample>> DecodeShard(const std::string& bytes, const std::str
     uint16_t nboxes = 0;
     bool ok = s.Get(&x.speed_mps) && s.Get(&x.command) && s.Get(&x.steer) &&
               s.Get(&x.throttle) && s.Get(&x.brake) && s.Get(&camera) && s.Get(&x.weather) &&
-              s.Get(&x.episode) && s.Get(&x.step);
+              s.Get(&x.episode) && s.Get(&x.step) &&
+              (version < 2 || (s.Get(&x.reason) && s.Get(&x.lead_gap_m)));
     if (!ok || camera > 2) return bad("bad sample record");
     x.camera = static_cast<CameraSlot>(camera);
     if (f.has_rgb) {
@@ -310,9 +313,12 @@ Result<DatasetReader> DatasetReader::Open(const std::string& dir) {
   try {
     const auto j = nlohmann::json::parse(*text);
     if (j.at("format") != "vabs-dataset") return Status::Corruption(path + ": not a vabs dataset index");
-    if (j.at("version").get<uint32_t>() != kShardVersion) {
+    if (const auto v = j.at("version").get<uint32_t>();
+        v < kOldestShardVersion || v > kShardVersion) {
       return Status::Corruption(path + ": dataset version " + j.at("version").dump() +
-                                ", this build reads " + std::to_string(kShardVersion));
+                                ", this build reads versions " +
+                                std::to_string(kOldestShardVersion) + " to " +
+                                std::to_string(kShardVersion));
     }
     r.format_.width = j.at("width").get<int>();
     r.format_.height = j.at("height").get<int>();

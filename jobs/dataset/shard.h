@@ -36,6 +36,11 @@ struct Sample {
   uint8_t weather = 0;
   uint32_t episode = 0;         // index of the episode within its dataset
   uint32_t step = 0;            // step within the episode
+  // What the expert reacted to (sim::ExpertReason), and the bumper-to-bumper gap to the vehicle
+  // it follows (m; < 0: none within its 40 m look-ahead). Version 1 shards: 255 and -1.
+  uint8_t reason = kReasonUnknown;
+  float lead_gap_m = -1;
+  static constexpr uint8_t kReasonUnknown = 255;
 };
 
 // What every sample of a dataset carries.
@@ -49,7 +54,9 @@ struct DatasetFormat {
 };
 
 inline constexpr char kShardMagic[8] = {'V', 'A', 'B', 'S', 'S', 'H', 'R', 'D'};
-inline constexpr uint32_t kShardVersion = 1;
+// Version 2 added Sample::reason and lead_gap_m; version 1 shards are still read.
+inline constexpr uint32_t kShardVersion = 2;
+inline constexpr uint32_t kOldestShardVersion = 1;
 
 // Encodes samples into one shard's bytes / decodes them back. Decode returns Corruption naming
 // `source` on a bad magic, an unknown version, a bad checksum, truncation or a sample that does

@@ -165,11 +165,13 @@ torch::Tensor SelectBranch(const torch::Tensor& controls, const torch::Tensor& b
 }
 
 torch::Tensor CilrsLoss(const CilrsOutput& out, const torch::Tensor& branch,
-                        const torch::Tensor& target_controls, const torch::Tensor& target_speed) {
-  static const float kWeights[3] = {0.5f, 0.45f, 0.05f};
-  const auto chosen = SelectBranch(out.controls, branch);                  // [B, 3]
-  const auto weights =
-      torch::from_blob(const_cast<float*>(kWeights), {1, 3}, torch::kFloat32).to(chosen.device());
+                        const torch::Tensor& target_controls, const torch::Tensor& target_speed,
+                        double brake_weight) {
+  const float w[3] = {0.5f, 0.45f, static_cast<float>(brake_weight)};
+  const auto chosen = SelectBranch(out.controls, branch);  // [B, 3]
+  const auto weights = torch::from_blob(const_cast<float*>(w), {1, 3}, torch::kFloat32)
+                           .clone()
+                           .to(chosen.device());
   const auto control_loss = ((chosen - target_controls).abs() * weights).sum(1).mean();
   const auto speed_loss = (out.speed - target_speed).abs().mean();
   return 0.95 * control_loss + 0.05 * speed_loss;

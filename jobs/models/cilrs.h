@@ -52,10 +52,12 @@ TORCH_MODULE(CilrsNet);
 // The branch of each sample selected: controls [B, 4, 3], branch [B] int64 → [B, 3].
 torch::Tensor SelectBranch(const torch::Tensor& controls, const torch::Tensor& branch);
 
-// CILRS loss: 0.95 · mean_b Σ_k w_k |a_k − â_k| (w = 0.5, 0.45, 0.05 for steer, throttle,
-// brake, on the commanded branch) + 0.05 · mean_b |v − v̂| (speeds normalised).
+// CILRS loss: 0.95 · mean_b Σ_k w_k |a_k − â_k| (w = 0.5, 0.45, brake_weight for steer,
+// throttle, brake, on the commanded branch) + 0.05 · mean_b |v − v̂| (speeds normalised).
+inline constexpr double kCilrsBrakeWeight = 0.05;
 torch::Tensor CilrsLoss(const CilrsOutput& out, const torch::Tensor& branch,
-                        const torch::Tensor& target_controls, const torch::Tensor& target_speed);
+                        const torch::Tensor& target_controls, const torch::Tensor& target_speed,
+                        double brake_weight = kCilrsBrakeWeight);
 
 // CILRS's test-time rule: brake < 0.05 → 0; brake = 0 when throttle > brake. Also clamps the
 // controls to their ranges.
