@@ -14,6 +14,8 @@ add_executable(jobs_data_tests
   photometric_test.cc
   sample_pool_test.cc)
 target_link_libraries(jobs_data_tests PRIVATE vabs_jobs_data vabs_sim GTest::gtest_main)
+# The fuzz corpus holds a version 1 shard that the reader must still accept.
+target_compile_definitions(jobs_data_tests PRIVATE VABS_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 gtest_discover_tests(jobs_data_tests DISCOVERY_TIMEOUT 30)
 
 # Perception models: overfitting, determinism, model file, Hybrid painting, metrics (seconds).

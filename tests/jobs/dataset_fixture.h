@@ -98,6 +98,8 @@ inline void ExpectSameSample(const Sample& got, const Sample& want) {
   EXPECT_EQ(got.weather, want.weather);
   EXPECT_EQ(got.episode, want.episode);
   EXPECT_EQ(got.step, want.step);
+  EXPECT_EQ(got.reason, want.reason);
+  EXPECT_EQ(got.lead_gap_m, want.lead_gap_m);
 }
 
 }  // namespace vabs::jobs::testing

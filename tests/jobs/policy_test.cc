@@ -5,6 +5,7 @@
 #include <gtest/gtest.h>
 
 #include <atomic>
+#include <cmath>
 
 #include <filesystem>
 #include <fstream>
@@ -18,6 +19,7 @@
 #include "jobs/models/checkpoint.h"
 #include "jobs/models/cilrs.h"
 #include "shared/job_key.h"
+#include "sim/expert.h"
 
 namespace vabs::jobs {
 namespace {
@@ -204,6 +206,35 @@ TEST_F(PolicyPipeline, PreemptedTrainingResumesToTheSameWeightsAndCurve) {
   EXPECT_EQ(metric(*resumed, "resumed_from"), 30);  // stopped at the top of iteration 30
 }
 
+// Braking frames drawn more often change the training; a factor of 1 is the uniform draw, bit
+// for bit. Every training measures its braking on the held-out episodes.
+TEST_F(PolicyPipeline, BrakeOversamplingChangesTheDrawsAndOneIsUniform) {
+  auto uniform = Run(TrainSpec("uniform", 31, 8));
+  ASSERT_TRUE(uniform.ok()) << uniform.status().ToString();
+  proto::JobSpec one = TrainSpec("one", 31, 8);
+  one.mutable_train_policy()->mutable_policy()->set_brake_oversample(1.0);
+  proto::JobSpec five = TrainSpec("five", 31, 8);
+  five.mutable_train_policy()->mutable_policy()->set_brake_oversample(5.0);
+  proto::JobSpec weighted = TrainSpec("weighted", 31, 8);
+  weighted.mutable_train_policy()->mutable_policy()->set_brake_loss_weight(0.3);
+  ASSERT_TRUE(Run(one).ok());
+  ASSERT_TRUE(Run(five).ok());
+  ASSERT_TRUE(Run(weighted).ok());
+  EXPECT_EQ(Weights("one"), Weights("uniform"));
+  EXPECT_NE(Weights("five"), Weights("uniform"));
+  EXPECT_NE(Weights("weighted"), Weights("uniform"));
+  std::map<std::string, double> m;
+  for (const auto& x : uniform->metrics()) m[x.name()] = x.value();
+  for (const char* name : {"val_lead_frames", "val_lead_expert_brakes", "val_lead_policy_brakes",
+                           "val_braking_frames", "val_brake_recall"}) {
+    ASSERT_TRUE(m.count(name)) << name;
+    EXPECT_TRUE(std::isfinite(m[name])) << name;
+  }
+  EXPECT_GE(m["val_brake_recall"], 0.0);
+  EXPECT_LE(m["val_brake_recall"], 1.0);
+  EXPECT_LE(m["val_lead_policy_brakes"], 1.0);
+}
+
 TEST_F(PolicyPipeline, OverfitsAFewHundredFrames) {
   auto r = Run(TrainSpec("overfit", 3, 200));
   ASSERT_TRUE(r.ok()) << r.status().ToString();
@@ -228,6 +259,7 @@ TEST_F(PolicyPipeline, CollectRecordsStandingStartsAndThinsTheWaits) {
     for (const auto& s : *shard) {
       ++n;
       if (s.speed_mps < 0.5f) (s.throttle > 0.3f ? standing_go : standing_wait)++;
+      EXPECT_LE(s.reason, static_cast<uint8_t>(sim::ExpertReason::kGoal)) << "no reason recorded";
       auto [it, fresh] = first_step.emplace(s.episode, s.step);
       if (!fresh) it->second = std::min<int>(it->second, s.step);
     }

@@ -39,6 +39,8 @@ TEST(Shard, EncodeDecodeRoundTripsEveryField) {
   for (int i = 0; i < 5; ++i) samples.push_back(MakeSample(f, /*seed=*/100 + i, /*boxes=*/i));
   samples[2].camera = CameraSlot::kLeft;
   samples[3].camera = CameraSlot::kRight;
+  samples[1].reason = 3;
+  samples[1].lead_gap_m = 12.25f;
   const std::string bytes = EncodeShard(f, samples);
   DatasetFormat got_format;
   auto got = DecodeShard(bytes, "mem.vds", &got_format);
@@ -106,6 +108,24 @@ TEST(Shard, WrongVersionIsCorruptionSayingBothVersions) {
   EXPECT_TRUE(Mentions(got.status(), "s.vds"));
   EXPECT_TRUE(Mentions(got.status(), "version " + std::to_string(future)))
       << got.status().ToString();
+}
+
+TEST(Shard, VersionOneShardsAreStillRead) {
+  // fuzz/corpus/fuzz_shard/sealed_valid is the fuzz target's mode byte and a version 1 shard:
+  // no reason, no lead gap.
+  const std::string path = std::string(VABS_SOURCE_DIR) + "/fuzz/corpus/fuzz_shard/sealed_valid";
+  const std::string bytes = ReadFile(path).substr(1);
+  ASSERT_GE(bytes.size(), 12u) << path;
+  uint32_t version = 0;
+  std::memcpy(&version, &bytes[8], 4);
+  ASSERT_EQ(version, 1u);
+  auto got = DecodeShard(bytes, path);
+  ASSERT_TRUE(got.ok()) << got.status().ToString();
+  ASSERT_FALSE(got->empty());
+  for (const Sample& s : *got) {
+    EXPECT_EQ(s.reason, Sample::kReasonUnknown);
+    EXPECT_LT(s.lead_gap_m, 0.0f);
+  }
 }
 
 TEST(Shard, EveryTruncationIsCorruption) {

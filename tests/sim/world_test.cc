@@ -329,6 +329,41 @@ TEST(WorldTest, NoCrashCountsAndTimeLimit) {
   EXPECT_NEAR(NoCrashTimeLimitS(500), 500 / (5 / 3.6) + 20, 1e-9);
 }
 
+TEST(ExpertTest, SaysWhatItReactsToAndHowFarTheLeadVehicleIs) {
+  const Fixture f = Load("Town02");
+  int checked = 0;
+  for (const Route& r : f.routes) {
+    const Lane& lane = f.town->lanes[r.start.lane];
+    if (r.start.s_m + 16 > lane.length_m) continue;
+    // Alone: no lead vehicle.
+    WorldConfig alone;
+    alone.seed = 3;
+    alone.time_limit_s = 1e9;
+    alone.vehicle_positions = {};
+    alone.density = Density::kEmpty;
+    auto empty = World::Create(f.town, alone, r);
+    ASSERT_TRUE(empty.ok()) << empty.status().ToString();
+    Expert e0;
+    e0.Act(*empty);
+    EXPECT_LT(e0.lead_gap_m(), 0.0);
+    EXPECT_NE(e0.reason(), ExpertReason::kVehicle);
+    // A car 12 m ahead (centre to centre) in the ego's lane: about 7.5 m bumper to bumper, the
+    // expert's stop distance, so the car is what holds it.
+    WorldConfig config = alone;
+    config.vehicle_positions = {{r.start.lane, r.start.s_m + 12}};
+    auto w = World::Create(f.town, config, r);
+    if (!w.ok()) continue;
+    Expert e;
+    e.Act(*w);
+    const double expected = 12 - (w->ego().length_m + w->vehicles()[0].length_m) / 2;
+    EXPECT_NEAR(e.lead_gap_m(), expected, 1.0) << "route " << checked;
+    EXPECT_EQ(e.reason(), ExpertReason::kVehicle) << ExpertReasonName(e.reason());
+    EXPECT_STREQ(ExpertReasonName(e.reason()), "vehicle");
+    if (++checked == 3) break;
+  }
+  EXPECT_EQ(checked, 3);
+}
+
 TEST(ExpertTest, NoiseInjectionShares) {
   int steer = 0, throttle = 0;
   for (uint64_t s = 0; s < 2000; ++s) {
