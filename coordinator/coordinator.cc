@@ -182,6 +182,12 @@ struct Coordinator::Impl {
   std::map<std::string, int64_t> events_pending, events_total;
   // Progress accepted since the last write to job_progress, by jobs.id (key, row).
   std::unordered_map<int64_t, std::pair<std::string, ProgressRow>> progress_pending;
+  struct Start {
+    int64_t id;
+    int attempt;
+    std::string at;
+  };
+  std::vector<Start> starts_pending;  // attempts that began to run, for jobs.run_started_at
   Clock::time_point next_progress_flush;
 
   zmq::context_t context{1};
@@ -273,9 +279,11 @@ struct Coordinator::Impl {
         job.lease = row.lease_token;
         Lease& lease = leases[row.lease_token];
         lease = Lease{it->second, "",
-                      Attempt{row.attempts, row.worker, row.lease_token, row.started_at},
+                      Attempt{row.attempts, row.worker, row.lease_token, row.started_at,
+                              row.run_started_at},
                       now + resume_grace()};
-        lease.run_started = now;
+        // One queued on its worker starts when its worker names it first (MarkRunning).
+        if (!row.run_started_at.empty()) lease.run_started = now;
         lease.restored = true;
         ++restored_of[row.worker];
         proto::JobSpec spec;
@@ -755,6 +763,10 @@ struct Coordinator::Impl {
   // Writes the progress accepted since the last call: with a batch that is open anyway (no
   // commit of its own), else at most once per heartbeat interval, however many workers report.
   Status FlushProgress(Clock::time_point now, bool force = false) {
+    for (const auto& start : starts_pending) {  // with the batch, like the lease they start
+      VABS_RETURN_IF_ERROR(store->MarkStarted(start.id, start.attempt, start.at));
+    }
+    starts_pending.clear();
     if (progress_pending.empty()) return Status::Ok();
     if (!force && !store->InTransaction() && now < next_progress_flush) return Status::Ok();
     for (const auto& [id, row] : progress_pending) {
@@ -888,6 +900,9 @@ struct Coordinator::Impl {
     auto it = leases.find(w.leases.front());
     if (it != leases.end() && it->second.run_started == Clock::time_point::max()) {
       it->second.run_started = now;
+      it->second.attempt.run_started_at = store->now();
+      starts_pending.push_back({jobs[it->second.job].id, it->second.attempt.number,
+                                store->now()});
     }
   }
 
@@ -1261,7 +1276,7 @@ struct Coordinator::Impl {
     job.lease = token;
     w.leases.push_back(token);
     Lease& lease = leases[token] =
-        Lease{i, identity, Attempt{attempt, w.id, token, store->now()}, now + expiry()};
+        Lease{i, identity, Attempt{attempt, w.id, token, store->now(), {}}, now + expiry()};
     SetLabels(assign->job().labels(), &lease);
     MarkRunning(w, now);
     SetState(i, JobState::kRunning);

@@ -48,7 +48,7 @@ std::string NowIso() {
 }
 
 struct StateStore::Statements {
-  Statement running, attempt;
+  Statement running, started, attempt;
   Statement done, result, metric, artifact;
   Statement end_pending, end_failed;
   Statement blocked, imported, worker, event, spec;
@@ -58,6 +58,21 @@ struct StateStore::Statements {
 namespace {
 
 Result<Statement> Prep(results::Db& db, const char* sql) { return db.Prepare(sql); }
+
+// The columns of a job_attempts row that say which attempt it is and when it ran (all but
+// outcome ?7, error ?8 and wall_s ?11).
+Statement& BindAttempt(Statement& st, int64_t id, const std::string& key, const Attempt& attempt,
+                       const std::string& now) {
+  st.Bind(1, id)
+      .Bind(2, attempt.number)
+      .Bind(3, attempt.worker)
+      .Bind(4, attempt.lease_token)
+      .Bind(5, attempt.started_at)
+      .Bind(6, now)
+      .Bind(9, key);
+  if (attempt.run_started_at.empty()) return st.BindNull(10);
+  return st.Bind(10, attempt.run_started_at);
+}
 
 }  // namespace
 
@@ -89,12 +104,20 @@ Result<std::unique_ptr<StateStore>> StateStore::Open(const std::string& db_path)
 #define VABS_PREP(field, sql) VABS_ASSIGN_OR_RETURN(st->field, Prep(db, sql))
   VABS_PREP(running,
             "UPDATE jobs SET state='running', attempts=?2, worker=?3, lease_token=?4, "
-            "started_at=?5 WHERE id=?1");
+            "started_at=?5, run_started_at=NULL WHERE id=?1");
+  VABS_PREP(started,
+            "UPDATE jobs SET run_started_at=?3 WHERE id=?1 AND attempts=?2 AND state='running'");
+  // wall_s: the result's measure (?11) or, without one, from run start to the end (0 if the
+  // attempt never started).
   VABS_PREP(attempt,
             "INSERT OR REPLACE INTO job_attempts(job_id, attempt, worker, lease_token, started_at,"
-            " ended_at, outcome, error, job_key) VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9)");
+            " ended_at, outcome, error, job_key, run_started_at, wall_s) VALUES (?1, ?2, ?3, ?4,"
+            " ?5, ?6, ?7, ?8, ?9, ?10, coalesce(?11, CASE WHEN ?10 IS NULL THEN 0.0 ELSE"
+            " max(0.0, (julianday(?6) - julianday(?10)) * 86400.0) END))");
+  // A job's compute time is that of all its attempts (earlier ones lost, preempted, failed).
   VABS_PREP(done,
-            "UPDATE jobs SET state='done', worker=?2, lease_token=NULL, finished_at=?3, wall_s=?4,"
+            "UPDATE jobs SET state='done', worker=?2, lease_token=NULL, finished_at=?3,"
+            " wall_s=(SELECT sum(coalesce(wall_s, 0)) FROM job_attempts WHERE job_id=?1),"
             " error=NULL WHERE id=?1");
   VABS_PREP(
       result,
@@ -291,7 +314,7 @@ Result<std::vector<StoredJob>> StateStore::LoadJobs(int64_t study_id) {
       Statement q,
       db_->Prepare("SELECT j.id, j.key, j.state, j.attempts, j.failures, j.preemptions,"
                    " coalesce(j.lease_token, ''), coalesce(j.worker, ''),"
-                   " coalesce(j.started_at, '')"
+                   " coalesce(j.started_at, ''), coalesce(j.run_started_at, '')"
                    " FROM jobs j JOIN study_jobs s ON s.job_key = j.key"
                    " WHERE s.study_id = ?1"));
   q.Bind(1, study_id);
@@ -313,6 +336,7 @@ Result<std::vector<StoredJob>> StateStore::LoadJobs(int64_t study_id) {
     j.lease_token = q.ColumnText(6);
     j.worker = q.ColumnText(7);
     j.started_at = q.ColumnText(8);
+    j.run_started_at = q.ColumnText(9);
     out.push_back(std::move(j));
   }
   return out;
@@ -348,6 +372,11 @@ Status StateStore::Commit() {
   return db_->Commit();
 }
 
+Status StateStore::MarkStarted(int64_t id, int attempt, const std::string& at) {
+  VABS_RETURN_IF_ERROR(Begin());
+  return st_->started.Bind(1, id).Bind(2, attempt).Bind(3, at).Run();
+}
+
 Status StateStore::MarkRunning(int64_t id, int attempt, const std::string& worker,
                                const std::string& lease_token) {
   VABS_RETURN_IF_ERROR(Begin());
@@ -376,8 +405,12 @@ Status StateStore::AllOrNothing(F write) {
 Status StateStore::MarkDone(int64_t id, const std::string& key, const Attempt& attempt,
                             const proto::JobResult& result) {
   return AllOrNothing([&]() -> Status {
-  VABS_RETURN_IF_ERROR(
-      st_->done.Bind(1, id).Bind(2, attempt.worker).Bind(3, now_).Bind(4, result.wall_s()).Run());
+  VABS_RETURN_IF_ERROR(BindAttempt(st_->attempt, id, key, attempt, now_)
+                           .Bind(7, "done")
+                           .BindNull(8)
+                           .Bind(11, result.wall_s())
+                           .Run());
+  VABS_RETURN_IF_ERROR(st_->done.Bind(1, id).Bind(2, attempt.worker).Bind(3, now_).Run());
   VABS_RETURN_IF_ERROR(st_->result.Bind(1, id)
                            .Bind(2, result.digest())
                            .Bind(3, result.applied_seed())
@@ -386,16 +419,6 @@ Status StateStore::MarkDone(int64_t id, const std::string& key, const Attempt& a
                            .Bind(6, attempt.worker)
                            .Bind(7, result.wall_s())
                            .BindBlob(8, result.SerializeAsString())
-                           .Bind(9, key)
-                           .Run());
-  VABS_RETURN_IF_ERROR(st_->attempt.Bind(1, id)
-                           .Bind(2, attempt.number)
-                           .Bind(3, attempt.worker)
-                           .Bind(4, attempt.lease_token)
-                           .Bind(5, attempt.started_at)
-                           .Bind(6, now_)
-                           .Bind(7, "done")
-                           .BindNull(8)
                            .Bind(9, key)
                            .Run());
   return WriteResultRows(id, key, result);
@@ -455,15 +478,10 @@ Status StateStore::EndAttempt(int64_t id, const std::string& key, const Attempt&
                         : end == AttemptEnd::kLost      ? "lost"
                         : end == AttemptEnd::kPreempted ? "preempted"
                                                         : "interrupted";
-  return st_->attempt.Bind(1, id)
-      .Bind(2, attempt.number)
-      .Bind(3, attempt.worker)
-      .Bind(4, attempt.lease_token)
-      .Bind(5, attempt.started_at)
-      .Bind(6, now_)
+  return BindAttempt(st_->attempt, id, key, attempt, now_)
       .Bind(7, outcome)
       .Bind(8, error)
-      .Bind(9, key)
+      .BindNull(11)
       .Run();
 }
 

@@ -33,6 +33,7 @@ struct StoredJob {
   std::string lease_token;
   std::string worker;
   std::string started_at;
+  std::string run_started_at;  // "" while queued on its worker (prefetched), or from before v7
 };
 
 // One attempt of a job, written to job_attempts when it ends (one row write per attempt).
@@ -40,7 +41,8 @@ struct Attempt {
   int number = 0;
   std::string worker;
   std::string lease_token;
-  std::string started_at;
+  std::string started_at;      // when it was handed out
+  std::string run_started_at;  // when it began to run on its worker; "": it never did
 };
 
 // How an attempt ended (job_attempts.outcome). kFailed and kLost count as failures (toward
@@ -104,13 +106,19 @@ class StateStore {
   // Jobs are named by jobs.id (StoredJob::id) and key.
   Status MarkRunning(int64_t id, int attempt, const std::string& worker,
                      const std::string& lease_token);
-  // Stores the accepted result, its metrics and artifacts; the job becomes done. All or
+  // The attempt began to run on its worker at `at` (it had waited queued behind the worker's
+  // running job, or was handed out to an idle worker). A no-op if the job has moved on to
+  // another attempt or state.
+  Status MarkStarted(int64_t id, int attempt, const std::string& at);
+  // Stores the accepted result, its metrics and artifacts; the job becomes done, its wall_s
+  // the work of all its attempts (this one's by the result's wall_s). All or
   // nothing (a savepoint): on error nothing of it stays in the batch transaction, and the
   // caller can record the job's failure instead.
   Status MarkDone(int64_t id, const std::string& key, const Attempt& attempt,
                   const proto::JobResult& result);
   // Ends an attempt that did not succeed. `final` makes the job failed (with `error`),
-  // otherwise it goes back to pending.
+  // otherwise it goes back to pending. The attempt's work (job_attempts.wall_s) is the time
+  // from attempt.run_started_at to now, 0 if it never started.
   Status EndAttempt(int64_t id, const std::string& key, const Attempt& attempt, AttemptEnd end,
                     const std::string& error, bool final);
   // A job that cannot run because an input failed.

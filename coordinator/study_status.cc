@@ -174,6 +174,7 @@ std::string FormatRunningJob(const nlohmann::json& job) {
   if (job.contains("training_seed") && job["training_seed"].is_number()) {
     out += " s" + std::to_string(job["training_seed"].get<int64_t>());
   }
+  if (!job.value("started", true)) return out + " (queued on its worker, not started)";
   if (!job.contains("step") || !job["step"].is_number()) return out + " (no progress yet)";
   const int64_t step = job["step"].get<int64_t>();
   const int64_t total = job.value("total_steps", int64_t{0});
@@ -242,7 +243,9 @@ std::string FormatStudyStatus(const nlohmann::json& status) {
     constexpr size_t kListed = 20;
     for (size_t i = 0; i < running.size() && i < kListed; ++i) {
       const auto& r = running[i];
-      out << "  running " << r["key"].get<std::string>().substr(0, 12) << " on "
+      // A prefetched job is leased but waits behind its worker's running job.
+      out << (r.value("started", true) ? "  running " : "  queued  ")
+          << r["key"].get<std::string>().substr(0, 12) << " on "
           << (r["worker"].get<std::string>().empty() ? "?" : r["worker"].get<std::string>()) << ": "
           << FormatRunningJob(r);
       if (r["age_s"].is_number()) {

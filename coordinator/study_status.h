@@ -19,7 +19,8 @@ std::string FormatStudyStatus(const nlohmann::json& status);
 
 // One running job (an object of the "running" list) for people, e.g.
 // "train_policy priv6 s1 240/400 loss 0.091 372 samples/s ETA 41s"; loss, samples/s and ETA
-// are left out where the kind reports none, and a job without progress yet says so.
+// are left out where the kind reports none, and a job without progress yet says so, as does
+// one queued on its worker (prefetched, not started).
 std::string FormatRunningJob(const nlohmann::json& job);
 
 // Seconds as "41s", "6m02s" or "2h05m"; "?" when negative (unknown).

@@ -122,7 +122,7 @@ function showRunning(running) {
       cell.appendChild(bar);
       cell.appendChild(document.createTextNode(r.step + "/" + r.total_steps + " (" + pct.toFixed(0) + "%)"));
     } else {
-      cell.textContent = "no progress yet";
+      cell.textContent = r.started === false ? "queued on its worker" : "no progress yet";
     }
     const figure = text => {
       const c = row.insertCell();

@@ -96,7 +96,7 @@ class Db {
 };
 
 // The schema version this binary writes.
-constexpr int kSchemaVersion = 6;
+constexpr int kSchemaVersion = 7;
 
 // Applies pending migrations in one transaction each. Called by Db::Open for writers.
 Status Migrate(Db& db);

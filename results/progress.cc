@@ -16,10 +16,17 @@ Result<nlohmann::json> ReadRunningJobs(Db& db, int64_t study_id, int64_t limit) 
             " (julianday('now') - julianday(p.updated_at)) * 86400.0"
             " FROM jobs j LEFT JOIN job_progress p ON p.job_id = j.id AND p.attempt = j.attempts"
           : "NULL, NULL, NULL, NULL, NULL, NULL FROM jobs j";
+  // Schema v7 (which has job_progress) records when an attempt began to run on its worker;
+  // before it, every leased job reads as started.
+  VABS_ASSIGN_OR_RETURN(const int64_t has_start,
+                        db.QueryInt("SELECT count(*) FROM pragma_table_info('jobs')"
+                                    " WHERE name = 'run_started_at'"));
+  const std::string started =
+      has_start > 0 ? "j.run_started_at IS NOT NULL OR p.step IS NOT NULL" : "1";
   VABS_ASSIGN_OR_RETURN(
       Statement q,
       db.Prepare("SELECT j.key, j.stage, j.variant, j.training_seed, coalesce(j.worker, ''),"
-                 " j.attempts, " +
+                 " j.attempts, (" + started + "), " +
                  progress +
                  " WHERE j.state = 'running' AND (?1 = 0 OR j.key IN"
                  " (SELECT job_key FROM study_jobs WHERE study_id = ?1))"
@@ -41,12 +48,13 @@ Result<nlohmann::json> ReadRunningJobs(Db& db, int64_t study_id, int64_t limit) 
                    {"training_seed", integer(3)},
                    {"worker", q.ColumnText(4)},
                    {"attempt", q.ColumnInt(5)},
-                   {"step", integer(6)},
-                   {"total_steps", integer(7)},
-                   {"loss", number(8)},
-                   {"samples_per_s", number(9)},
-                   {"eta_s", number(10)},
-                   {"age_s", number(11)}});
+                   {"started", q.ColumnInt(6) != 0},
+                   {"step", integer(7)},
+                   {"total_steps", integer(8)},
+                   {"loss", number(9)},
+                   {"samples_per_s", number(10)},
+                   {"eta_s", number(11)},
+                   {"age_s", number(12)}});
   }
   return out;
 }

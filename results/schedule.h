@@ -18,7 +18,7 @@ struct ScheduleSummary {
   std::string study;
   int64_t jobs_run = 0;        // done jobs that ran in this file (not imported from the store)
   double makespan_s = 0.0;     // first job handed out to the last result
-  double job_seconds = 0.0;    // sum of the jobs' measured wall_s (one worker thread each)
+  double job_seconds = 0.0;    // sum of the jobs' wall_s (every attempt's work; one thread each)
   int worker_threads = 0;      // most worker threads registered at one time
   double work_bound_s = 0.0;   // job_seconds / worker_threads
   double critical_path_s = 0.0;  // longest input->dependent chain, by measured wall_s

@@ -417,6 +417,14 @@ CREATE TABLE job_progress (
   updated_at    TEXT NOT NULL
 );
 )sql",
+      // v7: the work of every attempt, so that a job's compute time is that of all its
+      // attempts; and when an attempt began to run on its worker (NULL while it waits there,
+      // prefetched behind the worker's running job).
+      R"sql(
+ALTER TABLE job_attempts ADD COLUMN run_started_at TEXT;
+ALTER TABLE job_attempts ADD COLUMN wall_s REAL;
+ALTER TABLE jobs ADD COLUMN run_started_at TEXT;
+)sql",
   };
   return kMigrations;
 }

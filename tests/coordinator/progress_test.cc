@@ -12,6 +12,7 @@
 #include <limits>
 #include <optional>
 #include <thread>
+#include <vector>
 #include <zmq.hpp>
 
 #include "coordinator/coordinator.h"
@@ -60,14 +61,18 @@ class Client {
 
   // A RESULT for the held lease, with the job's last progress if given (as a worker sends it).
   void SendResult(std::optional<proto::Progress> last = std::nullopt) {
+    SendResultOf(*assign_, last);
+  }
+  void SendResultOf(const proto::Assign& assign,
+                    std::optional<proto::Progress> last = std::nullopt) {
     proto::Envelope env;
     auto* r = env.mutable_result();
     if (last) *r->mutable_progress() = *last;
-    r->set_lease_token(assign_->lease_token());
+    r->set_lease_token(assign.lease_token());
     r->set_worker_id(id_);
-    r->mutable_result()->set_key(assign_->job().key());
+    r->mutable_result()->set_key(assign.job().key());
     r->mutable_result()->set_ok(true);
-    r->mutable_result()->set_applied_seed(assign_->job().seed());
+    r->mutable_result()->set_applied_seed(assign.job().seed());
     r->mutable_result()->set_wall_s(0.1);
     Send(env);
   }
@@ -77,7 +82,10 @@ class Client {
     zmq::message_t msg;
     while (socket_.recv(msg, zmq::recv_flags::dontwait)) {
       auto env = DecodeEnvelope(msg.to_string_view());
-      if (env.ok() && env->has_assign()) assign_ = env->assign();
+      if (env.ok() && env->has_assign()) {
+        assign_ = env->assign();
+        assigns_.push_back(env->assign());
+      }
       if (env.ok() && env->has_shutdown()) shutdown_ = true;
     }
     if (Clock::now() - last_heartbeat_ > milliseconds(100)) {
@@ -90,6 +98,7 @@ class Client {
   }
 
   const std::optional<proto::Assign>& assign() const { return assign_; }
+  const std::vector<proto::Assign>& assigns() const { return assigns_; }  // in arrival order
   std::string lease() const { return assign_ ? assign_->lease_token() : ""; }
   bool shutdown() const { return shutdown_; }
 
@@ -98,6 +107,7 @@ class Client {
   zmq::socket_t socket_;
   std::string id_;
   std::optional<proto::Assign> assign_;
+  std::vector<proto::Assign> assigns_;
   bool shutdown_ = false;
   Clock::time_point last_heartbeat_{};
 };
@@ -321,6 +331,93 @@ TEST(Progress, HolderUpdatesAreKeptAndBadOnesRefusedWhileTheStudyGoesOn) {
   EXPECT_EQ(events.value("bad_progress", 0), 5) << events.dump();
   EXPECT_EQ(events.value("progress_from_non_holder", 0), 1) << events.dump();
   EXPECT_EQ(events.value("stale_progress", 0), 1) << events.dump();
+  std::filesystem::remove_all(dir);
+}
+
+// With prefetch a worker holds a second lease queued behind its running job: `vabs status`
+// shows it queued on that worker, not running, until the running job's result frees the
+// worker; then it runs. Each attempt's record says when it began to run.
+TEST(Progress, StatusShowsAPrefetchedJobQueuedUntilItsWorkerStartsIt) {
+  const std::string dir = TempDir();
+  StudyInput study;
+  study.name = "prefetch";
+  study.seed = 1;
+  study.spec_text = "prefetch test";
+  study.jobs = {TrainJob(1, "priv6"), TrainJob(2, "std6")};
+  CoordinatorOptions options;
+  options.db_path = dir + "/prefetch.db";
+  options.prefetch = 1;
+  options.heartbeat_interval = milliseconds(200);
+  options.tick_interval = milliseconds(20);
+  std::atomic<bool> stop{false};
+  options.stop = &stop;
+  auto created = Coordinator::Create(options, std::move(study));
+  ASSERT_TRUE(created.ok()) << created.status().ToString();
+  Coordinator& coordinator = **created;
+  Status run;
+  std::thread serve([&] { run = coordinator.Run(); });
+  struct Join {
+    std::atomic<bool>& stop;
+    std::thread& t;
+    ~Join() {
+      stop = true;
+      if (t.joinable()) t.join();
+    }
+  } join{stop, serve};
+
+  Client a(coordinator.endpoint(), "worker-a");
+  auto until = [&](const std::function<bool()>& done) {
+    const auto deadline = Clock::now() + std::chrono::seconds(10);
+    while (Clock::now() < deadline) {
+      a.Pump();
+      if (done()) return true;
+      std::this_thread::sleep_for(milliseconds(5));
+    }
+    return false;
+  };
+  // The status from the file once both leases are there and the first one's start is in.
+  auto status_text = [&](const std::function<bool(const nlohmann::json&)>& ready) {
+    std::string text;
+    until([&] {
+      auto status = ReadStudyStatus(options.db_path);
+      if (!status.ok()) return false;
+      const auto& running = (*status)["studies"][0]["running"];
+      if (!ready(running)) return false;
+      text = FormatStudyStatus(*status);
+      return true;
+    });
+    return text;
+  };
+  ASSERT_TRUE(until([&] { return a.assigns().size() == 2; }));
+  const proto::Assign first = a.assigns()[0], second = a.assigns()[1];
+  const std::string k1 = first.job().key().substr(0, 12), k2 = second.job().key().substr(0, 12);
+  std::string text = status_text([](const nlohmann::json& running) {
+    return running.size() == 2 && (running[0]["started"] != running[1]["started"]);
+  });
+  EXPECT_NE(text.find("running " + k1 + " on worker-a: "), std::string::npos) << text;
+  EXPECT_NE(text.find("(no progress yet)"), std::string::npos) << text;
+  EXPECT_NE(text.find("queued  " + k2 + " on worker-a: "), std::string::npos) << text;
+  EXPECT_NE(text.find("(queued on its worker, not started)"), std::string::npos) << text;
+  EXPECT_EQ(text.find("running " + k2), std::string::npos) << text;
+
+  // The first job's result frees the worker: the queued one runs now.
+  a.SendResultOf(first);
+  text = status_text([](const nlohmann::json& running) {
+    return running.size() == 1 && running[0]["started"] == true;
+  });
+  EXPECT_NE(text.find("running " + k2 + " on worker-a: "), std::string::npos) << text;
+  EXPECT_EQ(text.find("queued  "), std::string::npos) << text;
+  a.SendResultOf(second);
+  ASSERT_TRUE(until([&] { return a.shutdown(); }));
+  serve.join();
+  EXPECT_TRUE(run.ok()) << run.ToString();
+  created->reset();
+  auto db = results::Db::Open(options.db_path, {.read_only = true});
+  ASSERT_TRUE(db.ok());
+  EXPECT_EQ(*(*db)->QueryInt("SELECT count(*) FROM job_attempts WHERE run_started_at IS NOT NULL"
+                             " AND wall_s = 0.1"),
+            2);
+  EXPECT_EQ(*(*db)->QueryInt("SELECT count(*) FROM jobs WHERE wall_s = 0.1"), 2);
   std::filesystem::remove_all(dir);
 }
 

@@ -97,7 +97,7 @@ TEST(Schema, UpgradesAVersion5FileToJobProgress) {
   {
     auto db = Db::Open(path);
     ASSERT_TRUE(db.ok()) << db.status().ToString();
-    EXPECT_EQ(*SchemaVersion(**db), 6);
+    EXPECT_EQ(*SchemaVersion(**db), kSchemaVersion);
     EXPECT_EQ(*(*db)->QueryInt("SELECT count(*) FROM job_progress"), 0);
     EXPECT_EQ(*(*db)->QueryInt("SELECT count(*) FROM jobs"), 2);
     ASSERT_TRUE((*db)
