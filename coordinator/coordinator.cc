@@ -869,19 +869,32 @@ struct Coordinator::Impl {
       if (w.registered) OfferSlots(identity, w);
       return Status::Ok();
     }
-    for (const auto& token : std::vector<std::string>(w.leases)) {
-      auto other = leases.find(token);
-      if (other == leases.end()) continue;
-      const Lease lease = other->second;
-      leases.erase(other);
-      DropLease(identity, token);
-      VABS_RETURN_IF_ERROR(
-          FailAttempt(lease.job, lease.attempt, AttemptEnd::kPreempted, why, false));
+    // A worker that leaves on a fresh connection (SIGTERM between reconnects) leaves the
+    // connection it registered on too.
+    std::vector<std::string> connections = {identity};
+    if (auto first = identity_of.find(w.id);
+        !w.id.empty() && first != identity_of.end() && first->second != identity) {
+      connections.push_back(first->second);
     }
-    if (w.registered) {
+    bool registered = false;
+    for (const auto& connection : connections) {
+      auto held = workers.find(connection);
+      if (held == workers.end()) continue;
+      registered = registered || held->second.registered;
+      for (const auto& token : std::vector<std::string>(held->second.leases)) {
+        auto other = leases.find(token);
+        if (other == leases.end()) continue;
+        const Lease lease = other->second;
+        leases.erase(other);
+        DropLease(connection, token);
+        VABS_RETURN_IF_ERROR(
+            FailAttempt(lease.job, lease.attempt, AttemptEnd::kPreempted, why, false));
+      }
+    }
+    if (registered) {
       VABS_RETURN_IF_ERROR(store->UpsertWorker(w.id, w.hostname, w.threads, "gone", w.jobs_done));
     }
-    ForgetWorker(identity);  // it is leaving
+    for (const auto& connection : connections) ForgetWorker(connection);  // it is leaving
     return Status::Ok();
   }
 

@@ -541,21 +541,37 @@ class Session {
     if (!leases_.empty()) {
       compute_->Cancel();  // the queued jobs are released below, after the running one
       // Wait a little for the running job to notice; a result that races in is delivered.
-      zmq::pollitem_t items[] = {{signal_.handle(), 0, ZMQ_POLLIN, 0}};
-      try {
-        zmq::poll(items, 1, Millis(2000));
-      } catch (const zmq::error_t&) {
+      // Heartbeats go on meanwhile: a job that notices late must not make the coordinator
+      // count this worker lost (a failure) before the RELEASE arrives.
+      const auto until = Clock::now() + Millis(2000);
+      for (auto now = Clock::now(); now < until; now = Clock::now()) {
+        zmq::pollitem_t items[] = {{signal_.handle(), 0, ZMQ_POLLIN, 0}};
+        try {
+          zmq::poll(items, 1,
+                    std::min(std::chrono::duration_cast<Millis>(until - now),
+                             Millis(options_.heartbeat_interval)));
+        } catch (const zmq::error_t&) {
+        }
+        if (items[0].revents & ZMQ_POLLIN) {
+          FinishJob();
+          break;
+        }
+        SendHeartbeat(Clock::now());
       }
-      if (items[0].revents & ZMQ_POLLIN) FinishJob();
     }
+    const bool fresh = !dealer_;  // between reconnects: the coordinator knows no connection
     try {
-      if (!dealer_) dealer_ = MakeDealer(context_, options_.connect, curve_);
+      if (fresh) dealer_ = MakeDealer(context_, options_.connect, curve_);
     } catch (const zmq::error_t& e) {
       VABS_LOG(Warning) << "cannot reach " << options_.connect << " to hand jobs back: "
                         << e.what();
       return Status::Ok();
     }
     ResendUnacked(Clock::now(), /*all=*/true);
+    // A RELEASE counts only from the lease's connection: on a fresh one, a heartbeat naming
+    // the leases first re-binds them to it (as after any reconnect), else the coordinator
+    // would drop the RELEASE and later count the job lost.
+    if (fresh && !leases_.empty()) SendHeartbeat(Clock::now());
     for (const auto& token : leases_) {
       proto::Envelope env;
       env.mutable_release()->set_lease_token(token);

@@ -243,6 +243,82 @@ TEST(Orchestrator, SigtermHandsTheJobBackWithoutCountingAFailure) {
   EXPECT_EQ(QueryInt(db, "SELECT count(*) FROM workers WHERE id = 'w1' AND state = 'gone'"), 1);
 }
 
+// SIGTERM while the worker waits to reconnect (its coordinator went silent): it hands the job
+// back on a fresh connection, which the coordinator must take as the lease holder's, so the job
+// is requeued as a preemption, not lost later as a failure.
+TEST(Orchestrator, SigtermDuringReconnectBackoffStillHandsTheJobBack) {
+  TempDir dir;
+  const std::string spec = dir / "study.textproto";
+  WriteText(spec, SmallStudy("backoff", "synthetic { kind: SLEEP sleep_ms: 30000 }", 1, "[EMPTY]"));
+  const std::string db = dir / "study.db";
+  // A 10 s liveness: the test's pause of the coordinator must not cost the lease by itself.
+  Process coordinator({"coordinator", spec, "--db", db, "--bind", "tcp://127.0.0.1:*",
+                       "--endpoint-file", dir / "ep", "--heartbeat-ms", "200", "--liveness",
+                       "50", "--linger", "0"},
+                      dir / "coordinator.out");
+  const std::string ep = WaitForEndpoint(dir / "ep");
+  ASSERT_FALSE(ep.empty()) << coordinator.err();
+  // Reconnects after 2 s of silence, then waits 1 s (its first backoff) before dialling again.
+  Process w1({"worker", "--connect", ep, "--id", "w1", "--heartbeat-ms", "1000", "--liveness",
+              "2"},
+             dir / "w1.out");
+  ASSERT_TRUE(WaitFor([&] { return CountState(ReadJobs(db), "running") == 1; }));
+  coordinator.Signal(SIGSTOP);
+  const bool backoff =
+      WaitFor([&] { return w1.err().find("reconnecting in") != std::string::npos; },
+              std::chrono::seconds(10));
+  w1.Signal(SIGTERM);
+  coordinator.Signal(SIGCONT);
+  ASSERT_TRUE(backoff) << w1.err();
+  EXPECT_EQ(w1.Wait(std::chrono::seconds(10)), 0) << w1.err();
+  EXPECT_TRUE(WaitFor(
+      [&] {
+        return QueryInt(db, "SELECT count(*) FROM job_attempts WHERE outcome = 'preempted'") == 1;
+      },
+      std::chrono::seconds(5)))
+      << w1.err() << coordinator.err();
+  EXPECT_EQ(QueryInt(db, "SELECT count(*) FROM job_attempts WHERE outcome <> 'preempted'"), 0);
+  EXPECT_EQ(QueryInt(db, "SELECT sum(failures) FROM jobs"), 0);
+  EXPECT_TRUE(WaitFor([&] {
+    return QueryInt(db, "SELECT count(*) FROM workers WHERE id = 'w1' AND state = 'gone'") == 1;
+  }, std::chrono::seconds(5)));
+  coordinator.Signal(SIGTERM);
+  EXPECT_NE(coordinator.Wait(std::chrono::seconds(20)), -1);
+}
+
+// SIGTERM during a job that notices its cancel only seconds later (hash_chain checks between
+// slices of some seconds each at 200 M iterations): the worker heartbeats while it waits, so the coordinator (600 ms
+// liveness) keeps the lease until the RELEASE, and counts a preemption, not a lost worker.
+TEST(Orchestrator, SigtermDuringAJobSlowToStopKeepsTheLeaseUntilTheRelease) {
+  TempDir dir;
+  const std::string spec = dir / "study.textproto";
+  WriteText(spec, SmallStudy("slowstop", "synthetic { kind: HASH_CHAIN iterations: 200000000 }",
+                             1, "[EMPTY]"));
+  const std::string db = dir / "study.db";
+  Process coordinator(Concat({"coordinator", spec, "--db", db, "--bind", "tcp://127.0.0.1:*",
+                              "--endpoint-file", dir / "ep"},
+                             kFastCoordinator),
+                      dir / "coordinator.out");
+  const std::string ep = WaitForEndpoint(dir / "ep");
+  ASSERT_FALSE(ep.empty()) << coordinator.err();
+  Process w1(Concat({"worker", "--connect", ep, "--id", "w1"}, kFast), dir / "w1.out");
+  ASSERT_TRUE(WaitFor([&] { return CountState(ReadJobs(db), "running") == 1; }));
+  std::this_thread::sleep_for(std::chrono::milliseconds(300));  // inside its first slice
+  w1.Signal(SIGTERM);
+  EXPECT_EQ(w1.Wait(std::chrono::seconds(30)), 0) << w1.err();
+  EXPECT_TRUE(WaitFor(
+      [&] {
+        return QueryInt(db, "SELECT count(*) FROM job_attempts WHERE outcome = 'preempted'") == 1;
+      },
+      std::chrono::seconds(5)))
+      << w1.err() << coordinator.err();
+  EXPECT_EQ(QueryInt(db, "SELECT count(*) FROM job_attempts WHERE outcome <> 'preempted'"), 0)
+      << coordinator.err();
+  EXPECT_EQ(QueryInt(db, "SELECT sum(failures) FROM jobs"), 0);
+  coordinator.Signal(SIGTERM);
+  EXPECT_NE(coordinator.Wait(std::chrono::seconds(20)), -1);
+}
+
 TEST(Orchestrator, FailingStageIsRecordedAndBlocksItsDependents) {
   TempDir dir;
   const std::string spec = dir / "study.textproto";
