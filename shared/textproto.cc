@@ -5,6 +5,8 @@
 #include <unistd.h>
 
 #include <algorithm>
+#include <cerrno>
+#include <cstring>
 #include <fstream>
 #include <regex>
 #include <sstream>
@@ -135,9 +137,13 @@ Status WriteFileAtomic(const std::string& path, const std::string& contents) {
   while (done < contents.size()) {
     const ssize_t n = ::write(fd, contents.data() + done, contents.size() - done);
     if (n <= 0) {
+      const int err = n < 0 ? errno : ENOSPC;
       ::close(fd);
       ::unlink(tmp.c_str());
-      return Status::Unavailable(tmp + ": write failed (disk full?)");
+      const bool full = err == ENOSPC || err == EFBIG || err == EDQUOT;
+      return Status::Unavailable(path + ": write failed (" + std::strerror(err) + ")" +
+                                 (full ? "; the disk is full: free space on it and run again"
+                                       : ""));
     }
     done += static_cast<size_t>(n);
   }

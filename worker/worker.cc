@@ -198,7 +198,10 @@ class ComputeThread {
     proto::JobResult r = std::move(result).value();
     if (store && r.ok()) {
       Status s = store->Commit(staging, spec.key(), &r);
-      if (!s.ok()) return Failed(spec, "storing the result: " + s.ToString());
+      if (!s.ok()) {
+        store->Discard(staging);  // a full disk must not keep the job's outputs as well
+        return Failed(spec, "storing the result: " + s.ToString());
+      }
     } else if (store) {
       store->Discard(staging);
     }

@@ -7,6 +7,7 @@
 #include <signal.h>
 #include <spawn.h>
 #include <stdlib.h>
+#include <sys/resource.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
@@ -58,10 +59,20 @@ inline const char* VabsBinary() {
   return env != nullptr && *env != 0 ? env : VABS_BINARY;
 }
 
+// How a child starts, beyond its arguments.
+struct SpawnOptions {
+  // RLIMIT_FSIZE of the child in bytes (0: this process's): its writes past that size fail
+  // with EFBIG (SIGXFSZ is ignored), as on a full disk, with no root needed for a small
+  // filesystem. Its stdout and stderr files are held to the limit too.
+  rlim_t file_size_limit = 0;
+};
+
 // One child process running `vabs ARGS...`, stdout and stderr to files.
 class Process {
  public:
-  Process(const std::vector<std::string>& args, const std::string& out_path) : out_path_(out_path) {
+  Process(const std::vector<std::string>& args, const std::string& out_path,
+          const SpawnOptions& options = {})
+      : out_path_(out_path) {
     std::vector<std::string> all = {VabsBinary()};
     all.insert(all.end(), args.begin(), args.end());
     std::vector<char*> argv;
@@ -73,7 +84,24 @@ class Process {
                                      0644);
     posix_spawn_file_actions_addopen(&actions, 2, (out_path + ".err").c_str(),
                                      O_WRONLY | O_CREAT | O_APPEND, 0644);
+    // The child inherits the limit and the ignored signal; this process has them only
+    // during the spawn (tests spawn from one thread).
+    rlimit old_limit{};
+    struct sigaction old_xfsz = {};
+    if (options.file_size_limit > 0) {
+      getrlimit(RLIMIT_FSIZE, &old_limit);
+      rlimit limit = old_limit;
+      limit.rlim_cur = options.file_size_limit;
+      setrlimit(RLIMIT_FSIZE, &limit);
+      struct sigaction ignore = {};
+      ignore.sa_handler = SIG_IGN;
+      sigaction(SIGXFSZ, &ignore, &old_xfsz);
+    }
     if (posix_spawn(&pid_, VabsBinary(), &actions, nullptr, argv.data(), environ) != 0) pid_ = -1;
+    if (options.file_size_limit > 0) {
+      setrlimit(RLIMIT_FSIZE, &old_limit);
+      sigaction(SIGXFSZ, &old_xfsz, nullptr);
+    }
     posix_spawn_file_actions_destroy(&actions);
   }
   ~Process() {
