@@ -51,8 +51,8 @@ std::map<std::string, std::set<std::string>> ResultHashes(const std::string& db_
   return out;
 }
 
-// Runs kThreadsStudy on a coordinator with one worker per --threads value until the collect
-// and both trainings are done, then stops it; returns their result hashes.
+// Runs kThreadsStudy on a coordinator with one worker per --threads value until the collect,
+// the abstraction and both trainings are done, then stops it; returns their result hashes.
 std::map<std::string, std::set<std::string>> RunUntilTrained(const TempDir& dir,
                                                              const std::string& name,
                                                              const std::vector<int>& threads) {
@@ -77,9 +77,9 @@ std::map<std::string, std::set<std::string>> RunUntilTrained(const TempDir& dir,
   const auto trained = [&] {
     int done = 0;
     for (const auto& [key, j] : ReadJobs(db)) {
-      done += j.state == "done" && (j.stage == "collect_control" || j.stage == "train_policy");
+      done += j.state == "done" && j.stage != "evaluate";
     }
-    return done == 3;
+    return done == 4;
   };
   EXPECT_TRUE(WaitFor(trained, seconds(240))) << coordinator.err();
   coordinator.Signal(SIGTERM);
@@ -94,7 +94,7 @@ TEST(Faults, WorkersWithDifferentThreadsGiveTheAnswerOfOneWorker) {
   TempDir dir;
   const auto one = RunUntilTrained(dir, "one", {1});
   const auto two = RunUntilTrained(dir, "two", {1, 2});
-  ASSERT_EQ(one.size(), 3u);
+  ASSERT_EQ(one.size(), 4u) << "collect, the privileged abstraction and two trainings";
   EXPECT_EQ(one, two);
   for (const auto& [key, hashes] : one) EXPECT_GE(hashes.size(), 2u) << key << ": no artifacts";
   // Both trainings of the two-worker run ran at once, one on each worker.

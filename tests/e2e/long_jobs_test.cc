@@ -277,10 +277,16 @@ TEST(LongJobs, KilledLocalModeLeavesNoWorkerBehind) {
   ASSERT_TRUE(WaitFor([&] { return CountState(ReadJobs(db), "running") >= 1; }));
   const std::string parent = std::to_string(local.pid());
   ASSERT_EQ(ProcessesWithArgument(parent).size(), 2u) << "the two workers name their parent";
+  const auto killed = std::chrono::steady_clock::now();
   local.Signal(SIGKILL);
   local.Wait(seconds(5));
   EXPECT_TRUE(WaitFor([&] { return ProcessesWithArgument(parent).empty(); }, seconds(15)))
       << ProcessesWithArgument(parent).size() << " workers outlived vabs local";
+  // They hand their jobs back (to nobody: the linger bounds it) and exit within seconds.
+  const double gone_s =
+      std::chrono::duration<double>(std::chrono::steady_clock::now() - killed).count();
+  EXPECT_LT(gone_s, 8.0);
+  RecordProperty("workers_gone_ms", static_cast<int>(gone_s * 1000));
 }
 
 // SIGTERM of `vabs coordinator` tells its workers to stop their jobs (a training keeps its
