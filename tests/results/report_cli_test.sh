@@ -81,7 +81,9 @@ sqlite3 "$tmp/study.db" "DELETE FROM schema_version WHERE version > 1; DROP TABL
   DROP VIEW seed_stats; DROP VIEW repetition_stats; DROP VIEW seed_counts;
   DROP VIEW seed_rates_all; DROP VIEW seed_rates_overall; DROP VIEW planned_cells;
   DROP VIEW seed_rates; DROP VIEW run_rates; DROP TABLE densities; DROP TABLE t_quantiles;
-  ALTER TABLE episodes DROP COLUMN hit_while_stopped; DROP TABLE job_progress;"
+  ALTER TABLE episodes DROP COLUMN hit_while_stopped; DROP TABLE job_progress;
+  ALTER TABLE job_attempts DROP COLUMN run_started_at; ALTER TABLE job_attempts DROP COLUMN wall_s;
+  ALTER TABLE jobs DROP COLUMN run_started_at;"
 set +e
 "$vabs" report "$tmp/study.db" >/dev/null 2>"$tmp/err"; rc=$?
 set -e

@@ -92,6 +92,8 @@ TEST(Schema, UpgradesAVersion5FileToJobProgress) {
     EXPECT_EQ((*running)[0]["variant"], "priv6");
     EXPECT_EQ((*running)[0]["training_seed"], 1);
     EXPECT_TRUE((*running)[0]["step"].is_null());
+    // A file from before v7 does not say whether a leased job started: it reads as started.
+    EXPECT_EQ((*running)[0]["started"], true);
   }
   // A writer migrates it: job_progress appears, the old rows stay.
   {
@@ -121,6 +123,7 @@ TEST(Schema, UpgradesAVersion5FileToJobProgress) {
   EXPECT_DOUBLE_EQ(r["eta_s"].get<double>(), 41.0);
   EXPECT_GE(r["age_s"].get<double>(), 0.0);
   EXPECT_LT(r["age_s"].get<double>(), 60.0);
+  EXPECT_EQ(r["started"], true) << "it reported progress";
   // A new attempt that has not reported yet shows no progress, not the old attempt's.
   {
     auto db = Db::Open(path);
@@ -131,6 +134,7 @@ TEST(Schema, UpgradesAVersion5FileToJobProgress) {
   ASSERT_TRUE(again.ok());
   ASSERT_EQ(again->size(), 1u);
   EXPECT_TRUE((*again)[0]["step"].is_null()) << again->dump();
+  EXPECT_EQ((*again)[0]["started"], false) << "v7 knows it has not started";
 }
 
 TEST(Schema, RefusesANewerFile) {
