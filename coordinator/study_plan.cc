@@ -334,6 +334,11 @@ Status Validate(const proto::StudySpec& s, const Locator& at) {
   v.Require(s.policy().brake_oversample() >= 0 && s.policy().brake_oversample() <= 100,
             {{"policy", -1}, {"brake_oversample", -1}},
             "must be in [0, 100] (0 or 1: uniform draws)");
+  for (const auto& [value, field] : {std::pair{s.policy().throttle_quantile(), "throttle_quantile"},
+                                     std::pair{s.policy().brake_quantile(), "brake_quantile"}}) {
+    v.Require(value >= 0 && value < 1, {{"policy", -1}, {field, -1}},
+              "must be in (0, 1) (0: the median, CILRS's L1)");
+  }
 
   v.Require(s.variant_size() > 0, {{"variant", -1}},
             "no variant; add variant { name: \"rgb\" rgb {} }");

@@ -101,6 +101,14 @@ Batch MakeBatch(const SamplePool& pool, const std::vector<int64_t>& idx, size_t 
   return b;
 }
 
+CilrsLossOptions LossOptions(const proto::PolicySpec& p) {
+  CilrsLossOptions o;
+  if (p.brake_loss_weight() > 0) o.brake_weight = p.brake_loss_weight();
+  if (p.throttle_quantile() > 0) o.throttle_quantile = p.throttle_quantile();
+  if (p.brake_quantile() > 0) o.brake_quantile = p.brake_quantile();
+  return o;
+}
+
 // A frame where the expert brakes to slow down (not the brake held while standing, which the
 // collector thins out: drawing it more often would teach the policy to stay put).
 bool BrakingFrame(const Sample& s) { return s.brake > 0.0f && s.speed_mps >= 0.5f; }
@@ -135,7 +143,7 @@ void DrawMinibatch(const SamplePool& pool, const std::vector<int64_t>& braking, 
 
 // Loss on up to `max_samples` validation samples, eval mode, no grad.
 double ValidationLoss(CilrsNet& net, const SamplePool& val, const PolicyAbstraction& a, int w,
-                      int h, int max_samples, double brake_weight) {
+                      int h, int max_samples, const CilrsLossOptions& options) {
   if (val.size() == 0) return 0.0;
   torch::NoGradGuard no_grad;
   net->eval();
@@ -148,7 +156,7 @@ double ValidationLoss(CilrsNet& net, const SamplePool& val, const PolicyAbstract
     const Batch b = MakeBatch(val, idx, static_cast<size_t>(from), m, a, w, h)
                         .To(net->parameters()[0].device());
     const auto out = net->forward(b.images, b.speed);
-    total += CilrsLoss(out, b.branch, b.controls, b.speed, brake_weight).item<double>() * m;
+    total += CilrsLoss(out, b.branch, b.controls, b.speed, options).item<double>() * m;
   }
   net->train();
   return total / n;
@@ -349,8 +357,7 @@ Result<proto::JobResult> RunTrainPolicy(const proto::JobSpec& spec, const JobCon
   const double brake_oversample = p.policy().brake_oversample();
   std::vector<int64_t> braking;
   double brake_share = BrakingDraws(train, brake_oversample, &braking);
-  const double brake_weight =
-      p.policy().brake_loss_weight() > 0 ? p.policy().brake_loss_weight() : kCilrsBrakeWeight;
+  const CilrsLossOptions loss_options = LossOptions(p.policy());
   const bool augment_rgb = p.policy().rgb_augment() && abstraction.kind == "rgb";
   std::vector<Photometric> augments(augment_rgb ? batch : 0);
   for (; state.iteration < iterations; ++state.iteration) {
@@ -384,7 +391,7 @@ Result<proto::JobResult> RunTrainPolicy(const proto::JobSpec& spec, const JobCon
           MakeBatch(train, idx, from, n, abstraction, width, height, augments).To(device);
       const auto out = net->forward(b.images, b.speed);
       const auto loss =
-          CilrsLoss(out, b.branch, b.controls, b.speed, brake_weight) * (double(n) / batch);
+          CilrsLoss(out, b.branch, b.controls, b.speed, loss_options) * (double(n) / batch);
       loss.backward();
       batch_loss += loss.item<double>();
     }
@@ -400,7 +407,7 @@ Result<proto::JobResult> RunTrainPolicy(const proto::JobSpec& spec, const JobCon
     const bool last = it + 1 == iterations;
     if ((it + 1) % eval_every == 0 || last) {
       const double val_loss = ValidationLoss(net, val.size() > 0 ? val : train, abstraction,
-                                             width, height, 600, brake_weight);
+                                             width, height, 600, loss_options);
       auto& pt = state.curve.emplace_back();
       pt.set_step(it + 1);
       pt.set_loss(loss_sum / std::max(1, loss_count));

@@ -166,13 +166,27 @@ torch::Tensor SelectBranch(const torch::Tensor& controls, const torch::Tensor& b
 
 torch::Tensor CilrsLoss(const CilrsOutput& out, const torch::Tensor& branch,
                         const torch::Tensor& target_controls, const torch::Tensor& target_speed,
-                        double brake_weight) {
-  const float w[3] = {0.5f, 0.45f, static_cast<float>(brake_weight)};
+                        const CilrsLossOptions& options) {
+  const float w[3] = {0.5f, 0.45f, static_cast<float>(options.brake_weight)};
   const auto chosen = SelectBranch(out.controls, branch);  // [B, 3]
   const auto weights = torch::from_blob(const_cast<float*>(w), {1, 3}, torch::kFloat32)
                            .clone()
                            .to(chosen.device());
-  const auto control_loss = ((chosen - target_controls).abs() * weights).sum(1).mean();
+  torch::Tensor error;
+  if (options.throttle_quantile == 0.5 && options.brake_quantile == 0.5) {
+    error = (chosen - target_controls).abs();  // [B, 3]
+  } else {
+    const auto u = target_controls - chosen;  // > 0: the policy's control is below the expert's
+    const float t[3] = {0.5f, static_cast<float>(options.throttle_quantile),
+                        static_cast<float>(options.brake_quantile)};
+    const auto tau = torch::from_blob(const_cast<float*>(t), {1, 3}, torch::kFloat32)
+                         .clone()
+                         .to(chosen.device());
+    const auto pinball = 2.0 * torch::max(tau * u, (tau - 1.0) * u);
+    const auto moving = (target_speed >= 0.5 / kSpeedNormMps).expand_as(u);  // [B, 3]
+    error = torch::where(moving, pinball, u.abs());
+  }
+  const auto control_loss = (error * weights).sum(1).mean();
   const auto speed_loss = (out.speed - target_speed).abs().mean();
   return 0.95 * control_loss + 0.05 * speed_loss;
 }

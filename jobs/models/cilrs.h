@@ -54,10 +54,23 @@ torch::Tensor SelectBranch(const torch::Tensor& controls, const torch::Tensor& b
 
 // CILRS loss: 0.95 · mean_b Σ_k w_k |a_k − â_k| (w = 0.5, 0.45, brake_weight for steer,
 // throttle, brake, on the commanded branch) + 0.05 · mean_b |v − v̂| (speeds normalised).
+//
+// With quantiles other than 0.5, the throttle and brake terms of the frames where the ego moves
+// (≥ 0.5 m/s) are pinball losses 2·max(τ·u, (τ − 1)·u), u = a − â, whose minimum is the τ
+// quantile of the expert's control instead of its median (τ = 0.5 is |u|). From one frame a
+// policy cannot tell a car that stands ahead from one that drives on, and the expert brakes for
+// the first only: the median of such a mixture is "do not brake". A brake quantile above 0.5
+// brakes where the expert brakes in more than 1 − τ of the frames that look alike. Standing
+// frames keep |u|, so that a policy at rest is not taught to stay there.
 inline constexpr double kCilrsBrakeWeight = 0.05;
+struct CilrsLossOptions {
+  double brake_weight = kCilrsBrakeWeight;
+  double throttle_quantile = 0.5;
+  double brake_quantile = 0.5;
+};
 torch::Tensor CilrsLoss(const CilrsOutput& out, const torch::Tensor& branch,
                         const torch::Tensor& target_controls, const torch::Tensor& target_speed,
-                        double brake_weight = kCilrsBrakeWeight);
+                        const CilrsLossOptions& options = {});
 
 // CILRS's test-time rule: brake < 0.05 → 0; brake = 0 when throttle > brake. Also clamps the
 // controls to their ranges.
