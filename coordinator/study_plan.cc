@@ -339,6 +339,8 @@ Status Validate(const proto::StudySpec& s, const Locator& at) {
     v.Require(value >= 0 && value < 1, {{"policy", -1}, {field, -1}},
               "must be in (0, 1) (0: the median, CILRS's L1)");
   }
+  v.Require(s.policy().quantile_min_speed_mps() >= 0 && s.policy().quantile_min_speed_mps() <= 20,
+            {{"policy", -1}, {"quantile_min_speed_mps", -1}}, "must be in [0, 20] m/s (0: 0.5)");
 
   v.Require(s.variant_size() > 0, {{"variant", -1}},
             "no variant; add variant { name: \"rgb\" rgb {} }");

@@ -106,6 +106,7 @@ CilrsLossOptions LossOptions(const proto::PolicySpec& p) {
   if (p.brake_loss_weight() > 0) o.brake_weight = p.brake_loss_weight();
   if (p.throttle_quantile() > 0) o.throttle_quantile = p.throttle_quantile();
   if (p.brake_quantile() > 0) o.brake_quantile = p.brake_quantile();
+  if (p.quantile_min_speed_mps() > 0) o.quantile_min_speed_mps = p.quantile_min_speed_mps();
   return o;
 }
 

@@ -183,7 +183,8 @@ torch::Tensor CilrsLoss(const CilrsOutput& out, const torch::Tensor& branch,
                          .clone()
                          .to(chosen.device());
     const auto pinball = 2.0 * torch::max(tau * u, (tau - 1.0) * u);
-    const auto moving = (target_speed >= 0.5 / kSpeedNormMps).expand_as(u);  // [B, 3]
+    const auto moving =
+        (target_speed >= options.quantile_min_speed_mps / kSpeedNormMps).expand_as(u);  // [B, 3]
     error = torch::where(moving, pinball, u.abs());
   }
   const auto control_loss = (error * weights).sum(1).mean();

@@ -56,7 +56,7 @@ torch::Tensor SelectBranch(const torch::Tensor& controls, const torch::Tensor& b
 // throttle, brake, on the commanded branch) + 0.05 · mean_b |v − v̂| (speeds normalised).
 //
 // With quantiles other than 0.5, the throttle and brake terms of the frames where the ego moves
-// (≥ 0.5 m/s) are pinball losses 2·max(τ·u, (τ − 1)·u), u = a − â, whose minimum is the τ
+// (≥ quantile_min_speed_mps) are pinball losses 2·max(τ·u, (τ − 1)·u), u = a − â, whose minimum is the τ
 // quantile of the expert's control instead of its median (τ = 0.5 is |u|). From one frame a
 // policy cannot tell a car that stands ahead from one that drives on, and the expert brakes for
 // the first only: the median of such a mixture is "do not brake". A brake quantile above 0.5
@@ -67,6 +67,7 @@ struct CilrsLossOptions {
   double brake_weight = kCilrsBrakeWeight;
   double throttle_quantile = 0.5;
   double brake_quantile = 0.5;
+  double quantile_min_speed_mps = 0.5;  // frames at this speed or more count as moving
 };
 torch::Tensor CilrsLoss(const CilrsOutput& out, const torch::Tensor& branch,
                         const torch::Tensor& target_controls, const torch::Tensor& target_speed,
