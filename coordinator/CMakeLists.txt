@@ -7,6 +7,9 @@ add_library(vabs_coordinator STATIC
   study_estimate.cc
   adaptive_seeds.cc
   state_store.cc
+  job_table.cc
+  dispatcher.cc
+  peer_guard.cc
   coordinator.cc
   study_status.cc
   serve.cc)
