@@ -9,6 +9,7 @@ add_library(vabs_coordinator STATIC
   state_store.cc
   job_table.cc
   dispatcher.cc
+  dispatcher_schedule.cc
   peer_guard.cc
   coordinator.cc
   study_status.cc
