@@ -167,6 +167,7 @@ uint32_t JobTable::AddGrown(const proto::JobSpec& spec, const StoredJob& row, do
   job.id = row.id;
   job.key = spec.key();
   job.seed = spec.seed();
+  job.kind = spec.kind();
   job.state = row.state;
   job.attempts = row.attempts;
   job.failures = row.failures;
