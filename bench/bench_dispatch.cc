@@ -12,6 +12,7 @@
 #include <unistd.h>
 
 #include <CLI/CLI.hpp>
+#include <algorithm>
 #include <chrono>
 #include <cstdio>
 #include <filesystem>
@@ -31,6 +32,9 @@ namespace vabs::bench {
 namespace {
 
 using Clock = std::chrono::steady_clock;
+
+// The GNU parallel baseline's job count unless --parallel-jobs says otherwise.
+constexpr int64_t kParallelDefaultCap = 1000;
 
 pid_t Spawn(const std::vector<std::string>& args, const std::string& out, const std::string& err) {
   std::vector<std::string> copy = args;
@@ -148,7 +152,8 @@ int RunBenchDispatch(int argc, char** argv) {
   app.add_option("--prefetch", prefetch, "jobs queued per worker beyond the running one")
       ->check(CLI::Range(0, 1024));
   app.add_option("--parallel-jobs", parallel_jobs,
-                 "jobs for the GNU parallel baseline (default --jobs; 0 skips it)")
+                 "jobs for the GNU parallel baseline (default --jobs, at most " +
+                     std::to_string(kParallelDefaultCap) + "; 0 skips it)")
       ->check(CLI::Range(int64_t{0}, int64_t{10000000}));
   bool json = true;
   app.add_flag("--json", json, "(always JSON)");
@@ -158,7 +163,10 @@ int RunBenchDispatch(int argc, char** argv) {
   } catch (const CLI::ParseError& e) {
     return app.exit(e) == 0 ? 0 : 2;
   }
-  if (parallel_jobs < 0) parallel_jobs = jobs;
+  // GNU parallel starts a process per job, some 60 a second on 2 cores: --jobs of them would
+  // make the baseline take minutes. Its rate is per job, so a capped run measures the same.
+  const bool parallel_capped = parallel_jobs < 0 && jobs > kParallelDefaultCap;
+  if (parallel_jobs < 0) parallel_jobs = std::min(jobs, kParallelDefaultCap);
   if (simulated == 0 && workers == 0) {
     std::fprintf(stderr, "vabs bench dispatch: give --workers or --simulated-workers\n");
     return 2;
@@ -236,6 +244,11 @@ int RunBenchDispatch(int argc, char** argv) {
                            {"parallel_jobs_per_s", parallel_rate},
                            {"ratio_vs_parallel", parallel_rate > 0 ? rate / parallel_rate : 0.0},
                            {"durable", "sqlite wal, synchronous=normal"}};
+  if (parallel_capped) {
+    result["parallel_note"] = "GNU parallel ran " + std::to_string(parallel_jobs) + " of the " +
+                              std::to_string(jobs) +
+                              " jobs (its default cap; --parallel-jobs N to change it)";
+  }
   std::printf("%s\n", result.dump().c_str());
   if (!keep) {
     std::error_code ec;

@@ -129,14 +129,16 @@ struct Coordinator::Impl {
     d.max_attempts = study.max_attempts;
     d.token_seed = std::random_device{}() ^ (uint64_t{std::random_device{}()} << 32);
     dispatcher = std::make_unique<Dispatcher>(d, adaptive.get());
-    {
-      const std::vector<JobWork> work = WorkOfPlan(study.jobs);
-      jobs().Reserve(study.jobs.size());
-      for (size_t i = 0; i < study.jobs.size(); ++i) {
-        jobs().AddPlanned(study.jobs[i], EstimateSeconds(work[i]));
-      }
+    std::vector<double> cost_s;
+    cost_s.reserve(study.jobs.size());
+    for (const JobWork& work : WorkOfPlan(study.jobs)) cost_s.push_back(EstimateSeconds(work));
+    // The specs live in the file now; keep only the scheduling state in memory. Each spec is
+    // freed once it is in the table, so the two are never in memory whole at once.
+    jobs().Reserve(study.jobs.size());
+    for (size_t i = 0; i < study.jobs.size(); ++i) {
+      jobs().AddPlanned(study.jobs[i], cost_s[i]);
+      proto::JobSpec().Swap(&study.jobs[i]);
     }
-    // The specs live in the file now; keep only the scheduling state in memory.
     study.jobs.clear();
     study.jobs.shrink_to_fit();
 
@@ -406,7 +408,7 @@ struct Coordinator::Impl {
     Actions actions = dispatcher->TakeActions();
     for (const ProtocolEvent& e : actions.events) CountEvent(e.kind, e.detail);
     for (StoreWrite& w : actions.writes) VABS_RETURN_IF_ERROR(Write(w));
-    for (const Send& s : actions.sends) Queue(s.identity, s.message);
+    for (Send& s : actions.sends) Queue(s.identity, std::move(s.message));
     return Status::Ok();
   }
 
@@ -457,7 +459,7 @@ struct Coordinator::Impl {
       assign->set_lease_token(a.lease_token);
       assign->set_attempt(a.attempt);
       assign->set_store_root(options.store_root);
-      Queue(a.identity, env);
+      Queue(a.identity, std::move(env));
     }
     return Status::Ok();
   }
@@ -556,7 +558,8 @@ struct Coordinator::Impl {
     for (const auto& [identity, w] : dispatcher->workers()) outbox.emplace_back(identity, frame);
   }
 
-  void Queue(const std::string& identity, const proto::Envelope& env) {
+  void Queue(const std::string& identity, proto::Envelope env) {
+    env.set_protocol_version(kProtocolVersion);  // else EncodeEnvelope encodes a copy
     outbox.emplace_back(identity, EncodeEnvelope(env));
   }
 
