@@ -5,7 +5,6 @@
 
 #include <algorithm>
 #include <cstdint>
-#include <queue>
 #include <vector>
 
 namespace vabs::coordinator {
@@ -29,25 +28,22 @@ std::vector<double> RemainingPathSeconds(const std::vector<double>& cost,
 // requeued job (push_front) ahead of the others. Shaped like the deque it replaces.
 class ReadyQueue {
  public:
-  // Priorities by job index (a job past the end has priority 0). Re-ranks the queued jobs.
+  // Priorities by job index (a job past the end has priority 0). Re-ranks the queued jobs in
+  // O(n) (one make_heap), which matters at 100,000 queued jobs re-ranked 17 times.
   void SetPriorities(std::vector<double> priorities) {
     priorities_ = std::move(priorities);
-    std::vector<Entry> entries;
-    while (!heap_.empty()) {
-      entries.push_back(heap_.top());
-      heap_.pop();
-    }
-    for (Entry& e : entries) {
-      e.priority = PriorityOf(e.job);
-      heap_.push(e);
-    }
+    for (Entry& e : heap_) e.priority = PriorityOf(e.job);
+    std::make_heap(heap_.begin(), heap_.end());
   }
   const std::vector<double>& priorities() const { return priorities_; }
 
-  void push_back(uint32_t job) { heap_.push({PriorityOf(job), next_back_++, job}); }
-  void push_front(uint32_t job) { heap_.push({PriorityOf(job), next_front_--, job}); }
-  uint32_t front() const { return heap_.top().job; }
-  void pop_front() { heap_.pop(); }
+  void push_back(uint32_t job) { Push({PriorityOf(job), next_back_++, job}); }
+  void push_front(uint32_t job) { Push({PriorityOf(job), next_front_--, job}); }
+  uint32_t front() const { return heap_.front().job; }
+  void pop_front() {
+    std::pop_heap(heap_.begin(), heap_.end());
+    heap_.pop_back();
+  }
   bool empty() const { return heap_.empty(); }
   size_t size() const { return heap_.size(); }
 
@@ -56,17 +52,21 @@ class ReadyQueue {
     double priority;
     int64_t order;  // smaller goes first among equal priorities
     uint32_t job;
-    bool operator<(const Entry& other) const {  // "lower rank" for std::priority_queue
+    bool operator<(const Entry& other) const {  // "lower rank", for a max-heap
       if (priority != other.priority) return priority < other.priority;
       return order > other.order;
     }
   };
+  void Push(Entry e) {
+    heap_.push_back(e);
+    std::push_heap(heap_.begin(), heap_.end());
+  }
   double PriorityOf(uint32_t job) const {
     return job < priorities_.size() ? priorities_[job] : 0.0;
   }
 
   std::vector<double> priorities_;
-  std::priority_queue<Entry> heap_;
+  std::vector<Entry> heap_;  // a max-heap by operator<
   int64_t next_back_ = 0, next_front_ = -1;
 };
 
