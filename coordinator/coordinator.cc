@@ -62,10 +62,9 @@ PeerGuardOptions GuardOptions(const CoordinatorOptions& o) {
   PeerGuardOptions g;
   g.max_bad_frames = o.max_bad_frames;
   g.ban_duration = o.ban_duration;
-  g.messages_per_s =
-      o.max_messages_per_s > 0
-          ? o.max_messages_per_s
-          : 20.0 + 4.0 * 1000.0 / std::max<int64_t>(1, o.heartbeat_interval.count());
+  g.messages_per_s = o.max_messages_per_s > 0
+                         ? o.max_messages_per_s
+                         : 20.0 + 4.0 * 1000.0 / std::max<int64_t>(1, o.heartbeat_interval.count());
   return g;
 }
 
@@ -211,9 +210,9 @@ struct Coordinator::Impl {
       router = zmq::socket_t(context, zmq::socket_type::router);
       if (!options.curve_secret_path.empty()) {
         // Before bind: the ZAP handler must answer the first handshake.
-        VABS_ASSIGN_OR_RETURN(curve, CurveServerAuth::Start(context, router,
-                                                            options.curve_secret_path,
-                                                            options.allow_list_path));
+        VABS_ASSIGN_OR_RETURN(curve,
+                              CurveServerAuth::Start(context, router, options.curve_secret_path,
+                                                     options.allow_list_path));
       }
       ConfigureRouter(router);
       router.bind(options.bind);
@@ -334,7 +333,9 @@ struct Coordinator::Impl {
       return;
     }
     Status s = curve->ReloadAllowList();
-    if (!s.ok()) VABS_LOG(Warning) << "SIGHUP: " << s.ToString() << "; the old list stays";
+    if (!s.ok()) {
+      VABS_LOG(Warning) << "SIGHUP: " << s.ToString() << "; the old list stays";
+    }
   }
 
   Status Drain(Clock::time_point now) {
@@ -537,7 +538,9 @@ struct Coordinator::Impl {
       }
       SendOutbox();
     }
-    if (told > 0) VABS_LOG(Info) << "told " << told << " late messages that the study is over";
+    if (told > 0) {
+      VABS_LOG(Info) << "told " << told << " late messages that the study is over";
+    }
   }
 
   // ---- bookkeeping -------------------------------------------------------------------------

@@ -270,8 +270,7 @@ void Dispatcher::AcceptProgress(Lease& lease, const proto::Progress& p, const st
 }
 
 std::optional<ResultToStore> Dispatcher::OnResult(const std::string& identity,
-                                                  const proto::Result& msg,
-                                                  Clock::time_point now) {
+                                                  const proto::Result& msg, Clock::time_point now) {
   const std::string& token = msg.lease_token();
   Worker& w = workers_[identity];
   auto it = leases_.find(token);
@@ -288,9 +287,9 @@ std::optional<ResultToStore> Dispatcher::OnResult(const std::string& identity,
   const bool holder = it->second.identity == identity ||
                       (!msg.worker_id().empty() && msg.worker_id() == it->second.attempt.worker);
   if (!holder) {
-    Event("result_from_non_holder",
-          "lease " + token + " is held by " + it->second.attempt.worker + ", not " +
-              (msg.worker_id().empty() ? w.id : msg.worker_id()));
+    Event("result_from_non_holder", "lease " + token + " is held by " + it->second.attempt.worker +
+                                        ", not " +
+                                        (msg.worker_id().empty() ? w.id : msg.worker_id()));
     return std::nullopt;
   }
   // Where the job ended, if no heartbeat carried it; written with the result's batch.
@@ -339,8 +338,8 @@ void Dispatcher::ResultStored(const ResultToStore& stored_result, const proto::J
     ++workers_[stored_result.identity].jobs_done;
   } else {
     Event("rejected_result", job.key.substr(0, 12) + ": " + stored.message());
-    jobs_.FailAttempt(i, attempt, AttemptEnd::kFailed, "result rejected: " + stored.message(),
-                      true, &out_);
+    jobs_.FailAttempt(i, attempt, AttemptEnd::kFailed, "result rejected: " + stored.message(), true,
+                      &out_);
   }
   FinishResult(stored_result.identity, attempt.lease_token);
 }
@@ -567,8 +566,9 @@ void Dispatcher::StopHeldJobs(Clock::time_point now) {
   for (const auto& token : tokens) {
     const Lease lease = TakeLease(leases_.find(token), now);
     if (!lease.identity.empty()) {
-      Queue(lease.identity, Revoke(token, "the coordinator is stopping; the job runs again when "
-                                          "it is started again"));
+      Queue(lease.identity, Revoke(token,
+                                   "the coordinator is stopping; the job runs again when "
+                                   "it is started again"));
     }
     FailAttempt(lease, AttemptEnd::kInterrupted, "interrupted: the coordinator stopped", false);
   }

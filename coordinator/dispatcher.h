@@ -32,9 +32,9 @@ struct DispatcherOptions {
   int liveness = 3;  // heartbeats missed before a worker (and its leases) is lost
   // How long a lease restored from the file waits for its worker to name it (resolved: > 0).
   std::chrono::milliseconds resume_grace{38000};
-  int prefetch = 1;        // jobs queued on a worker beyond the one it runs
-  int64_t max_job_s = 0;   // longest attempt; 0: DefaultMaxJobSeconds of the kind
-  int max_attempts = 3;    // failed or lost attempts before a job is failed
+  int prefetch = 1;         // jobs queued on a worker beyond the one it runs
+  int64_t max_job_s = 0;    // longest attempt; 0: DefaultMaxJobSeconds of the kind
+  int max_attempts = 3;     // failed or lost attempts before a job is failed
   uint64_t token_seed = 0;  // lease tokens: the coordinator seeds it from std::random_device
 };
 
@@ -65,8 +65,8 @@ struct Worker {
   std::vector<std::string> leases;  // running first, then queued on the worker
   Clock::time_point last_seen;
   int64_t jobs_done = 0;
-  bool in_idle_queue = false;       // listed in the idle queue (at most once)
-  bool in_prefetch_queue = false;   // listed in the prefetch queue (at most once)
+  bool in_idle_queue = false;      // listed in the idle queue (at most once)
+  bool in_prefetch_queue = false;  // listed in the prefetch queue (at most once)
 };
 
 // A job handed out by AssignReadyJobs: the adapter loads its spec and sends the ASSIGN.

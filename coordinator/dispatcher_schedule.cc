@@ -1,10 +1,10 @@
 // The dispatcher's scheduling half (dispatcher.h): which worker gets the next ready job,
 // queue slots and hand-back, and what is out where for a snapshot.
-#include "coordinator/dispatcher.h"
-
 #include <algorithm>
 #include <cstdio>
 #include <map>
+
+#include "coordinator/dispatcher.h"
 
 namespace vabs::coordinator {
 

@@ -156,9 +156,9 @@ void JobTable::BlockDependents(uint32_t failed, Actions* out) {
 }
 
 void JobTable::Block(uint32_t i, uint32_t input, Actions* out) {
-  out->writes.push_back(MarkBlockedWrite{
-      jobs_[i].id, "blocked: input " + jobs_[input].key.substr(0, 12) + " (" +
-                       stage_names_[jobs_[input].stage] + ") failed"});
+  out->writes.push_back(
+      MarkBlockedWrite{jobs_[i].id, "blocked: input " + jobs_[input].key.substr(0, 12) + " (" +
+                                        stage_names_[jobs_[input].stage] + ") failed"});
 }
 
 uint32_t JobTable::AddGrown(const proto::JobSpec& spec, const StoredJob& row, double cost_s) {

@@ -73,8 +73,7 @@ bool PeerGuard::Strike(const std::string& peer, Clock::time_point now, Admission
   VABS_LOG(Warning) << "dropped peer " << peer << ": " << bad.strikes
                     << " malformed frames; ignoring it for " << options_.ban_duration.count()
                     << " ms";
-  a->drop_reason =
-      "too many malformed frames (" + std::to_string(bad.strikes) + "); dropped";
+  a->drop_reason = "too many malformed frames (" + std::to_string(bad.strikes) + "); dropped";
   return true;
 }
 
@@ -96,8 +95,8 @@ bool PeerGuard::WithinRate(const std::string& identity, Clock::time_point now) {
 
 void PeerGuard::Forget(Clock::time_point now) {
   for (auto it = bad_peers_.begin(); it != bad_peers_.end();) {
-    const bool stale = now >= it->second.banned_until &&
-                       now - it->second.last_strike > options_.ban_duration;
+    const bool stale =
+        now >= it->second.banned_until && now - it->second.last_strike > options_.ban_duration;
     it = stale ? bad_peers_.erase(it) : std::next(it);
   }
   // A bucket left alone for burst / rate seconds is full again: the same as no bucket.

@@ -10,8 +10,7 @@ namespace vabs::coordinator {
 namespace {
 
 proto::JobSpec Spec(const std::string& key, const std::string& stage,
-                    std::vector<std::string> inputs = {},
-                    proto::JobKind kind = proto::NOOP) {
+                    std::vector<std::string> inputs = {}, proto::JobKind kind = proto::NOOP) {
   proto::JobSpec spec;
   spec.set_key(key);
   spec.set_kind(kind);

@@ -102,7 +102,7 @@ TEST(PeerGuard, RateLimitsWellFormedMessagesButNotResults) {
   EXPECT_FALSE(flood.accepted);
   EXPECT_EQ(flood.event, "rate_limited");
   EXPECT_EQ(flood.detail, "heartbeat from id:c");
-  EXPECT_TRUE(g.Admit("c", "id:c", 2, ResultFrame(), t0).accepted);  // bounded by the jobs
+  EXPECT_TRUE(g.Admit("c", "id:c", 2, ResultFrame(), t0).accepted);     // bounded by the jobs
   EXPECT_TRUE(g.Admit("d", "id:d", 2, HeartbeatFrame(), t0).accepted);  // per connection
   // 100 ms later one token is back.
   EXPECT_TRUE(g.Admit("c", "id:c", 2, HeartbeatFrame(), t0 + milliseconds(100)).accepted);
