@@ -143,11 +143,9 @@ struct Coordinator::Impl {
 
     VABS_ASSIGN_OR_RETURN(std::vector<StoredJob> rows, store->LoadJobs(study_id));
     const auto now = Clock::now();
-    size_t restored = 0;
     for (const auto& row : rows) {
       const std::optional<uint32_t> i = dispatcher->Restore(row, now);
       if (!i || row.state != JobState::kRunning) continue;
-      ++restored;
       proto::JobSpec spec;
       auto bytes = store->LoadSpecBytes(row.id);
       if (bytes.ok() && spec.ParseFromString(*bytes)) {
