@@ -546,20 +546,23 @@ class Session {
       // Wait a little for the running job to notice; a result that races in is delivered.
       // Heartbeats go on meanwhile: a job that notices late must not make the coordinator
       // count this worker lost (a failure) before the RELEASE arrives.
+      // A heartbeat only when one is due: the poll's timeout rounds down to 0 ms in the last
+      // millisecond, and a heartbeat per wake-up there was a flood the coordinator's rate
+      // limit refused, the RELEASE after it too.
       const auto until = Clock::now() + Millis(2000);
       for (auto now = Clock::now(); now < until; now = Clock::now()) {
         zmq::pollitem_t items[] = {{signal_.handle(), 0, ZMQ_POLLIN, 0}};
         try {
           zmq::poll(items, 1,
-                    std::min(std::chrono::duration_cast<Millis>(until - now),
-                             Millis(options_.heartbeat_interval)));
+                    std::max(Millis(1), std::min(std::chrono::ceil<Millis>(until - now),
+                                                 Millis(options_.heartbeat_interval))));
         } catch (const zmq::error_t&) {
         }
         if (items[0].revents & ZMQ_POLLIN) {
           FinishJob();
           break;
         }
-        SendHeartbeat(Clock::now());
+        if (const auto t = Clock::now(); t >= next_heartbeat_) SendHeartbeat(t);
       }
     }
     const bool fresh = !dealer_;  // between reconnects: the coordinator knows no connection
