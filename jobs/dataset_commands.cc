@@ -11,6 +11,7 @@
 #include <string>
 
 #include "jobs/dataset/shard.h"
+#include "sim/expert.h"
 
 namespace vabs::jobs {
 namespace {
@@ -35,15 +36,7 @@ struct Stats {
 };
 
 std::string ReasonName(int r) {
-  switch (r) {
-    case 0: return "cruise";
-    case 1: return "turn";
-    case 2: return "light";
-    case 3: return "vehicle";
-    case 4: return "pedestrian";
-    case 5: return "goal";
-    default: return "unknown";
-  }
+  return sim::ExpertReasonName(static_cast<sim::ExpertReason>(r));
 }
 
 void Add(const Sample& s, Stats* st) {
