@@ -6,7 +6,6 @@ add_library(vabs_coordinator STATIC
   cost_model.cc
   study_estimate.cc
   adaptive_seeds.cc
-  state_store.cc
   job_table.cc
   dispatcher.cc
   dispatcher_schedule.cc

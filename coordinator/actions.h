@@ -8,13 +8,13 @@
 #include <variant>
 #include <vector>
 
-#include "coordinator/state_store.h"
+#include "results/state_store.h"
 #include "shared/proto/job.pb.h"
 #include "shared/proto/protocol.pb.h"
 
 namespace vabs::coordinator {
 
-// StateStore::MarkRunning.
+// results::StateStore::MarkRunning.
 struct MarkRunningWrite {
   int64_t id = 0;
   int attempt = 0;
@@ -22,31 +22,31 @@ struct MarkRunningWrite {
   std::string lease_token;
 };
 
-// StateStore::MarkStarted: the attempt began to run on its worker at `at` (its run start, for
-// jobs.run_started_at and the attempt's work); a prefetched job waits queued until then.
+// results::StateStore::MarkStarted: the attempt began to run on its worker at `at` (its run start,
+// for jobs.run_started_at and the attempt's work); a prefetched job waits queued until then.
 struct MarkStartedWrite {
   int64_t id = 0;
   int attempt = 0;
   std::string at;
 };
 
-// StateStore::EndAttempt.
+// results::StateStore::EndAttempt.
 struct EndAttemptWrite {
   int64_t id = 0;
   std::string key;
-  Attempt attempt;
-  AttemptEnd end = AttemptEnd::kFailed;
+  results::Attempt attempt;
+  results::AttemptEnd end = results::AttemptEnd::kFailed;
   std::string error;
   bool final = false;
 };
 
-// StateStore::MarkBlocked.
+// results::StateStore::MarkBlocked.
 struct MarkBlockedWrite {
   int64_t id = 0;
   std::string error;
 };
 
-// StateStore::UpsertWorker.
+// results::StateStore::UpsertWorker.
 struct WorkerWrite {
   std::string id;
   std::string hostname;
@@ -55,12 +55,12 @@ struct WorkerWrite {
   int64_t jobs_done = 0;
 };
 
-// An accepted PROGRESS: the adapter batches these (StateStore::WriteProgress) so that progress
-// never costs a commit of its own.
+// An accepted PROGRESS: the adapter batches these (results::StateStore::WriteProgress) so that
+// progress never costs a commit of its own.
 struct ProgressWrite {
   int64_t id = 0;
   std::string key;
-  ProgressRow row;
+  results::ProgressRow row;
 };
 
 using StoreWrite = std::variant<MarkRunningWrite, MarkStartedWrite, EndAttemptWrite,

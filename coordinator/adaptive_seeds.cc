@@ -8,6 +8,7 @@
 
 #include "coordinator/study_plan.h"
 #include "results/db.h"
+#include "results/study_queries.h"
 #include "results/statistics.h"
 #include "shared/log.h"
 
@@ -80,21 +81,16 @@ AdaptiveSeeds::AdaptiveSeeds(proto::StudySpec spec, const std::vector<proto::Job
 }
 
 Result<std::vector<proto::JobSpec>> AdaptiveSeeds::Resume(results::Db& db, int64_t study_id) {
-  VABS_ASSIGN_OR_RETURN(results::Statement q,
-                        db.Prepare("SELECT variant, training_seed FROM seed_decisions WHERE "
-                                   "study_id = ?1 ORDER BY rowid"));
-  q.Bind(1, study_id);
+  VABS_ASSIGN_OR_RETURN(std::vector<results::SeedDecisionRow> decisions,
+                        results::LoadSeedDecisions(db, study_id));
   std::vector<proto::JobSpec> jobs;
-  while (true) {
-    VABS_ASSIGN_OR_RETURN(bool row, q.Step());
-    if (!row) break;
-    auto it = variants_.find(q.ColumnText(0));
+  for (const results::SeedDecisionRow& d : decisions) {
+    auto it = variants_.find(d.variant);
     if (it == variants_.end() || it->second.policy_input.empty()) {
-      return Status::Corruption(db.path() + ": seed_decisions names variant \"" +
-                                q.ColumnText(0) + "\", which this study's spec does not have");
+      return Status::Corruption(db.path() + ": seed_decisions names variant \"" + d.variant +
+                                "\", which this study's spec does not have");
     }
-    for (auto& job : PlanSeed(spec_, it->first, static_cast<uint64_t>(q.ColumnInt(1)),
-                              it->second.policy_input)) {
+    for (auto& job : PlanSeed(spec_, it->first, d.training_seed, it->second.policy_input)) {
       jobs.push_back(std::move(job));
     }
     ++it->second.planned;
@@ -131,20 +127,14 @@ Result<std::vector<proto::JobSpec>> AdaptiveSeeds::Grow(results::Db& db, int64_t
   for (auto& [name, state] : variants_) {
     if (state.outstanding > 0 || state.settled || state.policy_input.empty()) continue;
     std::map<std::tuple<std::string, std::string, std::string>, SeedCell> cells;
-    {
-      VABS_ASSIGN_OR_RETURN(results::Statement q,
-                            db.Prepare("SELECT town, weather_split, density, success FROM "
-                                       "seed_rates WHERE variant = ?1 ORDER BY training_seed"));
-      q.Bind(1, name);
-      while (true) {
-        VABS_ASSIGN_OR_RETURN(bool row, q.Step());
-        if (!row) break;
-        SeedCell& cell = cells[{q.ColumnText(0), q.ColumnText(1), q.ColumnText(2)}];
-        cell.town = q.ColumnText(0);
-        cell.weather_split = q.ColumnText(1);
-        cell.density = q.ColumnText(2);
-        cell.success.push_back(q.ColumnDouble(3));
-      }
+    VABS_ASSIGN_OR_RETURN(std::vector<results::SeedRate> rates,
+                          results::ReadSeedRates(db, name));
+    for (const results::SeedRate& r : rates) {
+      SeedCell& cell = cells[{r.town, r.weather_split, r.density}];
+      cell.town = r.town;
+      cell.weather_split = r.weather_split;
+      cell.density = r.density;
+      cell.success.push_back(r.success);
     }
     std::vector<SeedCell> list;
     for (auto& [key, cell] : cells) list.push_back(std::move(cell));
@@ -154,21 +144,18 @@ Result<std::vector<proto::JobSpec>> AdaptiveSeeds::Grow(results::Db& db, int64_t
       state.settled = true;
       continue;
     }
-    VABS_ASSIGN_OR_RETURN(
-        results::Statement insert,
-        db.Prepare("INSERT INTO seed_decisions(study_id, variant, training_seed, ci95, target, "
-                   "town, weather_split, density, seeds_finished, decided_at, message) VALUES "
-                   "(?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11)"));
     for (size_t k = 0; k < d.seeds.size(); ++k) {
-      insert.Bind(1, study_id).Bind(2, name).Bind(3, d.seeds[k]);
-      if (d.ci95)
-        insert.Bind(4, *d.ci95);
-      else
-        insert.BindNull(4);
-      insert.Bind(5, d.target).Bind(6, d.widest.town).Bind(7, d.widest.weather_split);
-      insert.Bind(8, d.widest.density).Bind(9, d.seeds_finished).Bind(10, now);
-      insert.Bind(11, d.messages[k]);
-      VABS_RETURN_IF_ERROR(insert.Run().WithContext("recording an adaptive seed decision"));
+      const results::SeedDecisionRow row{name,
+                                         d.seeds[k],
+                                         d.ci95,
+                                         d.target,
+                                         d.widest.town,
+                                         d.widest.weather_split,
+                                         d.widest.density,
+                                         d.seeds_finished,
+                                         now,
+                                         d.messages[k]};
+      VABS_RETURN_IF_ERROR(results::InsertSeedDecision(db, study_id, row));
       for (auto& job : PlanSeed(spec_, name, d.seeds[k], state.policy_input)) {
         jobs.push_back(std::move(job));
       }

@@ -9,11 +9,12 @@
 
 #include "coordinator/curve_auth.h"
 #include "coordinator/serve.h"
-#include "coordinator/state_store.h"
 #include "coordinator/study_estimate.h"
 #include "coordinator/study_plan.h"
 #include "coordinator/study_status.h"
+#include "results/study_status.h"
 #include "results/db.h"
+#include "results/state_store.h"
 #include "shared/log.h"
 
 namespace vabs::coordinator {
@@ -220,7 +221,7 @@ int RunStatusCommand(int argc, char** argv) {
   app.add_option("db", db, "study file (SQLite)")->required();
   app.add_flag("--json", json, "one JSON object");
   if (int rc = Parse(app, argc, argv); rc >= 0) return rc;
-  auto status = ReadStudyStatus(db);
+  auto status = results::ReadStudyStatus(db);
   if (!status.ok()) {
     std::fprintf(stderr, "vabs status: %s\n", status.status().ToString().c_str());
     const StatusCode code = status.status().code();
@@ -264,9 +265,10 @@ int RunRetryCommand(int argc, char** argv) {
     std::error_code e;
     return !have_store || std::filesystem::exists(std::filesystem::path(store_root) / k, e);
   };
-  auto store = StateStore::Open(db);
-  Result<RetrySummary> summary = store.ok() ? (*store)->RetryFailed(stage, key, output_exists)
-                                            : Result<RetrySummary>(store.status());
+  auto store = results::StateStore::Open(db);
+  Result<results::RetrySummary> summary = store.ok()
+                                              ? (*store)->RetryFailed(stage, key, output_exists)
+                                              : Result<results::RetrySummary>(store.status());
   if (!summary.ok()) {
     std::fprintf(stderr, "vabs retry: %s\n", summary.status().ToString().c_str());
     return summary.status().code() == StatusCode::kNotFound ? 2 : 1;

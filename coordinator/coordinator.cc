@@ -21,7 +21,7 @@
 #include "coordinator/curve_auth.h"
 #include "coordinator/dispatcher.h"
 #include "coordinator/peer_guard.h"
-#include "coordinator/state_store.h"
+#include "results/state_store.h"
 #include "shared/artifact_store.h"
 #include "shared/log.h"
 #include "shared/wire.h"
@@ -76,7 +76,7 @@ struct Coordinator::Impl {
 
   CoordinatorOptions options;
   StudyInput study;
-  std::unique_ptr<StateStore> store;
+  std::unique_ptr<results::StateStore> store;
   int64_t study_id = 0;
   std::unique_ptr<AdaptiveSeeds> adaptive;  // with seeds { ... } in the spec
   std::unique_ptr<Dispatcher> dispatcher;   // made by Load
@@ -87,7 +87,7 @@ struct Coordinator::Impl {
   double drain_s = 0, commit_s = 0, send_s = 0;
   std::map<std::string, int64_t> events_pending, events_total;
   // Progress accepted since the last write to job_progress, by jobs.id (key, row).
-  std::unordered_map<int64_t, std::pair<std::string, ProgressRow>> progress_pending;
+  std::unordered_map<int64_t, std::pair<std::string, results::ProgressRow>> progress_pending;
   Clock::time_point next_progress_flush;
 
   zmq::context_t context{1};
@@ -108,7 +108,7 @@ struct Coordinator::Impl {
   // ---- setup -------------------------------------------------------------------------------
 
   Status Load() {
-    VABS_ASSIGN_OR_RETURN(store, StateStore::Open(options.db_path));
+    VABS_ASSIGN_OR_RETURN(store, results::StateStore::Open(options.db_path));
     VABS_ASSIGN_OR_RETURN(
         study_id, store->RegisterStudy(study.name, study.seed, study.spec_text, study.jobs));
     if (study.spec.has_seeds()) {
@@ -141,11 +141,11 @@ struct Coordinator::Impl {
     study.jobs.clear();
     study.jobs.shrink_to_fit();
 
-    VABS_ASSIGN_OR_RETURN(std::vector<StoredJob> rows, store->LoadJobs(study_id));
+    VABS_ASSIGN_OR_RETURN(std::vector<results::StoredJob> rows, store->LoadJobs(study_id));
     const auto now = Clock::now();
     for (const auto& row : rows) {
       const std::optional<uint32_t> i = dispatcher->Restore(row, now);
-      if (!i || row.state != JobState::kRunning) continue;
+      if (!i || row.state != results::JobState::kRunning) continue;
       proto::JobSpec spec;
       auto bytes = store->LoadSpecBytes(row.id);
       if (bytes.ok() && spec.ParseFromString(*bytes)) {
@@ -173,7 +173,8 @@ struct Coordinator::Impl {
     const ArtifactStore artifacts(options.store_root);
     for (uint32_t i = 0; i < jobs().size(); ++i) {
       const Job& job = jobs().job(i);
-      if (job.state == JobState::kDone || job.state == JobState::kFailed) continue;
+      if (job.state == results::JobState::kDone || job.state == results::JobState::kFailed)
+        continue;
       auto result = artifacts.Load(job.key);
       if (result.status().code() == StatusCode::kNotFound) continue;
       if (result.ok() && result->applied_seed() != job.seed) {
@@ -186,8 +187,8 @@ struct Coordinator::Impl {
       }
       // A job the file says is running was finished by that attempt's worker: its attempt is
       // the one recorded, not an import.
-      const Attempt* ran =
-          job.state == JobState::kRunning ? dispatcher->RestoredAttempt(i) : nullptr;
+      const results::Attempt* ran =
+          job.state == results::JobState::kRunning ? dispatcher->RestoredAttempt(i) : nullptr;
       Status s = result.ok() ? store->ImportDone(job.id, job.key, *result, ran) : result.status();
       if (!s.ok()) {
         VABS_LOG(Warning) << s.ToString() << "; the job runs again";
@@ -474,7 +475,7 @@ struct Coordinator::Impl {
     VABS_ASSIGN_OR_RETURN(std::vector<proto::JobSpec> added,
                           adaptive->Grow(store->db(), study_id, store->now()));
     if (added.empty()) return Status::Ok();
-    VABS_ASSIGN_OR_RETURN(std::vector<StoredJob> rows, store->AddJobs(study_id, added));
+    VABS_ASSIGN_OR_RETURN(std::vector<results::StoredJob> rows, store->AddJobs(study_id, added));
     const std::vector<JobWork> work = WorkOfPlan(added);
     for (size_t k = 0; k < added.size(); ++k) {
       jobs().AddGrown(added[k], rows[k], EstimateSeconds(work[k]));

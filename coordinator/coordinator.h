@@ -127,7 +127,7 @@ struct StudyInput {
   int64_t max_job_s = 0;             // longest attempt; 0: DefaultMaxJobSeconds of the kind
 };
 
-// Not thread safe except snapshot(). One per study file at a time (flock, see StateStore).
+// Not thread safe except snapshot(). One per study file at a time (flock, see results::StateStore).
 class Coordinator {
  public:
   // Opens the study file (FailedPrecondition if another coordinator holds it), registers the

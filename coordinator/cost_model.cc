@@ -6,6 +6,7 @@
 #include <unordered_map>
 
 #include "results/db.h"
+#include "results/study_queries.h"
 #include "shared/job_kinds.h"
 
 namespace vabs::coordinator {
@@ -198,22 +199,17 @@ double EstimateSeconds(const JobWork& work) {
 Result<std::map<std::string, Rate>> MeasuredRates(results::Db& db,
                                                   std::vector<std::string>* configurations) {
   // Every spec of the file (abstract jobs need their input's frames), in plan order.
-  VABS_ASSIGN_OR_RETURN(
-      results::Statement q,
-      db.Prepare("SELECT spec, state = 'done' AND coalesce(worker, '') != 'artifact-store',"
-                 " coalesce(wall_s, 0) FROM jobs ORDER BY id"));
+  VABS_ASSIGN_OR_RETURN(std::vector<results::JobRun> runs, results::ReadJobRuns(db));
   std::vector<proto::JobSpec> specs;
   std::vector<std::pair<bool, double>> ran;
-  while (true) {
-    VABS_ASSIGN_OR_RETURN(bool row, q.Step());
-    if (!row) break;
+  for (const results::JobRun& run : runs) {
     proto::JobSpec spec;
-    if (!spec.ParseFromString(q.ColumnBlob(0))) {
+    if (!spec.ParseFromString(run.spec)) {
       return Status::Corruption(db.path() + ": a stored job spec (jobs.id order " +
                                 std::to_string(specs.size() + 1) + ") does not parse");
     }
     specs.push_back(std::move(spec));
-    ran.emplace_back(q.ColumnInt(1) != 0, q.ColumnDouble(2));
+    ran.emplace_back(run.ran, run.wall_s);
   }
   const std::vector<JobWork> work = WorkOfPlan(specs);
   if (configurations != nullptr) *configurations = PolicyConfigurations(specs);

@@ -84,18 +84,18 @@ void Dispatcher::WriteWorker(const Worker& w, const char* state) {
 
 // ---- resume ---------------------------------------------------------------------------------
 
-std::optional<uint32_t> Dispatcher::Restore(const StoredJob& row, Clock::time_point now) {
+std::optional<uint32_t> Dispatcher::Restore(const results::StoredJob& row, Clock::time_point now) {
   const std::optional<uint32_t> i = jobs_.Find(row.key);
   if (!i) return std::nullopt;
   jobs_.Restore(*i, row);
-  if (row.state == JobState::kRunning) {
+  if (row.state == results::JobState::kRunning) {
     // A lease from before a restart: its worker may still deliver (it re-sends its result
     // and names its leases when it reconnects, which can take its longest backoff).
     Lease& lease = leases_[row.lease_token];
     lease = Lease();
     lease.job = *i;
-    lease.attempt =
-        Attempt{row.attempts, row.worker, row.lease_token, row.started_at, row.run_started_at};
+    lease.attempt = results::Attempt{row.attempts, row.worker, row.lease_token, row.started_at,
+                                     row.run_started_at};
     lease.deadline = now + options_.resume_grace;
     // One queued on its worker starts when its worker names it first (MarkRunning).
     if (!row.run_started_at.empty()) lease.run_started = now;
@@ -111,7 +111,7 @@ void Dispatcher::SetLabels(const std::string& lease_token, const proto::JobLabel
   if (it != leases_.end()) SetLeaseLabels(labels, &it->second);
 }
 
-const Attempt* Dispatcher::RestoredAttempt(uint32_t i) const {
+const results::Attempt* Dispatcher::RestoredAttempt(uint32_t i) const {
   auto token = restored_job_.find(i);
   if (token == restored_job_.end()) return nullptr;
   auto lease = leases_.find(token->second);
@@ -259,7 +259,7 @@ void Dispatcher::AcceptProgress(Lease& lease, const proto::Progress& p, const st
   }
   lease.has_progress = true;
   lease.progress_at = now;
-  ProgressRow& row = lease.progress;
+  results::ProgressRow& row = lease.progress;
   row.attempt = lease.attempt.number;
   row.worker = lease.attempt.worker;
   row.step = p.step();
@@ -312,11 +312,11 @@ std::optional<ResultToStore> Dispatcher::OnResult(const std::string& identity,
     // A result that cannot be recorded is the job's outcome, never the coordinator's end: the
     // same job would produce it again.
     Event("rejected_result", job.key.substr(0, 12) + ": " + rejected);
-    FailAttempt(lease, AttemptEnd::kFailed, "result rejected: " + rejected, true);
+    FailAttempt(lease, results::AttemptEnd::kFailed, "result rejected: " + rejected, true);
   } else if (r.ok()) {
     return ResultToStore{lease.job, identity, lease.attempt};
   } else {
-    FailAttempt(lease, AttemptEnd::kFailed, r.error().substr(0, kMaxTextBytes),
+    FailAttempt(lease, results::AttemptEnd::kFailed, r.error().substr(0, kMaxTextBytes),
                 r.failure() == proto::DETERMINISTIC);
   }
   FinishResult(identity, token);
@@ -326,7 +326,7 @@ std::optional<ResultToStore> Dispatcher::OnResult(const std::string& identity,
 void Dispatcher::ResultStored(const ResultToStore& stored_result, const proto::JobResult& r,
                               const Status& stored) {
   const uint32_t i = stored_result.job;
-  const Attempt& attempt = stored_result.attempt;
+  const results::Attempt& attempt = stored_result.attempt;
   const Job& job = jobs_.job(i);
   if (stored.ok()) {
     for (const auto& m : r.metrics()) {
@@ -340,8 +340,8 @@ void Dispatcher::ResultStored(const ResultToStore& stored_result, const proto::J
     ++workers_[stored_result.identity].jobs_done;
   } else {
     Event("rejected_result", job.key.substr(0, 12) + ": " + stored.message());
-    jobs_.FailAttempt(i, attempt, AttemptEnd::kFailed, "result rejected: " + stored.message(), true,
-                      &out_);
+    jobs_.FailAttempt(i, attempt, results::AttemptEnd::kFailed,
+                      "result rejected: " + stored.message(), true, &out_);
   }
   FinishResult(stored_result.identity, attempt.lease_token);
 }
@@ -373,7 +373,7 @@ void Dispatcher::OnRelease(const std::string& identity, const proto::Release& ms
     const bool moved = lease.revoking && !msg.leaving();
     VABS_LOG(Info) << "job " << jobs_.job(lease.job).key.substr(0, 12) << " released by " << w.id
                    << " (" << msg.reason() << "); requeued, not counted as a failure";
-    FailAttempt(lease, moved ? AttemptEnd::kInterrupted : AttemptEnd::kPreempted,
+    FailAttempt(lease, moved ? results::AttemptEnd::kInterrupted : results::AttemptEnd::kPreempted,
                 moved ? "moved to an idle worker before it started" : why, false);
   }
   if (!msg.leaving()) {
@@ -398,7 +398,7 @@ void Dispatcher::OnRelease(const std::string& identity, const proto::Release& ms
       const Lease lease = other->second;
       leases_.erase(other);
       DropLease(connection, token, now);
-      FailAttempt(lease, AttemptEnd::kPreempted, why, false);
+      FailAttempt(lease, results::AttemptEnd::kPreempted, why, false);
     }
   }
   if (registered != nullptr) WriteWorker(*registered, "gone");
@@ -471,7 +471,7 @@ void Dispatcher::LoseRestoredLeasesOf(const std::string& id,
   }
   for (const auto& token : gone) {
     LoseLease(token, "worker " + id + " no longer holds it after the coordinator restarted",
-              AttemptEnd::kInterrupted, now);
+              results::AttemptEnd::kInterrupted, now);
   }
 }
 
@@ -480,23 +480,24 @@ void Dispatcher::LoseRestoredLeasesOf(const std::string& id,
 void Dispatcher::LoseWorkerLeases(Worker& w, const std::string& why, Clock::time_point now) {
   const std::vector<std::string> held = w.leases;
   for (size_t i = 0; i < held.size(); ++i) {
-    LoseLease(held[i], why, i == 0 ? AttemptEnd::kLost : AttemptEnd::kInterrupted, now);
+    LoseLease(held[i], why, i == 0 ? results::AttemptEnd::kLost : results::AttemptEnd::kInterrupted,
+              now);
   }
   w.leases.clear();
 }
 
-void Dispatcher::LoseLease(const std::string& token, const std::string& why, AttemptEnd end,
-                           Clock::time_point now) {
+void Dispatcher::LoseLease(const std::string& token, const std::string& why,
+                           results::AttemptEnd end, Clock::time_point now) {
   auto it = leases_.find(token);
   if (it == leases_.end()) return;
   const Lease lease = TakeLease(it, now);
   VABS_LOG(Warning) << "lease of job " << jobs_.job(lease.job).key.substr(0, 12) << " attempt "
                     << lease.attempt.number << " lost: " << why << "; requeued"
-                    << (end == AttemptEnd::kLost ? "" : " (not counted as a failure)");
+                    << (end == results::AttemptEnd::kLost ? "" : " (not counted as a failure)");
   FailAttempt(lease, end, "lost: " + why, false);
 }
 
-void Dispatcher::FailAttempt(const Lease& lease, AttemptEnd end, const std::string& error,
+void Dispatcher::FailAttempt(const Lease& lease, results::AttemptEnd end, const std::string& error,
                              bool deterministic) {
   jobs_.FailAttempt(lease.job, lease.attempt, end, error, deterministic, &out_);
 }
@@ -558,9 +559,9 @@ void Dispatcher::Expire(Clock::time_point now) {
       LoseLease(token,
                 "not claimed within " + std::to_string(options_.resume_grace.count()) +
                     " ms of the coordinator's restart",
-                AttemptEnd::kInterrupted, now);
+                results::AttemptEnd::kInterrupted, now);
     } else {
-      LoseLease(token, "no heartbeat for this lease", AttemptEnd::kLost, now);
+      LoseLease(token, "no heartbeat for this lease", results::AttemptEnd::kLost, now);
     }
   }
   for (const auto& [token, limit] : timed_out) TimeOut(token, limit, now);
@@ -578,7 +579,7 @@ void Dispatcher::TimeOut(const std::string& token, int64_t limit_s, Clock::time_
                                                       "retry.max_job_s in the study to change "
                                                       "it)");
   if (!lease.identity.empty()) Queue(lease.identity, Revoke(token, error));
-  FailAttempt(lease, AttemptEnd::kFailed, error, false);
+  FailAttempt(lease, results::AttemptEnd::kFailed, error, false);
 }
 
 void Dispatcher::StopHeldJobs(Clock::time_point now) {
@@ -591,7 +592,8 @@ void Dispatcher::StopHeldJobs(Clock::time_point now) {
                                    "the coordinator is stopping; the job runs again when "
                                    "it is started again"));
     }
-    FailAttempt(lease, AttemptEnd::kInterrupted, "interrupted: the coordinator stopped", false);
+    FailAttempt(lease, results::AttemptEnd::kInterrupted, "interrupted: the coordinator stopped",
+                false);
   }
   if (!tokens.empty()) {
     VABS_LOG(Info) << "stopping: told the workers to stop " << tokens.size() << " jobs";

@@ -19,7 +19,7 @@
 #include "coordinator/actions.h"
 #include "coordinator/coordinator.h"
 #include "coordinator/job_table.h"
-#include "coordinator/state_store.h"
+#include "results/state_store.h"
 #include "shared/proto/job.pb.h"
 #include "shared/proto/protocol.pb.h"
 
@@ -42,7 +42,7 @@ struct DispatcherOptions {
 struct Lease {
   uint32_t job = 0;
   std::string identity;  // ROUTER identity of the holder; empty after a restart until claimed
-  Attempt attempt;
+  results::Attempt attempt;
   Clock::time_point deadline;
   // When it became its worker's running job (the front of its list); max while queued.
   Clock::time_point run_started = Clock::time_point::max();
@@ -52,7 +52,7 @@ struct Lease {
   std::string variant;
   int64_t training_seed = -1;  // -1: none
   bool has_progress = false;
-  ProgressRow progress;
+  results::ProgressRow progress;
   Clock::time_point progress_at;
 };
 
@@ -77,12 +77,12 @@ struct Assignment {
   int attempt = 0;
 };
 
-// A successful RESULT that passed the checks: the adapter stores it (StateStore::MarkDone)
+// A successful RESULT that passed the checks: the adapter stores it (results::StateStore::MarkDone)
 // and reports how that went with Dispatcher::ResultStored.
 struct ResultToStore {
   uint32_t job = 0;
   std::string identity;
-  Attempt attempt;
+  results::Attempt attempt;
 };
 
 // Not thread safe (the coordinator's loop).
@@ -96,17 +96,17 @@ class Dispatcher {
   // What the calls since the last TakeActions decided, in order; leaves none behind.
   Actions TakeActions();
   // The wall time stamped into attempts and progress rows ("2026-12-12T13:45:01.123Z", from
-  // StateStore::now()); the adapter sets it once per loop iteration.
+  // results::StateStore::now()); the adapter sets it once per loop iteration.
   void SetWallTime(const std::string& iso) { wall_time_ = iso; }
 
   // ---- resume (building) ----
   // A job's row from the file; a running one gets its lease back, restored: it waits
   // resume_grace for its worker to name it. Returns the job's index (nullopt: not planned).
-  std::optional<uint32_t> Restore(const StoredJob& row, Clock::time_point now);
+  std::optional<uint32_t> Restore(const results::StoredJob& row, Clock::time_point now);
   // The grid labels of a lease (from its job's spec), for the running list.
   void SetLabels(const std::string& lease_token, const proto::JobLabels& labels);
   // The attempt the file says runs job `i`, if its lease was restored (nullptr if none).
-  const Attempt* RestoredAttempt(uint32_t i) const;
+  const results::Attempt* RestoredAttempt(uint32_t i) const;
   // Job `i` was found done in the artifact store: done without running, its lease (if any)
   // ended.
   void Imported(uint32_t i);
@@ -124,7 +124,7 @@ class Dispatcher {
   // passed the checks, returned for the adapter to store; then call ResultStored.
   std::optional<ResultToStore> OnResult(const std::string& identity, const proto::Result& msg,
                                         Clock::time_point now);
-  // `stored`: how StateStore::MarkDone went. OK: the job is done. Else its attempt failed
+  // `stored`: how results::StateStore::MarkDone went. OK: the job is done. Else its attempt failed
   // deterministically (the same job would produce the same rows again).
   void ResultStored(const ResultToStore& r, const proto::JobResult& result, const Status& stored);
   void OnRelease(const std::string& identity, const proto::Release& msg, Clock::time_point now);
@@ -175,10 +175,10 @@ class Dispatcher {
   void LoseRestoredLeasesOf(const std::string& id, const std::unordered_set<std::string>& held,
                             Clock::time_point now);
   void LoseWorkerLeases(Worker& w, const std::string& why, Clock::time_point now);
-  void LoseLease(const std::string& token, const std::string& why, AttemptEnd end,
+  void LoseLease(const std::string& token, const std::string& why, results::AttemptEnd end,
                  Clock::time_point now);
   void TimeOut(const std::string& token, int64_t limit_s, Clock::time_point now);
-  void FailAttempt(const Lease& lease, AttemptEnd end, const std::string& error,
+  void FailAttempt(const Lease& lease, results::AttemptEnd end, const std::string& error,
                    bool deterministic);
   void ForgetWorker(const std::string& identity);
   void AskToRegister(const std::string& identity);

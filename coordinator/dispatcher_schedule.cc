@@ -25,7 +25,8 @@ std::vector<Assignment> Dispatcher::AssignReadyJobs(Clock::time_point now) {
     Lease& lease = leases_[token];
     lease.job = i;
     lease.identity = identity;
-    lease.attempt = Attempt{attempt, w->id, token, wall_time_, {}};  // started: MarkRunning
+    lease.attempt =
+        results::Attempt{attempt, w->id, token, wall_time_, {}};  // started: MarkRunning
     lease.deadline = now + expiry();
     MarkRunning(*w, now);
     assigned.push_back({i, identity, token, attempt});
@@ -139,7 +140,7 @@ void Dispatcher::FillSnapshot(Clock::time_point now, Snapshot* s) const {
     r.worker = lease->attempt.worker;
     r.attempt = lease->attempt.number;
     if (!lease->has_progress) continue;
-    const ProgressRow& p = lease->progress;
+    const results::ProgressRow& p = lease->progress;
     r.has_progress = true;
     r.step = p.step;
     r.total_steps = p.total_steps;

@@ -47,7 +47,7 @@ std::optional<uint32_t> JobTable::Find(std::string_view key) const {
   return it->second;
 }
 
-void JobTable::Restore(uint32_t i, const StoredJob& row) {
+void JobTable::Restore(uint32_t i, const results::StoredJob& row) {
   Job& job = jobs_[i];
   job.id = row.id;
   job.state = row.state;
@@ -56,7 +56,7 @@ void JobTable::Restore(uint32_t i, const StoredJob& row) {
 }
 
 void JobTable::MarkImported(uint32_t i) {
-  jobs_[i].state = JobState::kDone;
+  jobs_[i].state = results::JobState::kDone;
   ++imported_;
 }
 
@@ -65,18 +65,20 @@ void JobTable::FinishBuilding(Actions* out) {
     Job& job = jobs_[i];
     job.waiting_inputs = 0;
     for (uint32_t in : job.inputs) {
-      if (jobs_[in].state != JobState::kDone) ++job.waiting_inputs;
-      if (jobs_[in].state == JobState::kFailed && job.state == JobState::kPending) {
+      if (jobs_[in].state != results::JobState::kDone) ++job.waiting_inputs;
+      if (jobs_[in].state == results::JobState::kFailed &&
+          job.state == results::JobState::kPending) {
         Block(i, in, out);
-        job.state = JobState::kFailed;  // counts are built below
+        job.state = results::JobState::kFailed;  // counts are built below
       }
     }
-    if (job.state == JobState::kPending && job.waiting_inputs == 0) ready_.push_back(i);
+    if (job.state == results::JobState::kPending && job.waiting_inputs == 0) ready_.push_back(i);
   }
   for (const auto& job : jobs_) Count(job, +1);
   if (adaptive_) {
     for (uint32_t i = 0; i < jobs_.size(); ++i) {
-      if (jobs_[i].state == JobState::kDone || jobs_[i].state == JobState::kFailed) {
+      if (jobs_[i].state == results::JobState::kDone ||
+          jobs_[i].state == results::JobState::kFailed) {
         adaptive_->Ended(i);
       }
     }
@@ -87,7 +89,8 @@ void JobTable::FinishBuilding(Actions* out) {
 }
 
 bool JobTable::HasReady() {
-  while (!ready_.empty() && jobs_[ready_.front()].state != JobState::kPending) ready_.pop_front();
+  while (!ready_.empty() && jobs_[ready_.front()].state != results::JobState::kPending)
+    ready_.pop_front();
   return !ready_.empty();
 }
 
@@ -99,13 +102,13 @@ uint32_t JobTable::PopReady() {
 
 int JobTable::Start(uint32_t i) {
   const int attempt = ++jobs_[i].attempts;
-  SetState(i, JobState::kRunning);
+  SetState(i, results::JobState::kRunning);
   return attempt;
 }
 
 void JobTable::Complete(uint32_t i, double wall_s) {
   Job& job = jobs_[i];
-  SetState(i, JobState::kDone);
+  SetState(i, results::JobState::kDone);
   // Calibrate the stage's estimates by what its jobs took; re-rank at 1, 2, 4, 8, ... jobs.
   StageCost& c = stage_cost_[job.stage];
   c.measured_s += wall_s;
@@ -113,16 +116,16 @@ void JobTable::Complete(uint32_t i, double wall_s) {
   ++c.n;
   if ((c.n & (c.n - 1)) == 0) UpdatePriorities();
   for (uint32_t d : job.dependents) {
-    if (--jobs_[d].waiting_inputs == 0 && jobs_[d].state == JobState::kPending) {
+    if (--jobs_[d].waiting_inputs == 0 && jobs_[d].state == results::JobState::kPending) {
       ready_.push_back(d);
     }
   }
 }
 
-void JobTable::FailAttempt(uint32_t i, const Attempt& attempt, AttemptEnd end,
+void JobTable::FailAttempt(uint32_t i, const results::Attempt& attempt, results::AttemptEnd end,
                            const std::string& error, bool deterministic, Actions* out) {
   Job& job = jobs_[i];
-  const bool counted = end == AttemptEnd::kFailed || end == AttemptEnd::kLost;
+  const bool counted = end == results::AttemptEnd::kFailed || end == results::AttemptEnd::kLost;
   if (counted) ++job.failures;
   const bool final = deterministic || job.failures >= max_attempts_;
   const std::string message =
@@ -131,13 +134,13 @@ void JobTable::FailAttempt(uint32_t i, const Attempt& attempt, AttemptEnd end,
           : error;
   out->writes.push_back(EndAttemptWrite{job.id, job.key, attempt, end, message, final});
   if (!final) {
-    SetState(i, JobState::kPending);
+    SetState(i, results::JobState::kPending);
     ready_.push_front(i);
     return;
   }
   VABS_LOG(Warning) << "job " << job.key.substr(0, 12) << " (" << stage_names_[job.stage]
                     << ") failed: " << message;
-  SetState(i, JobState::kFailed);
+  SetState(i, results::JobState::kFailed);
   BlockDependents(i, out);
 }
 
@@ -147,9 +150,9 @@ void JobTable::BlockDependents(uint32_t failed, Actions* out) {
     const uint32_t f = stack.back();
     stack.pop_back();
     for (uint32_t d : jobs_[f].dependents) {
-      if (jobs_[d].state != JobState::kPending) continue;
+      if (jobs_[d].state != results::JobState::kPending) continue;
       Block(d, f, out);
-      SetState(d, JobState::kFailed);
+      SetState(d, results::JobState::kFailed);
       stack.push_back(d);
     }
   }
@@ -161,7 +164,8 @@ void JobTable::Block(uint32_t i, uint32_t input, Actions* out) {
                                         stage_names_[jobs_[input].stage] + ") failed"});
 }
 
-uint32_t JobTable::AddGrown(const proto::JobSpec& spec, const StoredJob& row, double cost_s) {
+uint32_t JobTable::AddGrown(const proto::JobSpec& spec, const results::StoredJob& row,
+                            double cost_s) {
   const uint32_t i = static_cast<uint32_t>(jobs_.size());
   Job job;
   job.id = row.id;
@@ -179,14 +183,15 @@ uint32_t JobTable::AddGrown(const proto::JobSpec& spec, const StoredJob& row, do
       if (jobs_[j].key != input) continue;
       job.inputs.push_back(j);
       jobs_[j].dependents.push_back(i);
-      if (jobs_[j].state != JobState::kDone) ++job.waiting_inputs;
+      if (jobs_[j].state != results::JobState::kDone) ++job.waiting_inputs;
       break;
     }
   }
   jobs_.push_back(std::move(job));
   Count(jobs_[i], +1);
-  if (adaptive_) adaptive_->Track(i, spec.labels(), jobs_[i].state == JobState::kDone);
-  if (jobs_[i].state == JobState::kPending && jobs_[i].waiting_inputs == 0) ready_.push_back(i);
+  if (adaptive_) adaptive_->Track(i, spec.labels(), jobs_[i].state == results::JobState::kDone);
+  if (jobs_[i].state == results::JobState::kPending && jobs_[i].waiting_inputs == 0)
+    ready_.push_back(i);
   return i;
 }
 
@@ -206,26 +211,27 @@ void JobTable::UpdatePriorities() {
       cost, [this](size_t i) -> const std::vector<uint32_t>& { return jobs_[i].dependents; }));
 }
 
-void JobTable::SetState(uint32_t i, JobState state) {
+void JobTable::SetState(uint32_t i, results::JobState state) {
   Count(jobs_[i], -1);
   jobs_[i].state = state;
   Count(jobs_[i], +1);
-  if (adaptive_ && (state == JobState::kDone || state == JobState::kFailed)) adaptive_->Ended(i);
+  if (adaptive_ && (state == results::JobState::kDone || state == results::JobState::kFailed))
+    adaptive_->Ended(i);
 }
 
 void JobTable::Count(const Job& job, int delta) {
   for (StateCounts* c : {&counts_, &stage_counts_[job.stage]}) {
     switch (job.state) {
-      case JobState::kPending:
+      case results::JobState::kPending:
         c->pending += delta;
         break;
-      case JobState::kRunning:
+      case results::JobState::kRunning:
         c->running += delta;
         break;
-      case JobState::kDone:
+      case results::JobState::kDone:
         c->done += delta;
         break;
-      case JobState::kFailed:
+      case results::JobState::kFailed:
         c->failed += delta;
         break;
     }

@@ -13,7 +13,7 @@
 #include "coordinator/actions.h"
 #include "coordinator/coordinator.h"
 #include "coordinator/scheduler.h"
-#include "coordinator/state_store.h"
+#include "results/state_store.h"
 #include "shared/proto/job.pb.h"
 
 namespace vabs::coordinator {
@@ -32,7 +32,7 @@ struct Job {
   int attempts = 0;
   int failures = 0;
   int waiting_inputs = 0;
-  JobState state = JobState::kPending;
+  results::JobState state = results::JobState::kPending;
   uint8_t stage = 0;
 };
 
@@ -52,7 +52,7 @@ class JobTable {
   // The index of `key` while building (std::nullopt: not in the plan).
   std::optional<uint32_t> Find(std::string_view key) const;
   // The state of a job's row from the file (jobs.id, state, attempts, failures).
-  void Restore(uint32_t i, const StoredJob& row);
+  void Restore(uint32_t i, const results::StoredJob& row);
   // A job found done in the artifact store before the study starts.
   void MarkImported(uint32_t i);
   // Ends building: settles readiness (one pass, plan order is topological), blocks the
@@ -73,11 +73,11 @@ class JobTable {
   // Ends an unsuccessful attempt: requeued (front of the queue) or, once the job has failed
   // max_attempts times or failed deterministically, failed along with its dependents.
   // Writes the attempt's end (and the blocked dependents) into `out`.
-  void FailAttempt(uint32_t i, const Attempt& attempt, AttemptEnd end, const std::string& error,
-                   bool deterministic, Actions* out);
-  // A job the adaptive seeds added (its row from StateStore::AddJobs): inputs are found by
+  void FailAttempt(uint32_t i, const results::Attempt& attempt, results::AttemptEnd end,
+                   const std::string& error, bool deterministic, Actions* out);
+  // A job the adaptive seeds added (its row from results::StateStore::AddJobs): inputs are found by
   // key among the jobs already in the table. Call UpdatePriorities after a batch of them.
-  uint32_t AddGrown(const proto::JobSpec& spec, const StoredJob& row, double cost_s);
+  uint32_t AddGrown(const proto::JobSpec& spec, const results::StoredJob& row, double cost_s);
   // Ranks the ready jobs by their longest remaining path to a sink, with each job's static
   // estimate scaled by what the finished jobs of its stage took.
   void UpdatePriorities();
@@ -99,7 +99,7 @@ class JobTable {
     int64_t n = 0;
   };
   uint8_t StageOf(const std::string& name);
-  void SetState(uint32_t i, JobState state);
+  void SetState(uint32_t i, results::JobState state);
   void Count(const Job& job, int delta);
   void BlockDependents(uint32_t failed, Actions* out);
   // Records job `i` failed because input `input` failed (the state is left to the caller).

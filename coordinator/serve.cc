@@ -21,6 +21,7 @@
 #include "coordinator/coordinator.h"
 #include "coordinator/study_plan.h"
 #include "coordinator/study_status.h"
+#include "results/study_status.h"
 #include "results/dashboard.h"
 #include "shared/log.h"
 #include "shared/textproto.h"
@@ -401,14 +402,14 @@ int ServeStudy(const ServeOptions& options) {
   if (options.json) {
     // The makespan against its lower bound, read back from the file like `vabs status`.
     summary["schedule"] = nullptr;
-    if (auto status = ReadStudyStatus(options.db_path); status.ok()) {
+    if (auto status = results::ReadStudyStatus(options.db_path); status.ok()) {
       for (const auto& study : (*status)["studies"]) {
         if (study["name"] == s.study) summary["schedule"] = study["schedule"];
       }
     }
     std::printf("%s\n", summary.dump().c_str());
   } else {
-    auto status = ReadStudyStatus(options.db_path);
+    auto status = results::ReadStudyStatus(options.db_path);
     if (status.ok()) std::printf("%s", FormatStudyStatus(*status).c_str());
     std::printf(
         "%lld jobs run in %.2f s (%.0f jobs/s), %lld imported from the artifact store; "

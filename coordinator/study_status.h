@@ -1,4 +1,5 @@
-// Where a study stands, read from its file (read-only): `vabs status`, the end-of-run summary.
+// Where a study stands, for people: `vabs status` and the end-of-run summary, from the status
+// results::ReadStudyStatus reads (results/study_status.h).
 #pragma once
 
 #include <nlohmann/json.hpp>
@@ -7,12 +8,6 @@
 #include "shared/status.h"
 
 namespace vabs::coordinator {
-
-// {"db", "studies": [{"name", "finished", "jobs": {"pending", "running", "done", "failed",
-// "total"}, "stages": {stage: {state: n}}, "failures": [{"key", "stage", "error"}...],
-// "running": [the running jobs with their latest committed progress, results/progress.h]}],
-// "workers": {state: n}, "protocol_events": {kind: n}}. NotFound if the file is missing.
-Result<nlohmann::json> ReadStudyStatus(const std::string& db_path);
 
 // The status as a table for people: one line per stage with its counts, then the running jobs.
 std::string FormatStudyStatus(const nlohmann::json& status);

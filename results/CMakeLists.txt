@@ -2,6 +2,10 @@
 add_library(vabs_results STATIC
   db.cc
   schema.cc
+  views.cc
+  state_store.cc
+  study_status.cc
+  study_queries.cc
   statistics.cc
   schedule.cc
   report.cc

@@ -4,6 +4,7 @@
 #include <sqlite3.h>
 
 #include "results/schema.h"
+#include "results/views.h"
 
 namespace vabs::results {
 namespace {
@@ -233,7 +234,7 @@ Status Migrate(Db& db) {
     }
     VABS_RETURN_IF_ERROR(db.Commit());
   }
-  return Status::Ok();
+  return SyncDerivedObjects(db);
 }
 
 }  // namespace vabs::results

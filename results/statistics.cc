@@ -143,22 +143,24 @@ Summary Summarize(const std::vector<double>& values) {
   return s;
 }
 
+const std::vector<TQuantile>& StudentT975Table() {
+  static const std::vector<TQuantile> kTable = {
+      {1, 12.7062}, {2, 4.3027},  {3, 3.1824},  {4, 2.7764},  {5, 2.5706},  {6, 2.4469},
+      {7, 2.3646},  {8, 2.3060},  {9, 2.2622},  {10, 2.2281}, {11, 2.2010}, {12, 2.1788},
+      {13, 2.1604}, {14, 2.1448}, {15, 2.1314}, {16, 2.1199}, {17, 2.1098}, {18, 2.1009},
+      {19, 2.0930}, {20, 2.0860}, {25, 2.0595}, {30, 2.0423}, {40, 2.0211}, {60, 2.0003},
+      {120, 1.9799}, {1000000, 1.9600}};
+  return kTable;
+}
+
 double StudentT975(int df) {
-  // Must match the t_quantiles rows of migration v2: a df between rows takes the row below.
-  static constexpr struct {
-    int df;
-    double t;
-  } kTable[] = {{1, 12.7062},     {2, 4.3027},  {3, 3.1824},  {4, 2.7764},  {5, 2.5706},
-                {6, 2.4469},      {7, 2.3646},  {8, 2.3060},  {9, 2.2622},  {10, 2.2281},
-                {11, 2.2010},     {12, 2.1788}, {13, 2.1604}, {14, 2.1448}, {15, 2.1314},
-                {16, 2.1199},     {17, 2.1098}, {18, 2.1009}, {19, 2.0930}, {20, 2.0860},
-                {25, 2.0595},     {30, 2.0423}, {40, 2.0211}, {60, 2.0003}, {120, 1.9799},
-                {1000000, 1.9600}};
+  // A df between rows takes the row below (a slightly wider, conservative interval).
   VABS_CHECK(df >= 1);
-  double t = kTable[0].t;
-  for (const auto& row : kTable) {
+  const auto& table = StudentT975Table();
+  double t = table[0].t975;
+  for (const auto& row : table) {
     if (row.df > df) break;
-    t = row.t;
+    t = row.t975;
   }
   return t;
 }

@@ -30,6 +30,14 @@ Summary Summarize(const std::vector<double>& values);
 // t(0.975, df) for df >= 1, the same table as the t_quantiles table of the study file.
 double StudentT975(int df);
 
+// The rows StudentT975 reads: t(0.975, df) at the tabulated df, ascending. The study file's
+// t_quantiles table holds the same rows (results/views.h), for the seed_stats view.
+struct TQuantile {
+  int df;
+  double t975;
+};
+const std::vector<TQuantile>& StudentT975Table();
+
 // t(q, df) for a real df > 0 and 0.5 < q < 1 (the inverse of Student's t CDF, through the
 // regularized incomplete beta function; accurate to ~1e-10). Welch's df is not an integer.
 double StudentTQuantile(double q, double df);

@@ -31,14 +31,14 @@ proto::JobSpec Spec(const std::string& key, const std::string& stage,
 class Harness {
  public:
   explicit Harness(std::vector<proto::JobSpec> plan, DispatcherOptions options = Options(),
-                   std::vector<StoredJob> rows = {})
+                   std::vector<results::StoredJob> rows = {})
       : plan_(std::move(plan)), d_(options, nullptr) {
     SetLogLevel(LogLevel::kError);  // the random test loses thousands of leases
     d_.jobs().Reserve(plan_.size());
     for (const auto& spec : plan_) d_.jobs().AddPlanned(spec, 1.0);
     if (rows.empty()) {
       for (size_t i = 0; i < plan_.size(); ++i) {
-        StoredJob row;
+        results::StoredJob row;
         row.id = static_cast<int64_t>(i + 1);
         row.key = plan_[i].key();
         rows.push_back(row);
@@ -215,7 +215,7 @@ TEST(Dispatcher, LeaseExpiryRequeuesTheJob) {
   const Actions a = h.Take();
   const auto ended = WritesOf<EndAttemptWrite>(a);
   ASSERT_EQ(ended.size(), 1u);
-  EXPECT_EQ(ended[0].end, AttemptEnd::kLost);
+  EXPECT_EQ(ended[0].end, results::AttemptEnd::kLost);
   EXPECT_FALSE(ended[0].final);
   EXPECT_EQ(ended[0].attempt.lease_token, assigned[0].lease_token);
   ASSERT_EQ(WritesOf<WorkerWrite>(a).size(), 1u);
@@ -243,7 +243,7 @@ TEST(Dispatcher, RetriesThenGivesUpAfterMaxAttemptsAndBlocksDependents) {
     const Actions a = h.Take();
     const auto ended = WritesOf<EndAttemptWrite>(a);
     ASSERT_EQ(ended.size(), 1u);
-    EXPECT_EQ(ended[0].end, AttemptEnd::kFailed);
+    EXPECT_EQ(ended[0].end, results::AttemptEnd::kFailed);
     EXPECT_EQ(ended[0].final, attempt == 3);
     if (attempt == 3) {
       EXPECT_EQ(ended[0].error, "boom (gave up after 3 failed attempts)");
@@ -281,7 +281,7 @@ TEST(Dispatcher, PreemptionsDoNotCountTowardMaxAttempts) {
     h.Release(assigned[0].identity, assigned[0].lease_token, /*leaving=*/true);
     const auto ended = WritesOf<EndAttemptWrite>(h.Take());
     ASSERT_EQ(ended.size(), 1u);
-    EXPECT_EQ(ended[0].end, AttemptEnd::kPreempted);
+    EXPECT_EQ(ended[0].end, results::AttemptEnd::kPreempted);
     EXPECT_FALSE(ended[0].final);
   }
   EXPECT_EQ(h.counts().pending, 1);
@@ -349,7 +349,7 @@ TEST(Dispatcher, QueuedJobIsHandedBackForAnIdleWorker) {
   a = h.Take();
   const auto ended = WritesOf<EndAttemptWrite>(a);
   ASSERT_EQ(ended.size(), 1u);
-  EXPECT_EQ(ended[0].end, AttemptEnd::kInterrupted);
+  EXPECT_EQ(ended[0].end, results::AttemptEnd::kInterrupted);
   EXPECT_EQ(ended[0].error, "moved to an idle worker before it started");
   const auto moved = h.Assign();
   ASSERT_EQ(moved.size(), 1u);
@@ -434,7 +434,7 @@ TEST(Dispatcher, JobPastItsTimeLimitIsRevokedAndFails) {
   EXPECT_EQ(CountSends(a, proto::Envelope::kRevoke), 1);
   const auto ended = WritesOf<EndAttemptWrite>(a);
   ASSERT_EQ(ended.size(), 1u);
-  EXPECT_EQ(ended[0].end, AttemptEnd::kFailed);
+  EXPECT_EQ(ended[0].end, results::AttemptEnd::kFailed);
   EXPECT_EQ(ended[0].error, "timed out after 10 s (retry.max_job_s of the study)");
   EXPECT_EQ(h.counts().pending, 1);
 }
@@ -457,12 +457,12 @@ TEST(Dispatcher, UnregisteredPeerIsAskedToRegister) {
   EXPECT_TRUE(h.Assign().empty());  // never a job before READY
 }
 
-StoredJob RunningRow(int64_t id, const std::string& key, const std::string& token,
-                     const std::string& worker) {
-  StoredJob row;
+results::StoredJob RunningRow(int64_t id, const std::string& key, const std::string& token,
+                              const std::string& worker) {
+  results::StoredJob row;
   row.id = id;
   row.key = key;
-  row.state = JobState::kRunning;
+  row.state = results::JobState::kRunning;
   row.attempts = 1;
   row.lease_token = token;
   row.worker = worker;
@@ -482,7 +482,7 @@ TEST(Dispatcher, RestoredLeaseIsClaimedByTheHeartbeatThatNamesIt) {
   auto ended = WritesOf<EndAttemptWrite>(a);
   ASSERT_EQ(ended.size(), 1u);
   EXPECT_EQ(ended[0].attempt.lease_token, "bbbbbbbbbbbbbbbb");
-  EXPECT_EQ(ended[0].end, AttemptEnd::kInterrupted);
+  EXPECT_EQ(ended[0].end, results::AttemptEnd::kInterrupted);
   EXPECT_EQ(h.d().leases().at("aaaaaaaaaaaaaaaa").identity, "conn-a");
   // Its result is the holder's.
   proto::Result msg;
@@ -505,7 +505,7 @@ TEST(Dispatcher, RestoredLeaseNotClaimedWithinTheGraceIsRequeued) {
   h.d().Expire(h.now);
   const auto ended = WritesOf<EndAttemptWrite>(h.Take());
   ASSERT_EQ(ended.size(), 1u);
-  EXPECT_EQ(ended[0].end, AttemptEnd::kInterrupted);
+  EXPECT_EQ(ended[0].end, results::AttemptEnd::kInterrupted);
   EXPECT_EQ(h.counts().pending, 1);
 }
 
@@ -515,7 +515,7 @@ TEST(Dispatcher, ImportedJobNeedsNoWorker) {
   d.jobs().Reserve(2);
   for (const auto& s : plan) d.jobs().AddPlanned(s, 1.0);
   for (int64_t id : {1, 2}) {
-    StoredJob row;
+    results::StoredJob row;
     row.id = id;
     row.key = plan[id - 1].key();
     d.Restore(row, Clock::time_point{});
@@ -541,7 +541,7 @@ TEST(Dispatcher, StopTellsHoldersAndInterruptsTheirJobs) {
   EXPECT_EQ(CountSends(a, proto::Envelope::kRevoke), 2);
   const auto ended = WritesOf<EndAttemptWrite>(a);
   ASSERT_EQ(ended.size(), 2u);
-  for (const auto& e : ended) EXPECT_EQ(e.end, AttemptEnd::kInterrupted);
+  for (const auto& e : ended) EXPECT_EQ(e.end, results::AttemptEnd::kInterrupted);
   EXPECT_EQ(h.counts().pending, 2);
   EXPECT_EQ(h.d().HeldLeases(), 0u);
 }
@@ -583,7 +583,7 @@ TEST(Dispatcher, ReadyFromARestartedWorkerLosesItsOldLeases) {
   const Actions a = h.Take();
   const auto ended = WritesOf<EndAttemptWrite>(a);
   ASSERT_EQ(ended.size(), 1u);
-  EXPECT_EQ(ended[0].end, AttemptEnd::kLost);
+  EXPECT_EQ(ended[0].end, results::AttemptEnd::kLost);
   EXPECT_EQ(h.d().workers().count("conn-a"), 0u);
   auto again = h.Assign();
   ASSERT_EQ(again.size(), 1u);
@@ -641,9 +641,9 @@ TEST(Dispatcher, PrefetchedJobStartsOnlyWhenItsWorkerRunsIt) {
 // not in the running list, not timed, and it starts when its worker names it as its running
 // job, not when the heartbeat claims it.
 TEST(Dispatcher, RestoredQueuedLeaseStartsWhenItsWorkerNamesIt) {
-  StoredJob ran = RunningRow(1, "job0", "aaaaaaaaaaaaaaaa", "w1");
+  results::StoredJob ran = RunningRow(1, "job0", "aaaaaaaaaaaaaaaa", "w1");
   ran.run_started_at = "2025-12-31T23:00:00.000Z";
-  const StoredJob queued = RunningRow(2, "job1", "bbbbbbbbbbbbbbbb", "w1");
+  const results::StoredJob queued = RunningRow(2, "job1", "bbbbbbbbbbbbbbbb", "w1");
   Harness h(Independent(2), Harness::Options(), {ran, queued});
   EXPECT_EQ(h.d().leases().at("aaaaaaaaaaaaaaaa").attempt.run_started_at,
             "2025-12-31T23:00:00.000Z");
@@ -693,7 +693,7 @@ TEST(Dispatcher, ReleaseFromAFreshConnectionFreesTheLeasesOfTheRegisteredOne) {
   const auto ended = WritesOf<EndAttemptWrite>(a);
   ASSERT_EQ(ended.size(), 2u);
   for (const auto& e : ended) {
-    EXPECT_EQ(e.end, AttemptEnd::kPreempted);
+    EXPECT_EQ(e.end, results::AttemptEnd::kPreempted);
     EXPECT_FALSE(e.final);
   }
   EXPECT_EQ(ended[0].attempt.lease_token, assigned[0].lease_token);
@@ -762,7 +762,7 @@ TEST(Dispatcher, RandomEventsKeepTheInvariants) {
       ASSERT_EQ(c.total(), 30);
       ASSERT_EQ(c.running, static_cast<int64_t>(h.d().leases().size()));
       for (const auto& [token, lease] : h.d().leases()) {
-        ASSERT_EQ(h.d().jobs().job(lease.job).state, JobState::kRunning);
+        ASSERT_EQ(h.d().jobs().job(lease.job).state, results::JobState::kRunning);
       }
     }
     // Well-behaved from here on: one worker finishes everything.

@@ -19,8 +19,9 @@ proto::JobSpec Spec(const std::string& key, const std::string& stage,
   return spec;
 }
 
-StoredJob Row(int64_t id, const std::string& key, JobState state = JobState::kPending) {
-  StoredJob row;
+results::StoredJob Row(int64_t id, const std::string& key,
+                       results::JobState state = results::JobState::kPending) {
+  results::StoredJob row;
   row.id = id;
   row.key = key;
   row.state = state;
@@ -28,7 +29,7 @@ StoredJob Row(int64_t id, const std::string& key, JobState state = JobState::kPe
 }
 
 // a -> b -> c, and d alone; costs 1, 1, 1 and 10.
-JobTable Chain(std::vector<StoredJob> rows = {}) {
+JobTable Chain(std::vector<results::StoredJob> rows = {}) {
   SetLogLevel(LogLevel::kError);
   JobTable t(/*max_attempts=*/2, nullptr);
   t.Reserve(4);
@@ -67,7 +68,8 @@ TEST(JobTable, OnlyJobsWhoseInputsAreDoneAreReadyLongestPathFirst) {
 }
 
 TEST(JobTable, ResumedFailureBlocksItsPendingDependents) {
-  JobTable t = Chain({Row(1, "a", JobState::kFailed), Row(2, "b"), Row(3, "c"), Row(4, "d")});
+  JobTable t =
+      Chain({Row(1, "a", results::JobState::kFailed), Row(2, "b"), Row(3, "c"), Row(4, "d")});
   Actions out;
   t.FinishBuilding(&out);
   ASSERT_EQ(out.writes.size(), 2u);
@@ -82,11 +84,13 @@ TEST(JobTable, RequeuedJobGoesFirstAndFailsAtMaxAttempts) {
   Actions out;
   t.FinishBuilding(&out);
   EXPECT_EQ(Drain(t), (std::vector<uint32_t>{3, 0}));
-  t.FailAttempt(0, Attempt{1, "w", "t1", "", ""}, AttemptEnd::kLost, "lost: x", false, &out);
+  t.FailAttempt(0, results::Attempt{1, "w", "t1", "", ""}, results::AttemptEnd::kLost, "lost: x",
+                false, &out);
   ASSERT_TRUE(t.HasReady());
   EXPECT_EQ(t.PopReady(), 0u);
   EXPECT_EQ(t.Start(0), 2);
-  t.FailAttempt(0, Attempt{2, "w", "t2", "", ""}, AttemptEnd::kFailed, "boom", false, &out);
+  t.FailAttempt(0, results::Attempt{2, "w", "t2", "", ""}, results::AttemptEnd::kFailed, "boom",
+                false, &out);
   ASSERT_EQ(out.writes.size(), 4u);  // two attempts, then b and c blocked behind a
   const auto& last = std::get<EndAttemptWrite>(out.writes[1]);
   EXPECT_TRUE(last.final);
@@ -123,7 +127,7 @@ TEST(JobTable, GrownJobsKeepTheirKindAndFindTheirInputs) {
   JobTable t = Chain();
   Actions out;
   t.FinishBuilding(&out);
-  StoredJob row = Row(5, "e");
+  results::StoredJob row = Row(5, "e");
   const uint32_t e = t.AddGrown(Spec("e", "eval", {"b"}, proto::EVALUATE), row, 1);
   t.UpdatePriorities();
   EXPECT_EQ(t.job(e).kind, proto::EVALUATE);  // the kind's own time limit applies

@@ -17,6 +17,7 @@
 
 #include "coordinator/coordinator.h"
 #include "coordinator/study_status.h"
+#include "results/study_status.h"
 #include "results/db.h"
 #include "shared/job_key.h"
 #include "shared/wire.h"
@@ -253,7 +254,7 @@ TEST(Progress, HolderUpdatesAreKeptAndBadOnesRefusedWhileTheStudyGoesOn) {
   }
   // `vabs status` reads it back from the file.
   {
-    auto status = ReadStudyStatus(options.db_path);
+    auto status = results::ReadStudyStatus(options.db_path);
     ASSERT_TRUE(status.ok()) << status.status().ToString();
     const auto& running = (*status)["studies"][0]["running"];
     ASSERT_EQ(running.size(), 2u) << running.dump();
@@ -324,7 +325,7 @@ TEST(Progress, HolderUpdatesAreKeptAndBadOnesRefusedWhileTheStudyGoesOn) {
   EXPECT_DOUBLE_EQ(last.samples_per_s, 120.0);
   EXPECT_EQ(ReadRow(options.db_path, key_b)->step, 2);
   created->reset();
-  auto status = ReadStudyStatus(options.db_path);
+  auto status = results::ReadStudyStatus(options.db_path);
   ASSERT_TRUE(status.ok());
   EXPECT_TRUE((*status)["studies"][0]["running"].empty());
   const auto& events = (*status)["protocol_events"];
@@ -379,7 +380,7 @@ TEST(Progress, StatusShowsAPrefetchedJobQueuedUntilItsWorkerStartsIt) {
   auto status_text = [&](const std::function<bool(const nlohmann::json&)>& ready) {
     std::string text;
     until([&] {
-      auto status = ReadStudyStatus(options.db_path);
+      auto status = results::ReadStudyStatus(options.db_path);
       if (!status.ok()) return false;
       const auto& running = (*status)["studies"][0]["running"];
       if (!ready(running)) return false;

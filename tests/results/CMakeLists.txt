@@ -13,7 +13,8 @@ add_executable(results_tests
   schedule_test.cc
   report_test.cc
   dashboard_test.cc
-  cost_table_test.cc)
+  cost_table_test.cc
+  state_store_test.cc)
 target_link_libraries(results_tests PRIVATE results_test_fixture vabs_results SQLite::SQLite3
                       $<IF:$<TARGET_EXISTS:httplib::httplib>,httplib::httplib,PkgConfig::HTTPLIB>
                       GTest::gtest_main)

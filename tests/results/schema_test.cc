@@ -11,6 +11,8 @@
 #include "results/db.h"
 #include "results/progress.h"
 #include "results/report.h"
+#include "results/statistics.h"
+#include "results/views.h"
 #include "study_fixture.h"
 
 namespace vabs::results {
@@ -135,6 +137,49 @@ TEST(Schema, UpgradesAVersion5FileToJobProgress) {
   ASSERT_EQ(again->size(), 1u);
   EXPECT_TRUE((*again)[0]["step"].is_null()) << again->dump();
   EXPECT_EQ((*again)[0]["started"], false) << "v7 knows it has not started";
+}
+
+int64_t SchemaCookie(Db& db) { return *db.QueryInt("PRAGMA schema_version"); }
+
+TEST(Schema, ViewsAndTheTTableAreKeptUpToDateAndWrittenOnlyWhenTheyDiffer) {
+  const std::string path = testing::MakeTempDir() + "/views.db";
+  int64_t cookie = 0;
+  {
+    auto db = Db::Open(path);
+    ASSERT_TRUE(db.ok()) << db.status().ToString();
+    ASSERT_TRUE(testing::WriteFixtureStudy(**db).ok());
+    cookie = SchemaCookie(**db);
+    EXPECT_EQ(*(*db)->QueryInt("SELECT count(*) FROM sqlite_master WHERE type = 'view'"),
+              static_cast<int64_t>(Views().size()));
+    EXPECT_EQ(*(*db)->QueryInt("SELECT count(*) FROM t_quantiles"),
+              static_cast<int64_t>(StudentT975Table().size()));
+  }
+  {
+    // An up-to-date file: opening it rewrites nothing.
+    auto db = Db::Open(path);
+    ASSERT_TRUE(db.ok()) << db.status().ToString();
+    EXPECT_EQ(SchemaCookie(**db), cookie);
+    // A file whose views and t rows an other build left: a stale view, a changed one, a
+    // missing one, a wrong t row.
+    ASSERT_TRUE((*db)->Exec("DROP VIEW seed_stats; CREATE VIEW seed_stats AS SELECT 1 AS x;"
+                            " DROP VIEW repetition_stats; CREATE VIEW old_view AS SELECT 2;"
+                            " UPDATE t_quantiles SET t975 = 9 WHERE df = 4;")
+                    .ok());
+  }
+  auto db = Db::Open(path);
+  ASSERT_TRUE(db.ok()) << db.status().ToString();
+  EXPECT_EQ(*(*db)->QueryInt("SELECT count(*) FROM sqlite_master WHERE name = 'old_view'"), 0);
+  for (const View& v : Views()) {
+    auto q = (*db)->Prepare("SELECT sql FROM sqlite_master WHERE type = 'view' AND name = ?1");
+    ASSERT_TRUE(q.ok());
+    q->Bind(1, v.name);
+    ASSERT_TRUE(*q->Step()) << v.name;
+    EXPECT_EQ(q->ColumnText(0), v.sql);
+  }
+  auto t4 = (*db)->Prepare("SELECT t975 FROM t_quantiles WHERE df = 4");
+  ASSERT_TRUE(t4.ok() && *t4->Step());
+  EXPECT_DOUBLE_EQ(t4->ColumnDouble(0), StudentT975(4));
+  EXPECT_EQ(*(*db)->QueryInt("SELECT count(*) FROM seed_stats WHERE variant = 'cilrs'"), 4);
 }
 
 TEST(Schema, RefusesANewerFile) {

@@ -1,5 +1,5 @@
 // SQLite state of the coordinator: prepared statements, one batch transaction at a time.
-#include "coordinator/state_store.h"
+#include "results/state_store.h"
 
 #include <fcntl.h>
 #include <sys/file.h>
@@ -15,9 +15,7 @@
 #include "shared/job_kinds.h"
 #include "shared/textproto.h"
 
-namespace vabs::coordinator {
-
-using results::Statement;
+namespace vabs::results {
 
 const char* JobStateName(JobState state) {
   switch (state) {
@@ -57,7 +55,7 @@ struct StateStore::Statements {
 
 namespace {
 
-Result<Statement> Prep(results::Db& db, const char* sql) { return db.Prepare(sql); }
+Result<Statement> Prep(Db& db, const char* sql) { return db.Prepare(sql); }
 
 // The columns of a job_attempts row that say which attempt it is and when it ran (all but
 // outcome ?7, error ?8 and wall_s ?11).
@@ -96,7 +94,7 @@ Result<std::unique_ptr<StateStore>> StateStore::Open(const std::string& db_path)
   if (::ftruncate(store->lock_fd_, 0) == 0) {
     (void)!::pwrite(store->lock_fd_, pid.data(), pid.size(), 0);
   }
-  VABS_ASSIGN_OR_RETURN(store->db_, results::Db::Open(db_path));
+  VABS_ASSIGN_OR_RETURN(store->db_, Db::Open(db_path));
   auto& db = *store->db_;
   // A bigger page cache saves re-reading index pages; rarer checkpoints batch their fsyncs.
   VABS_RETURN_IF_ERROR(db.Exec("PRAGMA cache_size=-32768; PRAGMA wal_autocheckpoint=4000;"));
@@ -157,9 +155,10 @@ Result<std::unique_ptr<StateStore>> StateStore::Open(const std::string& db_path)
             "INSERT OR REPLACE INTO training_curves(job_key, variant, training_seed, step, loss,"
             " val_loss, learning_rate) SELECT key, variant, coalesce(training_seed, 0), ?2, ?3,"
             " ?4, ?5 FROM jobs WHERE id=?1");
-  VABS_PREP(perception,
-            "INSERT OR REPLACE INTO perception_metrics(job_key, variant, training_seed, name, value)"
-            " SELECT key, variant, coalesce(training_seed, 0), ?2, ?3 FROM jobs WHERE id=?1");
+  VABS_PREP(
+      perception,
+      "INSERT OR REPLACE INTO perception_metrics(job_key, variant, training_seed, name, value)"
+      " SELECT key, variant, coalesce(training_seed, 0), ?2, ?3 FROM jobs WHERE id=?1");
   VABS_PREP(progress,
             "INSERT OR REPLACE INTO job_progress(job_id, job_key, attempt, worker, step,"
             " total_steps, loss, samples_per_s, eta_s, updated_at)"
@@ -405,23 +404,23 @@ Status StateStore::AllOrNothing(F write) {
 Status StateStore::MarkDone(int64_t id, const std::string& key, const Attempt& attempt,
                             const proto::JobResult& result) {
   return AllOrNothing([&]() -> Status {
-  VABS_RETURN_IF_ERROR(BindAttempt(st_->attempt, id, key, attempt, now_)
-                           .Bind(7, "done")
-                           .BindNull(8)
-                           .Bind(11, result.wall_s())
-                           .Run());
-  VABS_RETURN_IF_ERROR(st_->done.Bind(1, id).Bind(2, attempt.worker).Bind(3, now_).Run());
-  VABS_RETURN_IF_ERROR(st_->result.Bind(1, id)
-                           .Bind(2, result.digest())
-                           .Bind(3, result.applied_seed())
-                           .Bind(4, result.code_version())
-                           .Bind(5, attempt.number)
-                           .Bind(6, attempt.worker)
-                           .Bind(7, result.wall_s())
-                           .BindBlob(8, result.SerializeAsString())
-                           .Bind(9, key)
-                           .Run());
-  return WriteResultRows(id, key, result);
+    VABS_RETURN_IF_ERROR(BindAttempt(st_->attempt, id, key, attempt, now_)
+                             .Bind(7, "done")
+                             .BindNull(8)
+                             .Bind(11, result.wall_s())
+                             .Run());
+    VABS_RETURN_IF_ERROR(st_->done.Bind(1, id).Bind(2, attempt.worker).Bind(3, now_).Run());
+    VABS_RETURN_IF_ERROR(st_->result.Bind(1, id)
+                             .Bind(2, result.digest())
+                             .Bind(3, result.applied_seed())
+                             .Bind(4, result.code_version())
+                             .Bind(5, attempt.number)
+                             .Bind(6, attempt.worker)
+                             .Bind(7, result.wall_s())
+                             .BindBlob(8, result.SerializeAsString())
+                             .Bind(9, key)
+                             .Run());
+    return WriteResultRows(id, key, result);
   });
 }
 
@@ -496,18 +495,18 @@ Status StateStore::ImportDone(int64_t id, const std::string& key, const proto::J
   // one that finished, as if its RESULT had arrived.
   if (attempt != nullptr) return MarkDone(id, key, *attempt, result);
   return AllOrNothing([&]() -> Status {
-  VABS_RETURN_IF_ERROR(st_->imported.Bind(1, id).Bind(2, now_).Bind(3, result.wall_s()).Run());
-  VABS_RETURN_IF_ERROR(st_->result.Bind(1, id)
-                           .Bind(2, result.digest())
-                           .Bind(3, result.applied_seed())
-                           .Bind(4, result.code_version())
-                           .Bind(5, 0)
-                           .Bind(6, "artifact-store")
-                           .Bind(7, result.wall_s())
-                           .BindBlob(8, result.SerializeAsString())
-                           .Bind(9, key)
-                           .Run());
-  return WriteResultRows(id, key, result);
+    VABS_RETURN_IF_ERROR(st_->imported.Bind(1, id).Bind(2, now_).Bind(3, result.wall_s()).Run());
+    VABS_RETURN_IF_ERROR(st_->result.Bind(1, id)
+                             .Bind(2, result.digest())
+                             .Bind(3, result.applied_seed())
+                             .Bind(4, result.code_version())
+                             .Bind(5, 0)
+                             .Bind(6, "artifact-store")
+                             .Bind(7, result.wall_s())
+                             .BindBlob(8, result.SerializeAsString())
+                             .Bind(9, key)
+                             .Run());
+    return WriteResultRows(id, key, result);
   });
 }
 
@@ -550,7 +549,9 @@ Status StateStore::WriteProgress(int64_t id, const std::string& key, const Progr
 
 Status StateStore::FinishStudy(int64_t study_id) {
   VABS_RETURN_IF_ERROR(Begin());
-  VABS_ASSIGN_OR_RETURN(Statement q, db_->Prepare("UPDATE studies SET finished_at=?2 WHERE id=?1 AND finished_at IS NULL"));
+  VABS_ASSIGN_OR_RETURN(
+      Statement q,
+      db_->Prepare("UPDATE studies SET finished_at=?2 WHERE id=?1 AND finished_at IS NULL"));
   return q.Bind(1, study_id).Bind(2, now_).Run();
 }
 
@@ -568,10 +569,10 @@ Result<RetrySummary> StateStore::RetryFailed(
   RetrySummary summary;
   VABS_RETURN_IF_ERROR(Begin());
   {
-    VABS_ASSIGN_OR_RETURN(
-        Statement q, db_->Prepare(std::string(kChosen) +
-                                  " SELECT key, coalesce(error, '') LIKE 'blocked:%' FROM jobs"
-                                  " WHERE key IN chosen ORDER BY id"));
+    VABS_ASSIGN_OR_RETURN(Statement q,
+                          db_->Prepare(std::string(kChosen) +
+                                       " SELECT key, coalesce(error, '') LIKE 'blocked:%' FROM jobs"
+                                       " WHERE key IN chosen ORDER BY id"));
     q.Bind(1, stage).Bind(2, key_prefix);
     while (true) {
       VABS_ASSIGN_OR_RETURN(const bool row, q.Step());
@@ -589,11 +590,11 @@ Result<RetrySummary> StateStore::RetryFailed(
                             " in the file; `vabs status DB` lists the failed jobs");
   }
   {
-    VABS_ASSIGN_OR_RETURN(
-        Statement u, db_->Prepare(std::string(kChosen) +
-                                  " UPDATE jobs SET state='pending', failures=0, error=NULL,"
-                                  " lease_token=NULL, worker=NULL, finished_at=NULL"
-                                  " WHERE key IN chosen"));
+    VABS_ASSIGN_OR_RETURN(Statement u,
+                          db_->Prepare(std::string(kChosen) +
+                                       " UPDATE jobs SET state='pending', failures=0, error=NULL,"
+                                       " lease_token=NULL, worker=NULL, finished_at=NULL"
+                                       " WHERE key IN chosen"));
     VABS_RETURN_IF_ERROR(u.Bind(1, stage).Bind(2, key_prefix).Run());
   }
   // Upstream: done inputs whose output is gone, and theirs in turn.
@@ -632,4 +633,4 @@ Result<RetrySummary> StateStore::RetryFailed(
   return summary;
 }
 
-}  // namespace vabs::coordinator
+}  // namespace vabs::results

@@ -1,17 +1,16 @@
 // The coordinator's state store writes the rows a result carries into the study file's tables.
-#include "coordinator/state_store.h"
+#include "results/state_store.h"
 
+#include <gtest/gtest.h>
 #include <stdlib.h>
 
 #include <ctime>
 #include <filesystem>
 
-#include <gtest/gtest.h>
-
 #include "results/db.h"
 #include "shared/job_key.h"
 
-namespace vabs::coordinator {
+namespace vabs::results {
 namespace {
 
 class StateStoreTest : public ::testing::Test {
@@ -92,8 +91,7 @@ TEST_F(StateStoreTest, DoneResultWritesEpisodesCurvesPerceptionAndAnnotationCost
                              "training_seed=2 AND density='regular' AND town='Town02' AND "
                              "weather_split='test'"),
             4);
-  EXPECT_EQ(*(*db)->QueryInt("SELECT count(*) FROM episodes WHERE outcome='collision_vehicle'"),
-            1);
+  EXPECT_EQ(*(*db)->QueryInt("SELECT count(*) FROM episodes WHERE outcome='collision_vehicle'"), 1);
   EXPECT_EQ(*(*db)->QueryInt("SELECT CAST(round(success) AS INTEGER) FROM seed_rates"), 75);
   EXPECT_EQ(*(*db)->QueryInt("SELECT count(*) FROM training_curves WHERE training_seed=2"), 1);
   EXPECT_EQ(*(*db)->QueryInt("SELECT count(*) FROM perception_metrics WHERE name='miou'"), 1);
@@ -127,8 +125,9 @@ TEST_F(StateStoreTest, EveryAttemptKeepsItsWorkAndTheJobSumsThem) {
   // Attempt 1: handed out, queued, moved to another worker before it started.
   ASSERT_TRUE((*store)->MarkRunning(id, 1, "w0", "lease-1").ok());
   const Attempt queued{1, "w0", "lease-1", IsoSecondsAgo(40), ""};
-  ASSERT_TRUE((*store)->EndAttempt(id, job.key(), queued, AttemptEnd::kInterrupted,
-                                   "moved to an idle worker before it started", false)
+  ASSERT_TRUE((*store)
+                  ->EndAttempt(id, job.key(), queued, AttemptEnd::kInterrupted,
+                               "moved to an idle worker before it started", false)
                   .ok());
   // Attempt 2: ran 30 s, preempted.
   ASSERT_TRUE((*store)->MarkRunning(id, 2, "w1", "lease-2").ok());
@@ -137,8 +136,9 @@ TEST_F(StateStoreTest, EveryAttemptKeepsItsWorkAndTheJobSumsThem) {
   ASSERT_TRUE(rows.ok());
   const Attempt preempted{2, "w1", "lease-2", IsoSecondsAgo(31), (*rows)[0].run_started_at};
   EXPECT_FALSE(preempted.run_started_at.empty());
-  ASSERT_TRUE((*store)->EndAttempt(id, job.key(), preempted, AttemptEnd::kPreempted,
-                                   "preempted: SIGTERM", false)
+  ASSERT_TRUE((*store)
+                  ->EndAttempt(id, job.key(), preempted, AttemptEnd::kPreempted,
+                               "preempted: SIGTERM", false)
                   .ok());
   // Attempt 3: resumed, finished in 12.5 s (its worker's measure) during an outage; imported.
   ASSERT_TRUE((*store)->MarkRunning(id, 3, "w2", "lease-3").ok());
@@ -176,4 +176,4 @@ TEST_F(StateStoreTest, EveryAttemptKeepsItsWorkAndTheJobSumsThem) {
 }
 
 }  // namespace
-}  // namespace vabs::coordinator
+}  // namespace vabs::results

@@ -14,10 +14,8 @@
 #include "shared/status.h"
 
 namespace vabs::results {
-class Db;
-}
 
-namespace vabs::coordinator {
+class Db;
 
 enum class JobState : uint8_t { kPending = 0, kRunning = 1, kDone = 2, kFailed = 3 };
 const char* JobStateName(JobState state);
@@ -91,8 +89,7 @@ class StateStore {
   // Adds jobs to a registered study's DAG (adaptive seeds), inside the batch transaction;
   // returns their rows in `jobs` order (a key the file already has keeps its id and a done
   // state). Inputs must already be in the file.
-  Result<std::vector<StoredJob>> AddJobs(int64_t study_id,
-                                         const std::vector<proto::JobSpec>& jobs);
+  Result<std::vector<StoredJob>> AddJobs(int64_t study_id, const std::vector<proto::JobSpec>& jobs);
   // The rows of every job of the study.
   Result<std::vector<StoredJob>> LoadJobs(int64_t study_id);
   // The serialized JobSpec of a key.
@@ -150,7 +147,7 @@ class StateStore {
   // Call once per loop iteration: refreshes the timestamp written into rows.
   void Tick();
   const std::string& now() const { return now_; }
-  results::Db& db() { return *db_; }
+  Db& db() { return *db_; }
 
  private:
   StateStore() = default;
@@ -162,7 +159,7 @@ class StateStore {
   Status AllOrNothing(F write);
   Status WriteResultRows(int64_t id, const std::string& key, const proto::JobResult& result);
   struct Statements;
-  std::unique_ptr<results::Db> db_;
+  std::unique_ptr<Db> db_;
   std::unique_ptr<Statements> st_;
   int lock_fd_ = -1;
   bool in_transaction_ = false;
@@ -172,4 +169,4 @@ class StateStore {
 // "2026-12-12T13:45:01.123Z".
 std::string NowIso();
 
-}  // namespace vabs::coordinator
+}  // namespace vabs::results
