@@ -1,7 +1,13 @@
-// The dispatch benchmark. The coordinator runs as its own process (`vabs coordinator
-// --noop-jobs N`) so that its peak RSS is its own; workers are `vabs worker` processes, or
+// The dispatch benchmark. The coordinator runs as its own process (`vabs-coordinator
+// --noop-jobs N`, the executable without libtorch, beside this one; `vabs coordinator` where
+// it is missing) so that its peak RSS is its own; workers are `vabs worker` processes, or
 // --simulated-workers K DEALER sockets on one thread of this process that answer every
 // ASSIGN at once (to load the coordinator with many workers on two cores).
+//
+// The rate is the dispatch rate: jobs over the study's makespan, from the first job handed out
+// to the last result stored. The coordinator's whole run also holds the wait for the worker
+// processes to start (each loads libtorch: tenths of a second of CPU on two cores) and the
+// linger after the study; it is reported beside it (wall_jobs_per_s).
 #include "bench/bench_dispatch.h"
 
 #include <fcntl.h>
@@ -135,6 +141,15 @@ void RunSimulatedWorkers(const std::string& endpoint, int k) {
   }
 }
 
+// The lean coordinator executable beside this binary, or "vabs" (this binary) without it.
+std::string CoordinatorExecutable() {
+  std::error_code ec;
+  const auto self = std::filesystem::read_symlink("/proc/self/exe", ec);
+  if (ec) return "vabs";
+  const auto lean = self.parent_path() / "vabs-coordinator";
+  return std::filesystem::exists(lean, ec) ? lean.string() : "vabs";
+}
+
 }  // namespace
 
 int RunBenchDispatch(int argc, char** argv) {
@@ -179,11 +194,18 @@ int RunBenchDispatch(int argc, char** argv) {
   const std::string dir = tmpl;
   const std::string ep_file = dir + "/endpoint", out = dir + "/coordinator.json",
                     log = dir + "/coordinator.log";
-  const pid_t coordinator =
-      Spawn({"vabs", "coordinator", "--noop-jobs", std::to_string(jobs), "--db", dir + "/bench.db",
-             "--bind", "tcp://127.0.0.1:*", "--endpoint-file", ep_file, "--prefetch",
-             std::to_string(prefetch), "--linger", "0.5", "--json"},
-            out, log);
+  const std::string coordinator_exe = CoordinatorExecutable();
+  std::vector<std::string> coordinator_args = {coordinator_exe};
+  // `vabs coordinator ...`; vabs-coordinator is that command already.
+  if (coordinator_exe == "vabs") coordinator_args.push_back("coordinator");
+  for (const std::string& a :
+       {std::string("--noop-jobs"), std::to_string(jobs), std::string("--db"), dir + "/bench.db",
+        std::string("--bind"), std::string("tcp://127.0.0.1:*"), std::string("--endpoint-file"),
+        ep_file, std::string("--prefetch"), std::to_string(prefetch), std::string("--linger"),
+        std::string("0.5"), std::string("--json")}) {
+    coordinator_args.push_back(a);
+  }
+  const pid_t coordinator = Spawn(coordinator_args, out, log);
   std::string endpoint;
   while (endpoint.empty()) {
     if (::waitpid(coordinator, nullptr, WNOHANG) == coordinator) {
@@ -230,14 +252,23 @@ int RunBenchDispatch(int argc, char** argv) {
     else
       std::fprintf(stderr, "vabs bench dispatch: GNU parallel failed (is it installed?)\n");
   }
-  const double rate = c["run_jobs_per_s"].get<double>();
+  const double wall_rate = c["run_jobs_per_s"].get<double>();
+  const double makespan_s = c.contains("schedule") && c["schedule"].is_object()
+                                ? c["schedule"].value("makespan_s", 0.0)
+                                : 0.0;
+  const int64_t jobs_run = c.value("jobs_run", int64_t{0});
+  const double rate = makespan_s > 0 ? jobs_run / makespan_s : wall_rate;
   nlohmann::json result = {{"bench", "dispatch"},
                            {"jobs", jobs},
                            {"workers", simulated > 0 ? 0 : workers},
                            {"simulated_workers", simulated},
                            {"prefetch", prefetch},
                            {"jobs_per_s", rate},
+                           {"makespan_s", makespan_s},
+                           {"wall_jobs_per_s", wall_rate},
                            {"run_s", c["run_s"]},
+                           {"coordinator",
+                            coordinator_exe == "vabs" ? "vabs coordinator" : "vabs-coordinator"},
                            {"setup_s", c["setup_s"]},
                            {"peak_rss_mb", c["peak_rss_mb"]},
                            {"parallel_jobs", parallel_jobs},

@@ -7,6 +7,8 @@
 #include <sys/resource.h>
 
 #include <algorithm>
+#include <cstdlib>
+#include <fstream>
 #include <deque>
 #include <mutex>
 #include <random>
@@ -638,6 +640,14 @@ Snapshot Coordinator::snapshot() const {
 }
 
 double Coordinator::PeakRssMb() {
+  // The high-water mark of this process's own memory (VmHWM). Not getrusage's ru_maxrss:
+  // Linux carries that over from the parent through fork and exec, so a coordinator that a
+  // 160 MB process spawned would report at least 160 MB whatever it used itself.
+  std::ifstream status("/proc/self/status");
+  std::string line;
+  while (std::getline(status, line)) {
+    if (line.rfind("VmHWM:", 0) == 0) return std::atof(line.c_str() + 6) / 1024.0;  // kB
+  }
   struct rusage usage;
   getrusage(RUSAGE_SELF, &usage);
   return usage.ru_maxrss / 1024.0;  // KiB on Linux

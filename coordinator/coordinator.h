@@ -144,7 +144,7 @@ class Coordinator {
   Status Run();
   // Thread safe: the latest state (refreshed every tick).
   Snapshot snapshot() const;
-  // Peak resident memory of this process, MiB.
+  // Peak resident memory of this process (its own, not inherited from its parent), MiB.
   static double PeakRssMb();
 
  private:

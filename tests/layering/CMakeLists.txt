@@ -65,3 +65,7 @@ file(WRITE ${closure_file}
 add_test(NAME layering
          COMMAND ${CMAKE_COMMAND} -DCLOSURE=${closure_file}
                  -P ${CMAKE_CURRENT_SOURCE_DIR}/check_layering.cmake)
+# The built coordinator executable, as the loader sees it.
+add_test(NAME coordinator_binary_links_no_torch
+         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/check_coordinator_binary.sh
+                 $<TARGET_FILE:vabs-coordinator>)
