@@ -75,7 +75,13 @@ save_db() {
   log "saved the study file to $VABS_RUN_DIR/study.db"
 }
 
-"$VABS_BIN" coordinator "${args[@]}" &
+# vabs-coordinator (built beside vabs) is the same command without libtorch and OpenCV in the
+# process: about 150 MB less resident memory on the coordinator's node.
+coordinator=("$VABS_BIN" coordinator)
+if [ -x "$(dirname "$VABS_BIN")/vabs-coordinator" ]; then
+  coordinator=("$(dirname "$VABS_BIN")/vabs-coordinator")
+fi
+"${coordinator[@]}" "${args[@]}" &
 child=$!
 terminated=0
 on_term() {
