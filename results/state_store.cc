@@ -51,6 +51,8 @@ struct StateStore::Statements {
   Statement end_pending, end_failed;
   Statement blocked, imported, worker, event, spec;
   Statement episode, curve, perception, progress;
+  // The savepoint around a result's rows: prepared once, as every result takes one.
+  Statement savepoint, release, rollback_to;
 };
 
 namespace {
@@ -163,6 +165,9 @@ Result<std::unique_ptr<StateStore>> StateStore::Open(const std::string& db_path)
             "INSERT OR REPLACE INTO job_progress(job_id, job_key, attempt, worker, step,"
             " total_steps, loss, samples_per_s, eta_s, updated_at)"
             " VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10)");
+  VABS_PREP(savepoint, "SAVEPOINT result_rows");
+  VABS_PREP(release, "RELEASE result_rows");
+  VABS_PREP(rollback_to, "ROLLBACK TO result_rows");
 #undef VABS_PREP
   store->st_ = std::move(st);
   store->Tick();
@@ -390,15 +395,15 @@ Status StateStore::MarkRunning(int64_t id, int attempt, const std::string& worke
 template <typename F>
 Status StateStore::AllOrNothing(F write) {
   VABS_RETURN_IF_ERROR(Begin());
-  VABS_RETURN_IF_ERROR(db_->Exec("SAVEPOINT result_rows"));
+  VABS_RETURN_IF_ERROR(st_->savepoint.Run());
   Status s = write();
   if (!s.ok()) {
-    Status undo = db_->Exec("ROLLBACK TO result_rows");
-    if (undo.ok()) undo = db_->Exec("RELEASE result_rows");
+    Status undo = st_->rollback_to.Run();
+    if (undo.ok()) undo = st_->release.Run();
     VABS_RETURN_IF_ERROR(undo);
     return s;
   }
-  return db_->Exec("RELEASE result_rows");
+  return st_->release.Run();
 }
 
 Status StateStore::MarkDone(int64_t id, const std::string& key, const Attempt& attempt,
