@@ -165,6 +165,36 @@ double StudentT975(int df) {
   return t;
 }
 
+double BinomialVariance(double success_pct, double episodes) {
+  if (episodes < 2) return 0.0;
+  const double p = success_pct / 100.0;
+  return 1e4 * p * (1.0 - p) / (episodes - 1.0);
+}
+
+double VarianceOfMean(const std::vector<double>& variances) {
+  if (variances.empty()) return 0.0;
+  double sum = 0.0;
+  for (double v : variances) sum += v;
+  return sum / (static_cast<double>(variances.size()) * variances.size());
+}
+
+EvaluationNoise EvaluationNoiseOf(const std::vector<double>& success,
+                                  const std::vector<double>& episodes) {
+  VABS_CHECK(success.size() == episodes.size());
+  EvaluationNoise out;
+  if (success.empty()) return out;
+  for (size_t i = 0; i < success.size(); ++i) {
+    out.binomial_variance += BinomialVariance(success[i], episodes[i]);
+  }
+  out.binomial_variance /= static_cast<double>(success.size());
+  const Summary s = Summarize(success);
+  if (s.std) {
+    out.seed_variance = *s.std * *s.std;
+    if (*out.seed_variance > 0) out.share = out.binomial_variance / *out.seed_variance;
+  }
+  return out;
+}
+
 double StudentTQuantile(double q, double df) {
   VABS_CHECK(df > 0.0 && q > 0.5 && q < 1.0);
   // Bisection on the CDF: monotone, and 200 halvings of [0, 1e7] are far below 1e-10.

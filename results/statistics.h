@@ -1,5 +1,5 @@
 // Statistics across training seeds (paper Table II) and annotation cost (paper Table I).
-// The study file's views compute the same figures in plain SQL (results/schema.cc, v2); this
+// The study file's views compute the same figures in plain SQL (results/views.cc); this
 // is the reference implementation they are tested against, plus the SQL functions that plain
 // SQLite lacks, registered on vabs's own connections.
 #pragma once
@@ -37,6 +37,25 @@ struct TQuantile {
   double t975;
 };
 const std::vector<TQuantile>& StudentT975Table();
+
+// How much of a cell's spread across training seeds its evaluation alone would cause. Each
+// seed's success rate is a binomial proportion over its episodes: even a perfectly repeatable
+// training would spread the seeds by the binomial variance p (1 - p) / n. Per seed it is
+// estimated without bias as p (1 - p) / (n - 1), in points²; the cell's is their mean.
+struct EvaluationNoise {
+  double binomial_variance = 0.0;    // points², the mean over the seeds
+  std::optional<double> seed_variance;  // points², sample variance of the seeds' rates (n >= 2)
+  // binomial_variance / seed_variance (may exceed 1 by chance); empty without a seed variance.
+  std::optional<double> share;
+};
+// success: per seed, percent; episodes: per seed, the episodes behind it (> 1 each).
+EvaluationNoise EvaluationNoiseOf(const std::vector<double>& success,
+                                  const std::vector<double>& episodes);
+// The binomial variance of one seed's rate (points²), as above; 0 for fewer than 2 episodes.
+double BinomialVariance(double success_pct, double episodes);
+// The noise of a mean over cells (the paper's overall "O", the mean of the densities): the
+// variance of a mean of independent rates, sum of the cells' variances / cells².
+double VarianceOfMean(const std::vector<double>& variances);
 
 // t(q, df) for a real df > 0 and 0.5 < q < 1 (the inverse of Student's t CDF, through the
 // regularized incomplete beta function; accurate to ~1e-10). Welch's df is not an integer.

@@ -344,3 +344,33 @@ TEST(Compare, BootstrapIsSeededAndExactOnATinyCase) {
 
 }  // namespace
 }  // namespace vabs::results
+
+namespace vabs::results {
+namespace {
+
+TEST(EvaluationNoise, BinomialVarianceAgainstTheSeedSpread) {
+  // 50 episodes at 30 %: p (1 - p) / 49 = 0.21 / 49, in points² 42.86.
+  EXPECT_NEAR(BinomialVariance(30, 50), 42.857142857, 1e-6);
+  EXPECT_EQ(BinomialVariance(0, 50), 0.0);
+  EXPECT_EQ(BinomialVariance(100, 50), 0.0);
+  EXPECT_EQ(BinomialVariance(50, 1), 0.0);
+  // Seeds at 20 / 30 / 40 % over 50 episodes each: seed variance 100 points².
+  const EvaluationNoise n = EvaluationNoiseOf({20, 30, 40}, {50, 50, 50});
+  const double expected = (BinomialVariance(20, 50) + BinomialVariance(30, 50) +
+                           BinomialVariance(40, 50)) / 3;
+  EXPECT_NEAR(n.binomial_variance, expected, 1e-9);
+  ASSERT_TRUE(n.seed_variance && n.share);
+  EXPECT_NEAR(*n.seed_variance, 100.0, 1e-9);
+  EXPECT_NEAR(*n.share, expected / 100.0, 1e-12);
+  // Identical seeds: no seed variance, no share (not a division by zero).
+  const EvaluationNoise same = EvaluationNoiseOf({25, 25}, {16, 16});
+  EXPECT_GT(same.binomial_variance, 0.0);
+  EXPECT_FALSE(same.share);
+  // One seed: no variance across seeds.
+  EXPECT_FALSE(EvaluationNoiseOf({25}, {16}).seed_variance);
+  // The overall row of three densities: the mean's variance.
+  EXPECT_NEAR(VarianceOfMean({9, 18, 27}), 54.0 / 9.0, 1e-12);
+}
+
+}  // namespace
+}  // namespace vabs::results
