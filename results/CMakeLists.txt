@@ -5,6 +5,10 @@ add_library(vabs_results STATIC
   statistics.cc
   schedule.cc
   report.cc
+  report_tables.cc
+  report_comparison.cc
+  report_text.cc
+  report_html.cc
   dashboard.cc
   cost_table.cc
   progress.cc
