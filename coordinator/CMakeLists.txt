@@ -3,6 +3,7 @@
 add_library(vabs_coordinator STATIC
   commands.cc
   study_plan.cc
+  study_validate.cc
   cost_model.cc
   study_estimate.cc
   adaptive_seeds.cc
