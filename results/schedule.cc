@@ -17,12 +17,17 @@ struct JobTimes {
   std::vector<size_t> inputs;
 };
 
-Result<std::optional<ScheduleSummary>> ReadOne(Db& db, int64_t study_id, const std::string& name) {
-  ScheduleSummary s;
-  s.study = name;
+// The jobs of one study with their measured times, in the file's row order.
+struct StudyJobs {
   std::vector<JobTimes> jobs;
-  std::unordered_map<std::string, size_t> index;
-  std::optional<double> first_start, last_finish;
+  std::unordered_map<std::string, size_t> index;   // job key -> position in `jobs`
+  std::optional<double> first_start, last_finish;  // over the jobs that ran in this file
+};
+
+// Reads the study's jobs; those that ran here count into s->jobs_run and s->job_seconds.
+// Corruption on a job whose times do not parse.
+Result<StudyJobs> ReadJobTimes(Db& db, int64_t study_id, ScheduleSummary* s) {
+  StudyJobs out;
   VABS_ASSIGN_OR_RETURN(
       Statement q,
       db.Prepare("SELECT j.key, j.stage, j.state, coalesce(j.worker, ''),"
@@ -46,16 +51,20 @@ Result<std::optional<ScheduleSummary>> ReadOne(Db& db, int64_t study_id, const s
                                   q.ColumnText(5) + "\"");
       }
       job.wall_s = q.ColumnDouble(6);
-      first_start = std::min(first_start.value_or(*start), *start);
-      last_finish = std::max(last_finish.value_or(*finish), *finish);
-      ++s.jobs_run;
-      s.job_seconds += job.wall_s;
+      out.first_start = std::min(out.first_start.value_or(*start), *start);
+      out.last_finish = std::max(out.last_finish.value_or(*finish), *finish);
+      ++s->jobs_run;
+      s->job_seconds += job.wall_s;
     }
-    index.emplace(q.ColumnText(0), jobs.size());
-    jobs.push_back(std::move(job));
+    out.index.emplace(q.ColumnText(0), out.jobs.size());
+    out.jobs.push_back(std::move(job));
   }
-  if (s.jobs_run == 0) return std::optional<ScheduleSummary>();
-  // An earlier attempt (lost, preempted, failed) may have started before the last one.
+  return out;
+}
+
+// An earlier attempt (lost, preempted, failed) may have started before the last one: moves
+// `first_start` back to the study's first attempt.
+Status IncludeEarlierAttempts(Db& db, int64_t study_id, std::optional<double>* first_start) {
   VABS_ASSIGN_OR_RETURN(
       Statement attempts,
       db.Prepare("SELECT min(a.started_at) FROM job_attempts a JOIN jobs j ON j.id = a.job_id"
@@ -63,10 +72,15 @@ Result<std::optional<ScheduleSummary>> ReadOne(Db& db, int64_t study_id, const s
   attempts.Bind(1, study_id);
   VABS_ASSIGN_OR_RETURN(bool has_attempt, attempts.Step());
   if (has_attempt && !attempts.ColumnIsNull(0)) {
-    if (auto t = ParseIsoSeconds(attempts.ColumnText(0))) first_start = std::min(*first_start, *t);
+    if (auto t = ParseIsoSeconds(attempts.ColumnText(0))) {
+      *first_start = std::min(**first_start, *t);
+    }
   }
-  s.makespan_s = *last_finish - *first_start;
+  return Status::Ok();
+}
 
+// Fills each job's inputs from job_inputs (edges to jobs outside the study are left out).
+Status ReadInputs(Db& db, int64_t study_id, StudyJobs* study) {
   VABS_ASSIGN_OR_RETURN(Statement edges,
                         db.Prepare("SELECT i.job_key, i.input_key FROM job_inputs i JOIN "
                                    "study_jobs s ON s.job_key = i.job_key WHERE s.study_id = ?1"));
@@ -74,11 +88,20 @@ Result<std::optional<ScheduleSummary>> ReadOne(Db& db, int64_t study_id, const s
   while (true) {
     VABS_ASSIGN_OR_RETURN(bool row, edges.Step());
     if (!row) break;
-    auto job = index.find(edges.ColumnText(0)), input = index.find(edges.ColumnText(1));
-    if (job != index.end() && input != index.end()) {
-      jobs[job->second].inputs.push_back(input->second);
+    auto job = study->index.find(edges.ColumnText(0));
+    auto input = study->index.find(edges.ColumnText(1));
+    if (job != study->index.end() && input != study->index.end()) {
+      study->jobs[job->second].inputs.push_back(input->second);
     }
   }
+  return Status::Ok();
+}
+
+// The longest input-to-dependent chain by measured time, into s->critical_path_s and the
+// stages of its jobs that ran into s->critical_path. Corruption (naming `db_path` and the
+// study) if the edges have a cycle.
+Status FindCriticalPath(const std::vector<JobTimes>& jobs, const std::string& db_path,
+                        ScheduleSummary* s) {
   // Longest path by measured time, in topological order (Kahn): the file's row order need not
   // be one when jobs are shared with another study.
   std::vector<std::vector<size_t>> dependents(jobs.size());
@@ -105,18 +128,21 @@ Result<std::optional<ScheduleSummary>> ReadOne(Db& db, int64_t study_id, const s
     }
   }
   if (order.size() != jobs.size()) {
-    return Status::Corruption(db.path() + ": the job_inputs of study " + name +
+    return Status::Corruption(db_path + ": the job_inputs of study " + s->study +
                               " have a cycle; the file was not written by a vabs coordinator");
   }
   int64_t end = static_cast<int64_t>(std::max_element(path.begin(), path.end()) - path.begin());
-  s.critical_path_s = path[end];
+  s->critical_path_s = path[end];
   for (int64_t i = end; i >= 0; i = previous[i]) {
-    if (jobs[i].ran) s.critical_path.push_back(jobs[i].stage);
+    if (jobs[i].ran) s->critical_path.push_back(jobs[i].stage);
   }
-  std::reverse(s.critical_path.begin(), s.critical_path.end());
+  std::reverse(s->critical_path.begin(), s->critical_path.end());
+  return Status::Ok();
+}
 
-  // Worker threads: the most registered at one moment of the study (a replaced worker
-  // process does not add capacity).
+// Worker threads: the most registered at one moment between `first_start` and `last_finish`
+// (a replaced worker process does not add capacity); at least 1.
+Result<int> PeakWorkerThreads(Db& db, double first_start, double last_finish) {
   VABS_ASSIGN_OR_RETURN(Statement workers,
                         db.Prepare("SELECT coalesce(threads, 1), first_seen, last_seen FROM "
                                    "workers"));
@@ -126,7 +152,7 @@ Result<std::optional<ScheduleSummary>> ReadOne(Db& db, int64_t study_id, const s
     if (!row) break;
     const auto from = ParseIsoSeconds(workers.ColumnText(1));
     const auto to = ParseIsoSeconds(workers.ColumnText(2));
-    if (!from || !to || *to < *first_start || *from > *last_finish) continue;
+    if (!from || !to || *to < first_start || *from > last_finish) continue;
     const int threads = std::max<int>(1, static_cast<int>(workers.ColumnInt(0)));
     events.emplace_back(*from, threads);
     events.emplace_back(*to, -threads);
@@ -135,12 +161,26 @@ Result<std::optional<ScheduleSummary>> ReadOne(Db& db, int64_t study_id, const s
   std::sort(events.begin(), events.end(), [](const auto& a, const auto& b) {
     return a.first != b.first ? a.first < b.first : a.second < b.second;
   });
-  int threads = 0;
+  int threads = 0, peak = 0;
   for (const auto& [t, delta] : events) {
     threads += delta;
-    s.worker_threads = std::max(s.worker_threads, threads);
+    peak = std::max(peak, threads);
   }
-  s.worker_threads = std::max(1, s.worker_threads);
+  return std::max(1, peak);
+}
+
+// The schedule summary of one study; none if no job of it ran in this file.
+Result<std::optional<ScheduleSummary>> ReadOne(Db& db, int64_t study_id, const std::string& name) {
+  ScheduleSummary s;
+  s.study = name;
+  VABS_ASSIGN_OR_RETURN(StudyJobs study, ReadJobTimes(db, study_id, &s));
+  if (s.jobs_run == 0) return std::optional<ScheduleSummary>();
+  VABS_RETURN_IF_ERROR(IncludeEarlierAttempts(db, study_id, &study.first_start));
+  s.makespan_s = *study.last_finish - *study.first_start;
+  VABS_RETURN_IF_ERROR(ReadInputs(db, study_id, &study));
+  VABS_RETURN_IF_ERROR(FindCriticalPath(study.jobs, db.path(), &s));
+  VABS_ASSIGN_OR_RETURN(s.worker_threads,
+                        PeakWorkerThreads(db, *study.first_start, *study.last_finish));
   s.work_bound_s = s.job_seconds / s.worker_threads;
   s.lower_bound_s = std::max(s.work_bound_s, s.critical_path_s);
   s.ratio = s.lower_bound_s > 0 ? s.makespan_s / s.lower_bound_s : 0.0;
