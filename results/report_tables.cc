@@ -211,6 +211,9 @@ struct TableIICells {
   std::map<BlockKey, std::set<std::string>> densities;
   std::map<CellKey, std::set<int64_t>> failed;
   std::map<CellKey, std::map<int64_t, double>> per_seed;
+  // The binomial variance (points²) of each finished seed's rate: of its episodes in a
+  // density, of the mean of its densities overall.
+  std::map<CellKey, std::map<int64_t, double>> per_seed_noise;
   std::map<CellKey, const StatsRow*> stats;
 };
 
@@ -237,17 +240,50 @@ Status ReadPlannedCells(Db& db, TableIICells* cells) {
   return Status::Ok();
 }
 
-// The success rate of every finished seed of every cell.
+// The success rate of every finished seed of every cell, and its evaluation noise.
 Status ReadPerSeedRates(Db& db, TableIICells* cells) {
   VABS_ASSIGN_OR_RETURN(Statement st, db.Prepare("SELECT variant, town, weather_split, density, "
-                                                 "training_seed, success FROM seed_rates_all"));
+                                                 "training_seed, success, episodes FROM "
+                                                 "seed_rates_all"));
+  // (block, seed) -> the binomial variances of its densities, for the overall row.
+  std::map<std::pair<BlockKey, int64_t>, std::vector<double>> densities;
   while (true) {
     VABS_ASSIGN_OR_RETURN(bool row, st.Step());
     if (!row) break;
     BlockKey key{st.ColumnText(0), st.ColumnText(1), st.ColumnText(2)};
-    cells->per_seed[{key, st.ColumnText(3)}][st.ColumnInt(4)] = st.ColumnDouble(5);
+    const std::string density = st.ColumnText(3);
+    const int64_t seed = st.ColumnInt(4);
+    cells->per_seed[{key, density}][seed] = st.ColumnDouble(5);
+    if (density == "overall") continue;
+    const double noise = BinomialVariance(st.ColumnDouble(5), st.ColumnDouble(6));
+    cells->per_seed_noise[{key, density}][seed] = noise;
+    densities[{key, seed}].push_back(noise);
+  }
+  // seed_rates_all has an overall row only for a seed with every density of its block.
+  for (auto& [cell, rates] : cells->per_seed) {
+    if (cell.second != "overall") continue;
+    for (const auto& [seed, unused] : rates) {
+      cells->per_seed_noise[cell][seed] = VarianceOfMean(densities[{cell.first, seed}]);
+    }
   }
   return Status::Ok();
+}
+
+// The share of the cell's variance across seeds that its evaluation alone gives.
+EvaluationNoise CellNoise(const CellKey& cell, TableIICells& in) {
+  std::vector<double> success, variance;
+  for (const auto& [seed, rate] : in.per_seed[cell]) {
+    success.push_back(rate);
+    variance.push_back(in.per_seed_noise[cell][seed]);
+  }
+  return EvaluationNoiseOf(success, variance);
+}
+
+std::string NoiseCell(const EvaluationNoise& noise) {
+  if (!noise.share) return "-";
+  char buf[32];
+  std::snprintf(buf, sizeof(buf), "%.0f %%", 100.0 * *noise.share);
+  return buf;
 }
 
 // The blocks in study order of their variant, then by town and weather split.
@@ -292,7 +328,13 @@ void AddTableIIRow(const BlockKey& key, const std::string& density, TableIICells
     cells.push_back(OptFixed2(r.std));
     cells.push_back(OptFixed2(r.cv));
     cells.push_back(r.ci95 ? "±" + Fixed2(*r.ci95) : "-");
+    const EvaluationNoise noise = CellNoise(cell, in);
+    cells.push_back(NoiseCell(noise));
     cells.push_back(SeedsCell(r.seeds, r.planned, r.failed));
+    record.update({{"evaluation_noise",
+                    {{"binomial_variance", noise.binomial_variance},
+                     {"seed_variance", OptJson(noise.seed_variance)},
+                     {"share", OptJson(noise.share)}}}});
     record.update({{"mean", r.mean},
                    {"std", OptJson(r.std)},
                    {"cv", OptJson(r.cv)},
@@ -301,13 +343,14 @@ void AddTableIIRow(const BlockKey& key, const std::string& density, TableIICells
                    {"planned_seeds", r.planned},
                    {"failed_seeds", r.failed}});
   } else {
-    for (int i = 0; i < 4; ++i) cells.push_back("-");
+    for (int i = 0; i < 5; ++i) cells.push_back("-");
     const int n_failed = static_cast<int>(in.failed[cell].size());
     cells.push_back(SeedsCell(0, static_cast<int>(in.seeds[key].size()), n_failed));
     record.update({{"mean", nullptr},
                    {"std", nullptr},
                    {"cv", nullptr},
                    {"ci95", nullptr},
+                   {"evaluation_noise", nullptr},
                    {"seeds", 0},
                    {"planned_seeds", in.seeds[key].size()},
                    {"failed_seeds", n_failed}});
@@ -324,7 +367,9 @@ Table TableIIBlock(const BlockKey& key, TableIICells& in) {
             " - success rate (%) per training seed";
   t.headers = {"Task"};
   for (int64_t s : in.seeds[key]) t.headers.push_back("Seed " + std::to_string(s));
-  for (const char* h : {"Mean", "Std", "CV", "95% CI", "Seeds"}) t.headers.push_back(h);
+  for (const char* h : {"Mean", "Std", "CV", "95% CI", "Eval noise", "Seeds"}) {
+    t.headers.push_back(h);
+  }
   std::vector<std::string> rows(in.densities[key].begin(), in.densities[key].end());
   std::sort(rows.begin(), rows.end(),
             [](const auto& a, const auto& b) { return DensityOrder(a) < DensityOrder(b); });
@@ -333,7 +378,10 @@ Table TableIIBlock(const BlockKey& key, TableIICells& in) {
   t.note =
       "Std is the sample standard deviation (n - 1) across training seeds, CV = std / "
       "mean, 95% CI the half-width of the t interval of the mean; O is the mean of the "
-      "densities of each seed.";
+      "densities of each seed. Eval noise: the share of the variance across seeds that the "
+      "evaluation alone would give, the seeds' mean binomial variance p (1 - p) / (n - 1) "
+      "over their n episodes (O: that of a mean of the densities) against the seeds' variance; "
+      "near or above 100 % the seeds differ by no more than their evaluation can tell.";
   return t;
 }
 

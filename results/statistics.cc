@@ -179,14 +179,12 @@ double VarianceOfMean(const std::vector<double>& variances) {
 }
 
 EvaluationNoise EvaluationNoiseOf(const std::vector<double>& success,
-                                  const std::vector<double>& episodes) {
-  VABS_CHECK(success.size() == episodes.size());
+                                  const std::vector<double>& variances) {
+  VABS_CHECK(success.size() == variances.size());
   EvaluationNoise out;
   if (success.empty()) return out;
-  for (size_t i = 0; i < success.size(); ++i) {
-    out.binomial_variance += BinomialVariance(success[i], episodes[i]);
-  }
-  out.binomial_variance /= static_cast<double>(success.size());
+  for (double v : variances) out.binomial_variance += v;
+  out.binomial_variance /= static_cast<double>(variances.size());
   const Summary s = Summarize(success);
   if (s.std) {
     out.seed_variance = *s.std * *s.std;

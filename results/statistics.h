@@ -48,9 +48,10 @@ struct EvaluationNoise {
   // binomial_variance / seed_variance (may exceed 1 by chance); empty without a seed variance.
   std::optional<double> share;
 };
-// success: per seed, percent; episodes: per seed, the episodes behind it (> 1 each).
+// success: per seed, percent; variances: per seed, the binomial variance of that rate (points²,
+// BinomialVariance, or VarianceOfMean for a mean of cells).
 EvaluationNoise EvaluationNoiseOf(const std::vector<double>& success,
-                                  const std::vector<double>& episodes);
+                                  const std::vector<double>& variances);
 // The binomial variance of one seed's rate (points²), as above; 0 for fewer than 2 episodes.
 double BinomialVariance(double success_pct, double episodes);
 // The noise of a mean over cells (the paper's overall "O", the mean of the densities): the

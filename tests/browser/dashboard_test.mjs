@@ -100,7 +100,7 @@ try {
   // 1. In progress: CILRS has 3 of its 5 seeds, the others nothing yet.
   let cilrs = await tableII("cilrs");
   assert.ok(cilrs, "no Table II block for cilrs");
-  assert.deepEqual(cilrs.E, ["26", "44", "42", "-", "-", "37.33", "9.87", "0.26", "±24.51", "3/5 seeds"]);
+  assert.deepEqual(cilrs.E, ["26", "44", "42", "-", "-", "37.33", "9.87", "0.26", "±24.51", "48 %", "3/5 seeds"]);
   assert.equal((await tableII("hybrid")).E.at(-1), "0/5 seeds");
   const pending = Number(await page.textContent("#jobs-pending b"));
   assert.ok(pending > 0, "a study in progress shows pending jobs, got " + pending);
@@ -112,7 +112,7 @@ try {
   await page.waitForFunction(() => document.querySelector("#report").textContent.includes("41.20"),
                              null, { timeout: 15000 });
   cilrs = await tableII("cilrs");
-  assert.deepEqual(cilrs.E, ["26", "44", "42", "48", "46", "41.20", "8.79", "0.21", "±10.91", "5/5 seeds"]);
+  assert.deepEqual(cilrs.E, ["26", "44", "42", "48", "46", "41.20", "8.79", "0.21", "±10.91", "62 %", "5/5 seeds"]);
   assert.deepEqual(cilrs.D.slice(5, 8), ["5.60", "7.13", "1.27"]);
   const hybrid = await tableII("hybrid");
   assert.deepEqual(hybrid.E.slice(5, 8), ["81.20", "5.40", "0.07"]);

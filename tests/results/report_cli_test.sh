@@ -11,7 +11,7 @@ fail() { echo "FAIL: $*" >&2; exit 1; }
 
 "$fixture" "$tmp/study.db"
 "$vabs" report "$tmp/study.db" >"$tmp/report.md"
-grep -q '^| E    |     26 |     44 |     42 |     48 |     46 | 41.20 | 8.79 | 0.21 | ±10.91 | 5/5 seeds |$' "$tmp/report.md" \
+grep -q '^| E    |     26 |     44 |     42 |     48 |     46 | 41.20 | 8.79 | 0.21 | ±10.91 |       62 % | 5/5 seeds |$' "$tmp/report.md" \
   || fail "markdown Table II row for CILRS E"
 grep -q '2/3 seeds (1 failed)' "$tmp/report.md" || fail "missing seeds not reported"
 # (Output to files, not pipes: with pipefail an early-exiting grep -q would fail the pipe.)

@@ -44,36 +44,36 @@ Fine masks 300 s per image per class, boxes / coarse polygons 20 s (Zlateski et 
 
 ## Table II: cilrs - Town02, test weather - success rate (%) per training seed
 
-| Task | Seed 1 | Seed 2 | Seed 3 | Seed 4 | Seed 5 | Mean  | Std  | CV   | 95% CI | Seeds     |
-|------|--------|--------|--------|--------|--------|-------|------|------|--------|-----------|
-| E    |     26 |     44 |     42 |     48 |     46 | 41.20 | 8.79 | 0.21 | ±10.91 | 5/5 seeds |
-| R    |     24 |     26 |     30 |     32 |     40 | 30.40 | 6.23 | 0.20 |  ±7.73 | 5/5 seeds |
-| D    |      0 |      2 |      4 |      4 |     18 |  5.60 | 7.13 | 1.27 |  ±8.85 | 5/5 seeds |
-| O    |  16.67 |     24 |  25.33 |     28 |  34.67 | 25.73 | 6.53 | 0.25 |  ±8.10 | 5/5 seeds |
+| Task | Seed 1 | Seed 2 | Seed 3 | Seed 4 | Seed 5 | Mean  | Std  | CV   | 95% CI | Eval noise | Seeds     |
+|------|--------|--------|--------|--------|--------|-------|------|------|--------|------------|-----------|
+| E    |     26 |     44 |     42 |     48 |     46 | 41.20 | 8.79 | 0.21 | ±10.91 |       62 % | 5/5 seeds |
+| R    |     24 |     26 |     30 |     32 |     40 | 30.40 | 6.23 | 0.20 |  ±7.73 |      110 % | 5/5 seeds |
+| D    |      0 |      2 |      4 |      4 |     18 |  5.60 | 7.13 | 1.27 |  ±8.85 |       20 % | 5/5 seeds |
+| O    |  16.67 |     24 |  25.33 |     28 |  34.67 | 25.73 | 6.53 | 0.25 |  ±8.10 |       26 % | 5/5 seeds |
 
-Std is the sample standard deviation (n - 1) across training seeds, CV = std / mean, 95% CI the half-width of the t interval of the mean; O is the mean of the densities of each seed.
+Std is the sample standard deviation (n - 1) across training seeds, CV = std / mean, 95% CI the half-width of the t interval of the mean; O is the mean of the densities of each seed. Eval noise: the share of the variance across seeds that the evaluation alone would give, the seeds' mean binomial variance p (1 - p) / (n - 1) over their n episodes (O: that of a mean of the densities) against the seeds' variance; near or above 100 % the seeds differ by no more than their evaluation can tell.
 
 ## Table II: hybrid - Town02, test weather - success rate (%) per training seed
 
-| Task | Seed 1 | Seed 2 | Seed 3 | Seed 4 | Seed 5 | Mean  | Std  | CV   | 95% CI | Seeds     |
-|------|--------|--------|--------|--------|--------|-------|------|------|--------|-----------|
-| E    |     76 |     80 |     82 |     78 |     90 | 81.20 | 5.40 | 0.07 |  ±6.71 | 5/5 seeds |
-| R    |     64 |     68 |     72 |     72 |     72 | 69.60 | 3.58 | 0.05 |  ±4.44 | 5/5 seeds |
-| D    |     28 |     22 |     18 |     34 |     22 | 24.80 | 6.26 | 0.25 |  ±7.77 | 5/5 seeds |
-| O    |     56 |  56.67 |  57.33 |  61.33 |  61.33 | 58.53 | 2.60 | 0.04 |  ±3.23 | 5/5 seeds |
+| Task | Seed 1 | Seed 2 | Seed 3 | Seed 4 | Seed 5 | Mean  | Std  | CV   | 95% CI | Eval noise | Seeds     |
+|------|--------|--------|--------|--------|--------|-------|------|------|--------|------------|-----------|
+| E    |     76 |     80 |     82 |     78 |     90 | 81.20 | 5.40 | 0.07 |  ±6.71 |      105 % | 5/5 seeds |
+| R    |     64 |     68 |     72 |     72 |     72 | 69.60 | 3.58 | 0.05 |  ±4.44 |      336 % | 5/5 seeds |
+| D    |     28 |     22 |     18 |     34 |     22 | 24.80 | 6.26 | 0.25 |  ±7.77 |       95 % | 5/5 seeds |
+| O    |     56 |  56.67 |  57.33 |  61.33 |  61.33 | 58.53 | 2.60 | 0.04 |  ±3.23 |      183 % | 5/5 seeds |
 
-Std is the sample standard deviation (n - 1) across training seeds, CV = std / mean, 95% CI the half-width of the t interval of the mean; O is the mean of the densities of each seed.
+Std is the sample standard deviation (n - 1) across training seeds, CV = std / mean, 95% CI the half-width of the t interval of the mean; O is the mean of the densities of each seed. Eval noise: the share of the variance across seeds that the evaluation alone would give, the seeds' mean binomial variance p (1 - p) / (n - 1) over their n episodes (O: that of a mean of the densities) against the seeds' variance; near or above 100 % the seeds differ by no more than their evaluation can tell.
 
 ## Table II: std6 - Town02, test weather - success rate (%) per training seed
 
-| Task | Seed 1 | Seed 2 | Seed 3 | Mean  | Std  | CV   | 95% CI | Seeds                |
-|------|--------|--------|--------|-------|------|------|--------|----------------------|
-| E    |     90 |     80 | failed | 85.00 | 7.07 | 0.08 | ±63.53 | 2/3 seeds (1 failed) |
-| R    |     74 |     60 | failed | 67.00 | 9.90 | 0.15 | ±88.94 | 2/3 seeds (1 failed) |
-| D    |     30 |     20 | failed | 25.00 | 7.07 | 0.28 | ±63.53 | 2/3 seeds (1 failed) |
-| O    |  64.67 |  53.33 | -      | 59.00 | 8.01 | 0.14 | ±72.00 | 2/3 seeds (1 failed) |
+| Task | Seed 1 | Seed 2 | Seed 3 | Mean  | Std  | CV   | 95% CI | Eval noise | Seeds                |
+|------|--------|--------|--------|-------|------|------|--------|------------|----------------------|
+| E    |     90 |     80 | failed | 85.00 | 7.07 | 0.08 | ±63.53 |       39 % | 2/3 seeds (1 failed) |
+| R    |     74 |     60 | failed | 67.00 | 9.90 | 0.15 | ±88.94 |       32 % | 2/3 seeds (1 failed) |
+| D    |     30 |     20 | failed | 25.00 | 7.07 | 0.28 | ±63.53 |       47 % | 2/3 seeds (1 failed) |
+| O    |  64.67 |  53.33 | -      | 59.00 | 8.01 | 0.14 | ±72.00 |       13 % | 2/3 seeds (1 failed) |
 
-Std is the sample standard deviation (n - 1) across training seeds, CV = std / mean, 95% CI the half-width of the t interval of the mean; O is the mean of the densities of each seed.
+Std is the sample standard deviation (n - 1) across training seeds, CV = std / mean, 95% CI the half-width of the t interval of the mean; O is the mean of the densities of each seed. Eval noise: the share of the variance across seeds that the evaluation alone would give, the seeds' mean binomial variance p (1 - p) / (n - 1) over their n episodes (O: that of a mean of the densities) against the seeds' variance; near or above 100 % the seeds differ by no more than their evaluation can tell.
 
 ## Comparison: hybrid - cilrs, difference of mean success rate (points)
 

@@ -355,19 +355,21 @@ TEST(EvaluationNoise, BinomialVarianceAgainstTheSeedSpread) {
   EXPECT_EQ(BinomialVariance(100, 50), 0.0);
   EXPECT_EQ(BinomialVariance(50, 1), 0.0);
   // Seeds at 20 / 30 / 40 % over 50 episodes each: seed variance 100 points².
-  const EvaluationNoise n = EvaluationNoiseOf({20, 30, 40}, {50, 50, 50});
-  const double expected = (BinomialVariance(20, 50) + BinomialVariance(30, 50) +
-                           BinomialVariance(40, 50)) / 3;
+  const std::vector<double> v = {BinomialVariance(20, 50), BinomialVariance(30, 50),
+                                 BinomialVariance(40, 50)};
+  const EvaluationNoise n = EvaluationNoiseOf({20, 30, 40}, v);
+  const double expected = (v[0] + v[1] + v[2]) / 3;
   EXPECT_NEAR(n.binomial_variance, expected, 1e-9);
   ASSERT_TRUE(n.seed_variance && n.share);
   EXPECT_NEAR(*n.seed_variance, 100.0, 1e-9);
   EXPECT_NEAR(*n.share, expected / 100.0, 1e-12);
   // Identical seeds: no seed variance, no share (not a division by zero).
-  const EvaluationNoise same = EvaluationNoiseOf({25, 25}, {16, 16});
+  const EvaluationNoise same =
+      EvaluationNoiseOf({25, 25}, {BinomialVariance(25, 16), BinomialVariance(25, 16)});
   EXPECT_GT(same.binomial_variance, 0.0);
   EXPECT_FALSE(same.share);
   // One seed: no variance across seeds.
-  EXPECT_FALSE(EvaluationNoiseOf({25}, {16}).seed_variance);
+  EXPECT_FALSE(EvaluationNoiseOf({25}, {BinomialVariance(25, 16)}).seed_variance);
   // The overall row of three densities: the mean's variance.
   EXPECT_NEAR(VarianceOfMean({9, 18, 27}), 54.0 / 9.0, 1e-12);
 }
