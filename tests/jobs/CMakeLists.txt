@@ -22,3 +22,9 @@ gtest_discover_tests(jobs_data_tests DISCOVERY_TIMEOUT 30)
 add_executable(jobs_perception_tests perception_test.cc)
 target_link_libraries(jobs_perception_tests PRIVATE vabs_jobs vabs_sim GTest::gtest_main)
 gtest_discover_tests(jobs_perception_tests DISCOVERY_TIMEOUT 60)
+
+# The job kinds' outputs on a tiny fixed pipeline, pinned by hash (seconds).
+add_executable(jobs_golden_tests golden_test.cc)
+target_link_libraries(jobs_golden_tests PRIVATE vabs_jobs vabs_sim nlohmann_json::nlohmann_json
+  GTest::gtest_main)
+gtest_discover_tests(jobs_golden_tests DISCOVERY_TIMEOUT 30)

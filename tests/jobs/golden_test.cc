@@ -1,0 +1,211 @@
+// The job kinds' outputs, pinned: a tiny fixed pipeline (collect → abstract, collect perception
+// → train_perception → abstract, train_policy) on one compute thread, each output hashed. A
+// store reuses a result by its job key, and a key changes only with its kind's version, so a
+// change of a job's output that no version bump announces would mix old and new results in a
+// shared store. This test fails on any such change.
+#include <gtest/gtest.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <filesystem>
+#include <map>
+#include <nlohmann/json.hpp>
+#include <string>
+#include <vector>
+
+#include "jobs/job.h"
+#include "jobs/models/checkpoint.h"
+#include "shared/hash.h"
+#include "tests/jobs/dataset_fixture.h"
+
+namespace vabs::jobs {
+namespace {
+
+namespace fs = std::filesystem;
+
+// A result's figures that measure the machine, not the job.
+bool Timing(const std::string& metric) {
+  return metric == "train_s" || metric.ends_with("per_s");
+}
+
+// The job's deterministic result: its metrics (timings left out), perception figures and curve.
+void HashResult(const proto::JobResult& r, Sha256* h) {
+  for (const auto& m : r.metrics()) {
+    if (Timing(m.name())) continue;
+    h->Update(m.name());
+    h->UpdateDouble(m.value());
+  }
+  for (const auto& m : r.perception()) {
+    h->Update(m.name());
+    h->UpdateDouble(m.value());
+  }
+  for (const auto& p : r.curve()) {
+    h->UpdateU64(static_cast<uint64_t>(p.step()));
+    h->UpdateDouble(p.loss());
+    h->UpdateDouble(p.val_loss());
+    h->UpdateDouble(p.learning_rate());
+  }
+}
+
+// Every file under `dir`, by relative path; a model file without its training time.
+void HashFiles(const std::string& dir, Sha256* h) {
+  std::vector<std::string> files;
+  for (const auto& e : fs::recursive_directory_iterator(dir)) {
+    if (e.is_regular_file()) files.push_back(fs::relative(e.path(), dir).string());
+  }
+  std::sort(files.begin(), files.end());
+  for (const auto& f : files) {
+    h->Update(f);
+    std::string bytes = testing::ReadFile(dir + "/" + f);
+    if (f.ends_with(".ckpt")) {
+      auto ckpt = DecodeCheckpoint(bytes, f);
+      ASSERT_TRUE(ckpt.ok()) << ckpt.status().ToString();
+      auto config = nlohmann::json::parse(ckpt->config_json);
+      if (config.contains("training")) config["training"].erase("train_s");
+      bytes = ckpt->kind + config.dump() + ckpt->payload;
+    }
+    h->UpdateU64(bytes.size());
+    h->Update(bytes);
+  }
+}
+
+class JobGolden : public ::testing::Test {
+ protected:
+  static void SetUpTestSuite() { root_ = new testing::ScratchDir("golden"); }
+  static void TearDownTestSuite() { delete root_; }
+
+  // Runs `spec` into the scratch store on one thread; the hash of its outputs and result.
+  static std::string Run(const proto::JobSpec& spec) {
+    JobContext context;
+    context.store_root = root_->path();
+    context.output_dir = root_->path() + "/" + spec.key();
+    context.threads = 1;
+    fs::create_directories(context.output_dir);
+    auto r = RunJob(spec, context);
+    EXPECT_TRUE(r.ok()) << spec.key() << ": " << r.status().ToString();
+    if (!r.ok()) return "";
+    EXPECT_TRUE(r->ok()) << spec.key() << ": " << r->error();
+    Sha256 h;
+    HashResult(*r, &h);
+    HashFiles(context.output_dir, &h);
+    return h.HexDigest();
+  }
+
+  static testing::ScratchDir* root_;
+};
+testing::ScratchDir* JobGolden::root_ = nullptr;
+
+proto::JobSpec Collect(const std::string& key, bool perception, int frames) {
+  proto::JobSpec spec;
+  spec.set_kind(proto::COLLECT);
+  spec.set_key(key);
+  spec.set_seed(7);
+  auto* c = spec.mutable_collect();
+  c->set_town("Town01");
+  c->add_weathers(1);
+  c->add_weathers(3);
+  c->set_frames(frames);
+  c->set_perception(perception);
+  c->set_image_width(64);
+  c->set_image_height(32);
+  return spec;
+}
+
+proto::Variant Priv6() {
+  proto::Variant v;
+  v.set_name("priv6");
+  v.mutable_privileged()->set_classes(proto::SIX);
+  return v;
+}
+
+proto::Variant Standard6() {
+  proto::Variant v;
+  v.set_name("standard6");
+  v.mutable_standard()->set_classes(proto::SIX);
+  v.mutable_standard()->set_labelled_images(8);
+  return v;
+}
+
+proto::JobSpec Abstract(const std::string& key, const proto::Variant& v,
+                        const std::vector<std::string>& inputs) {
+  proto::JobSpec spec;
+  spec.set_kind(proto::ABSTRACT);
+  spec.set_key(key);
+  spec.set_seed(3);
+  *spec.mutable_abstract()->mutable_variant() = v;
+  for (const auto& i : inputs) spec.add_input_keys(i);
+  return spec;
+}
+
+TEST_F(JobGolden, ThePinnedJobOutputsAreUnchanged) {
+  struct Job {
+    const char* kind;  // its name in shared/job_kinds.cc
+    proto::JobSpec spec;
+    const char* pinned;
+  };
+  proto::JobSpec perception;
+  perception.set_kind(proto::TRAIN_PERCEPTION);
+  perception.set_key("train_perception");
+  perception.set_seed(5);
+  *perception.mutable_train_perception()->mutable_variant() = Standard6();
+  perception.mutable_train_perception()->mutable_perception()->set_iterations(2);
+  perception.mutable_train_perception()->mutable_perception()->set_batch(4);
+  perception.add_input_keys("collect_perception");
+
+  proto::JobSpec policy;
+  policy.set_kind(proto::TRAIN_POLICY);
+  policy.set_key("train_policy");
+  policy.set_seed(11);
+  *policy.mutable_train_policy()->mutable_variant() = Priv6();
+  policy.mutable_train_policy()->mutable_policy()->set_backbone("resnet_small");
+  policy.mutable_train_policy()->mutable_policy()->set_iterations(3);
+  policy.mutable_train_policy()->mutable_policy()->set_batch(30);
+  policy.mutable_train_policy()->mutable_policy()->set_learning_rate(1e-3);
+  policy.add_input_keys("abstract_priv6");
+
+  // RGB through the photometric augmentation, braking frames drawn more often.
+  proto::JobSpec rgb_policy = policy;
+  rgb_policy.set_key("train_policy_rgb");
+  rgb_policy.mutable_train_policy()->mutable_variant()->set_name("rgb");
+  rgb_policy.mutable_train_policy()->mutable_variant()->mutable_rgb();
+  rgb_policy.mutable_train_policy()->mutable_policy()->set_rgb_augment(true);
+  rgb_policy.mutable_train_policy()->mutable_policy()->set_brake_oversample(3.0);
+  rgb_policy.clear_input_keys();
+  rgb_policy.add_input_keys("collect_control");
+
+  proto::JobSpec hybrid = perception;
+  hybrid.set_key("train_perception_hybrid");
+  hybrid.mutable_train_perception()->mutable_variant()->set_name("hybrid");
+  hybrid.mutable_train_perception()->mutable_variant()->mutable_hybrid()->set_labelled_images(8);
+  hybrid.mutable_train_perception()->mutable_variant()->mutable_hybrid()->set_label_error_px(4);
+
+  const std::vector<Job> jobs = {
+      {"collect", Collect("collect_control", false, 60),
+       "3fcf022be73e7bc6a2a1d0da408f50d1b85d78c79c343d5aaeb92f3f14147b52"},
+      {"collect", Collect("collect_perception", true, 8),
+       "7f8dc6eeb0cb2ad0c2e05706acf866d18e43484e62034191db1e3124327ed24a"},
+      {"abstract", Abstract("abstract_priv6", Priv6(), {"collect_control"}),
+       "47d5851fa461484cba3a353ae8d2df5f8ec1fcdebebfc8594c5494f46011e079"},
+      {"train_perception", perception,
+       "69a5fdee6e6ff9a90cf0ba07679441410dba7846afeb09048ffa7e27efb1b2da"},
+      {"abstract", Abstract("abstract_standard6", Standard6(),
+                            {"collect_control", "train_perception"}),
+       "6bb2b0f1e1b831a420e257ea1d3bf622f350f376f8ecc72d65fe2fb94c343047"},
+      {"train_perception", hybrid,
+       "fc5edb51743cb91bcb4362770b31ef8dda202387aac57319d63b36a0c6b02f81"},
+      {"train_policy", policy,
+       "c08d100c46007a2fbec200e22c6d3846e09f39841fb66c614e012124bfc18a5e"},
+      {"train_policy", rgb_policy,
+       "a88bc039047f66cf945bd842ce4da52580c753d06714951456e8983b55c9f8b7"},
+  };
+  for (const Job& job : jobs) {
+    const std::string now = Run(job.spec);
+    EXPECT_EQ(now, job.pinned)
+        << job.spec.key() << ": behaviour changed: bump kind version " << job.kind
+        << " (shared/job_kinds.cc) and update the pinned hash of " << job.spec.key()
+        << " (tests/jobs/golden_test.cc) to " << now;
+  }
+}
+
+}  // namespace
+}  // namespace vabs::jobs
