@@ -13,6 +13,7 @@
 #include <chrono>
 #include <filesystem>
 #include <fstream>
+#include <memory>
 #include <nlohmann/json.hpp>
 
 #include "jobs/dataset/annotation.h"
@@ -35,6 +36,26 @@ using Clock = std::chrono::steady_clock;
 
 constexpr int kMicroBatch = 30;
 constexpr char kResumeKind[] = "cilrs-resume";
+constexpr int kDefaultBatch = 120;
+constexpr double kDefaultLearningRate = 2e-4;
+constexpr int64_t kPoolBytes = int64_t{3} << 30;  // resident training samples at most
+// Episodes with index % 10 == 9 are held out for validation (whole episodes: no near
+// duplicates of training frames).
+constexpr uint32_t kValidationEpisodeEvery = 10;
+constexpr int kRotateEvery = 200;           // iterations between two shard rotations
+constexpr int kMinEvalEvery = 25;           // iterations; else 20 points over the training
+constexpr int kCurvePoints = 20;
+constexpr int kValidationSamples = 600;
+constexpr int kEvalBatch = 60;              // samples a forward pass in validation
+constexpr int kPatience = 5;                // evaluations without improvement before LR × 0.1
+constexpr double kLearningRateDrop = 0.1;
+constexpr double kImprovement = 0.999;      // a validation loss below best × this improves
+constexpr int kReportEvery = 10;            // iterations between two progress reports
+constexpr auto kCheckpointInterval = std::chrono::seconds(60);
+constexpr uint64_t kDropoutSeedSalt = 0x5eed;
+// A lead frame: the ego moves with a vehicle this far ahead in its path.
+constexpr float kLeadMinGapM = 5.0f, kLeadMaxGapM = 20.0f;
+constexpr float kMovingMps = 0.5f;
 
 // The abstraction a variant's policy sees, and where its data comes from.
 Result<PolicyAbstraction> AbstractionOf(const proto::Variant& v, const std::string& data_dir) {
@@ -112,7 +133,7 @@ CilrsLossOptions LossOptions(const proto::PolicySpec& p) {
 
 // A frame where the expert brakes to slow down (not the brake held while standing, which the
 // collector thins out: drawing it more often would teach the policy to stay put).
-bool BrakingFrame(const Sample& s) { return s.brake > 0.0f && s.speed_mps >= 0.5f; }
+bool BrakingFrame(const Sample& s) { return s.brake > 0.0f && s.speed_mps >= kMovingMps; }
 
 // The braking frames of `pool` into `braking`, and the share of minibatch draws that come from
 // them so that each is drawn `oversample` times as often as any other frame: q with
@@ -152,8 +173,8 @@ double ValidationLoss(CilrsNet& net, const SamplePool& val, const PolicyAbstract
   std::vector<int64_t> idx(n);
   for (int64_t i = 0; i < n; ++i) idx[i] = i * val.size() / n;
   double total = 0;
-  for (int64_t from = 0; from < n; from += 60) {
-    const size_t m = static_cast<size_t>(std::min<int64_t>(60, n - from));
+  for (int64_t from = 0; from < n; from += kEvalBatch) {
+    const size_t m = static_cast<size_t>(std::min<int64_t>(kEvalBatch, n - from));
     const Batch b = MakeBatch(val, idx, static_cast<size_t>(from), m, a, w, h)
                         .To(net->parameters()[0].device());
     const auto out = net->forward(b.images, b.speed);
@@ -179,7 +200,8 @@ BrakeCheck CheckBraking(CilrsNet& net, const SamplePool& val, const PolicyAbstra
                         int h) {
   BrakeCheck c;
   auto lead = [](const Sample& s) {
-    return s.speed_mps >= 0.5f && s.lead_gap_m >= 5.0f && s.lead_gap_m < 20.0f;
+    return s.speed_mps >= kMovingMps && s.lead_gap_m >= kLeadMinGapM &&
+           s.lead_gap_m < kLeadMaxGapM;
   };
   std::vector<int64_t> idx;
   for (int64_t i = 0; i < val.size(); ++i) {
@@ -188,8 +210,8 @@ BrakeCheck CheckBraking(CilrsNet& net, const SamplePool& val, const PolicyAbstra
   if (idx.empty()) return c;
   torch::NoGradGuard no_grad;
   int64_t recalled = 0;
-  for (size_t from = 0; from < idx.size(); from += 60) {
-    const size_t m = std::min<size_t>(60, idx.size() - from);
+  for (size_t from = 0; from < idx.size(); from += kEvalBatch) {
+    const size_t m = std::min<size_t>(kEvalBatch, idx.size() - from);
     const Batch b = MakeBatch(val, idx, from, m, a, w, h);
     const auto out = net->forward(b.images, b.speed);
     const auto chosen = SelectBranch(out.controls, b.branch).contiguous();
@@ -242,6 +264,163 @@ nlohmann::json LoopStateJson(const LoopState& s, uint64_t seed, const std::strin
           {"curve", curve},      {"loss_sum", s.loss_sum}, {"loss_count", s.loss_count}};
 }
 
+// The loop state of a resumable checkpoint's document (LoopStateJson). Throws on a malformed
+// one (nlohmann's exceptions).
+void ParseLoopState(const nlohmann::json& j, LoopState* s) {
+  s->iteration = j.at("iteration");
+  s->lr = j.at("lr");
+  s->best_val = j.at("best_val");
+  s->bad_evals = j.at("bad_evals");
+  s->loss_sum = j.value("loss_sum", 0.0);
+  s->loss_count = j.value("loss_count", 0);
+  for (const auto& c : j.at("curve")) {
+    auto& pt = s->curve.emplace_back();
+    pt.set_step(c[0]);
+    pt.set_loss(c[1]);
+    pt.set_val_loss(c[2]);
+    pt.set_learning_rate(c[3]);
+  }
+}
+
+// The training data of a policy: what it sees and the split of the dataset into pools.
+struct PolicyData {
+  PolicyAbstraction abstraction;
+  std::unique_ptr<DatasetReader> reader;  // the pools read from it: it stays put
+  SamplePool train, val;
+  int width = 0, height = 0;
+};
+
+// The data of `variant` in `data_dir`, at least one `batch` of training samples. Every failure
+// is deterministic; its message is the job's error.
+Result<PolicyData> LoadPolicyData(const proto::Variant& variant, const std::string& data_dir,
+                                  uint64_t seed, int batch) {
+  PolicyData d;
+  auto abstraction_or = AbstractionOf(variant, data_dir);
+  if (!abstraction_or.ok()) return Status::Corruption(abstraction_or.status().ToString());
+  d.abstraction = *abstraction_or;
+  auto reader_or = DatasetReader::Open(data_dir);
+  if (!reader_or.ok()) return Status::Corruption(reader_or.status().ToString());
+  d.reader = std::make_unique<DatasetReader>(std::move(reader_or).value());
+  const DatasetFormat& format = d.reader->format();
+  if (d.abstraction.kind == "rgb" ? !format.has_rgb : !format.has_labels) {
+    return Status::Corruption(data_dir + ": the dataset lacks the images this policy needs");
+  }
+  d.width = format.width;
+  d.height = format.height;
+  auto pools_or = SamplePool::Load(*d.reader, kPoolBytes, seed, [](const Sample& s) {
+    return s.episode % kValidationEpisodeEvery != kValidationEpisodeEvery - 1;
+  });
+  if (!pools_or.ok()) return Status::Corruption(pools_or.status().ToString());
+  d.train = std::move(pools_or->first);
+  d.val = std::move(pools_or->second);
+  if (d.train.size() < batch) {
+    return Status::Corruption(data_dir + ": " + std::to_string(d.train.size()) +
+                              " training samples, fewer than one batch of " +
+                              std::to_string(batch));
+  }
+  return d;
+}
+
+// Where a preempted attempt keeps its checkpoint (outside the output folder, which a failed
+// attempt loses).
+std::string ResumeDir(const proto::JobSpec& spec, const JobContext& context) {
+  return context.store_root.empty() ? context.output_dir + "/.resume"
+                                    : context.store_root + "/.resume/" + spec.key();
+}
+
+// The net, the optimizer and the loop state where the attempt at `path` stopped; the state
+// as it starts (at `lr`) when there is none, or none of this job, or it is unusable.
+LoopState Resume(const std::string& path, const proto::JobSpec& spec, double lr, CilrsNet& net,
+                 torch::optim::Adam& optimizer) {
+  LoopState state;
+  state.lr = lr;
+  auto ckpt = ReadCheckpoint(path, kResumeKind);
+  if (!ckpt.ok()) return state;
+  try {
+    const auto j = nlohmann::json::parse(ckpt->config_json);
+    // The weights load only into a state of this job; a partial parse starts over below.
+    if (j.at("key") == spec.key() && j.at("seed") == spec.seed() &&
+        LoadModuleBytes(ckpt->payload, path, *net, &optimizer).ok()) {
+      ParseLoopState(j, &state);
+      SetLearningRate(optimizer, state.lr);
+    }
+  } catch (const std::exception&) {
+    state = LoopState{};  // unusable checkpoint: start over
+    state.lr = lr;
+  }
+  return state;
+}
+
+// The resumable checkpoint of `state` (the state after its iteration).
+Status SaveResume(const std::string& dir, const std::string& path, const LoopState& state,
+                  const proto::JobSpec& spec, CilrsNet& net, torch::optim::Adam& optimizer) {
+  std::error_code ec;
+  fs::create_directories(dir, ec);
+  return WriteCheckpoint(path, {kResumeKind, LoopStateJson(state, spec.seed(), spec.key()).dump(),
+                                SaveModuleBytes(*net, &optimizer)});
+}
+
+// One optimizer step's gradients: the minibatch `idx` through the net as micro-batches,
+// accumulated. Returns the minibatch's loss.
+double AccumulateGradients(CilrsNet& net, const PolicyData& data, const std::vector<int64_t>& idx,
+                           const std::vector<Photometric>& augments,
+                           const CilrsLossOptions& loss_options, const torch::Device& device) {
+  const int batch = static_cast<int>(idx.size());
+  double batch_loss = 0;
+  for (int from = 0; from < batch; from += kMicroBatch) {
+    const int n = std::min(kMicroBatch, batch - from);
+    const Batch b = MakeBatch(data.train, idx, from, n, data.abstraction, data.width,
+                              data.height, augments)
+                        .To(device);
+    const auto out = net->forward(b.images, b.speed);
+    const auto loss =
+        CilrsLoss(out, b.branch, b.controls, b.speed, loss_options) * (double(n) / batch);
+    loss.backward();
+    batch_loss += loss.item<double>();
+  }
+  return batch_loss;
+}
+
+// A curve point after `iteration` (the mean train loss since the last one, the validation
+// loss), and the learning rate dropped after `kPatience` points without improvement.
+void Evaluate(CilrsNet& net, const PolicyData& data, const CilrsLossOptions& loss_options,
+              int64_t iteration, torch::optim::Adam& optimizer, LoopState* state) {
+  const double val_loss =
+      ValidationLoss(net, data.val.size() > 0 ? data.val : data.train, data.abstraction,
+                     data.width, data.height, kValidationSamples, loss_options);
+  auto& pt = state->curve.emplace_back();
+  pt.set_step(iteration + 1);
+  pt.set_loss(state->loss_sum / std::max(1, state->loss_count));
+  pt.set_val_loss(val_loss);
+  pt.set_learning_rate(state->lr);
+  state->loss_sum = 0;
+  state->loss_count = 0;
+  if (val_loss < state->best_val * kImprovement) {
+    state->best_val = val_loss;
+    state->bad_evals = 0;
+  } else if (++state->bad_evals >= kPatience) {
+    state->lr *= kLearningRateDrop;
+    state->bad_evals = 0;
+    SetLearningRate(optimizer, state->lr);
+  }
+}
+
+void AddMetric(proto::JobResult* r, const char* name, double v) {
+  auto* m = r->add_metrics();
+  m->set_name(name);
+  m->set_value(v);
+}
+
+void AddBrakeMetrics(const BrakeCheck& brakes, proto::JobResult* r) {
+  AddMetric(r, "val_lead_frames", static_cast<double>(brakes.lead_frames));
+  AddMetric(r, "val_lead_expert_brakes", brakes.lead_expert_brakes);
+  AddMetric(r, "val_lead_policy_brakes", brakes.lead_policy_brakes);
+  AddMetric(r, "val_lead_expert_throttle", brakes.lead_expert_throttle);
+  AddMetric(r, "val_lead_policy_throttle", brakes.lead_policy_throttle);
+  AddMetric(r, "val_braking_frames", static_cast<double>(brakes.braking_frames));
+  AddMetric(r, "val_brake_recall", brakes.brake_recall);
+}
+
 }  // namespace
 
 Result<proto::JobResult> RunTrainPolicy(const proto::JobSpec& spec, const JobContext& context) {
@@ -250,8 +429,9 @@ Result<proto::JobResult> RunTrainPolicy(const proto::JobSpec& spec, const JobCon
   const auto& variant = p.variant();
   const uint64_t seed = spec.seed();
   const int iterations = p.policy().iterations();
-  const int batch = p.policy().batch() > 0 ? p.policy().batch() : 120;
-  double lr = p.policy().learning_rate() > 0 ? p.policy().learning_rate() : 2e-4;
+  const int batch = p.policy().batch() > 0 ? p.policy().batch() : kDefaultBatch;
+  const double lr =
+      p.policy().learning_rate() > 0 ? p.policy().learning_rate() : kDefaultLearningRate;
   if (iterations <= 0) return Deterministic(result, "train_policy: iterations must be > 0");
   UseTorchThreads(context.threads);
 
@@ -259,35 +439,16 @@ Result<proto::JobResult> RunTrainPolicy(const proto::JobSpec& spec, const JobCon
   const std::string file = variant.has_rgb() ? "control/index.json" : "abstraction/index.json";
   VABS_ASSIGN_OR_RETURN(const std::string input_dir, InputWithFile(spec, context, file));
   const std::string data_dir = input_dir + "/" + fs::path(file).parent_path().string();
-  auto abstraction_or = AbstractionOf(variant, data_dir);
-  if (!abstraction_or.ok()) return Deterministic(result, abstraction_or.status().ToString());
-  const PolicyAbstraction abstraction = *abstraction_or;
-  auto reader_or = DatasetReader::Open(data_dir);
-  if (!reader_or.ok()) return Deterministic(result, reader_or.status().ToString());
-  const DatasetReader reader = std::move(reader_or).value();
-  if (abstraction.kind == "rgb" ? !reader.format().has_rgb : !reader.format().has_labels) {
-    return Deterministic(result, data_dir + ": the dataset lacks the images this policy needs");
-  }
-  const int width = reader.format().width, height = reader.format().height;
-
-  // Episodes with index % 10 == 9 are held out for validation (whole episodes: no near
-  // duplicates of training frames).
-  auto pools_or = SamplePool::Load(reader, /*max_bytes=*/int64_t{3} << 30, seed,
-                                   [](const Sample& s) { return s.episode % 10 != 9; });
-  if (!pools_or.ok()) return Deterministic(result, pools_or.status().ToString());
-  SamplePool& train = pools_or->first;
-  const SamplePool& val = pools_or->second;
-  if (train.size() < batch) {
-    return Deterministic(result, data_dir + ": " + std::to_string(train.size()) +
-                                     " training samples, fewer than one batch of " +
-                                     std::to_string(batch));
-  }
+  auto data_or = LoadPolicyData(variant, data_dir, seed, batch);
+  if (!data_or.ok()) return Deterministic(result, data_or.status().message());
+  PolicyData& data = *data_or;
+  const PolicyAbstraction& abstraction = data.abstraction;
 
   PolicyConfig config;
   config.net.backbone = p.policy().backbone().empty() ? "resnet_small" : p.policy().backbone();
   config.net.in_channels = abstraction.channels();
-  config.net.width = width;
-  config.net.height = height;
+  config.net.width = data.width;
+  config.net.height = data.height;
   config.abstraction = abstraction;
   if (Status s = CheckCilrsConfig(config.net); !s.ok()) return Deterministic(result, s.ToString());
 
@@ -303,137 +464,74 @@ Result<proto::JobResult> RunTrainPolicy(const proto::JobSpec& spec, const JobCon
   torch::optim::Adam optimizer(net->parameters(), torch::optim::AdamOptions(lr));
 
   // Resume a preempted attempt from its last checkpoint.
-  const std::string resume_dir = context.store_root.empty()
-                                     ? context.output_dir + "/.resume"
-                                     : context.store_root + "/.resume/" + spec.key();
+  const std::string resume_dir = ResumeDir(spec, context);
   const std::string resume_path = resume_dir + "/policy.ckpt";
-  LoopState state;
-  state.lr = lr;
-  if (auto ckpt = ReadCheckpoint(resume_path, kResumeKind); ckpt.ok()) {
-    try {
-      const auto j = nlohmann::json::parse(ckpt->config_json);
-      if (j.at("key") == spec.key() && j.at("seed") == seed &&
-          LoadModuleBytes(ckpt->payload, resume_path, *net, &optimizer).ok()) {
-        state.iteration = j.at("iteration");
-        state.lr = j.at("lr");
-        state.best_val = j.at("best_val");
-        state.bad_evals = j.at("bad_evals");
-        state.loss_sum = j.value("loss_sum", 0.0);
-        state.loss_count = j.value("loss_count", 0);
-        for (const auto& c : j.at("curve")) {
-          auto& pt = state.curve.emplace_back();
-          pt.set_step(c[0]);
-          pt.set_loss(c[1]);
-          pt.set_val_loss(c[2]);
-          pt.set_learning_rate(c[3]);
-        }
-        SetLearningRate(optimizer, state.lr);
-      }
-    } catch (const std::exception&) {
-      state = LoopState{};  // unusable checkpoint: start over
-      state.lr = lr;
-    }
-  }
+  LoopState state = Resume(resume_path, spec, lr, net, optimizer);
   const int64_t resumed_from = state.iteration;
   if (resumed_from > 0) {
     VABS_LOG(Info) << "train_policy " << spec.key().substr(0, 12) << ": resuming at iteration "
                    << resumed_from << " of " << iterations << " from " << resume_path;
   }
 
-  const int eval_every = std::max(25, iterations / 20);
-  const int patience = 5;  // evaluations without improvement before LR × 0.1
+  const int eval_every = std::max(kMinEvalEvery, iterations / kCurvePoints);
   const auto start = Clock::now();
   auto last_checkpoint = start;
-  double& loss_sum = state.loss_sum;
-  int& loss_count = state.loss_count;
-  // The resumable checkpoint of `state` (the state after its iteration): a failed write fails
-  // the job naming the file, not silently (a full disk would fail the final write anyway).
-  auto save_resume = [&]() -> Status {
-    std::error_code ec;
-    fs::create_directories(resume_dir, ec);
-    return WriteCheckpoint(resume_path, {kResumeKind, LoopStateJson(state, seed, spec.key()).dump(),
-                                         SaveModuleBytes(*net, &optimizer)});
-  };
   std::vector<int64_t> idx(batch);
   const double brake_oversample = p.policy().brake_oversample();
   std::vector<int64_t> braking;
-  double brake_share = BrakingDraws(train, brake_oversample, &braking);
+  double brake_share = BrakingDraws(data.train, brake_oversample, &braking);
   const CilrsLossOptions loss_options = LossOptions(p.policy());
   const bool augment_rgb = p.policy().rgb_augment() && abstraction.kind == "rgb";
   std::vector<Photometric> augments(augment_rgb ? batch : 0);
   for (; state.iteration < iterations; ++state.iteration) {
     if (context.IsCancelled()) {
-      // Preempted: keep the work done so far for the next attempt.
-      const Status saved = save_resume();
+      // Preempted: keep the work done so far for the next attempt. A failed write says so in
+      // the status, not silently (a full disk would fail the final write anyway).
+      const Status saved = SaveResume(resume_dir, resume_path, state, spec, net, optimizer);
       return Status::Cancelled(
           "train_policy cancelled at iteration " + std::to_string(state.iteration) +
           (saved.ok() ? "" : "; its checkpoint was not kept: " + saved.message()));
     }
     const int64_t it = state.iteration;
-    // A dataset larger than the memory budget streams: every 200 iterations the oldest
-    // resident shard makes room for the next one.
-    if (it > 0 && it % 200 == 0 && !train.complete()) {
-      if (Status s = train.Rotate(); !s.ok()) return Deterministic(result, s.ToString());
-      brake_share = BrakingDraws(train, brake_oversample, &braking);
+    // A dataset larger than the memory budget streams: every kRotateEvery iterations the
+    // oldest resident shard makes room for the next one.
+    if (it > 0 && it % kRotateEvery == 0 && !data.train.complete()) {
+      if (Status s = data.train.Rotate(); !s.ok()) return Deterministic(result, s.ToString());
+      brake_share = BrakingDraws(data.train, brake_oversample, &braking);
     }
     Rng rng(DeriveSeed(seed, static_cast<uint64_t>(it)));
-    DrawMinibatch(train, braking, brake_share, rng, &idx);
+    DrawMinibatch(data.train, braking, brake_share, rng, &idx);
     if (augment_rgb) {
       // Drawn after the minibatch, from the same stream: without augmentation nothing changes.
       for (auto& a : augments) a = DrawPhotometric(rng);
     }
-    torch::manual_seed(DeriveSeed(seed ^ 0x5eed, static_cast<uint64_t>(it)));  // dropout masks
+    torch::manual_seed(DeriveSeed(seed ^ kDropoutSeedSalt, static_cast<uint64_t>(it)));
 
     optimizer.zero_grad();
-    double batch_loss = 0;
-    for (int from = 0; from < batch; from += kMicroBatch) {
-      const int n = std::min(kMicroBatch, batch - from);
-      const Batch b =
-          MakeBatch(train, idx, from, n, abstraction, width, height, augments).To(device);
-      const auto out = net->forward(b.images, b.speed);
-      const auto loss =
-          CilrsLoss(out, b.branch, b.controls, b.speed, loss_options) * (double(n) / batch);
-      loss.backward();
-      batch_loss += loss.item<double>();
-    }
+    const double batch_loss =
+        AccumulateGradients(net, data, idx, augments, loss_options, device);
     if (!std::isfinite(batch_loss)) {
       return Deterministic(result, "train_policy diverged: the loss is " +
                                        std::to_string(batch_loss) + " at iteration " +
                                        std::to_string(it) + " (lower policy.learning_rate)");
     }
     optimizer.step();
-    loss_sum += batch_loss;
-    ++loss_count;
+    state.loss_sum += batch_loss;
+    ++state.loss_count;
 
     const bool last = it + 1 == iterations;
     if ((it + 1) % eval_every == 0 || last) {
-      const double val_loss = ValidationLoss(net, val.size() > 0 ? val : train, abstraction,
-                                             width, height, 600, loss_options);
-      auto& pt = state.curve.emplace_back();
-      pt.set_step(it + 1);
-      pt.set_loss(loss_sum / std::max(1, loss_count));
-      pt.set_val_loss(val_loss);
-      pt.set_learning_rate(state.lr);
-      loss_sum = 0;
-      loss_count = 0;
-      if (val_loss < state.best_val * 0.999) {
-        state.best_val = val_loss;
-        state.bad_evals = 0;
-      } else if (++state.bad_evals >= patience) {
-        state.lr *= 0.1;
-        state.bad_evals = 0;
-        SetLearningRate(optimizer, state.lr);
-      }
+      Evaluate(net, data, loss_options, it, optimizer, &state);
     }
     const double elapsed = std::chrono::duration<double>(Clock::now() - start).count();
-    if ((it + 1) % 10 == 0 || last) {
+    if ((it + 1) % kReportEvery == 0 || last) {
       const double per_it = elapsed / double(it + 1 - resumed_from);
       context.Report({it + 1, iterations, batch_loss, per_it * double(iterations - it - 1),
                       double(batch) / std::max(per_it, 1e-9)});
     }
-    if (Clock::now() - last_checkpoint > std::chrono::seconds(60) && !last) {
+    if (Clock::now() - last_checkpoint > kCheckpointInterval && !last) {
       ++state.iteration;  // the checkpoint holds the state after this iteration
-      const Status saved = save_resume();
+      const Status saved = SaveResume(resume_dir, resume_path, state, spec, net, optimizer);
       --state.iteration;
       if (!saved.ok()) return Deterministic(result, "train_policy checkpoint: " + saved.message());
       last_checkpoint = Clock::now();
@@ -447,12 +545,12 @@ Result<proto::JobResult> RunTrainPolicy(const proto::JobSpec& spec, const JobCon
                      {"batch", batch},
                      {"micro_batch", kMicroBatch},
                      {"final_lr", state.lr},
-                     {"train_samples", train.size()},
-                     {"val_samples", val.size()},
+                     {"train_samples", data.train.size()},
+                     {"val_samples", data.val.size()},
                      {"threads", context.threads}};
   net->eval();
   net->to(torch::kCPU);  // model files hold CPU tensors: evaluation runs anywhere
-  const BrakeCheck brakes = CheckBraking(net, val, abstraction, width, height);
+  const BrakeCheck brakes = CheckBraking(net, data.val, abstraction, data.width, data.height);
   VABS_RETURN_IF_ERROR(WriteCheckpoint(context.output_dir + "/policy.ckpt",
                                        {kPolicyModelKind, PolicyConfigJson(config),
                                         SaveModuleBytes(*net)}));
@@ -460,24 +558,14 @@ Result<proto::JobResult> RunTrainPolicy(const proto::JobSpec& spec, const JobCon
   fs::remove_all(resume_dir, ec);
 
   for (const auto& pt : state.curve) *result.add_curve() = pt;
-  auto metric = [&](const char* n, double v) {
-    auto* m = result.add_metrics();
-    m->set_name(n);
-    m->set_value(v);
-  };
   const auto& final_point = state.curve.back();
-  metric("train_loss", final_point.loss());
-  metric("val_loss", final_point.val_loss());
-  metric("samples_per_s", double(iterations - resumed_from) * batch / std::max(1e-9, train_s));
-  metric("resumed_from", static_cast<double>(resumed_from));
-  metric("gflop_per_sample_forward", net->ForwardFlops() / 1e9);
-  metric("val_lead_frames", static_cast<double>(brakes.lead_frames));
-  metric("val_lead_expert_brakes", brakes.lead_expert_brakes);
-  metric("val_lead_policy_brakes", brakes.lead_policy_brakes);
-  metric("val_lead_expert_throttle", brakes.lead_expert_throttle);
-  metric("val_lead_policy_throttle", brakes.lead_policy_throttle);
-  metric("val_braking_frames", static_cast<double>(brakes.braking_frames));
-  metric("val_brake_recall", brakes.brake_recall);
+  AddMetric(&result, "train_loss", final_point.loss());
+  AddMetric(&result, "val_loss", final_point.val_loss());
+  AddMetric(&result, "samples_per_s",
+            double(iterations - resumed_from) * batch / std::max(1e-9, train_s));
+  AddMetric(&result, "resumed_from", static_cast<double>(resumed_from));
+  AddMetric(&result, "gflop_per_sample_forward", net->ForwardFlops() / 1e9);
+  AddBrakeMetrics(brakes, &result);
   result.set_ok(true);
   return result;
 }
