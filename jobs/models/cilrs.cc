@@ -2,43 +2,12 @@
 
 #include <algorithm>
 
+#include "jobs/models/basic_block.h"
+
 namespace vabs::jobs {
 namespace {
 
 namespace nn = torch::nn;
-
-// A ResNet basic block: two 3×3 convs with BatchNorm, a 1×1 projection when the shape changes.
-class BasicBlockImpl : public nn::Module {
- public:
-  BasicBlockImpl(int in, int out, int stride)
-      : conv1_(nn::Conv2dOptions(in, out, 3).stride(stride).padding(1).bias(false)),
-        bn1_(out),
-        conv2_(nn::Conv2dOptions(out, out, 3).padding(1).bias(false)),
-        bn2_(out) {
-    register_module("conv1", conv1_);
-    register_module("bn1", bn1_);
-    register_module("conv2", conv2_);
-    register_module("bn2", bn2_);
-    if (stride != 1 || in != out) {
-      down_ = nn::Sequential(nn::Conv2d(nn::Conv2dOptions(in, out, 1).stride(stride).bias(false)),
-                             nn::BatchNorm2d(out));
-      register_module("down", down_);
-    }
-  }
-  torch::Tensor forward(torch::Tensor x) {
-    auto y = torch::relu(bn1_(conv1_(x)));
-    y = bn2_(conv2_(y));
-    return torch::relu(y + (down_ ? down_->forward(x) : x));
-  }
-
- private:
-  nn::Conv2d conv1_;
-  nn::BatchNorm2d bn1_;
-  nn::Conv2d conv2_;
-  nn::BatchNorm2d bn2_;
-  nn::Sequential down_{nullptr};
-};
-TORCH_MODULE(BasicBlock);
 
 struct BackboneShape {
   int stem_channels, stem_kernel;

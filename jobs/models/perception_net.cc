@@ -5,6 +5,7 @@
 #include <cstring>
 
 #include "jobs/dataset/annotation.h"
+#include "jobs/models/basic_block.h"
 
 namespace vabs::jobs {
 namespace {
@@ -17,34 +18,6 @@ int ConvOut(int n, int k, int s, int p) { return (n + 2 * p - k) / s + 1; }
 nn::Conv2d Conv(int in, int out, int k, int stride = 1, bool bias = false) {
   return nn::Conv2d(nn::Conv2dOptions(in, out, k).stride(stride).padding(k / 2).bias(bias));
 }
-
-// A ResNet basic block: two 3×3 convs with BatchNorm, a 1×1 projection when the shape changes.
-class BasicBlockImpl : public nn::Module {
- public:
-  BasicBlockImpl(int in, int out, int stride)
-      : conv1_(Conv(in, out, 3, stride)), bn1_(out), conv2_(Conv(out, out, 3)), bn2_(out) {
-    register_module("conv1", conv1_);
-    register_module("bn1", bn1_);
-    register_module("conv2", conv2_);
-    register_module("bn2", bn2_);
-    if (stride != 1 || in != out) {
-      down_ = register_module("down", nn::Sequential(Conv(in, out, 1, stride), nn::BatchNorm2d(out)));
-    }
-  }
-  torch::Tensor forward(torch::Tensor x) {
-    auto y = torch::relu(bn1_(conv1_(x)));
-    y = bn2_(conv2_(y));
-    return torch::relu(y + (down_ ? down_->forward(x) : x));
-  }
-
- private:
-  nn::Conv2d conv1_;
-  nn::BatchNorm2d bn1_;
-  nn::Conv2d conv2_;
-  nn::BatchNorm2d bn2_;
-  nn::Sequential down_{nullptr};
-};
-TORCH_MODULE(BasicBlock);
 
 torch::Tensor Upsample(const torch::Tensor& x, const torch::Tensor& like) {
   return F::interpolate(x, F::InterpolateFuncOptions()
