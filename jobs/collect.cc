@@ -6,6 +6,7 @@
 // boxes from the three cameras, sparse in time so that n images cover many scenes.
 #include <cmath>
 #include <filesystem>
+#include <optional>
 
 #include "jobs/dataset/shard.h"
 #include "jobs/kinds.h"
@@ -65,6 +66,29 @@ CollectPlan PlanFor(bool perception) {
 
 // CARLA 0.8's full steering lock (70°) over ours (sim::Ego::max_wheel_angle_rad, 35°).
 constexpr double kCarlaToOurSteer = 70.0 / 35.0;
+// The control set's traffic: drawn per episode, uniformly in these ranges.
+constexpr int64_t kMinVehicles = 30, kMaxVehicles = 60;
+constexpr int64_t kMinPedestrians = 50, kMaxPedestrians = 100;
+constexpr double kNoTimeLimitS = 1e6;   // episodes end at max_steps or the goal
+constexpr double kStandingMps = 0.5;    // below this the ego counts as standing
+constexpr float kSideCameraYawDeg = 30.0f;
+constexpr uint32_t kMaxEpisodes = 100000;  // a collection that keeps nothing gives up here
+
+struct Camera {
+  sim::CameraSpec spec;
+  CameraSlot slot;
+  double steer_sign;  // side-camera correction: + for left, − for right
+};
+
+std::vector<Camera> CamerasOf(const CollectPlan& plan, int width, int height) {
+  std::vector<Camera> cameras = {{sim::FrontCamera(width, height), CameraSlot::kCentre, 0.0}};
+  if (plan.three_cameras) {
+    cameras.push_back({sim::SideCamera(kSideCameraYawDeg, width, height), CameraSlot::kLeft, +1.0});
+    cameras.push_back(
+        {sim::SideCamera(-kSideCameraYawDeg, width, height), CameraSlot::kRight, -1.0});
+  }
+  return cameras;
+}
 
 sim::Command RecordedCommand(sim::Command c) {
   return c == sim::Command::kReachGoal ? sim::Command::kFollowLane : c;
@@ -93,6 +117,120 @@ Sample SampleOfFrame(const sim::Frame& frame) {
   return s;
 }
 
+namespace {
+
+// What a collection renders with, built once.
+struct CollectScene {
+  std::shared_ptr<const sim::Town> town;
+  sim::StaticScene scene;
+  std::vector<Camera> cameras;
+  sim::Renderer renderer;
+  sim::DynamicScene dynamic;
+  sim::Frame frame;
+};
+
+// One episode to collect: the world of a random route with its traffic drawn, and the draws
+// that go with it. Empty when the traffic draw has no room (try another episode).
+struct CollectEpisode {
+  uint64_t seed = 0;
+  std::optional<sim::World> world;
+  int weather = 0;
+  int hold_steps = 0;
+};
+
+Result<CollectEpisode> StartEpisode(const proto::CollectParams& p, const CollectPlan& plan,
+                                    std::shared_ptr<const sim::Town> town, uint64_t seed) {
+  CollectEpisode e;
+  e.seed = seed;
+  Rng erng(seed);
+  // A random route of the town: start and goal drawn by the route generator.
+  const auto routes = sim::GenerateRoutes(*town, seed);
+  if (routes.empty()) return Status::NotFound("collect: no route in " + p.town());
+  const sim::Route route = routes[erng.Int(0, static_cast<int64_t>(routes.size()) - 1)];
+  sim::WorldConfig config;
+  config.density = sim::Density::kRegular;
+  config.seed = seed;
+  config.vehicles = static_cast<int>(erng.Int(kMinVehicles, kMaxVehicles));
+  config.pedestrians = static_cast<int>(erng.Int(kMinPedestrians, kMaxPedestrians));
+  config.reckless_share = p.reckless_share();
+  config.time_limit_s = kNoTimeLimitS;
+  auto world_or = sim::World::Create(std::move(town), config, route);
+  if (!world_or.ok()) return e;
+  e.world.emplace(std::move(world_or).value());
+  e.weather = p.weathers(static_cast<int>(erng.Int(0, p.weathers_size() - 1)));
+  e.hold_steps = plan.hold_max_steps > 0
+                     ? static_cast<int>(erng.Int(plan.hold_min_steps, plan.hold_max_steps))
+                     : 0;
+  return e;
+}
+
+// The sample of camera `cam` at this step: the frame with the clean expert's controls (the
+// side cameras' steer corrected) and the measurements.
+Sample LabelledSample(const sim::Frame& frame, const sim::World& world, const sim::Expert& expert,
+                      const sim::Controls& clean, const Camera& cam, int weather,
+                      uint32_t episode, int step) {
+  Sample s = SampleOfFrame(frame);
+  s.speed_mps = static_cast<float>(world.ego().speed_mps);
+  s.command = static_cast<uint8_t>(RecordedCommand(world.command()));
+  const double correction = cam.steer_sign * SideCameraSteerCorrection(world.ego().speed_mps);
+  s.steer = static_cast<float>(std::clamp(clean.steer + correction, -1.0, 1.0));
+  s.throttle = static_cast<float>(clean.throttle);
+  s.brake = static_cast<float>(clean.brake);
+  s.camera = cam.slot;
+  s.weather = static_cast<uint8_t>(weather);
+  s.episode = episode;
+  s.step = static_cast<uint32_t>(step);
+  s.reason = static_cast<uint8_t>(expert.reason());
+  s.lead_gap_m = static_cast<float>(expert.lead_gap_m());
+  return s;
+}
+
+// Drives episode `e` to its end (the goal, a failure or plan.max_steps) and appends the
+// samples it records to `samples`; `steps` counts the steps driven.
+Status DriveEpisode(const proto::CollectParams& p, const CollectPlan& plan, uint32_t episode,
+                    CollectEpisode& e, CollectScene& cs, std::vector<Sample>* samples,
+                    int64_t* steps) {
+  sim::World& world = *e.world;
+  sim::Expert expert;
+  sim::NoiseInjector noise(DeriveSeed(e.seed, 1));
+  Rng camera_rng(DeriveSeed(e.seed, 2));
+  int standing_steps = 0;  // how long the ego has been standing, in steps
+  int64_t standing_records = 0;
+  for (int step = 0; step < plan.max_steps && !world.done(); ++step) {
+    const sim::Controls clean = expert.Act(world);
+    const bool holding = step < e.hold_steps;
+    standing_steps = world.ego().speed_mps < kStandingMps && !holding ? standing_steps + 1 : 0;
+    bool record = step >= plan.skip_first_steps && (holding || step % plan.record_every == 0);
+    if (record && standing_steps > plan.standing_after_steps) {
+      record = standing_records++ % plan.standing_record_every == 0;
+    }
+    if (record) {
+      sim::BuildDynamicScene(world, cs.scene, &cs.dynamic);
+      const size_t only = plan.one_camera_per_record ? camera_rng.Below(cs.cameras.size()) : 0;
+      for (size_t c = 0; c < cs.cameras.size(); ++c) {
+        if (plan.one_camera_per_record && c != only) continue;
+        sim::RenderOptions options;
+        options.weather = e.weather;
+        options.seed = e.seed;
+        options.step = step;
+        VABS_RETURN_IF_ERROR(cs.renderer.Render(cs.scene, cs.dynamic, EgoPose2D(world),
+                                                cs.cameras[c].spec, options, &cs.frame));
+        samples->push_back(LabelledSample(cs.frame, world, expert, clean, cs.cameras[c],
+                                          e.weather, episode, step));
+      }
+    }
+    if (holding) {
+      world.Step({clean.steer, 0.0, 1.0});
+    } else {
+      world.Step(p.perception() ? clean : noise.Apply(clean));
+    }
+    ++*steps;
+  }
+  return Status::Ok();
+}
+
+}  // namespace
+
 Result<proto::JobResult> RunCollect(const proto::JobSpec& spec, const JobContext& context) {
   proto::JobResult result = StartResult(spec);
   const auto& p = spec.collect();
@@ -101,26 +239,9 @@ Result<proto::JobResult> RunCollect(const proto::JobSpec& spec, const JobContext
   }
   auto town_or = sim::LoadTown(p.town());
   if (!town_or.ok()) return Deterministic(result, "collect: " + town_or.status().ToString());
-  std::shared_ptr<const sim::Town> town = *town_or;
   const CollectPlan plan = PlanFor(p.perception());
-  const sim::StaticScene scene = sim::BuildStaticScene(*town);
-  sim::Renderer renderer;
-  sim::DynamicScene dynamic;
-  sim::Frame frame;
-
-  struct Camera {
-    sim::CameraSpec spec;
-    CameraSlot slot;
-    double steer_sign;  // side-camera correction: + for left, − for right
-  };
-  std::vector<Camera> cameras = {
-      {sim::FrontCamera(p.image_width(), p.image_height()), CameraSlot::kCentre, 0.0}};
-  if (plan.three_cameras) {
-    cameras.push_back(
-        {sim::SideCamera(30.0f, p.image_width(), p.image_height()), CameraSlot::kLeft, +1.0});
-    cameras.push_back(
-        {sim::SideCamera(-30.0f, p.image_width(), p.image_height()), CameraSlot::kRight, -1.0});
-  }
+  CollectScene cs{*town_or, sim::BuildStaticScene(**town_or),
+                  CamerasOf(plan, p.image_width(), p.image_height())};
 
   DatasetFormat format;
   format.width = p.image_width();
@@ -128,89 +249,23 @@ Result<proto::JobResult> RunCollect(const proto::JobSpec& spec, const JobContext
   const std::string name = p.perception() ? "perception" : "control";
   DatasetWriter writer(context.output_dir + "/" + name, format);
 
-  Rng rng(spec.seed());
   int64_t kept = 0, episodes = 0, dropped_episodes = 0, steps_total = 0;
   std::vector<Sample> episode_samples;
   for (uint32_t episode = 0; kept < p.frames(); ++episode) {
     if (context.IsCancelled()) return Status::Cancelled("collect cancelled");
-    if (episode > 100000) return Deterministic(result, "collect: the expert fails every episode");
-    const uint64_t episode_seed = DeriveSeed(spec.seed(), episode);
-    Rng erng(episode_seed);
-    // A random route of the town: start and goal drawn by the route generator.
-    const auto routes = sim::GenerateRoutes(*town, episode_seed);
-    if (routes.empty()) return Deterministic(result, "collect: no route in " + p.town());
-    const sim::Route route = routes[erng.Int(0, static_cast<int64_t>(routes.size()) - 1)];
-    sim::WorldConfig config;
-    config.density = sim::Density::kRegular;
-    config.seed = episode_seed;
-    config.vehicles = static_cast<int>(erng.Int(30, 60));
-    config.pedestrians = static_cast<int>(erng.Int(50, 100));
-    config.reckless_share = p.reckless_share();
-    config.time_limit_s = 1e6;  // episodes end at max_steps or the goal
-    auto world_or = sim::World::Create(town, config, route);
-    if (!world_or.ok()) continue;  // no room for this traffic draw: try another episode
-    sim::World world = std::move(world_or).value();
-    sim::Expert expert;
-    sim::NoiseInjector noise(DeriveSeed(episode_seed, 1));
-    const int weather = p.weathers(static_cast<int>(erng.Int(0, p.weathers_size() - 1)));
-
-    episode_samples.clear();
-    const int hold_steps =
-        plan.hold_max_steps > 0
-            ? static_cast<int>(erng.Int(plan.hold_min_steps, plan.hold_max_steps))
-            : 0;
-    Rng camera_rng(DeriveSeed(episode_seed, 2));
-    int standing_steps = 0;  // how long the ego has been standing, in steps
-    int64_t standing_records = 0;
-    for (int step = 0; step < plan.max_steps && !world.done(); ++step) {
-      const sim::Controls clean = expert.Act(world);
-      const bool holding = step < hold_steps;
-      standing_steps = world.ego().speed_mps < 0.5 && !holding ? standing_steps + 1 : 0;
-      bool record = step >= plan.skip_first_steps && (holding || step % plan.record_every == 0);
-      if (record && standing_steps > plan.standing_after_steps) {
-        record = standing_records++ % plan.standing_record_every == 0;
-      }
-      if (record) {
-        sim::BuildDynamicScene(world, scene, &dynamic);
-        const size_t only = plan.one_camera_per_record ? camera_rng.Below(cameras.size()) : 0;
-        for (size_t c = 0; c < cameras.size(); ++c) {
-          if (plan.one_camera_per_record && c != only) continue;
-          const Camera& cam = cameras[c];
-          sim::RenderOptions options;
-          options.weather = weather;
-          options.seed = episode_seed;
-          options.step = step;
-          VABS_RETURN_IF_ERROR(
-              renderer.Render(scene, dynamic, EgoPose2D(world), cam.spec, options, &frame));
-          Sample s = SampleOfFrame(frame);
-          s.speed_mps = static_cast<float>(world.ego().speed_mps);
-          s.command = static_cast<uint8_t>(RecordedCommand(world.command()));
-          const double correction =
-              cam.steer_sign * SideCameraSteerCorrection(world.ego().speed_mps);
-          s.steer = static_cast<float>(std::clamp(clean.steer + correction, -1.0, 1.0));
-          s.throttle = static_cast<float>(clean.throttle);
-          s.brake = static_cast<float>(clean.brake);
-          s.camera = cam.slot;
-          s.weather = static_cast<uint8_t>(weather);
-          s.episode = episode;
-          s.step = static_cast<uint32_t>(step);
-          s.reason = static_cast<uint8_t>(expert.reason());
-          s.lead_gap_m = static_cast<float>(expert.lead_gap_m());
-          episode_samples.push_back(std::move(s));
-        }
-      }
-      if (holding) {
-        world.Step({clean.steer, 0.0, 1.0});
-      } else {
-        world.Step(p.perception() ? clean : noise.Apply(clean));
-      }
-      ++steps_total;
+    if (episode > kMaxEpisodes) {
+      return Deterministic(result, "collect: the expert fails every episode");
     }
+    auto e = StartEpisode(p, plan, cs.town, DeriveSeed(spec.seed(), episode));
+    if (!e.ok()) return Deterministic(result, e.status().message());
+    if (!e->world) continue;  // no room for this traffic draw: try another episode
+    episode_samples.clear();
+    VABS_RETURN_IF_ERROR(
+        DriveEpisode(p, plan, episode, *e, cs, &episode_samples, &steps_total));
     ++episodes;
-    const bool failed =
-        world.outcome() != sim::Outcome::kRunning && world.outcome() != sim::Outcome::kSuccess;
-    if (failed) {
-      ++dropped_episodes;
+    const sim::Outcome outcome = e->world->outcome();
+    if (outcome != sim::Outcome::kRunning && outcome != sim::Outcome::kSuccess) {
+      ++dropped_episodes;  // a failed episode teaches nothing: drop all of it
       continue;
     }
     for (auto& s : episode_samples) {
