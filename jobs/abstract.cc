@@ -1,8 +1,9 @@
 // abstract: the variant's visual abstraction of the whole control set, computed once so that
-// every training seed of the variant shares it (docs/design.md). Privileged: the ground-truth labels
-// through the class reduction. Standard / Hybrid: the trained perception model's output on the
+// every training seed of the variant shares it (docs/design.md). Privileged: the ground-truth
+// labels through the class reduction. Standard / Hybrid: the trained perception model's output on the
 // RGB images. Output: `abstraction/` (a dataset of reduced label maps with the measurements and
 // clean controls) and `abstraction/abstraction.json` (what the policy will see).
+#include <algorithm>
 #include <cmath>
 #include <filesystem>
 #include <map>
@@ -18,6 +19,61 @@
 #include "shared/rng.h"
 
 namespace vabs::jobs {
+namespace {
+
+constexpr size_t kChunk = 64;  // frames a forward pass of the perception model
+
+// The perception model's labels of `samples` (their RGB augmented first when `photometric`:
+// one draw per frame, from the job seed and the frame's place `first + i` in the set).
+Status PredictLabels(PerceptionModel& model, bool photometric, uint64_t seed,
+                     const DatasetFormat& format, int64_t first, std::vector<Sample>& samples,
+                     std::vector<float>* scratch, std::vector<std::vector<uint8_t>>* predicted) {
+  for (size_t from = 0; from < samples.size(); from += kChunk) {
+    std::vector<const uint8_t*> rgb;
+    for (size_t i = from; i < std::min(samples.size(), from + kChunk); ++i) {
+      if (photometric) {
+        Rng rng(DeriveSeed(seed, static_cast<uint64_t>(first + i)));
+        AugmentRgb8(DrawPhotometric(rng), format.width, format.height, &samples[i].rgb, scratch);
+      }
+      rgb.push_back(samples[i].rgb.data());
+    }
+    std::vector<std::vector<uint8_t>> out;
+    VABS_RETURN_IF_ERROR(model.Abstract(rgb, &out));
+    for (auto& o : out) predicted->push_back(std::move(o));
+  }
+  return Status::Ok();
+}
+
+const char* CameraPrefix(CameraSlot c) {
+  return c == CameraSlot::kLeft    ? "control/camera_left"
+         : c == CameraSlot::kRight ? "control/camera_right"
+                                   : "control/camera_centre";
+}
+
+Status WriteAbstractionJson(const std::string& out_dir, const nlohmann::json& info) {
+  std::ofstream out(out_dir + "/abstraction.json");
+  out << info.dump(1) << "\n";
+  if (!out) return Status::Unavailable("cannot write " + out_dir + "/abstraction.json");
+  return Status::Ok();
+}
+
+// Per-class IoU and mIoU of each tally (a class that never occurs has no IoU).
+void AddFidelityMetrics(const std::map<std::string, ConfusionMatrix>& fidelity,
+                        proto::ClassSet classes, proto::JobResult* result) {
+  const auto names = ClassNames(classes);
+  auto add = [&](const std::string& name, double value) {
+    if (std::isnan(value)) return;
+    auto* pm = result->add_perception();
+    pm->set_name(name);
+    pm->set_value(value);
+  };
+  for (const auto& [prefix, cm] : fidelity) {
+    for (int c = 0; c < ClassCount(classes); ++c) add(prefix + "/iou/" + names[c], cm.IoU(c));
+    add(prefix + "/miou", cm.MeanIoU());
+  }
+}
+
+}  // namespace
 
 Result<proto::JobResult> RunAbstract(const proto::JobSpec& spec, const JobContext& context) {
   proto::JobResult result = StartResult(spec);
@@ -81,22 +137,8 @@ Result<proto::JobResult> RunAbstract(const proto::JobSpec& spec, const JobContex
     auto& samples = *samples_or;
     std::vector<std::vector<uint8_t>> predicted;
     if (model) {
-      constexpr size_t kChunk = 64;
-      for (size_t from = 0; from < samples.size(); from += kChunk) {
-        std::vector<const uint8_t*> rgb;
-        for (size_t i = from; i < std::min(samples.size(), from + kChunk); ++i) {
-          if (spec.abstract().photometric()) {
-            // One draw per frame, from the job seed and the frame's place in the set.
-            Rng rng(DeriveSeed(spec.seed(), static_cast<uint64_t>(done + i)));
-            AugmentRgb8(DrawPhotometric(rng), reader.format().width, reader.format().height,
-                        &samples[i].rgb, &scratch);
-          }
-          rgb.push_back(samples[i].rgb.data());
-        }
-        std::vector<std::vector<uint8_t>> out;
-        VABS_RETURN_IF_ERROR(model->Abstract(rgb, &out));
-        for (auto& o : out) predicted.push_back(std::move(o));
-      }
+      VABS_RETURN_IF_ERROR(PredictLabels(*model, spec.abstract().photometric(), spec.seed(),
+                                         reader.format(), done, samples, &scratch, &predicted));
     }
     for (size_t i = 0; i < samples.size(); ++i) {
       Sample s = std::move(samples[i]);
@@ -104,11 +146,8 @@ Result<proto::JobResult> RunAbstract(const proto::JobSpec& spec, const JobContex
       s.boxes.clear();
       ReduceLabels(table, &s.labels);
       if (model) {
-        const char* camera = s.camera == CameraSlot::kLeft    ? "control/camera_left"
-                             : s.camera == CameraSlot::kRight ? "control/camera_right"
-                                                              : "control/camera_centre";
         tally("control").Add(s.labels.data(), predicted[i].data(), s.labels.size());
-        tally(camera).Add(s.labels.data(), predicted[i].data(), s.labels.size());
+        tally(CameraPrefix(s.camera)).Add(s.labels.data(), predicted[i].data(), s.labels.size());
         s.labels = std::move(predicted[i]);
       }
       VABS_RETURN_IF_ERROR(writer.Add(std::move(s)));
@@ -117,25 +156,11 @@ Result<proto::JobResult> RunAbstract(const proto::JobSpec& spec, const JobContex
     context.Report({done, reader.num_samples(), 0.0, 0.0});
   }
   VABS_RETURN_IF_ERROR(writer.Finish());
-  {
-    std::ofstream out(out_dir + "/abstraction.json");
-    out << info.dump(1) << "\n";
-    if (!out) return Status::Unavailable("cannot write " + out_dir + "/abstraction.json");
-  }
+  VABS_RETURN_IF_ERROR(WriteAbstractionJson(out_dir, info));
   auto* m = result.add_metrics();
   m->set_name("samples");
   m->set_value(static_cast<double>(done));
-  const auto names = ClassNames(classes);
-  auto add = [&](const std::string& name, double value) {
-    if (std::isnan(value)) return;  // a class that never occurs has no IoU
-    auto* pm = result.add_perception();
-    pm->set_name(name);
-    pm->set_value(value);
-  };
-  for (const auto& [prefix, cm] : fidelity) {
-    for (int c = 0; c < k; ++c) add(prefix + "/iou/" + names[c], cm.IoU(c));
-    add(prefix + "/miou", cm.MeanIoU());
-  }
+  AddFidelityMetrics(fidelity, classes, &result);
   result.set_ok(true);
   return result;
 }

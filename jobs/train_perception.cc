@@ -33,9 +33,13 @@ constexpr int kHeldOutFrames = 200;   // per held-out set
 constexpr int kValidationFrames = 32;  // of the Town01 set, for the curve's val_loss
 constexpr int kDefaultBatch = 16;
 constexpr double kDefaultLearningRate = 2e-3;
+constexpr int kMinEvalEvery = 25;  // iterations between two curve points; else 20 points
+constexpr int kCurvePoints = 20;
+constexpr int kReportEvery = 10;   // iterations between two progress reports
 
 // What a variant learns from one labelled image.
-PerceptionExample ExampleOf(const Sample& s, const PerceptionNetConfig& config, int label_error_px) {
+PerceptionExample ExampleOf(const Sample& s, const PerceptionNetConfig& config,
+                            int label_error_px) {
   PerceptionExample e;
   e.rgb = s.rgb;
   if (config.kind == "hybrid") {
@@ -157,6 +161,75 @@ Status MeasureHeldOut(PerceptionModel& model, const PerceptionNetConfig& config,
   return Status::Ok();
 }
 
+// The first `labelled` images of the perception set as what the variant learns from them.
+// Every failure is deterministic; its message is the job's error.
+Result<std::vector<PerceptionExample>> LabelledExamples(const DatasetReader& reader,
+                                                        const PerceptionNetConfig& config,
+                                                        int labelled, int label_error_px) {
+  std::vector<PerceptionExample> examples;
+  for (int shard = 0; shard < reader.num_shards() && static_cast<int>(examples.size()) < labelled;
+       ++shard) {
+    auto samples = reader.ReadShard(shard);
+    if (!samples.ok()) return Status::Corruption(samples.status().ToString());
+    for (const Sample& s : *samples) {
+      if (static_cast<int>(examples.size()) == labelled) break;
+      examples.push_back(ExampleOf(s, config, label_error_px));
+    }
+  }
+  return examples;
+}
+
+using FrameSets = std::vector<std::pair<std::string, std::vector<Sample>>>;
+
+// The held-out sets at the model's size, by name (Town01 in the train weathers last).
+Result<FrameSets> RenderHeldOut(const DatasetFormat& format) {
+  FrameSets held_out;
+  for (const FrameSetSpec& set : HeldOutFrameSets(format.width, format.height, kHeldOutFrames)) {
+    VABS_ASSIGN_OR_RETURN(auto frames, RenderExpertFrames(set));
+    held_out.emplace_back(set.name, std::move(frames));
+  }
+  return held_out;
+}
+
+// Trains `trainer` for options.iterations, adding the curve to `result`. Cancelled when the
+// job is; a diverged loss sets `diverged` to the job's error and stops.
+Status TrainLoop(PerceptionTrainer& trainer, const PerceptionTrainOptions& options,
+                 const std::vector<PerceptionExample>& validation, const JobContext& context,
+                 proto::JobResult* result, std::string* diverged) {
+  const int iterations = options.iterations;
+  const int eval_every = std::max(kMinEvalEvery, iterations / kCurvePoints);
+  const auto start = Clock::now();
+  double loss_sum = 0;
+  int loss_count = 0;
+  for (int it = 0; it < iterations; ++it) {
+    if (context.IsCancelled()) return Status::Cancelled("train_perception cancelled");
+    const double loss = trainer.Step(it);
+    if (!std::isfinite(loss)) {
+      *diverged = "train_perception diverged: the loss is " + std::to_string(loss) +
+                  " at iteration " + std::to_string(it) + " (lower perception.learning_rate)";
+      return Status::Ok();
+    }
+    loss_sum += loss;
+    ++loss_count;
+    const bool last = it + 1 == iterations;
+    if ((it + 1) % eval_every == 0 || last) {
+      auto* pt = result->add_curve();
+      pt->set_step(it + 1);
+      pt->set_loss(loss_sum / loss_count);
+      pt->set_val_loss(trainer.Loss(validation));
+      pt->set_learning_rate(trainer.LearningRate(it));
+      loss_sum = 0;
+      loss_count = 0;
+    }
+    if ((it + 1) % kReportEvery == 0 || last) {
+      const double elapsed = std::chrono::duration<double>(Clock::now() - start).count();
+      context.Report({it + 1, iterations, loss, elapsed / (it + 1) * (iterations - it - 1),
+                      double(options.batch) * (it + 1) / std::max(elapsed, 1e-9)});
+    }
+  }
+  return Status::Ok();
+}
+
 }  // namespace
 
 Result<proto::JobResult> RunTrainPerception(const proto::JobSpec& spec, const JobContext& context) {
@@ -202,64 +275,26 @@ Result<proto::JobResult> RunTrainPerception(const proto::JobSpec& spec, const Jo
   }
   PerceptionNetConfig config =
       DefaultPerceptionConfig(hybrid ? "hybrid" : "standard", classes, format.width, format.height);
-  std::vector<PerceptionExample> examples;
-  for (int shard = 0; shard < reader.num_shards() && static_cast<int>(examples.size()) < labelled;
-       ++shard) {
-    auto samples = reader.ReadShard(shard);
-    if (!samples.ok()) return Deterministic(result, samples.status().ToString());
-    for (const Sample& s : *samples) {
-      if (static_cast<int>(examples.size()) == labelled) break;
-      examples.push_back(ExampleOf(s, config, label_error_px));
-    }
-  }
+  auto examples = LabelledExamples(reader, config, labelled, label_error_px);
+  if (!examples.ok()) return Deterministic(result, examples.status().message());
 
   // The held-out sets, and a few Town01 frames for the curve's validation loss.
-  std::vector<std::pair<std::string, std::vector<Sample>>> held_out;
-  for (const FrameSetSpec& set : HeldOutFrameSets(format.width, format.height, kHeldOutFrames)) {
-    VABS_ASSIGN_OR_RETURN(auto frames, RenderExpertFrames(set));
-    held_out.emplace_back(set.name, std::move(frames));
-  }
+  VABS_ASSIGN_OR_RETURN(const FrameSets held_out, RenderHeldOut(format));
   std::vector<PerceptionExample> validation;
   for (const Sample& s : held_out.back().second) {
     if (static_cast<int>(validation.size()) == kValidationFrames) break;
     validation.push_back(ExampleOf(s, config, label_error_px));
   }
 
-  auto trainer_or = PerceptionTrainer::Create(config, options, std::move(examples));
+  auto trainer_or = PerceptionTrainer::Create(config, options, std::move(*examples));
   if (!trainer_or.ok()) return Deterministic(result, trainer_or.status().ToString());
   PerceptionTrainer& trainer = **trainer_or;
 
   const int iterations = options.iterations;
-  const int eval_every = std::max(25, iterations / 20);
   const auto start = Clock::now();
-  double loss_sum = 0;
-  int loss_count = 0;
-  for (int it = 0; it < iterations; ++it) {
-    if (context.IsCancelled()) return Status::Cancelled("train_perception cancelled");
-    const double loss = trainer.Step(it);
-    if (!std::isfinite(loss)) {
-      return Deterministic(result, "train_perception diverged: the loss is " +
-                                       std::to_string(loss) + " at iteration " +
-                                       std::to_string(it) + " (lower perception.learning_rate)");
-    }
-    loss_sum += loss;
-    ++loss_count;
-    const bool last = it + 1 == iterations;
-    if ((it + 1) % eval_every == 0 || last) {
-      auto* pt = result.add_curve();
-      pt->set_step(it + 1);
-      pt->set_loss(loss_sum / loss_count);
-      pt->set_val_loss(trainer.Loss(validation));
-      pt->set_learning_rate(trainer.LearningRate(it));
-      loss_sum = 0;
-      loss_count = 0;
-    }
-    if ((it + 1) % 10 == 0 || last) {
-      const double elapsed = std::chrono::duration<double>(Clock::now() - start).count();
-      context.Report({it + 1, iterations, loss, elapsed / (it + 1) * (iterations - it - 1),
-                      double(options.batch) * (it + 1) / std::max(elapsed, 1e-9)});
-    }
-  }
+  std::string diverged;
+  VABS_RETURN_IF_ERROR(TrainLoop(trainer, options, validation, context, &result, &diverged));
+  if (!diverged.empty()) return Deterministic(result, diverged);
   const double train_s = std::chrono::duration<double>(Clock::now() - start).count();
 
   for (const auto& [name, frames] : held_out) {
