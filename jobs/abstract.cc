@@ -1,8 +1,8 @@
 // abstract: the variant's visual abstraction of the whole control set, computed once so that
 // every training seed of the variant shares it (docs/design.md). Privileged: the ground-truth
-// labels through the class reduction. Standard / Hybrid: the trained perception model's output on the
-// RGB images. Output: `abstraction/` (a dataset of reduced label maps with the measurements and
-// clean controls) and `abstraction/abstraction.json` (what the policy will see).
+// labels through the class reduction. Standard / Hybrid: the trained perception model's output
+// on the RGB images. Output: `abstraction/` (a dataset of reduced label maps with the
+// measurements and clean controls) and `abstraction/abstraction.json` (what the policy will see).
 #include <algorithm>
 #include <cmath>
 #include <filesystem>
