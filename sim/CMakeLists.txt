@@ -12,6 +12,8 @@ add_library(vabs_sim STATIC
   town.cc
   planner.cc
   world.cc
+  world_traffic.cc
+  world_pedestrians.cc
   expert.cc
   nocrash.cc
   map_draw.cc
