@@ -89,7 +89,8 @@ struct Vehicle {
   double max_accel_mps2 = 1.8;
   double comfort_decel_mps2 = 3.0;
   int wait_steps = 0;        // steps spent stopped
-  bool reckless = false;     // runs red lights (WorldConfig::reckless_share); still waits for a busy junction
+  // Runs red lights (WorldConfig::reckless_share); still waits for a busy junction.
+  bool reckless = false;
   Blocker blocker = Blocker::kNone;  // what its gap ended at in the last step
 };
 
@@ -146,10 +147,10 @@ struct WorldConfig {
   int pedestrians = -1;
   bool end_on_collision = true;  // NoCrash: any collision ends the episode
   double time_limit_s = 0;       // > 0 overrides NoCrashTimeLimitS
-  // Behaviour of the traffic (a study may set them; see docs/study-spec.md): the share of reckless drivers
-  // (who run red lights; 0 by default: docs/design.md has traffic stop at red lights), how often a
-  // pedestrian walking along a road crosses it away from a zebra, and the share of those who do
-  // not look first.
+  // Behaviour of the traffic (a study may set them; see docs/study-spec.md): the share of
+  // reckless drivers (who run red lights; 0 by default: docs/design.md has traffic stop at red
+  // lights), how often a pedestrian walking along a road crosses it away from a zebra, and the
+  // share of those who do not look first.
   double reckless_share = 0.0;
   double jaywalk_rate_per_s = 0.015;
   double careless_jaywalk_share = 0.5;
@@ -228,6 +229,15 @@ class World {
   // Whether a car (traffic or the ego) stands on the crossing from `from` to `to`.
   bool CrossingBlocked(Vec2 from, Vec2 to, double radius) const;
   double VehicleGap(int i, double horizon_m, double* leader_speed);
+  // VehicleGap's searches, one kind of obstacle each (sim/world_traffic.cc).
+  struct NearestObstacle;
+  void LeaderInLane(int i, NearestObstacle* nearest) const;
+  void EgoAsLeader(int i, double horizon_m, NearestObstacle* nearest) const;
+  void PedestriansInFront(int i, NearestObstacle* nearest) const;
+  void StopLineAhead(int i, double horizon_m, NearestObstacle* nearest) const;
+  void SiblingConnectorEntries(int i, NearestObstacle* nearest) const;
+  void JunctionCrossTraffic(int i, NearestObstacle* nearest) const;
+  void LeadersInLanesAhead(int i, NearestObstacle* nearest) const;
   // How far vehicle i can drive along its path before its front touches the ego (1e9: not
   // within horizon_m).
   double PathGapToEgo(int i, double horizon_m) const;
