@@ -228,6 +228,13 @@ class World {
   bool EgoInTheWay(Vec2 here, Vec2 next, double radius) const;
   // Whether a car (traffic or the ego) stands on the crossing from `from` to `to`.
   bool CrossingBlocked(Vec2 from, Vec2 to, double radius) const;
+  // StepPedestrians' steps for one pedestrian (sim/world_pedestrians.cc).
+  bool WaitsOnTheRoad(Pedestrian& p) const;
+  bool Jaywalks(Pedestrian& p);
+  bool WaitsAtKerb(Pedestrian& p, Vec2 a, Vec2 b) const;
+  bool EgoBlocksTheWay(Pedestrian& p, const WalkLink& l, Vec2 a, Vec2 dir) const;
+  void TurnAtCorner(Pedestrian& p, const WalkLink& l);
+  void MaybeStartJaywalking(Pedestrian& p, const WalkLink& l);
   double VehicleGap(int i, double horizon_m, double* leader_speed);
   // VehicleGap's searches, one kind of obstacle each (sim/world_traffic.cc).
   struct NearestObstacle;
