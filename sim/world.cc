@@ -14,7 +14,7 @@ namespace {
 constexpr double kGreenS = 10.0, kYellowS = 3.0, kAllRedS = 2.0;
 constexpr double kPhaseS = kGreenS + kYellowS + kAllRedS;
 constexpr uint32_t kFirstActorId = 1000000;  // actor ids never collide with the town's
-constexpr double kOffPlanM = 2.5;           // off the planned lane by this much: the ego has left its plan
+constexpr double kOffPlanM = 2.5;  // off the planned lane by this much: the ego has left its plan
 
 double Clamp(double v, double lo, double hi) { return std::min(std::max(v, lo), hi); }
 
@@ -33,7 +33,8 @@ Result<Density> ParseDensity(std::string_view name) {
   if (name == "empty") return Density::kEmpty;
   if (name == "regular") return Density::kRegular;
   if (name == "dense") return Density::kDense;
-  return Status::InvalidArgument("unknown density \"" + std::string(name) + "\"; use empty, regular or dense");
+  return Status::InvalidArgument("unknown density \"" + std::string(name) +
+                                 "\"; use empty, regular or dense");
 }
 
 const char* OutcomeName(Outcome o) {
@@ -72,13 +73,15 @@ Result<World> World::Create(std::shared_ptr<const Town> town, const WorldConfig&
                             const Route& route) {
   auto share = [](const char* name, double x) {
     return x >= 0 && x <= 1 ? Status::Ok()
-                            : Status::InvalidArgument(std::string("WorldConfig.") + name + " " + std::to_string(x) +
-                                                      " is outside [0, 1]; give a share between 0 and 1");
+                            : Status::InvalidArgument(
+                                  std::string("WorldConfig.") + name + " " + std::to_string(x) +
+                                  " is outside [0, 1]; give a share between 0 and 1");
   };
   VABS_RETURN_IF_ERROR(share("reckless_share", config.reckless_share));
   VABS_RETURN_IF_ERROR(share("careless_jaywalk_share", config.careless_jaywalk_share));
   if (!(config.jaywalk_rate_per_s >= 0 && config.jaywalk_rate_per_s <= 10))
-    return Status::InvalidArgument("WorldConfig.jaywalk_rate_per_s " + std::to_string(config.jaywalk_rate_per_s) +
+    return Status::InvalidArgument("WorldConfig.jaywalk_rate_per_s " +
+                                   std::to_string(config.jaywalk_rate_per_s) +
                                    " is outside [0, 10]; give a rate per second");
   World w;
   w.town_ = std::move(town);
@@ -92,7 +95,8 @@ Result<World> World::Create(std::shared_ptr<const Town> town, const WorldConfig&
   const Town& t = *w.town_;
   VABS_ASSIGN_OR_RETURN(w.plan_, PlanRoute(t, route.start, route.goal));
   w.route_length_m_ = w.plan_.length_m;
-  w.time_limit_s_ = config.time_limit_s > 0 ? config.time_limit_s : NoCrashTimeLimitS(w.plan_.length_m);
+  w.time_limit_s_ =
+      config.time_limit_s > 0 ? config.time_limit_s : NoCrashTimeLimitS(w.plan_.length_m);
 
   // The ego at the start, at rest.
   w.ego_.instance_id = kFirstActorId;
@@ -144,8 +148,10 @@ Status World::Spawn(const WorldConfig& config) {
       if (placed_by_caller) {
         lane = config.vehicle_positions[i].lane;
         s = config.vehicle_positions[i].s_m;
-        if (lane < 0 || lane >= static_cast<int>(t.lanes.size()) || t.lanes[lane].kind != LaneKind::kRoad)
-          return Status::InvalidArgument("vehicle_positions[" + std::to_string(i) + "] is not on a road lane");
+        if (lane < 0 || lane >= static_cast<int>(t.lanes.size()) ||
+            t.lanes[lane].kind != LaneKind::kRoad)
+          return Status::InvalidArgument("vehicle_positions[" + std::to_string(i) +
+                                         "] is not on a road lane");
       }
       const Pose pose = t.lanes[lane].At(s);
       if (!placed_by_caller && (pose.position - ego_.pose.position).Norm() < 12.0) continue;
@@ -153,7 +159,8 @@ Status World::Spawn(const WorldConfig& config) {
       for (const Vehicle& v : vehicles_)
         if ((v.pose.position - pose.position).Norm() < 8.0) { clear = false; break; }
       if (!clear && placed_by_caller)
-        return Status::InvalidArgument("vehicle_positions[" + std::to_string(i) + "] overlaps another vehicle");
+        return Status::InvalidArgument("vehicle_positions[" + std::to_string(i) +
+                                       "] overlaps another vehicle");
       if (!clear) continue;
       Vehicle v;
       v.instance_id = next_id++;
@@ -177,8 +184,8 @@ Status World::Spawn(const WorldConfig& config) {
       placed = true;
     }
     if (!placed)
-      return Status::FailedPrecondition("no room for " + std::to_string(n_vehicles) + " vehicles in " + t.name +
-                                        "; ask for fewer vehicles");
+      return Status::FailedPrecondition("no room for " + std::to_string(n_vehicles) +
+                                        " vehicles in " + t.name + "; ask for fewer vehicles");
   }
   // Pedestrians: on sidewalk links (not crossings), at least a metre apart.
   std::vector<int> walk_links;
@@ -211,7 +218,8 @@ Status World::Spawn(const WorldConfig& config) {
       placed = true;
     }
     if (!placed)
-      return Status::FailedPrecondition("no room for " + std::to_string(n_pedestrians) + " pedestrians in " + t.name);
+      return Status::FailedPrecondition("no room for " + std::to_string(n_pedestrians) +
+                                        " pedestrians in " + t.name);
   }
   return Status::Ok();
 }
@@ -264,7 +272,8 @@ void World::IndexActors() {
     const int l = vehicles_[i].lane;
     int k = lane_begin_[l] + lane_count_[l]++;
     lane_items_[k] = static_cast<int>(i);
-    while (k > lane_begin_[l] && vehicles_[lane_items_[k - 1]].s_m > vehicles_[lane_items_[k]].s_m) {
+    while (k > lane_begin_[l] &&
+           vehicles_[lane_items_[k - 1]].s_m > vehicles_[lane_items_[k]].s_m) {
       std::swap(lane_items_[k - 1], lane_items_[k]);
       --k;
     }
@@ -291,7 +300,8 @@ void World::IndexActors() {
   // Pedestrians on the road (crossing or jaywalking): the few that traffic must yield to.
   road_pedestrians_.clear();
   for (size_t i = 0; i < pedestrians_.size(); ++i)
-    if (pedestrians_[i].state == PedestrianState::kCrossing) road_pedestrians_.push_back(static_cast<int>(i));
+    if (pedestrians_[i].state == PedestrianState::kCrossing)
+      road_pedestrians_.push_back(static_cast<int>(i));
 }
 
 void World::StepEgo(const Controls& c) {
@@ -398,13 +408,15 @@ void World::CheckEgo(const Pose& previous) {
   if (hit.kind == Outcome::kRunning) {
     t.ForEachStaticNear(ego_.pose.position, 3.0, [&](const StaticObject& o) {
       if (hit.kind != Outcome::kRunning) return;
-      const bool overlap = o.shape == Shape::kCylinder ? CircleOverlapsBox(o.box.center, o.box.half_width_m, ego_box)
-                                                       : BoxesOverlap(ego_box, o.box);
+      const bool overlap = o.shape == Shape::kCylinder
+                               ? CircleOverlapsBox(o.box.center, o.box.half_width_m, ego_box)
+                               : BoxesOverlap(ego_box, o.box);
       if (overlap) hit = {Outcome::kCollisionStatic, o.instance_id, o.class_id, steps_};
     });
   }
   if (hit.kind != Outcome::kRunning) {
-    hit.ego_standing = ego_.speed_mps < kStandingMps && ego_still_steps_ * kStepS >= kStandingS - 1e-9;
+    hit.ego_standing =
+        ego_.speed_mps < kStandingMps && ego_still_steps_ * kStepS >= kStandingS - 1e-9;
     if (collision_.kind == Outcome::kRunning) collision_ = hit;
     if (end_on_collision_) {
       outcome_ = hit.kind;
@@ -449,7 +461,8 @@ std::string World::StateHash() const {
   for (const Pedestrian& p : pedestrians_) {
     h.UpdateU64(p.instance_id);
     h.UpdateU64(static_cast<uint64_t>(p.link + 1));
-    h.UpdateU64(static_cast<uint64_t>(p.state) | (uint64_t(p.forward) << 8) | (uint64_t(p.moving) << 9));
+    h.UpdateU64(static_cast<uint64_t>(p.state) | (uint64_t(p.forward) << 8) |
+                (uint64_t(p.moving) << 9));
     h.UpdateDouble(p.t_m);
     h.UpdateU64(static_cast<uint64_t>(p.blocked_steps));
     h.UpdateDouble(p.pose.position.x);
