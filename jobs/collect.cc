@@ -124,9 +124,9 @@ struct CollectScene {
   std::shared_ptr<const sim::Town> town;
   sim::StaticScene scene;
   std::vector<Camera> cameras;
-  sim::Renderer renderer;
-  sim::DynamicScene dynamic;
-  sim::Frame frame;
+  sim::Renderer renderer{};
+  sim::DynamicScene dynamic{};
+  sim::Frame frame{};
 };
 
 // One episode to collect: the world of a random route with its traffic drawn, and the draws

@@ -73,6 +73,107 @@ struct ScreenVertex {
   float x, y;
 };
 
+constexpr float kFacingEps = 1e-5f;  // a face is seen when the camera is this far in front
+constexpr float kOnGroundM = 1e-3f;  // a box bottom this low stands on the ground: never seen
+constexpr float kUnbounded = 1e30f;
+// A quad clipped by one plane has at most 5 vertices; 8 edges bound the scan conversion.
+constexpr int kMaxPolygon = 8;
+
+// Clips the quad to z >= kNearM (Sutherland-Hodgman against one plane); the vertex count.
+int ClipToNearPlane(const Vec3 (&quad)[4], Vec3 (&poly)[kMaxPolygon]) {
+  int n = 0;
+  for (int k = 0; k < 4; ++k) {
+    const Vec3 a = quad[k], b = quad[(k + 1) % 4];
+    const bool a_in = a.z >= kNearM, b_in = b.z >= kNearM;
+    if (a_in) poly[n++] = a;
+    if (a_in != b_in) {
+      const float t = (kNearM - a.z) / (b.z - a.z);
+      poly[n++] = a + t * (b - a);
+    }
+  }
+  return n;
+}
+
+// A clipped face on the screen, with its bounds.
+struct ScreenPolygon {
+  ScreenVertex v[kMaxPolygon];
+  int n = 0;
+  float ymin = kUnbounded, ymax = -kUnbounded, xmin = kUnbounded, xmax = -kUnbounded;
+};
+
+ScreenPolygon Project(const CameraModel& cam, const Vec3 (&poly)[kMaxPolygon], int n) {
+  ScreenPolygon sp;
+  sp.n = n;
+  for (int k = 0; k < n; ++k) {
+    sp.v[k].x = cam.cx + cam.fx * poly[k].x / poly[k].z;
+    sp.v[k].y = cam.cy - cam.fy * poly[k].y / poly[k].z;
+    sp.ymin = std::min(sp.ymin, sp.v[k].y);
+    sp.ymax = std::max(sp.ymax, sp.v[k].y);
+    sp.xmin = std::min(sp.xmin, sp.v[k].x);
+    sp.xmax = std::max(sp.xmax, sp.v[k].x);
+  }
+  return sp;
+}
+
+// The plane of a face in screen space: 1/z at pixel (sx, sy) is ia · sx + ib · sy + ic.
+struct InverseDepthPlane {
+  float ia, ib, ic;
+};
+
+// Scan-converts `sp` over rows [j0, j1) of a w-wide image as face `surface` of `box`, with a
+// depth test on 1/z; counts the thing's unoccluded pixels through `stamp`. Returns whether
+// any pixel was drawn.
+bool FillPolygon(const ScreenPolygon& sp, int j0, int j1, const InverseDepthPlane& plane,
+                 const Box& box, uint16_t surface, int w, GBuffer* g, uint16_t* stamp) {
+  const uint16_t thing_id = static_cast<uint16_t>(box.thing + 1);
+  bool drew = false;
+  // Edges as x = x0 + (y - y0) * slope over [ylo, yhi).
+  float ex0[kMaxPolygon], ey0[kMaxPolygon], eslope[kMaxPolygon], eylo[kMaxPolygon],
+      eyhi[kMaxPolygon];
+  int ne = 0;
+  for (int k = 0; k < sp.n; ++k) {
+    const ScreenVertex a = sp.v[k], b = sp.v[(k + 1) % sp.n];
+    if (a.y == b.y) continue;
+    ex0[ne] = a.x;
+    ey0[ne] = a.y;
+    eslope[ne] = (b.x - a.x) / (b.y - a.y);
+    eylo[ne] = std::min(a.y, b.y);
+    eyhi[ne] = std::max(a.y, b.y);
+    ++ne;
+  }
+  for (int j = j0; j < j1; ++j) {
+    const float yc = j + 0.5f;
+    float xl = kUnbounded, xr = -kUnbounded;
+    for (int k = 0; k < ne; ++k) {
+      if (yc < eylo[k] || yc >= eyhi[k]) continue;  // the edge does not span this row
+      const float x = ex0[k] + (yc - ey0[k]) * eslope[k];
+      xl = std::min(xl, x);
+      xr = std::max(xr, x);
+    }
+    if (xl > xr) continue;
+    // Pixel centres in [xl, xr): i from ceil(xl - 0.5) to ceil(xr - 0.5) - 1, clamped.
+    const int i0 = std::max(0, CeilI(std::max(xl, -1.0f) - 0.5f));
+    const int i1 = std::min(w, CeilI(std::min(xr, w + 1.0f) - 0.5f));
+    const size_t row = static_cast<size_t>(j) * w;
+    float inv = plane.ia * (i0 + 0.5f) + plane.ib * yc + plane.ic;
+    for (int i = i0; i < i1; ++i, inv += plane.ia) {
+      const size_t p = row + i;
+      if (thing_id != 0 && stamp[p] != thing_id) {
+        stamp[p] = thing_id;
+        ++g->unoccluded_px[box.thing];
+      }
+      if (inv > g->inv_depth[p]) {
+        g->inv_depth[p] = inv;
+        g->label[p] = box.class_id;
+        g->thing[p] = thing_id;
+        g->surface[p] = surface;
+        drew = true;
+      }
+    }
+  }
+  return drew;
+}
+
 // Draws one box: its front faces, each clipped to the near plane, scan-converted with a
 // depth test on 1/z. Counts the thing's unoccluded pixels through `stamp`.
 void DrawBox(const Box& box, const CameraModel& cam, GBuffer* g, uint16_t* stamp) {
@@ -85,7 +186,7 @@ void DrawBox(const Box& box, const CameraModel& cam, GBuffer* g, uint16_t* stamp
                             box.z1_m - cam.pos.z,   cam.pos.z - box.z0_m};
   // A point is in front of face k iff plane_d[k] < 0 (outward normal, camera outside).
   bool any_front = false;
-  for (float d : plane_d) any_front |= d < -1e-5f;
+  for (float d : plane_d) any_front |= d < -kFacingEps;
   if (!any_front) return;
 
   auto to_cam = [&](Vec3 v) { return Vec3{Dot(v, cam.right), Dot(v, cam.up), Dot(v, cam.fwd)}; };
@@ -105,94 +206,31 @@ void DrawBox(const Box& box, const CameraModel& cam, GBuffer* g, uint16_t* stamp
   if (all_behind) return;
 
   const int w = cam.width, h = cam.height;
-  const uint16_t thing_id = static_cast<uint16_t>(box.thing + 1);
   for (int f = 0; f < 6; ++f) {
     const float d = plane_d[f];
-    if (d >= -1e-5f) continue;
-    if (f == 5 && box.z0_m <= 1e-3f) continue;  // a bottom on the ground is never seen
-    // Clip the quad to z >= kNearM (Sutherland-Hodgman against one plane).
-    Vec3 in[4];
-    for (int k = 0; k < 4; ++k) in[k] = corner[kFaceCorners[f][k]];
-    Vec3 poly[8];
-    int n = 0;
-    for (int k = 0; k < 4; ++k) {
-      const Vec3 a = in[k], b = in[(k + 1) % 4];
-      const bool a_in = a.z >= kNearM, b_in = b.z >= kNearM;
-      if (a_in) poly[n++] = a;
-      if (a_in != b_in) {
-        const float t = (kNearM - a.z) / (b.z - a.z);
-        poly[n++] = a + t * (b - a);
-      }
-    }
+    if (d >= -kFacingEps) continue;
+    if (f == 5 && box.z0_m <= kOnGroundM) continue;  // a bottom on the ground is never seen
+    Vec3 quad[4];
+    for (int k = 0; k < 4; ++k) quad[k] = corner[kFaceCorners[f][k]];
+    Vec3 poly[kMaxPolygon];
+    const int n = ClipToNearPlane(quad, poly);
     if (n < 3) continue;
-    ScreenVertex sv[8];
-    float ymin = 1e30f, ymax = -1e30f, xmin = 1e30f, xmax = -1e30f;
-    for (int k = 0; k < n; ++k) {
-      sv[k].x = cam.cx + cam.fx * poly[k].x / poly[k].z;
-      sv[k].y = cam.cy - cam.fy * poly[k].y / poly[k].z;
-      ymin = std::min(ymin, sv[k].y);
-      ymax = std::max(ymax, sv[k].y);
-      xmin = std::min(xmin, sv[k].x);
-      xmax = std::max(xmax, sv[k].x);
-    }
-    if (xmax <= 0 || xmin >= w || ymax <= 0 || ymin >= h) continue;
-    const int j0 = std::max(0, CeilI(std::max(ymin, -1.0f) - 0.5f));
-    const int j1 = std::min(h, CeilI(std::min(ymax, h + 1.0f) - 0.5f));
+    const ScreenPolygon sp = Project(cam, poly, n);
+    if (sp.xmax <= 0 || sp.xmin >= w || sp.ymax <= 0 || sp.ymin >= h) continue;
+    const int j0 = std::max(0, CeilI(std::max(sp.ymin, -1.0f) - 0.5f));
+    const int j1 = std::min(h, CeilI(std::min(sp.ymax, h + 1.0f) - 0.5f));
     if (j0 >= j1) continue;
 
     // 1/z = (n.x * xn + n.y * yn + n.z) / d with xn = (sx - cx) / fx, yn = -(sy - cy) / fy.
     const Vec3 nc = normal_cam[f];
-    const float ia = nc.x / (cam.fx * d);
-    const float ib = -nc.y / (cam.fy * d);
-    const float ic = (nc.z - nc.x * cam.cx / cam.fx + nc.y * cam.cy / cam.fy) / d;
+    const InverseDepthPlane plane{nc.x / (cam.fx * d), -nc.y / (cam.fy * d),
+                                  (nc.z - nc.x * cam.cx / cam.fx + nc.y * cam.cy / cam.fy) / d};
 
     VABS_CHECK(g->faces.size() < 65535 - kSurfaceFirstFace);
     const uint16_t surface = static_cast<uint16_t>(kSurfaceFirstFace + g->faces.size());
-    bool drew = false;
-    // Edges as x = x0 + (y - y0) * slope over [ylo, yhi).
-    float ex0[8], ey0[8], eslope[8], eylo[8], eyhi[8];
-    int ne = 0;
-    for (int k = 0; k < n; ++k) {
-      const ScreenVertex a = sv[k], b = sv[(k + 1) % n];
-      if (a.y == b.y) continue;
-      ex0[ne] = a.x;
-      ey0[ne] = a.y;
-      eslope[ne] = (b.x - a.x) / (b.y - a.y);
-      eylo[ne] = std::min(a.y, b.y);
-      eyhi[ne] = std::max(a.y, b.y);
-      ++ne;
+    if (FillPolygon(sp, j0, j1, plane, box, surface, w, g, stamp)) {
+      g->faces.push_back({&box, static_cast<uint8_t>(f)});
     }
-    for (int j = j0; j < j1; ++j) {
-      const float yc = j + 0.5f;
-      float xl = 1e30f, xr = -1e30f;
-      for (int k = 0; k < ne; ++k) {
-        if (yc < eylo[k] || yc >= eyhi[k]) continue;  // the edge does not span this row
-        const float x = ex0[k] + (yc - ey0[k]) * eslope[k];
-        xl = std::min(xl, x);
-        xr = std::max(xr, x);
-      }
-      if (xl > xr) continue;
-      // Pixel centres in [xl, xr): i from ceil(xl - 0.5) to ceil(xr - 0.5) - 1, clamped.
-      const int i0 = std::max(0, CeilI(std::max(xl, -1.0f) - 0.5f));
-      const int i1 = std::min(w, CeilI(std::min(xr, w + 1.0f) - 0.5f));
-      const size_t row = static_cast<size_t>(j) * w;
-      float inv = ia * (i0 + 0.5f) + ib * yc + ic;
-      for (int i = i0; i < i1; ++i, inv += ia) {
-        const size_t p = row + i;
-        if (thing_id != 0 && stamp[p] != thing_id) {
-          stamp[p] = thing_id;
-          ++g->unoccluded_px[box.thing];
-        }
-        if (inv > g->inv_depth[p]) {
-          g->inv_depth[p] = inv;
-          g->label[p] = box.class_id;
-          g->thing[p] = thing_id;
-          g->surface[p] = surface;
-          drew = true;
-        }
-      }
-    }
-    if (drew) g->faces.push_back({&box, static_cast<uint8_t>(f)});
   }
 }
 
