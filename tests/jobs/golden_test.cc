@@ -95,15 +95,15 @@ class JobGolden : public ::testing::Test {
 };
 testing::ScratchDir* JobGolden::root_ = nullptr;
 
-proto::JobSpec Collect(const std::string& key, bool perception, int frames) {
+proto::JobSpec Collect(const std::string& key, bool perception, int frames,
+                       const std::vector<int>& weathers = {1, 3}) {
   proto::JobSpec spec;
   spec.set_kind(proto::COLLECT);
   spec.set_key(key);
   spec.set_seed(7);
   auto* c = spec.mutable_collect();
   c->set_town("Town01");
-  c->add_weathers(1);
-  c->add_weathers(3);
+  for (int w : weathers) c->add_weathers(w);
   c->set_frames(frames);
   c->set_perception(perception);
   c->set_image_width(64);
@@ -184,6 +184,13 @@ TEST_F(JobGolden, ThePinnedJobOutputsAreUnchanged) {
        "3fcf022be73e7bc6a2a1d0da408f50d1b85d78c79c343d5aaeb92f3f14147b52"},
       {"collect", Collect("collect_perception", true, 8),
        "7f8dc6eeb0cb2ad0c2e05706acf866d18e43484e62034191db1e3124327ed24a"},
+      // The rendering in rain (6) and the test weathers (10, 14).
+      {"collect", Collect("collect_weather6", true, 4, {6}),
+       "a3447d7fbcc327e9226ae0477a2a4fcd323c8eaa4dd9f88855a3d7fe6f4526ec"},
+      {"collect", Collect("collect_weather10", true, 4, {10}),
+       "b67e4ced28f565460007c8d1fb3c3aa4750e59012a072e0630b6771e9e884e24"},
+      {"collect", Collect("collect_weather14", true, 4, {14}),
+       "25fbd1644dd51a093f20ca9fc5fb2d5ea7339cf7a7906a09a19ad08e1abc62c7"},
       {"abstract", Abstract("abstract_priv6", Priv6(), {"collect_control"}),
        "47d5851fa461484cba3a353ae8d2df5f8ec1fcdebebfc8594c5494f46011e079"},
       {"train_perception", perception,
