@@ -50,6 +50,10 @@ inline int32_t FloorI(float v) {
 // (smooth patches). Sampling a table is much cheaper than hashing per pixel.
 constexpr int kTile = 256;
 constexpr size_t kSensorNoise = 1 << 16;
+constexpr size_t kSensorNoiseStride = 7919u;  // table entries between two outputs' offsets
+constexpr float kSkyFogPerDensity = 25.0f;  // the sky's fog amount per unit fog density
+constexpr float kPixelsPerStreak = 70.0f;   // rain streaks: one per this many pixels at rain 1
+constexpr float kStreakHeightRefPx = 88.0f;  // streak lengths are for images this high
 struct NoiseTables {
   std::array<uint8_t, kTile * kTile> white;   // 0..255: bytes keep the tables in L1/L2
   std::array<uint8_t, kTile * kTile> smooth;
@@ -510,26 +514,23 @@ void RayCache::Update(const CameraModel& cam) {
   }
 }
 
-void Shade(const GBuffer& g, const CameraModel& cam, int style_id, const WeatherParams& weather,
-           uint64_t seed, int64_t step, Frame* out, ShadeScratch* scratch) {
+namespace {
+
+// Pass 1: the linear colour of every pixel into scratch->colour ([H][W][3]): the sky, the
+// ground (wet or dry) and the faces, each fogged by its depth (depth_m, FinishGeometry's).
+void LinearColour(const GBuffer& g, const CameraModel& cam, const Style& style,
+                  const Lighting& light, const GroundTable& ground,
+                  const std::vector<FaceShade>& faces, float fog_density, const float* depth_m,
+                  ShadeScratch* scratch) {
   const int w = g.width, h = g.height;
   const size_t n = static_cast<size_t>(w) * h;
-  const Style style = GetStyle(style_id);
-  const Lighting light = MakeLighting(weather);
-  const GroundTable ground = MakeGroundTable(style, light);
-  std::vector<FaceShade> faces;
-  faces.reserve(g.faces.size());
-  for (const FaceRef& f : g.faces) faces.push_back(MakeFaceShade(f, style, light));
-
   std::vector<float> xn(w);
   for (int i = 0; i < w; ++i) xn[i] = cam.Xn(i);
-  // Pass 1: linear colour per pixel into the scratch buffer.
   std::vector<float>& colour = scratch->colour;
   scratch->rays.Update(cam);
   const RayCache& rays = scratch->rays;
-  const float* depth_m = out->depth_m.data();
   colour.resize(3 * n);
-  const float sky_fog = std::min(1.0f, weather.fog_density * 25.0f);
+  const float sky_fog = std::min(1.0f, fog_density * kSkyFogPerDensity);
   // Wet weathers, per row: the scalar loop leaves each pixel's own colour (base), how much of the
   // mirrored sky it shows and its fog amount; a branch-free, vectorised loop then blends them.
   // Sky and faces mirror nothing (x + (y - x) * 0 = x exactly), so all take the same blend.
@@ -599,11 +600,15 @@ void Shade(const GBuffer& g, const CameraModel& cam, int style_id, const Weather
       dst[3 * i + 2] = base_b[i];
     }
   }
+}
 
-  // Pass 2 (a plain loop the compiler vectorises): sensor noise from the noise table at an
-  // offset drawn from (seed, step), then 8-bit output.
-  out->rgb.resize(3 * n);
-  uint8_t* rgb = out->rgb.data();
+// Pass 2: the linear `colour` of n pixels to 8-bit RGB, exposed, with the sensor noise.
+void SensorBytes(const std::vector<float>& colour, size_t n, const WeatherParams& weather,
+                 uint64_t seed, int64_t step, std::vector<uint8_t>* rgb_out) {
+  // A plain loop the compiler vectorises: sensor noise from the noise table at an offset
+  // drawn from (seed, step), then 8-bit output.
+  rgb_out->resize(3 * n);
+  uint8_t* rgb = rgb_out->data();
   const uint32_t offset = static_cast<uint32_t>(
       DeriveSeed(DeriveSeed(seed, HashName("sensor_noise")), static_cast<uint64_t>(step)));
   const float* noise = Tables().sensor.data();
@@ -613,7 +618,7 @@ void Shade(const GBuffer& g, const CameraModel& cam, int style_id, const Weather
   size_t k = 0;
   while (k < m) {
     // Walk the table in chunks so that the inner loop has no wrap-around.
-    const size_t start = (offset + k * 7919u) & (kSensorNoise - 1);
+    const size_t start = (offset + k * kSensorNoiseStride) & (kSensorNoise - 1);
     const size_t len = std::min(m - k, kSensorNoise - start);
     const float* src = &colour[k];
     const float* nz = noise + start;
@@ -644,30 +649,51 @@ void Shade(const GBuffer& g, const CameraModel& cam, int style_id, const Weather
     }
     k += len;
   }
+}
 
-  // Rain: short bright slanted streaks, placed by an Rng seeded from the world seed and step.
-  if (weather.rain > 0) {
-    Rng rng(DeriveSeed(DeriveSeed(seed, HashName("rain")), static_cast<uint64_t>(step)));
-    const int streaks = static_cast<int>(weather.rain * n / 70.0f);
-    const float scale = h / 88.0f;
-    const Col sc = 0.5f * (light.ambient + light.fog) + Col{0.25f, 0.25f, 0.27f};
-    const float streak[3] = {std::min(sc.r, 1.0f) * 255, std::min(sc.g, 1.0f) * 255,
-                             std::min(sc.b, 1.0f) * 255};
-    for (int k = 0; k < streaks; ++k) {
-      const float x = static_cast<float>(rng.Uniform(0, w));
-      const float y = static_cast<float>(rng.Uniform(-8, h));
-      const int len = static_cast<int>((4 + rng.Below(8)) * scale);
-      const float alpha = static_cast<float>(0.15 + 0.25 * rng.Uniform());
-      for (int t = 0; t < len; ++t) {
-        const int px = static_cast<int>(x + 0.25f * t), py = static_cast<int>(y + t);
-        if (px < 0 || px >= w || py < 0 || py >= h) continue;
-        uint8_t* c = &rgb[3 * (static_cast<size_t>(py) * w + px)];
-        for (int ch = 0; ch < 3; ++ch) {
-          c[ch] = static_cast<uint8_t>(c[ch] + (streak[ch] - c[ch]) * alpha + 0.5f);
-        }
+// Rain: short bright slanted streaks over the w × h image, placed by an Rng seeded from the
+// world seed and step.
+void DrawRain(const Lighting& light, const WeatherParams& weather, uint64_t seed, int64_t step,
+              int w, int h, uint8_t* rgb) {
+  const size_t n = static_cast<size_t>(w) * h;
+  Rng rng(DeriveSeed(DeriveSeed(seed, HashName("rain")), static_cast<uint64_t>(step)));
+  const int streaks = static_cast<int>(weather.rain * n / kPixelsPerStreak);
+  const float scale = h / kStreakHeightRefPx;
+  const Col sc = 0.5f * (light.ambient + light.fog) + Col{0.25f, 0.25f, 0.27f};
+  const float streak[3] = {std::min(sc.r, 1.0f) * 255, std::min(sc.g, 1.0f) * 255,
+                           std::min(sc.b, 1.0f) * 255};
+  for (int k = 0; k < streaks; ++k) {
+    const float x = static_cast<float>(rng.Uniform(0, w));
+    const float y = static_cast<float>(rng.Uniform(-8, h));
+    const int len = static_cast<int>((4 + rng.Below(8)) * scale);
+    const float alpha = static_cast<float>(0.15 + 0.25 * rng.Uniform());
+    for (int t = 0; t < len; ++t) {
+      const int px = static_cast<int>(x + 0.25f * t), py = static_cast<int>(y + t);
+      if (px < 0 || px >= w || py < 0 || py >= h) continue;
+      uint8_t* c = &rgb[3 * (static_cast<size_t>(py) * w + px)];
+      for (int ch = 0; ch < 3; ++ch) {
+        c[ch] = static_cast<uint8_t>(c[ch] + (streak[ch] - c[ch]) * alpha + 0.5f);
       }
     }
   }
+}
+
+}  // namespace
+
+void Shade(const GBuffer& g, const CameraModel& cam, int style_id, const WeatherParams& weather,
+           uint64_t seed, int64_t step, Frame* out, ShadeScratch* scratch) {
+  const size_t n = static_cast<size_t>(g.width) * g.height;
+  const Style style = GetStyle(style_id);
+  const Lighting light = MakeLighting(weather);
+  const GroundTable ground = MakeGroundTable(style, light);
+  std::vector<FaceShade> faces;
+  faces.reserve(g.faces.size());
+  for (const FaceRef& f : g.faces) faces.push_back(MakeFaceShade(f, style, light));
+
+  LinearColour(g, cam, style, light, ground, faces, weather.fog_density, out->depth_m.data(),
+               scratch);
+  SensorBytes(scratch->colour, n, weather, seed, step, &out->rgb);
+  if (weather.rain > 0) DrawRain(light, weather, seed, step, g.width, g.height, out->rgb.data());
 }
 
 }  // namespace vabs::sim::render
