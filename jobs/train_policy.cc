@@ -321,6 +321,31 @@ Result<PolicyData> LoadPolicyData(const proto::Variant& variant, const std::stri
   return d;
 }
 
+// The policy's config: its backbone (resnet_small unless named) on the data's images.
+PolicyConfig PolicyConfigOf(const proto::PolicySpec& policy, const PolicyData& data) {
+  PolicyConfig config;
+  config.net.backbone = policy.backbone().empty() ? "resnet_small" : policy.backbone();
+  config.net.in_channels = data.abstraction.channels();
+  config.net.width = data.width;
+  config.net.height = data.height;
+  config.abstraction = data.abstraction;
+  return config;
+}
+
+// What the model file records of its training.
+nlohmann::json TrainingRecord(const proto::JobSpec& spec, int batch, const LoopState& state,
+                              const PolicyData& data, int threads) {
+  return {{"seed", spec.seed()},
+          {"training_seed", spec.train_policy().training_seed()},
+          {"iterations", spec.train_policy().policy().iterations()},
+          {"batch", batch},
+          {"micro_batch", kMicroBatch},
+          {"final_lr", state.lr},
+          {"train_samples", data.train.size()},
+          {"val_samples", data.val.size()},
+          {"threads", threads}};
+}
+
 // Where a preempted attempt keeps its checkpoint (outside the output folder, which a failed
 // attempt loses).
 std::string ResumeDir(const proto::JobSpec& spec, const JobContext& context) {
@@ -347,6 +372,11 @@ LoopState Resume(const std::string& path, const proto::JobSpec& spec, double lr,
   } catch (const std::exception&) {
     state = LoopState{};  // unusable checkpoint: start over
     state.lr = lr;
+  }
+  if (state.iteration > 0) {
+    VABS_LOG(Info) << "train_policy " << spec.key().substr(0, 12) << ": resuming at iteration "
+                   << state.iteration << " of " << spec.train_policy().policy().iterations()
+                   << " from " << path;
   }
   return state;
 }
@@ -405,6 +435,51 @@ void Evaluate(CilrsNet& net, const PolicyData& data, const CilrsLossOptions& los
   }
 }
 
+// The minibatches of a training: indices drawn from the training pool (braking frames
+// oversampled when asked) and, for RGB with augmentation, a photometric draw per sample, all
+// from the seed and the iteration.
+class Minibatches {
+ public:
+  Minibatches(const SamplePool& train, const proto::PolicySpec& p, bool augment, int batch)
+      : train_(train),
+        oversample_(p.brake_oversample()),
+        idx_(batch),
+        augments_(augment ? batch : 0) {
+    Refresh();
+  }
+  // After the pool rotated: its braking frames anew.
+  void Refresh() { brake_share_ = BrakingDraws(train_, oversample_, &braking_); }
+  void Draw(uint64_t seed, int64_t iteration) {
+    Rng rng(DeriveSeed(seed, static_cast<uint64_t>(iteration)));
+    DrawMinibatch(train_, braking_, brake_share_, rng, &idx_);
+    // Drawn after the minibatch, from the same stream: without augmentation nothing changes.
+    for (auto& a : augments_) a = DrawPhotometric(rng);
+  }
+  const std::vector<int64_t>& idx() const { return idx_; }
+  const std::vector<Photometric>& augments() const { return augments_; }
+
+ private:
+  const SamplePool& train_;
+  const double oversample_;
+  std::vector<int64_t> braking_;
+  double brake_share_ = 0;
+  std::vector<int64_t> idx_;
+  std::vector<Photometric> augments_;
+};
+
+// The net of `config`, initialised from `seed` on `device`, its conv weights channels last
+// like the inputs, in training mode.
+CilrsNet MakeNet(const CilrsConfig& config, uint64_t seed, const torch::Device& device) {
+  torch::manual_seed(seed);
+  CilrsNet net(config);
+  net->to(device);
+  for (auto& w : net->parameters()) {
+    if (w.dim() == 4) w.set_data(w.data().contiguous(torch::MemoryFormat::ChannelsLast));
+  }
+  net->train();
+  return net;
+}
+
 void AddMetric(proto::JobResult* r, const char* name, double v) {
   auto* m = r->add_metrics();
   m->set_name(name);
@@ -444,23 +519,12 @@ Result<proto::JobResult> RunTrainPolicy(const proto::JobSpec& spec, const JobCon
   PolicyData& data = *data_or;
   const PolicyAbstraction& abstraction = data.abstraction;
 
-  PolicyConfig config;
-  config.net.backbone = p.policy().backbone().empty() ? "resnet_small" : p.policy().backbone();
-  config.net.in_channels = abstraction.channels();
-  config.net.width = data.width;
-  config.net.height = data.height;
-  config.abstraction = abstraction;
+  PolicyConfig config = PolicyConfigOf(p.policy(), data);
   if (Status s = CheckCilrsConfig(config.net); !s.ok()) return Deterministic(result, s.ToString());
 
   if (Status s = CheckComputeDevice(context.device); !s.ok()) return s;
   const torch::Device device(context.device);
-  torch::manual_seed(seed);
-  CilrsNet net(config.net);
-  net->to(device);
-  for (auto& w : net->parameters()) {  // conv weights channels last, like the inputs
-    if (w.dim() == 4) w.set_data(w.data().contiguous(torch::MemoryFormat::ChannelsLast));
-  }
-  net->train();
+  CilrsNet net = MakeNet(config.net, seed, device);
   torch::optim::Adam optimizer(net->parameters(), torch::optim::AdamOptions(lr));
 
   // Resume a preempted attempt from its last checkpoint.
@@ -468,21 +532,13 @@ Result<proto::JobResult> RunTrainPolicy(const proto::JobSpec& spec, const JobCon
   const std::string resume_path = resume_dir + "/policy.ckpt";
   LoopState state = Resume(resume_path, spec, lr, net, optimizer);
   const int64_t resumed_from = state.iteration;
-  if (resumed_from > 0) {
-    VABS_LOG(Info) << "train_policy " << spec.key().substr(0, 12) << ": resuming at iteration "
-                   << resumed_from << " of " << iterations << " from " << resume_path;
-  }
 
   const int eval_every = std::max(kMinEvalEvery, iterations / kCurvePoints);
   const auto start = Clock::now();
   auto last_checkpoint = start;
-  std::vector<int64_t> idx(batch);
-  const double brake_oversample = p.policy().brake_oversample();
-  std::vector<int64_t> braking;
-  double brake_share = BrakingDraws(data.train, brake_oversample, &braking);
   const CilrsLossOptions loss_options = LossOptions(p.policy());
   const bool augment_rgb = p.policy().rgb_augment() && abstraction.kind == "rgb";
-  std::vector<Photometric> augments(augment_rgb ? batch : 0);
+  Minibatches minibatches(data.train, p.policy(), augment_rgb, batch);
   for (; state.iteration < iterations; ++state.iteration) {
     if (context.IsCancelled()) {
       // Preempted: keep the work done so far for the next attempt. A failed write says so in
@@ -497,19 +553,14 @@ Result<proto::JobResult> RunTrainPolicy(const proto::JobSpec& spec, const JobCon
     // oldest resident shard makes room for the next one.
     if (it > 0 && it % kRotateEvery == 0 && !data.train.complete()) {
       if (Status s = data.train.Rotate(); !s.ok()) return Deterministic(result, s.ToString());
-      brake_share = BrakingDraws(data.train, brake_oversample, &braking);
+      minibatches.Refresh();
     }
-    Rng rng(DeriveSeed(seed, static_cast<uint64_t>(it)));
-    DrawMinibatch(data.train, braking, brake_share, rng, &idx);
-    if (augment_rgb) {
-      // Drawn after the minibatch, from the same stream: without augmentation nothing changes.
-      for (auto& a : augments) a = DrawPhotometric(rng);
-    }
+    minibatches.Draw(seed, it);
     torch::manual_seed(DeriveSeed(seed ^ kDropoutSeedSalt, static_cast<uint64_t>(it)));
 
     optimizer.zero_grad();
-    const double batch_loss =
-        AccumulateGradients(net, data, idx, augments, loss_options, device);
+    const double batch_loss = AccumulateGradients(net, data, minibatches.idx(),
+                                                  minibatches.augments(), loss_options, device);
     if (!std::isfinite(batch_loss)) {
       return Deterministic(result, "train_policy diverged: the loss is " +
                                        std::to_string(batch_loss) + " at iteration " +
@@ -539,15 +590,7 @@ Result<proto::JobResult> RunTrainPolicy(const proto::JobSpec& spec, const JobCon
   }
   const double train_s = std::chrono::duration<double>(Clock::now() - start).count();
 
-  config.training = {{"seed", seed},
-                     {"training_seed", p.training_seed()},
-                     {"iterations", iterations},
-                     {"batch", batch},
-                     {"micro_batch", kMicroBatch},
-                     {"final_lr", state.lr},
-                     {"train_samples", data.train.size()},
-                     {"val_samples", data.val.size()},
-                     {"threads", context.threads}};
+  config.training = TrainingRecord(spec, batch, state, data, context.threads);
   net->eval();
   net->to(torch::kCPU);  // model files hold CPU tensors: evaluation runs anywhere
   const BrakeCheck brakes = CheckBraking(net, data.val, abstraction, data.width, data.height);
