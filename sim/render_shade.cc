@@ -281,7 +281,9 @@ FaceShade MakeFaceShade(const FaceRef& ref, const Style& style, const Lighting& 
     case Material::kFacade: f.base = style.facades[k % style.facades.size()]; break;
     case Material::kRoof: f.base = style.roof; break;
     case Material::kBrick: f.base = style.brick; break;
-    case Material::kFence: f.base = k % 2 ? Col{0.50f, 0.38f, 0.26f} : Col{0.55f, 0.56f, 0.55f}; break;
+    case Material::kFence:
+      f.base = k % 2 ? Col{0.50f, 0.38f, 0.26f} : Col{0.55f, 0.56f, 0.55f};
+      break;
     case Material::kMetal: f.base = {0.42f, 0.43f, 0.45f}; break;
     case Material::kFoliage:
       f.base = k % 3 == 0 ? Col{0.18f, 0.36f, 0.12f}
@@ -292,7 +294,9 @@ FaceShade MakeFaceShade(const FaceRef& ref, const Style& style, const Lighting& 
     case Material::kCarCabin: f.base = kCarPaints[k % kCarPaints.size()]; break;
     case Material::kClothes: f.base = kClothes[k % kClothes.size()]; break;
     case Material::kLightHead: f.base = {0.07f, 0.07f, 0.06f}; break;
-    case Material::kSignFace: f.base = k % 2 ? Col{0.10f, 0.25f, 0.65f} : Col{0.80f, 0.10f, 0.10f}; break;
+    case Material::kSignFace:
+      f.base = k % 2 ? Col{0.10f, 0.25f, 0.65f} : Col{0.80f, 0.10f, 0.10f};
+      break;
     case Material::kAsphalt: f.base = style.asphalt; break;
     case Material::kLanePaint: f.base = {0.85f, 0.85f, 0.80f}; break;
     case Material::kPavement: f.base = style.pavement; break;
@@ -328,7 +332,8 @@ Col ShadeFace(const FaceShade& f, const Style& style, const Lighting& l, Vec3 p)
       if (style.floor_bands && fz < 0.25f && v > 1.0f) base = 0.6f * base;
       if (v > 2.5f && fu > margin && fu < style.window_period_m - margin &&
           fz > style.window_z0_m && fz < style.window_z1_m && u > 0.8f && u < f.width_m - 0.8f) {
-        const float lit = Hash01(FloorI(u / style.window_period_m), FloorI(v / style.floor_m), salt);
+        const float lit =
+            Hash01(FloorI(u / style.window_period_m), FloorI(v / style.floor_m), salt);
         return Glass(l) + (lit > 0.85f ? Col{0.12f, 0.10f, 0.05f} : Col{});
       }
       if (v < 0.4f) base = 0.75f * base;  // plinth
