@@ -37,7 +37,6 @@ add_library(vabs_jobs STATIC
   policy.cc
   train_policy.cc
   train_perception.cc
-  models/basic_block.cc
   models/cilrs.cc
   models/perception.cc
   models/perception_net.cc

@@ -1,4 +1,6 @@
 // The ResNet basic block of the policy's and the perception's backbones. Internal to jobs/.
+// Defined here, inline, for the two model files that already include torch (a translation unit
+// of its own would cost another torch compile).
 #pragma once
 
 #include <torch/torch.h>
@@ -11,9 +13,30 @@ namespace vabs::jobs {
 // and the order are those of every model file written, and initialisation draws in it.
 class BasicBlockImpl : public torch::nn::Module {
  public:
-  BasicBlockImpl(int in, int out, int stride);
+  BasicBlockImpl(int in, int out, int stride)
+      : conv1_(torch::nn::Conv2dOptions(in, out, 3).stride(stride).padding(1).bias(false)),
+        bn1_(out),
+        conv2_(torch::nn::Conv2dOptions(out, out, 3).padding(1).bias(false)),
+        bn2_(out) {
+    register_module("conv1", conv1_);
+    register_module("bn1", bn1_);
+    register_module("conv2", conv2_);
+    register_module("bn2", bn2_);
+    if (stride != 1 || in != out) {
+      down_ = register_module(
+          "down", torch::nn::Sequential(
+                      torch::nn::Conv2d(
+                          torch::nn::Conv2dOptions(in, out, 1).stride(stride).bias(false)),
+                      torch::nn::BatchNorm2d(out)));
+    }
+  }
+
   // [B, in, H, W] → [B, out, H / stride, W / stride]
-  torch::Tensor forward(torch::Tensor x);
+  torch::Tensor forward(torch::Tensor x) {
+    auto y = torch::relu(bn1_(conv1_(x)));
+    y = bn2_(conv2_(y));
+    return torch::relu(y + (down_ ? down_->forward(x) : x));
+  }
 
  private:
   torch::nn::Conv2d conv1_;
