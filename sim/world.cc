@@ -1,5 +1,6 @@
 // One episode's world: the step reads top to bottom — lights, actor indexes, traffic (IDM on
-// per-lane orderings), pedestrians, the ego's bicycle, then the episode checks.
+// per-lane orderings, sim/world_traffic.cc), pedestrians (sim/world_pedestrians.cc), the ego's
+// bicycle, then the episode checks.
 #include "sim/world.h"
 
 #include <algorithm>
@@ -12,12 +13,8 @@ namespace {
 
 constexpr double kGreenS = 10.0, kYellowS = 3.0, kAllRedS = 2.0;
 constexpr double kPhaseS = kGreenS + kYellowS + kAllRedS;
-constexpr double kMaxDecel = 9.0;        // emergency braking of traffic, m/s²
-constexpr double kTurnSpeedMps = 5.5;    // traffic's desired speed in turning junction lanes
-constexpr double kLookaheadM = 60.0;     // IDM leader search horizon
 constexpr uint32_t kFirstActorId = 1000000;  // actor ids never collide with the town's
-constexpr int kTurnBackSteps = 25;          // a pedestrian blocked on the road turns back after 2.5 s
-constexpr double kOffPlanM = 2.5;           // off the planned lane by this much: the ego has left its plan
+constexpr double kOffPlanM = 2.5;  // off the planned lane by this much: the ego has left its plan
 
 double Clamp(double v, double lo, double hi) { return std::min(std::max(v, lo), hi); }
 
@@ -36,7 +33,8 @@ Result<Density> ParseDensity(std::string_view name) {
   if (name == "empty") return Density::kEmpty;
   if (name == "regular") return Density::kRegular;
   if (name == "dense") return Density::kDense;
-  return Status::InvalidArgument("unknown density \"" + std::string(name) + "\"; use empty, regular or dense");
+  return Status::InvalidArgument("unknown density \"" + std::string(name) +
+                                 "\"; use empty, regular or dense");
 }
 
 const char* OutcomeName(Outcome o) {
@@ -75,13 +73,15 @@ Result<World> World::Create(std::shared_ptr<const Town> town, const WorldConfig&
                             const Route& route) {
   auto share = [](const char* name, double x) {
     return x >= 0 && x <= 1 ? Status::Ok()
-                            : Status::InvalidArgument(std::string("WorldConfig.") + name + " " + std::to_string(x) +
-                                                      " is outside [0, 1]; give a share between 0 and 1");
+                            : Status::InvalidArgument(
+                                  std::string("WorldConfig.") + name + " " + std::to_string(x) +
+                                  " is outside [0, 1]; give a share between 0 and 1");
   };
   VABS_RETURN_IF_ERROR(share("reckless_share", config.reckless_share));
   VABS_RETURN_IF_ERROR(share("careless_jaywalk_share", config.careless_jaywalk_share));
   if (!(config.jaywalk_rate_per_s >= 0 && config.jaywalk_rate_per_s <= 10))
-    return Status::InvalidArgument("WorldConfig.jaywalk_rate_per_s " + std::to_string(config.jaywalk_rate_per_s) +
+    return Status::InvalidArgument("WorldConfig.jaywalk_rate_per_s " +
+                                   std::to_string(config.jaywalk_rate_per_s) +
                                    " is outside [0, 10]; give a rate per second");
   World w;
   w.town_ = std::move(town);
@@ -95,7 +95,8 @@ Result<World> World::Create(std::shared_ptr<const Town> town, const WorldConfig&
   const Town& t = *w.town_;
   VABS_ASSIGN_OR_RETURN(w.plan_, PlanRoute(t, route.start, route.goal));
   w.route_length_m_ = w.plan_.length_m;
-  w.time_limit_s_ = config.time_limit_s > 0 ? config.time_limit_s : NoCrashTimeLimitS(w.plan_.length_m);
+  w.time_limit_s_ =
+      config.time_limit_s > 0 ? config.time_limit_s : NoCrashTimeLimitS(w.plan_.length_m);
 
   // The ego at the start, at rest.
   w.ego_.instance_id = kFirstActorId;
@@ -147,8 +148,10 @@ Status World::Spawn(const WorldConfig& config) {
       if (placed_by_caller) {
         lane = config.vehicle_positions[i].lane;
         s = config.vehicle_positions[i].s_m;
-        if (lane < 0 || lane >= static_cast<int>(t.lanes.size()) || t.lanes[lane].kind != LaneKind::kRoad)
-          return Status::InvalidArgument("vehicle_positions[" + std::to_string(i) + "] is not on a road lane");
+        if (lane < 0 || lane >= static_cast<int>(t.lanes.size()) ||
+            t.lanes[lane].kind != LaneKind::kRoad)
+          return Status::InvalidArgument("vehicle_positions[" + std::to_string(i) +
+                                         "] is not on a road lane");
       }
       const Pose pose = t.lanes[lane].At(s);
       if (!placed_by_caller && (pose.position - ego_.pose.position).Norm() < 12.0) continue;
@@ -156,7 +159,8 @@ Status World::Spawn(const WorldConfig& config) {
       for (const Vehicle& v : vehicles_)
         if ((v.pose.position - pose.position).Norm() < 8.0) { clear = false; break; }
       if (!clear && placed_by_caller)
-        return Status::InvalidArgument("vehicle_positions[" + std::to_string(i) + "] overlaps another vehicle");
+        return Status::InvalidArgument("vehicle_positions[" + std::to_string(i) +
+                                       "] overlaps another vehicle");
       if (!clear) continue;
       Vehicle v;
       v.instance_id = next_id++;
@@ -180,8 +184,8 @@ Status World::Spawn(const WorldConfig& config) {
       placed = true;
     }
     if (!placed)
-      return Status::FailedPrecondition("no room for " + std::to_string(n_vehicles) + " vehicles in " + t.name +
-                                        "; ask for fewer vehicles");
+      return Status::FailedPrecondition("no room for " + std::to_string(n_vehicles) +
+                                        " vehicles in " + t.name + "; ask for fewer vehicles");
   }
   // Pedestrians: on sidewalk links (not crossings), at least a metre apart.
   std::vector<int> walk_links;
@@ -214,7 +218,8 @@ Status World::Spawn(const WorldConfig& config) {
       placed = true;
     }
     if (!placed)
-      return Status::FailedPrecondition("no room for " + std::to_string(n_pedestrians) + " pedestrians in " + t.name);
+      return Status::FailedPrecondition("no room for " + std::to_string(n_pedestrians) +
+                                        " pedestrians in " + t.name);
   }
   return Status::Ok();
 }
@@ -267,7 +272,8 @@ void World::IndexActors() {
     const int l = vehicles_[i].lane;
     int k = lane_begin_[l] + lane_count_[l]++;
     lane_items_[k] = static_cast<int>(i);
-    while (k > lane_begin_[l] && vehicles_[lane_items_[k - 1]].s_m > vehicles_[lane_items_[k]].s_m) {
+    while (k > lane_begin_[l] &&
+           vehicles_[lane_items_[k - 1]].s_m > vehicles_[lane_items_[k]].s_m) {
       std::swap(lane_items_[k - 1], lane_items_[k]);
       --k;
     }
@@ -294,406 +300,8 @@ void World::IndexActors() {
   // Pedestrians on the road (crossing or jaywalking): the few that traffic must yield to.
   road_pedestrians_.clear();
   for (size_t i = 0; i < pedestrians_.size(); ++i)
-    if (pedestrians_[i].state == PedestrianState::kCrossing) road_pedestrians_.push_back(static_cast<int>(i));
-}
-
-void World::VehiclesInLane(int lane, std::vector<int>* out) const {
-  out->assign(lane_items_.begin() + lane_begin_[lane], lane_items_.begin() + lane_begin_[lane + 1]);
-}
-
-// The free gap ahead of vehicle i (bumper to obstacle) and the obstacle's speed; a large gap
-// when the road is clear within the horizon. Obstacles: the leader in its lane or the lanes it
-// will take, the ego, a stop line at a red / yellow light or a busy junction, pedestrians on the
-// road in front.
-double World::PathGapToEgo(int i, double horizon_m) const {
-  return PathGapToBox(i, {ego_.pose.position, ego_.pose.yaw_rad, ego_.length_m / 2, ego_.width_m / 2}, horizon_m);
-}
-
-double World::PathGapToBox(int i, const Box2& box, double horizon_m) const {
-  const Town& t = *town_;
-  const Vehicle& v = vehicles_[i];
-  const double reach = v.width_m / 2 + 0.3;
-  int lane = v.lane, next = v.next_lane;
-  double s = v.s_m + v.length_m / 2;  // the front bumper's point of the path
-  for (double ahead = 0; ahead <= horizon_m; ahead += 1.0, s += 1.0) {
-    while (s > t.lanes[lane].length_m && next >= 0) {
-      s -= t.lanes[lane].length_m;
-      lane = next;
-      next = t.lanes[lane].kind == LaneKind::kJunction ? t.lanes[lane].next[0] : -1;
-    }
-    // The vehicle's body there (a little wider): its front at this point of the path.
-    const Pose front = t.lanes[lane].At(s);
-    const Box2 body{front.position - FromYaw(front.yaw_rad) * (v.length_m / 2), front.yaw_rad, v.length_m / 2 + 0.2, reach};
-    if (BoxesOverlap(body, box)) return ahead;
-  }
-  return 1e9;
-}
-
-double World::VehicleGap(int i, double horizon_m, double* leader_speed) {
-  const Town& t = *town_;
-  const Vehicle& v = vehicles_[i];
-  double gap = horizon_m;
-  *leader_speed = 0;
-  Blocker blocker = Blocker::kNone;
-  auto consider = [&](double g, double speed, Blocker why) {
-    if (g < gap) {
-      gap = g;
-      *leader_speed = speed;
-      blocker = why;
-    }
-  };
-  // The leader in the own lane.
-  const int l = v.lane;
-  for (int k = lane_begin_[l]; k < lane_begin_[l + 1]; ++k) {
-    const Vehicle& o = vehicles_[lane_items_[k]];
-    if (lane_items_[k] != i && o.s_m > v.s_m) {
-      consider(o.s_m - v.s_m - (o.length_m + v.length_m) / 2, o.speed_mps, Blocker::kVehicle);
-      break;
-    }
-  }
-  // The ego as a leader wherever the two paths share a lane or a junction path (as CARLA's
-  // autopilot treats it): in the own lane ahead, in the lanes the vehicle will take, or in a
-  // connector leaving the same approach (where the gap is where the vehicle's path first
-  // touches the ego's box). Then, wherever it is, in front of the bumper along the heading.
-  const Vec2 heading = FromYaw(v.pose.yaw_rad);
-  const double ego_half_sum = (v.length_m + ego_.length_m) / 2;
-  if (ego_lane_ == l && ego_lane_s_ > v.s_m) consider(ego_lane_s_ - v.s_m - ego_half_sum, ego_.speed_mps, Blocker::kEgo);
-  if (ego_lane_ >= 0 && ego_lane_ != l && (ego_.pose.position - v.pose.position).SquaredNorm() < horizon_m * horizon_m) {
-    double to = t.lanes[l].length_m - v.s_m;
-    int next = v.next_lane;
-    for (int hop = 0; hop < 2 && next >= 0; ++hop) {
-      if (next == ego_lane_) consider(to + ego_lane_s_ - ego_half_sum, ego_.speed_mps, Blocker::kEgo);
-      to += t.lanes[next].length_m;
-      next = t.lanes[next].kind == LaneKind::kJunction ? t.lanes[next].next[0] : -1;
-    }
-    const Lane& el = t.lanes[ego_lane_];
-    const int approach = t.lanes[l].kind == LaneKind::kJunction ? t.lanes[l].prev[0] : l;
-    if (el.kind == LaneKind::kJunction && el.prev[0] == approach && ego_lane_ != v.next_lane)
-      consider(PathGapToEgo(i, 25.0), ego_.speed_mps, Blocker::kEgo);
-  }
-  {
-    const Vec2 u = heading;
-    const Vec2 d = ego_.pose.position - v.pose.position;
-    const double ahead = d.Dot(u), side = std::abs(u.Cross(d));
-    if (ahead > 0 && ahead < horizon_m && side < (v.width_m + ego_.width_m) / 2 + 0.3)
-      consider(ahead - (v.length_m + ego_.length_m) / 2, ego_.speed_mps, Blocker::kEgo);
-  }
-  // Pedestrians on the road in front, along the lane and the next one (turns included).
-  for (int k : road_pedestrians_) {
-    const Pedestrian& p = pedestrians_[k];
-    const Vec2 d = p.pose.position - v.pose.position;
-    if (d.SquaredNorm() > 16.0 * 16.0 || d.Dot(heading) < 0) continue;
-    const double reach = v.width_m / 2 + p.radius_m + 0.8;
-    double lat = 0;
-    const double sp = t.lanes[l].Project(p.pose.position, &lat);
-    double along = -1;
-    if (std::abs(lat) < reach && sp > v.s_m && sp < t.lanes[l].length_m) {
-      along = sp - v.s_m;
-    } else {
-      const double sn = t.lanes[v.next_lane].Project(p.pose.position, &lat);
-      if (std::abs(lat) < reach && sn > 0) along = t.lanes[l].length_m - v.s_m + sn;
-    }
-    // In front of the bumper: keep 1.5 m. One beside the car waits for it to move on, unless it
-    // stands in the car's way at the front corner.
-    if (along > v.length_m / 2) {
-      consider(along - v.length_m / 2 - p.radius_m - 1.5, 0, Blocker::kPedestrian);
-    } else if (along > 0 && std::abs(lat) < v.width_m / 2 + p.radius_m + 0.2) {
-      consider(0, 0, Blocker::kPedestrian);
-    }
-  }
-  // Down the lanes ahead.
-  const Lane& lane = t.lanes[l];
-  double to_end = lane.length_m - v.s_m;
-  if (lane.kind == LaneKind::kRoad && to_end < horizon_m) {
-    const double stop_gap = to_end - v.length_m / 2 - 0.5;
-    Blocker stop = Blocker::kNone;
-    if (lane.light_head >= 0) {
-      // Reckless drivers run the lights (but still wait for a busy junction to clear).
-      const TrafficLightState s = lights_[lane.light_head].state;
-      if (s == TrafficLightState::kRed && !v.reckless) stop = Blocker::kLight;
-      // Yellow: stop if there is room to stop comfortably.
-      if (s == TrafficLightState::kYellow && !v.reckless && stop_gap > v.speed_mps * v.speed_mps / (2 * 4.0))
-        stop = Blocker::kLight;
-      // Yield: do not enter while vehicles from another approach are inside.
-      const int j = t.lanes[v.next_lane].junction;
-      if (junction_count_[j] > 0 && junction_occupant_[j] != l) stop = Blocker::kJunction;
-    }
-    // Do not enter the junction when the exit has no room.
-    const int out = t.lanes[v.next_lane].next[0];
-    if (lane_begin_[out + 1] > lane_begin_[out]) {
-      const Vehicle& last = vehicles_[lane_items_[lane_begin_[out]]];
-      if (last.s_m - last.length_m / 2 < v.length_m + 2.0 && last.speed_mps < 1.0 && stop_gap > 0)
-        stop = Blocker::kExitFull;
-    }
-    if (ego_lane_ == out && ego_lane_s_ - ego_.length_m / 2 < v.length_m + 2.0 && ego_.speed_mps < 1.0 && stop_gap > 0)
-      stop = Blocker::kExitFull;
-    if (stop != Blocker::kNone) consider(std::max(stop_gap, 0.0), 0, stop);
-  }
-  // Connectors leaving the same approach share their first metres: a vehicle just entering a
-  // sibling is in the way too.
-  const Lane& entry = lane.kind == LaneKind::kJunction ? t.lanes[lane.prev[0]] : lane;
-  const double entry_offset = lane.kind == LaneKind::kJunction ? -v.s_m : lane.length_m - v.s_m;
-  for (int sib : entry.next) {
-    if (sib == l) continue;
-    for (int k = lane_begin_[sib]; k < lane_begin_[sib + 1]; ++k) {
-      const Vehicle& o = vehicles_[lane_items_[k]];
-      if (o.s_m > 6.0) break;
-      const double g = entry_offset + o.s_m - (o.length_m + v.length_m) / 2;
-      if (entry_offset + o.s_m > 0) consider(g, o.speed_mps, Blocker::kVehicle);
-    }
-  }
-  // Inside a junction (or about to enter it), no car drives through another: vehicles in the
-  // junction's other connectors that touch this one's path ahead are obstacles. Between two
-  // inside, the one further along its connector goes first (so two never wait for each other).
-  const int jn = lane.kind == LaneKind::kJunction ? lane.junction : to_end < 12.0 ? t.lanes[v.next_lane].junction : -1;
-  if (jn >= 0 && junction_count_[jn] > 0) {
-    for (int c : t.junctions[jn].connectors) {
-      if (c == l) continue;
-      for (int k = lane_begin_[c]; k < lane_begin_[c + 1]; ++k) {
-        const Vehicle& o = vehicles_[lane_items_[k]];
-        if (lane.kind == LaneKind::kJunction && o.s_m < v.s_m) continue;
-        if ((o.pose.position - v.pose.position).SquaredNorm() > 30.0 * 30.0) continue;
-        const Box2 box{o.pose.position, o.pose.yaw_rad, o.length_m / 2, o.width_m / 2};
-        consider(PathGapToBox(i, box, 20.0), 0, Blocker::kVehicle);
-      }
-    }
-  }
-  int next = v.next_lane;
-  for (int hop = 0; hop < 2 && to_end - 6.0 < gap && next >= 0; ++hop) {  // (a leader just into the next lane sticks out of it)
-    if (lane_begin_[next + 1] > lane_begin_[next]) {
-      const Vehicle& o = vehicles_[lane_items_[lane_begin_[next]]];
-      consider(to_end + o.s_m - (o.length_m + v.length_m) / 2, o.speed_mps, Blocker::kVehicle);
-    }
-    to_end += t.lanes[next].length_m;
-    next = t.lanes[next].kind == LaneKind::kJunction ? t.lanes[next].next[0] : -1;
-  }
-  vehicles_[i].blocker = blocker;
-  return gap;
-}
-
-void World::StepVehicles() {
-  const Town& t = *town_;
-  // Accelerations from the state at the start of the step (order independent).
-  for (size_t i = 0; i < vehicles_.size(); ++i) {
-    Vehicle& v = vehicles_[i];
-    const Lane& lane = t.lanes[v.lane];
-    double v0 = v.desired_speed_mps;
-    if (lane.kind == LaneKind::kJunction && lane.turn != Turn::kStraight) v0 = std::min(v0, kTurnSpeedMps);
-    double leader_speed = 0;
-    const double gap = VehicleGap(static_cast<int>(i), kLookaheadM, &leader_speed);
-    const double r2 = (v.speed_mps / v0) * (v.speed_mps / v0);
-    const double free_term = r2 * r2;
-    double a;
-    if (gap >= kLookaheadM) {
-      a = v.max_accel_mps2 * (1 - free_term);
-    } else {
-      const double dv = v.speed_mps - leader_speed;
-      const double s_star = v.min_gap_m + std::max(0.0, v.speed_mps * v.time_headway_s +
-                                                            v.speed_mps * dv / (2 * std::sqrt(v.max_accel_mps2 * v.comfort_decel_mps2)));
-      const double s = std::max(gap, 0.1);
-      a = v.max_accel_mps2 * (1 - free_term - (s_star / s) * (s_star / s));
-    }
-    // Turning lanes ahead: slow down in time.
-    const Lane& next = t.lanes[v.next_lane];
-    if (lane.kind == LaneKind::kRoad && next.turn != Turn::kStraight && v.speed_mps > kTurnSpeedMps) {
-      const double to_turn = lane.length_m - v.s_m;
-      const double need = (v.speed_mps * v.speed_mps - kTurnSpeedMps * kTurnSpeedMps) / (2 * std::max(to_turn, 0.5));
-      if (need > 1.0) a = std::min(a, -need);
-    }
-    if (gap < 0.05) a = -kMaxDecel;
-    new_speed_[i] = std::max(0.0, v.speed_mps + Clamp(a, -kMaxDecel, v.max_accel_mps2) * kStepS);
-  }
-  for (size_t i = 0; i < vehicles_.size(); ++i) {
-    Vehicle& v = vehicles_[i];
-    v.s_m += 0.5 * (v.speed_mps + new_speed_[i]) * kStepS;
-    v.speed_mps = new_speed_[i];
-    v.wait_steps = v.speed_mps < 0.1 ? v.wait_steps + 1 : 0;
-    while (v.s_m > t.lanes[v.lane].length_m) {
-      v.s_m -= t.lanes[v.lane].length_m;
-      v.lane = v.next_lane;
-      const auto& nexts = t.lanes[v.lane].next;
-      v.next_lane = nexts.size() == 1 ? nexts[0] : nexts[rng_.Below(nexts.size())];
-    }
-    v.pose = t.lanes[v.lane].At(v.s_m);
-  }
-}
-
-// Whether a pedestrian stepping to `next` would walk into a vehicle or the ego, or (traffic) into
-// the road a traffic car will cover within a second. Stepping away from a car is always allowed
-// (one it drove up to moves off), stepping closer never: nobody walks through a car.
-bool World::CarInTheWay(Vec2 here, Vec2 next, double radius) const {
-  const double reach = radius + 0.4;
-  auto blocks = [&](const Box2& box) {
-    const double dn = SignedDistanceToBox(next, box);
-    return dn < reach && dn <= SignedDistanceToBox(here, box);
-  };
-  for (const Vehicle& v : vehicles_) {
-    const double ahead = v.speed_mps * 1.0 + 0.5;  // where the car will be in a second
-    const double r = v.length_m / 2 + ahead + 2.0;
-    if ((v.pose.position - next).SquaredNorm() > r * r) continue;
-    const Vec2 u = FromYaw(v.pose.yaw_rad);
-    if (blocks({v.pose.position + u * (ahead / 2), v.pose.yaw_rad, v.length_m / 2 + ahead / 2, v.width_m / 2})) return true;
-  }
-  return EgoInTheWay(here, next, radius);
-}
-
-bool World::EgoInTheWay(Vec2 here, Vec2 next, double radius) const {
-  if ((ego_.pose.position - next).SquaredNorm() >= 16.0) return false;
-  const Box2 box{ego_.pose.position, ego_.pose.yaw_rad, ego_.length_m / 2, ego_.width_m / 2};
-  const double dn = SignedDistanceToBox(next, box);
-  return dn < radius + 0.4 && dn <= SignedDistanceToBox(here, box);
-}
-
-bool World::CrossingBlocked(Vec2 from, Vec2 to, double radius) const {
-  const double reach = radius + 0.6;
-  const Vec2 d = to - from;
-  const double len = d.Norm();
-  const Vec2 mid = from + d * 0.5;
-  auto stands_on = [&](const Pose& pose, double length_m, double width_m) {
-    if ((pose.position - mid).SquaredNorm() > (len / 2 + 6) * (len / 2 + 6)) return false;
-    const Box2 box{pose.position, pose.yaw_rad, length_m / 2, width_m / 2};
-    for (double t = 0; t <= len; t += 0.5)
-      if (SignedDistanceToBox(from + d * (t / len), box) < reach) return true;
-    return false;
-  };
-  for (const Vehicle& v : vehicles_)
-    if (stands_on(v.pose, v.length_m, v.width_m)) return true;
-  // The ego on the crossing too (a learned agent may stop on it).
-  return stands_on(ego_.pose, ego_.length_m, ego_.width_m);
-}
-
-void World::StepPedestrians() {
-  const Town& t = *town_;
-  for (Pedestrian& p : pedestrians_) {
-    // On the road, nobody walks into a car: wait until it has moved.
-    if (p.state == PedestrianState::kCrossing) {
-      const Vec2 next = p.pose.position + FromYaw(p.pose.yaw_rad) * (p.speed_mps * kStepS);
-      p.moving = !CarInTheWay(p.pose.position, next, p.radius_m);
-      p.blocked_steps = p.moving ? 0 : p.blocked_steps + 1;
-      if (p.blocked_steps > kTurnBackSteps) {
-        // Tired of waiting (the car may be waiting too): turn back to the kerb it came from.
-        p.blocked_steps = 0;
-        if (p.link < 0) {
-          std::swap(p.jay_from, p.jay_to);
-          p.t_m = std::max(0.0, (p.jay_to - p.jay_from).Norm() - p.t_m);
-        } else {
-          p.forward = !p.forward;
-          p.t_m = std::max(0.0, t.walk_links[p.link].length_m - p.t_m);
-        }
-        p.pose.yaw_rad = WrapAngle(p.pose.yaw_rad + 3.14159265358979323846);
-      }
-      if (!p.moving) continue;
-    }
-    if (p.link < 0) {
-      // Jaywalking straight across a road.
-      const Vec2 d = p.jay_to - p.jay_from;
-      const double len = d.Norm();
-      p.t_m += p.speed_mps * kStepS;
-      if (p.t_m >= len) {
-        // On the far sidewalk: continue along it.
-        const auto& sides = t.edge_walk_links[p.jaywalk_edge];
-        const Vec2 here = p.jay_to;
-        int best = sides[0];
-        double best_d = 1e18;
-        for (int s : sides) {
-          const WalkLink& l = t.walk_links[s];
-          const Vec2 a = t.walk_nodes[l.a].position, b = t.walk_nodes[l.b].position;
-          const double along = Clamp((here - a).Dot((b - a).Normalized()), 0, l.length_m);
-          const double dist = (a + (b - a).Normalized() * along - here).Norm();
-          if (dist < best_d) {
-            best_d = dist;
-            best = s;
-          }
-        }
-        const WalkLink& l = t.walk_links[best];
-        const Vec2 a = t.walk_nodes[l.a].position, b = t.walk_nodes[l.b].position;
-        const double along = Clamp((here - a).Dot((b - a).Normalized()), 0, l.length_m);
-        p.link = best;
-        p.forward = rng_.Bernoulli(0.5);
-        p.t_m = p.forward ? along : l.length_m - along;
-        p.state = PedestrianState::kWalking;
-        p.jaywalk_edge = -1;
-      } else {
-        p.pose = {p.jay_from + d * (p.t_m / len), std::atan2(d.y, d.x)};
-      }
-      if (p.link < 0) continue;
-    }
-    const WalkLink& l = t.walk_links[p.link];
-    const Vec2 a = t.walk_nodes[p.forward ? l.a : l.b].position;
-    const Vec2 b = t.walk_nodes[p.forward ? l.b : l.a].position;
-    const Vec2 dir = (b - a).Normalized();
-    // At the kerb of a crossing: wait while a car is close and moving.
-    if (l.crossing && p.t_m < 0.6) {
-      bool car_close = false;
-      auto close = [&](Vec2 pos, double yaw, double speed) {
-        const Vec2 d = p.pose.position - pos;
-        const double dist = d.Norm();
-        return speed > 0.5 && dist < 14.0 && (dist < 5.0 || d.Dot(FromYaw(yaw)) > 0);
-      };
-      for (const Vehicle& v : vehicles_)
-        if (close(v.pose.position, v.pose.yaw_rad, v.speed_mps)) { car_close = true; break; }
-      if (close(ego_.pose.position, ego_.pose.yaw_rad, ego_.speed_mps)) car_close = true;
-      // A traffic car standing on the crossing (queued over it): wait until it has gone.
-      if (!car_close) car_close = CrossingBlocked(a, b, p.radius_m);
-      p.moving = !car_close;
-      p.state = car_close ? PedestrianState::kPaused : PedestrianState::kWalking;
-      if (car_close) continue;
-    }
-    // Along the sidewalk (or stepping off the kerb): never into the ego, wherever it stands.
-    {
-      const Vec2 next = a + dir * (p.t_m + p.speed_mps * kStepS);
-      if (EgoInTheWay(p.pose.position, next, p.radius_m)) {
-        p.moving = false;
-        if (++p.blocked_steps > kTurnBackSteps) {
-          // It does not move off: walk back the way it came.
-          p.blocked_steps = 0;
-          p.forward = !p.forward;
-          p.t_m = std::max(0.0, l.length_m - p.t_m);
-          p.pose.yaw_rad = WrapAngle(p.pose.yaw_rad + 3.14159265358979323846);
-        }
-        continue;
-      }
-      if (p.state != PedestrianState::kCrossing) p.blocked_steps = 0;
-    }
-    p.moving = true;
-    p.t_m += p.speed_mps * kStepS;
-    p.state = l.crossing && p.t_m > 0.6 ? PedestrianState::kCrossing : PedestrianState::kWalking;
-    if (p.t_m >= l.length_m) {
-      // At a corner: pick the next link, not straight back unless it is the only one.
-      const int node = p.forward ? l.b : l.a;
-      const auto& links = t.walk_nodes[node].links;
-      int choice = links[rng_.Below(links.size())];
-      if (choice == p.link && links.size() > 1) choice = links[(std::find(links.begin(), links.end(), choice) - links.begin() + 1) % links.size()];
-      const WalkLink& nl = t.walk_links[choice];
-      p.t_m -= l.length_m;
-      p.link = choice;
-      p.forward = nl.a == node;
-      p.pose.position = t.walk_nodes[node].position;
-      continue;
-    }
-    p.pose = {a + dir * p.t_m, std::atan2(dir.y, dir.x)};
-    // Sometimes cross the road elsewhere: straight over to the far sidewalk.
-    if (l.edge >= 0 && p.t_m > 3 && p.t_m < l.length_m - 3 && rng_.Bernoulli(jaywalk_rate_per_s_ * kStepS)) {
-      bool careless = rng_.Bernoulli(careless_jaywalk_share_);
-      bool car_close = false;
-      if (!careless) {
-        for (const Vehicle& v : vehicles_)
-          if ((v.pose.position - p.pose.position).SquaredNorm() < 25.0 * 25.0) { car_close = true; break; }
-        if ((ego_.pose.position - p.pose.position).SquaredNorm() < 25.0 * 25.0) car_close = true;
-      }
-      if (!car_close) {
-        const RoadEdge& e = t.edges[l.edge];
-        const Vec2 ea = t.nodes[e.a].position, ed = (t.nodes[e.b].position - ea).Normalized();
-        const double lat = ed.Cross(p.pose.position - ea);
-        p.jay_from = p.pose.position;
-        p.jay_to = p.pose.position - ed.Left() * (2 * lat);
-        p.jaywalk_edge = l.edge;
-        p.link = -1;
-        p.t_m = 0;
-        p.state = PedestrianState::kCrossing;
-      }
-    }
-  }
+    if (pedestrians_[i].state == PedestrianState::kCrossing)
+      road_pedestrians_.push_back(static_cast<int>(i));
 }
 
 void World::StepEgo(const Controls& c) {
@@ -800,13 +408,15 @@ void World::CheckEgo(const Pose& previous) {
   if (hit.kind == Outcome::kRunning) {
     t.ForEachStaticNear(ego_.pose.position, 3.0, [&](const StaticObject& o) {
       if (hit.kind != Outcome::kRunning) return;
-      const bool overlap = o.shape == Shape::kCylinder ? CircleOverlapsBox(o.box.center, o.box.half_width_m, ego_box)
-                                                       : BoxesOverlap(ego_box, o.box);
+      const bool overlap = o.shape == Shape::kCylinder
+                               ? CircleOverlapsBox(o.box.center, o.box.half_width_m, ego_box)
+                               : BoxesOverlap(ego_box, o.box);
       if (overlap) hit = {Outcome::kCollisionStatic, o.instance_id, o.class_id, steps_};
     });
   }
   if (hit.kind != Outcome::kRunning) {
-    hit.ego_standing = ego_.speed_mps < kStandingMps && ego_still_steps_ * kStepS >= kStandingS - 1e-9;
+    hit.ego_standing =
+        ego_.speed_mps < kStandingMps && ego_still_steps_ * kStepS >= kStandingS - 1e-9;
     if (collision_.kind == Outcome::kRunning) collision_ = hit;
     if (end_on_collision_) {
       outcome_ = hit.kind;
@@ -851,7 +461,8 @@ std::string World::StateHash() const {
   for (const Pedestrian& p : pedestrians_) {
     h.UpdateU64(p.instance_id);
     h.UpdateU64(static_cast<uint64_t>(p.link + 1));
-    h.UpdateU64(static_cast<uint64_t>(p.state) | (uint64_t(p.forward) << 8) | (uint64_t(p.moving) << 9));
+    h.UpdateU64(static_cast<uint64_t>(p.state) | (uint64_t(p.forward) << 8) |
+                (uint64_t(p.moving) << 9));
     h.UpdateDouble(p.t_m);
     h.UpdateU64(static_cast<uint64_t>(p.blocked_steps));
     h.UpdateDouble(p.pose.position.x);
