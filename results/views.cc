@@ -6,10 +6,10 @@
 
 namespace vabs::results {
 
-const std::vector<View>& Views() {
-  static const std::vector<View> kViews = {
-    // One evaluation run: one model, one condition, one repetition.
-    {"run_rates", R"sql(CREATE VIEW run_rates AS
+namespace {
+
+// One evaluation run: one model, one condition, one repetition.
+constexpr char kRunRates[] = R"sql(CREATE VIEW run_rates AS
 SELECT variant, training_seed, town, weather_split, lower(density) AS density, repetition,
        count(*) AS episodes,
        100.0 * sum(outcome = 'success') / count(*) AS success,
@@ -19,9 +19,10 @@ SELECT variant, training_seed, town, weather_split, lower(density) AS density, r
        100.0 * sum(outcome = 'collision_static') / count(*) AS collision_static,
        100.0 * sum(outcome = 'timeout') / count(*) AS timeout
 FROM episodes
-GROUP BY variant, training_seed, town, weather_split, lower(density), repetition)sql"},
-    // One trained model in one condition: the mean over its evaluation repetitions.
-    {"seed_rates", R"sql(CREATE VIEW seed_rates AS
+GROUP BY variant, training_seed, town, weather_split, lower(density), repetition)sql";
+
+// One trained model in one condition: the mean over its evaluation repetitions.
+constexpr char kSeedRates[] = R"sql(CREATE VIEW seed_rates AS
 SELECT variant, training_seed, town, weather_split, density,
        count(*) AS repetitions, sum(episodes) AS episodes,
        avg(success) AS success, avg(collision) AS collision,
@@ -29,11 +30,12 @@ SELECT variant, training_seed, town, weather_split, density,
        avg(collision_pedestrian) AS collision_pedestrian,
        avg(collision_static) AS collision_static, avg(timeout) AS timeout
 FROM run_rates
-GROUP BY variant, training_seed, town, weather_split, density)sql"},
-    // Every (model, condition) the study planned: its evaluate jobs in any state, plus any cell
-    // that has episodes. state is the job's ('done' for episodes), and 'failed' also when a job
-    // upstream of it failed (its training, say), since such a job will never run.
-    {"planned_cells", R"sql(CREATE VIEW planned_cells AS
+GROUP BY variant, training_seed, town, weather_split, density)sql";
+
+// Every (model, condition) the study planned: its evaluate jobs in any state, plus any cell
+// that has episodes. state is the job's ('done' for episodes), and 'failed' also when a job
+// upstream of it failed (its training, say), since such a job will never run.
+constexpr char kPlannedCells[] = R"sql(CREATE VIEW planned_cells AS
 WITH RECURSIVE blocked(key) AS (
   SELECT key FROM jobs WHERE state = 'failed'
   UNION
@@ -43,11 +45,12 @@ SELECT variant, training_seed, town, weather_split, lower(density) AS density,
 FROM jobs WHERE stage = 'evaluate' AND training_seed IS NOT NULL
 UNION
 SELECT DISTINCT variant, training_seed, town, weather_split, lower(density), 'done'
-FROM episodes)sql"},
-    // The paper's "O": per model, the mean of its densities. A model that lacks a density the
-    // study evaluates (for that variant, town and split) has no overall row rather than a
-    // biased one.
-    {"seed_rates_overall", R"sql(CREATE VIEW seed_rates_overall AS
+FROM episodes)sql";
+
+// The paper's "O": per model, the mean of its densities. A model that lacks a density the
+// study evaluates (for that variant, town and split) has no overall row rather than a
+// biased one.
+constexpr char kSeedRatesOverall[] = R"sql(CREATE VIEW seed_rates_overall AS
 WITH planned AS (
   SELECT variant, town, weather_split, count(DISTINCT density) AS densities
   FROM planned_cells GROUP BY variant, town, weather_split),
@@ -65,13 +68,15 @@ SELECT m.variant, m.training_seed, m.town, m.weather_split, 'overall' AS density
 FROM per_model m
 JOIN planned p ON p.variant = m.variant AND p.town = m.town
   AND p.weather_split = m.weather_split
-WHERE m.densities = p.densities)sql"},
+WHERE m.densities = p.densities)sql";
 
-    {"seed_rates_all", R"sql(CREATE VIEW seed_rates_all AS
-SELECT * FROM seed_rates UNION ALL SELECT * FROM seed_rates_overall)sql"},
-    // Planned / finished / failed training seeds per cell (overall: over all densities), so a
-    // table with a missing seed says so instead of quietly reporting a smaller std.
-    {"seed_counts", R"sql(CREATE VIEW seed_counts AS
+
+constexpr char kSeedRatesAll[] = R"sql(CREATE VIEW seed_rates_all AS
+SELECT * FROM seed_rates UNION ALL SELECT * FROM seed_rates_overall)sql";
+
+// Planned / finished / failed training seeds per cell (overall: over all densities), so a
+// table with a missing seed says so instead of quietly reporting a smaller std.
+constexpr char kSeedCounts[] = R"sql(CREATE VIEW seed_counts AS
 WITH cells AS (
   SELECT variant, training_seed, town, weather_split, density, state FROM planned_cells
   UNION ALL
@@ -86,13 +91,14 @@ SELECT c.variant, c.town, c.weather_split, c.density,
 FROM cells c
 LEFT JOIN finished f ON f.variant = c.variant AND f.town = c.town
   AND f.weather_split = c.weather_split AND f.density = c.density
-GROUP BY c.variant, c.town, c.weather_split, c.density)sql"},
-    // Paper Table II: across training seeds, per (variant, town, weather split, density).
-    // std = sqrt((sum x^2 - (sum x)^2 / n) / (n - 1)); cv = std / mean; ci95 is the half-width
-    // of the 95 % t interval of the mean. NULL where undefined (n < 2, mean 0).
-    // A row for every planned cell, also one with no finished seed yet (seeds = 0,
-    // statistics NULL), so the shell shows "0/3 seeds" where vabs report does.
-    {"seed_stats", R"sql(CREATE VIEW seed_stats AS
+GROUP BY c.variant, c.town, c.weather_split, c.density)sql";
+
+// Paper Table II: across training seeds, per (variant, town, weather split, density).
+// std = sqrt((sum x^2 - (sum x)^2 / n) / (n - 1)); cv = std / mean; ci95 is the half-width
+// of the 95 % t interval of the mean. NULL where undefined (n < 2, mean 0).
+// A row for every planned cell, also one with no finished seed yet (seeds = 0,
+// statistics NULL), so the shell shows "0/3 seeds" where vabs report does.
+constexpr char kSeedStats[] = R"sql(CREATE VIEW seed_stats AS
 WITH sums AS (
   SELECT variant, town, weather_split, density, count(*) AS n,
          sum(success) AS s1, sum(success * success) AS s2,
@@ -127,10 +133,11 @@ FROM cells c
 LEFT JOIN moments m ON m.variant = c.variant AND m.town = c.town
   AND m.weather_split = c.weather_split AND m.density = c.density
 LEFT JOIN seed_counts k ON k.variant = c.variant AND k.town = c.town
-  AND k.weather_split = c.weather_split AND k.density = c.density)sql"},
-    // Paper Table III: the spread over evaluation repetitions of one model, kept apart from the
-    // spread over training seeds.
-    {"repetition_stats", R"sql(CREATE VIEW repetition_stats AS
+  AND k.weather_split = c.weather_split AND k.density = c.density)sql";
+
+// Paper Table III: the spread over evaluation repetitions of one model, kept apart from the
+// spread over training seeds.
+constexpr char kRepetitionStats[] = R"sql(CREATE VIEW repetition_stats AS
 WITH sums AS (
   SELECT variant, training_seed, town, weather_split, density, count(*) AS n,
          sum(success) AS s1, sum(success * success) AS s2
@@ -138,7 +145,20 @@ WITH sums AS (
 SELECT variant, training_seed, town, weather_split, density, n AS repetitions,
        s1 / n AS mean,
        CASE WHEN n > 1 THEN sqrt(max(0.0, (s2 - s1 * s1 / n) / (n - 1))) END AS std
-FROM sums)sql"},
+FROM sums)sql";
+
+}  // namespace
+
+const std::vector<View>& Views() {
+  static const std::vector<View> kViews = {
+      {"run_rates", kRunRates},
+      {"seed_rates", kSeedRates},
+      {"planned_cells", kPlannedCells},
+      {"seed_rates_overall", kSeedRatesOverall},
+      {"seed_rates_all", kSeedRatesAll},
+      {"seed_counts", kSeedCounts},
+      {"seed_stats", kSeedStats},
+      {"repetition_stats", kRepetitionStats},
   };
   return kViews;
 }
