@@ -171,6 +171,10 @@ TEST(Progress, CompletionRateFallsBackToTheRunWhenTheWindowIsQuiet) {
   EXPECT_DOUBLE_EQ(CompletionRate(3, 0.1, 0, 0.1), 0.0);      // too short to say
 }
 
+// One story in order, over one coordinator and two clients: an update reaches the snapshot,
+// the file and `vabs status`; six bad ones are refused and change nothing; the results carry
+// the last update. Each phase checks the state the one before left, so it stays one test
+// (about 160 lines) rather than six that would each replay the phases before them.
 TEST(Progress, HolderUpdatesAreKeptAndBadOnesRefusedWhileTheStudyGoesOn) {
   const std::string dir = TempDir();
   StudyInput study;
