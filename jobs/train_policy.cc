@@ -498,6 +498,9 @@ void AddBrakeMetrics(const BrakeCheck& brakes, proto::JobResult* r) {
 
 }  // namespace
 
+// The job's mainline, about 110 lines: it reads top to bottom (the data, a resume, the loop of
+// minibatches with its validations and checkpoints, the model file and the metrics), and each
+// step it calls is named above; splitting the loop further would scatter its shared state.
 Result<proto::JobResult> RunTrainPolicy(const proto::JobSpec& spec, const JobContext& context) {
   proto::JobResult result = StartResult(spec);
   const auto& p = spec.train_policy();
