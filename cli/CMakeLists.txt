@@ -1,4 +1,4 @@
 # The vabs binary. Thin: every subcommand lives in the library that owns it.
 add_executable(vabs main.cc)
-target_link_libraries(vabs PRIVATE vabs_coordinator vabs_worker vabs_results vabs_sim vabs_bench vabs_jobs vabs_shared)
+target_link_libraries(vabs PRIVATE vabs_coordinator vabs_worker vabs_results vabs_sim_tools vabs_bench vabs_jobs vabs_shared)
 set_target_properties(vabs PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR})

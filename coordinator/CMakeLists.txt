@@ -15,7 +15,7 @@ add_library(vabs_coordinator STATIC
   study_status.cc
   serve.cc)
 add_library(vabs::coordinator ALIAS vabs_coordinator)
-target_link_libraries(vabs_coordinator PUBLIC vabs_shared PRIVATE vabs_results PkgConfig::ZMQ)
+target_link_libraries(vabs_coordinator PUBLIC vabs_shared PRIVATE vabs_results vabs_transport)
 target_link_libraries(vabs_coordinator PRIVATE nlohmann_json::nlohmann_json)
 # CURVE server side (ZAP allow-list handler, handshake monitor) and `vabs keygen`; the key
 # functions and the client side are in shared/curve_client.h, so the worker never links this.

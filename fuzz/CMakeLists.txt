@@ -12,6 +12,7 @@ set(VABS_FUZZ_FLAGS -fsanitize=fuzzer-no-link,address,undefined -fno-omit-frame-
 # Instrument the code under test too, so coverage guides the fuzzer into the decoders.
 target_compile_options(vabs_shared PRIVATE ${VABS_FUZZ_FLAGS})
 target_link_options(vabs_shared INTERFACE -fsanitize=address,undefined)
+target_compile_options(vabs_transport PRIVATE ${VABS_FUZZ_FLAGS})
 
 set(VABS_FUZZ_TARGETS
   fuzz_study_textproto   # shared/textproto.h ParseTextProto into a StudySpec
@@ -31,4 +32,6 @@ pkg_check_modules(FUZZ_ZSTD REQUIRED IMPORTED_TARGET libzstd)
 target_sources(fuzz_shard PRIVATE ${VABS_SOURCE_DIR}/jobs/dataset/shard.cc)
 target_link_libraries(fuzz_shard PRIVATE PkgConfig::FUZZ_ZSTD nlohmann_json::nlohmann_json)
 target_sources(fuzz_checkpoint PRIVATE ${VABS_SOURCE_DIR}/jobs/models/checkpoint.cc)
+# Key files decode Z85 through libzmq (shared/CMakeLists.txt: vabs_transport).
+target_link_libraries(fuzz_key_files PRIVATE vabs_transport)
 add_custom_target(fuzz_all DEPENDS ${VABS_FUZZ_TARGETS})

@@ -32,14 +32,22 @@ add_library(vabs_shared STATIC
   log.cc
   textproto.cc
   job_kinds.cc
-  job_key.cc
-  curve_keys.cc
-  curve_client.cc)
+  job_key.cc)
 add_library(vabs::shared ALIAS vabs_shared)
 target_include_directories(vabs_shared PUBLIC ${CMAKE_SOURCE_DIR})
-target_link_libraries(vabs_shared PUBLIC vabs_proto Threads::Threads PkgConfig::ZMQ)
-# Orchestrator: wire codec and artifact store.
+target_link_libraries(vabs_shared PUBLIC vabs_proto Threads::Threads)
+# Orchestrator: wire codec (protobuf envelopes, no sockets) and artifact store.
 target_sources(vabs_shared PRIVATE wire.cc artifact_store.cc)
+
+# vabs_transport: the ZeroMQ side of shared/, for the processes that talk over sockets
+# (coordinator, worker, the dispatch bench): CURVE key files with libzmq's Z85 codec and the
+# client half of a CURVE socket. libzmq enters the build here; the simulator and the results
+# library do not link it.
+add_library(vabs_transport STATIC
+  curve_keys.cc
+  curve_client.cc)
+add_library(vabs::transport ALIAS vabs_transport)
+target_link_libraries(vabs_transport PUBLIC vabs_shared PkgConfig::ZMQ)
 
 
 configure_file(version.cc.in ${CMAKE_BINARY_DIR}/shared/version.cc @ONLY)

@@ -1,4 +1,5 @@
-// CURVE key files and allow-lists: parsing, validation, atomic writing with safe modes.
+// CURVE key files and allow-lists: parsing, validation, atomic writing with safe modes. The
+// Z85 text of a key is libzmq's codec (zmq_z85_encode / zmq_z85_decode).
 #include "shared/curve_keys.h"
 
 #include <fcntl.h>
@@ -11,19 +12,13 @@
 #include <fstream>
 #include <sstream>
 
+#include <zmq.h>
+
 #include "shared/log.h"
 #include "shared/textproto.h"
 
 namespace vabs {
 namespace {
-
-constexpr char kZ85Alphabet[] =
-    "0123456789abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ.-:+=^!/*?&<>()[]{}@%$#";
-
-int Z85Digit(char c) {
-  const char* p = std::strchr(kZ85Alphabet, c);
-  return (c == '\0' || p == nullptr) ? -1 : static_cast<int>(p - kZ85Alphabet);
-}
 
 std::string Trim(const std::string& s) {
   const size_t b = s.find_first_not_of(" \t\r");
@@ -92,47 +87,29 @@ Result<std::string> DecodeZ85Key(const std::string& key) {
     return Status::InvalidArgument("a CURVE key is 40 Z85 characters, got " +
                                    std::to_string(key.size()));
   }
-  std::string raw;
-  raw.reserve(32);
-  for (size_t i = 0; i < key.size(); i += 5) {
-    uint64_t value = 0;
-    for (size_t j = 0; j < 5; ++j) {
-      const int d = Z85Digit(key[i + j]);
-      if (d < 0) {
-        return Status::InvalidArgument("character " + std::to_string(i + j + 1) +
-                                       " of the key is not in the Z85 alphabet");
-      }
-      value = value * 85 + static_cast<uint64_t>(d);
-    }
-    // Five Z85 digits reach 85^5 - 1 > 2^32 - 1: such a group encodes no 4 bytes.
-    if (value > 0xFFFFFFFFull) {
-      return Status::InvalidArgument("characters " + std::to_string(i + 1) + "-" +
-                                     std::to_string(i + 5) + " of the key overflow 32 bits");
-    }
-    for (int shift = 24; shift >= 0; shift -= 8) {
-      raw.push_back(static_cast<char>((value >> shift) & 0xFF));
-    }
+  // zmq_z85_decode reads a C string: a NUL inside the key would end it early.
+  const size_t nul = key.find('\0');
+  if (nul != std::string::npos) {
+    return Status::InvalidArgument("character " + std::to_string(nul + 1) +
+                                   " of the key is not in the Z85 alphabet");
   }
-  return raw;
+  uint8_t raw[32];
+  if (zmq_z85_decode(raw, key.c_str()) == nullptr) {
+    return Status::InvalidArgument(
+        "the key is not Z85: a character outside the Z85 alphabet, or a group of 5 characters "
+        "above 2^32 - 1");
+  }
+  return std::string(reinterpret_cast<const char*>(raw), sizeof(raw));
 }
 
 Result<std::string> EncodeZ85Key(const std::string& raw) {
   if (raw.size() != 32) {
     return Status::InvalidArgument("a CURVE key is 32 bytes, got " + std::to_string(raw.size()));
   }
-  std::string out;
-  out.reserve(kCurveKeyZ85Length);
-  for (size_t i = 0; i < raw.size(); i += 4) {
-    uint32_t value = 0;
-    for (size_t j = 0; j < 4; ++j) value = (value << 8) | static_cast<unsigned char>(raw[i + j]);
-    char group[5];
-    for (int k = 4; k >= 0; --k) {
-      group[k] = kZ85Alphabet[value % 85];
-      value /= 85;
-    }
-    out.append(group, 5);
-  }
-  return out;
+  char out[kCurveKeyZ85Length + 1];
+  const bool ok = zmq_z85_encode(out, reinterpret_cast<const uint8_t*>(raw.data()), raw.size());
+  VABS_CHECK(ok);  // 32 bytes is a multiple of 4: libzmq encodes it
+  return std::string(out, kCurveKeyZ85Length);
 }
 
 Result<std::string> ParseKeyFile(const std::string& text, const std::string& header,

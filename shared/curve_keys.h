@@ -1,5 +1,6 @@
 // CURVE key files and the coordinator's allow-list of worker keys (docs/cluster.md).
-// Pure file formats: no ZeroMQ here (shared/curve_client.h generates keys and uses them).
+// File formats only: no sockets here (shared/curve_client.h generates keys and uses them); the
+// Z85 codec is libzmq's, so this is part of vabs_transport.
 //
 // A key is 32 bytes written as Z85 text (40 characters, ZeroMQ's zmq_z85_encode). Each key
 // lives in its own small text file whose first line is a header naming what it holds:

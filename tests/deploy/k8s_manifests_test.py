@@ -42,7 +42,7 @@ def pod_spec(doc):
 
 
 def help_flags(vabs, command):
-    """The --flags `vabs COMMAND --help` lists, or None when the command is not built yet."""
+    """The --flags `vabs COMMAND --help` lists, or None (an error recorded) when it fails."""
     try:
         out = subprocess.run([vabs, command, "--help"], capture_output=True, text=True,
                              timeout=30)
@@ -50,6 +50,8 @@ def help_flags(vabs, command):
         errors.append(f"cannot run {vabs}: {e}")
         return None
     if out.returncode != 0:
+        errors.append(f"`{vabs} {command} --help` exits {out.returncode}: "
+                      f"{(out.stderr or out.stdout).strip()[:300]}")
         return None
     return set(re.findall(r"(--[a-z][a-z0-9-]*)", out.stdout + out.stderr))
 
@@ -226,9 +228,7 @@ def main():
         known = help_flags(a.vabs, command)
         used = {x for x in args if x.startswith("--")}
         if known is None:
-            print(f"SKIP: `vabs {command} --help` fails in this build (not built yet): "
-                  f"flags {sorted(used)} unchecked")
-            continue
+            continue  # help_flags recorded the failure
         for flag in sorted(used - known):
             check(False, f"vabs {command} --help does not list {flag}")
         # The cluster runs over CURVE: both sides name their keys.

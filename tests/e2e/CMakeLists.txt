@@ -1,7 +1,7 @@
 # End-to-end tests of the orchestrator: real `vabs` processes on loopback. Label "e2e".
 add_executable(e2e_tests orchestrator_test.cc crash_test.cc cluster_security_test.cc
                long_jobs_test.cc kill_schedule_test.cc faults_test.cc)
-target_link_libraries(e2e_tests PRIVATE vabs_shared vabs_results vabs_coordinator PkgConfig::ZMQ
+target_link_libraries(e2e_tests PRIVATE vabs_shared vabs_results vabs_coordinator vabs_transport
                       nlohmann_json::nlohmann_json GTest::gtest_main)
 target_compile_definitions(e2e_tests PRIVATE VABS_BINARY="$<TARGET_FILE:vabs>")
 add_dependencies(e2e_tests vabs)

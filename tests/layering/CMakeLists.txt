@@ -1,5 +1,6 @@
-# Layering (docs/design.md): the coordinator links neither torch nor the simulator, and
-# the worker does not link the coordinator. The link closure of each library is written at
+# Layering (docs/design.md): the coordinator links neither torch nor the simulator, the
+# worker does not link the coordinator, and neither the simulator nor the results library
+# links ZeroMQ (shared/CMakeLists.txt: vabs_transport). The link closure of each library is written at
 # configure time (every target exists by now: tests/ is added last); the test reads it.
 function(vabs_link_closure target out_var)
   set(seen "")
@@ -59,9 +60,12 @@ endfunction()
 
 vabs_link_closure(vabs_coordinator coordinator_links)
 vabs_link_closure(vabs_worker worker_links)
+vabs_link_closure(vabs_sim sim_links)
+vabs_link_closure(vabs_results results_links)
 set(closure_file ${CMAKE_CURRENT_BINARY_DIR}/link_closure.cmake)
 file(WRITE ${closure_file}
-     "set(coordinator_links \"${coordinator_links}\")\nset(worker_links \"${worker_links}\")\n")
+     "set(coordinator_links \"${coordinator_links}\")\nset(worker_links \"${worker_links}\")\n"
+     "set(sim_links \"${sim_links}\")\nset(results_links \"${results_links}\")\n")
 add_test(NAME layering
          COMMAND ${CMAKE_COMMAND} -DCLOSURE=${closure_file}
                  -P ${CMAKE_CURRENT_SOURCE_DIR}/check_layering.cmake)

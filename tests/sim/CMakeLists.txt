@@ -15,7 +15,7 @@ gtest_discover_tests(sim_e2e_tests DISCOVERY_TIMEOUT 30 PROPERTIES LABELS e2e)
 
 # The camera renderer: labels, boxes, occlusion, weathers, rasteriser vs reference.
 add_executable(sim_render_tests render_test.cc weather_test.cc)
-target_link_libraries(sim_render_tests PRIVATE vabs_sim GTest::gtest_main)
+target_link_libraries(sim_render_tests PRIVATE vabs_sim_tools vabs_sim GTest::gtest_main)
 gtest_discover_tests(sim_render_tests DISCOVERY_TIMEOUT 30)
 
 # The expert's fairness measurement: its NoCrash table with collisions while standing, red lights
