@@ -1,5 +1,6 @@
-# Test suites, one gtest binary per module, all through CTest. Slow end-to-end tests carry
-# the label "e2e" (ctest -L e2e / -LE e2e).
+# Test suites, one gtest binary per module, all through CTest. Every test carries exactly one
+# of the labels "unit" (in process, fast), "e2e" (real processes) and "slow" (in process,
+# seconds to minutes); docs/testing.md says how to run each set and how long it takes.
 add_subdirectory(shared)
 add_subdirectory(sim)
 add_subdirectory(results)
@@ -12,3 +13,10 @@ add_subdirectory(worker)
 add_subdirectory(e2e)
 add_subdirectory(layering)
 add_subdirectory(cli)
+
+# Every test carries exactly one of unit, e2e and slow.
+find_package(Python3 REQUIRED COMPONENTS Interpreter)
+add_test(NAME test_labels
+         COMMAND ${Python3_EXECUTABLE} ${CMAKE_CURRENT_SOURCE_DIR}/check_labels.py
+                 ${CMAKE_CTEST_COMMAND} ${CMAKE_BINARY_DIR})
+set_tests_properties(test_labels PROPERTIES LABELS unit TIMEOUT 60)

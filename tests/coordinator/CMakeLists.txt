@@ -4,4 +4,4 @@ add_executable(coordinator_tests study_plan_test.cc state_store_test.cc study_tr
 target_link_libraries(coordinator_tests PRIVATE vabs_coordinator vabs_results vabs_shared
                       vabs_transport GTest::gtest_main)
 target_include_directories(coordinator_tests PRIVATE ${PROJECT_SOURCE_DIR})
-gtest_discover_tests(coordinator_tests DISCOVERY_TIMEOUT 30)
+gtest_discover_tests(coordinator_tests DISCOVERY_TIMEOUT 30 PROPERTIES LABELS unit)

@@ -4,4 +4,4 @@ add_executable(curve_tests
   curve_auth_test.cc)
 target_link_libraries(curve_tests PRIVATE vabs_coordinator vabs_shared vabs_transport
                       GTest::gtest_main)
-gtest_discover_tests(curve_tests DISCOVERY_TIMEOUT 30)
+gtest_discover_tests(curve_tests DISCOVERY_TIMEOUT 30 PROPERTIES LABELS unit)

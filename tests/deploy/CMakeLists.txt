@@ -14,7 +14,7 @@ add_test(NAME deploy_k8s_manifests
          COMMAND ${Python3_EXECUTABLE} ${CMAKE_CURRENT_SOURCE_DIR}/k8s_manifests_test.py
                  --k8s-dir ${CMAKE_SOURCE_DIR}/deploy/k8s --vabs $<TARGET_FILE:vabs>
                  --protoc $<TARGET_FILE:protobuf::protoc> --source-dir ${CMAKE_SOURCE_DIR})
-set_tests_properties(deploy_k8s_manifests PROPERTIES LABELS "deploy" TIMEOUT 60)
+set_tests_properties(deploy_k8s_manifests PROPERTIES LABELS "e2e;deploy" TIMEOUT 60)
 
 # coordinator.sbatch's SIGTERM path (time limit, preemption) as a plain script: the study file
 # is saved, the next run resumes from it (no Slurm needed).

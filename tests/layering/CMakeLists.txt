@@ -69,3 +69,4 @@ file(WRITE ${closure_file}
 add_test(NAME layering
          COMMAND ${CMAKE_COMMAND} -DCLOSURE=${closure_file}
                  -P ${CMAKE_CURRENT_SOURCE_DIR}/check_layering.cmake)
+set_tests_properties(layering PROPERTIES LABELS unit)

@@ -17,7 +17,7 @@ add_executable(results_tests
 target_link_libraries(results_tests PRIVATE results_test_fixture vabs_results SQLite::SQLite3
                       $<IF:$<TARGET_EXISTS:httplib::httplib>,httplib::httplib,PkgConfig::HTTPLIB>
                       GTest::gtest_main)
-gtest_discover_tests(results_tests DISCOVERY_TIMEOUT 30)
+gtest_discover_tests(results_tests DISCOVERY_TIMEOUT 30 PROPERTIES LABELS unit)
 
 # The report command end to end, as a user runs it.
 add_test(NAME report_cli
@@ -25,8 +25,8 @@ add_test(NAME report_cli
                  $<TARGET_FILE:vabs_results_fixture>)
 set_tests_properties(report_cli PROPERTIES LABELS "e2e" TIMEOUT 60)
 
-# `vabs cost` as a user runs it (a second).
+# `vabs cost` as a user runs it (the binary as a child process).
 add_test(NAME cost_cli
          COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cost_cli_test.sh $<TARGET_FILE:vabs>
                  ${CMAKE_SOURCE_DIR})
-set_tests_properties(cost_cli PROPERTIES TIMEOUT 60)
+set_tests_properties(cost_cli PROPERTIES LABELS "e2e" TIMEOUT 60)
