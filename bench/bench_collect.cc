@@ -2,8 +2,6 @@
 // COLLECT spec into a scratch store) and is measured from outside with wait4's rusage.
 #include "bench/bench_collect.h"
 
-#include <fcntl.h>
-#include <spawn.h>
 #include <stdlib.h>
 #include <sys/resource.h>
 #include <sys/wait.h>
@@ -18,8 +16,7 @@
 #include <vector>
 
 #include "jobs/job.h"
-
-extern char** environ;
+#include "shared/subprocess.h"
 
 namespace vabs::bench {
 namespace {
@@ -111,19 +108,17 @@ int RunBenchCollect(int argc, char** argv) {
                                      std::to_string(o.width), "--height", std::to_string(o.height),
                                      "--seed",   std::to_string(o.seed)};
     if (o.perception) args.push_back("--perception");
-    std::vector<char*> argv_child;
-    for (auto& a : args) argv_child.push_back(a.data());
-    argv_child.push_back(nullptr);
-    posix_spawn_file_actions_t actions;
-    posix_spawn_file_actions_init(&actions);
-    posix_spawn_file_actions_addopen(&actions, 1, out.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
-    pid_t pid = -1;
-    const int rc = posix_spawn(&pid, "/proc/self/exe", &actions, nullptr, argv_child.data(), environ);
-    posix_spawn_file_actions_destroy(&actions);
-    if (rc != 0) return Fail("cannot start /proc/self/exe");
+    SpawnSpec spec;
+    spec.exe = kSelfExe;
+    spec.argv = args;
+    spec.stdout_path = out;
+    spec.truncate = true;
+    auto pid = Spawn(spec);
+    if (!pid.ok()) return Fail("cannot start /proc/self/exe");
+    // wait4, not the shared waits: the measurement is the child's rusage.
     int status = 0;
     rusage usage{};
-    wait4(pid, &status, 0, &usage);
+    wait4(*pid, &status, 0, &usage);
     std::ifstream in(out);
     std::string text((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
     std::error_code ec;

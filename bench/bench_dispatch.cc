@@ -4,8 +4,6 @@
 // ASSIGN at once (to load the coordinator with many workers on two cores).
 #include "bench/bench_dispatch.h"
 
-#include <fcntl.h>
-#include <spawn.h>
 #include <stdlib.h>
 #include <signal.h>
 #include <sys/wait.h>
@@ -22,11 +20,10 @@
 #include <vector>
 #include <zmq.hpp>
 
+#include "shared/subprocess.h"
 #include "shared/textproto.h"
 #include "shared/version.h"
 #include "shared/wire.h"
-
-extern char** environ;
 
 namespace vabs::bench {
 namespace {
@@ -36,47 +33,34 @@ using Clock = std::chrono::steady_clock;
 // The GNU parallel baseline's job count unless --parallel-jobs says otherwise.
 constexpr int64_t kParallelDefaultCap = 1000;
 
+// Starts `args` ("vabs" is this binary), stdout and stderr appended to files; -1 if it cannot.
 pid_t Spawn(const std::vector<std::string>& args, const std::string& out, const std::string& err) {
-  std::vector<std::string> copy = args;
-  std::vector<char*> argv;
-  for (auto& a : copy) argv.push_back(a.data());
-  argv.push_back(nullptr);
-  posix_spawn_file_actions_t actions;
-  posix_spawn_file_actions_init(&actions);
-  posix_spawn_file_actions_addopen(&actions, 1, out.c_str(), O_WRONLY | O_CREAT | O_APPEND, 0644);
-  posix_spawn_file_actions_addopen(&actions, 2, err.c_str(), O_WRONLY | O_CREAT | O_APPEND, 0644);
-  pid_t pid = -1;
-  const char* exe = args[0] == "vabs" ? "/proc/self/exe" : args[0].c_str();
-  const int rc = posix_spawn(&pid, exe, &actions, nullptr, argv.data(), environ);
-  posix_spawn_file_actions_destroy(&actions);
-  return rc == 0 ? pid : -1;
+  SpawnSpec spec;
+  spec.exe = args[0] == "vabs" ? std::string(kSelfExe) : args[0];
+  spec.argv = args;
+  spec.stdout_path = out;
+  spec.stderr_path = err;
+  auto pid = vabs::Spawn(spec);
+  return pid.ok() ? *pid : -1;
 }
 
 int Wait(pid_t pid) {
   int status = 0;
   ::waitpid(pid, &status, 0);
-  return WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
+  return ExitCodeOfWaitStatus(status);
 }
 
-// Waits for a worker process only so long: `grace`, then SIGTERM, 5 s, then SIGKILL, saying
-// so on stderr. A worker that never reached the coordinator must not hang the benchmark.
-int WaitBounded(pid_t pid, std::chrono::milliseconds grace) {
-  for (int sig : {SIGTERM, SIGKILL}) {
-    const auto deadline = Clock::now() + grace;
-    while (Clock::now() < deadline) {
-      int status = 0;
-      if (::waitpid(pid, &status, WNOHANG) == pid) {
-        return WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
-      }
-      std::this_thread::sleep_for(std::chrono::milliseconds(10));
-    }
-    std::fprintf(stderr, "vabs bench dispatch: worker pid %d still running %lld ms after the "
-                 "coordinator ended; sending %s\n", static_cast<int>(pid),
-                 static_cast<long long>(grace.count()), sig == SIGTERM ? "SIGTERM" : "SIGKILL");
-    ::kill(pid, sig);
-    grace = std::chrono::milliseconds(5000);
-  }
-  return Wait(pid);
+// Waits for the worker processes only so long: `grace`, then SIGTERM, 5 s, then SIGKILL,
+// saying so on stderr. A worker that never reached the coordinator must not hang the benchmark.
+void WaitBounded(std::vector<pid_t> pids, std::chrono::milliseconds grace) {
+  WaitWithGrace(pids, grace, std::chrono::milliseconds(5000),
+                [](size_t, pid_t pid, int sig, std::chrono::milliseconds waited) {
+                  std::fprintf(stderr,
+                               "vabs bench dispatch: worker pid %d still running %lld ms after "
+                               "the coordinator ended; sending %s\n",
+                               static_cast<int>(pid), static_cast<long long>(waited.count()),
+                               sig == SIGTERM ? "SIGTERM" : "SIGKILL");
+                });
 }
 
 // K workers in one thread: READY, then a RESULT for every ASSIGN, until SHUTDOWN.
@@ -204,7 +188,7 @@ int RunBenchDispatch(int argc, char** argv) {
   }
   if (simulated > 0) RunSimulatedWorkers(endpoint, simulated);
   const int rc = Wait(coordinator);
-  for (pid_t p : pids) WaitBounded(p, std::chrono::milliseconds(5000));
+  WaitBounded(pids, std::chrono::milliseconds(5000));
   auto text = ReadFile(out);
   nlohmann::json c;
   try {

@@ -28,6 +28,7 @@
 #include "jobs/kinds.h"
 #include "jobs/models/perception.h"
 #include "jobs/policy.h"
+#include "shared/exit_code.h"
 #include "sim/nocrash.h"
 
 namespace vabs::bench {
@@ -38,7 +39,7 @@ using Clock = std::chrono::steady_clock;
 
 int Fail(const char* bench, const Status& s) {
   std::fprintf(stderr, "vabs bench %s: %s\n", bench, s.ToString().c_str());
-  return s.code() == StatusCode::kInvalidArgument || s.code() == StatusCode::kNotFound ? 2 : 1;
+  return ExitCodeOf(s);
 }
 
 double ProcessCpuS() {

@@ -17,6 +17,7 @@
 
 #include "bench/python_baseline.h"
 #include "jobs/perception_bench.h"
+#include "shared/exit_code.h"
 
 namespace vabs::bench {
 
@@ -68,7 +69,7 @@ int RunBenchPerception(int argc, char** argv) {
       auto run = jobs::BenchPerception(o);
       if (!run.ok()) {
         std::fprintf(stderr, "vabs bench perception: %s\n", run.status().ToString().c_str());
-        return run.status().code() == StatusCode::kInvalidArgument ? 2 : 1;
+        return ExitCodeOf(run.status());
       }
       if (!row.ok() || run->train_images_per_s > row->train_images_per_s) row = std::move(run);
       if (no_python) continue;

@@ -14,6 +14,7 @@
 #include <CLI/CLI.hpp>
 #include <nlohmann/json.hpp>
 
+#include "shared/exit_code.h"
 #include "sim/camera.h"
 #include "sim/expert.h"
 #include "sim/nocrash.h"
@@ -32,7 +33,7 @@ double ThreadCpuS() {
 
 int Fail(const Status& s) {
   std::fprintf(stderr, "vabs bench render: %s\n", s.ToString().c_str());
-  return s.code() == StatusCode::kInvalidArgument || s.code() == StatusCode::kNotFound ? 2 : 1;
+  return ExitCodeOf(s);
 }
 
 }  // namespace

@@ -10,17 +10,12 @@
 #include "bench/bench_perception.h"
 #include "bench/bench_render.h"
 #include "bench/bench_sim.h"
+#include "shared/subcommands.h"
 
 namespace vabs::bench {
 namespace {
 
-struct Bench {
-  const char* name;
-  int (*run)(int argc, char** argv);
-  const char* help;
-};
-
-constexpr Bench kBenches[] = {
+constexpr Subcommand kBenches[] = {
     {"dispatch", RunBenchDispatch, "noop jobs through the real coordinator vs GNU parallel"},
     {"sim", RunBenchSim, "simulator world steps/s per density (no camera, one thread)"},
     {"render", RunBenchRender, "front-camera frames/s (RGB + labels + depth + boxes)"},
@@ -40,25 +35,17 @@ void PrintUsage(FILE* out) {
 }  // namespace
 
 int RunBenchCommand(int argc, char** argv) {
-  if (argc < 2) {
+  const SubcommandChoice choice = ChooseSubcommand(kBenches, argc, argv);
+  if (choice.missing || choice.help) {
+    PrintUsage(choice.help ? stdout : stderr);
+    return choice.help ? 0 : 2;
+  }
+  if (choice.command == nullptr) {
+    std::fprintf(stderr, "vabs bench: unknown benchmark \"%s\"\n\n", choice.unknown.c_str());
     PrintUsage(stderr);
     return 2;
   }
-  const std::string name = argv[1];
-  if (name == "--help" || name == "-h" || name == "help") {
-    PrintUsage(stdout);
-    return 0;
-  }
-  for (const auto& b : kBenches) {
-    if (name == b.name) {
-      std::string full = "vabs bench " + name;  // the benchmark's usage line names it so
-      argv[1] = full.data();
-      return b.run(argc - 1, argv + 1);
-    }
-  }
-  std::fprintf(stderr, "vabs bench: unknown benchmark \"%s\"\n\n", name.c_str());
-  PrintUsage(stderr);
-  return 2;
+  return RunSubcommand(*choice.command, "vabs bench", argc, argv);
 }
 
 }  // namespace vabs::bench

@@ -10,17 +10,14 @@
 #include "jobs/dataset_commands.h"
 #include "jobs/perception_commands.h"
 #include "results/commands.h"
+#include "shared/subcommands.h"
 #include "shared/version.h"
 #include "sim/commands.h"
 #include "worker/commands.h"
 
 namespace {
 
-struct Subcommand {
-  const char* name;
-  int (*run)(int argc, char** argv);
-  const char* help;
-};
+using vabs::Subcommand;
 
 constexpr Subcommand kSubcommands[] = {
     {"local", vabs::coordinator::RunLocalCommand,
@@ -63,38 +60,36 @@ void PrintUsage(FILE* out) {
 }  // namespace
 
 int main(int argc, char** argv) {
-  if (argc < 2) {
-    PrintUsage(stderr);
-    return 2;
-  }
-  const std::string name = argv[1];
-  if (name == "--help" || name == "-h" || name == "help") {
-    PrintUsage(stdout);
-    return 0;
-  }
-  if (name == "--version" || name == "version") {
+  const bool version =
+      argc >= 2 && (std::strcmp(argv[1], "--version") == 0 || std::strcmp(argv[1], "version") == 0);
+  if (version) {
     std::printf("vabs %s (%s)\n", vabs::ProductVersion(), vabs::CodeVersion());
     return 0;
   }
-  for (const auto& c : kSubcommands) {
-    // The subcommand sees argv[0] = "vabs <command>", so that its usage line names it so.
-    if (name == c.name) {
-      std::string full = "vabs " + name;
-      argv[1] = full.data();
-      // Commands return their errors as exit codes; an exception that still escapes (a library
-      // the command did not guard) is reported with the command line, not as an abort.
-      try {
-        return c.run(argc - 1, argv + 1);
-      } catch (const std::exception& e) {
-        std::string args;
-        for (int i = 2; i < argc; ++i) args += std::string(" ") + argv[i];
-        std::fprintf(stderr, "vabs %s: unexpected error: %s (running: vabs %s%s)\n",
-                     name.c_str(), e.what(), name.c_str(), args.c_str());
-        return 1;
-      }
-    }
+  const vabs::SubcommandChoice choice = vabs::ChooseSubcommand(kSubcommands, argc, argv);
+  if (choice.missing) {
+    PrintUsage(stderr);
+    return 2;
   }
-  std::fprintf(stderr, "vabs: unknown command \"%s\"\n\n", name.c_str());
-  PrintUsage(stderr);
-  return 2;
+  if (choice.help) {
+    PrintUsage(stdout);
+    return 0;
+  }
+  if (choice.command == nullptr) {
+    std::fprintf(stderr, "vabs: unknown command \"%s\"\n\n", choice.unknown.c_str());
+    PrintUsage(stderr);
+    return 2;
+  }
+  // Commands return their errors as exit codes; an exception that still escapes (a library the
+  // command did not guard) is reported with the command line, not as an abort.
+  const std::string name = choice.command->name;
+  try {
+    return vabs::RunSubcommand(*choice.command, "vabs", argc, argv);
+  } catch (const std::exception& e) {
+    std::string args;
+    for (int i = 2; i < argc; ++i) args += std::string(" ") + argv[i];
+    std::fprintf(stderr, "vabs %s: unexpected error: %s (running: vabs %s%s)\n", name.c_str(),
+                 e.what(), name.c_str(), args.c_str());
+    return 1;
+  }
 }

@@ -2,10 +2,8 @@
 // link the worker), progress bar and summary.
 #include "coordinator/serve.h"
 
-#include <fcntl.h>
 #include <google/protobuf/text_format.h>
 #include <signal.h>
-#include <spawn.h>
 #include <sys/ioctl.h>
 #include <sys/wait.h>
 #include <unistd.h>
@@ -15,6 +13,7 @@
 #include <ctime>
 #include <memory>
 #include <nlohmann/json.hpp>
+#include <optional>
 #include <thread>
 #include <vector>
 
@@ -23,9 +22,8 @@
 #include "coordinator/study_status.h"
 #include "results/dashboard.h"
 #include "shared/log.h"
+#include "shared/subprocess.h"
 #include "shared/textproto.h"
-
-extern char** environ;
 
 namespace vabs::coordinator {
 namespace {
@@ -48,18 +46,18 @@ class WorkerPool {
   void Supervise() {
     for (size_t i = 0; i < pids_.size(); ++i) {
       if (pids_[i] <= 0) continue;
-      int status = 0;
-      if (::waitpid(pids_[i], &status, WNOHANG) != pids_[i]) continue;
+      const std::optional<int> status = TryWaitStatus(pids_[i]);
+      if (!status) continue;
       pids_[i] = -1;
-      if (terminated_ || (WIFEXITED(status) && WEXITSTATUS(status) == 0)) continue;
+      if (terminated_ || (WIFEXITED(*status) && WEXITSTATUS(*status) == 0)) continue;
       if (++restarts_ > kMaxRestarts) {
         VABS_LOG(Error) << "workers died " << restarts_ << " times; not restarting (see "
                         << log_path_ << ")";
         continue;
       }
       VABS_LOG(Warning) << "worker " << i << " died ("
-                        << (WIFSIGNALED(status) ? "signal " + std::to_string(WTERMSIG(status))
-                                                : "exit " + std::to_string(WEXITSTATUS(status)))
+                        << (WIFSIGNALED(*status) ? "signal " + std::to_string(WTERMSIG(*status))
+                                                 : "exit " + std::to_string(WEXITSTATUS(*status)))
                         << "); starting another (log: " << log_path_ << ")";
       (void)Spawn(static_cast<int>(i));
     }
@@ -78,12 +76,14 @@ class WorkerPool {
   // exit, then SIGTERM (which a worker answers by leaving cleanly), then SIGKILL; each step is
   // logged, so a stuck worker never hangs `vabs local`.
   void Stop() {
-    WaitAll(kExitGrace, SIGTERM, "after the study ended");
-    WaitAll(kTermGrace, SIGKILL, "after SIGTERM");
-    for (pid_t& pid : pids_) {
-      if (pid > 0) ::waitpid(pid, nullptr, 0);
-      pid = -1;
-    }
+    WaitWithGrace(pids_, kExitGrace, kTermGrace,
+                  [](size_t i, pid_t pid, int sig, std::chrono::milliseconds waited) {
+                    VABS_LOG(Warning) << "worker " << i << " (pid " << pid << ") still running "
+                                      << waited.count() << " ms "
+                                      << (sig == SIGTERM ? "after the study ended"
+                                                         : "after SIGTERM")
+                                      << "; sending " << (sig == SIGKILL ? "SIGKILL" : "SIGTERM");
+                  });
   }
 
  private:
@@ -91,28 +91,10 @@ class WorkerPool {
   static constexpr std::chrono::milliseconds kExitGrace{5000};
   static constexpr std::chrono::milliseconds kTermGrace{5000};
 
-  // Waits up to `grace` for every worker to exit; sends `sig` to the ones still running.
-  void WaitAll(std::chrono::milliseconds grace, int sig, const char* when) {
-    const auto deadline = std::chrono::steady_clock::now() + grace;
-    for (size_t i = 0; i < pids_.size(); ++i) {
-      pid_t& pid = pids_[i];
-      if (pid <= 0) continue;
-      while (::waitpid(pid, nullptr, WNOHANG) == 0) {
-        if (std::chrono::steady_clock::now() > deadline) {
-          VABS_LOG(Warning) << "worker " << i << " (pid " << pid << ") still running "
-                            << grace.count() << " ms " << when << "; sending "
-                            << (sig == SIGKILL ? "SIGKILL" : "SIGTERM");
-          ::kill(pid, sig);
-          break;
-        }
-        std::this_thread::sleep_for(std::chrono::milliseconds(10));
-      }
-      if (pid > 0 && ::waitpid(pid, nullptr, WNOHANG) == pid) pid = -1;
-    }
-  }
-
   Status Spawn(int slot) {
-    std::vector<std::string> args = {
+    SpawnSpec spec;
+    spec.exe = kSelfExe;
+    spec.argv = {
         "vabs",           "worker",
         "--connect",      endpoint_,
         // Unique per process: a second `vabs local` on the file never reuses an id.
@@ -122,20 +104,12 @@ class WorkerPool {
         "--liveness",     std::to_string(options_.liveness),
         // The worker stops (hands its job back) when this process dies, even by kill -9.
         "--parent-pid",   std::to_string(::getpid())};
-    std::vector<char*> argv;
-    for (auto& a : args) argv.push_back(a.data());
-    argv.push_back(nullptr);
-    posix_spawn_file_actions_t actions;
-    posix_spawn_file_actions_init(&actions);
-    posix_spawn_file_actions_addopen(&actions, 1, log_path_.c_str(), O_WRONLY | O_CREAT | O_APPEND,
-                                     0644);
-    posix_spawn_file_actions_adddup2(&actions, 1, 2);
-    pid_t pid = -1;
-    const int rc = posix_spawn(&pid, "/proc/self/exe", &actions, nullptr, argv.data(), environ);
-    posix_spawn_file_actions_destroy(&actions);
-    if (rc != 0) return Status::Unavailable("cannot start a worker process from /proc/self/exe");
+    spec.stdout_path = log_path_;
+    spec.stderr_path = log_path_;
+    auto pid = vabs::Spawn(spec);
+    if (!pid.ok()) return Status::Unavailable("cannot start a worker process from /proc/self/exe");
     if (static_cast<size_t>(slot) >= pids_.size()) pids_.resize(slot + 1, -1);
-    pids_[slot] = pid;
+    pids_[slot] = *pid;
     return Status::Ok();
   }
 

@@ -11,6 +11,7 @@
 #include "jobs/dataset/annotation.h"
 #include "jobs/evaluation.h"
 #include "jobs/kinds.h"
+#include "shared/exit_code.h"
 #include "sim/classes.h"
 #include "sim/mjpeg_avi.h"
 #include "sim/nocrash.h"
@@ -22,7 +23,7 @@ namespace fs = std::filesystem;
 
 int Fail(const Status& s) {
   std::fprintf(stderr, "vabs drive: %s\n", s.ToString().c_str());
-  return s.code() == StatusCode::kInvalidArgument || s.code() == StatusCode::kNotFound ? 2 : 1;
+  return ExitCodeOf(s);
 }
 
 // Colours of a policy's reduced class ids (the simulator's palette of the class they stand for).

@@ -11,6 +11,7 @@
 #include <string>
 
 #include "jobs/dataset/shard.h"
+#include "shared/subcommands.h"
 #include "sim/expert.h"
 
 namespace vabs::jobs {
@@ -204,20 +205,21 @@ int RunStats(int argc, char** argv) {
 }  // namespace
 
 int RunDatasetCommand(int argc, char** argv) {
-  if (argc < 2 || std::string(argv[1]) == "--help" || std::string(argv[1]) == "-h") {
-    std::fprintf(argc < 2 ? stderr : stdout,
+  static constexpr Subcommand kCommands[] = {
+      {"stats", RunStats, "samples, episodes, speeds, stops, starts and commands of a dataset"}};
+  const SubcommandChoice choice = ChooseSubcommand(kCommands, argc, argv, /*help_word=*/false);
+  if (choice.missing || choice.help) {
+    std::fprintf(choice.help ? stdout : stderr,
                  "usage: vabs dataset stats DIR [--json]\n"
                  "  stats  samples, episodes, speeds, stops, starts and commands of a dataset\n");
-    return argc < 2 ? 2 : 0;
+    return choice.help ? 0 : 2;
   }
-  if (std::string(argv[1]) == "stats") {
-    std::string name = "vabs dataset stats";  // the usage line's name
-    argv[1] = name.data();
-    return RunStats(argc - 1, argv + 1);
+  if (choice.command == nullptr) {
+    std::fprintf(stderr, "vabs dataset: unknown subcommand '%s' (try: vabs dataset stats DIR)\n",
+                 choice.unknown.c_str());
+    return 2;
   }
-  std::fprintf(stderr, "vabs dataset: unknown subcommand '%s' (try: vabs dataset stats DIR)\n",
-               argv[1]);
-  return 2;
+  return RunSubcommand(*choice.command, "vabs dataset", argc, argv);
 }
 
 }  // namespace vabs::jobs

@@ -32,10 +32,12 @@ add_library(vabs_shared STATIC
   log.cc
   textproto.cc
   job_kinds.cc
-  job_key.cc)
+  job_key.cc
+  subprocess.cc
+  subcommands.cc)
 add_library(vabs::shared ALIAS vabs_shared)
 target_include_directories(vabs_shared PUBLIC ${CMAKE_SOURCE_DIR})
-target_link_libraries(vabs_shared PUBLIC vabs_proto Threads::Threads)
+target_link_libraries(vabs_shared PUBLIC vabs_proto Threads::Threads PRIVATE CLI11::CLI11)
 # Orchestrator: wire codec (protobuf envelopes, no sockets) and artifact store.
 target_sources(vabs_shared PRIVATE wire.cc artifact_store.cc)
 

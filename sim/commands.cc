@@ -9,6 +9,8 @@
 #include <CLI/CLI.hpp>
 #include <nlohmann/json.hpp>
 
+#include "shared/exit_code.h"
+#include "shared/subcommands.h"
 #include "sim/map_draw.h"
 #include "sim/nocrash.h"
 #include "sim/render_commands.h"
@@ -26,7 +28,7 @@ const CLI::Validator kNonNegative(
 
 int Fail(const Status& s) {
   std::fprintf(stderr, "vabs sim: %s\n", s.ToString().c_str());
-  return s.code() == StatusCode::kInvalidArgument || s.code() == StatusCode::kNotFound ? 2 : 1;
+  return ExitCodeOf(s);
 }
 
 // The `vabs sim episode` command line that replays one NoCrash episode exactly.
@@ -253,18 +255,15 @@ void PrintUsage(FILE* out) {
                "  weathers  measure every weather's road, lane-marking and sidewalk contrast\n");
 }
 
-int Dispatch(const std::string& sub, int argc, char** argv) {
-  if (sub == "episode") return RunEpisodeCommand(argc, argv);
-  if (sub == "nocrash") return RunNoCrashCommand(argc, argv);
-  if (sub == "map") return RunMapCommand(argc, argv);
-  if (sub == "routes") return RunRoutesCommand(argc, argv);
-  if (sub == "render") return RunSimRenderCommand(argc, argv);
-  if (sub == "video") return RunSimVideoCommand(argc, argv);
-  if (sub == "weathers") return RunSimWeathersCommand(argc, argv);
-  std::fprintf(stderr, "vabs sim: unknown command \"%s\"\n\n", sub.c_str());
-  PrintUsage(stderr);
-  return 2;
-}
+constexpr Subcommand kCommands[] = {
+    {"episode", RunEpisodeCommand, "run one NoCrash episode, print a JSON line"},
+    {"nocrash", RunNoCrashCommand, "run all routes x densities, print the table"},
+    {"map", RunMapCommand, "draw a top-down picture of a town"},
+    {"routes", RunRoutesCommand, "generate the NoCrash routes (sim/data/routes.json)"},
+    {"render", RunSimRenderCommand, "render camera frames (renderer)"},
+    {"video", RunSimVideoCommand, "render an episode video (renderer)"},
+    {"weathers", RunSimWeathersCommand, "measure every weather's contrast"},
+};
 
 }  // namespace
 
@@ -288,22 +287,21 @@ void AddEpisodeFlags(CLI::App& app, EpisodeFlags& flags, bool with_agent) {
 }
 
 int RunSimCommand(int argc, char** argv) {
-  if (argc < 2) {
+  const SubcommandChoice choice = ChooseSubcommand(kCommands, argc, argv);
+  if (choice.missing || choice.help) {
+    PrintUsage(choice.help ? stdout : stderr);
+    return choice.help ? 0 : 2;
+  }
+  if (choice.command == nullptr) {
+    std::fprintf(stderr, "vabs sim: unknown command \"%s\"\n\n", choice.unknown.c_str());
     PrintUsage(stderr);
     return 2;
   }
-  const std::string sub = argv[1];
-  if (sub == "--help" || sub == "-h" || sub == "help") {
-    PrintUsage(stdout);
-    return 0;
-  }
   // No exception (OpenCV's, say) may escape a command: say what failed instead of aborting.
   try {
-    std::string name = "vabs sim " + sub;  // the usage line's name
-    argv[1] = name.data();
-    return Dispatch(sub, argc - 1, argv + 1);
+    return RunSubcommand(*choice.command, "vabs sim", argc, argv);
   } catch (const std::exception& e) {
-    std::fprintf(stderr, "vabs sim %s: internal error: %s\n", sub.c_str(), e.what());
+    std::fprintf(stderr, "vabs sim %s: internal error: %s\n", choice.command->name, e.what());
     return 1;
   }
 }

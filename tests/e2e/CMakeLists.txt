@@ -1,6 +1,6 @@
 # End-to-end tests of the orchestrator: real `vabs` processes on loopback. Label "e2e".
 add_executable(e2e_tests orchestrator_test.cc crash_test.cc cluster_security_test.cc
-               long_jobs_test.cc kill_schedule_test.cc faults_test.cc)
+               long_jobs_test.cc kill_schedule_test.cc faults_test.cc subprocess_test.cc)
 target_link_libraries(e2e_tests PRIVATE vabs_shared vabs_results vabs_coordinator vabs_transport
                       nlohmann_json::nlohmann_json GTest::gtest_main)
 target_compile_definitions(e2e_tests PRIVATE VABS_BINARY="$<TARGET_FILE:vabs>")
@@ -14,7 +14,7 @@ set_tests_properties(LongJobs.DispatchBenchEndsEveryTime PROPERTIES LABELS e2e T
 
 # The smoke study (studies/smoke.textproto): every real job kind end to end, a few minutes.
 add_executable(e2e_smoke_tests smoke_study_test.cc)
-target_link_libraries(e2e_smoke_tests PRIVATE SQLite::SQLite3 GTest::gtest_main)
+target_link_libraries(e2e_smoke_tests PRIVATE vabs_shared SQLite::SQLite3 GTest::gtest_main)
 target_include_directories(e2e_smoke_tests PRIVATE ${CMAKE_SOURCE_DIR})
 target_compile_definitions(e2e_smoke_tests PRIVATE VABS_BINARY="$<TARGET_FILE:vabs>"
                            VABS_SOURCE_DIR="${CMAKE_SOURCE_DIR}")

@@ -2,10 +2,8 @@
 // folders, read-only looks into a study file.
 #pragma once
 
-#include <fcntl.h>
 #include <gtest/gtest.h>
 #include <signal.h>
-#include <spawn.h>
 #include <stdlib.h>
 #include <sys/resource.h>
 #include <sys/wait.h>
@@ -14,12 +12,13 @@
 #include <chrono>
 #include <filesystem>
 #include <fstream>
+#include <optional>
 #include <sstream>
 #include <string>
 #include <thread>
 #include <vector>
 
-extern char** environ;
+#include "shared/subprocess.h"
 
 namespace vabs::testing {
 
@@ -73,17 +72,12 @@ class Process {
   Process(const std::vector<std::string>& args, const std::string& out_path,
           const SpawnOptions& options = {})
       : out_path_(out_path) {
-    std::vector<std::string> all = {VabsBinary()};
-    all.insert(all.end(), args.begin(), args.end());
-    std::vector<char*> argv;
-    for (auto& a : all) argv.push_back(a.data());
-    argv.push_back(nullptr);
-    posix_spawn_file_actions_t actions;
-    posix_spawn_file_actions_init(&actions);
-    posix_spawn_file_actions_addopen(&actions, 1, out_path.c_str(), O_WRONLY | O_CREAT | O_APPEND,
-                                     0644);
-    posix_spawn_file_actions_addopen(&actions, 2, (out_path + ".err").c_str(),
-                                     O_WRONLY | O_CREAT | O_APPEND, 0644);
+    SpawnSpec spec;
+    spec.exe = VabsBinary();
+    spec.argv = {VabsBinary()};
+    spec.argv.insert(spec.argv.end(), args.begin(), args.end());
+    spec.stdout_path = out_path;
+    spec.stderr_path = out_path + ".err";
     // The child inherits the limit and the ignored signal; this process has them only
     // during the spawn (tests spawn from one thread).
     rlimit old_limit{};
@@ -97,12 +91,12 @@ class Process {
       ignore.sa_handler = SIG_IGN;
       sigaction(SIGXFSZ, &ignore, &old_xfsz);
     }
-    if (posix_spawn(&pid_, VabsBinary(), &actions, nullptr, argv.data(), environ) != 0) pid_ = -1;
+    auto pid = Spawn(spec);
+    pid_ = pid.ok() ? *pid : -1;
     if (options.file_size_limit > 0) {
       setrlimit(RLIMIT_FSIZE, &old_limit);
       sigaction(SIGXFSZ, &old_xfsz, nullptr);
     }
-    posix_spawn_file_actions_destroy(&actions);
   }
   ~Process() {
     if (pid_ > 0 && !exited_) {
@@ -117,10 +111,9 @@ class Process {
     if (exited_) return code_;
     const auto deadline = std::chrono::steady_clock::now() + timeout;
     while (std::chrono::steady_clock::now() < deadline) {
-      int status = 0;
-      if (::waitpid(pid_, &status, WNOHANG) == pid_) {
+      if (const std::optional<int> status = TryWaitStatus(pid_)) {
         exited_ = true;
-        code_ = WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
+        code_ = ExitCodeOfWaitStatus(*status);
         return code_;
       }
       std::this_thread::sleep_for(std::chrono::milliseconds(10));
