@@ -15,6 +15,7 @@
 #include <cstdio>
 #include <filesystem>
 #include <nlohmann/json.hpp>
+#include <optional>
 #include <string>
 #include <thread>
 #include <vector>
@@ -119,29 +120,96 @@ void RunSimulatedWorkers(const std::string& endpoint, int k) {
   }
 }
 
+// The flags of `vabs bench dispatch`.
+struct DispatchFlags {
+  int64_t jobs = 20000;
+  int workers = 2, simulated = 0, prefetch = 32;
+  int64_t parallel_jobs = -1;  // -1: --jobs, capped at kParallelDefaultCap
+  bool keep = false, json = true;
+};
+
+void AddDispatchFlags(CLI::App& app, DispatchFlags& f) {
+  app.option_defaults()->always_capture_default();
+  app.add_option("--jobs", f.jobs, "noop jobs")->check(CLI::Range(int64_t{1}, int64_t{10000000}));
+  app.add_option("--workers", f.workers, "`vabs worker` processes")->check(CLI::Range(0, 256));
+  app.add_option("--simulated-workers", f.simulated,
+                 "simulated workers instead (DEALER sockets on one thread of this process)")
+      ->check(CLI::Range(0, 10000));
+  app.add_option("--prefetch", f.prefetch, "jobs queued per worker beyond the running one")
+      ->check(CLI::Range(0, 1024));
+  app.add_option("--parallel-jobs", f.parallel_jobs,
+                 "jobs for the GNU parallel baseline (default --jobs, at most " +
+                     std::to_string(kParallelDefaultCap) + "; 0 skips it)")
+      ->check(CLI::Range(int64_t{0}, int64_t{10000000}));
+  app.add_flag("--json", f.json, "(always JSON)");
+  app.add_flag("--keep", f.keep, "keep the temporary folder (database, logs)");
+}
+
+// The endpoint the coordinator wrote to `ep_file`; nullopt if it exited before writing one.
+std::optional<std::string> WaitForEndpoint(pid_t coordinator, const std::string& ep_file) {
+  while (true) {
+    if (::waitpid(coordinator, nullptr, WNOHANG) == coordinator) return std::nullopt;
+    auto text = ReadFile(ep_file);
+    if (text.ok() && !text->empty()) return text->substr(0, text->find('\n'));
+    std::this_thread::sleep_for(std::chrono::milliseconds(5));
+  }
+}
+
+// The coordinator's --json summary in `path`; an empty object if there is none.
+nlohmann::json ReadCoordinatorJson(const std::string& path) {
+  auto text = ReadFile(path);
+  nlohmann::json c;
+  try {
+    c = nlohmann::json::parse(text.ok() ? *text : std::string("{}"));
+  } catch (const std::exception&) {
+  }
+  return c;
+}
+
+// Jobs per second of `seq N | parallel -j2 true`; 0 (said on stderr) if GNU parallel fails.
+double ParallelBaselineRate(int64_t parallel_jobs, const std::string& dir) {
+  const auto t0 = Clock::now();
+  const pid_t p =
+      Spawn({"/bin/sh", "-c", "seq " + std::to_string(parallel_jobs) + " | parallel -j2 true"},
+            dir + "/parallel.log", dir + "/parallel.log");
+  const int prc = p > 0 ? Wait(p) : 127;
+  const double s = std::chrono::duration<double>(Clock::now() - t0).count();
+  if (prc == 0) return parallel_jobs / s;
+  std::fprintf(stderr, "vabs bench dispatch: GNU parallel failed (is it installed?)\n");
+  return 0.0;
+}
+
+// The bench's JSON line; `c` is the coordinator's summary.
+nlohmann::json DispatchJson(const DispatchFlags& f, nlohmann::json c,
+                            int64_t parallel_jobs, bool parallel_capped, double parallel_rate) {
+  const double rate = c["run_jobs_per_s"].get<double>();
+  nlohmann::json result = {{"bench", "dispatch"},
+                           {"jobs", f.jobs},
+                           {"workers", f.simulated > 0 ? 0 : f.workers},
+                           {"simulated_workers", f.simulated},
+                           {"prefetch", f.prefetch},
+                           {"jobs_per_s", rate},
+                           {"run_s", c["run_s"]},
+                           {"setup_s", c["setup_s"]},
+                           {"peak_rss_mb", c["peak_rss_mb"]},
+                           {"parallel_jobs", parallel_jobs},
+                           {"parallel_jobs_per_s", parallel_rate},
+                           {"ratio_vs_parallel", parallel_rate > 0 ? rate / parallel_rate : 0.0},
+                           {"durable", "sqlite wal, synchronous=normal"}};
+  if (parallel_capped) {
+    result["parallel_note"] = "GNU parallel ran " + std::to_string(parallel_jobs) + " of the " +
+                              std::to_string(f.jobs) +
+                              " jobs (its default cap; --parallel-jobs N to change it)";
+  }
+  return result;
+}
+
 }  // namespace
 
 int RunBenchDispatch(int argc, char** argv) {
   CLI::App app{"Dispatch throughput: noop jobs through the coordinator vs GNU parallel."};
-  app.option_defaults()->always_capture_default();
-  int64_t jobs = 20000;
-  int workers = 2, simulated = 0, prefetch = 32;
-  int64_t parallel_jobs = -1;
-  bool keep = false;
-  app.add_option("--jobs", jobs, "noop jobs")->check(CLI::Range(int64_t{1}, int64_t{10000000}));
-  app.add_option("--workers", workers, "`vabs worker` processes")->check(CLI::Range(0, 256));
-  app.add_option("--simulated-workers", simulated,
-                 "simulated workers instead (DEALER sockets on one thread of this process)")
-      ->check(CLI::Range(0, 10000));
-  app.add_option("--prefetch", prefetch, "jobs queued per worker beyond the running one")
-      ->check(CLI::Range(0, 1024));
-  app.add_option("--parallel-jobs", parallel_jobs,
-                 "jobs for the GNU parallel baseline (default --jobs, at most " +
-                     std::to_string(kParallelDefaultCap) + "; 0 skips it)")
-      ->check(CLI::Range(int64_t{0}, int64_t{10000000}));
-  bool json = true;
-  app.add_flag("--json", json, "(always JSON)");
-  app.add_flag("--keep", keep, "keep the temporary folder (database, logs)");
+  DispatchFlags f;
+  AddDispatchFlags(app, f);
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {
@@ -149,9 +217,10 @@ int RunBenchDispatch(int argc, char** argv) {
   }
   // GNU parallel starts a process per job, some 60 a second on 2 cores: --jobs of them would
   // make the baseline take minutes. Its rate is per job, so a capped run measures the same.
-  const bool parallel_capped = parallel_jobs < 0 && jobs > kParallelDefaultCap;
-  if (parallel_jobs < 0) parallel_jobs = std::min(jobs, kParallelDefaultCap);
-  if (simulated == 0 && workers == 0) {
+  const bool parallel_capped = f.parallel_jobs < 0 && f.jobs > kParallelDefaultCap;
+  const int64_t parallel_jobs =
+      f.parallel_jobs < 0 ? std::min(f.jobs, kParallelDefaultCap) : f.parallel_jobs;
+  if (f.simulated == 0 && f.workers == 0) {
     std::fprintf(stderr, "vabs bench dispatch: give --workers or --simulated-workers\n");
     return 2;
   }
@@ -163,78 +232,35 @@ int RunBenchDispatch(int argc, char** argv) {
   const std::string dir = tmpl;
   const std::string ep_file = dir + "/endpoint", out = dir + "/coordinator.json",
                     log = dir + "/coordinator.log";
-  const pid_t coordinator =
-      Spawn({"vabs", "coordinator", "--noop-jobs", std::to_string(jobs), "--db", dir + "/bench.db",
-             "--bind", "tcp://127.0.0.1:*", "--endpoint-file", ep_file, "--prefetch",
-             std::to_string(prefetch), "--linger", "0.5", "--json"},
-            out, log);
-  std::string endpoint;
-  while (endpoint.empty()) {
-    if (::waitpid(coordinator, nullptr, WNOHANG) == coordinator) {
-      std::fprintf(stderr, "vabs bench dispatch: the coordinator exited early; see %s\n",
-                   log.c_str());
-      return 1;
-    }
-    auto text = ReadFile(ep_file);
-    if (text.ok() && !text->empty())
-      endpoint = text->substr(0, text->find('\n'));
-    else
-      std::this_thread::sleep_for(std::chrono::milliseconds(5));
+  const pid_t coordinator = Spawn(
+      {"vabs", "coordinator", "--noop-jobs", std::to_string(f.jobs), "--db", dir + "/bench.db",
+       "--bind", "tcp://127.0.0.1:*", "--endpoint-file", ep_file, "--prefetch",
+       std::to_string(f.prefetch), "--linger", "0.5", "--json"},
+      out, log);
+  const std::optional<std::string> endpoint = WaitForEndpoint(coordinator, ep_file);
+  if (!endpoint) {
+    std::fprintf(stderr, "vabs bench dispatch: the coordinator exited early; see %s\n",
+                 log.c_str());
+    return 1;
   }
   std::vector<pid_t> pids;
-  for (int i = 0; i < (simulated > 0 ? 0 : workers); ++i) {
-    pids.push_back(Spawn({"vabs", "worker", "--connect", endpoint, "--give-up-after", "10"},
+  for (int i = 0; i < (f.simulated > 0 ? 0 : f.workers); ++i) {
+    pids.push_back(Spawn({"vabs", "worker", "--connect", *endpoint, "--give-up-after", "10"},
                          dir + "/workers.log", dir + "/workers.log"));
   }
-  if (simulated > 0) RunSimulatedWorkers(endpoint, simulated);
+  if (f.simulated > 0) RunSimulatedWorkers(*endpoint, f.simulated);
   const int rc = Wait(coordinator);
   WaitBounded(pids, std::chrono::milliseconds(5000));
-  auto text = ReadFile(out);
-  nlohmann::json c;
-  try {
-    c = nlohmann::json::parse(text.ok() ? *text : std::string("{}"));
-  } catch (const std::exception&) {
-  }
+  nlohmann::json c = ReadCoordinatorJson(out);
   if (rc != 0 || !c.contains("run_jobs_per_s")) {
     std::fprintf(stderr, "vabs bench dispatch: coordinator failed (exit %d); see %s\n", rc,
                  log.c_str());
     return 1;
   }
-
-  double parallel_rate = 0.0;
-  if (parallel_jobs > 0) {
-    const auto t0 = Clock::now();
-    const pid_t p =
-        Spawn({"/bin/sh", "-c", "seq " + std::to_string(parallel_jobs) + " | parallel -j2 true"},
-              dir + "/parallel.log", dir + "/parallel.log");
-    const int prc = p > 0 ? Wait(p) : 127;
-    const double s = std::chrono::duration<double>(Clock::now() - t0).count();
-    if (prc == 0)
-      parallel_rate = parallel_jobs / s;
-    else
-      std::fprintf(stderr, "vabs bench dispatch: GNU parallel failed (is it installed?)\n");
-  }
-  const double rate = c["run_jobs_per_s"].get<double>();
-  nlohmann::json result = {{"bench", "dispatch"},
-                           {"jobs", jobs},
-                           {"workers", simulated > 0 ? 0 : workers},
-                           {"simulated_workers", simulated},
-                           {"prefetch", prefetch},
-                           {"jobs_per_s", rate},
-                           {"run_s", c["run_s"]},
-                           {"setup_s", c["setup_s"]},
-                           {"peak_rss_mb", c["peak_rss_mb"]},
-                           {"parallel_jobs", parallel_jobs},
-                           {"parallel_jobs_per_s", parallel_rate},
-                           {"ratio_vs_parallel", parallel_rate > 0 ? rate / parallel_rate : 0.0},
-                           {"durable", "sqlite wal, synchronous=normal"}};
-  if (parallel_capped) {
-    result["parallel_note"] = "GNU parallel ran " + std::to_string(parallel_jobs) + " of the " +
-                              std::to_string(jobs) +
-                              " jobs (its default cap; --parallel-jobs N to change it)";
-  }
+  const double parallel_rate = parallel_jobs > 0 ? ParallelBaselineRate(parallel_jobs, dir) : 0.0;
+  const nlohmann::json result = DispatchJson(f, c, parallel_jobs, parallel_capped, parallel_rate);
   std::printf("%s\n", result.dump().c_str());
-  if (!keep) {
+  if (!f.keep) {
     std::error_code ec;
     std::filesystem::remove_all(dir, ec);
   }

@@ -22,10 +22,10 @@
 #include <nlohmann/json.hpp>
 
 #include "bench/python_baseline.h"
+#include "jobs/compute_threads.h"
 #include "jobs/dataset/shard.h"
 #include "jobs/evaluation.h"
 #include "jobs/job.h"
-#include "jobs/kinds.h"
 #include "jobs/models/perception.h"
 #include "jobs/policy.h"
 #include "shared/exit_code.h"
@@ -237,311 +237,306 @@ Result<nlohmann::json> RunPython(const std::string& python, const std::string& s
                            threads);
 }
 
-}  // namespace
 
-int RunBenchTrain(int argc, char** argv) {
-  CLI::App app{"CILRS training samples/s: the TRAIN_POLICY job against the same model and loop "
-               "as a PyTorch script (same libtorch), side by side; one JSON line per thread count"};
+// The flags of `vabs bench train`.
+struct TrainFlags {
   std::vector<int> threads = {1, 2};
   int iterations = 30, width = 100, height = 44, classes = 6, frames = 400, repeats = 2;
-  const int batch = 120;
   std::string python = "/usr/bin/python3", script = FindBenchScript("train_cilrs.py"), keep;
   bool json = true;
-  app.add_option("--threads", threads, "torch intra-op threads; one line per value")
+};
+// The batch of every training iteration, ours and the baseline's.
+constexpr int kTrainBatch = 120;
+
+void AddTrainFlags(CLI::App& app, TrainFlags& f) {
+  app.add_option("--threads", f.threads, "torch intra-op threads; one line per value")
       ->capture_default_str()
       ->check(CLI::Range(1, 256));
-  app.add_option("--iterations", iterations, "training iterations of batch 120 per run")
+  app.add_option("--iterations", f.iterations, "training iterations of batch 120 per run")
       ->capture_default_str()
       ->check(CLI::Range(1, 1000000));
-  app.add_option("--width", width, "image width")->capture_default_str()->check(CLI::Range(16, 2048));
-  app.add_option("--height", height, "image height")
+  app.add_option("--width", f.width, "image width")
       ->capture_default_str()
       ->check(CLI::Range(16, 2048));
-  app.add_option("--classes", classes, "privileged class set: 5, 6, 7 or 14")
+  app.add_option("--height", f.height, "image height")
+      ->capture_default_str()
+      ->check(CLI::Range(16, 2048));
+  app.add_option("--classes", f.classes, "privileged class set: 5, 6, 7 or 14")
       ->capture_default_str()
       ->check(CLI::IsMember({5, 6, 7, 14}));
-  app.add_option("--frames", frames, "frames of the collected control set (at least one batch)")
+  app.add_option("--frames", f.frames, "frames of the collected control set (at least one batch)")
       ->capture_default_str()
       ->check(CLI::Range(120, 100000000));
-  app.add_option("--repeats", repeats, "alternating C++ / Python runs per thread count (best kept)")
+  app.add_option("--repeats", f.repeats,
+                 "alternating C++ / Python runs per thread count (best kept)")
       ->capture_default_str()
       ->check(CLI::Range(1, 100));
-  app.add_option("--python", python, "interpreter with torch 1.13 (Debian's python3-torch)")
+  app.add_option("--python", f.python, "interpreter with torch 1.13 (Debian's python3-torch)")
       ->capture_default_str();
-  app.add_option("--script", script, "the PyTorch baseline (bench/train_cilrs.py)");
-  app.add_option("--keep", keep, "build the store in this folder and keep it");
-  app.add_flag("--json", json, "(the output is always JSON lines)");
-  try {
-    app.parse(argc, argv);
-  } catch (const CLI::ParseError& e) {
-    return app.exit(e) == 0 ? 0 : 2;
-  }
-  const char* kName = "train";
-  if (Status s = CheckClasses(classes); !s.ok()) return Fail(kName, s);
-  if (threads.empty() || *std::min_element(threads.begin(), threads.end()) < 1 ||
-      iterations < 1 || repeats < 1 || frames < batch) {
-    return Fail(kName, Status::InvalidArgument(
-                           "--threads must be >= 1, --iterations and --repeats >= 1, --frames "
-                           ">= 120 (one batch)"));
-  }
-  if (script.empty() || !fs::exists(script)) {
-    return Fail(kName, Status::NotFound("the PyTorch baseline \"" + script +
-                                        "\" is missing; pass --script bench/train_cilrs.py"));
-  }
-  if (access(python.c_str(), X_OK) != 0) {
-    return Fail(kName, Status::NotFound(python + " is not an executable; install python3-torch "
-                                                 "(Debian) or pass --python"));
-  }
-
-  Store store(keep);
-  const auto t0 = Clock::now();
-  const proto::Variant variant = VariantOf("priv", classes, 0);
-  if (Status s = BuildDataset(store, variant, frames, width, height, {}); !s.ok()) {
-    return Fail(kName, s);
-  }
-  const std::string raw = store.root() + "/abstraction.raw";
-  int64_t n_train = 0;
-  if (Status s = ExportRaw(store.root() + "/abstract/abstraction", raw, classes, &n_train);
-      !s.ok()) {
-    return Fail(kName, s);
-  }
-  std::fprintf(stderr, "vabs bench train: %lld training samples at %d×%d, %d classes (%.1f s)\n",
-               static_cast<long long>(n_train), width, height, classes, Seconds(t0));
-
-  // The trainer's input building alone (FillPolicyInput, the one-hot fill of MakeBatch): CPU
-  // ms per batch of 120, to set beside the CPU ms of a whole iteration.
-  double fill_ms = 0;
-  {
-    auto reader = jobs::DatasetReader::Open(store.root() + "/abstract/abstraction");
-    if (!reader.ok()) return Fail(kName, reader.status());
-    auto samples = reader->ReadShard(0);
-    if (!samples.ok()) return Fail(kName, samples.status());
-    jobs::PolicyAbstraction a;
-    a.kind = "privileged";
-    a.classes = static_cast<proto::ClassSet>(classes);
-    std::vector<float> buffer(static_cast<size_t>(width) * height * classes);
-    const int rounds = 5;
-    const double c0 = ProcessCpuS();
-    for (int k = 0; k < rounds * batch; ++k) {
-      const auto& s = (*samples)[k % samples->size()];
-      jobs::FillPolicyInput(a, s.labels.data(), width, height, buffer.data());
-    }
-    fill_ms = (ProcessCpuS() - c0) * 1e3 / rounds;
-  }
-
-  for (int t : threads) {
-    std::vector<double> cpp, python_rates, cpp_cpu, python_cpu;
-    double gflop_forward = 0;
-    for (int r = 0; r < repeats; ++r) {
-      const double c0 = ProcessCpuS();
-      auto result = store.Run(TrainSpec("train", variant, iterations, batch), t);
-      const double cpu_s = ProcessCpuS() - c0;
-      if (!result.ok()) return Fail(kName, result.status());
-      cpp.push_back(Metric(*result, "samples_per_s"));
-      cpp_cpu.push_back(double(iterations) * batch / cpu_s);
-      gflop_forward = Metric(*result, "gflop_per_sample_forward");
-
-      auto py = RunPython(python, script, raw, t, iterations, batch);
-      if (!py.ok()) return Fail(kName, py.status());
-      python_rates.push_back(py->at("samples_per_s").get<double>());
-      python_cpu.push_back(double(iterations) * batch / py->at("cpu_s").get<double>());
-    }
-    const double best_cpp = *std::max_element(cpp.begin(), cpp.end());
-    const double best_py = *std::max_element(python_rates.begin(), python_rates.end());
-    const double best_cpp_cpu = *std::max_element(cpp_cpu.begin(), cpp_cpu.end());
-    const double best_py_cpu = *std::max_element(python_cpu.begin(), python_cpu.end());
-    auto rounded = [](std::vector<double> v) {
-      for (double& x : v) x = Round(x, 0.1);
-      return v;
-    };
-    nlohmann::json j = {{"bench", "train"},
-                        {"cpp_samples_per_s", Round(best_cpp, 0.1)},
-                        {"python_samples_per_s", Round(best_py, 0.1)},
-                        {"ratio", Round(best_cpp / best_py, 0.001)},
-                        {"gflops_per_s", Round(3 * gflop_forward * best_cpp, 0.01)},
-                        {"gflop_per_sample_forward", Round(gflop_forward, 1e-5)},
-                        {"cpp_samples_per_cpu_s", Round(best_cpp_cpu, 0.1)},
-                        {"python_samples_per_cpu_s", Round(best_py_cpu, 0.1)},
-                        {"cpu_ratio", Round(best_cpp_cpu / best_py_cpu, 0.001)},
-                        {"cpp_cpu_ms_per_iteration", Round(batch * 1e3 / best_cpp_cpu, 0.1)},
-                        {"fill_input_cpu_ms_per_iteration", Round(fill_ms, 0.01)},
-                        {"cpp_runs", rounded(cpp)},
-                        {"python_runs", rounded(python_rates)},
-                        {"threads", t},
-                        {"width", width},
-                        {"height", height},
-                        {"classes", classes},
-                        {"batch", batch},
-                        {"micro_batch", 30},
-                        {"iterations", iterations},
-                        {"train_samples", n_train},
-                        {"backbone", "resnet_small"}};
-    std::printf("%s\n", j.dump().c_str());
-    std::fflush(stdout);
-  }
-  return 0;
+  app.add_option("--script", f.script, "the PyTorch baseline (bench/train_cilrs.py)");
+  app.add_option("--keep", f.keep, "build the store in this folder and keep it");
+  app.add_flag("--json", f.json, "(the output is always JSON lines)");
 }
 
-int RunBenchEval(int argc, char** argv) {
-  CLI::App app{"Closed-loop evaluation episodes/s: every episode batched in lockstep against one "
-               "episode at a time, same policy, routes and seeds; one JSON line"};
+Status CheckTrainFlags(const TrainFlags& f) {
+  VABS_RETURN_IF_ERROR(CheckClasses(f.classes));
+  if (f.threads.empty() || *std::min_element(f.threads.begin(), f.threads.end()) < 1 ||
+      f.iterations < 1 || f.repeats < 1 || f.frames < kTrainBatch) {
+    return Status::InvalidArgument(
+        "--threads must be >= 1, --iterations and --repeats >= 1, --frames >= 120 (one batch)");
+  }
+  if (f.script.empty() || !fs::exists(f.script)) {
+    return Status::NotFound("the PyTorch baseline \"" + f.script +
+                            "\" is missing; pass --script bench/train_cilrs.py");
+  }
+  if (access(f.python.c_str(), X_OK) != 0) {
+    return Status::NotFound(f.python +
+                            " is not an executable; install python3-torch (Debian) or pass "
+                            "--python");
+  }
+  return Status::Ok();
+}
+
+// The trainer's input building alone (FillPolicyInput, the one-hot fill of MakeBatch): CPU ms
+// per batch of 120, to set beside the CPU ms of a whole iteration.
+Result<double> FillInputCpuMs(const Store& store, const TrainFlags& f) {
+  VABS_ASSIGN_OR_RETURN(auto reader,
+                        jobs::DatasetReader::Open(store.root() + "/abstract/abstraction"));
+  VABS_ASSIGN_OR_RETURN(auto samples, reader.ReadShard(0));
+  jobs::PolicyAbstraction a;
+  a.kind = "privileged";
+  a.classes = static_cast<proto::ClassSet>(f.classes);
+  std::vector<float> buffer(static_cast<size_t>(f.width) * f.height * f.classes);
+  const int rounds = 5;
+  const double c0 = ProcessCpuS();
+  for (int k = 0; k < rounds * kTrainBatch; ++k) {
+    const auto& s = samples[k % samples.size()];
+    jobs::FillPolicyInput(a, s.labels.data(), f.width, f.height, buffer.data());
+  }
+  return (ProcessCpuS() - c0) * 1e3 / rounds;
+}
+
+// The --repeats runs at one thread count, alternating ours and the baseline: samples/s by
+// wall clock and by CPU time of each run.
+struct TrainRuns {
+  std::vector<double> cpp, python, cpp_cpu, python_cpu;
+  double gflop_forward = 0;  // per sample, from the job's metrics
+};
+
+Result<TrainRuns> RunTrainRepeats(const Store& store, const proto::Variant& variant,
+                                  const std::string& raw, const TrainFlags& f, int threads) {
+  TrainRuns runs;
+  for (int r = 0; r < f.repeats; ++r) {
+    const double c0 = ProcessCpuS();
+    auto result = store.Run(TrainSpec("train", variant, f.iterations, kTrainBatch), threads);
+    const double cpu_s = ProcessCpuS() - c0;
+    VABS_RETURN_IF_ERROR(result.status());
+    runs.cpp.push_back(Metric(*result, "samples_per_s"));
+    runs.cpp_cpu.push_back(double(f.iterations) * kTrainBatch / cpu_s);
+    runs.gflop_forward = Metric(*result, "gflop_per_sample_forward");
+
+    VABS_ASSIGN_OR_RETURN(auto py,
+                          RunPython(f.python, f.script, raw, threads, f.iterations, kTrainBatch));
+    runs.python.push_back(py.at("samples_per_s").get<double>());
+    runs.python_cpu.push_back(double(f.iterations) * kTrainBatch / py.at("cpu_s").get<double>());
+  }
+  return runs;
+}
+
+// The bench's JSON line for one thread count: the best run of each side.
+nlohmann::json TrainJson(const TrainFlags& f, const TrainRuns& runs, int threads, double fill_ms,
+                         int64_t n_train) {
+  auto best = [](const std::vector<double>& v) { return *std::max_element(v.begin(), v.end()); };
+  const double best_cpp = best(runs.cpp), best_py = best(runs.python);
+  const double best_cpp_cpu = best(runs.cpp_cpu), best_py_cpu = best(runs.python_cpu);
+  auto rounded = [](std::vector<double> v) {
+    for (double& x : v) x = Round(x, 0.1);
+    return v;
+  };
+  return {{"bench", "train"},
+          {"cpp_samples_per_s", Round(best_cpp, 0.1)},
+          {"python_samples_per_s", Round(best_py, 0.1)},
+          {"ratio", Round(best_cpp / best_py, 0.001)},
+          {"gflops_per_s", Round(3 * runs.gflop_forward * best_cpp, 0.01)},
+          {"gflop_per_sample_forward", Round(runs.gflop_forward, 1e-5)},
+          {"cpp_samples_per_cpu_s", Round(best_cpp_cpu, 0.1)},
+          {"python_samples_per_cpu_s", Round(best_py_cpu, 0.1)},
+          {"cpu_ratio", Round(best_cpp_cpu / best_py_cpu, 0.001)},
+          {"cpp_cpu_ms_per_iteration", Round(kTrainBatch * 1e3 / best_cpp_cpu, 0.1)},
+          {"fill_input_cpu_ms_per_iteration", Round(fill_ms, 0.01)},
+          {"cpp_runs", rounded(runs.cpp)},
+          {"python_runs", rounded(runs.python)},
+          {"threads", threads},
+          {"width", f.width},
+          {"height", f.height},
+          {"classes", f.classes},
+          {"batch", kTrainBatch},
+          {"micro_batch", 30},
+          {"iterations", f.iterations},
+          {"train_samples", n_train},
+          {"backbone", "resnet_small"}};
+}
+
+// The flags of `vabs bench eval`.
+struct EvalFlags {
   int episodes = 25, max_steps = 300, threads = 1, width = 100, height = 44, classes = 6;
   int train_iterations = 40, frames = 400, perception_iterations = 30;
-  const int perception_images = 48, perception_batch = 8;
   uint64_t eval_seed = 5;
   std::string town = "Town02", density_name = "regular", variant_name = "priv", model, keep;
   std::vector<int> weathers = {10, 14};
   bool json = true;
-  app.add_option("--episodes", episodes,
+};
+// The perception model trained for a std or hybrid policy: labelled images and batch.
+constexpr int kEvalPerceptionImages = 48, kEvalPerceptionBatch = 8;
+
+void AddEvalFlags(CLI::App& app, EvalFlags& f) {
+  app.add_option("--episodes", f.episodes,
                  "episodes: NoCrash routes 0..24, then the next weather (at most 25 per weather)")
       ->capture_default_str()
       ->check(CLI::Range(1, 375));
-  app.add_option("--max-steps", max_steps,
+  app.add_option("--max-steps", f.max_steps,
                  "steps after which an episode ends as a timeout (0: the NoCrash time limit)")
       ->capture_default_str()
       ->check(CLI::Range(0, 1000000));
-  app.add_option("--threads", threads, "torch intra-op threads")
+  app.add_option("--threads", f.threads, "torch intra-op threads")
       ->capture_default_str()
       ->check(CLI::Range(1, 256));
-  app.add_option("--town", town, "Town01 or Town02")->capture_default_str();
-  app.add_option("--density", density_name, "empty, regular or dense")->capture_default_str();
-  app.add_option("--weathers", weathers, "test weathers, 25 routes each")
+  app.add_option("--town", f.town, "Town01 or Town02")->capture_default_str();
+  app.add_option("--density", f.density_name, "empty, regular or dense")->capture_default_str();
+  app.add_option("--weathers", f.weathers, "test weathers, 25 routes each")
       ->capture_default_str()
       ->check(CLI::Range(0, 14));
-  app.add_option("--seed", eval_seed, "evaluation seed")->capture_default_str();
-  app.add_option("--model", model,
+  app.add_option("--seed", f.eval_seed, "evaluation seed")->capture_default_str();
+  app.add_option("--model", f.model,
                  "a trained policy.ckpt in a store, its perception model beside it (default: "
                  "train one briefly here)");
-  app.add_option("--variant", variant_name,
+  app.add_option("--variant", f.variant_name,
                  "abstraction of the policy trained here: priv (privileged), std (Standard: "
                  "perception in the loop) or hybrid (Hybrid: perception in the loop)")
       ->capture_default_str()
       ->check(CLI::IsMember({"priv", "std", "hybrid"}));
-  app.add_option("--width", width, "image width of the policy (and its perception) trained here")
+  app.add_option("--width", f.width, "image width of the policy (and its perception) trained here")
       ->capture_default_str()
       ->check(CLI::Range(16, 2048));
-  app.add_option("--height", height, "image height of the policy (and its perception) trained here")
+  app.add_option("--height", f.height,
+                 "image height of the policy (and its perception) trained here")
       ->capture_default_str()
       ->check(CLI::Range(16, 2048));
-  app.add_option("--classes", classes, "class set of the priv or std policy trained here")
+  app.add_option("--classes", f.classes, "class set of the priv or std policy trained here")
       ->capture_default_str()
       ->check(CLI::IsMember({5, 6, 7, 14}));
-  app.add_option("--train-iterations", train_iterations, "iterations of the policy's training")
+  app.add_option("--train-iterations", f.train_iterations, "iterations of the policy's training")
       ->capture_default_str()
       ->check(CLI::Range(1, 1000000));
-  app.add_option("--perception-iterations", perception_iterations,
+  app.add_option("--perception-iterations", f.perception_iterations,
                  "iterations (batch 8, 48 labelled images) of the std or hybrid perception "
                  "trained here")
       ->capture_default_str()
       ->check(CLI::Range(1, 1000000));
-  app.add_option("--keep", keep, "build the store in this folder and keep it");
-  app.add_flag("--json", json, "(the output is always one JSON line)");
-  try {
-    app.parse(argc, argv);
-  } catch (const CLI::ParseError& e) {
-    return app.exit(e) == 0 ? 0 : 2;
-  }
-  const char* kName = "eval";
-  if (Status s = CheckClasses(classes); !s.ok()) return Fail(kName, s);
-  if (episodes < 1 || episodes > sim::kNoCrashRoutes * static_cast<int>(weathers.size()) ||
-      max_steps < 0 || threads < 1 || train_iterations < 1 || perception_iterations < 1) {
-    return Fail(kName, Status::InvalidArgument(
-                           "--episodes must be 1.." +
-                           std::to_string(sim::kNoCrashRoutes * weathers.size()) +
-                           " (25 routes per --weathers entry), --max-steps >= 0 (0: the NoCrash "
-                           "time limit), --threads, --train-iterations and "
-                           "--perception-iterations >= 1"));
-  }
-  auto density = sim::ParseDensity(density_name);
-  if (!density.ok()) return Fail(kName, density.status());
+  app.add_option("--keep", f.keep, "build the store in this folder and keep it");
+  app.add_flag("--json", f.json, "(the output is always one JSON line)");
+}
 
-  Store store(keep);
-  std::string policy_desc, store_root;
-  if (model.empty()) {
-    const auto t0 = Clock::now();
-    const proto::Variant variant = VariantOf(variant_name, classes, perception_images);
-    proto::PerceptionSpec perception;
-    perception.set_iterations(perception_iterations);
-    perception.set_batch(perception_batch);
-    if (Status s = BuildDataset(store, variant, frames, width, height, perception); !s.ok()) {
-      return Fail(kName, s);
-    }
-    auto trained = store.Run(TrainSpec("policy", variant, train_iterations, 120), threads);
-    if (!trained.ok()) return Fail(kName, trained.status());
-    model = store.root() + "/policy/policy.ckpt";
-    store_root = store.root();
-    policy_desc =
-        variant.name() + " resnet_small, " + std::to_string(train_iterations) + " iterations";
-    if (variant_name != "priv") {
-      policy_desc += "; perception " + std::to_string(perception_iterations) + " iterations";
-    }
-    std::fprintf(stderr, "vabs bench eval: trained %s in %.1f s\n", policy_desc.c_str(),
-                 Seconds(t0));
-  } else {
-    policy_desc = model;
+Status CheckEvalFlags(const EvalFlags& f) {
+  VABS_RETURN_IF_ERROR(CheckClasses(f.classes));
+  if (f.episodes < 1 || f.episodes > sim::kNoCrashRoutes * static_cast<int>(f.weathers.size()) ||
+      f.max_steps < 0 || f.threads < 1 || f.train_iterations < 1 ||
+      f.perception_iterations < 1) {
+    return Status::InvalidArgument(
+        "--episodes must be 1.." + std::to_string(sim::kNoCrashRoutes * f.weathers.size()) +
+        " (25 routes per --weathers entry), --max-steps >= 0 (0: the NoCrash time limit), "
+        "--threads, --train-iterations and --perception-iterations >= 1");
+  }
+  return Status::Ok();
+}
+
+// The policy under test: its checkpoint, the store its perception model is named in, and a
+// line describing it.
+struct PolicyUnderTest {
+  std::string model, store_root, desc;
+};
+
+// --model, or (without it) a policy of --variant trained briefly in `store`.
+Result<PolicyUnderTest> PreparePolicy(const Store& store, const EvalFlags& f) {
+  PolicyUnderTest p;
+  if (!f.model.empty()) {
+    p.model = p.desc = f.model;
     // A policy names its perception model relative to its store: <store>/<key>/policy.ckpt.
-    store_root = fs::path(model).parent_path().parent_path().string();
+    p.store_root = fs::path(f.model).parent_path().parent_path().string();
+    return p;
   }
-  auto agent = jobs::LoadAgent(model, store_root);
-  if (!agent.ok()) return Fail(kName, agent.status());
-  jobs::SetComputeThreads(threads);
-  jobs::PerceptionModel* perception = agent->perception.get();
-  const std::string kind = agent->policy->abstraction().kind;
-  const std::string variant = kind == "privileged" ? "priv" : kind == "standard" ? "std" : kind;
-  if (perception != nullptr) {
-    std::fprintf(stderr, "vabs bench eval: %s policy at %d×%d, its perception at %d×%d\n",
-                 variant.c_str(), agent->policy->width(), agent->policy->height(),
-                 perception->width(), perception->height());
+  const auto t0 = Clock::now();
+  const proto::Variant variant = VariantOf(f.variant_name, f.classes, kEvalPerceptionImages);
+  proto::PerceptionSpec perception;
+  perception.set_iterations(f.perception_iterations);
+  perception.set_batch(kEvalPerceptionBatch);
+  VABS_RETURN_IF_ERROR(BuildDataset(store, variant, f.frames, f.width, f.height, perception));
+  VABS_RETURN_IF_ERROR(
+      store.Run(TrainSpec("policy", variant, f.train_iterations, 120), f.threads).status());
+  p.model = store.root() + "/policy/policy.ckpt";
+  p.store_root = store.root();
+  p.desc = variant.name() + " resnet_small, " + std::to_string(f.train_iterations) + " iterations";
+  if (f.variant_name != "priv") {
+    p.desc += "; perception " + std::to_string(f.perception_iterations) + " iterations";
   }
+  std::fprintf(stderr, "vabs bench eval: trained %s in %.1f s\n", p.desc.c_str(), Seconds(t0));
+  return p;
+}
 
+// --episodes episodes: NoCrash routes 0..24 of the first weather, then of the next.
+std::vector<jobs::EvalEpisode> EvalEpisodes(const EvalFlags& f, sim::Density density) {
   std::vector<jobs::EvalEpisode> list;
-  for (int i = 0; i < episodes; ++i) {
-    const int route = i % sim::kNoCrashRoutes, weather = weathers[i / sim::kNoCrashRoutes];
-    list.push_back({route, weather, jobs::EvalEpisodeSeed(eval_seed, route, weather, *density)});
+  for (int i = 0; i < f.episodes; ++i) {
+    const int route = i % sim::kNoCrashRoutes, weather = f.weathers[i / sim::kNoCrashRoutes];
+    list.push_back({route, weather, jobs::EvalEpisodeSeed(f.eval_seed, route, weather, density)});
   }
-  jobs::EvalOptions options;
-  options.town = town;
-  options.density = *density;
-  options.max_steps = max_steps;
-  struct Timed {
-    std::vector<proto::Episode> rows;
-    double wall_s = 0, cpu_s = 0;
-    int64_t steps = 0;
-  };
-  auto run = [&](int max_batch) -> Result<Timed> {
-    options.max_batch = max_batch;
-    Timed t;
-    const auto start = Clock::now();
-    const double c0 = ProcessCpuS();
-    VABS_ASSIGN_OR_RETURN(t.rows, jobs::RunClosedLoop(*agent->policy, perception, list, options));
-    t.cpu_s = ProcessCpuS() - c0;
-    t.wall_s = Seconds(start);
-    for (const auto& r : t.rows) t.steps += r.steps();
-    return t;
-  };
-  auto batched = run(0);
-  if (!batched.ok()) return Fail(kName, batched.status());
-  auto single = run(1);
-  if (!single.ok()) return Fail(kName, single.status());
+  return list;
+}
 
-  // Where a step's time goes: the policy's forward pass at batch 1 and at the full batch (CPU
-  // time per episode-step, on blank observations: the cost does not depend on the content).
-  const int pw = agent->policy->width(), ph = agent->policy->height();
-  const int channels = agent->policy->abstraction().kind == "rgb" ? 3 : 1;
+// One closed-loop run of every episode, timed.
+struct TimedRun {
+  std::vector<proto::Episode> rows;
+  double wall_s = 0, cpu_s = 0;
+  int64_t steps = 0;
+};
+
+// Runs `list` with at most `max_batch` episodes in lockstep (0: all of them).
+Result<TimedRun> TimeClosedLoop(const jobs::LoadedAgent& agent,
+                                const std::vector<jobs::EvalEpisode>& list,
+                                jobs::EvalOptions options, int max_batch) {
+  options.max_batch = max_batch;
+  TimedRun t;
+  const auto start = Clock::now();
+  const double c0 = ProcessCpuS();
+  VABS_ASSIGN_OR_RETURN(t.rows,
+                        jobs::RunClosedLoop(*agent.policy, agent.perception.get(), list, options));
+  t.cpu_s = ProcessCpuS() - c0;
+  t.wall_s = Seconds(start);
+  for (const auto& r : t.rows) t.steps += r.steps();
+  return t;
+}
+
+// Where a step's time goes: CPU ms per episode-step of the policy's forward pass (and the
+// perception model's, 0 without one) at batch 1 and at the full batch.
+struct ForwardCost {
+  double act1 = 0, actn = 0, perceive1 = 0, perceiven = 0;
+};
+
+// Measured on blank observations and frames: the cost does not depend on the content.
+Result<ForwardCost> MeasureForwardCost(const jobs::LoadedAgent& agent, int episodes) {
+  jobs::Policy& policy = *agent.policy;
+  jobs::PerceptionModel* perception = agent.perception.get();
+  const int pw = policy.width(), ph = policy.height();
+  const int channels = policy.abstraction().kind == "rgb" ? 3 : 1;
   std::vector<uint8_t> blank(static_cast<size_t>(pw) * ph * channels, 0);
   auto act_cpu_ms = [&](int b, int calls) -> Result<double> {
     std::vector<jobs::Observation> obs(b, jobs::Observation{blank.data(), 3.0f, 2});
     std::vector<jobs::PolicyControls> out;
-    VABS_RETURN_IF_ERROR(agent->policy->Act(obs, &out));  // warm-up
+    VABS_RETURN_IF_ERROR(policy.Act(obs, &out));  // warm-up
     const double c0 = ProcessCpuS();
-    for (int k = 0; k < calls; ++k) VABS_RETURN_IF_ERROR(agent->policy->Act(obs, &out));
+    for (int k = 0; k < calls; ++k) VABS_RETURN_IF_ERROR(policy.Act(obs, &out));
     return (ProcessCpuS() - c0) * 1e3 / calls / b;
   };
-  auto act1 = act_cpu_ms(1, 50);
-  auto actn = act_cpu_ms(episodes, std::max(2, 50 / episodes));
-  if (!act1.ok()) return Fail(kName, act1.status());
-  if (!actn.ok()) return Fail(kName, actn.status());
-  // The same for the perception model, on blank RGB frames of its input size.
   auto perceive_cpu_ms = [&](int b, int calls) -> Result<double> {
     const size_t bytes = static_cast<size_t>(perception->width()) * perception->height() * 3;
     std::vector<uint8_t> rgb(bytes, 0);
@@ -552,68 +547,165 @@ int RunBenchEval(int argc, char** argv) {
     for (int k = 0; k < calls; ++k) VABS_RETURN_IF_ERROR(perception->Abstract(images, &out));
     return (ProcessCpuS() - c0) * 1e3 / calls / b;
   };
-  double perceive1 = 0, perceiven = 0;
+  ForwardCost c;
+  VABS_ASSIGN_OR_RETURN(c.act1, act_cpu_ms(1, 50));
+  VABS_ASSIGN_OR_RETURN(c.actn, act_cpu_ms(episodes, std::max(2, 50 / episodes)));
   if (perception != nullptr) {
-    auto p1 = perceive_cpu_ms(1, 50);
-    if (!p1.ok()) return Fail(kName, p1.status());
-    auto pn = perceive_cpu_ms(episodes, std::max(2, 50 / episodes));
-    if (!pn.ok()) return Fail(kName, pn.status());
-    perceive1 = *p1;
-    perceiven = *pn;
+    VABS_ASSIGN_OR_RETURN(c.perceive1, perceive_cpu_ms(1, 50));
+    VABS_ASSIGN_OR_RETURN(c.perceiven, perceive_cpu_ms(episodes, std::max(2, 50 / episodes)));
   }
+  return c;
+}
 
-  bool match = true;
+// The bench's JSON line; *match says whether both runs gave every episode the same outcome,
+// steps and state hash.
+nlohmann::json EvalJson(const EvalFlags& f, const jobs::LoadedAgent& agent,
+                        const std::string& variant, const std::string& policy_desc,
+                        const TimedRun& batched, const TimedRun& single, const ForwardCost& cost,
+                        bool* match) {
+  *match = true;
   int success = 0, collision = 0, timeout = 0;
-  for (size_t i = 0; i < list.size(); ++i) {
-    const auto &b = batched->rows[i], &s = single->rows[i];
-    match = match && b.outcome() == s.outcome() && b.steps() == s.steps() &&
-            b.state_hash() == s.state_hash();
+  for (size_t i = 0; i < batched.rows.size(); ++i) {
+    const auto &b = batched.rows[i], &s = single.rows[i];
+    *match = *match && b.outcome() == s.outcome() && b.steps() == s.steps() &&
+             b.state_hash() == s.state_hash();
     success += b.outcome() == proto::SUCCESS;
     timeout += b.outcome() == proto::TIMEOUT;
     collision += b.outcome() != proto::SUCCESS && b.outcome() != proto::TIMEOUT;
   }
-  const double b_eps = episodes / batched->wall_s, s_eps = episodes / single->wall_s;
-  const double single_ms_per_step = single->cpu_s * 1e3 / single->steps;
-  const double batched_ms_per_step = batched->cpu_s * 1e3 / batched->steps;
+  const int episodes = f.episodes;
+  const double b_eps = episodes / batched.wall_s, s_eps = episodes / single.wall_s;
+  const double single_ms_per_step = single.cpu_s * 1e3 / single.steps;
+  const double batched_ms_per_step = batched.cpu_s * 1e3 / batched.steps;
   nlohmann::json j = {{"bench", "eval"},
                       {"batched_episodes_per_s", Round(b_eps, 0.001)},
                       {"single_episodes_per_s", Round(s_eps, 0.001)},
                       {"ratio", Round(b_eps / s_eps, 0.01)},
-                      {"batched_steps_per_s", Round(batched->steps / batched->wall_s, 1)},
-                      {"single_steps_per_s", Round(single->steps / single->wall_s, 1)},
-                      {"batched_episodes_per_cpu_s", Round(episodes / batched->cpu_s, 0.001)},
-                      {"single_episodes_per_cpu_s", Round(episodes / single->cpu_s, 0.001)},
-                      {"cpu_ratio", Round(single->cpu_s / batched->cpu_s, 0.01)},
+                      {"batched_steps_per_s", Round(batched.steps / batched.wall_s, 1)},
+                      {"single_steps_per_s", Round(single.steps / single.wall_s, 1)},
+                      {"batched_episodes_per_cpu_s", Round(episodes / batched.cpu_s, 0.001)},
+                      {"single_episodes_per_cpu_s", Round(episodes / single.cpu_s, 0.001)},
+                      {"cpu_ratio", Round(single.cpu_s / batched.cpu_s, 0.01)},
                       {"episodes", episodes},
-                      {"steps", batched->steps},
+                      {"steps", batched.steps},
                       {"single_cpu_ms_per_step", Round(single_ms_per_step, 0.001)},
                       {"batched_cpu_ms_per_step", Round(batched_ms_per_step, 0.001)},
-                      {"policy_cpu_ms_per_step_batch1", Round(*act1, 0.001)},
-                      {"policy_cpu_ms_per_step_batched", Round(*actn, 0.001)},
-                      {"outcomes_match", match},
+                      {"policy_cpu_ms_per_step_batch1", Round(cost.act1, 0.001)},
+                      {"policy_cpu_ms_per_step_batched", Round(cost.actn, 0.001)},
+                      {"outcomes_match", *match},
                       {"success", success},
                       {"collision", collision},
                       {"timeout", timeout},
-                      {"max_steps", max_steps},
-                      {"town", town},
-                      {"density", density_name},
-                      {"threads", threads},
-                      {"width", agent->policy->width()},
-                      {"height", agent->policy->height()},
+                      {"max_steps", f.max_steps},
+                      {"town", f.town},
+                      {"density", f.density_name},
+                      {"threads", f.threads},
+                      {"width", agent.policy->width()},
+                      {"height", agent.policy->height()},
                       {"variant", variant},
                       {"policy", policy_desc}};
-  if (perception != nullptr) {
+  if (const jobs::PerceptionModel* perception = agent.perception.get()) {
     // One image per episode-step: the perception's CPU ms per image against the whole step's.
     const double gflop = perception->ForwardFlops() / 1e9;
-    j["perception_cpu_ms_per_image_batch1"] = Round(perceive1, 0.001);
-    j["perception_cpu_ms_per_image_batched"] = Round(perceiven, 0.001);
+    j["perception_cpu_ms_per_image_batch1"] = Round(cost.perceive1, 0.001);
+    j["perception_cpu_ms_per_image_batched"] = Round(cost.perceiven, 0.001);
     j["perception_gflop_per_image"] = Round(gflop, 1e-5);
-    j["perception_gflops_per_s_batched"] = Round(gflop * 1e3 / perceiven, 0.01);
-    j["perception_share_of_step_single"] = Round(perceive1 / single_ms_per_step, 0.001);
-    j["perception_share_of_step_batched"] = Round(perceiven / batched_ms_per_step, 0.001);
+    j["perception_gflops_per_s_batched"] = Round(gflop * 1e3 / cost.perceiven, 0.01);
+    j["perception_share_of_step_single"] = Round(cost.perceive1 / single_ms_per_step, 0.001);
+    j["perception_share_of_step_batched"] = Round(cost.perceiven / batched_ms_per_step, 0.001);
     j["perception_width"] = perception->width();
     j["perception_height"] = perception->height();
   }
+  return j;
+}
+
+}  // namespace
+
+int RunBenchTrain(int argc, char** argv) {
+  CLI::App app{"CILRS training samples/s: the TRAIN_POLICY job against the same model and loop "
+               "as a PyTorch script (same libtorch), side by side; one JSON line per thread count"};
+  TrainFlags f;
+  AddTrainFlags(app, f);
+  try {
+    app.parse(argc, argv);
+  } catch (const CLI::ParseError& e) {
+    return app.exit(e) == 0 ? 0 : 2;
+  }
+  const char* kName = "train";
+  if (Status s = CheckTrainFlags(f); !s.ok()) return Fail(kName, s);
+
+  Store store(f.keep);
+  const auto t0 = Clock::now();
+  const proto::Variant variant = VariantOf("priv", f.classes, 0);
+  if (Status s = BuildDataset(store, variant, f.frames, f.width, f.height, {}); !s.ok()) {
+    return Fail(kName, s);
+  }
+  const std::string raw = store.root() + "/abstraction.raw";
+  int64_t n_train = 0;
+  if (Status s = ExportRaw(store.root() + "/abstract/abstraction", raw, f.classes, &n_train);
+      !s.ok()) {
+    return Fail(kName, s);
+  }
+  std::fprintf(stderr, "vabs bench train: %lld training samples at %d×%d, %d classes (%.1f s)\n",
+               static_cast<long long>(n_train), f.width, f.height, f.classes, Seconds(t0));
+  auto fill_ms = FillInputCpuMs(store, f);
+  if (!fill_ms.ok()) return Fail(kName, fill_ms.status());
+
+  for (int t : f.threads) {
+    auto runs = RunTrainRepeats(store, variant, raw, f, t);
+    if (!runs.ok()) return Fail(kName, runs.status());
+    const nlohmann::json j = TrainJson(f, *runs, t, *fill_ms, n_train);
+    std::printf("%s\n", j.dump().c_str());
+    std::fflush(stdout);
+  }
+  return 0;
+}
+
+int RunBenchEval(int argc, char** argv) {
+  CLI::App app{"Closed-loop evaluation episodes/s: every episode batched in lockstep against one "
+               "episode at a time, same policy, routes and seeds; one JSON line"};
+  EvalFlags f;
+  AddEvalFlags(app, f);
+  try {
+    app.parse(argc, argv);
+  } catch (const CLI::ParseError& e) {
+    return app.exit(e) == 0 ? 0 : 2;
+  }
+  const char* kName = "eval";
+  if (Status s = CheckEvalFlags(f); !s.ok()) return Fail(kName, s);
+  auto density = sim::ParseDensity(f.density_name);
+  if (!density.ok()) return Fail(kName, density.status());
+
+  Store store(f.keep);
+  auto policy = PreparePolicy(store, f);
+  if (!policy.ok()) return Fail(kName, policy.status());
+  auto agent = jobs::LoadAgent(policy->model, policy->store_root);
+  if (!agent.ok()) return Fail(kName, agent.status());
+  jobs::SetComputeThreads(f.threads);
+  jobs::PerceptionModel* perception = agent->perception.get();
+  const std::string kind = agent->policy->abstraction().kind;
+  const std::string variant = kind == "privileged" ? "priv" : kind == "standard" ? "std" : kind;
+  if (perception != nullptr) {
+    std::fprintf(stderr, "vabs bench eval: %s policy at %d×%d, its perception at %d×%d\n",
+                 variant.c_str(), agent->policy->width(), agent->policy->height(),
+                 perception->width(), perception->height());
+  }
+
+  const std::vector<jobs::EvalEpisode> list = EvalEpisodes(f, *density);
+  jobs::EvalOptions options;
+  options.town = f.town;
+  options.density = *density;
+  options.max_steps = f.max_steps;
+  auto batched = TimeClosedLoop(*agent, list, options, /*max_batch=*/0);
+  if (!batched.ok()) return Fail(kName, batched.status());
+  auto single = TimeClosedLoop(*agent, list, options, /*max_batch=*/1);
+  if (!single.ok()) return Fail(kName, single.status());
+  auto cost = MeasureForwardCost(*agent, f.episodes);
+  if (!cost.ok()) return Fail(kName, cost.status());
+
+  bool match = true;
+  const nlohmann::json j =
+      EvalJson(f, *agent, variant, policy->desc, *batched, *single, *cost, &match);
   std::printf("%s\n", j.dump().c_str());
   return match ? 0 : 1;
 }

@@ -271,19 +271,8 @@ nlohmann::json SnapshotJson(const Snapshot& s) {
           {"running", running}};
 }
 
-}  // namespace
-
-Status CheckStudy(const ServeOptions& options) { return BuildStudy(options).status(); }
-
-int ServeStudy(const ServeOptions& options) {
-  // Everything about the spec is checked before the study file is touched.
-  auto study = BuildStudy(options);
-  if (!study.ok()) {
-    std::fprintf(stderr, "%s\n", study.status().message().c_str());
-    return 2;
-  }
-  const int64_t planned = static_cast<int64_t>(study->jobs.size());
-  const auto setup_start = std::chrono::steady_clock::now();
+// The coordinator's options from the command's; on_tick is the caller's.
+CoordinatorOptions CoordinatorOptionsOf(const ServeOptions& options) {
   CoordinatorOptions copts;
   copts.db_path = options.db_path;
   copts.store_root = options.store_root;
@@ -300,6 +289,64 @@ int ServeStudy(const ServeOptions& options) {
   copts.resume_grace = std::chrono::milliseconds(options.resume_grace_ms);
   // Local mode stops its own workers: wait for their RELEASE, so a stop is no failure.
   if (options.workers > 0) copts.stop_drain = std::chrono::milliseconds(5000);
+  return copts;
+}
+
+// --http HOST:PORT: the dashboard of the study file with the coordinator's live snapshot,
+// started (its URL on stderr).
+Result<std::unique_ptr<results::DashboardServer>> StartDashboard(const ServeOptions& options,
+                                                                  const Coordinator& c) {
+  results::DashboardOptions d;
+  const auto colon = options.http.rfind(':');
+  d.host = colon == std::string::npos ? options.http : options.http.substr(0, colon);
+  d.port = colon == std::string::npos ? 0 : std::atoi(options.http.c_str() + colon + 1);
+  d.live_status = [&c] { return SnapshotJson(c.snapshot()).dump(); };
+  auto dashboard = std::make_unique<results::DashboardServer>(options.db_path, d);
+  VABS_RETURN_IF_ERROR(dashboard->Start().status());
+  std::fprintf(stderr, "dashboard: %s\n", dashboard->url().c_str());
+  return dashboard;
+}
+
+// The summary of a finished run on stdout: with --json one object (the schedule read back
+// from the file like `vabs status`), else the study's status and a line of figures. The
+// coordinator must have released the file.
+void PrintRunSummary(const ServeOptions& options, const Snapshot& s, nlohmann::json summary,
+                     int64_t ran, double run_s) {
+  if (options.json) {
+    // The makespan against its lower bound.
+    summary["schedule"] = nullptr;
+    if (auto status = ReadStudyStatus(options.db_path); status.ok()) {
+      for (const auto& study : (*status)["studies"]) {
+        if (study["name"] == s.study) summary["schedule"] = study["schedule"];
+      }
+    }
+    std::printf("%s\n", summary.dump().c_str());
+  } else {
+    auto status = ReadStudyStatus(options.db_path);
+    if (status.ok()) std::printf("%s", FormatStudyStatus(*status).c_str());
+    std::printf(
+        "%lld jobs run in %.2f s (%.0f jobs/s), %lld imported from the artifact store; "
+        "coordinator peak RSS %.1f MB\n",
+        static_cast<long long>(ran), run_s, ran / std::max(run_s, 1e-9),
+        static_cast<long long>(s.imported), summary["peak_rss_mb"].get<double>());
+  }
+  std::fflush(stdout);
+}
+
+}  // namespace
+
+Status CheckStudy(const ServeOptions& options) { return BuildStudy(options).status(); }
+
+int ServeStudy(const ServeOptions& options) {
+  // Everything about the spec is checked before the study file is touched.
+  auto study = BuildStudy(options);
+  if (!study.ok()) {
+    std::fprintf(stderr, "%s\n", study.status().message().c_str());
+    return 2;
+  }
+  const int64_t planned = static_cast<int64_t>(study->jobs.size());
+  const auto setup_start = std::chrono::steady_clock::now();
+  CoordinatorOptions copts = CoordinatorOptionsOf(options);
   ProgressBar bar;
   std::unique_ptr<WorkerPool> pool;
   copts.on_tick = [&](const Snapshot& s) {
@@ -329,18 +376,12 @@ int ServeStudy(const ServeOptions& options) {
   }
   std::unique_ptr<results::DashboardServer> dashboard;
   if (!options.http.empty()) {
-    results::DashboardOptions d;
-    const auto colon = options.http.rfind(':');
-    d.host = colon == std::string::npos ? options.http : options.http.substr(0, colon);
-    d.port = colon == std::string::npos ? 0 : std::atoi(options.http.c_str() + colon + 1);
-    d.live_status = [&c] { return SnapshotJson(c.snapshot()).dump(); };
-    dashboard = std::make_unique<results::DashboardServer>(options.db_path, d);
-    auto port = dashboard->Start();
-    if (!port.ok()) {
-      std::fprintf(stderr, "vabs: %s\n", port.status().ToString().c_str());
+    auto started = StartDashboard(options, c);
+    if (!started.ok()) {
+      std::fprintf(stderr, "vabs: %s\n", started.status().ToString().c_str());
       return 1;
     }
-    std::fprintf(stderr, "dashboard: %s\n", dashboard->url().c_str());
+    dashboard = std::move(started).value();
   }
   const Snapshot at_start = c.snapshot();
   if (options.workers > 0 && at_start.jobs.pending + at_start.jobs.running > 0) {
@@ -372,25 +413,7 @@ int ServeStudy(const ServeOptions& options) {
   summary["peak_rss_mb"] = Coordinator::PeakRssMb();
   dashboard.reset();  // it reads the coordinator's snapshot
   coordinator.value().reset();  // releases the file before reading it back
-  if (options.json) {
-    // The makespan against its lower bound, read back from the file like `vabs status`.
-    summary["schedule"] = nullptr;
-    if (auto status = ReadStudyStatus(options.db_path); status.ok()) {
-      for (const auto& study : (*status)["studies"]) {
-        if (study["name"] == s.study) summary["schedule"] = study["schedule"];
-      }
-    }
-    std::printf("%s\n", summary.dump().c_str());
-  } else {
-    auto status = ReadStudyStatus(options.db_path);
-    if (status.ok()) std::printf("%s", FormatStudyStatus(*status).c_str());
-    std::printf(
-        "%lld jobs run in %.2f s (%.0f jobs/s), %lld imported from the artifact store; "
-        "coordinator peak RSS %.1f MB\n",
-        static_cast<long long>(ran), run_s, ran / std::max(run_s, 1e-9),
-        static_cast<long long>(s.imported), summary["peak_rss_mb"].get<double>());
-  }
-  std::fflush(stdout);
+  PrintRunSummary(options, s, std::move(summary), ran, run_s);
   if (s.jobs.failed > 0) {
     std::fprintf(stderr,
                  "vabs: %lld jobs failed (vabs status %s names them and why); once the cause is "

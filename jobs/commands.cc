@@ -39,101 +39,150 @@ std::vector<cv::Vec3b> AbstractionPalette(const PolicyAbstraction& a) {
   return palette;
 }
 
+// The flags of `vabs drive`.
+struct DriveFlags {
+  std::string model, perception_path, town = "Town02", density_name = "regular", out = "drive.avi";
+  int weather = 14, route = 0, scale = 3, threads = 1;
+  uint64_t seed = 0;
+  bool json_flag = false;
+};
+
+void AddDriveFlags(CLI::App& app, DriveFlags& f) {
+  app.add_option("MODEL", f.model,
+                 "a policy: <store>/<key>/policy.ckpt or its folder <store>/<key>")
+      ->required();
+  app.add_option("--perception", f.perception_path,
+                 "a privileged policy drives on this perception model's output instead of the "
+                 "ground truth: <store>/<key>/perception.ckpt (cross perception)");
+  app.add_option("--town", f.town, "Town01 or Town02")->capture_default_str();
+  app.add_option("--weather", f.weather, "CARLA weather id (test: 10, 14)")
+      ->check(CLI::Range(0, 14))
+      ->capture_default_str();
+  app.add_option("--density", f.density_name, "empty, regular or dense")->capture_default_str();
+  app.add_option("--route", f.route, "NoCrash route 0..24")
+      ->check(CLI::Range(0, 24))
+      ->capture_default_str();
+  app.add_option("--seed", f.seed, "evaluation seed (traffic, lights)")->capture_default_str();
+  app.add_option("--out", f.out, "output video (.avi, MJPEG)")->required();
+  app.add_option("--scale", f.scale, "upscale factor of the video")
+      ->check(CLI::Range(1, 8))
+      ->capture_default_str();
+  app.add_option("--threads", f.threads, "torch threads")
+      ->check(CLI::Range(1, 256))
+      ->capture_default_str();
+  app.add_flag("--json", f.json_flag, "(the summary is always one JSON line)");
+}
+
+// --perception: a privileged policy drives on that model's output instead of the ground truth.
+// `perception_path` may name the model's folder; it is completed to the file.
+Status AttachPerception(LoadedAgent& agent, std::string& perception_path) {
+  const PolicyAbstraction& abs = agent.policy->abstraction();
+  if (abs.kind != "privileged") {
+    return Status::InvalidArgument("--perception " + perception_path + ": the policy is " +
+                                   abs.kind + "; only a privileged policy takes another "
+                                   "perception");
+  }
+  if (fs::is_directory(perception_path)) perception_path += "/perception.ckpt";
+  VABS_ASSIGN_OR_RETURN(agent.perception, PerceptionModel::Load(perception_path));
+  return Status::Ok();
+}
+
+// One video frame of a step: RGB | the abstraction the policy saw (the labels when it saw
+// RGB) | a status line, each image `scale` times the policy's w × h.
+void DrawStep(const StepView& v, const std::vector<cv::Vec3b>& palette, int w, int h, int scale,
+              cv::Mat& canvas) {
+  canvas.setTo(cv::Scalar(20, 20, 20));
+  if (!v.frame->rgb.empty()) {
+    cv::Mat rgb(h, w, CV_8UC3, const_cast<uint8_t*>(v.frame->rgb.data())), bgr, big;
+    cv::cvtColor(rgb, bgr, cv::COLOR_RGB2BGR);
+    cv::resize(bgr, big, {w * scale, h * scale}, 0, 0, cv::INTER_NEAREST);
+    big.copyTo(canvas(cv::Rect(0, 0, w * scale, h * scale)));
+  }
+  cv::Mat right(h, w, CV_8UC3);
+  for (int i = 0; i < w * h; ++i) {
+    if (v.abstraction != nullptr) {
+      right.at<cv::Vec3b>(i / w, i % w) = palette[v.abstraction[i]];
+    } else {
+      uint8_t c[3];
+      sim::LabelColour(v.frame->labels[i], c);
+      right.at<cv::Vec3b>(i / w, i % w) = cv::Vec3b(c[2], c[1], c[0]);
+    }
+  }
+  cv::Mat big;
+  cv::resize(right, big, {w * scale, h * scale}, 0, 0, cv::INTER_NEAREST);
+  big.copyTo(canvas(cv::Rect(w * scale, 0, w * scale, h * scale)));
+  char text[200];
+  std::snprintf(text, sizeof(text), "%s  %.1f km/h  steer %+.2f thr %.2f brk %.2f  t %.1f s",
+                sim::CommandName(v.world->command()), v.world->ego().speed_mps * 3.6,
+                v.controls.steer, v.controls.throttle, v.controls.brake, v.world->time_s());
+  cv::putText(canvas, text, {8, h * scale + 26}, cv::FONT_HERSHEY_SIMPLEX, 0.5,
+              cv::Scalar(230, 230, 230), 1, cv::LINE_AA);
+}
+
+// The summary line: what drove where, and how the episode ended.
+nlohmann::json DriveJson(const DriveFlags& f, const std::string& path, const std::string& kind,
+                         const proto::Episode& e) {
+  return {{"model", path},
+          {"abstraction", kind},
+          {"perception", f.perception_path},
+          {"town", f.town},
+          {"weather", f.weather},
+          {"density", f.density_name},
+          {"route", f.route},
+          {"seed", e.seed()},
+          {"outcome", sim::OutcomeName(static_cast<sim::Outcome>(e.outcome()))},
+          {"steps", e.steps()},
+          {"distance_m", e.distance_m()},
+          {"route_length_m", e.route_length_m()},
+          {"red_lights", e.red_lights()},
+          {"video", f.out}};
+}
+
 }  // namespace
 
 int RunDriveCommand(int argc, char** argv) {
   CLI::App app{"Drive one NoCrash episode with a trained policy and record it (MJPEG AVI): "
                "RGB | abstraction | command, speed, controls"};
-  std::string model, perception_path, town = "Town02", density_name = "regular", out = "drive.avi";
-  int weather = 14, route = 0, scale = 3, threads = 1;
-  uint64_t seed = 0;
-  bool json_flag = false;
-  app.add_option("MODEL", model,
-                 "a policy: <store>/<key>/policy.ckpt or its folder <store>/<key>")
-      ->required();
-  app.add_option("--perception", perception_path,
-                 "a privileged policy drives on this perception model's output instead of the "
-                 "ground truth: <store>/<key>/perception.ckpt (cross perception)");
-  app.add_option("--town", town, "Town01 or Town02")->capture_default_str();
-  app.add_option("--weather", weather, "CARLA weather id (test: 10, 14)")
-      ->check(CLI::Range(0, 14))
-      ->capture_default_str();
-  app.add_option("--density", density_name, "empty, regular or dense")->capture_default_str();
-  app.add_option("--route", route, "NoCrash route 0..24")->check(CLI::Range(0, 24))->capture_default_str();
-  app.add_option("--seed", seed, "evaluation seed (traffic, lights)")->capture_default_str();
-  app.add_option("--out", out, "output video (.avi, MJPEG)")->required();
-  app.add_option("--scale", scale, "upscale factor of the video")->check(CLI::Range(1, 8))->capture_default_str();
-  app.add_option("--threads", threads, "torch threads")->check(CLI::Range(1, 256))->capture_default_str();
-  app.add_flag("--json", json_flag, "(the summary is always one JSON line)");
+  DriveFlags f;
+  AddDriveFlags(app, f);
   CLI11_PARSE(app, argc, argv);
 
-  if (fs::path(out).extension() != ".avi") {
-    return Fail(Status::InvalidArgument("--out " + out + ": vabs writes MJPEG AVI; name it .avi"));
+  if (fs::path(f.out).extension() != ".avi") {
+    return Fail(
+        Status::InvalidArgument("--out " + f.out + ": vabs writes MJPEG AVI; name it .avi"));
   }
-  std::string path = model;
+  std::string path = f.model;
   if (fs::is_directory(path)) path += "/policy.ckpt";
   const std::string store_root = fs::path(path).parent_path().parent_path().string();
-  auto density = sim::ParseDensity(density_name);
+  auto density = sim::ParseDensity(f.density_name);
   if (!density.ok()) return Fail(density.status());
-  SetComputeThreads(threads);
+  SetComputeThreads(f.threads);
   auto agent = LoadAgent(path, store_root);
   if (!agent.ok()) return Fail(agent.status());
-  const PolicyAbstraction& abs = agent->policy->abstraction();
-  if (!perception_path.empty()) {
-    if (abs.kind != "privileged") {
-      return Fail(Status::InvalidArgument("--perception " + perception_path + ": the policy is " +
-                                          abs.kind + "; only a privileged policy takes another "
-                                          "perception"));
-    }
-    if (fs::is_directory(perception_path)) perception_path += "/perception.ckpt";
-    auto perception = PerceptionModel::Load(perception_path);
-    if (!perception.ok()) return Fail(perception.status());
-    agent->perception = std::move(perception).value();
+  if (!f.perception_path.empty()) {
+    if (Status s = AttachPerception(*agent, f.perception_path); !s.ok()) return Fail(s);
   }
+  const PolicyAbstraction& abs = agent->policy->abstraction();
   const auto palette = AbstractionPalette(abs);
 
-  const int w = agent->policy->width(), h = agent->policy->height();
+  const int w = agent->policy->width(), h = agent->policy->height(), scale = f.scale;
   // vabs writes its AVIs itself (sim/mjpeg_avi.h: OpenCV 4.6's MJPEG encoder drops bytes).
   sim::MjpegAviWriter video;
   const cv::Size size(2 * w * scale, h * scale + 40);
-  if (Status s = video.Open(out, size.width, size.height, 0.1); !s.ok()) return Fail(s);
+  if (Status s = video.Open(f.out, size.width, size.height, 0.1); !s.ok()) return Fail(s);
   Status write_status;
   EvalOptions options;
-  options.town = town;
+  options.town = f.town;
   options.density = *density;
   options.max_batch = 1;
   options.always_rgb = true;
   options.on_step = [&](const StepView& v) {
-    cv::Mat canvas(size, CV_8UC3, cv::Scalar(20, 20, 20));
-    if (!v.frame->rgb.empty()) {
-      cv::Mat rgb(h, w, CV_8UC3, const_cast<uint8_t*>(v.frame->rgb.data())), bgr, big;
-      cv::cvtColor(rgb, bgr, cv::COLOR_RGB2BGR);
-      cv::resize(bgr, big, {w * scale, h * scale}, 0, 0, cv::INTER_NEAREST);
-      big.copyTo(canvas(cv::Rect(0, 0, w * scale, h * scale)));
-    }
-    cv::Mat right(h, w, CV_8UC3);
-    for (int i = 0; i < w * h; ++i) {
-      if (v.abstraction != nullptr) {
-        right.at<cv::Vec3b>(i / w, i % w) = palette[v.abstraction[i]];
-      } else {
-        uint8_t c[3];
-        sim::LabelColour(v.frame->labels[i], c);
-        right.at<cv::Vec3b>(i / w, i % w) = cv::Vec3b(c[2], c[1], c[0]);
-      }
-    }
-    cv::Mat big;
-    cv::resize(right, big, {w * scale, h * scale}, 0, 0, cv::INTER_NEAREST);
-    big.copyTo(canvas(cv::Rect(w * scale, 0, w * scale, h * scale)));
-    char text[200];
-    std::snprintf(text, sizeof(text), "%s  %.1f km/h  steer %+.2f thr %.2f brk %.2f  t %.1f s",
-                  sim::CommandName(v.world->command()), v.world->ego().speed_mps * 3.6,
-                  v.controls.steer, v.controls.throttle, v.controls.brake, v.world->time_s());
-    cv::putText(canvas, text, {8, h * scale + 26}, cv::FONT_HERSHEY_SIMPLEX, 0.5,
-                cv::Scalar(230, 230, 230), 1, cv::LINE_AA);
+    cv::Mat canvas(size, CV_8UC3);
+    DrawStep(v, palette, w, h, scale, canvas);
     if (write_status.ok()) write_status = video.Write(canvas.data, canvas.step);
   };
   const std::vector<EvalEpisode> episodes = {
-      {route, weather, EvalEpisodeSeed(seed, route, weather, *density)}};
+      {f.route, f.weather, EvalEpisodeSeed(f.seed, f.route, f.weather, *density)}};
   std::vector<proto::Episode> rows;
   try {
     auto r = RunClosedLoop(*agent->policy, agent->perception.get(), episodes, options);
@@ -144,22 +193,7 @@ int RunDriveCommand(int argc, char** argv) {
   }
   if (!write_status.ok()) return Fail(write_status);
   if (Status s = video.Close(); !s.ok()) return Fail(s);
-  const auto& e = rows[0];
-  nlohmann::json j = {{"model", path},
-                      {"abstraction", abs.kind},
-                      {"perception", perception_path},
-                      {"town", town},
-                      {"weather", weather},
-                      {"density", density_name},
-                      {"route", route},
-                      {"seed", e.seed()},
-                      {"outcome", sim::OutcomeName(static_cast<sim::Outcome>(e.outcome()))},
-                      {"steps", e.steps()},
-                      {"distance_m", e.distance_m()},
-                      {"route_length_m", e.route_length_m()},
-                      {"red_lights", e.red_lights()},
-                      {"video", out}};
-  std::printf("%s\n", j.dump().c_str());
+  std::printf("%s\n", DriveJson(f, path, abs.kind, rows[0]).dump().c_str());
   return 0;
 }
 

@@ -93,38 +93,23 @@ std::string CommandName(int c) {
 
 std::string CameraName(int c) { return c == 0 ? "centre" : c == 1 ? "left" : "right"; }
 
-int RunStats(int argc, char** argv) {
-  CLI::App app{"What a dataset holds: samples, episodes, speeds, stops, starts, commands"};
-  std::string dir;
-  bool json = false;
-  app.add_option("dir", dir, "dataset folder (with index.json), e.g. STORE/<collect key>/control")
-      ->required();
-  app.add_flag("--json", json, "one JSON line");
-  try {
-    app.parse(argc, argv);
-  } catch (const CLI::ParseError& e) {
-    return app.exit(e);
+// Every sample of every shard of `reader`.
+Status CollectStats(const DatasetReader& reader, Stats* st) {
+  for (int i = 0; i < reader.num_shards(); ++i) {
+    VABS_ASSIGN_OR_RETURN(const std::vector<Sample> shard, reader.ReadShard(i));
+    for (const auto& s : shard) Add(s, st);
   }
-  auto reader = DatasetReader::Open(dir);
-  if (!reader.ok()) {
-    std::fprintf(stderr, "vabs dataset stats: %s\n", reader.status().ToString().c_str());
-    return reader.status().code() == StatusCode::kNotFound ? 2 : 1;
-  }
-  Stats st;
-  for (int i = 0; i < reader->num_shards(); ++i) {
-    auto shard = reader->ReadShard(i);
-    if (!shard.ok()) {
-      std::fprintf(stderr, "vabs dataset stats: %s\n", shard.status().ToString().c_str());
-      return 1;
-    }
-    for (const auto& s : *shard) Add(s, &st);
-  }
+  return Status::Ok();
+}
+
+// `--json`: the statistics as one object.
+nlohmann::json StatsJson(const std::string& dir, const DatasetFormat& format, const Stats& st) {
   const double n = std::max<int64_t>(1, st.samples);
   auto share = [&](int64_t k) { return double(k) / n; };
   nlohmann::json doc = {{"dataset", dir},
-                        {"width", reader->format().width},
-                        {"height", reader->format().height},
-                        {"labels", reader->format().labels_kind},
+                        {"width", format.width},
+                        {"height", format.height},
+                        {"labels", format.labels_kind},
                         {"samples", st.samples},
                         {"episodes", st.episodes.size()},
                         {"mean_speed_mps", st.speed_sum / n},
@@ -159,13 +144,16 @@ int RunStats(int argc, char** argv) {
     doc["lead_5_20m_mean_brake"] = st.lead_5_20_brake_sum / m;
     doc["lead_5_20m_mean_throttle"] = st.lead_5_20_throttle_sum / m;
   }
-  if (json) {
-    std::printf("%s\n", doc.dump().c_str());
-    return 0;
-  }
+  return doc;
+}
+
+// The statistics as text for people.
+void PrintStats(const std::string& dir, const DatasetFormat& format, const Stats& st) {
+  const double n = std::max<int64_t>(1, st.samples);
+  auto share = [&](int64_t k) { return double(k) / n; };
   std::printf("dataset %s: %lld samples of %d×%d (%s), %zu episodes\n", dir.c_str(),
-              static_cast<long long>(st.samples), reader->format().width, reader->format().height,
-              reader->format().labels_kind.c_str(), st.episodes.size());
+              static_cast<long long>(st.samples), format.width, format.height,
+              format.labels_kind.c_str(), st.episodes.size());
   std::printf("  mean speed %.2f m/s, mean throttle %.2f, mean |steer| %.3f (%.1f %% over 0.1)\n",
               st.speed_sum / n, st.throttle_sum / n, st.abs_steer_sum / n,
               100 * share(st.steer_over_0_1));
@@ -199,6 +187,35 @@ int RunStats(int argc, char** argv) {
   std::printf("\n  weathers:");
   for (auto [k, v] : st.by_weather) std::printf(" %d: %lld", k, (long long)v);
   std::printf("\n");
+}
+
+int RunStats(int argc, char** argv) {
+  CLI::App app{"What a dataset holds: samples, episodes, speeds, stops, starts, commands"};
+  std::string dir;
+  bool json = false;
+  app.add_option("dir", dir, "dataset folder (with index.json), e.g. STORE/<collect key>/control")
+      ->required();
+  app.add_flag("--json", json, "one JSON line");
+  try {
+    app.parse(argc, argv);
+  } catch (const CLI::ParseError& e) {
+    return app.exit(e);
+  }
+  auto reader = DatasetReader::Open(dir);
+  if (!reader.ok()) {
+    std::fprintf(stderr, "vabs dataset stats: %s\n", reader.status().ToString().c_str());
+    return reader.status().code() == StatusCode::kNotFound ? 2 : 1;
+  }
+  Stats st;
+  if (Status s = CollectStats(*reader, &st); !s.ok()) {
+    std::fprintf(stderr, "vabs dataset stats: %s\n", s.ToString().c_str());
+    return 1;
+  }
+  if (json) {
+    std::printf("%s\n", StatsJson(dir, reader->format(), st).dump().c_str());
+  } else {
+    PrintStats(dir, reader->format(), st);
+  }
   return 0;
 }
 
