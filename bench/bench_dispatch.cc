@@ -10,8 +10,6 @@
 // linger after the study; it is reported beside it (wall_jobs_per_s).
 #include "bench/bench_dispatch.h"
 
-#include <fcntl.h>
-#include <spawn.h>
 #include <stdlib.h>
 #include <signal.h>
 #include <sys/wait.h>
@@ -23,16 +21,16 @@
 #include <cstdio>
 #include <filesystem>
 #include <nlohmann/json.hpp>
+#include <optional>
 #include <string>
 #include <thread>
 #include <vector>
 #include <zmq.hpp>
 
+#include "shared/subprocess.h"
 #include "shared/textproto.h"
 #include "shared/version.h"
 #include "shared/wire.h"
-
-extern char** environ;
 
 namespace vabs::bench {
 namespace {
@@ -42,47 +40,34 @@ using Clock = std::chrono::steady_clock;
 // The GNU parallel baseline's job count unless --parallel-jobs says otherwise.
 constexpr int64_t kParallelDefaultCap = 1000;
 
+// Starts `args` ("vabs" is this binary), stdout and stderr appended to files; -1 if it cannot.
 pid_t Spawn(const std::vector<std::string>& args, const std::string& out, const std::string& err) {
-  std::vector<std::string> copy = args;
-  std::vector<char*> argv;
-  for (auto& a : copy) argv.push_back(a.data());
-  argv.push_back(nullptr);
-  posix_spawn_file_actions_t actions;
-  posix_spawn_file_actions_init(&actions);
-  posix_spawn_file_actions_addopen(&actions, 1, out.c_str(), O_WRONLY | O_CREAT | O_APPEND, 0644);
-  posix_spawn_file_actions_addopen(&actions, 2, err.c_str(), O_WRONLY | O_CREAT | O_APPEND, 0644);
-  pid_t pid = -1;
-  const char* exe = args[0] == "vabs" ? "/proc/self/exe" : args[0].c_str();
-  const int rc = posix_spawn(&pid, exe, &actions, nullptr, argv.data(), environ);
-  posix_spawn_file_actions_destroy(&actions);
-  return rc == 0 ? pid : -1;
+  SpawnSpec spec;
+  spec.exe = args[0] == "vabs" ? std::string(kSelfExe) : args[0];
+  spec.argv = args;
+  spec.stdout_path = out;
+  spec.stderr_path = err;
+  auto pid = vabs::Spawn(spec);
+  return pid.ok() ? *pid : -1;
 }
 
 int Wait(pid_t pid) {
   int status = 0;
   ::waitpid(pid, &status, 0);
-  return WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
+  return ExitCodeOfWaitStatus(status);
 }
 
-// Waits for a worker process only so long: `grace`, then SIGTERM, 5 s, then SIGKILL, saying
-// so on stderr. A worker that never reached the coordinator must not hang the benchmark.
-int WaitBounded(pid_t pid, std::chrono::milliseconds grace) {
-  for (int sig : {SIGTERM, SIGKILL}) {
-    const auto deadline = Clock::now() + grace;
-    while (Clock::now() < deadline) {
-      int status = 0;
-      if (::waitpid(pid, &status, WNOHANG) == pid) {
-        return WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
-      }
-      std::this_thread::sleep_for(std::chrono::milliseconds(10));
-    }
-    std::fprintf(stderr, "vabs bench dispatch: worker pid %d still running %lld ms after the "
-                 "coordinator ended; sending %s\n", static_cast<int>(pid),
-                 static_cast<long long>(grace.count()), sig == SIGTERM ? "SIGTERM" : "SIGKILL");
-    ::kill(pid, sig);
-    grace = std::chrono::milliseconds(5000);
-  }
-  return Wait(pid);
+// Waits for the worker processes only so long: `grace`, then SIGTERM, 5 s, then SIGKILL,
+// saying so on stderr. A worker that never reached the coordinator must not hang the benchmark.
+void WaitBounded(std::vector<pid_t> pids, std::chrono::milliseconds grace) {
+  WaitWithGrace(pids, grace, std::chrono::milliseconds(5000),
+                [](size_t, pid_t pid, int sig, std::chrono::milliseconds waited) {
+                  std::fprintf(stderr,
+                               "vabs bench dispatch: worker pid %d still running %lld ms after "
+                               "the coordinator ended; sending %s\n",
+                               static_cast<int>(pid), static_cast<long long>(waited.count()),
+                               sig == SIGTERM ? "SIGTERM" : "SIGKILL");
+                });
 }
 
 // K workers in one thread: READY, then a RESULT for every ASSIGN, until SHUTDOWN.
@@ -141,6 +126,65 @@ void RunSimulatedWorkers(const std::string& endpoint, int k) {
   }
 }
 
+// The flags of `vabs bench dispatch`.
+struct DispatchFlags {
+  int64_t jobs = 20000;
+  int workers = 2, simulated = 0, prefetch = 32;
+  int64_t parallel_jobs = -1;  // -1: --jobs, capped at kParallelDefaultCap
+  bool keep = false, json = true;
+};
+
+void AddDispatchFlags(CLI::App& app, DispatchFlags& f) {
+  app.option_defaults()->always_capture_default();
+  app.add_option("--jobs", f.jobs, "noop jobs")->check(CLI::Range(int64_t{1}, int64_t{10000000}));
+  app.add_option("--workers", f.workers, "`vabs worker` processes")->check(CLI::Range(0, 256));
+  app.add_option("--simulated-workers", f.simulated,
+                 "simulated workers instead (DEALER sockets on one thread of this process)")
+      ->check(CLI::Range(0, 10000));
+  app.add_option("--prefetch", f.prefetch, "jobs queued per worker beyond the running one")
+      ->check(CLI::Range(0, 1024));
+  app.add_option("--parallel-jobs", f.parallel_jobs,
+                 "jobs for the GNU parallel baseline (default --jobs, at most " +
+                     std::to_string(kParallelDefaultCap) + "; 0 skips it)")
+      ->check(CLI::Range(int64_t{0}, int64_t{10000000}));
+  app.add_flag("--json", f.json, "(always JSON)");
+  app.add_flag("--keep", f.keep, "keep the temporary folder (database, logs)");
+}
+
+// The endpoint the coordinator wrote to `ep_file`; nullopt if it exited before writing one.
+std::optional<std::string> WaitForEndpoint(pid_t coordinator, const std::string& ep_file) {
+  while (true) {
+    if (::waitpid(coordinator, nullptr, WNOHANG) == coordinator) return std::nullopt;
+    auto text = ReadFile(ep_file);
+    if (text.ok() && !text->empty()) return text->substr(0, text->find('\n'));
+    std::this_thread::sleep_for(std::chrono::milliseconds(5));
+  }
+}
+
+// The coordinator's --json summary in `path`; an empty object if there is none.
+nlohmann::json ReadCoordinatorJson(const std::string& path) {
+  auto text = ReadFile(path);
+  nlohmann::json c;
+  try {
+    c = nlohmann::json::parse(text.ok() ? *text : std::string("{}"));
+  } catch (const std::exception&) {
+  }
+  return c;
+}
+
+// Jobs per second of `seq N | parallel -j2 true`; 0 (said on stderr) if GNU parallel fails.
+double ParallelBaselineRate(int64_t parallel_jobs, const std::string& dir) {
+  const auto t0 = Clock::now();
+  const pid_t p =
+      Spawn({"/bin/sh", "-c", "seq " + std::to_string(parallel_jobs) + " | parallel -j2 true"},
+            dir + "/parallel.log", dir + "/parallel.log");
+  const int prc = p > 0 ? Wait(p) : 127;
+  const double s = std::chrono::duration<double>(Clock::now() - t0).count();
+  if (prc == 0) return parallel_jobs / s;
+  std::fprintf(stderr, "vabs bench dispatch: GNU parallel failed (is it installed?)\n");
+  return 0.0;
+}
+
 // The lean coordinator executable beside this binary, or "vabs" (this binary) without it.
 std::string CoordinatorExecutable() {
   std::error_code ec;
@@ -150,29 +194,59 @@ std::string CoordinatorExecutable() {
   return std::filesystem::exists(lean, ec) ? lean.string() : "vabs";
 }
 
+// The coordinator's command line: `vabs coordinator ...`, or vabs-coordinator, which is that
+// command already.
+std::vector<std::string> CoordinatorArgs(const std::string& exe, const DispatchFlags& f,
+                                         const std::string& dir, const std::string& ep_file) {
+  std::vector<std::string> args = {exe};
+  if (exe == "vabs") args.push_back("coordinator");
+  for (std::string a : {"--noop-jobs", std::to_string(f.jobs), "--db", dir + "/bench.db",
+                        "--bind", "tcp://127.0.0.1:*", "--endpoint-file", ep_file, "--prefetch",
+                        std::to_string(f.prefetch), "--linger", "0.5", "--json"}) {
+    args.push_back(std::move(a));
+  }
+  return args;
+}
+
+// The bench's JSON line; `c` is the coordinator's summary.
+nlohmann::json DispatchJson(const DispatchFlags& f, nlohmann::json c, const std::string& exe,
+                            int64_t parallel_jobs, bool parallel_capped, double parallel_rate) {
+  const double wall_rate = c["run_jobs_per_s"].get<double>();
+  const double makespan_s = c.contains("schedule") && c["schedule"].is_object()
+                                ? c["schedule"].value("makespan_s", 0.0)
+                                : 0.0;
+  const int64_t jobs_run = c.value("jobs_run", int64_t{0});
+  const double rate = makespan_s > 0 ? jobs_run / makespan_s : wall_rate;
+  nlohmann::json result = {{"bench", "dispatch"},
+                           {"jobs", f.jobs},
+                           {"workers", f.simulated > 0 ? 0 : f.workers},
+                           {"simulated_workers", f.simulated},
+                           {"prefetch", f.prefetch},
+                           {"jobs_per_s", rate},
+                           {"makespan_s", makespan_s},
+                           {"wall_jobs_per_s", wall_rate},
+                           {"coordinator", exe == "vabs" ? "vabs coordinator" : "vabs-coordinator"},
+                           {"run_s", c["run_s"]},
+                           {"setup_s", c["setup_s"]},
+                           {"peak_rss_mb", c["peak_rss_mb"]},
+                           {"parallel_jobs", parallel_jobs},
+                           {"parallel_jobs_per_s", parallel_rate},
+                           {"ratio_vs_parallel", parallel_rate > 0 ? rate / parallel_rate : 0.0},
+                           {"durable", "sqlite wal, synchronous=normal"}};
+  if (parallel_capped) {
+    result["parallel_note"] = "GNU parallel ran " + std::to_string(parallel_jobs) + " of the " +
+                              std::to_string(f.jobs) +
+                              " jobs (its default cap; --parallel-jobs N to change it)";
+  }
+  return result;
+}
+
 }  // namespace
 
 int RunBenchDispatch(int argc, char** argv) {
   CLI::App app{"Dispatch throughput: noop jobs through the coordinator vs GNU parallel."};
-  app.option_defaults()->always_capture_default();
-  int64_t jobs = 20000;
-  int workers = 2, simulated = 0, prefetch = 32;
-  int64_t parallel_jobs = -1;
-  bool keep = false;
-  app.add_option("--jobs", jobs, "noop jobs")->check(CLI::Range(int64_t{1}, int64_t{10000000}));
-  app.add_option("--workers", workers, "`vabs worker` processes")->check(CLI::Range(0, 256));
-  app.add_option("--simulated-workers", simulated,
-                 "simulated workers instead (DEALER sockets on one thread of this process)")
-      ->check(CLI::Range(0, 10000));
-  app.add_option("--prefetch", prefetch, "jobs queued per worker beyond the running one")
-      ->check(CLI::Range(0, 1024));
-  app.add_option("--parallel-jobs", parallel_jobs,
-                 "jobs for the GNU parallel baseline (default --jobs, at most " +
-                     std::to_string(kParallelDefaultCap) + "; 0 skips it)")
-      ->check(CLI::Range(int64_t{0}, int64_t{10000000}));
-  bool json = true;
-  app.add_flag("--json", json, "(always JSON)");
-  app.add_flag("--keep", keep, "keep the temporary folder (database, logs)");
+  DispatchFlags f;
+  AddDispatchFlags(app, f);
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {
@@ -180,9 +254,10 @@ int RunBenchDispatch(int argc, char** argv) {
   }
   // GNU parallel starts a process per job, some 60 a second on 2 cores: --jobs of them would
   // make the baseline take minutes. Its rate is per job, so a capped run measures the same.
-  const bool parallel_capped = parallel_jobs < 0 && jobs > kParallelDefaultCap;
-  if (parallel_jobs < 0) parallel_jobs = std::min(jobs, kParallelDefaultCap);
-  if (simulated == 0 && workers == 0) {
+  const bool parallel_capped = f.parallel_jobs < 0 && f.jobs > kParallelDefaultCap;
+  const int64_t parallel_jobs =
+      f.parallel_jobs < 0 ? std::min(f.jobs, kParallelDefaultCap) : f.parallel_jobs;
+  if (f.simulated == 0 && f.workers == 0) {
     std::fprintf(stderr, "vabs bench dispatch: give --workers or --simulated-workers\n");
     return 2;
   }
@@ -194,94 +269,32 @@ int RunBenchDispatch(int argc, char** argv) {
   const std::string dir = tmpl;
   const std::string ep_file = dir + "/endpoint", out = dir + "/coordinator.json",
                     log = dir + "/coordinator.log";
-  const std::string coordinator_exe = CoordinatorExecutable();
-  std::vector<std::string> coordinator_args = {coordinator_exe};
-  // `vabs coordinator ...`; vabs-coordinator is that command already.
-  if (coordinator_exe == "vabs") coordinator_args.push_back("coordinator");
-  for (const std::string& a :
-       {std::string("--noop-jobs"), std::to_string(jobs), std::string("--db"), dir + "/bench.db",
-        std::string("--bind"), std::string("tcp://127.0.0.1:*"), std::string("--endpoint-file"),
-        ep_file, std::string("--prefetch"), std::to_string(prefetch), std::string("--linger"),
-        std::string("0.5"), std::string("--json")}) {
-    coordinator_args.push_back(a);
-  }
-  const pid_t coordinator = Spawn(coordinator_args, out, log);
-  std::string endpoint;
-  while (endpoint.empty()) {
-    if (::waitpid(coordinator, nullptr, WNOHANG) == coordinator) {
-      std::fprintf(stderr, "vabs bench dispatch: the coordinator exited early; see %s\n",
-                   log.c_str());
-      return 1;
-    }
-    auto text = ReadFile(ep_file);
-    if (text.ok() && !text->empty())
-      endpoint = text->substr(0, text->find('\n'));
-    else
-      std::this_thread::sleep_for(std::chrono::milliseconds(5));
+  const std::string exe = CoordinatorExecutable();
+  const pid_t coordinator = Spawn(CoordinatorArgs(exe, f, dir, ep_file), out, log);
+  const std::optional<std::string> endpoint = WaitForEndpoint(coordinator, ep_file);
+  if (!endpoint) {
+    std::fprintf(stderr, "vabs bench dispatch: the coordinator exited early; see %s\n",
+                 log.c_str());
+    return 1;
   }
   std::vector<pid_t> pids;
-  for (int i = 0; i < (simulated > 0 ? 0 : workers); ++i) {
-    pids.push_back(Spawn({"vabs", "worker", "--connect", endpoint, "--give-up-after", "10"},
+  for (int i = 0; i < (f.simulated > 0 ? 0 : f.workers); ++i) {
+    pids.push_back(Spawn({"vabs", "worker", "--connect", *endpoint, "--give-up-after", "10"},
                          dir + "/workers.log", dir + "/workers.log"));
   }
-  if (simulated > 0) RunSimulatedWorkers(endpoint, simulated);
+  if (f.simulated > 0) RunSimulatedWorkers(*endpoint, f.simulated);
   const int rc = Wait(coordinator);
-  for (pid_t p : pids) WaitBounded(p, std::chrono::milliseconds(5000));
-  auto text = ReadFile(out);
-  nlohmann::json c;
-  try {
-    c = nlohmann::json::parse(text.ok() ? *text : std::string("{}"));
-  } catch (const std::exception&) {
-  }
+  WaitBounded(pids, std::chrono::milliseconds(5000));
+  nlohmann::json c = ReadCoordinatorJson(out);
   if (rc != 0 || !c.contains("run_jobs_per_s")) {
     std::fprintf(stderr, "vabs bench dispatch: coordinator failed (exit %d); see %s\n", rc,
                  log.c_str());
     return 1;
   }
-
-  double parallel_rate = 0.0;
-  if (parallel_jobs > 0) {
-    const auto t0 = Clock::now();
-    const pid_t p =
-        Spawn({"/bin/sh", "-c", "seq " + std::to_string(parallel_jobs) + " | parallel -j2 true"},
-              dir + "/parallel.log", dir + "/parallel.log");
-    const int prc = p > 0 ? Wait(p) : 127;
-    const double s = std::chrono::duration<double>(Clock::now() - t0).count();
-    if (prc == 0)
-      parallel_rate = parallel_jobs / s;
-    else
-      std::fprintf(stderr, "vabs bench dispatch: GNU parallel failed (is it installed?)\n");
-  }
-  const double wall_rate = c["run_jobs_per_s"].get<double>();
-  const double makespan_s = c.contains("schedule") && c["schedule"].is_object()
-                                ? c["schedule"].value("makespan_s", 0.0)
-                                : 0.0;
-  const int64_t jobs_run = c.value("jobs_run", int64_t{0});
-  const double rate = makespan_s > 0 ? jobs_run / makespan_s : wall_rate;
-  nlohmann::json result = {{"bench", "dispatch"},
-                           {"jobs", jobs},
-                           {"workers", simulated > 0 ? 0 : workers},
-                           {"simulated_workers", simulated},
-                           {"prefetch", prefetch},
-                           {"jobs_per_s", rate},
-                           {"makespan_s", makespan_s},
-                           {"wall_jobs_per_s", wall_rate},
-                           {"run_s", c["run_s"]},
-                           {"coordinator",
-                            coordinator_exe == "vabs" ? "vabs coordinator" : "vabs-coordinator"},
-                           {"setup_s", c["setup_s"]},
-                           {"peak_rss_mb", c["peak_rss_mb"]},
-                           {"parallel_jobs", parallel_jobs},
-                           {"parallel_jobs_per_s", parallel_rate},
-                           {"ratio_vs_parallel", parallel_rate > 0 ? rate / parallel_rate : 0.0},
-                           {"durable", "sqlite wal, synchronous=normal"}};
-  if (parallel_capped) {
-    result["parallel_note"] = "GNU parallel ran " + std::to_string(parallel_jobs) + " of the " +
-                              std::to_string(jobs) +
-                              " jobs (its default cap; --parallel-jobs N to change it)";
-  }
+  const double parallel_rate = parallel_jobs > 0 ? ParallelBaselineRate(parallel_jobs, dir) : 0.0;
+  const nlohmann::json result = DispatchJson(f, c, exe, parallel_jobs, parallel_capped, parallel_rate);
   std::printf("%s\n", result.dump().c_str());
-  if (!keep) {
+  if (!f.keep) {
     std::error_code ec;
     std::filesystem::remove_all(dir, ec);
   }

@@ -2,10 +2,8 @@
 // link the worker), progress bar and summary.
 #include "coordinator/serve.h"
 
-#include <fcntl.h>
 #include <google/protobuf/text_format.h>
 #include <signal.h>
-#include <spawn.h>
 #include <sys/ioctl.h>
 #include <sys/wait.h>
 #include <unistd.h>
@@ -15,6 +13,7 @@
 #include <ctime>
 #include <memory>
 #include <nlohmann/json.hpp>
+#include <optional>
 #include <thread>
 #include <vector>
 
@@ -24,9 +23,8 @@
 #include "results/study_status.h"
 #include "results/dashboard.h"
 #include "shared/log.h"
+#include "shared/subprocess.h"
 #include "shared/textproto.h"
-
-extern char** environ;
 
 namespace vabs::coordinator {
 namespace {
@@ -49,18 +47,18 @@ class WorkerPool {
   void Supervise() {
     for (size_t i = 0; i < pids_.size(); ++i) {
       if (pids_[i] <= 0) continue;
-      int status = 0;
-      if (::waitpid(pids_[i], &status, WNOHANG) != pids_[i]) continue;
+      const std::optional<int> status = TryWaitStatus(pids_[i]);
+      if (!status) continue;
       pids_[i] = -1;
-      if (terminated_ || (WIFEXITED(status) && WEXITSTATUS(status) == 0)) continue;
+      if (terminated_ || (WIFEXITED(*status) && WEXITSTATUS(*status) == 0)) continue;
       if (++restarts_ > kMaxRestarts) {
         VABS_LOG(Error) << "workers died " << restarts_ << " times; not restarting (see "
                         << log_path_ << ")";
         continue;
       }
       VABS_LOG(Warning) << "worker " << i << " died ("
-                        << (WIFSIGNALED(status) ? "signal " + std::to_string(WTERMSIG(status))
-                                                : "exit " + std::to_string(WEXITSTATUS(status)))
+                        << (WIFSIGNALED(*status) ? "signal " + std::to_string(WTERMSIG(*status))
+                                                 : "exit " + std::to_string(WEXITSTATUS(*status)))
                         << "); starting another (log: " << log_path_ << ")";
       (void)Spawn(static_cast<int>(i));
     }
@@ -79,12 +77,14 @@ class WorkerPool {
   // exit, then SIGTERM (which a worker answers by leaving cleanly), then SIGKILL; each step is
   // logged, so a stuck worker never hangs `vabs local`.
   void Stop() {
-    WaitAll(kExitGrace, SIGTERM, "after the study ended");
-    WaitAll(kTermGrace, SIGKILL, "after SIGTERM");
-    for (pid_t& pid : pids_) {
-      if (pid > 0) ::waitpid(pid, nullptr, 0);
-      pid = -1;
-    }
+    WaitWithGrace(pids_, kExitGrace, kTermGrace,
+                  [](size_t i, pid_t pid, int sig, std::chrono::milliseconds waited) {
+                    VABS_LOG(Warning) << "worker " << i << " (pid " << pid << ") still running "
+                                      << waited.count() << " ms "
+                                      << (sig == SIGTERM ? "after the study ended"
+                                                         : "after SIGTERM")
+                                      << "; sending " << (sig == SIGKILL ? "SIGKILL" : "SIGTERM");
+                  });
   }
 
  private:
@@ -92,28 +92,10 @@ class WorkerPool {
   static constexpr std::chrono::milliseconds kExitGrace{5000};
   static constexpr std::chrono::milliseconds kTermGrace{5000};
 
-  // Waits up to `grace` for every worker to exit; sends `sig` to the ones still running.
-  void WaitAll(std::chrono::milliseconds grace, int sig, const char* when) {
-    const auto deadline = std::chrono::steady_clock::now() + grace;
-    for (size_t i = 0; i < pids_.size(); ++i) {
-      pid_t& pid = pids_[i];
-      if (pid <= 0) continue;
-      while (::waitpid(pid, nullptr, WNOHANG) == 0) {
-        if (std::chrono::steady_clock::now() > deadline) {
-          VABS_LOG(Warning) << "worker " << i << " (pid " << pid << ") still running "
-                            << grace.count() << " ms " << when << "; sending "
-                            << (sig == SIGKILL ? "SIGKILL" : "SIGTERM");
-          ::kill(pid, sig);
-          break;
-        }
-        std::this_thread::sleep_for(std::chrono::milliseconds(10));
-      }
-      if (pid > 0 && ::waitpid(pid, nullptr, WNOHANG) == pid) pid = -1;
-    }
-  }
-
   Status Spawn(int slot) {
-    std::vector<std::string> args = {
+    SpawnSpec spec;
+    spec.exe = kSelfExe;
+    spec.argv = {
         "vabs",           "worker",
         "--connect",      endpoint_,
         // Unique per process: a second `vabs local` on the file never reuses an id.
@@ -123,20 +105,12 @@ class WorkerPool {
         "--liveness",     std::to_string(options_.liveness),
         // The worker stops (hands its job back) when this process dies, even by kill -9.
         "--parent-pid",   std::to_string(::getpid())};
-    std::vector<char*> argv;
-    for (auto& a : args) argv.push_back(a.data());
-    argv.push_back(nullptr);
-    posix_spawn_file_actions_t actions;
-    posix_spawn_file_actions_init(&actions);
-    posix_spawn_file_actions_addopen(&actions, 1, log_path_.c_str(), O_WRONLY | O_CREAT | O_APPEND,
-                                     0644);
-    posix_spawn_file_actions_adddup2(&actions, 1, 2);
-    pid_t pid = -1;
-    const int rc = posix_spawn(&pid, "/proc/self/exe", &actions, nullptr, argv.data(), environ);
-    posix_spawn_file_actions_destroy(&actions);
-    if (rc != 0) return Status::Unavailable("cannot start a worker process from /proc/self/exe");
+    spec.stdout_path = log_path_;
+    spec.stderr_path = log_path_;
+    auto pid = vabs::Spawn(spec);
+    if (!pid.ok()) return Status::Unavailable("cannot start a worker process from /proc/self/exe");
     if (static_cast<size_t>(slot) >= pids_.size()) pids_.resize(slot + 1, -1);
-    pids_[slot] = pid;
+    pids_[slot] = *pid;
     return Status::Ok();
   }
 
@@ -298,19 +272,8 @@ nlohmann::json SnapshotJson(const Snapshot& s) {
           {"running", running}};
 }
 
-}  // namespace
-
-Status CheckStudy(const ServeOptions& options) { return BuildStudy(options).status(); }
-
-int ServeStudy(const ServeOptions& options) {
-  // Everything about the spec is checked before the study file is touched.
-  auto study = BuildStudy(options);
-  if (!study.ok()) {
-    std::fprintf(stderr, "%s\n", study.status().message().c_str());
-    return 2;
-  }
-  const int64_t planned = static_cast<int64_t>(study->jobs.size());
-  const auto setup_start = std::chrono::steady_clock::now();
+// The coordinator's options from the command's; on_tick is the caller's.
+CoordinatorOptions CoordinatorOptionsOf(const ServeOptions& options) {
   CoordinatorOptions copts;
   copts.db_path = options.db_path;
   copts.store_root = options.store_root;
@@ -327,6 +290,64 @@ int ServeStudy(const ServeOptions& options) {
   copts.resume_grace = std::chrono::milliseconds(options.resume_grace_ms);
   // Local mode stops its own workers: wait for their RELEASE, so a stop is no failure.
   if (options.workers > 0) copts.stop_drain = std::chrono::milliseconds(5000);
+  return copts;
+}
+
+// --http HOST:PORT: the dashboard of the study file with the coordinator's live snapshot,
+// started (its URL on stderr).
+Result<std::unique_ptr<results::DashboardServer>> StartDashboard(const ServeOptions& options,
+                                                                  const Coordinator& c) {
+  results::DashboardOptions d;
+  const auto colon = options.http.rfind(':');
+  d.host = colon == std::string::npos ? options.http : options.http.substr(0, colon);
+  d.port = colon == std::string::npos ? 0 : std::atoi(options.http.c_str() + colon + 1);
+  d.live_status = [&c] { return SnapshotJson(c.snapshot()).dump(); };
+  auto dashboard = std::make_unique<results::DashboardServer>(options.db_path, d);
+  VABS_RETURN_IF_ERROR(dashboard->Start().status());
+  std::fprintf(stderr, "dashboard: %s\n", dashboard->url().c_str());
+  return dashboard;
+}
+
+// The summary of a finished run on stdout: with --json one object (the schedule read back
+// from the file like `vabs status`), else the study's status and a line of figures. The
+// coordinator must have released the file.
+void PrintRunSummary(const ServeOptions& options, const Snapshot& s, nlohmann::json summary,
+                     int64_t ran, double run_s) {
+  if (options.json) {
+    // The makespan against its lower bound.
+    summary["schedule"] = nullptr;
+    if (auto status = results::ReadStudyStatus(options.db_path); status.ok()) {
+      for (const auto& study : (*status)["studies"]) {
+        if (study["name"] == s.study) summary["schedule"] = study["schedule"];
+      }
+    }
+    std::printf("%s\n", summary.dump().c_str());
+  } else {
+    auto status = results::ReadStudyStatus(options.db_path);
+    if (status.ok()) std::printf("%s", FormatStudyStatus(*status).c_str());
+    std::printf(
+        "%lld jobs run in %.2f s (%.0f jobs/s), %lld imported from the artifact store; "
+        "coordinator peak RSS %.1f MB\n",
+        static_cast<long long>(ran), run_s, ran / std::max(run_s, 1e-9),
+        static_cast<long long>(s.imported), summary["peak_rss_mb"].get<double>());
+  }
+  std::fflush(stdout);
+}
+
+}  // namespace
+
+Status CheckStudy(const ServeOptions& options) { return BuildStudy(options).status(); }
+
+int ServeStudy(const ServeOptions& options) {
+  // Everything about the spec is checked before the study file is touched.
+  auto study = BuildStudy(options);
+  if (!study.ok()) {
+    std::fprintf(stderr, "%s\n", study.status().message().c_str());
+    return 2;
+  }
+  const int64_t planned = static_cast<int64_t>(study->jobs.size());
+  const auto setup_start = std::chrono::steady_clock::now();
+  CoordinatorOptions copts = CoordinatorOptionsOf(options);
   ProgressBar bar;
   std::unique_ptr<WorkerPool> pool;
   copts.on_tick = [&](const Snapshot& s) {
@@ -356,18 +377,12 @@ int ServeStudy(const ServeOptions& options) {
   }
   std::unique_ptr<results::DashboardServer> dashboard;
   if (!options.http.empty()) {
-    results::DashboardOptions d;
-    const auto colon = options.http.rfind(':');
-    d.host = colon == std::string::npos ? options.http : options.http.substr(0, colon);
-    d.port = colon == std::string::npos ? 0 : std::atoi(options.http.c_str() + colon + 1);
-    d.live_status = [&c] { return SnapshotJson(c.snapshot()).dump(); };
-    dashboard = std::make_unique<results::DashboardServer>(options.db_path, d);
-    auto port = dashboard->Start();
-    if (!port.ok()) {
-      std::fprintf(stderr, "vabs: %s\n", port.status().ToString().c_str());
+    auto started = StartDashboard(options, c);
+    if (!started.ok()) {
+      std::fprintf(stderr, "vabs: %s\n", started.status().ToString().c_str());
       return 1;
     }
-    std::fprintf(stderr, "dashboard: %s\n", dashboard->url().c_str());
+    dashboard = std::move(started).value();
   }
   const Snapshot at_start = c.snapshot();
   if (options.workers > 0 && at_start.jobs.pending + at_start.jobs.running > 0) {
@@ -399,25 +414,7 @@ int ServeStudy(const ServeOptions& options) {
   summary["peak_rss_mb"] = Coordinator::PeakRssMb();
   dashboard.reset();  // it reads the coordinator's snapshot
   coordinator.value().reset();  // releases the file before reading it back
-  if (options.json) {
-    // The makespan against its lower bound, read back from the file like `vabs status`.
-    summary["schedule"] = nullptr;
-    if (auto status = results::ReadStudyStatus(options.db_path); status.ok()) {
-      for (const auto& study : (*status)["studies"]) {
-        if (study["name"] == s.study) summary["schedule"] = study["schedule"];
-      }
-    }
-    std::printf("%s\n", summary.dump().c_str());
-  } else {
-    auto status = results::ReadStudyStatus(options.db_path);
-    if (status.ok()) std::printf("%s", FormatStudyStatus(*status).c_str());
-    std::printf(
-        "%lld jobs run in %.2f s (%.0f jobs/s), %lld imported from the artifact store; "
-        "coordinator peak RSS %.1f MB\n",
-        static_cast<long long>(ran), run_s, ran / std::max(run_s, 1e-9),
-        static_cast<long long>(s.imported), summary["peak_rss_mb"].get<double>());
-  }
-  std::fflush(stdout);
+  PrintRunSummary(options, s, std::move(summary), ran, run_s);
   if (s.jobs.failed > 0) {
     std::fprintf(stderr,
                  "vabs: %lld jobs failed (vabs status %s names them and why); once the cause is "

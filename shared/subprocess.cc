@@ -7,6 +7,7 @@
 #include <sys/wait.h>
 
 #include <thread>
+#include <utility>
 
 extern char** environ;
 
@@ -49,11 +50,12 @@ std::vector<int> WaitWithGrace(std::vector<pid_t>& pids, std::chrono::millisecon
                                std::chrono::milliseconds term_grace,
                                const OnGraceExpired& on_expired) {
   std::vector<int> codes(pids.size(), -1);
+  // True once entry i needs no more waiting: reaped now, or not (any longer) a child.
   auto reap = [&](size_t i, bool block) {
     int status = 0;
     const pid_t r = ::waitpid(pids[i], &status, block ? 0 : WNOHANG);
     if (r == pids[i]) codes[i] = ExitCodeOfWaitStatus(status);
-    if (r != 0) pids[i] = -1;  // reaped, or not (no longer) a child: nothing to wait for
+    if (r != 0) pids[i] = -1;
     return r != 0;
   };
   for (auto [grace, sig] : {std::pair{exit_grace, SIGTERM}, std::pair{term_grace, SIGKILL}}) {
