@@ -200,11 +200,11 @@ std::vector<std::string> CoordinatorArgs(const std::string& exe, const DispatchF
                                          const std::string& dir, const std::string& ep_file) {
   std::vector<std::string> args = {exe};
   if (exe == "vabs") args.push_back("coordinator");
-  for (std::string a : {"--noop-jobs", std::to_string(f.jobs), "--db", dir + "/bench.db",
-                        "--bind", "tcp://127.0.0.1:*", "--endpoint-file", ep_file, "--prefetch",
-                        std::to_string(f.prefetch), "--linger", "0.5", "--json"}) {
-    args.push_back(std::move(a));
-  }
+  const std::vector<std::string> flags = {
+      "--noop-jobs", std::to_string(f.jobs), "--db", dir + "/bench.db", "--bind",
+      "tcp://127.0.0.1:*", "--endpoint-file", ep_file, "--prefetch", std::to_string(f.prefetch),
+      "--linger", "0.5", "--json"};
+  args.insert(args.end(), flags.begin(), flags.end());
   return args;
 }
 

@@ -193,7 +193,7 @@ TEST(Report, JsonLinesAreTypedRecords) {
 TEST(Report, CsvLatexAndHtml) {
   const Report report = FixtureReport();
   const std::string csv = RenderCsv(report);
-  EXPECT_NE(csv.find("table2,E,26,44,42,48,46,41.20,8.79,0.21,±10.91,5/5 seeds"), std::string::npos)
+  EXPECT_NE(csv.find("table2,E,26,44,42,48,46,41.20,8.79,0.21,±10.91,62 %,5/5 seeds"), std::string::npos)
       << csv;
   const std::string latex = RenderLatex(report);
   EXPECT_NE(latex.find("E & 26 & 44 & 42 & 48 & 46 & 41.20 & 8.79 & 0.21 & $\\pm$10.91"),
