@@ -10,6 +10,7 @@ add_library(vabs_results STATIC
   schedule.cc
   report.cc
   report_tables.cc
+  report_table2.cc
   report_comparison.cc
   report_text.cc
   report_html.cc

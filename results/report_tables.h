@@ -1,7 +1,7 @@
 // The pieces of the report (results/report.h): the queries that build each table, the
 // comparison of two variants' seeds, and the cell formats and escapes the renderers share.
-// Internal to results/: report.cc, report_tables.cc, report_comparison.cc, report_text.cc and
-// report_html.cc.
+// Internal to results/: report.cc, report_tables.cc, report_table2.cc, report_comparison.cc,
+// report_text.cc and report_html.cc.
 #pragma once
 
 #include <cstdint>
@@ -30,6 +30,8 @@ std::string OptFixed2(const std::optional<double>& v);
 std::string DensityLetter(const std::string& density);
 // Sort rank of a density: empty, regular, dense, overall, then the rest.
 int DensityOrder(const std::string& density);
+// "3/5 seeds", with " (1 failed)" when seeds failed.
+std::string SeedsCell(int finished, int planned, int failed);
 // "test weather", "train weather"; "all weathers" for no split.
 std::string SplitLabel(const std::string& split);
 
@@ -57,7 +59,7 @@ Result<std::vector<StatsRow>> ReadSeedStats(Db& db);
 // Table I from the annotation_cost rows, or computed from the registered spec if the
 // coordinator has not written them.
 Result<Table> BuildTableI(Db& db);
-// Table II: one block per (variant, town, weather split), rows E / R / D / O.
+// Table II (report_table2.cc): one block per (variant, town, weather split), rows E / R / D / O.
 Result<std::vector<Table>> BuildTableII(Db& db, const std::vector<std::string>& variants,
                                          const std::vector<StatsRow>& stats);
 // Table III: per variant, its best model (highest mean success) over evaluation repetitions.
