@@ -145,7 +145,11 @@ int RunDriveCommand(int argc, char** argv) {
                "RGB | abstraction | command, speed, controls"};
   DriveFlags f;
   AddDriveFlags(app, f);
-  CLI11_PARSE(app, argc, argv);
+  try {
+    app.parse(argc, argv);
+  } catch (const CLI::ParseError& e) {
+    return app.exit(e) == 0 ? 0 : 2;  // --help: 0; a usage error: 2 (docs/cli.md)
+  }
 
   if (fs::path(f.out).extension() != ".avi") {
     return Fail(

@@ -199,7 +199,7 @@ int RunStats(int argc, char** argv) {
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {
-    return app.exit(e);
+    return app.exit(e) == 0 ? 0 : 2;  // --help: 0; a usage error: 2 (docs/cli.md)
   }
   auto reader = DatasetReader::Open(dir);
   if (!reader.ok()) {

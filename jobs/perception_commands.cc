@@ -12,6 +12,7 @@
 #include "jobs/dataset/annotation.h"
 #include "jobs/kinds.h"
 #include "jobs/models/perception.h"
+#include "shared/exit_code.h"
 #include "jobs/models/perception_metrics.h"
 #include "jobs/perception_frames.h"
 #include "sim/camera.h"
@@ -23,7 +24,7 @@ namespace {
 
 int Fail(const Status& s) {
   std::fprintf(stderr, "vabs perception show: %s\n", s.ToString().c_str());
-  return s.code() == StatusCode::kInvalidArgument || s.code() == StatusCode::kNotFound ? 2 : 1;
+  return ExitCodeOf(s);
 }
 
 // The sim class id a reduced id of `set` stands for (FIVE shifts the ids after road).
@@ -73,7 +74,11 @@ int RunShow(int argc, char** argv) {
   app.add_option("--threads", threads, "torch threads")->check(CLI::Range(1, 256));
   app.add_option("--out", out_path, "output PNG")->required();
   app.add_flag("--json", json, "print one JSON line: per-frame pixel agreement and boxes");
-  CLI11_PARSE(app, argc, argv);
+  try {
+    app.parse(argc, argv);
+  } catch (const CLI::ParseError& e) {
+    return app.exit(e) == 0 ? 0 : 2;  // --help: 0; a usage error: 2 (docs/cli.md)
+  }
   if (frames < 1 || frames > 64 || skip < 0 || scale < 1 || scale > 16) {
     return Fail(Status::InvalidArgument("--frames 1..64, --skip >= 0, --scale 1..16"));
   }

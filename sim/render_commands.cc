@@ -17,13 +17,14 @@
 #include "sim/scene.h"
 #include "sim/weather.h"
 #include "sim/world.h"
+#include "shared/exit_code.h"
 
 namespace vabs::sim {
 namespace {
 
 int Fail(const char* cmd, const Status& s) {
   std::fprintf(stderr, "vabs sim %s: %s\n", cmd, s.ToString().c_str());
-  return s.code() == StatusCode::kInvalidArgument || s.code() == StatusCode::kNotFound ? 2 : 1;
+  return ExitCodeOf(s);
 }
 
 const char* LightName(LightState s) {

@@ -14,13 +14,14 @@
 #include "sim/town.h"
 #include "sim/weather.h"
 #include "sim/weather_contrast.h"
+#include "shared/exit_code.h"
 
 namespace vabs::sim {
 namespace {
 
 int Fail(const Status& s) {
   std::fprintf(stderr, "vabs sim weathers: %s\n", s.ToString().c_str());
-  return s.code() == StatusCode::kInvalidArgument || s.code() == StatusCode::kNotFound ? 2 : 1;
+  return ExitCodeOf(s);
 }
 
 double Round1(double v) { return std::round(v * 10) / 10; }

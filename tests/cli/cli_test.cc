@@ -74,6 +74,24 @@ TEST(Cli, VersionAndHelpOfEveryCommand) {
   EXPECT_HAS(Vabs(dir, {"--help"}).out, "perception, collect");
 }
 
+// A flag no command has is a usage error: exit 2 (docs/cli.md), never CLI11's own codes
+// (105–110), in every command.
+TEST(Cli, AnUnknownFlagExitsTwoInEveryCommand) {
+  TempDir dir;
+  for (const auto& command : std::vector<std::vector<std::string>>{
+           {"local"}, {"coordinator"}, {"worker"}, {"status"}, {"plan"}, {"report"},
+           {"dashboard"}, {"cost"}, {"keygen"}, {"drive"}, {"retry"}, {"models"}, {"export"},
+           {"perception", "show"}, {"dataset", "stats"}, {"sim", "render"}, {"sim", "weathers"},
+           {"bench", "dispatch"}, {"bench", "sim"}}) {
+    std::vector<std::string> args = command;
+    args.push_back("--no-such-flag");
+    const Ran r = Vabs(dir, args);
+    std::string name = "vabs";
+    for (const auto& a : command) name += " " + a;
+    EXPECT_EQ(r.rc, 2) << name << "\n" << r.err;
+  }
+}
+
 TEST(Cli, NumericOptionsShowTheirDefaultAndRange) {
   TempDir dir;
   const Ran worker = Vabs(dir, {"worker", "--help"});
