@@ -11,10 +11,10 @@
 #include "shared/rng.h"
 
 namespace vabs::coordinator {
-namespace {
 
-// A standard or hybrid variant trains a perception net.
 bool NeedsPerception(const proto::Variant& v) { return v.has_standard() || v.has_hybrid(); }
+
+namespace {
 
 const char* DensityName(proto::Density d) {
   switch (d) {

@@ -15,6 +15,9 @@ namespace vabs::coordinator {
 // The stages of a study's DAG, in dependency order (JobLabels.stage).
 const std::vector<std::string>& StageNames();
 
+// A standard or hybrid variant trains a perception net.
+bool NeedsPerception(const proto::Variant& v);
+
 // Reads, parses and validates a study spec. InvalidArgument with "file:line:col: field ...:
 // what is wrong; how to fix it" on the first problems found (several lines if several).
 Result<proto::StudySpec> LoadStudySpec(const std::string& path);

@@ -174,9 +174,6 @@ class Validator {
   std::vector<std::string> errors_;
 };
 
-// A standard or hybrid variant trains a perception net.
-bool NeedsPerception(const proto::Variant& v) { return v.has_standard() || v.has_hybrid(); }
-
 // The towns the simulator has.
 bool IsTown(const std::string& town) { return town == "Town01" || town == "Town02"; }
 

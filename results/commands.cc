@@ -105,7 +105,12 @@ int RunReportCommand(int argc, char** argv) {
   auto report = other ? BuildFilesComparisonReport(**db, *other, db_path, other_path)
                 : compare.empty() ? BuildReport(**db)
                                   : BuildComparisonReport(**db, compare[0], compare[1]);
-  if (!report.ok()) return Fail("report", report.status().WithContext(db_path));
+  if (!report.ok()) {
+    // Name the file once: most errors of the study file name it already.
+    const Status& s = report.status();
+    return Fail("report", s.message().find(db_path) == std::string::npos ? s.WithContext(db_path)
+                                                                           : s);
+  }
 
   if (json_lines) {
     std::cout << RenderJsonLines(*report);
