@@ -17,6 +17,7 @@
 
 #include "jobs/job.h"
 #include "shared/subprocess.h"
+#include "shared/command_line.h"
 
 namespace vabs::bench {
 namespace {
@@ -86,11 +87,7 @@ int RunBenchCollect(int argc, char** argv) {
   app.add_flag("--child", child)->group("");
   app.add_option("--child-frames", child_frames)->group("");
   app.add_option("--child-dir", child_dir)->group("");
-  try {
-    app.parse(argc, argv);
-  } catch (const CLI::ParseError& e) {
-    return app.exit(e) == 0 ? 0 : 2;
-  }
+  if (int rc = ParseCommandLine(app, argc, argv); rc >= 0) return rc;
   if (child) return RunChild(o, child_frames, child_dir);
   for (int f : o.frames) {
     if (f < 1) return Fail("--frames must be >= 1");

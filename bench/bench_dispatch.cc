@@ -31,6 +31,7 @@
 #include "shared/textproto.h"
 #include "shared/version.h"
 #include "shared/wire.h"
+#include "shared/command_line.h"
 
 namespace vabs::bench {
 namespace {
@@ -247,11 +248,7 @@ int RunBenchDispatch(int argc, char** argv) {
   CLI::App app{"Dispatch throughput: noop jobs through the coordinator vs GNU parallel."};
   DispatchFlags f;
   AddDispatchFlags(app, f);
-  try {
-    app.parse(argc, argv);
-  } catch (const CLI::ParseError& e) {
-    return app.exit(e) == 0 ? 0 : 2;
-  }
+  if (int rc = ParseCommandLine(app, argc, argv); rc >= 0) return rc;
   // GNU parallel starts a process per job, some 60 a second on 2 cores: --jobs of them would
   // make the baseline take minutes. Its rate is per job, so a capped run measures the same.
   const bool parallel_capped = f.parallel_jobs < 0 && f.jobs > kParallelDefaultCap;

@@ -30,6 +30,7 @@
 #include "jobs/policy.h"
 #include "shared/exit_code.h"
 #include "sim/nocrash.h"
+#include "shared/command_line.h"
 
 namespace vabs::bench {
 namespace {
@@ -626,11 +627,7 @@ int RunBenchTrain(int argc, char** argv) {
                "as a PyTorch script (same libtorch), side by side; one JSON line per thread count"};
   TrainFlags f;
   AddTrainFlags(app, f);
-  try {
-    app.parse(argc, argv);
-  } catch (const CLI::ParseError& e) {
-    return app.exit(e) == 0 ? 0 : 2;
-  }
+  if (int rc = ParseCommandLine(app, argc, argv); rc >= 0) return rc;
   const char* kName = "train";
   if (Status s = CheckTrainFlags(f); !s.ok()) return Fail(kName, s);
 
@@ -666,11 +663,7 @@ int RunBenchEval(int argc, char** argv) {
                "episode at a time, same policy, routes and seeds; one JSON line"};
   EvalFlags f;
   AddEvalFlags(app, f);
-  try {
-    app.parse(argc, argv);
-  } catch (const CLI::ParseError& e) {
-    return app.exit(e) == 0 ? 0 : 2;
-  }
+  if (int rc = ParseCommandLine(app, argc, argv); rc >= 0) return rc;
   const char* kName = "eval";
   if (Status s = CheckEvalFlags(f); !s.ok()) return Fail(kName, s);
   auto density = sim::ParseDensity(f.density_name);

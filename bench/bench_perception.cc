@@ -18,6 +18,7 @@
 #include "bench/python_baseline.h"
 #include "jobs/perception_bench.h"
 #include "shared/exit_code.h"
+#include "shared/command_line.h"
 
 namespace vabs::bench {
 
@@ -156,11 +157,7 @@ int RunBenchPerception(int argc, char** argv) {
   CLI::App app{"Perception network throughput (train, batched and single inference), JSON lines"};
   PerceptionFlags f;
   AddPerceptionFlags(app, f);
-  try {
-    app.parse(argc, argv);
-  } catch (const CLI::ParseError& e) {
-    return app.exit(e) == 0 ? 0 : 2;
-  }
+  if (int rc = ParseCommandLine(app, argc, argv); rc >= 0) return rc;
   if (!f.no_python && (f.script.empty() || !std::filesystem::exists(f.script))) {
     std::fprintf(stderr,
                  "vabs bench perception: the PyTorch baseline \"%s\" is missing; pass --script "

@@ -20,6 +20,7 @@
 #include "sim/nocrash.h"
 #include "sim/scene.h"
 #include "sim/weather.h"
+#include "shared/command_line.h"
 
 namespace vabs::bench {
 namespace {
@@ -176,11 +177,7 @@ int RunBenchRender(int argc, char** argv) {
   CLI::App app{"Front-camera frames per second (RGB + labels + depth + boxes), single thread"};
   RenderFlags f;
   AddRenderFlags(app, f);
-  try {
-    app.parse(argc, argv);
-  } catch (const CLI::ParseError& e) {
-    return app.exit(e) == 0 ? 0 : 2;
-  }
+  if (int rc = ParseCommandLine(app, argc, argv); rc >= 0) return rc;
   if (f.frames < 1 || f.weathers.empty()) {
     return Fail(Status::InvalidArgument("--frames must be >= 1 and --weathers non-empty"));
   }

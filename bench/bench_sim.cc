@@ -13,6 +13,7 @@
 
 #include "sim/expert.h"
 #include "sim/nocrash.h"
+#include "shared/command_line.h"
 
 namespace vabs::bench {
 
@@ -26,11 +27,7 @@ int RunBenchSim(int argc, char** argv) {
   app.add_option("--densities", densities, "densities");
   app.add_option("--steps", min_steps, "world steps to time per density (at least)")
       ->check(CLI::Range(int64_t{1}, int64_t{1000000000}));
-  try {
-    app.parse(argc, argv);
-  } catch (const CLI::ParseError& e) {
-    return app.exit(e) == 0 ? 0 : 2;
-  }
+  if (int rc = ParseCommandLine(app, argc, argv); rc >= 0) return rc;
   auto town = sim::LoadTown(town_name);
   if (!town.ok()) {
     std::fprintf(stderr, "vabs bench sim: %s\n", town.status().ToString().c_str());

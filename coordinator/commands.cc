@@ -16,6 +16,7 @@
 #include "results/db.h"
 #include "results/state_store.h"
 #include "shared/log.h"
+#include "shared/command_line.h"
 
 namespace vabs::coordinator {
 namespace {
@@ -111,15 +112,6 @@ int CreateFolders(const char* command, const ServeOptions& o) {
   return -1;
 }
 
-int Parse(CLI::App& app, int argc, char** argv) {
-  try {
-    app.parse(argc, argv);
-  } catch (const CLI::ParseError& e) {
-    return app.exit(e) == 0 ? 0 : 2;
-  }
-  return -1;
-}
-
 }  // namespace
 
 int RunLocalCommand(int argc, char** argv) {
@@ -138,7 +130,7 @@ int RunLocalCommand(int argc, char** argv) {
   o.progress = true;
   app.add_flag("--progress,!--no-progress", o.progress,
                "progress on stderr (a bar on a terminal, timestamped lines into a file)");
-  if (int rc = Parse(app, argc, argv); rc >= 0) return rc;
+  if (int rc = ParseCommandLine(app, argc, argv); rc >= 0) return rc;
   SetLogTag("local");
   SetLogLevel(verbose ? LogLevel::kDebug : LogLevel::kWarning);
   // The store beside the study file: `--db out/quick.db` keeps its artifacts in out/store.
@@ -183,7 +175,7 @@ int RunCoordinatorCommand(int argc, char** argv) {
                 "artifact store root, on a filesystem every worker reaches (finished keys are "
                 "reused); created if missing; a study of real jobs needs it, unless every "
                 "worker is given its own --store");
-  if (int rc = Parse(app, argc, argv); rc >= 0) return rc;
+  if (int rc = ParseCommandLine(app, argc, argv); rc >= 0) return rc;
   if (o.spec_path.empty() == (o.noop_jobs == 0)) {
     std::fprintf(stderr, "vabs coordinator: give a study spec or --noop-jobs N (one of them)\n");
     return 2;
@@ -220,7 +212,7 @@ int RunStatusCommand(int argc, char** argv) {
   bool json = false;
   app.add_option("db", db, "study file (SQLite)")->required();
   app.add_flag("--json", json, "one JSON object");
-  if (int rc = Parse(app, argc, argv); rc >= 0) return rc;
+  if (int rc = ParseCommandLine(app, argc, argv); rc >= 0) return rc;
   auto status = results::ReadStudyStatus(db);
   if (!status.ok()) {
     std::fprintf(stderr, "vabs status: %s\n", status.status().ToString().c_str());
@@ -251,7 +243,7 @@ int RunRetryCommand(int argc, char** argv) {
   app.add_option("--stage", stage, "only failed jobs of this stage (e.g. train_policy)");
   app.add_option("--job", key, "only the failed job whose key starts with this");
   app.add_flag("--json", json, "one JSON object");
-  if (int rc = Parse(app, argc, argv); rc >= 0) return rc;
+  if (int rc = ParseCommandLine(app, argc, argv); rc >= 0) return rc;
   std::error_code ec;
   if (!std::filesystem::is_regular_file(db, ec)) {
     std::fprintf(stderr, "vabs retry: %s: no such study file; pass the --db of a study run\n",
@@ -312,7 +304,7 @@ int RunPlanCommand(int argc, char** argv) {
                  "torch threads of each worker (a job runs 1.43x faster on 2, bench train)")
       ->check(CLI::Range(1, 256));
   app.add_flag("--json", json, "one JSON object");
-  if (int rc = Parse(app, argc, argv); rc >= 0) return rc;
+  if (int rc = ParseCommandLine(app, argc, argv); rc >= 0) return rc;
   auto spec = LoadStudySpec(spec_path);
   if (!spec.ok()) {
     std::fprintf(stderr, "%s\n", spec.status().message().c_str());

@@ -10,6 +10,7 @@
 #include <zmq_addon.hpp>
 
 #include "shared/log.h"
+#include "shared/command_line.h"
 
 namespace vabs::coordinator {
 namespace {
@@ -293,11 +294,7 @@ int RunKeygen(int argc, char** argv) {
                  "also append the public key to this allow-list file (created if missing)");
   app.add_flag("--force", force, "replace existing key files of that name");
   app.add_flag("--json", json, "print one JSON object instead of text");
-  try {
-    app.parse(argc, argv);
-  } catch (const CLI::ParseError& e) {
-    return app.exit(e) == 0 ? 0 : 2;
-  }
+  if (int rc = ParseCommandLine(app, argc, argv); rc >= 0) return rc;
   auto keys = GenerateKeyPair();
   Status status = keys.status();
   if (keys.ok()) status = WriteKeyPair(out_dir, name, *keys, force);

@@ -15,6 +15,7 @@
 #include "sim/classes.h"
 #include "sim/mjpeg_avi.h"
 #include "sim/nocrash.h"
+#include "shared/command_line.h"
 
 namespace vabs::jobs {
 namespace {
@@ -145,11 +146,7 @@ int RunDriveCommand(int argc, char** argv) {
                "RGB | abstraction | command, speed, controls"};
   DriveFlags f;
   AddDriveFlags(app, f);
-  try {
-    app.parse(argc, argv);
-  } catch (const CLI::ParseError& e) {
-    return app.exit(e) == 0 ? 0 : 2;  // --help: 0; a usage error: 2 (docs/cli.md)
-  }
+  if (int rc = ParseCommandLine(app, argc, argv); rc >= 0) return rc;
 
   if (fs::path(f.out).extension() != ".avi") {
     return Fail(

@@ -13,6 +13,7 @@
 #include "jobs/dataset/shard.h"
 #include "shared/subcommands.h"
 #include "sim/expert.h"
+#include "shared/command_line.h"
 
 namespace vabs::jobs {
 namespace {
@@ -196,11 +197,7 @@ int RunStats(int argc, char** argv) {
   app.add_option("dir", dir, "dataset folder (with index.json), e.g. STORE/<collect key>/control")
       ->required();
   app.add_flag("--json", json, "one JSON line");
-  try {
-    app.parse(argc, argv);
-  } catch (const CLI::ParseError& e) {
-    return app.exit(e) == 0 ? 0 : 2;  // --help: 0; a usage error: 2 (docs/cli.md)
-  }
+  if (int rc = ParseCommandLine(app, argc, argv); rc >= 0) return rc;
   auto reader = DatasetReader::Open(dir);
   if (!reader.ok()) {
     std::fprintf(stderr, "vabs dataset stats: %s\n", reader.status().ToString().c_str());

@@ -18,6 +18,7 @@
 #include "sim/camera.h"
 #include "sim/classes.h"
 #include "sim/weather.h"
+#include "shared/command_line.h"
 
 namespace vabs::jobs {
 namespace {
@@ -74,11 +75,7 @@ int RunShow(int argc, char** argv) {
   app.add_option("--threads", threads, "torch threads")->check(CLI::Range(1, 256));
   app.add_option("--out", out_path, "output PNG")->required();
   app.add_flag("--json", json, "print one JSON line: per-frame pixel agreement and boxes");
-  try {
-    app.parse(argc, argv);
-  } catch (const CLI::ParseError& e) {
-    return app.exit(e) == 0 ? 0 : 2;  // --help: 0; a usage error: 2 (docs/cli.md)
-  }
+  if (int rc = ParseCommandLine(app, argc, argv); rc >= 0) return rc;
   if (frames < 1 || frames > 64 || skip < 0 || scale < 1 || scale > 16) {
     return Fail(Status::InvalidArgument("--frames 1..64, --skip >= 0, --scale 1..16"));
   }

@@ -15,6 +15,7 @@
 #include "results/dashboard.h"
 #include "results/report.h"
 #include "shared/textproto.h"
+#include "shared/command_line.h"
 
 namespace vabs::results {
 namespace {
@@ -77,11 +78,7 @@ int RunReportCommand(int argc, char** argv) {
   app.add_flag("--upgrade", upgrade,
                "migrate an older study file to this vabs's schema first (no coordinator may "
                "be running on it)");
-  try {
-    app.parse(argc, argv);
-  } catch (const CLI::ParseError& e) {
-    return app.exit(e) == 0 ? 0 : 2;
-  }
+  if (int rc = ParseCommandLine(app, argc, argv); rc >= 0) return rc;
 
   if (upgrade) {
     OpenOptions writer;
@@ -142,11 +139,7 @@ int RunDashboardCommand(int argc, char** argv) {
                  "warned about: the dashboard has no authentication); port 0 = any free port "
                  "(the URL is printed)");
   app.add_option("--poll-ms", poll_ms, "page refresh period")->check(CLI::Range(100, 600000));
-  try {
-    app.parse(argc, argv);
-  } catch (const CLI::ParseError& e) {
-    return app.exit(e) == 0 ? 0 : 2;
-  }
+  if (int rc = ParseCommandLine(app, argc, argv); rc >= 0) return rc;
   DashboardOptions options;
   options.poll_ms = poll_ms;
   if (Status s = ParseHostPort(http, &options.host, &options.port); !s.ok()) {
@@ -183,11 +176,7 @@ int RunCostCommand(int argc, char** argv) {
   app.add_option("study", study_path, "study spec (.textproto)")->required();
   app.add_flag("--json", json_lines,
                "one JSON object per row: {\"table\": \"cost\" | \"cost_paper\", ...}");
-  try {
-    app.parse(argc, argv);
-  } catch (const CLI::ParseError& e) {
-    return app.exit(e) == 0 ? 0 : 2;
-  }
+  if (int rc = ParseCommandLine(app, argc, argv); rc >= 0) return rc;
   proto::StudySpec spec;
   Status loaded = LoadTextProto(study_path, &spec);
   if (!loaded.ok()) return Fail("cost", loaded);
@@ -210,11 +199,7 @@ int RunModelsCommand(int argc, char** argv) {
                  "the study's artifact store (default: the folder \"store\" beside the study "
                  "file, where `vabs local` puts it)");
   app.add_flag("--json", json_lines, "one JSON object per model");
-  try {
-    app.parse(argc, argv);
-  } catch (const CLI::ParseError& e) {
-    return app.exit(e) == 0 ? 0 : 2;
-  }
+  if (int rc = ParseCommandLine(app, argc, argv); rc >= 0) return rc;
   if (store.empty()) store = (std::filesystem::path(db_path).parent_path() / "store").string();
   auto db = OpenStudyForReading(db_path);
   if (!db.ok()) return Fail("models", db.status());
@@ -335,11 +320,7 @@ int RunExportCommand(int argc, char** argv) {
   episodes_flag->excludes(seeds_flag);
   auto* csv_flag = app.add_flag("--csv", csv, "CSV with a header line (the default)");
   app.add_flag("--json", json_lines, "JSON lines instead of CSV")->excludes(csv_flag);
-  try {
-    app.parse(argc, argv);
-  } catch (const CLI::ParseError& e) {
-    return app.exit(e) == 0 ? 0 : 2;
-  }
+  if (int rc = ParseCommandLine(app, argc, argv); rc >= 0) return rc;
   if (!episodes && !seeds) {
     return Fail("export", Status::InvalidArgument("say what to export: --episodes or --seeds"));
   }

@@ -14,6 +14,7 @@
 #include "sim/map_draw.h"
 #include "sim/nocrash.h"
 #include "sim/render_commands.h"
+#include "shared/command_line.h"
 
 namespace vabs::sim {
 namespace {
@@ -268,11 +269,7 @@ constexpr Subcommand kCommands[] = {
 }  // namespace
 
 int ParseFlags(CLI::App& app, int argc, char** argv) {
-  try {
-    app.parse(argc, argv);
-  } catch (const CLI::ParseError& e) {
-    return app.exit(e) == 0 ? 0 : 2;
-  }
+  if (int rc = ParseCommandLine(app, argc, argv); rc >= 0) return rc;
   return -1;
 }
 

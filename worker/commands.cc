@@ -11,6 +11,7 @@
 #include "jobs/job.h"
 #include "shared/log.h"
 #include "worker/worker.h"
+#include "shared/command_line.h"
 
 namespace vabs::worker {
 namespace {
@@ -60,11 +61,7 @@ int RunWorkerCommand(int argc, char** argv) {
                  "stop (as on SIGTERM) when this process, the worker's parent, dies: vabs "
                  "local's workers");
   app.add_flag("-v,--verbose", verbose, "debug logging");
-  try {
-    app.parse(argc, argv);
-  } catch (const CLI::ParseError& e) {
-    return app.exit(e) == 0 ? 0 : 2;
-  }
+  if (int rc = ParseCommandLine(app, argc, argv); rc >= 0) return rc;
   if (Status s = jobs::CheckComputeDevice(options.device); !s.ok()) {
     std::fprintf(stderr, "vabs worker: %s\n", s.message().c_str());
     return 2;

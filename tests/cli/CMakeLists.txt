@@ -7,4 +7,4 @@ target_link_libraries(cli_tests PRIVATE vabs_shared SQLite::SQLite3 JPEG::JPEG $
 target_include_directories(cli_tests PRIVATE ${CMAKE_SOURCE_DIR} ${OpenCV_INCLUDE_DIRS})
 target_compile_definitions(cli_tests PRIVATE VABS_BINARY="$<TARGET_FILE:vabs>")
 add_dependencies(cli_tests vabs)
-gtest_discover_tests(cli_tests DISCOVERY_TIMEOUT 30 PROPERTIES LABELS "e2e;cli" TIMEOUT 120)
+gtest_discover_tests(cli_tests DISCOVERY_TIMEOUT 30 PROPERTIES LABELS e2e TIMEOUT 120)

@@ -1,4 +1,4 @@
-// The worker's session against a scripted coordinator: a real ROUTER socket on loopback in
+// The worker's exchange with a scripted coordinator: a real ROUTER socket on loopback in
 // this process, RunWorker on a thread. What the worker sends is checked message by message.
 #include "worker/worker.h"
 
