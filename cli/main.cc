@@ -10,6 +10,7 @@
 #include "jobs/dataset_commands.h"
 #include "jobs/perception_commands.h"
 #include "results/commands.h"
+#include "shared/blas_kernels.h"
 #include "shared/subcommands.h"
 #include "shared/version.h"
 #include "sim/commands.h"
@@ -60,10 +61,13 @@ void PrintUsage(FILE* out) {
 }  // namespace
 
 int main(int argc, char** argv) {
+  vabs::PinBlasKernels(argv);
   const bool version =
       argc >= 2 && (std::strcmp(argv[1], "--version") == 0 || std::strcmp(argv[1], "version") == 0);
   if (version) {
     std::printf("vabs %s (%s)\n", vabs::ProductVersion(), vabs::CodeVersion());
+    // Training results depend on it (shared/blas_kernels.h).
+    std::printf("blas kernels: %s\n", *vabs::BlasCoreName() ? vabs::BlasCoreName() : "unknown");
     return 0;
   }
   const vabs::SubcommandChoice choice = vabs::ChooseSubcommand(kSubcommands, argc, argv);

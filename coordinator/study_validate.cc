@@ -342,12 +342,22 @@ void ValidatePolicy(Validator& v, const proto::StudySpec& s) {
             {{"policy", -1}, {"brake_oversample", -1}},
             "must be in [0, 100] (0 or 1: uniform draws)");
   for (const auto& [value, field] : {std::pair{s.policy().throttle_quantile(), "throttle_quantile"},
-                                     std::pair{s.policy().brake_quantile(), "brake_quantile"}}) {
+                                     std::pair{s.policy().brake_quantile(), "brake_quantile"},
+                                     std::pair{s.policy().target_speed_quantile(),
+                                               "target_speed_quantile"}}) {
     v.Require(value >= 0 && value < 1, {{"policy", -1}, {field, -1}},
               "must be in (0, 1) (0: the median, CILRS's L1)");
   }
   v.Require(s.policy().quantile_min_speed_mps() >= 0 && s.policy().quantile_min_speed_mps() <= 20,
             {{"policy", -1}, {"quantile_min_speed_mps", -1}}, "must be in [0, 20] m/s (0: 0.5)");
+  v.Require(s.policy().speed_control_stop_mps() >= 0 && s.policy().speed_control_stop_mps() <= 10,
+            {{"policy", -1}, {"speed_control_stop_mps", -1}}, "must be in [0, 10] m/s (0: none)");
+  v.Require(s.policy().speed_control_stop_mps() == 0 || s.policy().speed_control(),
+            {{"policy", -1}, {"speed_control_stop_mps", -1}},
+            "is for the target speed of speed_control: set speed_control: true or remove it");
+  v.Require(s.policy().target_speed_quantile() == 0 || s.policy().speed_control(),
+            {{"policy", -1}, {"target_speed_quantile", -1}},
+            "is for the target speed of speed_control: set speed_control: true or remove it");
 }
 
 // variant[i]: its name (new to `names`) and its abstraction's fields.

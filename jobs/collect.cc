@@ -182,6 +182,7 @@ Sample LabelledSample(const sim::Frame& frame, const sim::World& world, const si
   s.step = static_cast<uint32_t>(step);
   s.reason = static_cast<uint8_t>(expert.reason());
   s.lead_gap_m = static_cast<float>(expert.lead_gap_m());
+  s.target_speed_mps = static_cast<float>(expert.target_speed_mps());
   return s;
 }
 

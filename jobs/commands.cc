@@ -13,6 +13,7 @@
 #include "jobs/kinds.h"
 #include "shared/exit_code.h"
 #include "sim/classes.h"
+#include "sim/expert.h"
 #include "sim/mjpeg_avi.h"
 #include "sim/nocrash.h"
 #include "shared/command_line.h"
@@ -43,6 +44,7 @@ std::vector<cv::Vec3b> AbstractionPalette(const PolicyAbstraction& a) {
 // The flags of `vabs drive`.
 struct DriveFlags {
   std::string model, perception_path, town = "Town02", density_name = "regular", out = "drive.avi";
+  std::string trace;
   int weather = 14, route = 0, scale = 3, threads = 1;
   uint64_t seed = 0;
   bool json_flag = false;
@@ -71,6 +73,10 @@ void AddDriveFlags(CLI::App& app, DriveFlags& f) {
   app.add_option("--threads", f.threads, "torch threads")
       ->check(CLI::Range(1, 256))
       ->capture_default_str();
+  app.add_option("--trace", f.trace,
+                 "also write every step as CSV: the ego, the policy's controls and target speed, "
+                 "and what the expert would do in its place (its controls, target speed, reason "
+                 "and lead-vehicle gap)");
   app.add_flag("--json", f.json_flag, "(the summary is always one JSON line)");
 }
 
@@ -139,6 +145,47 @@ nlohmann::json DriveJson(const DriveFlags& f, const std::string& path, const std
           {"video", f.out}};
 }
 
+// One CSV row per step: the ego, the policy's controls, and the expert's decision in the same
+// state (an expert that rides along: its PID and yellow-light memory follow the agent's drive).
+class DriveTrace {
+ public:
+  Status Open(const std::string& path) {
+    file_ = std::fopen(path.c_str(), "w");
+    if (file_ == nullptr) return Status::Unavailable("--trace " + path + ": cannot write it");
+    std::fprintf(file_,
+                 "step,x_m,y_m,speed_mps,command,steer,throttle,brake,target_speed_mps,"
+                 "expert_steer,expert_throttle,expert_brake,expert_target_speed_mps,"
+                 "expert_reason,lead_gap_m\n");
+    return Status::Ok();
+  }
+  void Add(const StepView& v) {
+    if (file_ == nullptr) return;
+    const sim::World& w = *v.world;
+    const sim::Controls e = expert_.Act(w);
+    std::fprintf(file_, "%lld,%.2f,%.2f,%.3f,%d,%.3f,%.3f,%.3f,%.3f,%.3f,%.3f,%.3f,%.3f,%s,%.2f\n",
+                 static_cast<long long>(w.step_count()), w.ego().pose.position.x,
+                 w.ego().pose.position.y, w.ego().speed_mps, static_cast<int>(w.command()),
+                 v.controls.steer, v.controls.throttle, v.controls.brake,
+                 v.controls.target_speed_mps, e.steer, e.throttle, e.brake,
+                 expert_.target_speed_mps(), sim::ExpertReasonName(expert_.reason()),
+                 expert_.lead_gap_m());
+  }
+  Status Close() {
+    if (file_ == nullptr) return Status::Ok();
+    const bool ok = std::ferror(file_) == 0;
+    const bool closed = std::fclose(file_) == 0;
+    file_ = nullptr;
+    return ok && closed ? Status::Ok() : Status::Unavailable("--trace: a write failed");
+  }
+  ~DriveTrace() {
+    if (file_ != nullptr) std::fclose(file_);
+  }
+
+ private:
+  std::FILE* file_ = nullptr;
+  sim::Expert expert_;
+};
+
 }  // namespace
 
 int RunDriveCommand(int argc, char** argv) {
@@ -172,6 +219,10 @@ int RunDriveCommand(int argc, char** argv) {
   const cv::Size size(2 * w * scale, h * scale + 40);
   if (Status s = video.Open(f.out, size.width, size.height, 0.1); !s.ok()) return Fail(s);
   Status write_status;
+  DriveTrace trace;
+  if (!f.trace.empty()) {
+    if (Status s = trace.Open(f.trace); !s.ok()) return Fail(s);
+  }
   EvalOptions options;
   options.town = f.town;
   options.density = *density;
@@ -181,6 +232,7 @@ int RunDriveCommand(int argc, char** argv) {
     cv::Mat canvas(size, CV_8UC3);
     DrawStep(v, palette, w, h, scale, canvas);
     if (write_status.ok()) write_status = video.Write(canvas.data, canvas.step);
+    trace.Add(v);
   };
   const std::vector<EvalEpisode> episodes = {
       {f.route, f.weather, EvalEpisodeSeed(f.seed, f.route, f.weather, *density)}};
@@ -194,6 +246,7 @@ int RunDriveCommand(int argc, char** argv) {
   }
   if (!write_status.ok()) return Fail(write_status);
   if (Status s = video.Close(); !s.ok()) return Fail(s);
+  if (Status s = trace.Close(); !s.ok()) return Fail(s);
   std::printf("%s\n", DriveJson(f, path, abs.kind, rows[0]).dump().c_str());
   return 0;
 }

@@ -7,6 +7,7 @@
 #include "jobs/kinds.h"
 #include "jobs/sim_camera.h"
 #include "shared/rng.h"
+#include "sim/expert.h"
 #include "sim/nocrash.h"
 
 namespace vabs::jobs {
@@ -17,6 +18,7 @@ struct Running {
   std::unique_ptr<sim::World> world;
   sim::Frame frame;
   std::vector<uint8_t> image;  // what the policy looks at: RGB or reduced labels
+  sim::SpeedController speed_control;  // for a policy that predicts a target speed
 };
 
 }  // namespace
@@ -137,6 +139,16 @@ Result<std::vector<proto::Episode>> RunClosedLoop(Policy& policy, PerceptionMode
         batch.push_back(o);
       }
       VABS_RETURN_IF_ERROR(policy.Act(batch, &controls));
+      if (policy.DrivesBySpeedControl()) {
+        for (size_t i = 0; i < running.size(); ++i) {
+          auto& c = controls[i];
+          sim::Controls longitudinal;
+          running[i].speed_control.Control(c.target_speed_mps, batch[i].speed_mps,
+                                           /*brake_need_mps2=*/0, &longitudinal);
+          c.throttle = static_cast<float>(longitudinal.throttle);
+          c.brake = static_cast<float>(longitudinal.brake);
+        }
+      }
       // Step the worlds; finished episodes leave the batch.
       for (size_t i = 0; i < running.size(); ++i) {
         auto& r = running[i];

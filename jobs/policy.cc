@@ -1,5 +1,6 @@
 #include "jobs/policy.h"
 
+#include <algorithm>
 #include <cmath>
 #include <nlohmann/json.hpp>
 
@@ -61,6 +62,7 @@ class TorchPolicy : public Policy {
   const PolicyAbstraction& abstraction() const override { return abstraction_; }
   int width() const override { return net_->config().width; }
   int height() const override { return net_->config().height; }
+  bool DrivesBySpeedControl() const override { return net_->config().speed_control; }
   CilrsNet& net() { return net_; }
 
   Status Act(const std::vector<Observation>& batch, std::vector<PolicyControls>* out) override {
@@ -85,6 +87,13 @@ class TorchPolicy : public Policy {
                             .to(torch::kCPU)
                             .contiguous();
     const float* p = chosen.data_ptr<float>();
+    torch::Tensor target;
+    if (result.target_speed.defined()) {
+      target = SelectTargetSpeed(result.target_speed,
+                                 torch::tensor(branch, torch::kInt64).to(device_))
+                   .to(torch::kCPU)
+                   .contiguous();
+    }
     out->resize(b);
     for (int i = 0; i < b; ++i) {
       auto& o = (*out)[i];
@@ -96,6 +105,11 @@ class TorchPolicy : public Policy {
         return Status::FailedPrecondition("the policy output NaN controls");
       }
       TestTimeControls(&o.steer, &o.throttle, &o.brake);
+      if (target.defined()) {
+        const float t = round(target.data_ptr<float>()[i] * static_cast<float>(kSpeedNormMps));
+        if (!std::isfinite(t)) return Status::FailedPrecondition("the policy output a NaN speed");
+        o.target_speed_mps = t < net_->config().stop_below_mps ? 0.0f : std::max(0.0f, t);
+      }
     }
     return Status::Ok();
   }
@@ -130,6 +144,8 @@ Status ParsePolicyConfig(const std::string& json_text, const std::string& source
     out->net.in_channels = n.at("in_channels").get<int>();
     out->net.width = n.at("width").get<int>();
     out->net.height = n.at("height").get<int>();
+    out->net.speed_control = n.value("speed_control", false);
+    out->net.stop_below_mps = n.value("stop_below_mps", 0.0);
     auto a = AbstractionFromJson(j.at("abstraction"));
     if (!a.ok()) return Status::Corruption(source + ": " + a.status().message());
     out->abstraction = *a;
@@ -156,6 +172,9 @@ std::string PolicyConfigJson(const PolicyConfig& c) {
                         {"height", c.net.height}}},
                       {"abstraction", AbstractionJson(c.abstraction)},
                       {"training", c.training}};
+  // Written only when set, so that the model file of a CILRS policy is as before.
+  if (c.net.speed_control) j["net"]["speed_control"] = true;
+  if (c.net.stop_below_mps > 0) j["net"]["stop_below_mps"] = c.net.stop_below_mps;
   return j.dump(1);
 }
 

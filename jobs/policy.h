@@ -35,6 +35,10 @@ struct Observation {
 
 struct PolicyControls {
   float steer = 0, throttle = 0, brake = 0;
+  // ≥ 0: the target speed (m/s) of a policy that drives through a speed controller
+  // (DrivesBySpeedControl below), 0 where it is below the policy's stop threshold; its
+  // throttle and brake are then the controller's to set.
+  float target_speed_mps = -1;
 };
 
 class Policy {
@@ -48,6 +52,9 @@ class Policy {
   virtual const PolicyAbstraction& abstraction() const = 0;
   virtual int width() const = 0;
   virtual int height() const = 0;
+  // True when the policy predicts a target speed for the speed controller (the study's
+  // policy.speed_control) instead of driving with its own throttle and brake.
+  virtual bool DrivesBySpeedControl() const = 0;
   // One batched forward pass (eval mode). Controls are rounded to 1/1000 (the actuators'
   // resolution), so that float noise of different batch shapes does not change an episode.
   virtual Status Act(const std::vector<Observation>& batch, std::vector<PolicyControls>* out) = 0;

@@ -27,6 +27,7 @@
 #include "jobs/sample_pool.h"
 #include "shared/log.h"
 #include "shared/rng.h"
+#include "sim/expert.h"
 
 namespace vabs::jobs {
 namespace {
@@ -82,10 +83,11 @@ struct Batch {
   torch::Tensor speed;     // [B, 1] normalised
   torch::Tensor branch;    // [B] int64
   torch::Tensor controls;  // [B, 3]
+  torch::Tensor target_speed;  // [B, 1] the expert's, normalised
 
   Batch To(const torch::Device& d) const {
     if (d.is_cpu()) return *this;
-    return {images.to(d), speed.to(d), branch.to(d), controls.to(d)};
+    return {images.to(d), speed.to(d), branch.to(d), controls.to(d), target_speed.to(d)};
   }
 };
 
@@ -98,10 +100,12 @@ Batch MakeBatch(const SamplePool& pool, const std::vector<int64_t>& idx, size_t 
   auto images = torch::empty({static_cast<int64_t>(n), height, width, c});  // [B, H, W, C]
   b.speed = torch::empty({static_cast<int64_t>(n), 1});
   b.controls = torch::empty({static_cast<int64_t>(n), 3});
+  b.target_speed = torch::empty({static_cast<int64_t>(n), 1});
   std::vector<int64_t> branch(n);
   std::vector<float> scratch(augment.empty() ? 0 : static_cast<size_t>(3) * width * height);
   auto speed = b.speed.accessor<float, 2>();
   auto controls = b.controls.accessor<float, 2>();
+  auto target_speed = b.target_speed.accessor<float, 2>();
   for (size_t i = 0; i < n; ++i) {
     const Sample& s = pool.at(idx[from + i]);
     float* image = images[static_cast<int64_t>(i)].data_ptr<float>();
@@ -115,6 +119,7 @@ Batch MakeBatch(const SamplePool& pool, const std::vector<int64_t>& idx, size_t 
     controls[i][0] = s.steer;
     controls[i][1] = s.throttle;
     controls[i][2] = s.brake;
+    target_speed[i][0] = s.target_speed_mps / kSpeedNormMps;
     branch[i] = CommandBranch(s.command);
   }
   b.images = images.permute({0, 3, 1, 2});
@@ -128,6 +133,7 @@ CilrsLossOptions LossOptions(const proto::PolicySpec& p) {
   if (p.throttle_quantile() > 0) o.throttle_quantile = p.throttle_quantile();
   if (p.brake_quantile() > 0) o.brake_quantile = p.brake_quantile();
   if (p.quantile_min_speed_mps() > 0) o.quantile_min_speed_mps = p.quantile_min_speed_mps();
+  if (p.target_speed_quantile() > 0) o.target_speed_quantile = p.target_speed_quantile();
   return o;
 }
 
@@ -178,7 +184,9 @@ double ValidationLoss(CilrsNet& net, const SamplePool& val, const PolicyAbstract
     const Batch b = MakeBatch(val, idx, static_cast<size_t>(from), m, a, w, h)
                         .To(net->parameters()[0].device());
     const auto out = net->forward(b.images, b.speed);
-    total += CilrsLoss(out, b.branch, b.controls, b.speed, options).item<double>() * m;
+    total += CilrsLoss(out, b.branch, b.controls, b.speed, options, b.target_speed)
+                 .item<double>() *
+             m;
   }
   net->train();
   return total / n;
@@ -187,25 +195,32 @@ double ValidationLoss(CilrsNet& net, const SamplePool& val, const PolicyAbstract
 // How the trained policy brakes on held-out frames, against the expert: on the frames where
 // it moves with a vehicle 5–20 m ahead in its path, and on those where the expert slows down
 // (the frames that tell a policy that coasts from one that stops). The policy's controls are
-// those it drives with (the commanded branch, after CILRS's test-time rule).
+// those it drives with: the commanded branch after CILRS's test-time rule, or, for a policy
+// that predicts a target speed, what the speed controller makes of it on this frame alone
+// (whether it brakes does not depend on the controller's history; its throttle does, a little).
+// With a target speed, also its error against the expert's, on every held-out frame and on
+// those two sets.
 struct BrakeCheck {
   int64_t lead_frames = 0;
   double lead_expert_brakes = 0, lead_policy_brakes = 0;  // shares of lead_frames with brake > 0
   double lead_expert_throttle = 0, lead_policy_throttle = 0;  // means over lead_frames
   int64_t braking_frames = 0;
   double brake_recall = 0;  // share of braking_frames where the policy brakes too
+  bool has_target_speed = false;
+  double target_speed_mae = 0, lead_target_speed_mae = 0, braking_target_speed_mae = 0;  // m/s
 };
 
 BrakeCheck CheckBraking(CilrsNet& net, const SamplePool& val, const PolicyAbstraction& a, int w,
                         int h) {
   BrakeCheck c;
+  c.has_target_speed = net->config().speed_control;
   auto lead = [](const Sample& s) {
     return s.speed_mps >= kMovingMps && s.lead_gap_m >= kLeadMinGapM &&
            s.lead_gap_m < kLeadMaxGapM;
   };
   std::vector<int64_t> idx;
   for (int64_t i = 0; i < val.size(); ++i) {
-    if (lead(val.at(i)) || BrakingFrame(val.at(i))) idx.push_back(i);
+    if (c.has_target_speed || lead(val.at(i)) || BrakingFrame(val.at(i))) idx.push_back(i);
   }
   if (idx.empty()) return c;
   torch::NoGradGuard no_grad;
@@ -216,20 +231,37 @@ BrakeCheck CheckBraking(CilrsNet& net, const SamplePool& val, const PolicyAbstra
     const auto out = net->forward(b.images, b.speed);
     const auto chosen = SelectBranch(out.controls, b.branch).contiguous();
     const float* p = chosen.data_ptr<float>();
+    torch::Tensor target;
+    if (c.has_target_speed) {
+      target = (SelectTargetSpeed(out.target_speed, b.branch) * kSpeedNormMps).contiguous();
+    }
     for (size_t k = 0; k < m; ++k) {
       const Sample& s = val.at(idx[from + k]);
       float steer = p[k * 3], throttle = p[k * 3 + 1], brake = p[k * 3 + 2];
       TestTimeControls(&steer, &throttle, &brake);
+      double target_error = 0;
+      if (c.has_target_speed) {
+        const double predicted = target.data_ptr<float>()[k];
+        const double t = predicted < net->config().stop_below_mps ? 0.0 : std::max(0.0, predicted);
+        sim::Controls longitudinal;
+        sim::SpeedController().Control(t, s.speed_mps, 0, &longitudinal);
+        throttle = static_cast<float>(longitudinal.throttle);
+        brake = static_cast<float>(longitudinal.brake);
+        target_error = std::abs(std::max(0.0, predicted) - s.target_speed_mps);
+        c.target_speed_mae += target_error;
+      }
       if (lead(s)) {
         ++c.lead_frames;
         c.lead_expert_brakes += s.brake > 0.0f;
         c.lead_policy_brakes += brake > 0.0f;
         c.lead_expert_throttle += s.throttle;
         c.lead_policy_throttle += throttle;
+        c.lead_target_speed_mae += target_error;
       }
       if (BrakingFrame(s)) {
         ++c.braking_frames;
         recalled += brake > 0.0f;
+        c.braking_target_speed_mae += target_error;
       }
     }
   }
@@ -238,7 +270,11 @@ BrakeCheck CheckBraking(CilrsNet& net, const SamplePool& val, const PolicyAbstra
   c.lead_policy_brakes /= n;
   c.lead_expert_throttle /= n;
   c.lead_policy_throttle /= n;
-  c.brake_recall = double(recalled) / double(std::max<int64_t>(1, c.braking_frames));
+  c.lead_target_speed_mae /= n;
+  const double braking = static_cast<double>(std::max<int64_t>(1, c.braking_frames));
+  c.brake_recall = double(recalled) / braking;
+  c.braking_target_speed_mae /= braking;
+  c.target_speed_mae /= static_cast<double>(idx.size());
   return c;
 }
 
@@ -328,6 +364,8 @@ PolicyConfig PolicyConfigOf(const proto::PolicySpec& policy, const PolicyData& d
   config.net.in_channels = data.abstraction.channels();
   config.net.width = data.width;
   config.net.height = data.height;
+  config.net.speed_control = policy.speed_control();
+  config.net.stop_below_mps = policy.speed_control_stop_mps();
   config.abstraction = data.abstraction;
   return config;
 }
@@ -403,8 +441,9 @@ double AccumulateGradients(CilrsNet& net, const PolicyData& data, const std::vec
                               data.height, augments)
                         .To(device);
     const auto out = net->forward(b.images, b.speed);
-    const auto loss =
-        CilrsLoss(out, b.branch, b.controls, b.speed, loss_options) * (double(n) / batch);
+    const auto loss = CilrsLoss(out, b.branch, b.controls, b.speed, loss_options,
+                                b.target_speed) *
+                      (double(n) / batch);
     loss.backward();
     batch_loss += loss.item<double>();
   }
@@ -494,6 +533,11 @@ void AddBrakeMetrics(const BrakeCheck& brakes, proto::JobResult* r) {
   AddMetric(r, "val_lead_policy_throttle", brakes.lead_policy_throttle);
   AddMetric(r, "val_braking_frames", static_cast<double>(brakes.braking_frames));
   AddMetric(r, "val_brake_recall", brakes.brake_recall);
+  if (brakes.has_target_speed) {
+    AddMetric(r, "val_target_speed_mae_mps", brakes.target_speed_mae);
+    AddMetric(r, "val_lead_target_speed_mae_mps", brakes.lead_target_speed_mae);
+    AddMetric(r, "val_braking_target_speed_mae_mps", brakes.braking_target_speed_mae);
+  }
 }
 
 }  // namespace
@@ -521,6 +565,12 @@ Result<proto::JobResult> RunTrainPolicy(const proto::JobSpec& spec, const JobCon
   if (!data_or.ok()) return Deterministic(result, data_or.status().message());
   PolicyData& data = *data_or;
   const PolicyAbstraction& abstraction = data.abstraction;
+  if (p.policy().speed_control() && data.train.at(0).target_speed_mps < 0) {
+    return Deterministic(result, "train_policy: policy.speed_control needs the expert's target "
+                                 "speeds, and " + data_dir +
+                                     " has none (a dataset from an older collect): collect it "
+                                     "again with this build");
+  }
 
   PolicyConfig config = PolicyConfigOf(p.policy(), data);
   if (Status s = CheckCilrsConfig(config.net); !s.ok()) return Deterministic(result, s.ToString());

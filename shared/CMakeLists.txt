@@ -34,7 +34,8 @@ add_library(vabs_shared STATIC
   job_kinds.cc
   job_key.cc
   subprocess.cc
-  subcommands.cc)
+  subcommands.cc
+  blas_kernels.cc)
 add_library(vabs::shared ALIAS vabs_shared)
 target_include_directories(vabs_shared PUBLIC ${CMAKE_SOURCE_DIR})
 target_link_libraries(vabs_shared PUBLIC vabs_proto Threads::Threads PRIVATE CLI11::CLI11)

@@ -281,25 +281,6 @@ void LimitForVehicles(const World& world, const ExpertParams& p, const PathSampl
   }
 }
 
-// Speed PID (P and I on the m/s error) to `target_mps`, braking when well above the target
-// or when a stop asks for `brake_need`. Sets the throttle and the brake of `c`.
-void SpeedControl(const ExpertParams& p, double target_mps, double v, double brake_need,
-                  double* integral, Controls* c) {
-  const double err = target_mps - v;
-  if (target_mps < kStoppedTargetMps || err < -kOverspeedMps || brake_need > kBrakeNeedMps2) {
-    c->throttle = 0;
-    c->brake = target_mps < kStoppedTargetMps
-                   ? (v > kHoldMps ? 1.0 : kHoldBrake)
-                   : Clamp(std::max(-kBrakeGain * err, brake_need / kFullBrakeMps2), 0, 1);
-    *integral = 0;
-  } else {
-    *integral =
-        Clamp(*integral + err * kStepS, -kMaxIntegral, p.max_throttle / std::max(p.ki, 1e-6));
-    c->throttle = Clamp(p.kp * err + p.ki * *integral, 0, p.max_throttle);
-    c->brake = 0;
-  }
-}
-
 }  // namespace
 
 const char* ExpertReasonName(ExpertReason r) {
@@ -335,8 +316,24 @@ Controls Expert::Act(const World& world) {
   reason_ = limit.reason;
   target_mps_ = limit.target_mps;
 
-  SpeedControl(p_, limit.target_mps, ego.speed_mps, brake_need, &integral_, &c);
+  speed_control_.Control(limit.target_mps, ego.speed_mps, brake_need, &c);
   return c;
+}
+
+void SpeedController::Control(double target_mps, double v, double brake_need, Controls* c) {
+  const double err = target_mps - v;
+  if (target_mps < kStoppedTargetMps || err < -kOverspeedMps || brake_need > kBrakeNeedMps2) {
+    c->throttle = 0;
+    c->brake = target_mps < kStoppedTargetMps
+                   ? (v > kHoldMps ? 1.0 : kHoldBrake)
+                   : Clamp(std::max(-kBrakeGain * err, brake_need / kFullBrakeMps2), 0, 1);
+    integral_ = 0;
+  } else {
+    integral_ =
+        Clamp(integral_ + err * kStepS, -kMaxIntegral, p_.max_throttle / std::max(p_.ki, 1e-6));
+    c->throttle = Clamp(p_.kp * err + p_.ki * integral_, 0, p_.max_throttle);
+    c->brake = 0;
+  }
 }
 
 NoiseInjector::NoiseInjector(uint64_t seed, NoiseParams params)

@@ -34,10 +34,27 @@ enum class ExpertReason : uint8_t {
 };
 const char* ExpertReasonName(ExpertReason r);
 
-// The expert's state (the PID integral). One per ego; deterministic.
+// The expert's longitudinal control: a speed PID (P and I on the m/s error) toward a target
+// speed, braking when the target is a stop, when well above the target, or when a stop asks for
+// a deceleration now. A learned policy that predicts a target speed drives through the same
+// controller (jobs/evaluate.cc). One per ego; deterministic.
+class SpeedController {
+ public:
+  explicit SpeedController(const ExpertParams& params = {}) : p_(params) {}
+  // Sets the throttle and brake of `c` for `target_mps` at speed `v_mps`. `brake_need_mps2`
+  // (privileged; 0 when unknown): the deceleration a stop ahead asks for now.
+  void Control(double target_mps, double v_mps, double brake_need_mps2, Controls* c);
+
+ private:
+  ExpertParams p_;
+  double integral_ = 0;
+};
+
+// The expert's state (its speed controller, the yellow-light decision). One per ego;
+// deterministic.
 class Expert {
  public:
-  explicit Expert(ExpertParams params = {}) : p_(params) {}
+  explicit Expert(ExpertParams params = {}) : p_(params), speed_control_(params) {}
   // The clean expert controls for the world's ego now.
   Controls Act(const World& world);
   // The target speed chosen by the last Act (m/s), for tools and tests.
@@ -49,7 +66,7 @@ class Expert {
 
  private:
   ExpertParams p_;
-  double integral_ = 0;
+  SpeedController speed_control_;
   double target_mps_ = 0;
   ExpertReason reason_ = ExpertReason::kCruise;
   double lead_gap_m_ = -1;

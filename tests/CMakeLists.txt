@@ -1,6 +1,10 @@
 # Test suites, one gtest binary per module, all through CTest. Every test carries exactly one
 # of the labels "unit" (in process, fast), "e2e" (real processes) and "slow" (in process,
 # seconds to minutes); docs/testing.md says how to run each set and how long it takes.
+# The main of the test programs that run torch in process: BLAS kernels pinned as in vabs.
+add_library(vabs_pinned_gtest_main STATIC pinned_gtest_main.cc)
+target_link_libraries(vabs_pinned_gtest_main PUBLIC GTest::gtest vabs_shared)
+
 add_subdirectory(shared)
 add_subdirectory(sim)
 add_subdirectory(results)

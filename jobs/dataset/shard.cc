@@ -3,8 +3,9 @@
 //   u16 labels_kind length | labels_kind bytes | u32 samples | u64 raw size |
 //   u64 payload size | 32 bytes sha256(payload) | payload = zstd(samples, one after another)
 // Sample: f32 speed | u8 command | f32 steer, throttle, brake | u8 camera | u8 weather |
-//   u32 episode | u32 step | (version 2:) u8 reason, f32 lead_gap_m | [H*W*3 rgb] | [H*W labels] | u16 boxes | boxes (u8 class,
-//   u16 x0 y0 x1 y1, f32 visible_fraction)
+//   u32 episode | u32 step | (version 2:) u8 reason, f32 lead_gap_m |
+//   (version 3:) f32 target_speed_mps | [H*W*3 rgb] | [H*W labels] | u16 boxes |
+//   boxes (u8 class, u16 x0 y0 x1 y1, f32 visible_fraction)
 #include "jobs/dataset/shard.h"
 
 #include <zstd.h>
@@ -78,6 +79,7 @@ std::string EncodeSamples(const DatasetFormat& f, const std::vector<Sample>& sam
     w.Put(s.step);
     w.Put(s.reason);
     w.Put(s.lead_gap_m);
+    w.Put(s.target_speed_mps);
     if (f.has_rgb) w.Bytes(s.rgb.data(), px * 3);
     if (f.has_labels) w.Bytes(s.labels.data(), px);
     w.Put(static_cast<uint16_t>(s.boxes.size()));
@@ -235,7 +237,8 @@ Result<std::vector<Sample>> DecodeShard(const std::string& bytes, const std::str
     bool ok = s.Get(&x.speed_mps) && s.Get(&x.command) && s.Get(&x.steer) &&
               s.Get(&x.throttle) && s.Get(&x.brake) && s.Get(&camera) && s.Get(&x.weather) &&
               s.Get(&x.episode) && s.Get(&x.step) &&
-              (version < 2 || (s.Get(&x.reason) && s.Get(&x.lead_gap_m)));
+              (version < 2 || (s.Get(&x.reason) && s.Get(&x.lead_gap_m))) &&
+              (version < 3 || s.Get(&x.target_speed_mps));
     if (!ok || camera > 2) return bad("bad sample record");
     x.camera = static_cast<CameraSlot>(camera);
     if (f.has_rgb) {

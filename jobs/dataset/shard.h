@@ -40,6 +40,9 @@ struct Sample {
   // it follows (m; < 0: none within its 40 m look-ahead). Version 1 shards: 255 and -1.
   uint8_t reason = kReasonUnknown;
   float lead_gap_m = -1;
+  // The expert's target speed (m/s): what its speed controller drove toward. < 0: unknown
+  // (shards before version 3).
+  float target_speed_mps = -1;
   static constexpr uint8_t kReasonUnknown = 255;
 };
 
@@ -54,8 +57,9 @@ struct DatasetFormat {
 };
 
 inline constexpr char kShardMagic[8] = {'V', 'A', 'B', 'S', 'S', 'H', 'R', 'D'};
-// Version 2 added Sample::reason and lead_gap_m; version 1 shards are still read.
-inline constexpr uint32_t kShardVersion = 2;
+// Version 2 added Sample::reason and lead_gap_m, version 3 target_speed_mps; versions 1 and 2
+// are still read.
+inline constexpr uint32_t kShardVersion = 3;
 inline constexpr uint32_t kOldestShardVersion = 1;
 
 // Encodes samples into one shard's bytes / decodes them back. Decode returns Corruption naming

@@ -116,6 +116,13 @@ CilrsNetImpl::CilrsNetImpl(const CilrsConfig& config) : config_(config) {
     branches_->push_back(Mlp({512, 256, 256, 3}, config.dropout, true));
   }
   speed_head_ = register_module("speed_head", Mlp({512, 256, 256, 1}, config.dropout, true));
+  // Registered last, and only when asked, so that a net without it initialises as before;
+  // without dropout, so that it draws no random numbers and the dropout masks of the rest
+  // stay those of the net without it.
+  if (config.speed_control) {
+    target_speed_head_ = register_module(
+        "target_speed_head", Mlp({512, 256, 256, kBranches}, /*dropout=*/0.0, true));
+  }
 }
 
 CilrsOutput CilrsNetImpl::forward(const torch::Tensor& image, const torch::Tensor& speed) {
@@ -125,7 +132,15 @@ CilrsOutput CilrsNetImpl::forward(const torch::Tensor& image, const torch::Tenso
   for (const auto& branch : *branches_) {
     outs.push_back(branch->as<nn::Sequential>()->forward(joined));  // [B, 3]
   }
-  return {torch::stack(outs, 1), speed_head_->forward(features)};  // [B, 4, 3], [B, 1]
+  CilrsOutput out{torch::stack(outs, 1), speed_head_->forward(features)};  // [B, 4, 3], [B, 1]
+  // From the image alone: a policy that saw its own speed here would learn that standing
+  // predicts standing (the inertia problem of behaviour cloning). The head reads the image
+  // features without training them (detached), so that the CILRS part of the net, the steer
+  // above all, learns exactly what it learns without the head.
+  if (!target_speed_head_.is_empty()) {
+    out.target_speed = target_speed_head_->forward(features.detach());  // [B, 4]
+  }
+  return out;
 }
 
 torch::Tensor SelectBranch(const torch::Tensor& controls, const torch::Tensor& branch) {
@@ -133,9 +148,14 @@ torch::Tensor SelectBranch(const torch::Tensor& controls, const torch::Tensor& b
   return controls.gather(1, index).squeeze(1);  // [B, 3]
 }
 
+torch::Tensor SelectTargetSpeed(const torch::Tensor& target_speed, const torch::Tensor& branch) {
+  return target_speed.gather(1, branch.view({-1, 1}));  // [B, 1]
+}
+
 torch::Tensor CilrsLoss(const CilrsOutput& out, const torch::Tensor& branch,
                         const torch::Tensor& target_controls, const torch::Tensor& target_speed,
-                        const CilrsLossOptions& options) {
+                        const CilrsLossOptions& options,
+                        const torch::Tensor& expert_target_speed) {
   const float w[3] = {0.5f, 0.45f, static_cast<float>(options.brake_weight)};
   const auto chosen = SelectBranch(out.controls, branch);  // [B, 3]
   const auto weights = torch::from_blob(const_cast<float*>(w), {1, 3}, torch::kFloat32)
@@ -158,7 +178,14 @@ torch::Tensor CilrsLoss(const CilrsOutput& out, const torch::Tensor& branch,
   }
   const auto control_loss = (error * weights).sum(1).mean();
   const auto speed_loss = (out.speed - target_speed).abs().mean();
-  return 0.95 * control_loss + 0.05 * speed_loss;
+  auto loss = 0.95 * control_loss + 0.05 * speed_loss;
+  if (out.target_speed.defined()) {
+    const auto u = expert_target_speed - SelectTargetSpeed(out.target_speed, branch);
+    const double tau = options.target_speed_quantile;
+    const auto error = tau == 0.5 ? u.abs() : 2.0 * torch::max(tau * u, (tau - 1.0) * u);
+    loss = loss + kTargetSpeedWeight * error.mean();
+  }
+  return loss;
 }
 
 void TestTimeControls(float* steer, float* throttle, float* brake) {

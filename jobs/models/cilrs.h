@@ -15,6 +15,12 @@ struct CilrsConfig {
   int in_channels = 6;  // K one-hot channels, or 3 for RGB
   int width = 200, height = 88;
   double dropout = 0.5;
+  // A target-speed head (one output per command branch, from the image features only, which
+  // it reads without training them) that the speed controller drives toward; off: CILRS as
+  // published. The rest of the net trains exactly as without it.
+  bool speed_control = false;
+  // With speed_control: a target speed below this (m/s) drives as a stop (0: none).
+  double stop_below_mps = 0;
 };
 
 // InvalidArgument naming the backbone if it is unknown.
@@ -28,6 +34,8 @@ inline constexpr double kSpeedNormMps = 12.0;
 struct CilrsOutput {
   torch::Tensor controls;  // [B, 4, 3] steer, throttle, brake of every branch
   torch::Tensor speed;     // [B, 1] predicted speed / kSpeedNormMps
+  torch::Tensor target_speed;  // [B, 4] target speed / kSpeedNormMps per branch; undefined
+                               // without speed_control
 };
 
 class CilrsNetImpl : public torch::nn::Module {
@@ -44,6 +52,7 @@ class CilrsNetImpl : public torch::nn::Module {
   torch::nn::Sequential backbone_{nullptr};
   torch::nn::Linear image_fc_{nullptr};
   torch::nn::Sequential speed_in_{nullptr}, join_{nullptr}, speed_head_{nullptr};
+  torch::nn::Sequential target_speed_head_{nullptr};
   torch::nn::ModuleList branches_{nullptr};
   double flops_ = 0;
 };
@@ -51,6 +60,8 @@ TORCH_MODULE(CilrsNet);
 
 // The branch of each sample selected: controls [B, 4, 3], branch [B] int64 → [B, 3].
 torch::Tensor SelectBranch(const torch::Tensor& controls, const torch::Tensor& branch);
+// The target speed of each sample's branch: target_speed [B, 4], branch [B] → [B, 1].
+torch::Tensor SelectTargetSpeed(const torch::Tensor& target_speed, const torch::Tensor& branch);
 
 // CILRS loss: 0.95 · mean_b Σ_k w_k |a_k − â_k| (w = 0.5, 0.45, brake_weight for steer,
 // throttle, brake, on the commanded branch) + 0.05 · mean_b |v − v̂| (speeds normalised).
@@ -68,10 +79,18 @@ struct CilrsLossOptions {
   double throttle_quantile = 0.5;
   double brake_quantile = 0.5;
   double quantile_min_speed_mps = 0.5;  // frames at this speed or more count as moving
+  double target_speed_quantile = 0.5;   // of the target-speed term, on every frame
 };
+// With a target-speed head, the loss adds kTargetSpeedWeight · mean_b |t − t̂| (the expert's
+// target speed t on the commanded branch, normalised like the speeds): the weight of the
+// throttle, whose role it takes over. With target_speed_quantile τ ≠ 0.5 the term is the
+// pinball loss 2·max(τ·u, (τ − 1)·u), u = t − t̂.
+inline constexpr double kTargetSpeedWeight = 0.45;
+// `expert_target_speed` [B, 1] (normalised) is needed when `out` has a target speed.
 torch::Tensor CilrsLoss(const CilrsOutput& out, const torch::Tensor& branch,
                         const torch::Tensor& target_controls, const torch::Tensor& target_speed,
-                        const CilrsLossOptions& options = {});
+                        const CilrsLossOptions& options = {},
+                        const torch::Tensor& expert_target_speed = {});
 
 // CILRS's test-time rule: brake < 0.05 → 0; brake = 0 when throttle > brake. Also clamps the
 // controls to their ranges.

@@ -7,6 +7,7 @@
 #include <jpeglib.h>
 
 #include <cstdio>
+#include <cstdlib>
 #include <nlohmann/json.hpp>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/videoio.hpp>
@@ -36,6 +37,32 @@ TEST(Cli, BenchWithoutANameListsTheBenchmarks) {
     EXPECT_LACKS(r.out + r.err, "not built yet");
   }
   EXPECT_HAS(Vabs(dir, {"bench", "foo"}).err, "unknown benchmark \"foo\"");
+}
+
+// OpenBLAS's kernels are pinned (shared/blas_kernels.h) unless the user chose them.
+TEST(Cli, TheBlasKernelsArePinnedUnlessTheUserChoseThem) {
+#if defined(__x86_64__)
+  if (!__builtin_cpu_supports("avx2") || !__builtin_cpu_supports("fma")) {
+    GTEST_SKIP() << "this CPU has no AVX2: OpenBLAS keeps its own choice";
+  }
+  TempDir dir;
+  const char* before = std::getenv("OPENBLAS_CORETYPE");
+  const std::string saved = before != nullptr ? before : "";
+  unsetenv("OPENBLAS_CORETYPE");
+  const Ran pinned = Vabs(dir, {"--version"});
+  setenv("OPENBLAS_CORETYPE", "Zen", 1);
+  const Ran chosen = Vabs(dir, {"--version"});
+  if (before != nullptr) {
+    setenv("OPENBLAS_CORETYPE", saved.c_str(), 1);
+  } else {
+    unsetenv("OPENBLAS_CORETYPE");
+  }
+  EXPECT_EQ(pinned.rc, 0);
+  EXPECT_HAS(pinned.out, "blas kernels: Haswell");
+  EXPECT_HAS(chosen.out, "blas kernels: Zen");
+#else
+  GTEST_SKIP() << "the pin is for x86-64";
+#endif
 }
 
 TEST(Cli, HelpShowsDefaults) {

@@ -301,6 +301,12 @@ TEST(StudyPlan, SpecsThatWouldFailInAJobStopAtTheSpec) {
            {"iterations: 1", "backbone: \"resnet50\" iterations: 1",
             {"s.textproto:7:10: field policy.backbone: \"resnet50\" is not a backbone",
              "resnet_small (the default), resnet18 or resnet34"}},
+           {"iterations: 1", "iterations: 1 target_speed_quantile: 0.3",
+            {"field policy.target_speed_quantile", "set speed_control: true or remove it"}},
+           {"iterations: 1", "iterations: 1 speed_control: true speed_control_stop_mps: 12",
+            {"field policy.speed_control_stop_mps", "must be in [0, 10] m/s"}},
+           {"iterations: 1", "iterations: 1 speed_control_stop_mps: 2",
+            {"field policy.speed_control_stop_mps", "set speed_control: true or remove it"}},
            {"weathers: [10]", "weathers: [10, 3]",
             {"s.textproto:4:42: field evaluate.weathers[1]: weather 3 is a training weather",
              "outside collect.weathers", "evaluate.train_weathers"}},
@@ -319,7 +325,9 @@ TEST(StudyPlan, SpecsThatWouldFailInAJobStopAtTheSpec) {
   // as such are accepted.
   std::string ok = base;
   ok.replace(ok.find("control_frames: 10"), 18, "control_frames: 10 image_width: 16 image_height: 16");
-  ok.replace(ok.find("iterations: 1"), 13, "backbone: \"resnet34\" iterations: 1");
+  ok.replace(ok.find("iterations: 1"), 13,
+             "backbone: \"resnet34\" iterations: 1 speed_control: true "
+             "target_speed_quantile: 0.4 speed_control_stop_mps: 2");
   ok.replace(ok.find("repetitions: 1"), 14, "repetitions: 1 train_weathers: [1, 3]");
   EXPECT_TRUE(ParseStudySpec(ok, "s.textproto").ok()) << ParseStudySpec(ok, "s.textproto").status().message();
 }

@@ -4,7 +4,9 @@
 #include <gtest/gtest.h>
 #include <sqlite3.h>
 
+#include <fstream>
 #include <string>
+#include <vector>
 
 #include "tests/e2e/process.h"
 
@@ -23,6 +25,29 @@ int64_t QueryInt(const std::string& db, const std::string& sql) {
   sqlite3_finalize(st);
   sqlite3_close(h);
   return v;
+}
+
+// One text value from a query on a study file.
+std::string QueryText(const std::string& db, const std::string& sql) {
+  sqlite3* h = nullptr;
+  EXPECT_EQ(sqlite3_open_v2(db.c_str(), &h, SQLITE_OPEN_READONLY, nullptr), SQLITE_OK);
+  sqlite3_stmt* st = nullptr;
+  EXPECT_EQ(sqlite3_prepare_v2(h, sql.c_str(), -1, &st, nullptr), SQLITE_OK) << sql;
+  std::string v;
+  if (st != nullptr && sqlite3_step(st) == SQLITE_ROW) {
+    v = reinterpret_cast<const char*>(sqlite3_column_text(st, 0));
+  }
+  sqlite3_finalize(st);
+  sqlite3_close(h);
+  return v;
+}
+
+// The lines of a text file.
+std::vector<std::string> Lines(const std::string& path) {
+  std::ifstream in(path);
+  std::vector<std::string> lines;
+  for (std::string line; std::getline(in, line);) lines.push_back(line);
+  return lines;
 }
 
 TEST(SmokeStudy, EveryRealKindRunsFillsTableIIIAndReusesItsKeys) {
@@ -50,6 +75,31 @@ TEST(SmokeStudy, EveryRealKindRunsFillsTableIIIAndReusesItsKeys) {
   EXPECT_EQ(QueryInt(db, "SELECT count(*) FROM episodes"), 2 * 2 * 2);  // variants × seeds × routes
   EXPECT_GT(QueryInt(db, "SELECT count(*) FROM training_curves"), 0);
   EXPECT_GT(QueryInt(db, "SELECT count(*) FROM perception_metrics"), 0);
+
+  // A trained policy driven with `vabs drive --trace`: a video, and a CSV row per step with
+  // the expert's decision beside the policy's.
+  const std::string policy = QueryText(
+      db, "SELECT key FROM jobs WHERE stage = 'train_policy' AND state = 'done' LIMIT 1");
+  ASSERT_FALSE(policy.empty());
+  Process drive({"drive", store + "/" + policy, "--density", "empty", "--route", "0",
+                 "--weather", "10", "--out", dir / "ep.avi", "--trace", dir / "ep.csv"},
+                dir / "drive.out");
+  ASSERT_EQ(drive.Wait(std::chrono::minutes(3)), 0) << drive.err();
+  const std::string summary = drive.out();
+  const auto at = summary.find("\"steps\":");
+  ASSERT_NE(at, std::string::npos) << summary;
+  const int steps = std::stoi(summary.substr(at + 8));
+  const auto trace = Lines(dir / "ep.csv");
+  ASSERT_EQ(static_cast<int>(trace.size()), steps + 1) << summary;  // the header and a row a step
+  EXPECT_EQ(trace[0].rfind("step,x_m,y_m,speed_mps,command,steer,throttle,brake,", 0), 0u);
+  EXPECT_NE(trace[0].find("expert_target_speed_mps,expert_reason,lead_gap_m"), std::string::npos);
+  int reasons = 0;  // each row names what the expert reacts to
+  for (size_t i = 1; i < trace.size(); ++i) {
+    for (const char* r : {",cruise,", ",turn,", ",light,", ",vehicle,", ",pedestrian,", ",goal,"}) {
+      reasons += trace[i].find(r) != std::string::npos;
+    }
+  }
+  EXPECT_EQ(reasons, steps);
 
   // The same study on the same store: every key is imported, nothing runs.
   Process second({"local", spec, "--workers", "2", "--db", dir / "again.db", "--store", store,

@@ -1,7 +1,8 @@
 # jobs_tests: datasets, annotation models, the policy and the closed-loop evaluation.
 find_package(Torch REQUIRED)
 add_executable(jobs_policy_tests policy_test.cc)
-target_link_libraries(jobs_policy_tests PRIVATE vabs_jobs vabs_sim ${TORCH_LIBRARIES} GTest::gtest_main)
+target_link_libraries(jobs_policy_tests PRIVATE vabs_jobs vabs_sim ${TORCH_LIBRARIES}
+                      vabs_pinned_gtest_main)
 # The policy pipeline's tests train for real (seconds to a minute each): label "slow"; the
 # net's reference tests are "unit".
 gtest_discover_tests(jobs_policy_tests DISCOVERY_TIMEOUT 60 TEST_FILTER "-PolicyPipeline.*"
@@ -25,11 +26,11 @@ gtest_discover_tests(jobs_data_tests DISCOVERY_TIMEOUT 30 PROPERTIES LABELS unit
 
 # Perception models: overfitting, determinism, model file, Hybrid painting, metrics (seconds).
 add_executable(jobs_perception_tests perception_test.cc)
-target_link_libraries(jobs_perception_tests PRIVATE vabs_jobs vabs_sim GTest::gtest_main)
+target_link_libraries(jobs_perception_tests PRIVATE vabs_jobs vabs_sim vabs_pinned_gtest_main)
 gtest_discover_tests(jobs_perception_tests DISCOVERY_TIMEOUT 60 PROPERTIES LABELS unit)
 
 # The job kinds' outputs on a tiny fixed pipeline, pinned by hash (seconds).
 add_executable(jobs_golden_tests golden_test.cc)
 target_link_libraries(jobs_golden_tests PRIVATE vabs_jobs vabs_sim nlohmann_json::nlohmann_json
-  GTest::gtest_main)
+  vabs_pinned_gtest_main)
 gtest_discover_tests(jobs_golden_tests DISCOVERY_TIMEOUT 30 PROPERTIES LABELS unit)

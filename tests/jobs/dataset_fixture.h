@@ -100,6 +100,7 @@ inline void ExpectSameSample(const Sample& got, const Sample& want) {
   EXPECT_EQ(got.step, want.step);
   EXPECT_EQ(got.reason, want.reason);
   EXPECT_EQ(got.lead_gap_m, want.lead_gap_m);
+  EXPECT_EQ(got.target_speed_mps, want.target_speed_mps);
 }
 
 }  // namespace vabs::jobs::testing

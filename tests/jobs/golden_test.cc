@@ -173,6 +173,12 @@ TEST_F(JobGolden, ThePinnedJobOutputsAreUnchanged) {
   rgb_policy.clear_input_keys();
   rgb_policy.add_input_keys("collect_control");
 
+  // A target-speed head for the speed controller, learnt as a quantile.
+  proto::JobSpec speed_policy = policy;
+  speed_policy.set_key("train_policy_speed_control");
+  speed_policy.mutable_train_policy()->mutable_policy()->set_speed_control(true);
+  speed_policy.mutable_train_policy()->mutable_policy()->set_target_speed_quantile(0.3);
+
   proto::JobSpec hybrid = perception;
   hybrid.set_key("train_perception_hybrid");
   hybrid.mutable_train_perception()->mutable_variant()->set_name("hybrid");
@@ -181,27 +187,29 @@ TEST_F(JobGolden, ThePinnedJobOutputsAreUnchanged) {
 
   const std::vector<Job> jobs = {
       {"collect", Collect("collect_control", false, 60),
-       "3fcf022be73e7bc6a2a1d0da408f50d1b85d78c79c343d5aaeb92f3f14147b52"},
+       "849bfa06763689d6af49207bf1da88c03188eb3096ef6b459454bebc75c4286b"},
       {"collect", Collect("collect_perception", true, 8),
-       "7f8dc6eeb0cb2ad0c2e05706acf866d18e43484e62034191db1e3124327ed24a"},
+       "e6ef087515807ac4073fcdbafe77e3bff6c676628952b02251d00392f8b987ce"},
       // The rendering in rain (6) and the test weathers (10, 14).
       {"collect", Collect("collect_weather6", true, 4, {6}),
-       "a3447d7fbcc327e9226ae0477a2a4fcd323c8eaa4dd9f88855a3d7fe6f4526ec"},
+       "807ec3358bf082582a5bdc024d1159115885e3988cf32453267b9b8500643638"},
       {"collect", Collect("collect_weather10", true, 4, {10}),
-       "b67e4ced28f565460007c8d1fb3c3aa4750e59012a072e0630b6771e9e884e24"},
+       "615fc1cc356df8f06ab95842e8130f1c5f12caae62a897fbf13945bb88d52d5c"},
       {"collect", Collect("collect_weather14", true, 4, {14}),
-       "25fbd1644dd51a093f20ca9fc5fb2d5ea7339cf7a7906a09a19ad08e1abc62c7"},
+       "8855145f7e238609eeb563345635856b2e99db0f4552f552413ca6d8048e8dce"},
       {"abstract", Abstract("abstract_priv6", Priv6(), {"collect_control"}),
-       "47d5851fa461484cba3a353ae8d2df5f8ec1fcdebebfc8594c5494f46011e079"},
+       "29ba4ff27e940218deeec82eced613b4c501d1a6cd3174fb320407d0e7cb0f5d"},
       {"train_perception", perception,
        "69a5fdee6e6ff9a90cf0ba07679441410dba7846afeb09048ffa7e27efb1b2da"},
       {"abstract", Abstract("abstract_standard6", Standard6(),
                             {"collect_control", "train_perception"}),
-       "6bb2b0f1e1b831a420e257ea1d3bf622f350f376f8ecc72d65fe2fb94c343047"},
+       "adb0f34e0fcb29396e21daee22d5e77173982ebc14daf7bb65a0e6b2a18bbdaa"},
       {"train_perception", hybrid,
        "fc5edb51743cb91bcb4362770b31ef8dda202387aac57319d63b36a0c6b02f81"},
       {"train_policy", policy,
        "c08d100c46007a2fbec200e22c6d3846e09f39841fb66c614e012124bfc18a5e"},
+      {"train_policy", speed_policy,
+       "2faca80d03f5fb50e67de162b4e8002800f4003f6c02a41844ca1465b8d811b3"},
       {"train_policy", rgb_policy,
        "a88bc039047f66cf945bd842ce4da52580c753d06714951456e8983b55c9f8b7"},
   };

@@ -75,6 +75,104 @@ TEST(Cilrs, LossEqualsTheHandComputedValue) {
   EXPECT_NEAR(CilrsLoss(out, branch, target, speed).item<double>(), expected, 1e-6);
 }
 
+TEST(Cilrs, SpeedControlAddsATargetSpeedPerBranchFromTheImageAlone) {
+  CilrsConfig c;
+  c.in_channels = 6;
+  c.width = 64;
+  c.height = 32;
+  torch::manual_seed(3);
+  CilrsNet plain(c);
+  c.speed_control = true;
+  torch::manual_seed(3);
+  CilrsNet with(c);
+  plain->eval();
+  with->eval();
+  const auto image = torch::rand({3, 6, 32, 64});
+  const auto out = with->forward(image, torch::zeros({3, 1}));
+  ASSERT_TRUE(out.target_speed.defined());
+  EXPECT_EQ(out.target_speed.sizes(), (std::vector<int64_t>{3, 4}));
+  EXPECT_FALSE(plain->forward(image, torch::zeros({3, 1})).target_speed.defined());
+  // The current speed does not reach the target speed: standing must not predict standing.
+  const auto faster = with->forward(image, torch::full({3, 1}, 0.9f));
+  EXPECT_TRUE(torch::equal(out.target_speed, faster.target_speed));
+  EXPECT_FALSE(torch::equal(out.speed, faster.speed) && torch::equal(out.controls, faster.controls));
+  // The head comes last: every other weight initialises as in the net without it.
+  const auto a = plain->named_parameters(), b = with->named_parameters();
+  EXPECT_EQ(b.size(), a.size() + 6);  // three linear layers, weight and bias
+  for (const auto& p : a) {
+    ASSERT_TRUE(b.contains(p.key())) << p.key();
+    EXPECT_TRUE(torch::equal(p.value(), b[p.key()])) << p.key();
+  }
+  const auto selected = SelectTargetSpeed(out.target_speed, torch::tensor(std::vector<int64_t>{0, 2, 3}));
+  EXPECT_EQ(selected.sizes(), (std::vector<int64_t>{3, 1}));
+  EXPECT_EQ(selected[1][0].item<float>(), out.target_speed[1][2].item<float>());
+}
+
+TEST(Cilrs, TheTargetSpeedHeadLeavesTheRestOfTheNetToTrainAsWithoutIt) {
+  // Two nets of one seed, one with the head, through the same Adam steps in training mode
+  // (dropout on): every weight they share stays bit for bit the same.
+  CilrsConfig c;
+  c.in_channels = 6;
+  c.width = 32;
+  c.height = 16;
+  auto train = [&](bool speed_control) {
+    c.speed_control = speed_control;
+    torch::manual_seed(11);
+    CilrsNet net(c);
+    net->train();
+    torch::optim::Adam adam(net->parameters(), torch::optim::AdamOptions(1e-3));
+    torch::manual_seed(12);
+    const auto image = torch::rand({8, 6, 16, 32});
+    const auto speed = torch::rand({8, 1});
+    const auto controls = torch::rand({8, 3});
+    const auto expert_target = torch::rand({8, 1});
+    const auto branch = torch::tensor(std::vector<int64_t>{0, 1, 2, 3, 0, 1, 2, 3});
+    for (int step = 0; step < 3; ++step) {
+      torch::manual_seed(100 + step);
+      adam.zero_grad();
+      for (int micro = 0; micro < 2; ++micro) {  // as train_policy: two forwards a step
+        const auto rows = torch::arange(micro * 4, micro * 4 + 4);
+        const auto out = net->forward(image.index({rows}), speed.index({rows}));
+        CilrsLoss(out, branch.index({rows}), controls.index({rows}), speed.index({rows}), {},
+                  expert_target.index({rows}))
+            .backward();
+      }
+      adam.step();
+    }
+    return net;
+  };
+  CilrsNet plain = train(false), with = train(true);
+  auto b = with->named_parameters();
+  int compared = 0;
+  for (const auto& p : plain->named_parameters()) {
+    EXPECT_TRUE(torch::equal(p.value(), b[p.key()])) << p.key();
+    ++compared;
+  }
+  EXPECT_GT(compared, 20);
+  // …and the head itself learnt.
+  torch::manual_seed(11);
+  CilrsNet fresh(c);
+  EXPECT_FALSE(torch::equal(fresh->named_parameters()["target_speed_head.0.weight"],
+                            b["target_speed_head.0.weight"]));
+}
+
+TEST(Cilrs, TheTargetSpeedTermIsAddedOnTheCommandedBranch) {
+  CilrsOutput out;
+  out.controls = torch::zeros({2, 4, 3});
+  out.speed = torch::zeros({2, 1});
+  out.target_speed = torch::zeros({2, 4});
+  out.target_speed[0][1] = 0.5;
+  out.target_speed[1][3] = 0.2;
+  out.target_speed[0][0] = 9;  // another branch: does not count
+  const auto branch = torch::tensor({int64_t{1}, int64_t{3}});
+  const auto controls = torch::zeros({2, 3});
+  const auto speed = torch::zeros({2, 1});
+  const auto expert = torch::tensor({{0.75f}, {0.0f}});
+  // |0.5 − 0.75| and |0.2 − 0|: mean 0.225, weighted kTargetSpeedWeight; the rest is 0.
+  EXPECT_NEAR(CilrsLoss(out, branch, controls, speed, {}, expert).item<double>(),
+              kTargetSpeedWeight * 0.225, 1e-6);
+}
+
 TEST(Cilrs, TestTimeBrakeRule) {
   float s = 0.2f, t = 0.6f, b = 0.3f;
   TestTimeControls(&s, &t, &b);
@@ -323,6 +421,113 @@ TEST_F(PolicyPipeline, ModelFileRoundTripsAndDamageIsRejectedWithItsPath) {
     EXPECT_EQ(r.status().code(), StatusCode::kCorruption);
     EXPECT_NE(r.status().message().find(bad), std::string::npos) << r.status().message();
   }
+}
+
+TEST_F(PolicyPipeline, ASpeedControlPolicyDrivesThroughTheExpertsSpeedController) {
+  proto::JobSpec spec = TrainSpec("speed_control", 9, 40);
+  spec.mutable_train_policy()->mutable_policy()->set_speed_control(true);
+  auto trained = Run(spec);
+  ASSERT_TRUE(trained.ok()) << trained.status().ToString();
+  std::map<std::string, double> metrics;
+  for (const auto& m : trained->metrics()) metrics[m.name()] = m.value();
+  ASSERT_TRUE(metrics.contains("val_target_speed_mae_mps"));
+  EXPECT_TRUE(std::isfinite(metrics["val_target_speed_mae_mps"]));
+  EXPECT_GE(metrics["val_target_speed_mae_mps"], 0.0);
+  EXPECT_TRUE(metrics.contains("val_lead_target_speed_mae_mps"));
+  // Other weights than the CILRS policy of the same seed, and a model file that says so.
+  EXPECT_NE(Weights("speed_control"), "");
+  auto agent = LoadAgent(*root_ + "/speed_control/policy.ckpt", *root_);
+  ASSERT_TRUE(agent.ok()) << agent.status().ToString();
+  ASSERT_TRUE(agent->policy->DrivesBySpeedControl());
+
+  std::vector<EvalEpisode> episodes;
+  for (int route : {0, 1})
+    episodes.push_back({route, 10, EvalEpisodeSeed(5, route, 10, sim::Density::kRegular)});
+  EvalOptions options;
+  options.max_steps = 600;
+  options.town = "Town02";
+  options.density = sim::Density::kRegular;
+  // Every step's throttle and brake are what a speed controller of that episode makes of the
+  // policy's target speed.
+  std::map<int, sim::SpeedController> replay;
+  int steps = 0, mismatches = 0;
+  options.on_step = [&](const StepView& v) {
+    ++steps;
+    ASSERT_GE(v.controls.target_speed_mps, 0.0f);
+    sim::Controls want;
+    replay[v.episode].Control(v.controls.target_speed_mps,
+                              static_cast<float>(v.world->ego().speed_mps), 0, &want);
+    mismatches += static_cast<float>(want.throttle) != v.controls.throttle ||
+                  static_cast<float>(want.brake) != v.controls.brake;
+  };
+  auto batched = RunClosedLoop(*agent->policy, nullptr, episodes, options);
+  ASSERT_TRUE(batched.ok()) << batched.status().ToString();
+  EXPECT_GT(steps, 100);
+  EXPECT_EQ(mismatches, 0);
+  // Each episode has its own controller: batched equals one at a time.
+  options.on_step = nullptr;
+  options.max_batch = 1;
+  auto single = RunClosedLoop(*agent->policy, nullptr, episodes, options);
+  ASSERT_TRUE(single.ok()) << single.status().ToString();
+  for (size_t i = 0; i < episodes.size(); ++i) {
+    EXPECT_EQ((*batched)[i].state_hash(), (*single)[i].state_hash()) << "episode " << i;
+  }
+}
+
+TEST_F(PolicyPipeline, ATargetBelowTheStopThresholdIsAStop) {
+  // A threshold above every target the head predicts: the car never drives off.
+  proto::JobSpec spec = TrainSpec("speed_control_stop", 9, 10);
+  spec.mutable_train_policy()->mutable_policy()->set_speed_control(true);
+  spec.mutable_train_policy()->mutable_policy()->set_speed_control_stop_mps(10);
+  ASSERT_TRUE(Run(spec).ok());
+  auto agent = LoadAgent(*root_ + "/speed_control_stop/policy.ckpt", *root_);
+  ASSERT_TRUE(agent.ok()) << agent.status().ToString();
+  EvalOptions options;
+  options.max_steps = 100;
+  options.town = "Town02";
+  int moving = 0;
+  options.on_step = [&](const StepView& v) {
+    EXPECT_EQ(v.controls.target_speed_mps, 0.0f);
+    EXPECT_EQ(v.controls.throttle, 0.0f);
+    moving += v.world->ego().speed_mps > 0.01;
+  };
+  auto rows = RunClosedLoop(*agent->policy, nullptr,
+                            {{0, 10, EvalEpisodeSeed(5, 0, 10, sim::Density::kEmpty)}}, options);
+  ASSERT_TRUE(rows.ok()) << rows.status().ToString();
+  EXPECT_EQ(moving, 0);
+  EXPECT_LT((*rows)[0].distance_m(), 0.01);
+}
+
+TEST_F(PolicyPipeline, SpeedControlOnADatasetWithoutTargetSpeedsFailsNamingIt) {
+  // The abstraction's samples with the target speed of an older collect (unknown).
+  const std::string dir = *root_ + "/old_abstract/abstraction";
+  fs::create_directories(dir);
+  fs::copy_file(*root_ + "/abstract/abstraction/abstraction.json", dir + "/abstraction.json");
+  auto reader = DatasetReader::Open(*root_ + "/abstract/abstraction");
+  ASSERT_TRUE(reader.ok()) << reader.status().ToString();
+  DatasetWriter writer(dir, reader->format());
+  for (int i = 0; i < reader->num_shards(); ++i) {
+    auto shard = reader->ReadShard(i);
+    ASSERT_TRUE(shard.ok()) << shard.status().ToString();
+    for (Sample& s : *shard) {
+      s.target_speed_mps = -1;
+      ASSERT_TRUE(writer.Add(std::move(s)).ok());
+    }
+  }
+  ASSERT_TRUE(writer.Finish().ok());
+  proto::JobSpec spec = TrainSpec("speed_control_old", 9, 5);
+  spec.mutable_train_policy()->mutable_policy()->set_speed_control(true);
+  spec.clear_input_keys();
+  spec.add_input_keys("old_abstract");
+  JobContext context;
+  context.store_root = *root_;
+  context.output_dir = *root_ + "/speed_control_old";
+  fs::create_directories(context.output_dir);
+  auto r = RunJob(spec, context);
+  ASSERT_TRUE(r.ok()) << r.status().ToString();
+  ASSERT_FALSE(r->ok());
+  EXPECT_NE(r->error().find("speed_control"), std::string::npos) << r->error();
+  EXPECT_NE(r->error().find("old_abstract"), std::string::npos) << r->error();
 }
 
 TEST_F(PolicyPipeline, BatchedEvaluationEqualsOneAtATime) {

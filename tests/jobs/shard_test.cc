@@ -41,6 +41,7 @@ TEST(Shard, EncodeDecodeRoundTripsEveryField) {
   samples[3].camera = CameraSlot::kRight;
   samples[1].reason = 3;
   samples[1].lead_gap_m = 12.25f;
+  samples[1].target_speed_mps = 4.5f;
   const std::string bytes = EncodeShard(f, samples);
   DatasetFormat got_format;
   auto got = DecodeShard(bytes, "mem.vds", &got_format);
@@ -112,7 +113,7 @@ TEST(Shard, WrongVersionIsCorruptionSayingBothVersions) {
 
 TEST(Shard, VersionOneShardsAreStillRead) {
   // fuzz/corpus/fuzz_shard/sealed_valid is the fuzz target's mode byte and a version 1 shard:
-  // no reason, no lead gap.
+  // no reason, no lead gap, no target speed.
   const std::string path = std::string(VABS_SOURCE_DIR) + "/fuzz/corpus/fuzz_shard/sealed_valid";
   const std::string bytes = ReadFile(path).substr(1);
   ASSERT_GE(bytes.size(), 12u) << path;
@@ -125,6 +126,7 @@ TEST(Shard, VersionOneShardsAreStillRead) {
   for (const Sample& s : *got) {
     EXPECT_EQ(s.reason, Sample::kReasonUnknown);
     EXPECT_LT(s.lead_gap_m, 0.0f);
+    EXPECT_LT(s.target_speed_mps, 0.0f);
   }
 }
 

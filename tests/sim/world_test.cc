@@ -364,6 +364,35 @@ TEST(ExpertTest, SaysWhatItReactsToAndHowFarTheLeadVehicleIs) {
   EXPECT_EQ(checked, 3);
 }
 
+TEST(ExpertTest, SpeedControllerBrakesForAStopAndAboveTheTargetAndDrivesBelowIt) {
+  Controls c;
+  SpeedController stop;
+  stop.Control(/*target_mps=*/0.0, /*v_mps=*/8.0, 0, &c);
+  EXPECT_EQ(c.throttle, 0.0);
+  EXPECT_EQ(c.brake, 1.0);  // a stop at speed: full brake
+  stop.Control(0.0, 0.1, 0, &c);
+  EXPECT_EQ(c.brake, 0.5);  // standing: held
+  SpeedController over;
+  over.Control(5.0, 8.0, 0, &c);
+  EXPECT_EQ(c.throttle, 0.0);
+  EXPECT_NEAR(c.brake, 0.9, 1e-12);  // 3 m/s too fast: 0.3 per m/s
+  over.Control(5.0, 5.5, 0, &c);
+  EXPECT_EQ(c.brake, 0.0);  // within 1 m/s of the target: no brake, no throttle yet
+  SpeedController drive;
+  drive.Control(10.0, 0.0, 0, &c);
+  EXPECT_EQ(c.brake, 0.0);
+  EXPECT_GT(c.throttle, 0.7);  // from standing toward 10 m/s: nearly full throttle
+  drive.Control(10.0, 0.0, /*brake_need_mps2=*/4.5, &c);
+  EXPECT_EQ(c.throttle, 0.0);
+  EXPECT_NEAR(c.brake, 0.5, 1e-12);  // a stop that needs 4.5 m/s² of the full 9
+  // The integral: the same error twice gives more throttle the second time.
+  SpeedController integrate;
+  Controls first, second;
+  integrate.Control(6.0, 5.0, 0, &first);
+  integrate.Control(6.0, 5.0, 0, &second);
+  EXPECT_GT(second.throttle, first.throttle);
+}
+
 TEST(ExpertTest, NoiseInjectionShares) {
   int steer = 0, throttle = 0;
   for (uint64_t s = 0; s < 2000; ++s) {
