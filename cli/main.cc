@@ -67,7 +67,8 @@ int main(int argc, char** argv) {
   if (version) {
     std::printf("vabs %s (%s)\n", vabs::ProductVersion(), vabs::CodeVersion());
     // Training results depend on it (shared/blas_kernels.h).
-    std::printf("blas kernels: %s\n", *vabs::BlasCoreName() ? vabs::BlasCoreName() : "unknown");
+    const char* blas = vabs::BlasCoreName();
+    std::printf("blas kernels: %s\n", *blas != '\0' ? blas : "unknown");
     return 0;
   }
   const vabs::SubcommandChoice choice = vabs::ChooseSubcommand(kSubcommands, argc, argv);

@@ -82,17 +82,12 @@ class TorchPolicy : public Policy {
     // [B, C, H, W] with channels-last strides; built on the CPU, run on the policy's device.
     const auto nchw = images.permute({0, 3, 1, 2}).to(device_);
     const auto result = net_->forward(nchw, speed.to(device_));
-    const auto chosen = SelectBranch(result.controls,
-                                     torch::tensor(branch, torch::kInt64).to(device_))
-                            .to(torch::kCPU)
-                            .contiguous();
+    const auto branches = torch::tensor(branch, torch::kInt64).to(device_);
+    const auto chosen = SelectBranch(result.controls, branches).to(torch::kCPU).contiguous();
     const float* p = chosen.data_ptr<float>();
     torch::Tensor target;
     if (result.target_speed.defined()) {
-      target = SelectTargetSpeed(result.target_speed,
-                                 torch::tensor(branch, torch::kInt64).to(device_))
-                   .to(torch::kCPU)
-                   .contiguous();
+      target = SelectTargetSpeed(result.target_speed, branches).to(torch::kCPU).contiguous();
     }
     out->resize(b);
     for (int i = 0; i < b; ++i) {
@@ -108,7 +103,7 @@ class TorchPolicy : public Policy {
       if (target.defined()) {
         const float t = round(target.data_ptr<float>()[i] * static_cast<float>(kSpeedNormMps));
         if (!std::isfinite(t)) return Status::FailedPrecondition("the policy output a NaN speed");
-        o.target_speed_mps = t < net_->config().stop_below_mps ? 0.0f : std::max(0.0f, t);
+        o.target_speed_mps = static_cast<float>(TestTimeTargetSpeed(t, net_->config()));
       }
     }
     return Status::Ok();

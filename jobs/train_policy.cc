@@ -242,9 +242,9 @@ BrakeCheck CheckBraking(CilrsNet& net, const SamplePool& val, const PolicyAbstra
       double target_error = 0;
       if (c.has_target_speed) {
         const double predicted = target.data_ptr<float>()[k];
-        const double t = predicted < net->config().stop_below_mps ? 0.0 : std::max(0.0, predicted);
         sim::Controls longitudinal;
-        sim::SpeedController().Control(t, s.speed_mps, 0, &longitudinal);
+        sim::SpeedController().Control(TestTimeTargetSpeed(predicted, net->config()),
+                                       s.speed_mps, 0, &longitudinal);
         throttle = static_cast<float>(longitudinal.throttle);
         brake = static_cast<float>(longitudinal.brake);
         target_error = std::abs(std::max(0.0, predicted) - s.target_speed_mps);

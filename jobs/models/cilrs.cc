@@ -196,4 +196,8 @@ void TestTimeControls(float* steer, float* throttle, float* brake) {
   if (*throttle > *brake) *brake = 0.0f;
 }
 
+double TestTimeTargetSpeed(double predicted_mps, const CilrsConfig& config) {
+  return predicted_mps < config.stop_below_mps ? 0.0 : std::max(0.0, predicted_mps);
+}
+
 }  // namespace vabs::jobs

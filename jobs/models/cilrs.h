@@ -96,4 +96,8 @@ torch::Tensor CilrsLoss(const CilrsOutput& out, const torch::Tensor& branch,
 // controls to their ranges.
 void TestTimeControls(float* steer, float* throttle, float* brake);
 
+// The target speed (m/s) a speed-control policy drives toward for a predicted one: 0 below
+// the net's stop threshold (CilrsConfig::stop_below_mps), never negative.
+double TestTimeTargetSpeed(double predicted_mps, const CilrsConfig& config);
+
 }  // namespace vabs::jobs
