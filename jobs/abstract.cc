@@ -21,6 +21,8 @@
 namespace vabs::jobs {
 namespace {
 
+namespace fs = std::filesystem;
+
 constexpr size_t kChunk = 64;  // frames a forward pass of the perception model
 
 // The perception model's labels of `samples` (their RGB augmented first when `photometric`:
@@ -73,6 +75,65 @@ void AddFidelityMetrics(const std::map<std::string, ConfusionMatrix>& fidelity,
   }
 }
 
+// Writes the abstraction of one dataset: every sample's labels reduced to the class set, or
+// replaced by the perception model's when there is one, with the RGB and boxes dropped.
+struct AbstractionPass {
+  const proto::JobSpec& spec;
+  const JobContext& context;
+  proto::ClassSet classes;
+  PerceptionModel* model;  // null: privileged
+
+  // The samples written. `first` numbers the samples for the photometric draws; `fidelity`
+  // (may be null) tallies the model's labels against the ground truth, pooled and per camera.
+  Result<int64_t> Run(const DatasetReader& reader, const std::string& out_dir, int64_t first,
+                      std::map<std::string, ConfusionMatrix>* fidelity) const {
+    DatasetFormat format = reader.format();
+    format.has_rgb = false;
+    format.has_labels = true;
+    format.labels_kind = "reduced:" + std::to_string(ClassCount(classes));
+    DatasetWriter writer(out_dir, format);
+    const auto table = ClassReduction(classes);
+    const int k = ClassCount(classes);
+    auto tally = [&](const std::string& prefix) -> ConfusionMatrix& {
+      return fidelity->try_emplace(prefix, k).first->second;
+    };
+    int64_t done = 0;
+    std::vector<float> scratch;
+    for (int shard = 0; shard < reader.num_shards(); ++shard) {
+      if (context.IsCancelled()) return Status::Cancelled("abstract cancelled");
+      auto samples_or = reader.ReadShard(shard);
+      // Any damage to an input shard is for good: Corruption, which the job does not retry.
+      if (!samples_or.ok()) return Status::Corruption(samples_or.status().ToString());
+      auto& samples = *samples_or;
+      std::vector<std::vector<uint8_t>> predicted;
+      if (model) {
+        VABS_RETURN_IF_ERROR(PredictLabels(*model, spec.abstract().photometric(), spec.seed(),
+                                           reader.format(), first + done, samples, &scratch,
+                                           &predicted));
+      }
+      for (size_t i = 0; i < samples.size(); ++i) {
+        Sample s = std::move(samples[i]);
+        s.rgb.clear();
+        s.boxes.clear();
+        ReduceLabels(table, &s.labels);
+        if (model) {
+          if (fidelity) {
+            tally("control").Add(s.labels.data(), predicted[i].data(), s.labels.size());
+            tally(CameraPrefix(s.camera))
+                .Add(s.labels.data(), predicted[i].data(), s.labels.size());
+          }
+          s.labels = std::move(predicted[i]);
+        }
+        VABS_RETURN_IF_ERROR(writer.Add(std::move(s)));
+        ++done;
+      }
+      context.Report({first + done, first + reader.num_samples(), 0.0, 0.0});
+    }
+    VABS_RETURN_IF_ERROR(writer.Finish());
+    return done;
+  }
+};
+
 }  // namespace
 
 Result<proto::JobResult> RunAbstract(const proto::JobSpec& spec, const JobContext& context) {
@@ -114,52 +175,37 @@ Result<proto::JobResult> RunAbstract(const proto::JobSpec& spec, const JobContex
   }
   info["classes"] = static_cast<int>(classes);
 
-  DatasetFormat format = reader.format();
-  format.has_rgb = false;
-  format.has_labels = true;
-  format.labels_kind = "reduced:" + std::to_string(ClassCount(classes));
+  // The control set, then the waits beside it (collect's control_waits/, for the target-speed
+  // head of a speed-control policy) when the collection has them.
   const std::string out_dir = context.output_dir + "/abstraction";
-  DatasetWriter writer(out_dir, format);
-  const auto table = ClassReduction(classes);
-  int64_t done = 0;
-  std::vector<float> scratch;
-  // Per-class IoU of the abstraction against the reduced ground truth on the control set itself,
-  // pooled and per camera: what the policy will actually train on (not a held-out metric).
-  const int k = ClassCount(classes);
   std::map<std::string, ConfusionMatrix> fidelity;
-  auto tally = [&](const std::string& prefix) -> ConfusionMatrix& {
-    return fidelity.try_emplace(prefix, k).first->second;
+  AbstractionPass pass{spec, context, classes, model.get()};
+  // A damaged input shard fails the job for good; anything else (cancelled, I/O) is retried.
+  auto failed = [&](const Status& s) -> Result<proto::JobResult> {
+    if (s.code() == StatusCode::kCorruption) return Deterministic(result, s.message());
+    return s;
   };
-  for (int shard = 0; shard < reader.num_shards(); ++shard) {
-    if (context.IsCancelled()) return Status::Cancelled("abstract cancelled");
-    auto samples_or = reader.ReadShard(shard);
-    if (!samples_or.ok()) return Deterministic(result, samples_or.status().ToString());
-    auto& samples = *samples_or;
-    std::vector<std::vector<uint8_t>> predicted;
-    if (model) {
-      VABS_RETURN_IF_ERROR(PredictLabels(*model, spec.abstract().photometric(), spec.seed(),
-                                         reader.format(), done, samples, &scratch, &predicted));
-    }
-    for (size_t i = 0; i < samples.size(); ++i) {
-      Sample s = std::move(samples[i]);
-      s.rgb.clear();
-      s.boxes.clear();
-      ReduceLabels(table, &s.labels);
-      if (model) {
-        tally("control").Add(s.labels.data(), predicted[i].data(), s.labels.size());
-        tally(CameraPrefix(s.camera)).Add(s.labels.data(), predicted[i].data(), s.labels.size());
-        s.labels = std::move(predicted[i]);
-      }
-      VABS_RETURN_IF_ERROR(writer.Add(std::move(s)));
-      ++done;
-    }
-    context.Report({done, reader.num_samples(), 0.0, 0.0});
+  const auto done = pass.Run(reader, out_dir, 0, &fidelity);
+  if (!done.ok()) return failed(done.status());
+  int64_t waits = -1;
+  if (fs::exists(control_dir + "/control_waits/index.json")) {
+    auto waits_reader = DatasetReader::Open(control_dir + "/control_waits");
+    if (!waits_reader.ok()) return Deterministic(result, waits_reader.status().ToString());
+    // Photometric draws after the control set's (their places continue its numbering).
+    const auto n = pass.Run(*waits_reader, context.output_dir + "/abstraction_waits",
+                            reader.num_samples(), nullptr);
+    if (!n.ok()) return failed(n.status());
+    waits = *n;
   }
-  VABS_RETURN_IF_ERROR(writer.Finish());
   VABS_RETURN_IF_ERROR(WriteAbstractionJson(out_dir, info));
   auto* m = result.add_metrics();
   m->set_name("samples");
-  m->set_value(static_cast<double>(done));
+  m->set_value(static_cast<double>(*done));
+  if (waits >= 0) {
+    m = result.add_metrics();
+    m->set_name("wait_samples");
+    m->set_value(static_cast<double>(waits));
+  }
   AddFidelityMetrics(fidelity, classes, &result);
   result.set_ok(true);
   return result;

@@ -4,7 +4,9 @@
 // the labels, three cameras with the side-camera steering correction, long waits thinned out
 // and every failed episode dropped. Perception set: front-camera images with labels and
 // boxes from the three cameras, sparse in time so that n images cover many scenes.
+#include <algorithm>
 #include <cmath>
+#include <cstdint>
 #include <filesystem>
 #include <optional>
 
@@ -40,6 +42,12 @@ struct CollectPlan {
   // standing, against 17.7 %) on 4 of 32 (docs/experiments.md).
   int standing_after_steps = 2;
   int standing_record_every = 30;  // in records: one of every thirty
+  // The waits the control set leaves out, one of every `waits_record_every` records, go to a
+  // dataset of their own (control_waits/) that only the target-speed head of a speed-control
+  // policy trains on: it learns where the expert's target is 0 (behind a standing car, at a
+  // red light) and where it is not (the light turned green, the car ahead drove off) without
+  // teaching CILRS to stay put. 0: none.
+  int waits_record_every = 0;
   // Longitudinal noise at the start (control set): the ego is held on the brake for 0.5–2 s
   // while the clean expert wants to drive off, and every step of the hold is recorded — the
   // "standing, road clear: go" frames that NoCrash's standing starts need. Without it 0.2 % of
@@ -60,6 +68,7 @@ CollectPlan PlanFor(bool perception) {
   } else {
     p.hold_min_steps = 5;
     p.hold_max_steps = 20;
+    p.waits_record_every = 5;  // with the control set's 1 in 30: 6 of every 30 wait records
   }
   return p;
 }
@@ -187,10 +196,12 @@ Sample LabelledSample(const sim::Frame& frame, const sim::World& world, const si
 }
 
 // Drives episode `e` to its end (the goal, a failure or plan.max_steps) and appends the
-// samples it records to `samples`; `steps` counts the steps driven.
+// samples it records to `samples`, the waits the control set leaves out to `waits` (when the
+// plan keeps them); `steps` counts the steps driven. The waits change nothing else: the
+// control set is the same with and without them.
 Status DriveEpisode(const proto::CollectParams& p, const CollectPlan& plan, uint32_t episode,
                     CollectEpisode& e, CollectScene& cs, std::vector<Sample>* samples,
-                    int64_t* steps) {
+                    std::vector<Sample>* waits, int64_t* steps) {
   sim::World& world = *e.world;
   sim::Expert expert;
   sim::NoiseInjector noise(DeriveSeed(e.seed, 1));
@@ -202,10 +213,14 @@ Status DriveEpisode(const proto::CollectParams& p, const CollectPlan& plan, uint
     const bool holding = step < e.hold_steps;
     standing_steps = world.ego().speed_mps < kStandingMps && !holding ? standing_steps + 1 : 0;
     bool record = step >= plan.skip_first_steps && (holding || step % plan.record_every == 0);
+    bool wait_only = false;  // a wait the control set leaves out, for `waits`
     if (record && standing_steps > plan.standing_after_steps) {
-      record = standing_records++ % plan.standing_record_every == 0;
+      const int64_t r = standing_records++;
+      record = r % plan.standing_record_every == 0;
+      wait_only = !record && plan.waits_record_every > 0 && r % plan.waits_record_every == 0;
     }
-    if (record) {
+    if (record || wait_only) {
+      std::vector<Sample>* out = record ? samples : waits;
       sim::BuildDynamicScene(world, cs.scene, &cs.dynamic);
       const size_t only = plan.one_camera_per_record ? camera_rng.Below(cs.cameras.size()) : 0;
       for (size_t c = 0; c < cs.cameras.size(); ++c) {
@@ -216,8 +231,8 @@ Status DriveEpisode(const proto::CollectParams& p, const CollectPlan& plan, uint
         options.step = step;
         VABS_RETURN_IF_ERROR(cs.renderer.Render(cs.scene, cs.dynamic, EgoPose2D(world),
                                                 cs.cameras[c].spec, options, &cs.frame));
-        samples->push_back(LabelledSample(cs.frame, world, expert, clean, cs.cameras[c],
-                                          e.weather, episode, step));
+        out->push_back(LabelledSample(cs.frame, world, expert, clean, cs.cameras[c], e.weather,
+                                      episode, step));
       }
     }
     if (holding) {
@@ -249,9 +264,13 @@ Result<proto::JobResult> RunCollect(const proto::JobSpec& spec, const JobContext
   format.height = p.image_height();
   const std::string name = p.perception() ? "perception" : "control";
   DatasetWriter writer(context.output_dir + "/" + name, format);
+  std::optional<DatasetWriter> waits_writer;
+  if (plan.waits_record_every > 0) {
+    waits_writer.emplace(context.output_dir + "/control_waits", format);
+  }
 
-  int64_t kept = 0, episodes = 0, dropped_episodes = 0, steps_total = 0;
-  std::vector<Sample> episode_samples;
+  int64_t kept = 0, waits_kept = 0, episodes = 0, dropped_episodes = 0, steps_total = 0;
+  std::vector<Sample> episode_samples, episode_waits;
   for (uint32_t episode = 0; kept < p.frames(); ++episode) {
     if (context.IsCancelled()) return Status::Cancelled("collect cancelled");
     if (episode > kMaxEpisodes) {
@@ -261,22 +280,35 @@ Result<proto::JobResult> RunCollect(const proto::JobSpec& spec, const JobContext
     if (!e.ok()) return Deterministic(result, e.status().message());
     if (!e->world) continue;  // no room for this traffic draw: try another episode
     episode_samples.clear();
-    VABS_RETURN_IF_ERROR(
-        DriveEpisode(p, plan, episode, *e, cs, &episode_samples, &steps_total));
+    episode_waits.clear();
+    VABS_RETURN_IF_ERROR(DriveEpisode(p, plan, episode, *e, cs, &episode_samples,
+                                      &episode_waits, &steps_total));
     ++episodes;
     const sim::Outcome outcome = e->world->outcome();
     if (outcome != sim::Outcome::kRunning && outcome != sim::Outcome::kSuccess) {
       ++dropped_episodes;  // a failed episode teaches nothing: drop all of it
       continue;
     }
-    for (auto& s : episode_samples) {
-      if (kept >= p.frames()) break;
-      VABS_RETURN_IF_ERROR(writer.Add(std::move(s)));
+    // The last episode may be cut short at `frames`: its waits end where its samples do.
+    const size_t n = static_cast<size_t>(
+        std::min<int64_t>(static_cast<int64_t>(episode_samples.size()), p.frames() - kept));
+    const uint32_t last_step =
+        n == episode_samples.size() ? UINT32_MAX : n > 0 ? episode_samples[n - 1].step : 0;
+    for (size_t i = 0; i < n; ++i) {
+      VABS_RETURN_IF_ERROR(writer.Add(std::move(episode_samples[i])));
       ++kept;
+    }
+    if (waits_writer) {
+      for (auto& s : episode_waits) {
+        if (s.step > last_step) break;
+        VABS_RETURN_IF_ERROR(waits_writer->Add(std::move(s)));
+        ++waits_kept;
+      }
     }
     context.Report({kept, p.frames(), 0.0, 0.0});
   }
   VABS_RETURN_IF_ERROR(writer.Finish());
+  if (waits_writer) VABS_RETURN_IF_ERROR(waits_writer->Finish());
 
   auto metric = [&](const char* n, double v) {
     auto* m = result.add_metrics();
@@ -284,6 +316,7 @@ Result<proto::JobResult> RunCollect(const proto::JobSpec& spec, const JobContext
     m->set_value(v);
   };
   metric("samples", static_cast<double>(kept));
+  if (waits_writer) metric("wait_samples", static_cast<double>(waits_kept));
   metric("episodes", static_cast<double>(episodes));
   metric("dropped_episodes", static_cast<double>(dropped_episodes));
   metric("steps", static_cast<double>(steps_total));

@@ -40,6 +40,17 @@ constexpr char kResumeKind[] = "cilrs-resume";
 constexpr int kDefaultBatch = 120;
 constexpr double kDefaultLearningRate = 2e-4;
 constexpr int64_t kPoolBytes = int64_t{3} << 30;  // resident training samples at most
+constexpr int64_t kWaitsPoolBytes = int64_t{1} << 29;  // resident waits at most
+// A speed-control policy's target-speed head also trains on this many waits an iteration
+// (drawn from DeriveSeed(seed ^ kWaitsSeedSalt, iteration)), each weighing as much as a
+// minibatch sample.
+constexpr int kWaitBatch = 30;
+constexpr uint64_t kWaitsSeedSalt = 0xa175;
+// After the training, the target-speed head is fitted again on the final image features.
+constexpr int kHeadFitEpochs = 8;
+constexpr int kHeadFitBatch = 256;
+constexpr double kHeadFitLearningRate = 1e-3;
+constexpr uint64_t kHeadFitSeedSalt = 0xf17;
 // Episodes with index % 10 == 9 are held out for validation (whole episodes: no near
 // duplicates of training frames).
 constexpr uint32_t kValidationEpisodeEvery = 10;
@@ -278,6 +289,28 @@ BrakeCheck CheckBraking(CilrsNet& net, const SamplePool& val, const PolicyAbstra
   return c;
 }
 
+// A speed-control policy's mean target-speed error (m/s, the prediction clamped at 0 as it
+// drives) over every sample of `pool`, in evaluation.
+double TargetSpeedError(CilrsNet& net, const SamplePool& pool, const PolicyAbstraction& a, int w,
+                        int h) {
+  torch::NoGradGuard no_grad;
+  std::vector<int64_t> idx(static_cast<size_t>(pool.size()));
+  for (int64_t i = 0; i < pool.size(); ++i) idx[static_cast<size_t>(i)] = i;
+  double total = 0;
+  for (size_t from = 0; from < idx.size(); from += kEvalBatch) {
+    const size_t m = std::min<size_t>(kEvalBatch, idx.size() - from);
+    const Batch b = MakeBatch(pool, idx, from, m, a, w, h);
+    const auto predicted =
+        (SelectTargetSpeed(net->TargetSpeedOnly(b.images), b.branch) * kSpeedNormMps)
+            .clamp_min(0.0)
+            .contiguous();
+    for (size_t k = 0; k < m; ++k) {
+      total += std::abs(predicted.data_ptr<float>()[k] - pool.at(idx[from + k]).target_speed_mps);
+    }
+  }
+  return total / static_cast<double>(std::max<size_t>(1, idx.size()));
+}
+
 // What a resumable checkpoint carries beside the weights and Adam's state.
 struct LoopState {
   int64_t iteration = 0;
@@ -323,13 +356,43 @@ struct PolicyData {
   PolicyAbstraction abstraction;
   std::unique_ptr<DatasetReader> reader;  // the pools read from it: it stays put
   SamplePool train, val;
+  // A speed-control policy's waits (the dataset beside the control set's or abstraction's,
+  // "<dir>_waits"), split the same way; empty when there are none.
+  std::unique_ptr<DatasetReader> waits_reader;
+  SamplePool waits, val_waits;
   int width = 0, height = 0;
 };
+
+bool TrainingEpisode(const Sample& s) {
+  return s.episode % kValidationEpisodeEvery != kValidationEpisodeEvery - 1;
+}
+
+// The waits of the dataset in `data_dir` into `d`, when it has them (an older collection has
+// not: the head then learns from the control set alone, as the metric train_wait_samples = 0
+// records).
+Status LoadWaits(const std::string& data_dir, uint64_t seed, PolicyData* d) {
+  const std::string dir = data_dir + "_waits";
+  if (!fs::exists(dir + "/index.json")) return Status::Ok();
+  auto reader_or = DatasetReader::Open(dir);
+  if (!reader_or.ok()) return Status::Corruption(reader_or.status().ToString());
+  d->waits_reader = std::make_unique<DatasetReader>(std::move(reader_or).value());
+  const DatasetFormat& f = d->waits_reader->format();
+  const DatasetFormat& control = d->reader->format();
+  if (f.width != control.width || f.height != control.height || f.has_rgb != control.has_rgb ||
+      f.has_labels != control.has_labels || f.labels_kind != control.labels_kind) {
+    return Status::Corruption(dir + ": its format differs from " + data_dir + "'s");
+  }
+  auto pools_or = SamplePool::Load(*d->waits_reader, kWaitsPoolBytes, seed, TrainingEpisode);
+  if (!pools_or.ok()) return Status::Corruption(pools_or.status().ToString());
+  d->waits = std::move(pools_or->first);
+  d->val_waits = std::move(pools_or->second);
+  return Status::Ok();
+}
 
 // The data of `variant` in `data_dir`, at least one `batch` of training samples. Every failure
 // is deterministic; its message is the job's error.
 Result<PolicyData> LoadPolicyData(const proto::Variant& variant, const std::string& data_dir,
-                                  uint64_t seed, int batch) {
+                                  uint64_t seed, int batch, bool waits) {
   PolicyData d;
   auto abstraction_or = AbstractionOf(variant, data_dir);
   if (!abstraction_or.ok()) return Status::Corruption(abstraction_or.status().ToString());
@@ -343,12 +406,11 @@ Result<PolicyData> LoadPolicyData(const proto::Variant& variant, const std::stri
   }
   d.width = format.width;
   d.height = format.height;
-  auto pools_or = SamplePool::Load(*d.reader, kPoolBytes, seed, [](const Sample& s) {
-    return s.episode % kValidationEpisodeEvery != kValidationEpisodeEvery - 1;
-  });
+  auto pools_or = SamplePool::Load(*d.reader, kPoolBytes, seed, TrainingEpisode);
   if (!pools_or.ok()) return Status::Corruption(pools_or.status().ToString());
   d.train = std::move(pools_or->first);
   d.val = std::move(pools_or->second);
+  if (waits) VABS_RETURN_IF_ERROR(LoadWaits(data_dir, seed, &d));
   if (d.train.size() < batch) {
     return Status::Corruption(data_dir + ": " + std::to_string(d.train.size()) +
                               " training samples, fewer than one batch of " +
@@ -448,6 +510,79 @@ double AccumulateGradients(CilrsNet& net, const PolicyData& data, const std::vec
     batch_loss += loss.item<double>();
   }
   return batch_loss;
+}
+
+// The target-speed head's gradients from kWaitBatch waits (features as in evaluation, see
+// CilrsNetImpl::TargetSpeedOnly: the rest of the net trains as without them). Returns their
+// share of the minibatch loss.
+double AccumulateWaitGradients(CilrsNet& net, const PolicyData& data, uint64_t seed,
+                               int64_t iteration, int batch, const CilrsLossOptions& options,
+                               const torch::Device& device) {
+  Rng rng(DeriveSeed(seed ^ kWaitsSeedSalt, static_cast<uint64_t>(iteration)));
+  std::vector<int64_t> idx(kWaitBatch);
+  const auto n = static_cast<uint64_t>(data.waits.size());
+  for (auto& i : idx) i = static_cast<int64_t>(rng.Below(n));
+  const Batch b = MakeBatch(data.waits, idx, 0, idx.size(), data.abstraction, data.width,
+                            data.height)
+                      .To(device);
+  const auto loss = TargetSpeedLoss(net->TargetSpeedOnly(b.images), b.branch, b.target_speed,
+                                    options) *
+                    (double(kWaitBatch) / batch);
+  loss.backward();
+  return loss.item<double>();
+}
+
+// After the training: the target-speed head fitted again, kHeadFitEpochs epochs, to the final
+// image features of every centre-camera training frame and training wait (the camera the
+// evaluation drives with). In the training proper it saw each frame less than once, on
+// features that kept changing; here the features are computed once (as the evaluation computes
+// them), so the fit costs a forward pass of those frames. Sets `frames` to their number.
+Status FitTargetSpeedHead(CilrsNet& net, const PolicyData& data, uint64_t seed,
+                          const CilrsLossOptions& options, const torch::Device& device,
+                          const JobContext& context, int64_t* frames) {
+  std::vector<torch::Tensor> features, branches, targets;
+  for (const SamplePool* pool : {&data.train, &data.waits}) {
+    std::vector<int64_t> idx;
+    for (int64_t i = 0; i < pool->size(); ++i) {
+      if (pool->at(i).camera == CameraSlot::kCentre) idx.push_back(i);
+    }
+    for (size_t from = 0; from < idx.size(); from += kEvalBatch) {
+      if (context.IsCancelled()) return Status::Cancelled("train_policy cancelled");
+      const size_t m = std::min<size_t>(kEvalBatch, idx.size() - from);
+      const Batch b = MakeBatch(*pool, idx, from, m, data.abstraction, data.width, data.height)
+                          .To(device);
+      features.push_back(net->ImageFeatures(b.images));
+      branches.push_back(b.branch);
+      targets.push_back(b.target_speed);
+    }
+  }
+  *frames = 0;
+  if (features.empty()) return Status::Ok();
+  const auto all_features = torch::cat(features), all_branches = torch::cat(branches),
+             all_targets = torch::cat(targets);
+  const int64_t n = all_features.size(0);
+  *frames = n;
+  torch::optim::Adam adam(net->TargetSpeedHeadParameters(),
+                          torch::optim::AdamOptions(kHeadFitLearningRate));
+  Rng rng(DeriveSeed(seed ^ kHeadFitSeedSalt, 0));
+  std::vector<int64_t> order(static_cast<size_t>(n));
+  for (int64_t i = 0; i < n; ++i) order[static_cast<size_t>(i)] = i;
+  for (int epoch = 0; epoch < kHeadFitEpochs; ++epoch) {
+    if (context.IsCancelled()) return Status::Cancelled("train_policy cancelled");
+    for (size_t i = order.size() - 1; i > 0; --i) std::swap(order[i], order[rng.Below(i + 1)]);
+    for (int64_t from = 0; from < n; from += kHeadFitBatch) {
+      const int64_t m = std::min<int64_t>(kHeadFitBatch, n - from);
+      const auto rows =
+          torch::from_blob(order.data() + from, {m}, torch::kInt64).to(all_features.device());
+      adam.zero_grad();
+      TargetSpeedLoss(net->TargetSpeedOfFeatures(all_features.index_select(0, rows)),
+                      all_branches.index_select(0, rows), all_targets.index_select(0, rows),
+                      options)
+          .backward();
+      adam.step();
+    }
+  }
+  return Status::Ok();
 }
 
 // A curve point after `iteration` (the mean train loss since the last one, the validation
@@ -561,7 +696,7 @@ Result<proto::JobResult> RunTrainPolicy(const proto::JobSpec& spec, const JobCon
   const std::string file = variant.has_rgb() ? "control/index.json" : "abstraction/index.json";
   VABS_ASSIGN_OR_RETURN(const std::string input_dir, InputWithFile(spec, context, file));
   const std::string data_dir = input_dir + "/" + fs::path(file).parent_path().string();
-  auto data_or = LoadPolicyData(variant, data_dir, seed, batch);
+  auto data_or = LoadPolicyData(variant, data_dir, seed, batch, p.policy().speed_control());
   if (!data_or.ok()) return Deterministic(result, data_or.status().message());
   PolicyData& data = *data_or;
   const PolicyAbstraction& abstraction = data.abstraction;
@@ -612,8 +747,11 @@ Result<proto::JobResult> RunTrainPolicy(const proto::JobSpec& spec, const JobCon
     torch::manual_seed(DeriveSeed(seed ^ kDropoutSeedSalt, static_cast<uint64_t>(it)));
 
     optimizer.zero_grad();
-    const double batch_loss = AccumulateGradients(net, data, minibatches.idx(),
-                                                  minibatches.augments(), loss_options, device);
+    double batch_loss = AccumulateGradients(net, data, minibatches.idx(), minibatches.augments(),
+                                            loss_options, device);
+    if (data.waits.size() > 0) {
+      batch_loss += AccumulateWaitGradients(net, data, seed, it, batch, loss_options, device);
+    }
     if (!std::isfinite(batch_loss)) {
       return Deterministic(result, "train_policy diverged: the loss is " +
                                        std::to_string(batch_loss) + " at iteration " +
@@ -641,12 +779,34 @@ Result<proto::JobResult> RunTrainPolicy(const proto::JobSpec& spec, const JobCon
       last_checkpoint = Clock::now();
     }
   }
+  int64_t head_fit_frames = 0;
+  if (config.net.speed_control) {
+    std::vector<torch::Tensor> before;  // the head as the training left it
+    for (const auto& w : net->TargetSpeedHeadParameters()) before.push_back(w.detach().clone());
+    const Status fitted = FitTargetSpeedHead(net, data, seed, loss_options, device, context,
+                                             &head_fit_frames);
+    if (fitted.code() == StatusCode::kCancelled) {
+      // The training is done: a resumed attempt starts the fit again from the same head.
+      torch::NoGradGuard no_grad;
+      const auto head = net->TargetSpeedHeadParameters();
+      for (size_t i = 0; i < head.size(); ++i) head[i].copy_(before[i]);
+      const Status saved = SaveResume(resume_dir, resume_path, state, spec, net, optimizer);
+      return Status::Cancelled("train_policy cancelled while fitting the target-speed head" +
+                               (saved.ok() ? "" : "; its checkpoint was not kept: " +
+                                                      saved.message()));
+    }
+    if (!fitted.ok()) return fitted;
+  }
   const double train_s = std::chrono::duration<double>(Clock::now() - start).count();
 
   config.training = TrainingRecord(spec, batch, state, data, context.threads);
   net->eval();
   net->to(torch::kCPU);  // model files hold CPU tensors: evaluation runs anywhere
   const BrakeCheck brakes = CheckBraking(net, data.val, abstraction, data.width, data.height);
+  const double wait_error = data.val_waits.size() > 0
+                                ? TargetSpeedError(net, data.val_waits, abstraction, data.width,
+                                                   data.height)
+                                : 0.0;
   VABS_RETURN_IF_ERROR(WriteCheckpoint(context.output_dir + "/policy.ckpt",
                                        {kPolicyModelKind, PolicyConfigJson(config),
                                         SaveModuleBytes(*net)}));
@@ -662,6 +822,14 @@ Result<proto::JobResult> RunTrainPolicy(const proto::JobSpec& spec, const JobCon
   AddMetric(&result, "resumed_from", static_cast<double>(resumed_from));
   AddMetric(&result, "gflop_per_sample_forward", net->ForwardFlops() / 1e9);
   AddBrakeMetrics(brakes, &result);
+  if (p.policy().speed_control()) {
+    AddMetric(&result, "train_wait_samples", static_cast<double>(data.waits.size()));
+    AddMetric(&result, "head_fit_frames", static_cast<double>(head_fit_frames));
+    if (data.val_waits.size() > 0) {
+      AddMetric(&result, "val_wait_frames", static_cast<double>(data.val_waits.size()));
+      AddMetric(&result, "val_wait_target_speed_mae_mps", wait_error);
+    }
+  }
   result.set_ok(true);
   return result;
 }

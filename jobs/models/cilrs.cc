@@ -148,6 +148,31 @@ torch::Tensor SelectBranch(const torch::Tensor& controls, const torch::Tensor& b
   return controls.gather(1, index).squeeze(1);  // [B, 3]
 }
 
+torch::Tensor CilrsNetImpl::ImageFeatures(const torch::Tensor& image) {
+  const bool training = is_training();
+  eval();
+  torch::Tensor features;
+  {
+    torch::NoGradGuard no_grad;
+    features = torch::relu(image_fc_(backbone_->forward(image)));
+  }
+  train(training);
+  return features;
+}
+
+torch::Tensor CilrsNetImpl::TargetSpeedOfFeatures(const torch::Tensor& features) {
+  return target_speed_head_->forward(features);
+}
+
+torch::Tensor CilrsNetImpl::TargetSpeedOnly(const torch::Tensor& image) {
+  return TargetSpeedOfFeatures(ImageFeatures(image));
+}
+
+std::vector<torch::Tensor> CilrsNetImpl::TargetSpeedHeadParameters() const {
+  return target_speed_head_.is_empty() ? std::vector<torch::Tensor>{}
+                                       : target_speed_head_->parameters();
+}
+
 torch::Tensor SelectTargetSpeed(const torch::Tensor& target_speed, const torch::Tensor& branch) {
   return target_speed.gather(1, branch.view({-1, 1}));  // [B, 1]
 }
@@ -180,12 +205,18 @@ torch::Tensor CilrsLoss(const CilrsOutput& out, const torch::Tensor& branch,
   const auto speed_loss = (out.speed - target_speed).abs().mean();
   auto loss = 0.95 * control_loss + 0.05 * speed_loss;
   if (out.target_speed.defined()) {
-    const auto u = expert_target_speed - SelectTargetSpeed(out.target_speed, branch);
-    const double tau = options.target_speed_quantile;
-    const auto error = tau == 0.5 ? u.abs() : 2.0 * torch::max(tau * u, (tau - 1.0) * u);
-    loss = loss + kTargetSpeedWeight * error.mean();
+    loss = loss + TargetSpeedLoss(out.target_speed, branch, expert_target_speed, options);
   }
   return loss;
+}
+
+torch::Tensor TargetSpeedLoss(const torch::Tensor& target_speed, const torch::Tensor& branch,
+                              const torch::Tensor& expert_target_speed,
+                              const CilrsLossOptions& options) {
+  const auto u = expert_target_speed - SelectTargetSpeed(target_speed, branch);
+  const double tau = options.target_speed_quantile;
+  const auto error = tau == 0.5 ? u.abs() : 2.0 * torch::max(tau * u, (tau - 1.0) * u);
+  return kTargetSpeedWeight * error.mean();
 }
 
 void TestTimeControls(float* steer, float* throttle, float* brake) {

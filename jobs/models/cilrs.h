@@ -43,6 +43,16 @@ class CilrsNetImpl : public torch::nn::Module {
   explicit CilrsNetImpl(const CilrsConfig& config);
   // image: [B, C, H, W] float; speed: [B, 1] speed / kSpeedNormMps.
   CilrsOutput forward(const torch::Tensor& image, const torch::Tensor& speed);
+  // The target-speed head alone (speed_control) on the image features as the evaluation
+  // computes them: BatchNorm reads its running statistics and updates none, dropout is off,
+  // no gradient reaches the backbone. [B, 4] target speed / kSpeedNormMps per branch.
+  torch::Tensor TargetSpeedOnly(const torch::Tensor& image);
+  // Its two halves: the image features as the evaluation computes them [B, 512], and the head
+  // on such features [B, 4].
+  torch::Tensor ImageFeatures(const torch::Tensor& image);
+  torch::Tensor TargetSpeedOfFeatures(const torch::Tensor& features);
+  // The target-speed head's weights (empty without speed_control).
+  std::vector<torch::Tensor> TargetSpeedHeadParameters() const;
   // The image branch's FLOPs (multiply-adds × 2) for one sample, counted from the layers.
   double ForwardFlops() const { return flops_; }
   const CilrsConfig& config() const { return config_; }
@@ -91,6 +101,12 @@ torch::Tensor CilrsLoss(const CilrsOutput& out, const torch::Tensor& branch,
                         const torch::Tensor& target_controls, const torch::Tensor& target_speed,
                         const CilrsLossOptions& options = {},
                         const torch::Tensor& expert_target_speed = {});
+
+// The target-speed term of CilrsLoss alone: kTargetSpeedWeight · mean_b |t − t̂| (or its
+// pinball loss), on target_speed [B, 4] of the commanded branch.
+torch::Tensor TargetSpeedLoss(const torch::Tensor& target_speed, const torch::Tensor& branch,
+                              const torch::Tensor& expert_target_speed,
+                              const CilrsLossOptions& options = {});
 
 // CILRS's test-time rule: brake < 0.05 → 0; brake = 0 when throttle > brake. Also clamps the
 // controls to their ranges.

@@ -187,7 +187,7 @@ TEST_F(JobGolden, ThePinnedJobOutputsAreUnchanged) {
 
   const std::vector<Job> jobs = {
       {"collect", Collect("collect_control", false, 60),
-       "849bfa06763689d6af49207bf1da88c03188eb3096ef6b459454bebc75c4286b"},
+       "3cc2900e94f9092a46f8ed6541c9f1e2a0d17f64f88638dc6ea6f75c6ad91b68"},
       {"collect", Collect("collect_perception", true, 8),
        "e6ef087515807ac4073fcdbafe77e3bff6c676628952b02251d00392f8b987ce"},
       // The rendering in rain (6) and the test weathers (10, 14).
@@ -198,18 +198,18 @@ TEST_F(JobGolden, ThePinnedJobOutputsAreUnchanged) {
       {"collect", Collect("collect_weather14", true, 4, {14}),
        "8855145f7e238609eeb563345635856b2e99db0f4552f552413ca6d8048e8dce"},
       {"abstract", Abstract("abstract_priv6", Priv6(), {"collect_control"}),
-       "29ba4ff27e940218deeec82eced613b4c501d1a6cd3174fb320407d0e7cb0f5d"},
+       "83cd4477816af8cf688a27156398d58fba6eac9241ada2cdea8d433819263a22"},
       {"train_perception", perception,
        "69a5fdee6e6ff9a90cf0ba07679441410dba7846afeb09048ffa7e27efb1b2da"},
       {"abstract", Abstract("abstract_standard6", Standard6(),
                             {"collect_control", "train_perception"}),
-       "adb0f34e0fcb29396e21daee22d5e77173982ebc14daf7bb65a0e6b2a18bbdaa"},
+       "e51378da8dfd238ee6803e0f98d2f23c8c4bfa61a66b66f022fd708255570be0"},
       {"train_perception", hybrid,
        "fc5edb51743cb91bcb4362770b31ef8dda202387aac57319d63b36a0c6b02f81"},
       {"train_policy", policy,
        "c08d100c46007a2fbec200e22c6d3846e09f39841fb66c614e012124bfc18a5e"},
       {"train_policy", speed_policy,
-       "2faca80d03f5fb50e67de162b4e8002800f4003f6c02a41844ca1465b8d811b3"},
+       "af430b422e94a179d6c1b18817b0637691cd20f2c93cfd6dea69797bfe77ebfc"},
       {"train_policy", rgb_policy,
        "a88bc039047f66cf945bd842ce4da52580c753d06714951456e8983b55c9f8b7"},
   };

@@ -10,6 +10,8 @@
 #include <filesystem>
 #include <fstream>
 #include <map>
+#include <set>
+#include <tuple>
 #include <nlohmann/json.hpp>
 
 #include "jobs/dataset/shard.h"
@@ -18,6 +20,7 @@
 #include "jobs/job.h"
 #include "jobs/models/checkpoint.h"
 #include "jobs/models/cilrs.h"
+#include "jobs/models/torch_util.h"
 #include "shared/job_key.h"
 #include "sim/expert.h"
 
@@ -389,6 +392,85 @@ TEST_F(PolicyPipeline, CollectRecordsStandingStartsAndThinsTheWaits) {
   testing::internal::CaptureStderr();
   EXPECT_EQ(RunDatasetCommand(static_cast<int>(bad_argv.size()), bad_argv.data()), 2);
   EXPECT_NE(testing::internal::GetCapturedStderr().find("no_such_dataset"), std::string::npos);
+}
+
+// The waits the control set leaves out go to control_waits/ (and their abstraction beside the
+// abstraction): standing frames only, from the control set's episodes, none of them a frame
+// the control set holds.
+TEST_F(PolicyPipeline, CollectKeepsTheWaitsTheControlSetLeavesOutApart) {
+  auto read_all = [](const std::string& dir) {
+    std::vector<Sample> all;
+    auto reader = DatasetReader::Open(dir);
+    EXPECT_TRUE(reader.ok()) << reader.status().ToString();
+    if (!reader.ok()) return all;
+    for (int i = 0; i < reader->num_shards(); ++i) {
+      auto shard = reader->ReadShard(i);
+      EXPECT_TRUE(shard.ok()) << shard.status().ToString();
+      if (shard.ok()) all.insert(all.end(), shard->begin(), shard->end());
+    }
+    return all;
+  };
+  const auto control = read_all(*root_ + "/collect/control");
+  const auto waits = read_all(*root_ + "/collect/control_waits");
+  ASSERT_EQ(control.size(), 360u);
+  ASSERT_GT(waits.size(), 0u) << "the fixture's episodes have no waits";
+  std::set<std::tuple<uint32_t, uint32_t, int>> frames;
+  std::set<uint32_t> episodes;
+  for (const auto& s : control) {
+    frames.insert({s.episode, s.step, static_cast<int>(s.camera)});
+    episodes.insert(s.episode);
+  }
+  for (const auto& s : waits) {
+    EXPECT_LT(s.speed_mps, 0.5f) << "episode " << s.episode << " step " << s.step;
+    EXPECT_GE(s.target_speed_mps, 0.0f);
+    EXPECT_TRUE(episodes.contains(s.episode)) << "episode " << s.episode;
+    EXPECT_FALSE(frames.contains({s.episode, s.step, static_cast<int>(s.camera)}))
+        << "episode " << s.episode << " step " << s.step << " is in both";
+  }
+  const auto abstracted = read_all(*root_ + "/abstract/abstraction_waits");
+  ASSERT_EQ(abstracted.size(), waits.size());
+  EXPECT_TRUE(abstracted[0].rgb.empty());
+  EXPECT_EQ(abstracted[0].labels.size(), waits[0].labels.size());
+}
+
+// A speed-control policy's head trains on the waits too, and is fitted again on the final
+// features after the training; the rest of the net trains as the CILRS policy of the same seed
+// does: every weight and BatchNorm statistic they share is the
+// same, bit for bit.
+TEST_F(PolicyPipeline, TheWaitsTrainTheTargetSpeedHeadAndNothingElse) {
+  proto::JobSpec plain = TrainSpec("waits_plain", 13, 30);
+  proto::JobSpec with = TrainSpec("waits_speed_control", 13, 30);
+  with.mutable_train_policy()->mutable_policy()->set_speed_control(true);
+  ASSERT_TRUE(Run(plain).ok());
+  auto trained = Run(with);
+  ASSERT_TRUE(trained.ok()) << trained.status().ToString();
+  std::map<std::string, double> metrics;
+  for (const auto& m : trained->metrics()) metrics[m.name()] = m.value();
+  EXPECT_GT(metrics["train_wait_samples"], 0.0);
+  EXPECT_GT(metrics["head_fit_frames"], 0.0);  // the head fitted again after the training
+  auto load = [&](const std::string& key, bool speed_control) {
+    CilrsConfig c;
+    c.in_channels = 6;
+    c.width = 64;
+    c.height = 32;
+    c.speed_control = speed_control;
+    CilrsNet net(c);
+    EXPECT_TRUE(LoadModuleBytes(Weights(key), key, *net).ok());
+    return net;
+  };
+  CilrsNet a = load("waits_plain", false), b = load("waits_speed_control", true);
+  auto b_params = b->named_parameters();
+  auto b_buffers = b->named_buffers();
+  int compared = 0;
+  for (const auto& p : a->named_parameters()) {
+    EXPECT_TRUE(torch::equal(p.value(), b_params[p.key()])) << p.key();
+    ++compared;
+  }
+  for (const auto& p : a->named_buffers()) {
+    EXPECT_TRUE(torch::equal(p.value(), b_buffers[p.key()])) << p.key();
+    ++compared;
+  }
+  EXPECT_GT(compared, 40);
 }
 
 TEST_F(PolicyPipeline, ModelFileRoundTripsAndDamageIsRejectedWithItsPath) {
