@@ -24,6 +24,16 @@ using Clock = std::chrono::steady_clock;
 
 std::string Sleep(int ms) { return "synthetic { kind: SLEEP sleep_ms: " + std::to_string(ms) + " }"; }
 
+// The file says "running" when the coordinator queues the ASSIGN; the worker logs "connected"
+// when the first frame (that ASSIGN) reaches it. A coordinator killed in between takes the job
+// with it, and the worker holds nothing: tests that kill it wait for both.
+bool WorkerRunsItsFirstJob(const std::string& db, const Process& worker) {
+  return WaitFor([&] {
+    return CountState(ReadJobs(db), "running") == 1 &&
+           worker.err().find("connected") != std::string::npos;
+  });
+}
+
 // Starts `vabs coordinator` on an ephemeral loopback port; returns it with its endpoint.
 std::unique_ptr<Process> StartCoordinator(const TempDir& dir, const std::vector<std::string>& args,
                                           const std::string& name, std::string* endpoint) {
@@ -159,7 +169,7 @@ TEST(LongJobs, ResultOfAJobFinishedWhileTheCoordinatorWasDownIsResent) {
   ASSERT_FALSE(ep.empty()) << c1->err();
   Process w1(Concat({"worker", "--connect", ep, "--id", "w1", "--reconnect-max-ms", "1600"}, kFast),
              dir / "w1.out");
-  ASSERT_TRUE(WaitFor([&] { return CountState(ReadJobs(db), "running") == 1; }));
+  ASSERT_TRUE(WorkerRunsItsFirstJob(db, w1));
   c1->Signal(SIGKILL);
   ASSERT_EQ(c1->Wait(), 128 + SIGKILL);
   // The job ends meanwhile; the worker drops connections and backs off (200 ms .. 1.6 s).
@@ -195,6 +205,8 @@ TEST(LongJobs, RestartKeepsEveryLeaseAWorkerHolds) {
     return QueryInt(db, "SELECT count(*) FROM jobs WHERE stage = 'train_policy' AND state = "
                         "'running'") == 2;
   }));
+  // The file says "running" when the ASSIGNs are queued: a heartbeat's time lets them land.
+  std::this_thread::sleep_for(milliseconds(200));
   c1->Signal(SIGKILL);
   ASSERT_EQ(c1->Wait(), 128 + SIGKILL);
   auto c2 = StartCoordinator(dir, {spec, "--db", db, "--bind", ep}, "c2", nullptr);
@@ -215,7 +227,7 @@ TEST(LongJobs, UnknownLeaseIsRevokedAndTheWorkerStopsTheJob) {
   ASSERT_FALSE(ep.empty()) << c1->err();
   Process w1(Concat({"worker", "--connect", ep, "--id", "w1", "--reconnect-max-ms", "400"}, kFast),
              dir / "w1.out");
-  ASSERT_TRUE(WaitFor([&] { return CountState(ReadJobs(dir / "a.db"), "running") == 1; }));
+  ASSERT_TRUE(WorkerRunsItsFirstJob(dir / "a.db", w1));
   c1->Signal(SIGKILL);
   ASSERT_EQ(c1->Wait(), 128 + SIGKILL);
   std::string ep2;
@@ -323,7 +335,7 @@ TEST(LongJobs, SigtermDuringReconnectBackoffExitsCleanly) {
   ASSERT_FALSE(ep.empty()) << c1->err();
   Process w1(Concat({"worker", "--connect", ep, "--id", "w1", "--reconnect-max-ms", "5000"}, kFast),
              dir / "w1.out");
-  ASSERT_TRUE(WaitFor([&] { return CountState(ReadJobs(dir / "study.db"), "running") == 1; }));
+  ASSERT_TRUE(WorkerRunsItsFirstJob(dir / "study.db", w1));
   c1->Signal(SIGKILL);
   ASSERT_EQ(c1->Wait(), 128 + SIGKILL);
   // 200, 400, 800, then a 1.6 s backoff with no socket: SIGTERM lands in it.
