@@ -14,7 +14,23 @@ namespace vabs::coordinator {
 
 bool NeedsPerception(const proto::Variant& v) { return v.has_standard() || v.has_hybrid(); }
 
+proto::PolicySpec PolicyOf(const proto::StudySpec& spec, const proto::Variant& v) {
+  proto::PolicySpec policy = spec.policy();
+  policy.MergeFrom(v.policy());
+  return policy;
+}
+
 namespace {
+
+// The variant as its jobs carry it: without its policy { }, which reaches train_policy merged
+// into the study's. So a job's key names what it runs, not where the spec wrote it: the same
+// option set study-wide or per variant trains the same policies, and a variant's policy
+// options leave its perception net and its abstraction where they were.
+proto::Variant AsJobsCarryIt(const proto::Variant& v) {
+  proto::Variant bare = v;
+  bare.clear_policy();
+  return bare;
+}
 
 const char* DensityName(proto::Density d) {
   switch (d) {
@@ -69,7 +85,7 @@ class Planner {
         proto::JobSpec job;
         job.set_kind(proto::TRAIN_PERCEPTION);
         const uint64_t seed = DeriveSeed(spec_.seed(), HashName("train_perception/" + v.name()));
-        *job.mutable_train_perception()->mutable_variant() = v;
+        *job.mutable_train_perception()->mutable_variant() = AsJobsCarryIt(v);
         *job.mutable_train_perception()->mutable_perception() = spec_.perception();
         job.mutable_train_perception()->set_training_seed(seed);
         job.add_input_keys(perception_set);
@@ -80,7 +96,7 @@ class Planner {
       if (!v.has_rgb()) {
         proto::JobSpec job;
         job.set_kind(proto::ABSTRACT);
-        *job.mutable_abstract()->mutable_variant() = v;
+        *job.mutable_abstract()->mutable_variant() = AsJobsCarryIt(v);
         if (NeedsPerception(v)) {
           job.mutable_abstract()->set_photometric(spec_.perception().augment_control());
         }
@@ -116,8 +132,8 @@ class Planner {
       {
         proto::JobSpec job;
         job.set_kind(proto::TRAIN_POLICY);
-        *job.mutable_train_policy()->mutable_variant() = v;
-        *job.mutable_train_policy()->mutable_policy() = spec_.policy();
+        *job.mutable_train_policy()->mutable_variant() = AsJobsCarryIt(v);
+        *job.mutable_train_policy()->mutable_policy() = PolicyOf(spec_, v);
         job.mutable_train_policy()->set_training_seed(training_seed);
         job.add_input_keys(abstraction);
         SetLabels(&job, "train_policy", v.name());

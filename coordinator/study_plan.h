@@ -18,6 +18,10 @@ const std::vector<std::string>& StageNames();
 // A standard or hybrid variant trains a perception net.
 bool NeedsPerception(const proto::Variant& v);
 
+// The policy options a variant's policies train with: the study's `policy`, the fields the
+// variant's own `policy { }` sets replacing the study's.
+proto::PolicySpec PolicyOf(const proto::StudySpec& spec, const proto::Variant& v);
+
 // Reads, parses and validates a study spec. InvalidArgument with "file:line:col: field ...:
 // what is wrong; how to fix it" on the first problems found (several lines if several).
 Result<proto::StudySpec> LoadStudySpec(const std::string& path);

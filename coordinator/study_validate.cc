@@ -4,6 +4,8 @@
 
 #include <algorithm>
 #include <cctype>
+#include <functional>
+#include <optional>
 #include <regex>
 #include <set>
 #include <sstream>
@@ -325,39 +327,68 @@ void ValidateSeeds(Validator& v, const proto::StudySpec& s) {
   }
 }
 
-// policy { }: the backbone and the training's numbers.
-void ValidatePolicy(Validator& v, const proto::StudySpec& s) {
+// Where a policy option is written: the study's policy { } gives a path for each field; a
+// variant's gives one for the fields its own policy { } sets, none for those it takes from
+// the study (checked there already).
+using PolicyFieldPath = std::function<std::optional<FieldPath>(const std::string& field)>;
+
+// A policy { }: the backbone and the training's numbers. For a variant, `p` is the policy its
+// policies train with (the study's, with the variant's fields over it), so that a rule between
+// two fields holds of what trains; a check is reported where one of its fields is written.
+void ValidatePolicy(Validator& v, const proto::PolicySpec& p, const PolicyFieldPath& at) {
+  auto require = [&](bool ok, const std::vector<std::string>& fields, const std::string& problem) {
+    for (const auto& field : fields) {
+      if (auto path = at(field)) {
+        v.Require(ok, *path, problem);
+        return;
+      }
+    }
+  };
   static const std::set<std::string> kBackbones = {"", "resnet_small", "resnet18", "resnet34"};
-  v.Require(kBackbones.count(s.policy().backbone()) > 0, {{"policy", -1}, {"backbone", -1}},
-            "\"" + s.policy().backbone() +
-                "\" is not a backbone; use resnet_small (the default), resnet18 or resnet34");
-  v.Require(s.policy().iterations() > 0, {{"policy", -1}, {"iterations", -1}}, "must be > 0");
-  v.Require(s.policy().batch() > 0, {{"policy", -1}, {"batch", -1}}, "must be > 0");
-  v.Require(s.policy().learning_rate() >= 0, {{"policy", -1}, {"learning_rate", -1}},
-            "must be >= 0");
-  v.Require(s.policy().brake_loss_weight() >= 0 && s.policy().brake_loss_weight() <= 1,
-            {{"policy", -1}, {"brake_loss_weight", -1}},
-            "must be in [0, 1] (0: CILRS's 0.05)");
-  v.Require(s.policy().brake_oversample() >= 0 && s.policy().brake_oversample() <= 100,
-            {{"policy", -1}, {"brake_oversample", -1}},
-            "must be in [0, 100] (0 or 1: uniform draws)");
-  for (const auto& [value, field] : {std::pair{s.policy().throttle_quantile(), "throttle_quantile"},
-                                     std::pair{s.policy().brake_quantile(), "brake_quantile"},
-                                     std::pair{s.policy().target_speed_quantile(),
+  require(kBackbones.count(p.backbone()) > 0, {"backbone"},
+          "\"" + p.backbone() +
+              "\" is not a backbone; use resnet_small (the default), resnet18 or resnet34");
+  require(p.iterations() > 0, {"iterations"}, "must be > 0");
+  require(p.batch() > 0, {"batch"}, "must be > 0");
+  require(p.learning_rate() >= 0, {"learning_rate"}, "must be >= 0");
+  require(p.brake_loss_weight() >= 0 && p.brake_loss_weight() <= 1, {"brake_loss_weight"},
+          "must be in [0, 1] (0: CILRS's 0.05)");
+  require(p.brake_oversample() >= 0 && p.brake_oversample() <= 100, {"brake_oversample"},
+          "must be in [0, 100] (0 or 1: uniform draws)");
+  for (const auto& [value, field] : {std::pair{p.throttle_quantile(), "throttle_quantile"},
+                                     std::pair{p.brake_quantile(), "brake_quantile"},
+                                     std::pair{p.target_speed_quantile(),
                                                "target_speed_quantile"}}) {
-    v.Require(value >= 0 && value < 1, {{"policy", -1}, {field, -1}},
-              "must be in (0, 1) (0: the median, CILRS's L1)");
+    require(value >= 0 && value < 1, {field}, "must be in (0, 1) (0: the median, CILRS's L1)");
   }
-  v.Require(s.policy().quantile_min_speed_mps() >= 0 && s.policy().quantile_min_speed_mps() <= 20,
-            {{"policy", -1}, {"quantile_min_speed_mps", -1}}, "must be in [0, 20] m/s (0: 0.5)");
-  v.Require(s.policy().speed_control_stop_mps() >= 0 && s.policy().speed_control_stop_mps() <= 10,
-            {{"policy", -1}, {"speed_control_stop_mps", -1}}, "must be in [0, 10] m/s (0: none)");
-  v.Require(s.policy().speed_control_stop_mps() == 0 || s.policy().speed_control(),
-            {{"policy", -1}, {"speed_control_stop_mps", -1}},
-            "is for the target speed of speed_control: set speed_control: true or remove it");
-  v.Require(s.policy().target_speed_quantile() == 0 || s.policy().speed_control(),
-            {{"policy", -1}, {"target_speed_quantile", -1}},
-            "is for the target speed of speed_control: set speed_control: true or remove it");
+  require(p.quantile_min_speed_mps() >= 0 && p.quantile_min_speed_mps() <= 20,
+          {"quantile_min_speed_mps"}, "must be in [0, 20] m/s (0: 0.5)");
+  require(p.speed_control_stop_mps() >= 0 && p.speed_control_stop_mps() <= 10,
+          {"speed_control_stop_mps"}, "must be in [0, 10] m/s (0: none)");
+  require(p.speed_control_stop_mps() == 0 || p.speed_control(),
+          {"speed_control_stop_mps", "speed_control"},
+          "is for the target speed of speed_control: set speed_control: true or remove it");
+  require(p.target_speed_quantile() == 0 || p.speed_control(),
+          {"target_speed_quantile", "speed_control"},
+          "is for the target speed of speed_control: set speed_control: true or remove it");
+}
+
+void ValidatePolicy(Validator& v, const proto::StudySpec& s) {
+  ValidatePolicy(v, s.policy(), [](const std::string& field) -> std::optional<FieldPath> {
+    return FieldPath{{"policy", -1}, {field, -1}};
+  });
+}
+
+// variant[i].policy { }: the fields it sets, checked in the policy they make.
+void ValidateVariantPolicy(Validator& v, const proto::StudySpec& s, int i) {
+  const auto& own = s.variant(i).policy();
+  const auto* reflection = own.GetReflection();
+  ValidatePolicy(v, PolicyOf(s, s.variant(i)),
+                 [&](const std::string& field) -> std::optional<FieldPath> {
+                   const auto* f = own.GetDescriptor()->FindFieldByName(field);
+                   if (f == nullptr || !reflection->HasField(own, f)) return std::nullopt;
+                   return FieldPath{{"variant", i}, {"policy", -1}, {field, -1}};
+                 });
 }
 
 // variant[i]: its name (new to `names`) and its abstraction's fields.
@@ -404,6 +435,7 @@ void ValidateVariants(Validator& v, const proto::StudySpec& s) {
   bool perception = false;
   for (int i = 0; i < s.variant_size(); ++i) {
     ValidateVariant(v, s, i, names);
+    ValidateVariantPolicy(v, s, i);
     perception = perception || NeedsPerception(s.variant(i));
   }
   if (perception) {

@@ -360,5 +360,101 @@ TEST(StudyPlan, AugmentControlReachesThePerceptionVariantsAbstractJobs) {
   }
 }
 
+// variant { policy { } }: its fields replace the study's for that variant's policies only. The
+// jobs name what they run: the option set per variant gives the keys of the same option set
+// study-wide, and the variant's perception net and abstraction keep their keys.
+TEST(StudyPlan, AVariantsPolicyOptionsTrainItsPoliciesAlone) {
+  const std::string head =
+      "name: \"x\"\nseed: 1\n"
+      "collect { town: \"Town01\" weathers: [1] control_frames: 10 perception_images: 8 }\n"
+      "evaluate { town: \"Town02\" weathers: [10] routes: 2 repetitions: 1 }\n"
+      "densities: [EMPTY]\ntraining_seeds: [1, 2]\n";
+  const std::string perception = "perception { iterations: 1 }\n";
+  auto keys = [](const proto::StudySpec& spec) {
+    std::map<std::pair<std::string, std::string>, std::set<std::string>> by;
+    for (const auto& j : PlanStudy(spec)) by[{j.labels().stage(), j.labels().variant()}].insert(j.key());
+    return by;
+  };
+  auto per_variant = ParseStudySpec(
+      head + "policy { iterations: 1 batch: 1 }\n" + perception +
+          "variant { name: \"rgb\" rgb {} }\n"
+          "variant { name: \"hybrid\" hybrid { labelled_images: 8 } policy { speed_control: true "
+          "speed_control_stop_mps: 1.5 iterations: 3 } }\n",
+      "s.textproto");
+  ASSERT_TRUE(per_variant.ok()) << per_variant.status().ToString();
+  for (const auto& j : PlanStudy(*per_variant)) {
+    if (j.labels().stage() != "train_policy") continue;
+    const auto& p = j.train_policy().policy();
+    const bool hybrid = j.labels().variant() == "hybrid";
+    EXPECT_EQ(p.speed_control(), hybrid) << j.labels().variant();
+    EXPECT_EQ(p.speed_control_stop_mps(), hybrid ? 1.5 : 0.0);
+    EXPECT_EQ(p.iterations(), hybrid ? 3 : 1);
+    EXPECT_EQ(p.batch(), 1);  // the study's
+    EXPECT_FALSE(j.train_policy().variant().has_policy());
+  }
+  const std::string without =
+      "variant { name: \"rgb\" rgb {} }\nvariant { name: \"hybrid\" hybrid { labelled_images: 8 } }\n";
+  auto plain = ParseStudySpec(head + "policy { iterations: 1 batch: 1 }\n" + perception + without,
+                              "s.textproto");
+  auto study_wide = ParseStudySpec(head +
+                                       "policy { iterations: 3 batch: 1 speed_control: true "
+                                       "speed_control_stop_mps: 1.5 }\n" +
+                                       perception + without,
+                                   "s.textproto");
+  ASSERT_TRUE(plain.ok() && study_wide.ok());
+  const auto a = keys(*per_variant), b = keys(*plain), c = keys(*study_wide);
+  EXPECT_EQ(a.at({"train_policy", "rgb"}), b.at({"train_policy", "rgb"}));
+  EXPECT_EQ(a.at({"train_policy", "hybrid"}), c.at({"train_policy", "hybrid"}));
+  EXPECT_NE(a.at({"train_policy", "hybrid"}), b.at({"train_policy", "hybrid"}));
+  for (const char* stage : {"train_perception", "abstract"}) {
+    EXPECT_EQ(a.at({stage, "hybrid"}), b.at({stage, "hybrid"})) << stage;
+  }
+  EXPECT_NE(a.at({"evaluate", "hybrid"}), b.at({"evaluate", "hybrid"}));  // another policy
+  EXPECT_EQ(a.at({"evaluate", "rgb"}), b.at({"evaluate", "rgb"}));
+}
+
+// A variant's policy options are checked in the policy they make, and named where written.
+TEST(StudyPlan, AVariantsPolicyOptionsAreCheckedWhereTheyAreWritten) {
+  const std::string head =
+      "name: \"x\"\nseed: 1\n"
+      "collect { town: \"Town01\" weathers: [1] control_frames: 10 }\n"
+      "evaluate { town: \"Town02\" weathers: [10] routes: 2 repetitions: 1 }\n"
+      "densities: [EMPTY]\ntraining_seeds: [1]\n";
+  for (const auto& [policies, expect] : std::vector<std::pair<std::string, std::string>>{
+           {"policy { iterations: 1 batch: 1 }\n"
+            "variant { name: \"a\" privileged { classes: SIX } policy { speed_control_stop_mps: 2 } }",
+            "s.textproto:8:58: field variant[0].policy.speed_control_stop_mps: is for the target "
+            "speed of speed_control"},
+           {"policy { iterations: 1 batch: 1 }\n"
+            "variant { name: \"a\" privileged { classes: SIX } policy { backbone: \"resnet50\" } }",
+            "field variant[0].policy.backbone: \"resnet50\" is not a backbone"},
+           {"policy { iterations: 1 batch: 1 }\n"
+            "variant { name: \"a\" privileged { classes: SIX } policy { target_speed_quantile: 1.5 "
+            "speed_control: true } }",
+            "field variant[0].policy.target_speed_quantile: must be in (0, 1)"},
+       }) {
+    auto r = ParseStudySpec(head + policies + "\n", "s.textproto");
+    ASSERT_FALSE(r.ok()) << policies;
+    EXPECT_NE(r.status().message().find(expect), std::string::npos) << r.status().message();
+  }
+  // The study's stop threshold holds for the variant that turns speed control on; the study's
+  // own error is told once, at the study's field.
+  auto ok = ParseStudySpec(head +
+                               "policy { iterations: 1 batch: 1 }\n"
+                               "variant { name: \"a\" privileged { classes: SIX } policy { "
+                               "speed_control: true speed_control_stop_mps: 2 } }\n",
+                           "s.textproto");
+  EXPECT_TRUE(ok.ok()) << ok.status().ToString();
+  auto once = ParseStudySpec(head +
+                                 "policy { iterations: 0 batch: 1 }\n"
+                                 "variant { name: \"a\" privileged { classes: SIX } policy { "
+                                 "speed_control: true } }\n",
+                             "s.textproto");
+  ASSERT_FALSE(once.ok());
+  const std::string m(once.status().message());
+  EXPECT_NE(m.find("field policy.iterations: must be > 0"), std::string::npos) << m;
+  EXPECT_EQ(m.find("variant[0].policy.iterations"), std::string::npos) << m;
+}
+
 }  // namespace
 }  // namespace vabs::coordinator
