@@ -10,6 +10,7 @@
 // A batch of 120 goes through as micro-batches of 30 with gradient accumulation: at 200×88 a
 // whole batch is cache-bound (docs/design.md: 52 → 268 samples/s). BatchNorm statistics therefore
 // come from micro-batches of 30 — a deliberate choice.
+#include <array>
 #include <chrono>
 #include <filesystem>
 #include <fstream>
@@ -41,14 +42,14 @@ constexpr int kDefaultBatch = 120;
 constexpr double kDefaultLearningRate = 2e-4;
 constexpr int64_t kPoolBytes = int64_t{3} << 30;  // resident training samples at most
 constexpr int64_t kWaitsPoolBytes = int64_t{1} << 29;  // resident waits at most
-// A speed-control policy's target-speed head also trains on this many waits an iteration
+// A speed-control policy's target-speed net also trains on this many waits an iteration
 // (drawn from DeriveSeed(seed ^ kWaitsSeedSalt, iteration)), each weighing as much as a
 // minibatch sample.
 constexpr int kWaitBatch = 30;
 constexpr uint64_t kWaitsSeedSalt = 0xa175;
-// After the training, the target-speed head is fitted again on the final image features.
-constexpr int kHeadFitEpochs = 8;
-constexpr int kHeadFitBatch = 256;
+// After the training, the target-speed net is fitted again on the centre-camera frames.
+constexpr int kHeadFitEpochs = 4;
+constexpr int kHeadFitBatch = 128;
 constexpr double kHeadFitLearningRate = 1e-3;
 constexpr uint64_t kHeadFitSeedSalt = 0xf17;
 // Episodes with index % 10 == 9 are held out for validation (whole episodes: no near
@@ -512,9 +513,8 @@ double AccumulateGradients(CilrsNet& net, const PolicyData& data, const std::vec
   return batch_loss;
 }
 
-// The target-speed head's gradients from kWaitBatch waits (features as in evaluation, see
-// CilrsNetImpl::TargetSpeedOnly: the rest of the net trains as without them). Returns their
-// share of the minibatch loss.
+// The target-speed net's gradients from kWaitBatch waits (CilrsNetImpl::TargetSpeedOnly: the
+// rest of the net trains as without them). Returns their share of the minibatch loss.
 double AccumulateWaitGradients(CilrsNet& net, const PolicyData& data, uint64_t seed,
                                int64_t iteration, int batch, const CilrsLossOptions& options,
                                const torch::Device& device) {
@@ -532,52 +532,55 @@ double AccumulateWaitGradients(CilrsNet& net, const PolicyData& data, uint64_t s
   return loss.item<double>();
 }
 
-// After the training: the target-speed head fitted again, kHeadFitEpochs epochs, to the final
-// image features of every centre-camera training frame and training wait (the camera the
-// evaluation drives with). In the training proper it saw each frame less than once, on
-// features that kept changing; here the features are computed once (as the evaluation computes
-// them), so the fit costs a forward pass of those frames. Sets `frames` to their number.
+// After the training: the target-speed net fitted again, kHeadFitEpochs epochs, on every
+// centre-camera training frame and training wait (the camera the evaluation drives with). In
+// the training proper it saw each frame less than once. Sets `frames` to their number.
+// With `augment` (RGB), each sample gets a photometric draw, as in the training proper.
 Status FitTargetSpeedHead(CilrsNet& net, const PolicyData& data, uint64_t seed,
-                          const CilrsLossOptions& options, const torch::Device& device,
-                          const JobContext& context, int64_t* frames) {
-  std::vector<torch::Tensor> features, branches, targets;
-  for (const SamplePool* pool : {&data.train, &data.waits}) {
-    std::vector<int64_t> idx;
-    for (int64_t i = 0; i < pool->size(); ++i) {
-      if (pool->at(i).camera == CameraSlot::kCentre) idx.push_back(i);
-    }
-    for (size_t from = 0; from < idx.size(); from += kEvalBatch) {
-      if (context.IsCancelled()) return Status::Cancelled("train_policy cancelled");
-      const size_t m = std::min<size_t>(kEvalBatch, idx.size() - from);
-      const Batch b = MakeBatch(*pool, idx, from, m, data.abstraction, data.width, data.height)
-                          .To(device);
-      features.push_back(net->ImageFeatures(b.images));
-      branches.push_back(b.branch);
-      targets.push_back(b.target_speed);
+                          const CilrsLossOptions& options, bool augment,
+                          const torch::Device& device, const JobContext& context,
+                          int64_t* frames) {
+  const std::array<const SamplePool*, 2> pools = {&data.train, &data.waits};
+  std::vector<std::pair<int, int64_t>> rows;  // (pool, index)
+  for (int p = 0; p < 2; ++p) {
+    for (int64_t i = 0; i < pools[p]->size(); ++i) {
+      if (pools[p]->at(i).camera == CameraSlot::kCentre) rows.emplace_back(p, i);
     }
   }
-  *frames = 0;
-  if (features.empty()) return Status::Ok();
-  const auto all_features = torch::cat(features), all_branches = torch::cat(branches),
-             all_targets = torch::cat(targets);
-  const int64_t n = all_features.size(0);
-  *frames = n;
+  *frames = static_cast<int64_t>(rows.size());
+  if (rows.empty()) return Status::Ok();
+  net->train();  // the tower's BatchNorm learns the statistics of these frames
   torch::optim::Adam adam(net->TargetSpeedHeadParameters(),
                           torch::optim::AdamOptions(kHeadFitLearningRate));
   Rng rng(DeriveSeed(seed ^ kHeadFitSeedSalt, 0));
-  std::vector<int64_t> order(static_cast<size_t>(n));
-  for (int64_t i = 0; i < n; ++i) order[static_cast<size_t>(i)] = i;
+  std::array<std::vector<int64_t>, 2> idx;
+  std::array<std::vector<Photometric>, 2> augments;
   for (int epoch = 0; epoch < kHeadFitEpochs; ++epoch) {
-    if (context.IsCancelled()) return Status::Cancelled("train_policy cancelled");
-    for (size_t i = order.size() - 1; i > 0; --i) std::swap(order[i], order[rng.Below(i + 1)]);
-    for (int64_t from = 0; from < n; from += kHeadFitBatch) {
-      const int64_t m = std::min<int64_t>(kHeadFitBatch, n - from);
-      const auto rows =
-          torch::from_blob(order.data() + from, {m}, torch::kInt64).to(all_features.device());
+    for (size_t i = rows.size() - 1; i > 0; --i) std::swap(rows[i], rows[rng.Below(i + 1)]);
+    for (size_t from = 0; from < rows.size(); from += kHeadFitBatch) {
+      if (context.IsCancelled()) return Status::Cancelled("train_policy cancelled");
+      const size_t m = std::min<size_t>(kHeadFitBatch, rows.size() - from);
+      for (int p = 0; p < 2; ++p) {
+        idx[p].clear();
+        augments[p].clear();
+      }
+      for (size_t r = from; r < from + m; ++r) {
+        idx[rows[r].first].push_back(rows[r].second);
+        if (augment) augments[rows[r].first].push_back(DrawPhotometric(rng));
+      }
+      std::vector<torch::Tensor> images, branches, targets;
+      for (int p = 0; p < 2; ++p) {
+        if (idx[p].empty()) continue;
+        const Batch b = MakeBatch(*pools[p], idx[p], 0, idx[p].size(), data.abstraction,
+                                  data.width, data.height, augments[p])
+                            .To(device);
+        images.push_back(b.images);
+        branches.push_back(b.branch);
+        targets.push_back(b.target_speed);
+      }
       adam.zero_grad();
-      TargetSpeedLoss(net->TargetSpeedOfFeatures(all_features.index_select(0, rows)),
-                      all_branches.index_select(0, rows), all_targets.index_select(0, rows),
-                      options)
+      TargetSpeedLoss(net->TargetSpeedOnly(torch::cat(images)), torch::cat(branches),
+                      torch::cat(targets), options)
           .backward();
       adam.step();
     }
@@ -782,13 +785,13 @@ Result<proto::JobResult> RunTrainPolicy(const proto::JobSpec& spec, const JobCon
   int64_t head_fit_frames = 0;
   if (config.net.speed_control) {
     std::vector<torch::Tensor> before;  // the head as the training left it
-    for (const auto& w : net->TargetSpeedHeadParameters()) before.push_back(w.detach().clone());
-    const Status fitted = FitTargetSpeedHead(net, data, seed, loss_options, device, context,
-                                             &head_fit_frames);
+    for (const auto& w : net->TargetSpeedState()) before.push_back(w.detach().clone());
+    const Status fitted = FitTargetSpeedHead(net, data, seed, loss_options, augment_rgb, device,
+                                             context, &head_fit_frames);
     if (fitted.code() == StatusCode::kCancelled) {
       // The training is done: a resumed attempt starts the fit again from the same head.
       torch::NoGradGuard no_grad;
-      const auto head = net->TargetSpeedHeadParameters();
+      const auto head = net->TargetSpeedState();
       for (size_t i = 0; i < head.size(); ++i) head[i].copy_(before[i]);
       const Status saved = SaveResume(resume_dir, resume_path, state, spec, net, optimizer);
       return Status::Cancelled("train_policy cancelled while fitting the target-speed head" +

@@ -1,6 +1,7 @@
 #include "jobs/models/cilrs.h"
 
 #include <algorithm>
+#include <tuple>
 
 #include "jobs/models/basic_block.h"
 
@@ -118,10 +119,26 @@ CilrsNetImpl::CilrsNetImpl(const CilrsConfig& config) : config_(config) {
   speed_head_ = register_module("speed_head", Mlp({512, 256, 256, 1}, config.dropout, true));
   // Registered last, and only when asked, so that a net without it initialises as before;
   // without dropout, so that it draws no random numbers and the dropout masks of the rest
-  // stay those of the net without it.
+  // stay those of the net without it. A tower of its own: on the features the CILRS loss
+  // trains, a head predicted 3-7 m/s close behind a standing car (they hardly tell how near it
+  // is), and trained into the backbone it made the empty town worse (docs/experiments.md).
   if (config.speed_control) {
+    target_speed_tower_ = nn::Sequential();
+    int th = config.height, tw = config.width, tin = config.in_channels;
+    for (const auto& [out, k, s] : {std::tuple{16, 5, 2}, std::tuple{32, 3, 2},
+                                    std::tuple{32, 3, 2}, std::tuple{64, 3, 1}}) {
+      target_speed_tower_->push_back(
+          nn::Conv2d(nn::Conv2dOptions(tin, out, k).stride(s).padding(k / 2).bias(false)));
+      target_speed_tower_->push_back(nn::BatchNorm2d(out));
+      target_speed_tower_->push_back(nn::ReLU());
+      th = ConvOut(th, k, s, k / 2);
+      tw = ConvOut(tw, k, s, k / 2);
+      tin = out;
+    }
+    target_speed_tower_->push_back(nn::Flatten());
+    register_module("target_speed_tower", target_speed_tower_);
     target_speed_head_ = register_module(
-        "target_speed_head", Mlp({512, 256, 256, kBranches}, /*dropout=*/0.0, true));
+        "target_speed_head", Mlp({tin * th * tw, 256, 256, kBranches}, /*dropout=*/0.0, true));
   }
 }
 
@@ -134,12 +151,10 @@ CilrsOutput CilrsNetImpl::forward(const torch::Tensor& image, const torch::Tenso
   }
   CilrsOutput out{torch::stack(outs, 1), speed_head_->forward(features)};  // [B, 4, 3], [B, 1]
   // From the image alone: a policy that saw its own speed here would learn that standing
-  // predicts standing (the inertia problem of behaviour cloning). The head reads the image
-  // features without training them (detached), so that the CILRS part of the net, the steer
-  // above all, learns exactly what it learns without the head.
-  if (!target_speed_head_.is_empty()) {
-    out.target_speed = target_speed_head_->forward(features.detach());  // [B, 4]
-  }
+  // predicts standing (the inertia problem of behaviour cloning). Through a tower of its own,
+  // so that the CILRS part of the net, the steer above all, learns exactly what it learns
+  // without it.
+  if (!target_speed_head_.is_empty()) out.target_speed = TargetSpeedOnly(image);  // [B, 4]
   return out;
 }
 
@@ -148,29 +163,23 @@ torch::Tensor SelectBranch(const torch::Tensor& controls, const torch::Tensor& b
   return controls.gather(1, index).squeeze(1);  // [B, 3]
 }
 
-torch::Tensor CilrsNetImpl::ImageFeatures(const torch::Tensor& image) {
-  const bool training = is_training();
-  eval();
-  torch::Tensor features;
-  {
-    torch::NoGradGuard no_grad;
-    features = torch::relu(image_fc_(backbone_->forward(image)));
-  }
-  train(training);
-  return features;
-}
-
-torch::Tensor CilrsNetImpl::TargetSpeedOfFeatures(const torch::Tensor& features) {
-  return target_speed_head_->forward(features);
-}
-
 torch::Tensor CilrsNetImpl::TargetSpeedOnly(const torch::Tensor& image) {
-  return TargetSpeedOfFeatures(ImageFeatures(image));
+  return target_speed_head_->forward(target_speed_tower_->forward(image));
 }
 
 std::vector<torch::Tensor> CilrsNetImpl::TargetSpeedHeadParameters() const {
-  return target_speed_head_.is_empty() ? std::vector<torch::Tensor>{}
-                                       : target_speed_head_->parameters();
+  if (target_speed_head_.is_empty()) return {};
+  auto all = target_speed_tower_->parameters();
+  for (auto& p : target_speed_head_->parameters()) all.push_back(p);
+  return all;
+}
+
+std::vector<torch::Tensor> CilrsNetImpl::TargetSpeedState() const {
+  auto all = TargetSpeedHeadParameters();
+  if (!target_speed_tower_.is_empty()) {
+    for (auto& b : target_speed_tower_->buffers()) all.push_back(b);
+  }
+  return all;
 }
 
 torch::Tensor SelectTargetSpeed(const torch::Tensor& target_speed, const torch::Tensor& branch) {

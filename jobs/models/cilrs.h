@@ -15,9 +15,9 @@ struct CilrsConfig {
   int in_channels = 6;  // K one-hot channels, or 3 for RGB
   int width = 200, height = 88;
   double dropout = 0.5;
-  // A target-speed head (one output per command branch, from the image features only, which
-  // it reads without training them) that the speed controller drives toward; off: CILRS as
-  // published. The rest of the net trains exactly as without it.
+  // A target-speed net (one output per command branch, from the image alone, through a small
+  // conv tower of its own) that the speed controller drives toward; off: CILRS as published.
+  // The rest of the net trains exactly as without it.
   bool speed_control = false;
   // With speed_control: a target speed below this (m/s) drives as a stop (0: none).
   double stop_below_mps = 0;
@@ -43,16 +43,13 @@ class CilrsNetImpl : public torch::nn::Module {
   explicit CilrsNetImpl(const CilrsConfig& config);
   // image: [B, C, H, W] float; speed: [B, 1] speed / kSpeedNormMps.
   CilrsOutput forward(const torch::Tensor& image, const torch::Tensor& speed);
-  // The target-speed head alone (speed_control) on the image features as the evaluation
-  // computes them: BatchNorm reads its running statistics and updates none, dropout is off,
-  // no gradient reaches the backbone. [B, 4] target speed / kSpeedNormMps per branch.
+  // The target-speed net alone (speed_control), in the net's mode: [B, 4] target speed /
+  // kSpeedNormMps per branch. It shares nothing with the CILRS part, which it leaves as it is.
   torch::Tensor TargetSpeedOnly(const torch::Tensor& image);
-  // Its two halves: the image features as the evaluation computes them [B, 512], and the head
-  // on such features [B, 4].
-  torch::Tensor ImageFeatures(const torch::Tensor& image);
-  torch::Tensor TargetSpeedOfFeatures(const torch::Tensor& features);
-  // The target-speed head's weights (empty without speed_control).
+  // The target-speed net's weights (empty without speed_control), and its whole state: the
+  // weights and its BatchNorm statistics.
   std::vector<torch::Tensor> TargetSpeedHeadParameters() const;
+  std::vector<torch::Tensor> TargetSpeedState() const;
   // The image branch's FLOPs (multiply-adds × 2) for one sample, counted from the layers.
   double ForwardFlops() const { return flops_; }
   const CilrsConfig& config() const { return config_; }
@@ -62,7 +59,7 @@ class CilrsNetImpl : public torch::nn::Module {
   torch::nn::Sequential backbone_{nullptr};
   torch::nn::Linear image_fc_{nullptr};
   torch::nn::Sequential speed_in_{nullptr}, join_{nullptr}, speed_head_{nullptr};
-  torch::nn::Sequential target_speed_head_{nullptr};
+  torch::nn::Sequential target_speed_tower_{nullptr}, target_speed_head_{nullptr};
   torch::nn::ModuleList branches_{nullptr};
   double flops_ = 0;
 };

@@ -209,7 +209,7 @@ TEST_F(JobGolden, ThePinnedJobOutputsAreUnchanged) {
       {"train_policy", policy,
        "c08d100c46007a2fbec200e22c6d3846e09f39841fb66c614e012124bfc18a5e"},
       {"train_policy", speed_policy,
-       "af430b422e94a179d6c1b18817b0637691cd20f2c93cfd6dea69797bfe77ebfc"},
+       "d41d385b64c20b219bc639abd4b8e73e33a965b1f1732cef3bdaaf89f547652d"},
       {"train_policy", rgb_policy,
        "a88bc039047f66cf945bd842ce4da52580c753d06714951456e8983b55c9f8b7"},
   };

@@ -99,9 +99,14 @@ TEST(Cilrs, SpeedControlAddsATargetSpeedPerBranchFromTheImageAlone) {
   const auto faster = with->forward(image, torch::full({3, 1}, 0.9f));
   EXPECT_TRUE(torch::equal(out.target_speed, faster.target_speed));
   EXPECT_FALSE(torch::equal(out.speed, faster.speed) && torch::equal(out.controls, faster.controls));
-  // The head comes last: every other weight initialises as in the net without it.
+  // The target-speed net comes last: every other weight initialises as in the net without it.
   const auto a = plain->named_parameters(), b = with->named_parameters();
-  EXPECT_EQ(b.size(), a.size() + 6);  // three linear layers, weight and bias
+  // Its tower: four convolutions (weight) with BatchNorm (weight, bias); its head: three linear
+  // layers (weight, bias). The CILRS part shares none of them.
+  EXPECT_EQ(b.size(), a.size() + 4 * 3 + 6);
+  int own = 0;
+  for (const auto& p : b) own += p.key().rfind("target_speed_", 0) == 0;
+  EXPECT_EQ(own, 4 * 3 + 6);
   for (const auto& p : a) {
     ASSERT_TRUE(b.contains(p.key())) << p.key();
     EXPECT_TRUE(torch::equal(p.value(), b[p.key()])) << p.key();
@@ -433,10 +438,9 @@ TEST_F(PolicyPipeline, CollectKeepsTheWaitsTheControlSetLeavesOutApart) {
   EXPECT_EQ(abstracted[0].labels.size(), waits[0].labels.size());
 }
 
-// A speed-control policy's head trains on the waits too, and is fitted again on the final
-// features after the training; the rest of the net trains as the CILRS policy of the same seed
-// does: every weight and BatchNorm statistic they share is the
-// same, bit for bit.
+// A speed-control policy's target-speed net trains on the waits too, and is fitted again after
+// the training; the rest of the net trains as the CILRS policy of the same seed does: every
+// weight and BatchNorm statistic they share is the same, bit for bit.
 TEST_F(PolicyPipeline, TheWaitsTrainTheTargetSpeedHeadAndNothingElse) {
   proto::JobSpec plain = TrainSpec("waits_plain", 13, 30);
   proto::JobSpec with = TrainSpec("waits_speed_control", 13, 30);
