@@ -550,7 +550,7 @@ Status FitTargetSpeedHead(CilrsNet& net, const PolicyData& data, uint64_t seed,
   *frames = static_cast<int64_t>(rows.size());
   if (rows.empty()) return Status::Ok();
   net->train();  // the tower's BatchNorm learns the statistics of these frames
-  torch::optim::Adam adam(net->TargetSpeedHeadParameters(),
+  torch::optim::Adam adam(net->TargetSpeedParameters(),
                           torch::optim::AdamOptions(kHeadFitLearningRate));
   Rng rng(DeriveSeed(seed ^ kHeadFitSeedSalt, 0));
   std::array<std::vector<int64_t>, 2> idx;
@@ -784,17 +784,17 @@ Result<proto::JobResult> RunTrainPolicy(const proto::JobSpec& spec, const JobCon
   }
   int64_t head_fit_frames = 0;
   if (config.net.speed_control) {
-    std::vector<torch::Tensor> before;  // the head as the training left it
+    std::vector<torch::Tensor> before;  // the target-speed net as the training left it
     for (const auto& w : net->TargetSpeedState()) before.push_back(w.detach().clone());
     const Status fitted = FitTargetSpeedHead(net, data, seed, loss_options, augment_rgb, device,
                                              context, &head_fit_frames);
     if (fitted.code() == StatusCode::kCancelled) {
-      // The training is done: a resumed attempt starts the fit again from the same head.
+      // The training is done: a resumed attempt starts the fit again from the same net.
       torch::NoGradGuard no_grad;
       const auto head = net->TargetSpeedState();
       for (size_t i = 0; i < head.size(); ++i) head[i].copy_(before[i]);
       const Status saved = SaveResume(resume_dir, resume_path, state, spec, net, optimizer);
-      return Status::Cancelled("train_policy cancelled while fitting the target-speed head" +
+      return Status::Cancelled("train_policy cancelled while fitting the target-speed net" +
                                (saved.ok() ? "" : "; its checkpoint was not kept: " +
                                                       saved.message()));
     }

@@ -167,7 +167,7 @@ torch::Tensor CilrsNetImpl::TargetSpeedOnly(const torch::Tensor& image) {
   return target_speed_head_->forward(target_speed_tower_->forward(image));
 }
 
-std::vector<torch::Tensor> CilrsNetImpl::TargetSpeedHeadParameters() const {
+std::vector<torch::Tensor> CilrsNetImpl::TargetSpeedParameters() const {
   if (target_speed_head_.is_empty()) return {};
   auto all = target_speed_tower_->parameters();
   for (auto& p : target_speed_head_->parameters()) all.push_back(p);
@@ -175,7 +175,7 @@ std::vector<torch::Tensor> CilrsNetImpl::TargetSpeedHeadParameters() const {
 }
 
 std::vector<torch::Tensor> CilrsNetImpl::TargetSpeedState() const {
-  auto all = TargetSpeedHeadParameters();
+  auto all = TargetSpeedParameters();
   if (!target_speed_tower_.is_empty()) {
     for (auto& b : target_speed_tower_->buffers()) all.push_back(b);
   }

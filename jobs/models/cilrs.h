@@ -48,7 +48,7 @@ class CilrsNetImpl : public torch::nn::Module {
   torch::Tensor TargetSpeedOnly(const torch::Tensor& image);
   // The target-speed net's weights (empty without speed_control), and its whole state: the
   // weights and its BatchNorm statistics.
-  std::vector<torch::Tensor> TargetSpeedHeadParameters() const;
+  std::vector<torch::Tensor> TargetSpeedParameters() const;
   std::vector<torch::Tensor> TargetSpeedState() const;
   // The image branch's FLOPs (multiply-adds × 2) for one sample, counted from the layers.
   double ForwardFlops() const { return flops_; }
