@@ -566,7 +566,7 @@ Status FitTargetSpeedHead(CilrsNet& net, const PolicyData& data, uint64_t seed,
       }
       for (size_t r = from; r < from + m; ++r) {
         idx[rows[r].first].push_back(rows[r].second);
-        if (augment) augments[rows[r].first].push_back(DrawPhotometric(rng));
+        if (augment) augments[rows[r].first].push_back(DrawTrainingLook(rng));
       }
       std::vector<torch::Tensor> images, branches, targets;
       for (int p = 0; p < 2; ++p) {
@@ -630,7 +630,7 @@ class Minibatches {
     Rng rng(DeriveSeed(seed, static_cast<uint64_t>(iteration)));
     DrawMinibatch(train_, braking_, brake_share_, rng, &idx_);
     // Drawn after the minibatch, from the same stream: without augmentation nothing changes.
-    for (auto& a : augments_) a = DrawPhotometric(rng);
+    for (auto& a : augments_) a = DrawTrainingLook(rng);
   }
   const std::vector<int64_t>& idx() const { return idx_; }
   const std::vector<Photometric>& augments() const { return augments_; }

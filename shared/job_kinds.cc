@@ -12,9 +12,9 @@ const std::vector<JobKindInfo>& AllJobKinds() {
       {proto::CRASH, "crash", 1},
       {proto::HASH_CHAIN, "hash_chain", 1},
       {proto::COLLECT, "collect", 11},  // 11: control_waits/, the waits the control set leaves out (the control set unchanged); 10: samples carry the expert's target speed (shard version 3); 9: samples carry the expert's reason and lead gap (shard version 2); 4: start hold recorded, waits thinned; 5: pedestrians never walk into the ego; 6: waits thinned to 1 in 30 after 0.2 s; 7: side-camera correction in our steer units; 8: weathers after CARLA's presets, perception images from three cameras every 3 s
-      {proto::TRAIN_PERCEPTION, "train_perception", 4},  // 2: photometric augmentation spanning the weathers; metrics per weather and camera; 3: saturation and hue; 4: the loss on contiguous seg logits (same arithmetic, other rounding)
+      {proto::TRAIN_PERCEPTION, "train_perception", 5},  // 5: a wet ground's glaze and a low sun's glint in the augmentation; 2: photometric augmentation spanning the weathers; metrics per weather and camera; 3: saturation and hue; 4: the loss on contiguous seg logits (same arithmetic, other rounding)
       {proto::ABSTRACT, "abstract", 4},  // 4: abstraction_waits/ beside the abstraction; 3: samples carry the expert's target speed (shard version 3); 2: per-class IoU of the abstraction on the control set
-      {proto::TRAIN_POLICY, "train_policy", 4},  // 4: a speed-control policy's target speed from a conv tower of its own; 3: a speed-control policy's target-speed head also trains on the waits, and is fitted again on the final features; 2: the last feature map flattened, not pooled
+      {proto::TRAIN_POLICY, "train_policy", 5},  // 5: rgb_augment draws the glaze and glint too; 4: a speed-control policy's target speed from a conv tower of its own; 3: a speed-control policy's target-speed head also trains on the waits, and is fitted again on the final features; 2: the last feature map flattened, not pooled
       {proto::EVALUATE, "evaluate", 3},  // 2: pedestrians never walk into a standing ego; 3: weathers after CARLA's presets, a privileged policy on another variant's perception
   };
   return kKinds;

@@ -41,7 +41,7 @@ class PhaseClock {
 Augment DrawAugment(Rng& rng) {
   Augment a;
   a.flip = rng.Bernoulli(0.5);
-  a.photometric = DrawPhotometric(rng);
+  a.photometric = DrawTrainingLook(rng);
   return a;
 }
 

@@ -86,12 +86,75 @@ Photometric DrawPhotometric(Rng& rng) {
   return p;
 }
 
+void DrawGlaze(Rng& rng, Photometric* p) {
+  const bool on = rng.Bernoulli(0.5);
+  const double strength = rng.Uniform(0.0, 0.6);
+  const double row = rng.Uniform(0.25, 0.55);
+  const double falloff = rng.Uniform(0.05, 0.3);
+  const double warmth = rng.Uniform(-1.0, 1.0);  // −1 a blue sky, +1 an orange glow
+  const double brightness = rng.Uniform(0.3, 0.9);
+  const bool glint = rng.Bernoulli(0.5);
+  const double glint_strength = rng.Uniform(0.3, 1.0);
+  const double glint_x = rng.Uniform(0.1, 0.9);
+  const double glint_width = rng.Uniform(0.03, 0.12);
+  const double glint_length = rng.Uniform(0.15, 0.6);
+  p->glaze_strength = on ? static_cast<float>(strength) : 0.0f;
+  p->glaze_row = static_cast<float>(row);
+  p->glaze_falloff = static_cast<float>(falloff);
+  const double rgb[3] = {1.0 + 0.25 * warmth, 1.0 + 0.02 * warmth, 1.0 - 0.35 * warmth};
+  for (int c = 0; c < 3; ++c) {
+    p->glaze_colour[c] = static_cast<float>(std::clamp(brightness * rgb[c], 0.0, 1.0) - 0.5);
+  }
+  p->glint_strength = on && glint ? static_cast<float>(glint_strength) : 0.0f;
+  p->glint_x = static_cast<float>(glint_x);
+  p->glint_width = static_cast<float>(glint_width);
+  p->glint_length = static_cast<float>(glint_length);
+}
+
+Photometric DrawTrainingLook(Rng& rng) {
+  Photometric p = DrawPhotometric(rng);
+  DrawGlaze(rng, &p);
+  return p;
+}
+
 void ApplyPhotometric(const Photometric& p, const uint8_t* rgb, int width, int height, bool flip,
                       float* out, float* scratch) {
   float* dst = p.blur ? scratch : out;
+  const int glaze_from = static_cast<int>(std::ceil(p.glaze_row * height));
   for (int y = 0; y < height; ++y) {
     const uint8_t* row = rgb + static_cast<size_t>(y) * width * 3;
     float* o = dst + static_cast<size_t>(y) * width * 3;
+    if (p.glaze_strength > 0 && y >= glaze_from) {
+      const float d = (y - p.glaze_row * height) / height;
+      const float k = p.glaze_strength * std::exp(-d / p.glaze_falloff);
+      for (int x = 0; x < width; ++x) {
+        const uint8_t* s = row + 3 * (flip ? width - 1 - x : x);
+        float v[3] = {p.lut[0][s[0]], p.lut[1][s[1]], p.lut[2][s[2]]};
+        if (p.mix) {
+          const float* m = p.colour.data();
+          const float r = v[0], g = v[1], b = v[2];
+          v[0] = std::clamp(m[0] * r + m[1] * g + m[2] * b, -0.5f, 0.5f);
+          v[1] = std::clamp(m[3] * r + m[4] * g + m[5] * b, -0.5f, 0.5f);
+          v[2] = std::clamp(m[6] * r + m[7] * g + m[8] * b, -0.5f, 0.5f);
+        }
+        for (int c = 0; c < 3; ++c) o[3 * x + c] = v[c] + (p.glaze_colour[c] - v[c]) * k;
+      }
+      if (p.glint_strength > 0) {
+        // The glint's own speckle stream per row (puddles mirror it, dry patches do not).
+        NoiseStream speckle{(p.noise_seed ^ (0x9E3779B97F4A7C15ull * (y + 1))) | 1};
+        const float fade = p.glint_strength * std::exp(-d / p.glint_length);
+        const float inv_w = 1.0f / (p.glint_width * width);
+        for (int x = 0; x < width; ++x) {
+          const float u = (x + 0.5f - p.glint_x * width) * inv_w;
+          const float s = 0.6f + 0.23f * speckle.Next();  // 0.2..1.0
+          const float a = fade * std::exp(-0.5f * u * u) * s;
+          for (int c = 0; c < 3; ++c) {
+            o[3 * x + c] = std::min(0.5f, o[3 * x + c] + a * (p.glaze_colour[c] + 0.5f) * 1.6f);
+          }
+        }
+      }
+      continue;
+    }
     for (int x = 0; x < width; ++x) {
       const uint8_t* s = row + 3 * (flip ? width - 1 - x : x);
       const float r = p.lut[0][s[0]], g = p.lut[1][s[1]], b = p.lut[2][s[2]];

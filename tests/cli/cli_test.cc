@@ -179,11 +179,13 @@ TEST(Cli, BenchPerceptionBreaksTrainingIntoPhasesBesidePyTorch) {
 
 // The eval bench builds a Standard and a Hybrid policy with the real jobs, as a study does, and
 // reports what perception costs inside the closed loop; a privileged policy has no perception.
+// The perception trains 20 iterations: after 5 its class scores are near ties, where a batch
+// and a single image (other convolution kernels, other rounding) can pick different classes.
 TEST(Cli, BenchEvalMeasuresPerceptionInTheLoop) {
   TempDir dir;
   const std::vector<std::string> small = {"--episodes", "4", "--max-steps", "40", "--width",
                                           "64", "--height", "32", "--train-iterations", "5",
-                                          "--perception-iterations", "5"};
+                                          "--perception-iterations", "20"};
   for (const std::string variant : {"std", "hybrid"}) {
     std::vector<std::string> args = {"bench", "eval", "--variant", variant};
     args.insert(args.end(), small.begin(), small.end());

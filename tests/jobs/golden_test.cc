@@ -200,18 +200,18 @@ TEST_F(JobGolden, ThePinnedJobOutputsAreUnchanged) {
       {"abstract", Abstract("abstract_priv6", Priv6(), {"collect_control"}),
        "83cd4477816af8cf688a27156398d58fba6eac9241ada2cdea8d433819263a22"},
       {"train_perception", perception,
-       "69a5fdee6e6ff9a90cf0ba07679441410dba7846afeb09048ffa7e27efb1b2da"},
+       "d188c9bb6ced99fc45ff98dac396c75d7c1b64aff9f9a1f97190abc3a8faef90"},
       {"abstract", Abstract("abstract_standard6", Standard6(),
                             {"collect_control", "train_perception"}),
-       "e51378da8dfd238ee6803e0f98d2f23c8c4bfa61a66b66f022fd708255570be0"},
+       "49a0d26a6ace1aabada482d36055ec7542097634e7afa2b56668adc677a0c4cb"},
       {"train_perception", hybrid,
-       "fc5edb51743cb91bcb4362770b31ef8dda202387aac57319d63b36a0c6b02f81"},
+       "ed80cbfae412713e8c2a03a82ac3862f543dd3e3cc458a2b38583f979fbf7959"},
       {"train_policy", policy,
        "c08d100c46007a2fbec200e22c6d3846e09f39841fb66c614e012124bfc18a5e"},
       {"train_policy", speed_policy,
        "d41d385b64c20b219bc639abd4b8e73e33a965b1f1732cef3bdaaf89f547652d"},
       {"train_policy", rgb_policy,
-       "a88bc039047f66cf945bd842ce4da52580c753d06714951456e8983b55c9f8b7"},
+       "4d9c41029c9f1aef452db5c1b5523478bf2ab04e1d4298c883db51f5e4fb95ba"},
   };
   for (const Job& job : jobs) {
     const std::string now = Run(job.spec);

@@ -1,6 +1,7 @@
 // Photometric augmentation: the identity is the networks' plain input, draws are deterministic
 // and span the weather table's looks (darker, brighter, warmer, cooler, desaturated), grey stays
-// grey under the colour matrix, and noise and blur change pixels without moving the mean.
+// grey under the colour matrix, noise and blur change pixels without moving the mean, and a
+// wet ground's glaze and glint change the ground below the horizon only, most near it.
 #include "jobs/models/photometric.h"
 
 #include <gtest/gtest.h>
@@ -92,6 +93,85 @@ TEST(Photometric, EightBitRoundTripOfTheIdentityKeepsTheImage) {
   Rng rng(9);
   AugmentRgb8(DrawPhotometric(rng), kW, kH, &img, &scratch);
   EXPECT_NE(img, original);
+}
+
+// The mean of channel c over row y of an [kH][kW][3] input.
+float RowMean(const std::vector<float>& v, int y, int c) {
+  float sum = 0;
+  for (int x = 0; x < kW; ++x) sum += v[(y * kW + x) * 3 + c];
+  return sum / kW;
+}
+
+TEST(Photometric, TheGlazeTintsTheGroundBelowTheHorizonMostNearIt) {
+  const std::vector<uint8_t> grey(3 * kW * kH, 60);  // a dark ground, an even image
+  Photometric p = IdentityPhotometric();
+  p.glaze_strength = 0.6f;
+  p.glaze_row = 0.25f;  // rows 2.. of 8
+  p.glaze_falloff = 0.2f;
+  p.glaze_colour = {0.4f, 0.1f, -0.2f};  // an orange glow
+  const auto plain = Apply(IdentityPhotometric(), grey), glazed = Apply(p, grey);
+  for (int y = 0; y < 2; ++y) EXPECT_EQ(RowMean(glazed, y, 0), RowMean(plain, y, 0)) << y;
+  // Toward the colour below the horizon, by less the nearer the camera (the bottom rows).
+  float last = 1;
+  for (int y = 2; y < kH; ++y) {
+    const float pull = (RowMean(glazed, y, 0) - RowMean(plain, y, 0)) / (0.4f - RowMean(plain, y, 0));
+    EXPECT_GT(pull, 0.0f) << y;
+    EXPECT_LE(pull, 0.6f + 1e-5f) << y;
+    EXPECT_LT(pull, last) << y;
+    last = pull;
+  }
+  EXPECT_GT(RowMean(glazed, 2, 0) - RowMean(glazed, 2, 2), 0.3f);  // warm: red above blue
+}
+
+TEST(Photometric, TheGlintIsABrightPathBelowTheHorizon) {
+  const std::vector<uint8_t> grey(3 * kW * kH, 60);
+  Photometric p = IdentityPhotometric();
+  p.glaze_strength = 0.1f;
+  p.glaze_row = 0.25f;
+  p.glaze_colour = {0.3f, 0.2f, 0.1f};
+  p.glint_strength = 1.0f;
+  p.glint_x = 0.25f;  // column 4 of 16
+  p.glint_width = 0.06f;
+  p.noise_seed = 11;
+  const auto out = Apply(p, grey);
+  for (int y = 2; y < 5; ++y) {
+    const float at = out[(y * kW + 4) * 3 + 1], far = out[(y * kW + 12) * 3 + 1];
+    EXPECT_GT(at, far + 0.1f) << y;
+  }
+  for (int x = 0; x < kW; ++x) EXPECT_EQ(out[x * 3], grey[x * 3] * (1.0f / 255.0f) - 0.5f);
+  for (float v : out) {
+    ASSERT_GE(v, -0.5f);
+    ASSERT_LE(v, 0.5f);
+  }
+}
+
+TEST(Photometric, GlazeDrawsAreDeterministicVariedAndUseAFixedNumberOfValues) {
+  Rng a(4), b(4);
+  int glazed = 0, glinted = 0, warm = 0, cool = 0;
+  for (int k = 0; k < 400; ++k) {
+    Photometric p = IdentityPhotometric(), q = IdentityPhotometric();
+    DrawGlaze(a, &p);
+    DrawGlaze(b, &q);
+    ASSERT_EQ(p.glaze_strength, q.glaze_strength);
+    ASSERT_EQ(p.glint_x, q.glint_x);
+    glazed += p.glaze_strength > 0;
+    glinted += p.glint_strength > 0;
+    ASSERT_TRUE(p.glint_strength == 0 || p.glaze_strength > 0);
+    warm += p.glaze_colour[0] > p.glaze_colour[2] + 0.1f;
+    cool += p.glaze_colour[2] > p.glaze_colour[0] + 0.1f;
+  }
+  EXPECT_GT(glazed, 160);
+  EXPECT_LT(glazed, 240);
+  EXPECT_GT(glinted, 70);
+  EXPECT_LT(glinted, 130);
+  EXPECT_GT(warm, 80);
+  EXPECT_GT(cool, 80);
+  // A draw with no glaze consumes as much as one with: the streams stay in step.
+  Rng c(4), d(4);
+  Photometric p = IdentityPhotometric();
+  for (int k = 0; k < 10; ++k) DrawGlaze(c, &p);
+  for (int k = 0; k < 10 * 11; ++k) d.Uniform();
+  EXPECT_EQ(c.NextU64(), d.NextU64());
 }
 
 }  // namespace
