@@ -11,12 +11,12 @@
 #include "jobs/dataset/annotation.h"
 #include "jobs/evaluation.h"
 #include "jobs/kinds.h"
+#include "shared/command_line.h"
 #include "shared/exit_code.h"
 #include "sim/classes.h"
 #include "sim/expert.h"
 #include "sim/mjpeg_avi.h"
 #include "sim/nocrash.h"
-#include "shared/command_line.h"
 
 namespace vabs::jobs {
 namespace {
@@ -44,7 +44,7 @@ std::vector<cv::Vec3b> AbstractionPalette(const PolicyAbstraction& a) {
 // The flags of `vabs drive`.
 struct DriveFlags {
   std::string model, perception_path, town = "Town02", density_name = "regular", out = "drive.avi";
-  std::string trace;
+  std::string trace, episode_seed;
   int weather = 14, route = 0, scale = 3, threads = 1;
   uint64_t seed = 0;
   bool json_flag = false;
@@ -66,6 +66,9 @@ void AddDriveFlags(CLI::App& app, DriveFlags& f) {
       ->check(CLI::Range(0, 24))
       ->capture_default_str();
   app.add_option("--seed", f.seed, "evaluation seed (traffic, lights)")->capture_default_str();
+  app.add_option("--episode-seed", f.episode_seed,
+                 "replay one episode of a study: its own seed, as the study file's episodes "
+                 "table and `vabs export --episodes` list it (signed or not); replaces --seed");
   app.add_option("--out", f.out, "output video (.avi, MJPEG)")->required();
   app.add_option("--scale", f.scale, "upscale factor of the video")
       ->check(CLI::Range(1, 8))
@@ -86,7 +89,8 @@ Status AttachPerception(LoadedAgent& agent, std::string& perception_path) {
   const PolicyAbstraction& abs = agent.policy->abstraction();
   if (abs.kind != "privileged") {
     return Status::InvalidArgument("--perception " + perception_path + ": the policy is " +
-                                   abs.kind + "; only a privileged policy takes another "
+                                   abs.kind +
+                                   "; only a privileged policy takes another "
                                    "perception");
   }
   if (fs::is_directory(perception_path)) perception_path += "/perception.ckpt";
@@ -142,7 +146,23 @@ nlohmann::json DriveJson(const DriveFlags& f, const std::string& path, const std
           {"distance_m", e.distance_m()},
           {"route_length_m", e.route_length_m()},
           {"red_lights", e.red_lights()},
+          {"state_hash", e.state_hash()},
           {"video", f.out}};
+}
+
+// --episode-seed: the 64-bit seed as SQLite stores it (signed) or unsigned.
+Result<uint64_t> ParseEpisodeSeed(const std::string& text) {
+  try {
+    size_t used = 0;
+    const bool negative = !text.empty() && text[0] == '-';
+    const uint64_t v =
+        negative ? static_cast<uint64_t>(std::stoll(text, &used)) : std::stoull(text, &used);
+    if (used == text.size()) return v;
+  } catch (const std::exception&) {
+  }
+  return Status::InvalidArgument("--episode-seed " + text +
+                                 ": not a 64-bit integer; copy the seed column of the study "
+                                 "file's episodes table (vabs export DB --episodes)");
 }
 
 // One CSV row per step: the ego, the policy's controls, and the expert's decision in the same
@@ -162,13 +182,12 @@ class DriveTrace {
     if (file_ == nullptr) return;
     const sim::World& w = *v.world;
     const sim::Controls e = expert_.Act(w);
-    std::fprintf(file_, "%lld,%.2f,%.2f,%.3f,%d,%.3f,%.3f,%.3f,%.3f,%.3f,%.3f,%.3f,%.3f,%s,%.2f\n",
-                 static_cast<long long>(w.step_count()), w.ego().pose.position.x,
-                 w.ego().pose.position.y, w.ego().speed_mps, static_cast<int>(w.command()),
-                 v.controls.steer, v.controls.throttle, v.controls.brake,
-                 v.controls.target_speed_mps, e.steer, e.throttle, e.brake,
-                 expert_.target_speed_mps(), sim::ExpertReasonName(expert_.reason()),
-                 expert_.lead_gap_m());
+    std::fprintf(
+        file_, "%lld,%.2f,%.2f,%.3f,%d,%.3f,%.3f,%.3f,%.3f,%.3f,%.3f,%.3f,%.3f,%s,%.2f\n",
+        static_cast<long long>(w.step_count()), w.ego().pose.position.x, w.ego().pose.position.y,
+        w.ego().speed_mps, static_cast<int>(w.command()), v.controls.steer, v.controls.throttle,
+        v.controls.brake, v.controls.target_speed_mps, e.steer, e.throttle, e.brake,
+        expert_.target_speed_mps(), sim::ExpertReasonName(expert_.reason()), expert_.lead_gap_m());
   }
   Status Close() {
     if (file_ == nullptr) return Status::Ok();
@@ -189,8 +208,9 @@ class DriveTrace {
 }  // namespace
 
 int RunDriveCommand(int argc, char** argv) {
-  CLI::App app{"Drive one NoCrash episode with a trained policy and record it (MJPEG AVI): "
-               "RGB | abstraction | command, speed, controls"};
+  CLI::App app{
+      "Drive one NoCrash episode with a trained policy and record it (MJPEG AVI): "
+      "RGB | abstraction | command, speed, controls"};
   DriveFlags f;
   AddDriveFlags(app, f);
   if (int rc = ParseCommandLine(app, argc, argv); rc >= 0) return rc;
@@ -204,6 +224,12 @@ int RunDriveCommand(int argc, char** argv) {
   const std::string store_root = fs::path(path).parent_path().parent_path().string();
   auto density = sim::ParseDensity(f.density_name);
   if (!density.ok()) return Fail(density.status());
+  uint64_t episode_seed = EvalEpisodeSeed(f.seed, f.route, f.weather, *density);
+  if (!f.episode_seed.empty()) {
+    auto parsed = ParseEpisodeSeed(f.episode_seed);
+    if (!parsed.ok()) return Fail(parsed.status());
+    episode_seed = *parsed;
+  }
   SetComputeThreads(f.threads);
   auto agent = LoadAgent(path, store_root);
   if (!agent.ok()) return Fail(agent.status());
@@ -234,8 +260,7 @@ int RunDriveCommand(int argc, char** argv) {
     if (write_status.ok()) write_status = video.Write(canvas.data, canvas.step);
     trace.Add(v);
   };
-  const std::vector<EvalEpisode> episodes = {
-      {f.route, f.weather, EvalEpisodeSeed(f.seed, f.route, f.weather, *density)}};
+  const std::vector<EvalEpisode> episodes = {{f.route, f.weather, episode_seed}};
   std::vector<proto::Episode> rows;
   try {
     auto r = RunClosedLoop(*agent->policy, agent->perception.get(), episodes, options);

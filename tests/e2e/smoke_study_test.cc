@@ -54,35 +54,40 @@ TEST(SmokeStudy, EveryRealKindRunsFillsTableIIIAndReusesItsKeys) {
   TempDir dir;
   const std::string spec = std::string(VABS_SOURCE_DIR) + "/studies/smoke.textproto";
   const std::string store = dir / "store", db = dir / "smoke.db";
-  Process first({"local", spec, "--workers", "2", "--db", db, "--store", store, "--no-progress",
-                 "--json"},
-                dir / "first.out");
+  Process first(
+      {"local", spec, "--workers", "2", "--db", db, "--store", store, "--no-progress", "--json"},
+      dir / "first.out");
   ASSERT_EQ(first.Wait(std::chrono::minutes(8)), 0) << first.err() << first.out();
 
   // 1 + 1 collect, 2 perception, 2 abstract, 4 policies, 4 evaluations.
   EXPECT_EQ(QueryInt(db, "SELECT count(*) FROM jobs WHERE state = 'done'"), 14);
-  for (const char* kind : {"collect_control", "collect_perception", "train_perception",
-                           "abstract", "train_policy", "evaluate"}) {
+  for (const char* kind : {"collect_control", "collect_perception", "train_perception", "abstract",
+                           "train_policy", "evaluate"}) {
     EXPECT_GT(QueryInt(db, std::string("SELECT count(*) FROM jobs WHERE state = 'done' AND "
-                                       "stage = '") + kind + "'"), 0) << kind;
+                                       "stage = '") +
+                               kind + "'"),
+              0)
+        << kind;
   }
   // Every planned Table II cell has all its seeds and a mean.
   // 2 variants × (empty + the overall "O" row).
   EXPECT_EQ(QueryInt(db, "SELECT count(*) FROM seed_stats WHERE density != 'overall'"), 2);
   EXPECT_EQ(QueryInt(db, "SELECT count(*) FROM seed_stats"), 4);
-  EXPECT_EQ(QueryInt(db, "SELECT count(*) FROM seed_stats WHERE mean IS NULL OR "
-                         "seeds != planned_seeds"), 0);
+  EXPECT_EQ(QueryInt(db,
+                     "SELECT count(*) FROM seed_stats WHERE mean IS NULL OR "
+                     "seeds != planned_seeds"),
+            0);
   EXPECT_EQ(QueryInt(db, "SELECT count(*) FROM episodes"), 2 * 2 * 2);  // variants × seeds × routes
   EXPECT_GT(QueryInt(db, "SELECT count(*) FROM training_curves"), 0);
   EXPECT_GT(QueryInt(db, "SELECT count(*) FROM perception_metrics"), 0);
 
   // A trained policy driven with `vabs drive --trace`: a video, and a CSV row per step with
   // the expert's decision beside the policy's.
-  const std::string policy = QueryText(
-      db, "SELECT key FROM jobs WHERE stage = 'train_policy' AND state = 'done' LIMIT 1");
+  const std::string policy =
+      QueryText(db, "SELECT key FROM jobs WHERE stage = 'train_policy' AND state = 'done' LIMIT 1");
   ASSERT_FALSE(policy.empty());
-  Process drive({"drive", store + "/" + policy, "--density", "empty", "--route", "0",
-                 "--weather", "10", "--out", dir / "ep.avi", "--trace", dir / "ep.csv"},
+  Process drive({"drive", store + "/" + policy, "--density", "empty", "--route", "0", "--weather",
+                 "10", "--out", dir / "ep.avi", "--trace", dir / "ep.csv"},
                 dir / "drive.out");
   ASSERT_EQ(drive.Wait(std::chrono::minutes(3)), 0) << drive.err();
   const std::string summary = drive.out();
@@ -100,6 +105,27 @@ TEST(SmokeStudy, EveryRealKindRunsFillsTableIIIAndReusesItsKeys) {
     }
   }
   EXPECT_EQ(reasons, steps);
+
+  // `vabs drive --episode-seed` replays one of the study's own episodes, state for state.
+  const std::string where =
+      "FROM episodes e JOIN jobs j ON j.key = '" + policy +
+      "' WHERE e.variant = j.variant AND e.training_seed = j.training_seed ORDER BY e.id LIMIT 1";
+  const std::string route = QueryText(db, "SELECT e.route " + where);
+  ASSERT_FALSE(route.empty());
+  Process replay({"drive", store + "/" + policy, "--town", QueryText(db, "SELECT e.town " + where),
+                  "--density", QueryText(db, "SELECT e.density " + where), "--route", route,
+                  "--weather", QueryText(db, "SELECT e.weather " + where), "--episode-seed",
+                  QueryText(db, "SELECT e.seed " + where), "--out", dir / "replay.avi"},
+                 dir / "replay.out");
+  ASSERT_EQ(replay.Wait(std::chrono::minutes(3)), 0) << replay.err();
+  EXPECT_NE(
+      replay.out().find("\"state_hash\":\"" + QueryText(db, "SELECT e.state_hash " + where) + "\""),
+      std::string::npos)
+      << replay.out();
+  Process bad({"drive", store + "/" + policy, "--episode-seed", "12x", "--out", dir / "bad.avi"},
+              dir / "bad.out");
+  EXPECT_EQ(bad.Wait(std::chrono::minutes(1)), 2);
+  EXPECT_NE(bad.err().find("--episode-seed 12x"), std::string::npos) << bad.err();
 
   // The same study on the same store: every key is imported, nothing runs.
   Process second({"local", spec, "--workers", "2", "--db", dir / "again.db", "--store", store,

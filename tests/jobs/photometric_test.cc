@@ -114,7 +114,8 @@ TEST(Photometric, TheGlazeTintsTheGroundBelowTheHorizonMostNearIt) {
   // Toward the colour below the horizon, by less the nearer the camera (the bottom rows).
   float last = 1;
   for (int y = 2; y < kH; ++y) {
-    const float pull = (RowMean(glazed, y, 0) - RowMean(plain, y, 0)) / (0.4f - RowMean(plain, y, 0));
+    const float pull =
+        (RowMean(glazed, y, 0) - RowMean(plain, y, 0)) / (0.4f - RowMean(plain, y, 0));
     EXPECT_GT(pull, 0.0f) << y;
     EXPECT_LE(pull, 0.6f + 1e-5f) << y;
     EXPECT_LT(pull, last) << y;
