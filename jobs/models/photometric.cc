@@ -35,6 +35,26 @@ struct NoiseStream {
   }
 };
 
+// The glaze and the glint over one row (y at or below the glaze row) of the mapped colours.
+void GlazeRow(const Photometric& p, int y, int width, int height, float* o) {
+  const float d = (y - p.glaze_row * height) / height;
+  const float k = p.glaze_strength * std::exp(-d / p.glaze_falloff);
+  for (int i = 0; i < 3 * width; ++i) o[i] += (p.glaze_colour[i % 3] - o[i]) * k;
+  if (p.glint_strength <= 0) return;
+  // The glint's own speckle stream per row (puddles mirror it, dry patches do not).
+  NoiseStream speckle{(p.noise_seed ^ (0x9E3779B97F4A7C15ull * (y + 1))) | 1};
+  const float fade = p.glint_strength * std::exp(-d / p.glint_length);
+  const float inv_w = 1.0f / (p.glint_width * width);
+  for (int x = 0; x < width; ++x) {
+    const float u = (x + 0.5f - p.glint_x * width) * inv_w;
+    const float s = 0.6f + 0.23f * speckle.Next();  // 0.2..1.0
+    const float a = fade * std::exp(-0.5f * u * u) * s;
+    for (int c = 0; c < 3; ++c) {
+      o[3 * x + c] = std::min(0.5f, o[3 * x + c] + a * (p.glaze_colour[c] + 0.5f) * 1.6f);
+    }
+  }
+}
+
 }  // namespace
 
 Photometric IdentityPhotometric() {
@@ -124,37 +144,6 @@ void ApplyPhotometric(const Photometric& p, const uint8_t* rgb, int width, int h
   for (int y = 0; y < height; ++y) {
     const uint8_t* row = rgb + static_cast<size_t>(y) * width * 3;
     float* o = dst + static_cast<size_t>(y) * width * 3;
-    if (p.glaze_strength > 0 && y >= glaze_from) {
-      const float d = (y - p.glaze_row * height) / height;
-      const float k = p.glaze_strength * std::exp(-d / p.glaze_falloff);
-      for (int x = 0; x < width; ++x) {
-        const uint8_t* s = row + 3 * (flip ? width - 1 - x : x);
-        float v[3] = {p.lut[0][s[0]], p.lut[1][s[1]], p.lut[2][s[2]]};
-        if (p.mix) {
-          const float* m = p.colour.data();
-          const float r = v[0], g = v[1], b = v[2];
-          v[0] = std::clamp(m[0] * r + m[1] * g + m[2] * b, -0.5f, 0.5f);
-          v[1] = std::clamp(m[3] * r + m[4] * g + m[5] * b, -0.5f, 0.5f);
-          v[2] = std::clamp(m[6] * r + m[7] * g + m[8] * b, -0.5f, 0.5f);
-        }
-        for (int c = 0; c < 3; ++c) o[3 * x + c] = v[c] + (p.glaze_colour[c] - v[c]) * k;
-      }
-      if (p.glint_strength > 0) {
-        // The glint's own speckle stream per row (puddles mirror it, dry patches do not).
-        NoiseStream speckle{(p.noise_seed ^ (0x9E3779B97F4A7C15ull * (y + 1))) | 1};
-        const float fade = p.glint_strength * std::exp(-d / p.glint_length);
-        const float inv_w = 1.0f / (p.glint_width * width);
-        for (int x = 0; x < width; ++x) {
-          const float u = (x + 0.5f - p.glint_x * width) * inv_w;
-          const float s = 0.6f + 0.23f * speckle.Next();  // 0.2..1.0
-          const float a = fade * std::exp(-0.5f * u * u) * s;
-          for (int c = 0; c < 3; ++c) {
-            o[3 * x + c] = std::min(0.5f, o[3 * x + c] + a * (p.glaze_colour[c] + 0.5f) * 1.6f);
-          }
-        }
-      }
-      continue;
-    }
     for (int x = 0; x < width; ++x) {
       const uint8_t* s = row + 3 * (flip ? width - 1 - x : x);
       const float r = p.lut[0][s[0]], g = p.lut[1][s[1]], b = p.lut[2][s[2]];
@@ -168,6 +157,7 @@ void ApplyPhotometric(const Photometric& p, const uint8_t* rgb, int width, int h
       o[3 * x + 1] = std::clamp(m[3] * r + m[4] * g + m[5] * b, -0.5f, 0.5f);
       o[3 * x + 2] = std::clamp(m[6] * r + m[7] * g + m[8] * b, -0.5f, 0.5f);
     }
+    if (p.glaze_strength > 0 && y >= glaze_from) GlazeRow(p, y, width, height, o);
   }
   if (p.blur) {
     // 3×3 box, edges clamped.
