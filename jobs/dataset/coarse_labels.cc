@@ -56,7 +56,16 @@ std::vector<uint8_t> CoarseMask(const uint8_t* labels, int w, int h,
     filled = cv::Mat::zeros(padded.size(), CV_8UC1);
     std::vector<std::vector<cv::Point>> polygon(1);
     for (int i : order) {
-      cv::approxPolyDP(contours[i], polygon[0], static_cast<double>(error_px), /*closed=*/true);
+      double epsilon = error_px;
+      if (depth[i] % 2 == 0) {
+        // A region narrower than twice the bound (a lane-marking dash, a far strip of road)
+        // would collapse to a line of no area; an annotator still clicks a polygon around it,
+        // off by at most half its width.
+        const double perimeter = cv::arcLength(contours[i], /*closed=*/true);
+        const double pixels = cv::contourArea(contours[i]) + perimeter / 2;  // pixel centres
+        if (perimeter > 0) epsilon = std::min(epsilon, std::max(1.0, pixels / perimeter));
+      }
+      cv::approxPolyDP(contours[i], polygon[0], epsilon, /*closed=*/true);
       vertices += static_cast<int>(polygon[0].size());
       if (depth[i] % 2 == 0) {
         cv::fillPoly(filled, polygon, cv::Scalar(255));

@@ -1,6 +1,7 @@
 // Coarse annotation simulated from ground truth (docs/design.md, paper Table I): what a person
 // clicking polygons at a label-error bound would produce. Each class mask's contours are
-// simplified by Douglas–Peucker (cv::approxPolyDP) to `error_px` and re-filled. The Hybrid
+// simplified by Douglas–Peucker (cv::approxPolyDP) to `error_px`, or to half its mean width
+// where a region is narrower than twice that (it would collapse to a line), and re-filled. The Hybrid
 // variant's 2-class (road, lane marking) training labels come from here; its boxes come from
 // instance extents (Sample::boxes). No torch.
 #pragma once

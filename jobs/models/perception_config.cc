@@ -4,9 +4,7 @@
 
 namespace vabs::jobs {
 
-int PerceptionNetConfig::num_classes() const {
-  return kind == "hybrid" ? 6 : ClassCount(classes);
-}
+int PerceptionNetConfig::num_classes() const { return kind == "hybrid" ? 6 : ClassCount(classes); }
 
 PerceptionNetConfig DefaultPerceptionConfig(const std::string& kind, proto::ClassSet classes,
                                             int width, int height) {
@@ -18,6 +16,7 @@ PerceptionNetConfig DefaultPerceptionConfig(const std::string& kind, proto::Clas
     c.classes = proto::SIX;
     c.seg_classes = 2;
     c.detector = true;
+    c.detector_encoder = true;
   } else {
     c.classes = classes;
     c.seg_classes = ClassCount(classes);
@@ -49,12 +48,13 @@ Status CheckPerceptionConfig(const PerceptionNetConfig& c) {
   }
   const int k = ClassCount(c.classes);
   if (k == 0) return Status::InvalidArgument("perception class set is unspecified");
-  if (c.kind == "standard" && (c.seg_classes != k || c.detector)) {
+  if (c.kind == "standard" && (c.seg_classes != k || c.detector || c.detector_encoder)) {
     return Status::InvalidArgument("a standard perception net segments its K classes, no detector");
   }
   if (c.kind == "hybrid" && (c.seg_classes != 2 || !c.detector || c.classes != proto::SIX)) {
-    return Status::InvalidArgument("a hybrid perception net segments road and lane marking and "
-                                   "detects the four thing classes (SIX set)");
+    return Status::InvalidArgument(
+        "a hybrid perception net segments road and lane marking and "
+        "detects the four thing classes (SIX set)");
   }
   return Status::Ok();
 }
@@ -70,6 +70,7 @@ std::string PerceptionConfigJson(const PerceptionNetConfig& c) {
                             {"blocks", c.blocks},
                             {"decoder_channels", c.decoder_channels},
                             {"detector", c.detector},
+                            {"detector_encoder", c.detector_encoder},
                             {"paint_threshold", c.paint_threshold},
                             {"training", c.training}};
   return j.dump(1);
@@ -89,6 +90,7 @@ Result<PerceptionNetConfig> ParsePerceptionConfig(const std::string& json_text,
     c.blocks = j.at("blocks").get<std::vector<int>>();
     c.decoder_channels = j.at("decoder_channels").get<int>();
     c.detector = j.at("detector").get<bool>();
+    c.detector_encoder = j.value("detector_encoder", false);
     c.paint_threshold = j.at("paint_threshold").get<float>();
     if (j.contains("training")) c.training = j.at("training");
   } catch (const std::exception& e) {

@@ -20,9 +20,9 @@ inline constexpr int kDetectorClasses = 4;
 inline constexpr int kFirstThingId = 2;
 
 struct PerceptionNetConfig {
-  std::string kind = "standard";           // "standard" | "hybrid"
-  proto::ClassSet classes = proto::SIX;    // the abstraction's class set (hybrid: SIX)
-  int width = 200, height = 88;            // the image size it runs at (multiples of 16 help)
+  std::string kind = "standard";         // "standard" | "hybrid"
+  proto::ClassSet classes = proto::SIX;  // the abstraction's class set (hybrid: SIX)
+  int width = 200, height = 88;          // the image size it runs at (multiples of 16 help)
   // Segmentation outputs besides the extra "outside the class set" channel: K for Standard,
   // 2 (road, lane marking) for Hybrid.
   int seg_classes = 6;
@@ -30,9 +30,13 @@ struct PerceptionNetConfig {
   // is the stride-2 stem conv plus blocks[0] blocks).
   std::vector<int> widths = {16, 32, 48, 64};
   std::vector<int> blocks = {0, 1, 1, 1};
-  int decoder_channels = 32;               // FPN channels at stride 4 (half that at stride 2)
-  bool detector = false;                   // Hybrid: CenterNet heads at stride 4
-  float paint_threshold = 0.3f;            // Hybrid: detections at or above are painted
+  int decoder_channels = 32;  // FPN channels at stride 4 (half that at stride 2)
+  bool detector = false;      // Hybrid: CenterNet heads at stride 4
+  // Hybrid: the heads sit on an encoder of their own, not on the segmentation's. Sharing one
+  // encoder cost the segmentation most of its driving quality (docs/experiments.md). Model
+  // files written without the field share.
+  bool detector_encoder = false;
+  float paint_threshold = 0.3f;                        // Hybrid: detections at or above are painted
   nlohmann::json training = nlohmann::json::object();  // seeds, budget, timings (free form)
 
   int num_classes() const;  // K of the abstraction's output (hybrid: 6)

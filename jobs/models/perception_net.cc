@@ -27,30 +27,41 @@ torch::Tensor Upsample(const torch::Tensor& x, const torch::Tensor& like) {
 
 }  // namespace
 
-PerceptionNetImpl::PerceptionNetImpl(const PerceptionNetConfig& config) : config_(config) {
+namespace {
+
+// Spatial sizes per stride level (0 = the image), for the FLOP count.
+struct Levels {
+  int h[5], w[5];
+  explicit Levels(const PerceptionNetConfig& c) {
+    h[0] = c.height;
+    w[0] = c.width;
+    for (int i = 1; i < 5; ++i) {
+      h[i] = ConvOut(h[i - 1], 3, 2, 1);
+      w[i] = ConvOut(w[i - 1], 3, 2, 1);
+    }
+  }
+};
+
+// Builds an encoder and its decoder down to stride 4 (and stride 2 if `stride2`), registered on
+// `owner` under fixed names; adds their FLOPs to *flops.
+FpnParts BuildFpn(nn::Module& owner, const PerceptionNetConfig& config, bool stride2,
+                  double* flops) {
   const auto& w = config.widths;
   const int d = config.decoder_channels, d2 = std::max(2, d / 2);
-  // Spatial sizes per stride, for the FLOP count.
-  int hs[5], ws[5];
-  hs[0] = config.height;
-  ws[0] = config.width;
-  for (int i = 1; i < 5; ++i) {
-    hs[i] = ConvOut(hs[i - 1], 3, 2, 1);
-    ws[i] = ConvOut(ws[i - 1], 3, 2, 1);
-  }
+  const Levels levels(config);
   auto count = [&](int in, int out, int k, int level) {
-    flops_ += 2.0 * in * out * k * k * hs[level] * ws[level];
+    *flops += 2.0 * in * out * k * k * levels.h[level] * levels.w[level];
   };
-
-  stem_ = nn::Sequential(Conv(3, w[0], 3, 2), nn::BatchNorm2d(w[0]), nn::ReLU());
+  FpnParts f;
+  f.stem = nn::Sequential(Conv(3, w[0], 3, 2), nn::BatchNorm2d(w[0]), nn::ReLU());
   count(3, w[0], 3, 1);
   for (int b = 0; b < config.blocks[0]; ++b) {
-    stem_->push_back(BasicBlock(w[0], w[0], 1));
+    f.stem->push_back(BasicBlock(w[0], w[0], 1));
     count(w[0], w[0], 3, 1);
     count(w[0], w[0], 3, 1);
   }
-  register_module("stem", stem_);
-  stages_ = register_module("stages", nn::ModuleList());
+  owner.register_module("stem", f.stem);
+  f.stages = owner.register_module("stages", nn::ModuleList());
   for (int s = 1; s < 4; ++s) {
     nn::Sequential stage;
     int in = w[s - 1];
@@ -62,33 +73,62 @@ PerceptionNetImpl::PerceptionNetImpl(const PerceptionNetConfig& config) : config
       if (stride != 1 || in != w[s]) count(in, w[s], 1, s + 1);
       in = w[s];
     }
-    stages_->push_back(stage);
+    f.stages->push_back(stage);
   }
-  lateral_ = register_module("lateral", nn::ModuleList());
+  f.lateral = owner.register_module("lateral", nn::ModuleList());
   for (int s = 1; s < 4; ++s) {
-    lateral_->push_back(Conv(w[s], d, 1, 1, true));
+    f.lateral->push_back(Conv(w[s], d, 1, 1, true));
     count(w[s], d, 1, s + 1);
   }
-  smooth4_ = register_module(
-      "smooth4", nn::Sequential(Conv(d, d, 3), nn::BatchNorm2d(d), nn::ReLU()));
+  f.smooth4 = owner.register_module("smooth4",
+                                    nn::Sequential(Conv(d, d, 3), nn::BatchNorm2d(d), nn::ReLU()));
   count(d, d, 3, 2);
+  if (!stride2) return f;
   // Stride 2: the stem's features (thin lane markings live here) plus the reduced stride-4 map.
-  lateral2_ = register_module("lateral2", nn::Sequential(Conv(w[0], d2, 1, 1, true)));
+  f.lateral2 = owner.register_module("lateral2", nn::Sequential(Conv(w[0], d2, 1, 1, true)));
   count(w[0], d2, 1, 1);
-  smooth2_ = register_module(
+  f.smooth2 = owner.register_module(
       "smooth2", nn::Sequential(Conv(d2, d2, 3), nn::BatchNorm2d(d2), nn::ReLU()));
   count(d, d2, 1, 2);  // the reduction below, folded into smooth2's input
   count(d2, d2, 3, 1);
-  reduce4_ = register_module("reduce4", Conv(d, d2, 1, 1, true));
+  f.reduce4 = owner.register_module("reduce4", Conv(d, d2, 1, 1, true));
+  return f;
+}
+
+// The stem's output (stride 2) and the decoder's stride-4 map.
+std::pair<torch::Tensor, torch::Tensor> RunFpn(FpnParts& f, const torch::Tensor& x) {
+  const auto c0 = f.stem->forward(x);                                 // [B, w0, H/2, W/2]
+  const auto c1 = f.stages[0]->as<nn::Sequential>()->forward(c0);     // [B, w1, H/4, W/4]
+  const auto c2 = f.stages[1]->as<nn::Sequential>()->forward(c1);     // [B, w2, H/8, W/8]
+  const auto c3 = f.stages[2]->as<nn::Sequential>()->forward(c2);     // [B, w3, H/16, W/16]
+  auto p = f.lateral[2]->as<nn::Conv2d>()->forward(c3);               // [B, D, H/16, W/16]
+  p = f.lateral[1]->as<nn::Conv2d>()->forward(c2) + Upsample(p, c2);  // [B, D, H/8, W/8]
+  p = f.lateral[0]->as<nn::Conv2d>()->forward(c1) + Upsample(p, c1);  // [B, D, H/4, W/4]
+  return {c0, f.smooth4->forward(p)};                                 // f4: [B, D, H/4, W/4]
+}
+
+}  // namespace
+
+PerceptionNetImpl::PerceptionNetImpl(const PerceptionNetConfig& config) : config_(config) {
+  const int d = config.decoder_channels, d2 = std::max(2, d / 2);
+  const Levels levels(config);
+  auto count = [&](int in, int out, int k, int level) {
+    flops_ += 2.0 * in * out * k * k * levels.h[level] * levels.w[level];
+  };
+  seg_ = BuildFpn(*this, config, /*stride2=*/true, &flops_);
   classifier_ = register_module("classifier", Conv(d2, config.seg_classes + 1, 1, 1, true));
   count(d2, config.seg_classes + 1, 1, 1);
   if (config.detector) {
+    if (config.detector_encoder) {
+      det_encoder_ = register_module("detector_encoder", std::make_shared<nn::Module>());
+      det_ = BuildFpn(*det_encoder_, config, /*stride2=*/false, &flops_);
+    }
     auto out = Conv(d, kDetectorClasses + 4, 1, 1, true);
     // Heatmap prior of 0.1 (CenterNet): the loss starts small on an empty map.
     torch::NoGradGuard no_grad;
     out->bias.slice(0, 0, kDetectorClasses).fill_(-2.19);
-    det_head_ = register_module("det_head",
-                                nn::Sequential(Conv(d, d, 3, 1, true), nn::ReLU(), out));
+    det_head_ =
+        register_module("det_head", nn::Sequential(Conv(d, d, 3, 1, true), nn::ReLU(), out));
     count(d, d, 3, 2);
     count(d, kDetectorClasses + 4, 1, 2);
   }
@@ -103,16 +143,14 @@ PerceptionNetOutput PerceptionNetImpl::forward(const torch::Tensor& x) {
 }
 
 PerceptionFeatures PerceptionNetImpl::Encode(const torch::Tensor& x) {
-  const auto c0 = stem_->forward(x);                                      // [B, w0, H/2, W/2]
-  const auto c1 = stages_[0]->as<nn::Sequential>()->forward(c0);          // [B, w1, H/4, W/4]
-  const auto c2 = stages_[1]->as<nn::Sequential>()->forward(c1);          // [B, w2, H/8, W/8]
-  const auto c3 = stages_[2]->as<nn::Sequential>()->forward(c2);          // [B, w3, H/16, W/16]
-  auto p = lateral_[2]->as<nn::Conv2d>()->forward(c3);                    // [B, D, H/16, W/16]
-  p = lateral_[1]->as<nn::Conv2d>()->forward(c2) + Upsample(p, c2);       // [B, D, H/8, W/8]
-  p = lateral_[0]->as<nn::Conv2d>()->forward(c1) + Upsample(p, c1);       // [B, D, H/4, W/4]
+  const auto [c0, f4] = RunFpn(seg_, x);
   PerceptionFeatures f;
-  f.f4 = smooth4_->forward(p);                                            // [B, D, H/4, W/4]
-  f.f2 = smooth2_->forward(lateral2_->forward(c0) + Upsample(reduce4_(f.f4), c0));
+  f.f2 = seg_.smooth2->forward(seg_.lateral2->forward(c0) + Upsample(seg_.reduce4(f4), c0));
+  if (det_encoder_) {
+    f.det4 = RunFpn(det_, x).second;
+  } else if (det_head_) {
+    f.det4 = f4;
+  }
   return f;
 }
 
@@ -123,11 +161,11 @@ torch::Tensor PerceptionNetImpl::Segment(const PerceptionFeatures& features, int
   return F::interpolate(logits, F::InterpolateFuncOptions()
                                     .size(std::vector<int64_t>{height, width})
                                     .mode(torch::kBilinear)
-                                    .align_corners(false));              // [B, S+1, H, W]
+                                    .align_corners(false));  // [B, S+1, H, W]
 }
 
 void PerceptionNetImpl::Detect(const PerceptionFeatures& features, PerceptionNetOutput* out) {
-  const auto det = det_head_->forward(features.f4);                      // [B, 4+4, H/4, W/4]
+  const auto det = det_head_->forward(features.det4);  // [B, 4+4, H/4, W/4]
   out->heat = det.slice(1, 0, kDetectorClasses);
   out->size = det.slice(1, kDetectorClasses, kDetectorClasses + 2);
   out->offset = det.slice(1, kDetectorClasses + 2, kDetectorClasses + 4);
@@ -153,7 +191,7 @@ torch::Tensor ImagesToInput(const std::vector<const uint8_t*>& rgb, int width, i
 
 torch::Tensor SegToLabels(const torch::Tensor& seg_logits) {
   const int64_t outside = seg_logits.size(1) - 1;
-  auto ids = seg_logits.argmax(1);                                        // [B, H, W] int64
+  auto ids = seg_logits.argmax(1);  // [B, H, W] int64
   ids = torch::where(ids == outside, torch::full_like(ids, kOutsideClassSet), ids);
   return ids.to(torch::kUInt8).contiguous();
 }
@@ -161,11 +199,11 @@ torch::Tensor SegToLabels(const torch::Tensor& seg_logits) {
 std::vector<Detection> DecodeDetections(const PerceptionNetOutput& out, int64_t image,
                                         float min_score, int max_boxes, int width, int height) {
   std::vector<Detection> dets;
-  const auto heat = torch::sigmoid(out.heat[image]);                     // [4, h, w]
-  const auto peaks = F::max_pool2d(heat.unsqueeze(0), F::MaxPool2dFuncOptions(3).stride(1).padding(1))
-                         .squeeze(0);
+  const auto heat = torch::sigmoid(out.heat[image]);  // [4, h, w]
+  const auto peaks =
+      F::max_pool2d(heat.unsqueeze(0), F::MaxPool2dFuncOptions(3).stride(1).padding(1)).squeeze(0);
   const auto keep = (heat == peaks).logical_and(heat >= min_score);
-  const auto idx = keep.nonzero();                                        // [N, 3] c, y, x
+  const auto idx = keep.nonzero();  // [N, 3] c, y, x
   const auto h = heat.contiguous(), size = out.size[image].contiguous(),
              off = out.offset[image].contiguous();
   const auto ha = h.accessor<float, 3>();
@@ -237,8 +275,8 @@ DetectionTargets MakeDetectionTargets(const std::vector<std::vector<SampleBox>>&
       const double sigma = (2 * r + 1) / 6.0;
       for (int y = std::max(0, iy - r); y <= std::min(gh - 1, iy + r); ++y) {
         for (int x = std::max(0, ix - r); x <= std::min(gw - 1, ix + r); ++x) {
-          const double g = std::exp(-((x - ix) * (x - ix) + (y - iy) * (y - iy)) /
-                                    (2 * sigma * sigma));
+          const double g =
+              std::exp(-((x - ix) * (x - ix) + (y - iy) * (y - iy)) / (2 * sigma * sigma));
           heat[b][c][y][x] = std::max(heat[b][c][y][x], static_cast<float>(g));
         }
       }

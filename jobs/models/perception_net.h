@@ -1,7 +1,9 @@
 // The perception network (docs/design.md): a small ResNet-style encoder (strides 2–16) with an
 // FPN-like decoder, a per-pixel classifier at stride 2 upsampled to the image, and for Hybrid
-// CenterNet heads (a heatmap per thing class, box size and centre offset) at stride 4.
-// Trained from scratch. Internal to jobs/ (includes torch).
+// CenterNet heads (a heatmap per thing class, box size and centre offset) at stride 4, on an
+// encoder of their own (config.detector_encoder; the paper's Hybrid is a segmentation model and
+// a detection model) or on the segmentation's. Trained from scratch. Internal to jobs/ (includes
+// torch).
 #pragma once
 
 #include <torch/torch.h>
@@ -27,8 +29,20 @@ struct PerceptionNetOutput {
 
 // The decoder's two outputs, which the heads read.
 struct PerceptionFeatures {
-  torch::Tensor f2;  // [B, D/2, H/2, W/2] the segmentation classifier's input
-  torch::Tensor f4;  // [B, D, H/4, W/4] the detector heads' input
+  torch::Tensor f2;    // [B, D/2, H/2, W/2] the segmentation classifier's input
+  torch::Tensor det4;  // Hybrid: [B, D, H/4, W/4] the detector heads' input
+};
+
+// The modules of one encoder and its decoder, registered on the module that owns them.
+struct FpnParts {
+  torch::nn::Sequential stem{nullptr};
+  torch::nn::ModuleList stages{nullptr};   // strides 4, 8, 16
+  torch::nn::ModuleList lateral{nullptr};  // 1×1 to the decoder width, strides 4, 8, 16
+  torch::nn::Sequential smooth4{nullptr};
+  // The stride-2 level (the segmentation's only): the stem's features plus the reduced
+  // stride-4 map.
+  torch::nn::Sequential lateral2{nullptr}, smooth2{nullptr};
+  torch::nn::Conv2d reduce4{nullptr};
 };
 
 class PerceptionNetImpl : public torch::nn::Module {
@@ -50,11 +64,10 @@ class PerceptionNetImpl : public torch::nn::Module {
 
  private:
   PerceptionNetConfig config_;
-  torch::nn::Sequential stem_{nullptr};
-  torch::nn::ModuleList stages_{nullptr};  // strides 4, 8, 16
-  torch::nn::ModuleList lateral_{nullptr};  // 1×1 to the decoder width, strides 4, 8, 16
-  torch::nn::Sequential smooth4_{nullptr}, lateral2_{nullptr}, smooth2_{nullptr};
-  torch::nn::Conv2d reduce4_{nullptr}, classifier_{nullptr};
+  FpnParts seg_;                                    // registered on this module: stem, stages, ...
+  std::shared_ptr<torch::nn::Module> det_encoder_;  // "detector_encoder" (its own stem, ...)
+  FpnParts det_;                                    // on det_encoder_, without the stride-2 level
+  torch::nn::Conv2d classifier_{nullptr};
   torch::nn::Sequential det_head_{nullptr};
   double flops_ = 0;
 };
@@ -85,8 +98,8 @@ std::vector<Detection> DecodeDetections(const PerceptionNetOutput& out, int64_t 
 struct DetectionTargets {
   torch::Tensor heat, size, offset, mask;
 };
-DetectionTargets MakeDetectionTargets(const std::vector<std::vector<SampleBox>>& boxes,
-                                      int width, int height);
+DetectionTargets MakeDetectionTargets(const std::vector<std::vector<SampleBox>>& boxes, int width,
+                                      int height);
 
 // Focal loss on the heatmap (CenterNet, α = 2, β = 4, normalised by the number of centres)
 // + 0.1 · L1 on sizes + L1 on offsets at the centres.

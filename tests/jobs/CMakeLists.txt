@@ -26,7 +26,8 @@ gtest_discover_tests(jobs_data_tests DISCOVERY_TIMEOUT 30 PROPERTIES LABELS unit
 
 # Perception models: overfitting, determinism, model file, Hybrid painting, metrics (seconds).
 add_executable(jobs_perception_tests perception_test.cc)
-target_link_libraries(jobs_perception_tests PRIVATE vabs_jobs vabs_sim vabs_pinned_gtest_main)
+target_link_libraries(jobs_perception_tests PRIVATE vabs_jobs vabs_sim ${TORCH_LIBRARIES}
+  vabs_pinned_gtest_main)
 gtest_discover_tests(jobs_perception_tests DISCOVERY_TIMEOUT 60 PROPERTIES LABELS unit)
 
 # The job kinds' outputs on a tiny fixed pipeline, pinned by hash (seconds).

@@ -32,10 +32,10 @@ LabelImage SyntheticScene() {
       uint8_t& v = img.labels[y * img.w + x];
       const double r = std::hypot(x - 60.0, y - 45.0);
       if (r < 30 + 3 * std::sin(7 * std::atan2(y - 45.0, x - 60.0))) v = kRoad;
-      if (x >= 50 && x < 66 && y >= 35 && y < 51) v = kOther;   // hole
-      if (x >= 55 && x < 60 && y >= 40 && y < 45) v = kLane;    // island in the hole
-      if (y >= 70 && y < 72 && x >= 10 && x < 110) v = kLane;   // stripe
-      if ((x * 7 + y * 13) % 97 == 0 && x > 100) v = kRoad;     // specks
+      if (x >= 50 && x < 66 && y >= 35 && y < 51) v = kOther;  // hole
+      if (x >= 55 && x < 60 && y >= 40 && y < 45) v = kLane;   // island in the hole
+      if (y >= 70 && y < 72 && x >= 10 && x < 110) v = kLane;  // stripe
+      if ((x * 7 + y * 13) % 97 == 0 && x > 100) v = kRoad;    // specks
     }
   }
   return img;
@@ -86,8 +86,7 @@ double WorstError(const LabelImage& img, const std::vector<uint8_t>& coarse, uin
   return worst;
 }
 
-void ExpectWithinBound(const LabelImage& img, const std::vector<uint8_t>& class_ids,
-                       int error_px) {
+void ExpectWithinBound(const LabelImage& img, const std::vector<uint8_t>& class_ids, int error_px) {
   int vertices = 0;
   const auto coarse = CoarseMask(img.labels.data(), img.w, img.h, class_ids, error_px, &vertices);
   ASSERT_EQ(coarse.size(), img.labels.size());
@@ -96,11 +95,11 @@ void ExpectWithinBound(const LabelImage& img, const std::vector<uint8_t>& class_
   const double bound = error_px + 1.0;
   for (size_t k = 0; k < class_ids.size(); ++k) {
     int differing = 0;
-    const double worst = WorstError(img, coarse, class_ids[k], static_cast<uint8_t>(k),
-                                    error_px + 4, &differing);
+    const double worst =
+        WorstError(img, coarse, class_ids[k], static_cast<uint8_t>(k), error_px + 4, &differing);
     EXPECT_LE(worst, bound) << "class " << int{class_ids[k]} << " at error " << error_px
-                            << ": a pixel " << worst << " px from the true boundary ("
-                            << differing << " pixels differ)";
+                            << ": a pixel " << worst << " px from the true boundary (" << differing
+                            << " pixels differ)";
   }
 }
 
@@ -143,13 +142,42 @@ TEST(CoarseMask, FewerVerticesAsTheBoundGrows) {
       int vertices = 0;
       (void)CoarseMask(img.labels.data(), img.w, img.h, {kRoad, kLane}, e, &vertices);
       counts.push_back(vertices);
-      EXPECT_LE(vertices, previous) << "error " << e;
+      // Douglas–Peucker is not monotone in its tolerance: a contour may keep a vertex more.
+      EXPECT_LE(vertices, previous + 2) << "error " << e;
       previous = vertices;
     }
     // Exact polygons need several times the vertices of 32-px ones (the street frames: ~10x).
     EXPECT_LT(counts.back() * 3, counts[0]) << "error 0 vs 32";
     EXPECT_LT(counts.back(), counts[1]) << "error 1 vs 32";
     EXPECT_GT(counts.back(), 0);
+  }
+}
+
+TEST(CoarseMask, ThinRegionsKeepTheirAreaAtALargeBound) {
+  // Lane-marking dashes 3 px wide, slanted and straight: at a bound of 8 px a simplification
+  // to the bound would leave lines of no width; the polygon around each keeps its area.
+  LabelImage img{64, 32, std::vector<uint8_t>(64 * 32, kRoad)};
+  int truth = 0;
+  for (int y = 0; y < 32; ++y) {
+    for (int x = 0; x < 64; ++x) {
+      const bool straight = x >= 6 && x < 24 && y >= 6 && y < 9;
+      const bool slanted = y >= 14 && y < 28 && x >= 36 + y / 2 && x < 39 + y / 2;
+      if (straight || slanted) {
+        img.labels[y * 64 + x] = kLane;
+        ++truth;
+      }
+    }
+  }
+  for (int e : {4, 8, 16}) {
+    const auto coarse = CoarseMask(img.labels.data(), 64, 32, {kRoad, kLane}, e);
+    int covered = 0, hit = 0;
+    for (size_t i = 0; i < coarse.size(); ++i) {
+      covered += coarse[i] == 1;
+      hit += coarse[i] == 1 && img.labels[i] == kLane;
+    }
+    EXPECT_GE(hit, truth * 6 / 10) << "error " << e << ": the dashes lost their area";
+    EXPECT_LE(covered, truth * 14 / 10) << "error " << e << ": the dashes grew";
+    ExpectWithinBound(img, {kRoad, kLane}, e);
   }
 }
 

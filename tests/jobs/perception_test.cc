@@ -1,6 +1,8 @@
 // Perception models: a tiny segmentation net overfits a handful of rendered frames,
 // training is deterministic, the model file round-trips and rejects damage, the Hybrid paints
 // its boxes in priority order, and the metrics match hand-computed values.
+#include "jobs/models/perception.h"
+
 #include <gtest/gtest.h>
 #include <unistd.h>
 
@@ -10,8 +12,8 @@
 
 #include "jobs/dataset/annotation.h"
 #include "jobs/models/checkpoint.h"
-#include "jobs/models/perception.h"
 #include "jobs/models/perception_metrics.h"
+#include "jobs/models/perception_net.h"
 #include "jobs/models/perception_trainer.h"
 #include "jobs/perception_frames.h"
 
@@ -120,6 +122,59 @@ TEST(PerceptionTrainer, HybridLossFalls) {
   for (uint8_t v : pred[0].seg_labels) EXPECT_TRUE(v <= 1 || v == kOutsideClassSet);
 }
 
+// The gradient of the detector's loss alone, on each of the two encoders' stems: (segmentation
+// stem, detector stem), the norm of each, -1 where the net has no such parameter.
+std::pair<double, double> DetectorGradientOnTheStems(const PerceptionNetConfig& config) {
+  torch::manual_seed(1);
+  PerceptionNet net(config);
+  std::vector<const uint8_t*> rgb;
+  std::vector<std::vector<SampleBox>> boxes;
+  for (const auto& e : Examples()) {
+    rgb.push_back(e.rgb.data());
+    boxes.push_back(e.boxes);
+  }
+  const auto out = net->forward(ImagesToInput(rgb, kW, kH));
+  DetectionLoss(out, MakeDetectionTargets(boxes, kW, kH)).backward();
+  double seg = -1, det = -1;
+  for (const auto& p : net->named_parameters()) {
+    if (!p.value().grad().defined() &&
+        (p.key() == "stem.0.weight" || p.key() == "detector_encoder.stem.0.weight")) {
+      (p.key() == "stem.0.weight" ? seg : det) = 0;
+      continue;
+    }
+    if (p.key() == "stem.0.weight") seg = p.value().grad().norm().item<double>();
+    if (p.key() == "detector_encoder.stem.0.weight") det = p.value().grad().norm().item<double>();
+  }
+  return {seg, det};
+}
+
+TEST(PerceptionNet, HybridsDetectorLearnsOnAnEncoderOfItsOwn) {
+  PerceptionNetConfig own = TinyConfig("hybrid");
+  ASSERT_TRUE(own.detector_encoder) << "a new Hybrid net has a detector encoder";
+  const auto [seg, det] = DetectorGradientOnTheStems(own);
+  EXPECT_EQ(seg, 0) << "the detector's loss must not train the segmentation's encoder";
+  EXPECT_GT(det, 0) << "the detector's loss must train its own encoder";
+
+  // A model file written before the field existed shares one encoder, and loads as such.
+  PerceptionNetConfig shared = own;
+  shared.detector_encoder = false;
+  auto json = nlohmann::json::parse(PerceptionConfigJson(shared));
+  json.erase("detector_encoder");
+  auto parsed = ParsePerceptionConfig(json.dump(), "old.ckpt");
+  ASSERT_TRUE(parsed.ok()) << parsed.status().ToString();
+  EXPECT_FALSE(parsed->detector_encoder);
+  const auto [shared_seg, none] = DetectorGradientOnTheStems(*parsed);
+  EXPECT_GT(shared_seg, 0);
+  EXPECT_EQ(none, -1);
+  EXPECT_GT(PerceptionNet(own)->ForwardFlops(), PerceptionNet(shared)->ForwardFlops());
+
+  // A Standard net has no detector to give an encoder.
+  PerceptionNetConfig standard = TinyConfig("standard");
+  EXPECT_FALSE(standard.detector_encoder);
+  standard.detector_encoder = true;
+  EXPECT_FALSE(CheckPerceptionConfig(standard).ok());
+}
+
 TEST(PerceptionTrainer, SameSeedAndThreadsGiveTheSameWeights) {
   auto run = [](uint64_t seed) {
     auto t = PerceptionTrainer::Create(TinyConfig(), Options(6, seed), Examples());
@@ -169,8 +224,7 @@ TEST(PerceptionTrainer, RejectsBadInput) {
 class PerceptionModelFile : public ::testing::Test {
  protected:
   void SetUp() override {
-    dir_ = fs::temp_directory_path() /
-           ("vabs_perception_test_" + std::to_string(::getpid()));
+    dir_ = fs::temp_directory_path() / ("vabs_perception_test_" + std::to_string(::getpid()));
     fs::create_directories(dir_);
     path_ = (dir_ / "perception.ckpt").string();
     auto t = PerceptionTrainer::Create(TinyConfig("hybrid"), Options(3), Examples());
@@ -275,23 +329,23 @@ TEST(PerceptionMetrics, IoUAndAveragePrecisionByHand) {
   const uint8_t truth[] = {0, 0, 1, 1, 255, 255};
   const uint8_t pred[] = {0, 1, 1, 1, 0, 255};
   cm.Add(truth, pred, 6);
-  EXPECT_DOUBLE_EQ(cm.IoU(0), 1.0 / 3);   // TP 1, FN 1, FP 1
-  EXPECT_DOUBLE_EQ(cm.IoU(1), 2.0 / 3);   // TP 2, FP 1
+  EXPECT_DOUBLE_EQ(cm.IoU(0), 1.0 / 3);  // TP 1, FN 1, FP 1
+  EXPECT_DOUBLE_EQ(cm.IoU(1), 2.0 / 3);  // TP 2, FP 1
   EXPECT_DOUBLE_EQ(cm.IoUOf({0, 1}), 4.0 / 5);
   EXPECT_DOUBLE_EQ(cm.MeanIoU(), 0.5);
 
-  const std::vector<TruthBox> truth_boxes = {{0, 0, 0, 10, 10, false},
-                                             {1, 0, 0, 10, 10, false},
-                                             {1, 50, 50, 52, 52, true}};
+  const std::vector<TruthBox> truth_boxes = {
+      {0, 0, 0, 10, 10, false}, {1, 0, 0, 10, 10, false}, {1, 50, 50, 52, 52, true}};
   // Perfect detections: AP 1; a detection of the ignored box changes nothing.
-  EXPECT_DOUBLE_EQ(AveragePrecision({{0, 0.9f, 0, 0, 10, 10}, {1, 0.8f, 1, 0, 10, 10},
-                                     {1, 0.95f, 50, 50, 52, 52}},
-                                    truth_boxes, 0.5),
-                   1.0);
+  EXPECT_DOUBLE_EQ(
+      AveragePrecision(
+          {{0, 0.9f, 0, 0, 10, 10}, {1, 0.8f, 1, 0, 10, 10}, {1, 0.95f, 50, 50, 52, 52}},
+          truth_boxes, 0.5),
+      1.0);
   // A false positive scoring highest, then both hits: precision 1/2 then 2/3 at recall 1/2, 1.
-  EXPECT_NEAR(AveragePrecision({{0, 0.99f, 30, 30, 40, 40}, {0, 0.9f, 0, 0, 10, 10},
-                                {1, 0.8f, 0, 0, 10, 10}},
-                               truth_boxes, 0.5),
+  EXPECT_NEAR(AveragePrecision(
+                  {{0, 0.99f, 30, 30, 40, 40}, {0, 0.9f, 0, 0, 10, 10}, {1, 0.8f, 0, 0, 10, 10}},
+                  truth_boxes, 0.5),
               2.0 / 3, 1e-9);
   // Half the boxes found.
   EXPECT_DOUBLE_EQ(AveragePrecision({{0, 0.9f, 0, 0, 10, 10}}, truth_boxes, 0.5), 0.5);
