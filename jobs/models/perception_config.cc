@@ -1,5 +1,7 @@
 #include "jobs/models/perception_config.h"
 
+#include <algorithm>
+
 #include "jobs/dataset/annotation.h"
 
 namespace vabs::jobs {
@@ -46,6 +48,16 @@ Status CheckPerceptionConfig(const PerceptionNetConfig& c) {
   if (c.decoder_channels < 2 || c.decoder_channels > 1024) {
     return Status::InvalidArgument("perception decoder_channels must be 2..1024");
   }
+  if (c.detector_encoder) {
+    if (c.detector_widths.size() != 4 ||
+        std::any_of(c.detector_widths.begin(), c.detector_widths.end(),
+                    [](int w) { return w < 1 || w > 1024; }) ||
+        c.detector_decoder_channels < 2 || c.detector_decoder_channels > 1024) {
+      return Status::InvalidArgument(
+          "perception detector encoder needs 4 stage widths 1..1024 and decoder_channels "
+          "2..1024");
+    }
+  }
   const int k = ClassCount(c.classes);
   if (k == 0) return Status::InvalidArgument("perception class set is unspecified");
   if (c.kind == "standard" && (c.seg_classes != k || c.detector || c.detector_encoder)) {
@@ -60,19 +72,23 @@ Status CheckPerceptionConfig(const PerceptionNetConfig& c) {
 }
 
 std::string PerceptionConfigJson(const PerceptionNetConfig& c) {
-  const nlohmann::json j = {{"kind", c.kind},
-                            {"classes", static_cast<int>(c.classes)},
-                            {"class_names", ClassNames(c.classes)},
-                            {"width", c.width},
-                            {"height", c.height},
-                            {"seg_classes", c.seg_classes},
-                            {"widths", c.widths},
-                            {"blocks", c.blocks},
-                            {"decoder_channels", c.decoder_channels},
-                            {"detector", c.detector},
-                            {"detector_encoder", c.detector_encoder},
-                            {"paint_threshold", c.paint_threshold},
-                            {"training", c.training}};
+  nlohmann::json j = {{"kind", c.kind},
+                      {"classes", static_cast<int>(c.classes)},
+                      {"class_names", ClassNames(c.classes)},
+                      {"width", c.width},
+                      {"height", c.height},
+                      {"seg_classes", c.seg_classes},
+                      {"widths", c.widths},
+                      {"blocks", c.blocks},
+                      {"decoder_channels", c.decoder_channels},
+                      {"detector", c.detector},
+                      {"paint_threshold", c.paint_threshold},
+                      {"training", c.training}};
+  if (c.detector_encoder) {  // written only where set: older model files stay as they were
+    j["detector_encoder"] = true;
+    j["detector_widths"] = c.detector_widths;
+    j["detector_decoder_channels"] = c.detector_decoder_channels;
+  }
   return j.dump(1);
 }
 
@@ -91,6 +107,10 @@ Result<PerceptionNetConfig> ParsePerceptionConfig(const std::string& json_text,
     c.decoder_channels = j.at("decoder_channels").get<int>();
     c.detector = j.at("detector").get<bool>();
     c.detector_encoder = j.value("detector_encoder", false);
+    if (c.detector_encoder) {
+      c.detector_widths = j.at("detector_widths").get<std::vector<int>>();
+      c.detector_decoder_channels = j.at("detector_decoder_channels").get<int>();
+    }
     c.paint_threshold = j.at("paint_threshold").get<float>();
     if (j.contains("training")) c.training = j.at("training");
   } catch (const std::exception& e) {

@@ -36,6 +36,10 @@ struct PerceptionNetConfig {
   // encoder cost the segmentation most of its driving quality (docs/experiments.md). Model
   // files written without the field share.
   bool detector_encoder = false;
+  // That encoder's stage widths and decoder channels (its blocks are the segmentation's). A
+  // box at stride 4 needs less than a per-pixel boundary: narrower than the segmentation's.
+  std::vector<int> detector_widths = {8, 16, 24, 32};
+  int detector_decoder_channels = 16;
   float paint_threshold = 0.3f;                        // Hybrid: detections at or above are painted
   nlohmann::json training = nlohmann::json::object();  // seeds, budget, timings (free form)
 

@@ -44,10 +44,9 @@ struct Levels {
 
 // Builds an encoder and its decoder down to stride 4 (and stride 2 if `stride2`), registered on
 // `owner` under fixed names; adds their FLOPs to *flops.
-FpnParts BuildFpn(nn::Module& owner, const PerceptionNetConfig& config, bool stride2,
-                  double* flops) {
-  const auto& w = config.widths;
-  const int d = config.decoder_channels, d2 = std::max(2, d / 2);
+FpnParts BuildFpn(nn::Module& owner, const PerceptionNetConfig& config, const std::vector<int>& w,
+                  int d, bool stride2, double* flops) {
+  const int d2 = std::max(2, d / 2);
   const Levels levels(config);
   auto count = [&](int in, int out, int k, int level) {
     *flops += 2.0 * in * out * k * k * levels.h[level] * levels.w[level];
@@ -115,22 +114,25 @@ PerceptionNetImpl::PerceptionNetImpl(const PerceptionNetConfig& config) : config
   auto count = [&](int in, int out, int k, int level) {
     flops_ += 2.0 * in * out * k * k * levels.h[level] * levels.w[level];
   };
-  seg_ = BuildFpn(*this, config, /*stride2=*/true, &flops_);
+  seg_ = BuildFpn(*this, config, config.widths, d, /*stride2=*/true, &flops_);
   classifier_ = register_module("classifier", Conv(d2, config.seg_classes + 1, 1, 1, true));
   count(d2, config.seg_classes + 1, 1, 1);
   if (config.detector) {
+    int dd = d;  // the heads' input channels
     if (config.detector_encoder) {
+      dd = config.detector_decoder_channels;
       det_encoder_ = register_module("detector_encoder", std::make_shared<nn::Module>());
-      det_ = BuildFpn(*det_encoder_, config, /*stride2=*/false, &flops_);
+      det_ =
+          BuildFpn(*det_encoder_, config, config.detector_widths, dd, /*stride2=*/false, &flops_);
     }
-    auto out = Conv(d, kDetectorClasses + 4, 1, 1, true);
+    auto out = Conv(dd, kDetectorClasses + 4, 1, 1, true);
     // Heatmap prior of 0.1 (CenterNet): the loss starts small on an empty map.
     torch::NoGradGuard no_grad;
     out->bias.slice(0, 0, kDetectorClasses).fill_(-2.19);
     det_head_ =
-        register_module("det_head", nn::Sequential(Conv(d, d, 3, 1, true), nn::ReLU(), out));
-    count(d, d, 3, 2);
-    count(d, kDetectorClasses + 4, 1, 2);
+        register_module("det_head", nn::Sequential(Conv(dd, dd, 3, 1, true), nn::ReLU(), out));
+    count(dd, dd, 3, 2);
+    count(dd, kDetectorClasses + 4, 1, 2);
   }
 }
 
