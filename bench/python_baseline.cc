@@ -59,7 +59,8 @@ Result<nlohmann::json> RunPythonBaseline(const std::string& python, const std::s
 
 std::vector<std::string> TensorAllocatorEnv() {
   return {"MALLOC_MMAP_THRESHOLD_=" + std::to_string(jobs::kTensorMmapThreshold),
-          "MALLOC_TRIM_THRESHOLD_=" + std::to_string(jobs::kTensorTrimThreshold)};
+          "MALLOC_TRIM_THRESHOLD_=" + std::to_string(jobs::kTensorTrimThreshold),
+          "MALLOC_TOP_PAD_=" + std::to_string(jobs::kTensorTopPad)};
 }
 
 }  // namespace vabs::bench

@@ -10,7 +10,6 @@
 #include "jobs/dataset_commands.h"
 #include "jobs/perception_commands.h"
 #include "results/commands.h"
-#include "shared/allocator.h"
 #include "shared/blas_kernels.h"
 #include "shared/subcommands.h"
 #include "shared/version.h"
@@ -46,8 +45,7 @@ constexpr Subcommand kSubcommands[] = {
     {"dataset", vabs::jobs::RunDatasetCommand,
      "datasets: stats (samples, speeds, stops, starts, commands of a collected dataset)"},
     {"keygen", vabs::coordinator::RunKeygenCommand, "write a CURVE key pair"},
-    {"bench", vabs::bench::RunBenchCommand,
-     "benchmarks (JSON lines): dispatch, sim, render, train, eval, perception, collect"},
+    {"bench", vabs::bench::RunBenchCommand, "benchmarks (JSON lines): dispatch, sim, render, train, eval, perception, collect"},
 };
 
 void PrintUsage(FILE* out) {
@@ -64,7 +62,6 @@ void PrintUsage(FILE* out) {
 
 int main(int argc, char** argv) {
   vabs::PinBlasKernels(argv);
-  vabs::KeepFreedMemory();
   const bool version =
       argc >= 2 && (std::strcmp(argv[1], "--version") == 0 || std::strcmp(argv[1], "version") == 0);
   if (version) {

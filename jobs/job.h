@@ -12,11 +12,13 @@
 
 namespace vabs::jobs {
 
-// glibc malloc thresholds of every process that runs the learning jobs (set when a job first
+// glibc malloc settings of every process that runs the learning jobs (set when a job first
 // sets its compute threads; jobs/models/torch_util.cc says why): blocks below this many bytes
-// come from the heap, and this much freed heap stays mapped.
+// come from the heap, this much freed heap stays mapped, and a heap grows by this much more
+// than it is asked for.
 inline constexpr long kTensorMmapThreshold = 32L << 20;
 inline constexpr long kTensorTrimThreshold = 1L << 30;
+inline constexpr long kTensorTopPad = 256L << 20;
 
 struct ProgressUpdate {
   int64_t step = 0;

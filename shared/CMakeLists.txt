@@ -35,7 +35,6 @@ add_library(vabs_shared STATIC
   job_key.cc
   subprocess.cc
   subcommands.cc
-  allocator.cc
   blas_kernels.cc)
 add_library(vabs::shared ALIAS vabs_shared)
 target_include_directories(vabs_shared PUBLIC ${CMAKE_SOURCE_DIR})

@@ -19,12 +19,17 @@ void KeepTensorMemoryInProcess() {
   // freed) with fresh mmaps and returns heap tops above 128 KiB to the kernel, so a training
   // step's activations and gradients (a few MiB each) are new pages every step: the kernel's
   // page faults and zeroing took 60 % of a perception training step. Blocks below
-  // kTensorMmapThreshold now come from the heap, and kTensorTrimThreshold of freed heap stays mapped for the next step (the
-  // process keeps its peak working set, which a training job needs again anyway). Set once;
-  // an operator's MALLOC_MMAP_THRESHOLD_ / MALLOC_TRIM_THRESHOLD_ take precedence.
+  // kTensorMmapThreshold now come from the heap, and kTensorTrimThreshold of freed heap stays
+  // mapped for the next step (the process keeps its peak working set, which a training job
+  // needs again anyway). A job's tensors live in its thread's own arena, whose heap grows in
+  // small steps and gives pages back as it shrinks: with the two thresholds alone, two policy
+  // trainings side by side still spent 30–41 s of CPU in the kernel, 4 s with heaps grown
+  // kTensorTopPad at a time (docs/benchmarks.md). Set once; an operator's
+  // MALLOC_MMAP_THRESHOLD_ / MALLOC_TRIM_THRESHOLD_ / MALLOC_TOP_PAD_ take precedence.
   static const bool once = [] {
     if (!std::getenv("MALLOC_MMAP_THRESHOLD_")) mallopt(M_MMAP_THRESHOLD, kTensorMmapThreshold);
     if (!std::getenv("MALLOC_TRIM_THRESHOLD_")) mallopt(M_TRIM_THRESHOLD, kTensorTrimThreshold);
+    if (!std::getenv("MALLOC_TOP_PAD_")) mallopt(M_TOP_PAD, kTensorTopPad);
     return true;
   }();
   (void)once;
