@@ -19,10 +19,6 @@ PerceptionNetConfig DefaultPerceptionConfig(const std::string& kind, proto::Clas
     c.seg_classes = 2;
     c.detector = true;
     c.detector_encoder = true;
-    // One block more a stage, the stride-2 stage included, in both encoders: the privileged
-    // policies drove about 9 more of 72 validation routes on its output, on every seed, though
-    // its segmentation's IoU did not move (docs/experiments.md).
-    c.blocks = {1, 2, 2, 2};
   } else {
     c.classes = classes;
     c.seg_classes = ClassCount(classes);

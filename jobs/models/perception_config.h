@@ -47,7 +47,7 @@ struct PerceptionNetConfig {
 };
 
 // The default network of a variant at a resolution. The quick study's budget is measured with
-// it: widths 16-32-48-64, decoder 32; blocks 0-2-2-2 for Standard, 1-2-2-2 for Hybrid (and its
+// it: widths 16-32-48-64, decoder 32; blocks 0-2-2-2 for Standard, 0-1-1-1 for Hybrid (and its
 // detector's encoder).
 PerceptionNetConfig DefaultPerceptionConfig(const std::string& kind, proto::ClassSet classes,
                                             int width, int height);

@@ -205,7 +205,7 @@ TEST_F(JobGolden, ThePinnedJobOutputsAreUnchanged) {
                             {"collect_control", "train_perception"}),
        "4561f202c93d6a5696ba85450bf5150f3a05a12652aaf92e0544a5cebaf1e08e"},
       {"train_perception", hybrid,
-       "be0a95d6e51c1f9406fc105c87725dd440436b92f7e066eaf9e2e123d7528726"},
+       "b6ec210e33e4b4c6242f9d9f5239e41b465b50c2003182284c5767c8901be16e"},
       {"train_policy", policy,
        "c08d100c46007a2fbec200e22c6d3846e09f39841fb66c614e012124bfc18a5e"},
       {"train_policy", speed_policy,
