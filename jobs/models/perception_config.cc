@@ -23,7 +23,7 @@ PerceptionNetConfig DefaultPerceptionConfig(const std::string& kind, proto::Clas
     c.classes = classes;
     c.seg_classes = ClassCount(classes);
     // Two blocks a stage from stride 4 on. With one, Standard segmented the unseen wet sunsets
-    // of Town02 worse and the privileged policies drove a third fewer routes on its output;
+    // of Town02 worse and the privileged policies drove a quarter fewer routes on its output;
     // Hybrid's segmentation, bounded by its coarse labels, gained nothing from them
     // (docs/experiments.md).
     c.blocks = {0, 2, 2, 2};
