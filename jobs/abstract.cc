@@ -156,6 +156,10 @@ Result<proto::JobResult> RunAbstract(const proto::JobSpec& spec, const JobContex
     info = {{"kind", "privileged"}, {"perception_model", ""}};
   } else {
     classes = v.has_standard() ? v.standard().classes() : proto::SIX;
+    // The job's threads, whatever ran before it in this process: left at torch's default,
+    // inference took every core (OpenBLAS's pool spinning beside it), and the labels depended
+    // on the jobs the worker had run.
+    SetComputeThreads(context.threads);
     VABS_ASSIGN_OR_RETURN(const std::string model_dir,
                           InputWithFile(spec, context, "perception.ckpt"));
     auto model_or = PerceptionModel::Load(model_dir + "/perception.ckpt");

@@ -240,17 +240,26 @@ BrakeCheck CheckBraking(CilrsNet& net, const SamplePool& val, const PolicyAbstra
   for (size_t from = 0; from < idx.size(); from += kEvalBatch) {
     const size_t m = std::min<size_t>(kEvalBatch, idx.size() - from);
     const Batch b = MakeBatch(val, idx, from, m, a, w, h);
-    const auto out = net->forward(b.images, b.speed);
-    const auto chosen = SelectBranch(out.controls, b.branch).contiguous();
-    const float* p = chosen.data_ptr<float>();
-    torch::Tensor target;
+    // With a target speed the throttle and brake are the speed controller's, and the CILRS
+    // part of the net (the steer and its own throttle and brake) is not needed: the
+    // target-speed net alone, as the forward pass would run it.
+    torch::Tensor chosen, target;
     if (c.has_target_speed) {
-      target = (SelectTargetSpeed(out.target_speed, b.branch) * kSpeedNormMps).contiguous();
+      target = (SelectTargetSpeed(net->TargetSpeedOnly(b.images), b.branch) * kSpeedNormMps)
+                   .contiguous();
+    } else {
+      chosen = SelectBranch(net->forward(b.images, b.speed).controls, b.branch).contiguous();
     }
     for (size_t k = 0; k < m; ++k) {
       const Sample& s = val.at(idx[from + k]);
-      float steer = p[k * 3], throttle = p[k * 3 + 1], brake = p[k * 3 + 2];
-      TestTimeControls(&steer, &throttle, &brake);
+      float throttle = 0, brake = 0;
+      if (!c.has_target_speed) {
+        const float* p = chosen.data_ptr<float>() + k * 3;
+        float steer = p[0];
+        throttle = p[1];
+        brake = p[2];
+        TestTimeControls(&steer, &throttle, &brake);
+      }
       double target_error = 0;
       if (c.has_target_speed) {
         const double predicted = target.data_ptr<float>()[k];

@@ -3,6 +3,7 @@
 // store reuses a result by its job key, and a key changes only with its kind's version, so a
 // change of a job's output that no version bump announces would mix old and new results in a
 // shared store. This test fails on any such change.
+#include <ATen/Parallel.h>
 #include <gtest/gtest.h>
 #include <unistd.h>
 
@@ -14,6 +15,7 @@
 #include <vector>
 
 #include "jobs/job.h"
+#include "jobs/kinds.h"
 #include "jobs/models/checkpoint.h"
 #include "shared/hash.h"
 #include "tests/jobs/dataset_fixture.h"
@@ -214,7 +216,14 @@ TEST_F(JobGolden, ThePinnedJobOutputsAreUnchanged) {
        "4d9c41029c9f1aef452db5c1b5523478bf2ab04e1d4298c883db51f5e4fb95ba"},
   };
   for (const Job& job : jobs) {
+    // A job computes on its own thread count, whatever the process ran before it: the
+    // Standard abstraction follows a job that left torch at two threads.
+    const bool after_two_threads = job.spec.key() == "abstract_standard6";
+    if (after_two_threads) SetComputeThreads(2);
     const std::string now = Run(job.spec);
+    if (after_two_threads) {
+      EXPECT_EQ(at::get_num_threads(), 1) << job.spec.key() << " ran on the threads it found";
+    }
     EXPECT_EQ(now, job.pinned)
         << job.spec.key() << ": behaviour changed: bump kind version " << job.kind
         << " (shared/job_kinds.cc) and update the pinned hash of " << job.spec.key()
