@@ -253,13 +253,6 @@ BrakeCheck CheckBraking(CilrsNet& net, const SamplePool& val, const PolicyAbstra
     for (size_t k = 0; k < m; ++k) {
       const Sample& s = val.at(idx[from + k]);
       float throttle = 0, brake = 0;
-      if (!c.has_target_speed) {
-        const float* p = chosen.data_ptr<float>() + k * 3;
-        float steer = p[0];
-        throttle = p[1];
-        brake = p[2];
-        TestTimeControls(&steer, &throttle, &brake);
-      }
       double target_error = 0;
       if (c.has_target_speed) {
         const double predicted = target.data_ptr<float>()[k];
@@ -270,6 +263,12 @@ BrakeCheck CheckBraking(CilrsNet& net, const SamplePool& val, const PolicyAbstra
         brake = static_cast<float>(longitudinal.brake);
         target_error = std::abs(std::max(0.0, predicted) - s.target_speed_mps);
         c.target_speed_mae += target_error;
+      } else {
+        const float* p = chosen.data_ptr<float>() + k * 3;
+        float steer = p[0];
+        throttle = p[1];
+        brake = p[2];
+        TestTimeControls(&steer, &throttle, &brake);
       }
       if (lead(s)) {
         ++c.lead_frames;
