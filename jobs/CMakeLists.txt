@@ -29,6 +29,7 @@ add_library(vabs_jobs STATIC
   evaluate.cc
   models/perception_config.cc
   models/perception_metrics.cc
+  models/invariant_linear.cc
   perception_frames.cc
   perception_bench.cc
   perception_commands.cc

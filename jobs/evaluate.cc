@@ -1,5 +1,6 @@
 // evaluate: the NoCrash episodes of one (policy, town, weathers, density, repetition) cell.
 #include <algorithm>
+#include <chrono>
 #include <filesystem>
 
 #include "jobs/dataset/annotation.h"
@@ -12,6 +13,8 @@
 
 namespace vabs::jobs {
 namespace {
+
+using Clock = std::chrono::steady_clock;
 
 struct Running {
   int index = 0;
@@ -81,6 +84,7 @@ Result<std::vector<proto::Episode>> RunClosedLoop(Policy& policy, PerceptionMode
   const int max_batch =
       options.max_batch > 0 ? options.max_batch : static_cast<int>(episodes.size());
   int64_t steps_done = 0;
+  EvalTimes times;
   for (size_t group = 0; group < episodes.size(); group += max_batch) {
     std::vector<Running> running;
     for (size_t i = group; i < std::min(episodes.size(), group + max_batch); ++i) {
@@ -107,6 +111,13 @@ Result<std::vector<proto::Episode>> RunClosedLoop(Policy& policy, PerceptionMode
       if (options.context != nullptr && options.context->IsCancelled()) {
         return Status::Cancelled("evaluation cancelled");
       }
+      auto lap = Clock::now();
+      const auto add_lap = [&](double EvalTimes::*field) {
+        const auto now = Clock::now();
+        times.*field += std::chrono::duration<double>(now - lap).count();
+        lap = now;
+      };
+      ++times.lockstep_steps;
       // Render every running episode's camera.
       for (auto& r : running) {
         sim::BuildDynamicScene(*r.world, scene, &dynamic);
@@ -122,12 +133,14 @@ Result<std::vector<proto::Episode>> RunClosedLoop(Policy& policy, PerceptionMode
           ReduceLabels(reduction, &r.image);
         }
       }
+      add_lap(&EvalTimes::render_s);
       // Perception, batched.
       if (needs_perception) {
         rgb.clear();
         for (auto& r : running) rgb.push_back(r.frame.rgb.data());
         VABS_RETURN_IF_ERROR(perception->Abstract(rgb, &predicted));
         for (size_t i = 0; i < running.size(); ++i) running[i].image = std::move(predicted[i]);
+        add_lap(&EvalTimes::perception_s);
       }
       // The policy, batched.
       batch.clear();
@@ -149,6 +162,7 @@ Result<std::vector<proto::Episode>> RunClosedLoop(Policy& policy, PerceptionMode
           c.brake = static_cast<float>(longitudinal.brake);
         }
       }
+      add_lap(&EvalTimes::policy_s);
       // Step the worlds; finished episodes leave the batch.
       for (size_t i = 0; i < running.size(); ++i) {
         auto& r = running[i];
@@ -159,6 +173,7 @@ Result<std::vector<proto::Episode>> RunClosedLoop(Policy& policy, PerceptionMode
         r.world->Step({controls[i].steer, controls[i].throttle, controls[i].brake});
         ++steps_done;
       }
+      add_lap(&EvalTimes::step_s);
       std::erase_if(running, [&](const Running& r) {
         const sim::World& w = *r.world;
         const bool cut = options.max_steps > 0 && w.step_count() >= options.max_steps;
@@ -187,6 +202,7 @@ Result<std::vector<proto::Episode>> RunClosedLoop(Policy& policy, PerceptionMode
     const auto n = static_cast<int64_t>(episodes.size());
     options.context->Report({n, n, 0.0, 0.0});  // the last word: every episode ended
   }
+  if (options.times != nullptr) *options.times = times;
   return rows;
 }
 
@@ -230,6 +246,8 @@ Result<proto::JobResult> RunEvaluate(const proto::JobSpec& spec, const JobContex
   options.density = density;
   options.reckless_share = p.reckless_share();
   options.context = &context;
+  EvalTimes times;
+  options.times = &times;
   auto rows = RunClosedLoop(*agent.policy, agent.perception.get(), episodes, options);
   if (!rows.ok()) {
     if (rows.status().code() == StatusCode::kCancelled) return rows.status();
@@ -250,6 +268,11 @@ Result<proto::JobResult> RunEvaluate(const proto::JobSpec& spec, const JobContex
   metric("episodes", static_cast<double>(episodes.size()));
   metric("success_rate", double(success) / episodes.size());
   metric("steps", static_cast<double>(steps));
+  metric("lockstep_steps", static_cast<double>(times.lockstep_steps));
+  metric("render_s", times.render_s);
+  metric("perception_s", times.perception_s);
+  metric("policy_s", times.policy_s);
+  metric("step_s", times.step_s);
   result.set_ok(true);
   return result;
 }

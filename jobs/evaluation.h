@@ -30,6 +30,13 @@ struct StepView {
   PolicyControls controls;
 };
 
+// Where an evaluation's time went (seconds of this thread's wall clock), and how many lockstep
+// steps its batches took: each one a perception and a policy forward pass whatever the batch.
+struct EvalTimes {
+  double render_s = 0, perception_s = 0, policy_s = 0, step_s = 0;
+  int64_t lockstep_steps = 0;
+};
+
 struct EvalOptions {
   std::string town = "Town02";
   sim::Density density = sim::Density::kEmpty;
@@ -43,6 +50,7 @@ struct EvalOptions {
   // Render RGB even where the policy does not look at it (a privileged policy's video).
   bool always_rgb = false;
   const JobContext* context = nullptr;           // cancel flag and progress; may be null
+  EvalTimes* times = nullptr;                    // filled in when given
 };
 
 // The episode seed of (evaluation seed, route, weather): the same for every variant.

@@ -70,7 +70,7 @@ class TorchPolicy : public Policy {
     if (batch.empty()) return Status::Ok();
     const int b = static_cast<int>(batch.size()), w = width(), h = height();
     const int c = abstraction_.channels();
-    torch::NoGradGuard no_grad;
+    c10::InferenceMode inference;
     auto images = torch::empty({b, h, w, c}, torch::kFloat32);  // [B, H, W, C] channels last
     auto speed = torch::empty({b, 1}, torch::kFloat32);
     std::vector<int64_t> branch(b);
@@ -81,14 +81,12 @@ class TorchPolicy : public Policy {
     }
     // [B, C, H, W] with channels-last strides; built on the CPU, run on the policy's device.
     const auto nchw = images.permute({0, 3, 1, 2}).to(device_);
-    const auto result = net_->forward(nchw, speed.to(device_));
     const auto branches = torch::tensor(branch, torch::kInt64).to(device_);
-    const auto chosen = SelectBranch(result.controls, branches).to(torch::kCPU).contiguous();
+    const auto result = net_->Drive(nchw, speed.to(device_), branches);
+    const auto chosen = result.controls.to(torch::kCPU).contiguous();
     const float* p = chosen.data_ptr<float>();
     torch::Tensor target;
-    if (result.target_speed.defined()) {
-      target = SelectTargetSpeed(result.target_speed, branches).to(torch::kCPU).contiguous();
-    }
+    if (result.target_speed.defined()) target = result.target_speed.to(torch::kCPU).contiguous();
     out->resize(b);
     for (int i = 0; i < b; ++i) {
       auto& o = (*out)[i];

@@ -738,6 +738,7 @@ Result<proto::JobResult> RunTrainPolicy(const proto::JobSpec& spec, const JobCon
   const CilrsLossOptions loss_options = LossOptions(p.policy());
   const bool augment_rgb = p.policy().rgb_augment() && abstraction.kind == "rgb";
   Minibatches minibatches(data.train, p.policy(), augment_rgb, batch);
+  Clock::duration validation_time{};
   for (; state.iteration < iterations; ++state.iteration) {
     if (context.IsCancelled()) {
       // Preempted: keep the work done so far for the next attempt. A failed write says so in
@@ -774,7 +775,9 @@ Result<proto::JobResult> RunTrainPolicy(const proto::JobSpec& spec, const JobCon
 
     const bool last = it + 1 == iterations;
     if ((it + 1) % eval_every == 0 || last) {
+      const auto t = Clock::now();
       Evaluate(net, data, loss_options, it, optimizer, &state);
+      validation_time += Clock::now() - t;
     }
     const double elapsed = std::chrono::duration<double>(Clock::now() - start).count();
     if ((it + 1) % kReportEvery == 0 || last) {
@@ -790,6 +793,7 @@ Result<proto::JobResult> RunTrainPolicy(const proto::JobSpec& spec, const JobCon
       last_checkpoint = Clock::now();
     }
   }
+  const auto loop_end = Clock::now();
   int64_t head_fit_frames = 0;
   if (config.net.speed_control) {
     std::vector<torch::Tensor> before;  // the target-speed net as the training left it
@@ -808,7 +812,8 @@ Result<proto::JobResult> RunTrainPolicy(const proto::JobSpec& spec, const JobCon
     }
     if (!fitted.ok()) return fitted;
   }
-  const double train_s = std::chrono::duration<double>(Clock::now() - start).count();
+  const auto fit_end = Clock::now();
+  const double train_s = std::chrono::duration<double>(fit_end - start).count();
 
   config.training = TrainingRecord(spec, batch, state, data, context.threads);
   net->eval();
@@ -823,6 +828,7 @@ Result<proto::JobResult> RunTrainPolicy(const proto::JobSpec& spec, const JobCon
                                         SaveModuleBytes(*net)}));
   std::error_code ec;
   fs::remove_all(resume_dir, ec);
+  const auto seconds = [](Clock::duration d) { return std::chrono::duration<double>(d).count(); };
 
   for (const auto& pt : state.curve) *result.add_curve() = pt;
   const auto& final_point = state.curve.back();
@@ -831,6 +837,13 @@ Result<proto::JobResult> RunTrainPolicy(const proto::JobSpec& spec, const JobCon
   AddMetric(&result, "samples_per_s",
             double(iterations - resumed_from) * batch / std::max(1e-9, train_s));
   AddMetric(&result, "resumed_from", static_cast<double>(resumed_from));
+  // Where the job's time went (this attempt): the minibatch loop (its validations
+  // among it), the
+  // target-speed net's fit, the checks and the model file.
+  AddMetric(&result, "loop_s", seconds(loop_end - start));
+  AddMetric(&result, "validation_s", seconds(validation_time));
+  AddMetric(&result, "head_fit_s", seconds(fit_end - loop_end));
+  AddMetric(&result, "checks_s", seconds(Clock::now() - fit_end));
   AddMetric(&result, "gflop_per_sample_forward", net->ForwardFlops() / 1e9);
   AddBrakeMetrics(brakes, &result);
   if (p.policy().speed_control()) {

@@ -2,8 +2,10 @@
 
 #include <algorithm>
 #include <tuple>
+#include <vector>
 
 #include "jobs/models/basic_block.h"
+#include "jobs/models/invariant_linear.h"
 
 namespace vabs::jobs {
 namespace {
@@ -39,6 +41,39 @@ nn::Sequential Mlp(std::initializer_list<int> sizes, double dropout, bool last_p
     if (dropout > 0 && !last) s->push_back(nn::Dropout(dropout));
   }
   return s;
+}
+
+// y = x · wᵀ + bias for a Linear layer (CPU), each row on its own (InvariantLinear).
+void LinearRows(const nn::LinearImpl& linear, const float* x, int64_t rows, float* y) {
+  InvariantLinear(x, rows, linear.weight.data_ptr<float>(), linear.bias.data_ptr<float>(),
+                  linear.weight.size(0), linear.weight.size(1), y);
+}
+
+// An Mlp (Linear, ReLU, Dropout) in inference on `rows` rows of x [rows, in] (CPU), dropout the
+// identity as in eval mode. *y gets [rows, width]; returns the width.
+int64_t MlpRows(const nn::Sequential& mlp, const float* x, int64_t rows, int64_t in,
+                std::vector<float>* y) {
+  std::vector<float> a(x, x + rows * in), b;
+  for (const auto& m : mlp->children()) {
+    if (const auto* linear = m->as<nn::Linear>()) {
+      in = linear->weight.size(0);
+      b.resize(static_cast<size_t>(rows * in));
+      LinearRows(*linear, a.data(), rows, b.data());
+      a.swap(b);
+    } else if (m->as<nn::ReLU>() != nullptr) {
+      for (float& v : a) v = std::max(v, 0.0f);
+    }
+  }
+  *y = std::move(a);
+  return in;
+}
+
+// MlpRows on a CPU tensor [rows, in].
+torch::Tensor InferMlp(const nn::Sequential& mlp, const torch::Tensor& x) {
+  const auto xc = x.contiguous();
+  std::vector<float> y;
+  const int64_t width = MlpRows(mlp, xc.data_ptr<float>(), xc.size(0), xc.size(1), &y);
+  return torch::from_blob(y.data(), {xc.size(0), width}, torch::kFloat32).clone();
 }
 
 }  // namespace
@@ -161,6 +196,57 @@ CilrsOutput CilrsNetImpl::forward(const torch::Tensor& image, const torch::Tenso
 torch::Tensor SelectBranch(const torch::Tensor& controls, const torch::Tensor& branch) {
   const auto index = branch.view({-1, 1, 1}).expand({controls.size(0), 1, 3});
   return controls.gather(1, index).squeeze(1);  // [B, 3]
+}
+
+CilrsDriveOutput CilrsNetImpl::Drive(const torch::Tensor& image, const torch::Tensor& speed,
+                                     const torch::Tensor& branch) {
+  CilrsDriveOutput out;
+  if (!image.is_cpu()) {  // another device: forward's outputs, selected
+    const auto all = forward(image, speed);
+    out.controls = SelectBranch(all.controls, branch);
+    if (all.target_speed.defined()) out.target_speed = SelectTargetSpeed(all.target_speed, branch);
+    return out;
+  }
+  // A lone sample goes through the convolutions as a pair with itself: at batch 1 torch runs
+  // small convolutions through its own kernels instead of oneDNN's, whose result for a sample
+  // is the same in any batch of two or more.
+  const int64_t n = image.size(0);
+  const bool lone = n == 1;
+  const auto convs_in = lone ? torch::cat({image, image}) : image;
+  const auto first = [&](const torch::Tensor& t) { return lone ? t.slice(0, 0, 1) : t; };
+  const auto flat = first(backbone_->forward(convs_in)).contiguous();
+  auto features = torch::empty({n, image_fc_->weight.size(0)}, torch::kFloat32);
+  LinearRows(*image_fc_, flat.data_ptr<float>(), n, features.data_ptr<float>());
+  features.relu_();
+  const auto joined = InferMlp(join_, torch::cat({features, InferMlp(speed_in_, speed)}, 1));
+  // Each sample through its commanded branch alone, the rows of one branch together.
+  const auto commanded = branch.to(torch::kInt64).contiguous();
+  const int64_t* command = commanded.data_ptr<int64_t>();
+  const int64_t width = joined.size(1);
+  out.controls = torch::empty({n, 3}, torch::kFloat32);
+  std::vector<int64_t> mine;
+  std::vector<float> rows, y;
+  for (int k = 0; k < kBranches; ++k) {
+    mine.clear();
+    for (int64_t i = 0; i < n; ++i) {
+      if (command[i] == k) mine.push_back(i);
+    }
+    if (mine.empty()) continue;
+    rows.resize(mine.size() * static_cast<size_t>(width));
+    for (size_t r = 0; r < mine.size(); ++r) {
+      std::copy_n(joined[mine[r]].data_ptr<float>(), width, rows.data() + r * width);
+    }
+    const nn::Sequential mlp(std::dynamic_pointer_cast<nn::SequentialImpl>((*branches_)[k]));
+    MlpRows(mlp, rows.data(), static_cast<int64_t>(mine.size()), width, &y);
+    for (size_t r = 0; r < mine.size(); ++r) {
+      std::copy_n(y.data() + r * 3, 3, out.controls[mine[r]].data_ptr<float>());
+    }
+  }
+  if (!target_speed_head_.is_empty()) {
+    const auto tower = first(target_speed_tower_->forward(convs_in));
+    out.target_speed = SelectTargetSpeed(InferMlp(target_speed_head_, tower), commanded);
+  }
+  return out;
 }
 
 torch::Tensor CilrsNetImpl::TargetSpeedOnly(const torch::Tensor& image) {

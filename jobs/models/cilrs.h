@@ -38,11 +38,26 @@ struct CilrsOutput {
                                // without speed_control
 };
 
+// What driving needs of the net, per sample: the commanded branch's controls and, with
+// speed_control, its target speed.
+struct CilrsDriveOutput {
+  torch::Tensor controls;      // [B, 3] steer, throttle, brake of each sample's branch
+  torch::Tensor target_speed;  // [B, 1] target speed / kSpeedNormMps; undefined without
+                               // speed_control
+};
+
 class CilrsNetImpl : public torch::nn::Module {
  public:
   explicit CilrsNetImpl(const CilrsConfig& config);
   // image: [B, C, H, W] float; speed: [B, 1] speed / kSpeedNormMps.
   CilrsOutput forward(const torch::Tensor& image, const torch::Tensor& speed);
+  // Inference (eval mode, no grad) of what driving uses: each sample through its commanded
+  // branch alone (branch: [B] int64, CommandBranch), the speed head left out, the fully
+  // connected layers through InvariantLinear (jobs/models/invariant_linear.h). On the CPU a
+  // sample's result does not depend on the others in its batch, to the bit, and may differ
+  // from forward's in the last bits; on another device it is forward's.
+  CilrsDriveOutput Drive(const torch::Tensor& image, const torch::Tensor& speed,
+                         const torch::Tensor& branch);
   // The target-speed net alone (speed_control), in the net's mode: [B, 4] target speed /
   // kSpeedNormMps per branch. It shares nothing with the CILRS part, which it leaves as it is.
   torch::Tensor TargetSpeedOnly(const torch::Tensor& image);

@@ -43,7 +43,7 @@ class TorchPerceptionModel : public PerceptionModel {
     const PerceptionNetConfig& c = net_->config();
     const size_t px = static_cast<size_t>(c.width) * c.height;
     try {
-      torch::NoGradGuard no_grad;
+      c10::InferenceMode inference;
       net_->eval();
       out->resize(rgb.size());
       // The batch goes through in chunks: a whole batch of 64 at 200×88 is cache-bound and

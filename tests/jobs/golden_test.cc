@@ -27,7 +27,7 @@ namespace fs = std::filesystem;
 
 // A result's figures that measure the machine, not the job.
 bool Timing(const std::string& metric) {
-  return metric == "train_s" || metric.ends_with("per_s");
+  return metric.ends_with("_s");  // seconds (train_s, loop_s, policy_s, …) and rates (…_per_s)
 }
 
 // The job's deterministic result: its metrics (timings left out), perception figures and curve.

@@ -20,6 +20,7 @@
 #include "jobs/job.h"
 #include "jobs/models/checkpoint.h"
 #include "jobs/models/cilrs.h"
+#include "jobs/models/invariant_linear.h"
 #include "jobs/models/torch_util.h"
 #include "shared/job_key.h"
 #include "sim/expert.h"
@@ -114,6 +115,70 @@ TEST(Cilrs, SpeedControlAddsATargetSpeedPerBranchFromTheImageAlone) {
   const auto selected = SelectTargetSpeed(out.target_speed, torch::tensor(std::vector<int64_t>{0, 2, 3}));
   EXPECT_EQ(selected.sizes(), (std::vector<int64_t>{3, 1}));
   EXPECT_EQ(selected[1][0].item<float>(), out.target_speed[1][2].item<float>());
+}
+
+TEST(InvariantLinear, EqualsTheSumAndGivesARowTheSameBitsInAnyBatch) {
+  // Sizes off every block: 7 outputs (4 + 3), 37 inputs (2 × 16 + 5), 1 to 9 rows.
+  const int64_t out = 7, in = 37, rows = 9;
+  torch::manual_seed(5);
+  const auto x = torch::randn({rows, in}), w = torch::randn({out, in}), bias = torch::randn({out});
+  auto all = torch::empty({rows, out});
+  InvariantLinear(x.data_ptr<float>(), rows, w.data_ptr<float>(), bias.data_ptr<float>(), out, in,
+                  all.data_ptr<float>());
+  const auto want = torch::addmm(bias.to(torch::kFloat64), x.to(torch::kFloat64),
+                                 w.to(torch::kFloat64).t());
+  EXPECT_TRUE(torch::allclose(all.to(torch::kFloat64), want, 1e-5, 1e-5));
+  for (int64_t n = 1; n <= rows; ++n) {
+    for (int64_t from = 0; from + n <= rows; from += n) {
+      auto part = torch::empty({n, out});
+      InvariantLinear(x[from].data_ptr<float>(), n, w.data_ptr<float>(), bias.data_ptr<float>(),
+                      out, in, part.data_ptr<float>());
+      EXPECT_TRUE(torch::equal(part, all.slice(0, from, from + n))) << n << " rows from " << from;
+    }
+  }
+}
+
+TEST(Cilrs, DriveIsForwardOnTheCommandedBranchAndTheSameInAnyBatch) {
+  CilrsConfig c;
+  c.in_channels = 6;
+  c.width = 100;
+  c.height = 44;
+  c.speed_control = true;
+  torch::manual_seed(4);
+  CilrsNet net(c);
+  net->eval();
+  torch::NoGradGuard no_grad;
+  const int n = 17;
+  const auto image = torch::rand({n, 6, 44, 100}).contiguous(torch::MemoryFormat::ChannelsLast);
+  const auto speed = torch::rand({n, 1});
+  std::vector<int64_t> b;
+  for (int i = 0; i < n; ++i) b.push_back((i * 7) % kBranches);
+  const auto branch = torch::tensor(b);
+  const auto full = net->forward(image, speed);
+  const auto all = net->Drive(image, speed, branch);
+  EXPECT_EQ(all.controls.sizes(), (std::vector<int64_t>{n, 3}));
+  EXPECT_EQ(all.target_speed.sizes(), (std::vector<int64_t>{n, 1}));
+  EXPECT_TRUE(torch::allclose(all.controls, SelectBranch(full.controls, branch), 1e-4, 1e-5));
+  EXPECT_TRUE(
+      torch::allclose(all.target_speed, SelectTargetSpeed(full.target_speed, branch), 1e-4, 1e-5));
+  // A sample's result does not depend on the batch around it, to the bit: alone, in a pair
+  // and in a batch of five give what the batch of seventeen gave.
+  for (int64_t size : {1, 2, 5}) {
+    for (int64_t from = 0; from + size <= n; from += size) {
+      const auto part = net->Drive(image.slice(0, from, from + size),
+                                   speed.slice(0, from, from + size),
+                                   branch.slice(0, from, from + size));
+      EXPECT_TRUE(torch::equal(part.controls, all.controls.slice(0, from, from + size)))
+          << "batch of " << size << " from " << from;
+      EXPECT_TRUE(torch::equal(part.target_speed, all.target_speed.slice(0, from, from + size)))
+          << "batch of " << size << " from " << from;
+    }
+  }
+  c.speed_control = false;
+  CilrsNet plain(c);
+  plain->eval();
+  EXPECT_FALSE(plain->Drive(image.slice(0, 0, 2), speed.slice(0, 0, 2), branch.slice(0, 0, 2))
+                   .target_speed.defined());
 }
 
 TEST(Cilrs, TheTargetSpeedHeadLeavesTheRestOfTheNetToTrainAsWithoutIt) {
