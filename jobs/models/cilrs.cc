@@ -223,7 +223,7 @@ CilrsDriveOutput CilrsNetImpl::Drive(const torch::Tensor& image, const torch::Te
   const auto commanded = branch.to(torch::kInt64).contiguous();
   const int64_t* command = commanded.data_ptr<int64_t>();
   const int64_t width = joined.size(1);
-  out.controls = torch::empty({n, 3}, torch::kFloat32);
+  out.controls = torch::zeros({n, 3}, torch::kFloat32);  // a branch out of range stays 0
   std::vector<int64_t> mine;
   std::vector<float> rows, y;
   for (int k = 0; k < kBranches; ++k) {
