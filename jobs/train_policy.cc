@@ -813,7 +813,8 @@ Result<proto::JobResult> RunTrainPolicy(const proto::JobSpec& spec, const JobCon
     if (!fitted.ok()) return fitted;
   }
   const auto fit_end = Clock::now();
-  const double train_s = std::chrono::duration<double>(fit_end - start).count();
+  const auto seconds = [](Clock::duration d) { return std::chrono::duration<double>(d).count(); };
+  const double train_s = seconds(fit_end - start);
 
   config.training = TrainingRecord(spec, batch, state, data, context.threads);
   net->eval();
@@ -828,7 +829,6 @@ Result<proto::JobResult> RunTrainPolicy(const proto::JobSpec& spec, const JobCon
                                         SaveModuleBytes(*net)}));
   std::error_code ec;
   fs::remove_all(resume_dir, ec);
-  const auto seconds = [](Clock::duration d) { return std::chrono::duration<double>(d).count(); };
 
   for (const auto& pt : state.curve) *result.add_curve() = pt;
   const auto& final_point = state.curve.back();
@@ -837,9 +837,8 @@ Result<proto::JobResult> RunTrainPolicy(const proto::JobSpec& spec, const JobCon
   AddMetric(&result, "samples_per_s",
             double(iterations - resumed_from) * batch / std::max(1e-9, train_s));
   AddMetric(&result, "resumed_from", static_cast<double>(resumed_from));
-  // Where the job's time went (this attempt): the minibatch loop (its validations
-  // among it), the
-  // target-speed net's fit, the checks and the model file.
+  // Where the job's time went (this attempt): the minibatch loop (its validations among it),
+  // the target-speed net's fit, the checks and the model file.
   AddMetric(&result, "loop_s", seconds(loop_end - start));
   AddMetric(&result, "validation_s", seconds(validation_time));
   AddMetric(&result, "head_fit_s", seconds(fit_end - loop_end));

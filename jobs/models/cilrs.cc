@@ -53,17 +53,20 @@ void LinearRows(const nn::LinearImpl& linear, const float* x, int64_t rows, floa
 // identity as in eval mode. *y gets [rows, width]; returns the width.
 int64_t MlpRows(const nn::Sequential& mlp, const float* x, int64_t rows, int64_t in,
                 std::vector<float>* y) {
-  std::vector<float> a(x, x + rows * in), b;
+  std::vector<float> a, b;  // a: the last layer's output, once there is one
+  const auto current = [&] { return a.empty() ? x : a.data(); };
   for (const auto& m : mlp->children()) {
     if (const auto* linear = m->as<nn::Linear>()) {
       in = linear->weight.size(0);
       b.resize(static_cast<size_t>(rows * in));
-      LinearRows(*linear, a.data(), rows, b.data());
+      LinearRows(*linear, current(), rows, b.data());
       a.swap(b);
     } else if (m->as<nn::ReLU>() != nullptr) {
+      if (a.empty()) a.assign(x, x + rows * in);
       for (float& v : a) v = std::max(v, 0.0f);
     }
   }
+  if (a.empty()) a.assign(x, x + rows * in);
   *y = std::move(a);
   return in;
 }
