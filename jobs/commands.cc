@@ -94,7 +94,7 @@ Status AttachPerception(LoadedAgent& agent, std::string& perception_path) {
                                    "perception");
   }
   if (fs::is_directory(perception_path)) perception_path += "/perception.ckpt";
-  VABS_ASSIGN_OR_RETURN(agent.perception, PerceptionModel::Load(perception_path));
+  VABS_ASSIGN_OR_RETURN(agent.perception, PerceptionModel::LoadForDriving(perception_path));
   return Status::Ok();
 }
 

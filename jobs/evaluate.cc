@@ -41,7 +41,7 @@ Result<LoadedAgent> LoadAgent(const std::string& policy_path, const std::string&
                                 " policy without its perception model");
     }
     VABS_ASSIGN_OR_RETURN(a.perception,
-                          PerceptionModel::Load(store_root + "/" + abs.perception_model));
+                          PerceptionModel::LoadForDriving(store_root + "/" + abs.perception_model));
     if (a.perception->width() != a.policy->width() ||
         a.perception->height() != a.policy->height()) {
       return Status::Corruption(policy_path + ": its perception model works at another resolution");
@@ -223,7 +223,7 @@ Result<proto::JobResult> RunEvaluate(const proto::JobSpec& spec, const JobContex
     }
     VABS_ASSIGN_OR_RETURN(const std::string model_dir,
                           InputWithFile(spec, context, "perception.ckpt"));
-    auto model_or = PerceptionModel::Load(model_dir + "/perception.ckpt");
+    auto model_or = PerceptionModel::LoadForDriving(model_dir + "/perception.ckpt");
     if (!model_or.ok()) return Deterministic(result, model_or.status().ToString());
     agent.perception = std::move(model_or).value();
   }

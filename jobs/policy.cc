@@ -125,6 +125,7 @@ Result<std::unique_ptr<Policy>> Policy::Load(const std::string& path, const std:
   VABS_RETURN_IF_ERROR(LoadModuleBytes(file.payload, path, *policy->net()));
   policy->MoveToDevice();
   policy->net()->eval();
+  policy->net()->FoldForInference();  // a loaded policy only drives
   return std::unique_ptr<Policy>(std::move(policy));
 }
 

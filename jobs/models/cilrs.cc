@@ -210,14 +210,18 @@ CilrsDriveOutput CilrsNetImpl::Drive(const torch::Tensor& image, const torch::Te
     if (all.target_speed.defined()) out.target_speed = SelectTargetSpeed(all.target_speed, branch);
     return out;
   }
-  // A lone sample goes through the convolutions as a pair with itself: at batch 1 torch runs
-  // small convolutions through its own kernels instead of oneDNN's, whose result for a sample
-  // is the same in any batch of two or more.
+  // At batch 1 torch runs small convolutions through its own kernels instead of oneDNN's,
+  // whose result for a sample is the same in any batch of two or more; the folded
+  // convolutions call oneDNN's at every batch size (FoldedConv). Unfolded, a lone sample goes
+  // through the convolutions as a pair with itself.
   const int64_t n = image.size(0);
-  const bool lone = n == 1;
+  const bool lone = n == 1 && !folded_backbone_;
   const auto convs_in = lone ? torch::cat({image, image}) : image;
   const auto first = [&](const torch::Tensor& t) { return lone ? t.slice(0, 0, 1) : t; };
-  const auto flat = first(backbone_->forward(convs_in)).contiguous();
+  const auto backbone = [&](const torch::Tensor& x) {
+    return folded_backbone_ ? (*folded_backbone_)(x) : backbone_->forward(x);
+  };
+  const auto flat = first(backbone(convs_in)).contiguous();
   auto features = torch::empty({n, image_fc_->weight.size(0)}, torch::kFloat32);
   LinearRows(*image_fc_, flat.data_ptr<float>(), n, features.data_ptr<float>());
   features.relu_();
@@ -246,10 +250,19 @@ CilrsDriveOutput CilrsNetImpl::Drive(const torch::Tensor& image, const torch::Te
     }
   }
   if (!target_speed_head_.is_empty()) {
-    const auto tower = first(target_speed_tower_->forward(convs_in));
+    const auto tower = first(folded_tower_ ? (*folded_tower_)(convs_in)
+                                           : target_speed_tower_->forward(convs_in));
     out.target_speed = SelectTargetSpeed(InferMlp(target_speed_head_, tower), commanded);
   }
   return out;
+}
+
+void CilrsNetImpl::FoldForInference() {
+  using Run = std::function<torch::Tensor(const torch::Tensor&)>;
+  folded_backbone_ = std::make_shared<const Run>(FoldedSequence(backbone_));
+  if (!target_speed_tower_.is_empty()) {
+    folded_tower_ = std::make_shared<const Run>(FoldedSequence(target_speed_tower_));
+  }
 }
 
 torch::Tensor CilrsNetImpl::TargetSpeedOnly(const torch::Tensor& image) {

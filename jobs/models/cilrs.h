@@ -4,6 +4,8 @@
 
 #include <torch/torch.h>
 
+#include <functional>
+#include <memory>
 #include <string>
 
 #include "shared/status.h"
@@ -58,6 +60,10 @@ class CilrsNetImpl : public torch::nn::Module {
   // from forward's in the last bits; on another device it is forward's.
   CilrsDriveOutput Drive(const torch::Tensor& image, const torch::Tensor& speed,
                          const torch::Tensor& branch);
+  // From now on Drive runs the convolutions with their BatchNorms folded in (FoldedSequence,
+  // jobs/models/basic_block.h): a copy of the weights as they are now, for a net that no longer
+  // trains. The same function up to rounding; forward is unchanged.
+  void FoldForInference();
   // The target-speed net alone (speed_control), in the net's mode: [B, 4] target speed /
   // kSpeedNormMps per branch. It shares nothing with the CILRS part, which it leaves as it is.
   torch::Tensor TargetSpeedOnly(const torch::Tensor& image);
@@ -76,6 +82,9 @@ class CilrsNetImpl : public torch::nn::Module {
   torch::nn::Sequential speed_in_{nullptr}, join_{nullptr}, speed_head_{nullptr};
   torch::nn::Sequential target_speed_tower_{nullptr}, target_speed_head_{nullptr};
   torch::nn::ModuleList branches_{nullptr};
+  // FoldForInference's backbone and target-speed tower; null until it is called.
+  std::shared_ptr<const std::function<torch::Tensor(const torch::Tensor&)>> folded_backbone_,
+      folded_tower_;
   double flops_ = 0;
 };
 TORCH_MODULE(CilrsNet);

@@ -80,7 +80,9 @@ std::unique_ptr<PerceptionModel> WrapPerceptionNet(PerceptionNet net) {
   return std::make_unique<TorchPerceptionModel>(std::move(net));
 }
 
-Result<std::unique_ptr<PerceptionModel>> PerceptionModel::Load(const std::string& path) {
+namespace {
+
+Result<PerceptionNet> LoadNet(const std::string& path) {
   VABS_ASSIGN_OR_RETURN(const CheckpointFile file, ReadCheckpoint(path, kPerceptionModelKind));
   VABS_ASSIGN_OR_RETURN(const PerceptionNetConfig config,
                         ParsePerceptionConfig(file.config_json, path));
@@ -88,6 +90,19 @@ Result<std::unique_ptr<PerceptionModel>> PerceptionModel::Load(const std::string
   VABS_RETURN_IF_ERROR(LoadModuleBytes(file.payload, path, *net));
   ToChannelsLast(*net);
   net->eval();
+  return net;
+}
+
+}  // namespace
+
+Result<std::unique_ptr<PerceptionModel>> PerceptionModel::Load(const std::string& path) {
+  VABS_ASSIGN_OR_RETURN(PerceptionNet net, LoadNet(path));
+  return WrapPerceptionNet(std::move(net));
+}
+
+Result<std::unique_ptr<PerceptionModel>> PerceptionModel::LoadForDriving(const std::string& path) {
+  VABS_ASSIGN_OR_RETURN(PerceptionNet net, LoadNet(path));
+  net->FoldForInference();
   return WrapPerceptionNet(std::move(net));
 }
 

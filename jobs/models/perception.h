@@ -39,6 +39,11 @@ class PerceptionModel {
   // NotFound if missing; Corruption naming the path on a bad magic, version, checksum or
   // contents.
   static Result<std::unique_ptr<PerceptionModel>> Load(const std::string& path);
+  // Load for driving (evaluate, vabs drive): the BatchNorms folded into the convolutions
+  // (PerceptionNetImpl::FoldForInference), about a tenth faster. The same function up to
+  // rounding, which may move a pixel's label: the abstraction a policy trains on (abstract)
+  // keeps Load's exact output.
+  static Result<std::unique_ptr<PerceptionModel>> LoadForDriving(const std::string& path);
 
   virtual int num_classes() const = 0;  // K: ids 0..K-1 in the output
   virtual int width() const = 0;        // the image size it was trained at

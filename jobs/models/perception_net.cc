@@ -94,16 +94,30 @@ FpnParts BuildFpn(nn::Module& owner, const PerceptionNetConfig& config, const st
   return f;
 }
 
-// The stem's output (stride 2) and the decoder's stride-4 map.
-std::pair<torch::Tensor, torch::Tensor> RunFpn(FpnParts& f, const torch::Tensor& x) {
-  const auto c0 = f.stem->forward(x);                                 // [B, w0, H/2, W/2]
-  const auto c1 = f.stages[0]->as<nn::Sequential>()->forward(c0);     // [B, w1, H/4, W/4]
-  const auto c2 = f.stages[1]->as<nn::Sequential>()->forward(c1);     // [B, w2, H/8, W/8]
-  const auto c3 = f.stages[2]->as<nn::Sequential>()->forward(c2);     // [B, w3, H/16, W/16]
+nn::Sequential Stage(const FpnParts& f, int s) {
+  return nn::Sequential(std::dynamic_pointer_cast<nn::SequentialImpl>(f.stages->ptr(s)));
+}
+
+// The stem's output (stride 2) and the decoder's stride-4 map; `run` runs a Sequential.
+template <typename RunSequential>
+std::pair<torch::Tensor, torch::Tensor> RunFpn(FpnParts& f, const torch::Tensor& x,
+                                               const RunSequential& run) {
+  const auto c0 = run(f.stem, x);                                     // [B, w0, H/2, W/2]
+  const auto c1 = run(Stage(f, 0), c0);                               // [B, w1, H/4, W/4]
+  const auto c2 = run(Stage(f, 1), c1);                               // [B, w2, H/8, W/8]
+  const auto c3 = run(Stage(f, 2), c2);                               // [B, w3, H/16, W/16]
   auto p = f.lateral[2]->as<nn::Conv2d>()->forward(c3);               // [B, D, H/16, W/16]
   p = f.lateral[1]->as<nn::Conv2d>()->forward(c2) + Upsample(p, c2);  // [B, D, H/8, W/8]
   p = f.lateral[0]->as<nn::Conv2d>()->forward(c1) + Upsample(p, c1);  // [B, D, H/4, W/4]
-  return {c0, f.smooth4->forward(p)};                                 // f4: [B, D, H/4, W/4]
+  return {c0, run(f.smooth4, p)};                                     // f4: [B, D, H/4, W/4]
+}
+
+// Every Sequential of `f` that RunFpn and Encode run, folded (FoldedSequence) into *out.
+void FoldFpn(const FpnParts& f, std::map<const nn::Module*, FoldedSequence>* out) {
+  std::vector<nn::Sequential> all = {f.stem, Stage(f, 0), Stage(f, 1), Stage(f, 2), f.smooth4};
+  if (f.lateral2) all.push_back(f.lateral2);
+  if (f.smooth2) all.push_back(f.smooth2);
+  for (const auto& s : all) out->emplace(s.get(), FoldedSequence(s));
 }
 
 }  // namespace
@@ -144,12 +158,27 @@ PerceptionNetOutput PerceptionNetImpl::forward(const torch::Tensor& x) {
   return out;
 }
 
+torch::Tensor PerceptionNetImpl::Run(const nn::Sequential& sequence,
+                                     const torch::Tensor& x) const {
+  if (folded_) return folded_->at(sequence.get())(x);
+  nn::Sequential s = sequence;
+  return s->forward(x);
+}
+
+void PerceptionNetImpl::FoldForInference() {
+  auto folded = std::make_shared<std::map<const nn::Module*, FoldedSequence>>();
+  FoldFpn(seg_, folded.get());
+  if (det_encoder_) FoldFpn(det_, folded.get());
+  folded_ = std::move(folded);
+}
+
 PerceptionFeatures PerceptionNetImpl::Encode(const torch::Tensor& x) {
-  const auto [c0, f4] = RunFpn(seg_, x);
+  const auto run = [this](const nn::Sequential& s, const torch::Tensor& in) { return Run(s, in); };
+  const auto [c0, f4] = RunFpn(seg_, x, run);
   PerceptionFeatures f;
-  f.f2 = seg_.smooth2->forward(seg_.lateral2->forward(c0) + Upsample(seg_.reduce4(f4), c0));
+  f.f2 = Run(seg_.smooth2, Run(seg_.lateral2, c0) + Upsample(seg_.reduce4(f4), c0));
   if (det_encoder_) {
-    f.det4 = RunFpn(det_, x).second;
+    f.det4 = RunFpn(det_, x, run).second;
   } else if (det_head_) {
     f.det4 = f4;
   }

@@ -9,6 +9,7 @@
 #include <torch/torch.h>
 
 #include <cstdint>
+#include <map>
 #include <memory>
 #include <vector>
 
@@ -17,6 +18,8 @@
 #include "jobs/models/perception_config.h"
 
 namespace vabs::jobs {
+
+class FoldedSequence;  // jobs/models/basic_block.h
 
 inline constexpr int kDetectorStride = 4;
 
@@ -61,14 +64,23 @@ class PerceptionNetImpl : public torch::nn::Module {
   void Detect(const PerceptionFeatures& features, PerceptionNetOutput* out);
   double ForwardFlops() const { return flops_; }
   const PerceptionNetConfig& config() const { return config_; }
+  // From now on the net runs with its BatchNorms folded into the convolutions before them
+  // (FoldedSequence, jobs/models/basic_block.h), in eval mode: a copy of the weights as they
+  // are now, for a net that no longer trains. The same function up to rounding.
+  void FoldForInference();
 
  private:
+  // The Sequential's forward, or its folded copy after FoldForInference.
+  torch::Tensor Run(const torch::nn::Sequential& sequence, const torch::Tensor& x) const;
+
   PerceptionNetConfig config_;
   FpnParts seg_;                                    // registered on this module: stem, stages, ...
   std::shared_ptr<torch::nn::Module> det_encoder_;  // "detector_encoder" (its own stem, ...)
   FpnParts det_;                                    // on det_encoder_, without the stride-2 level
   torch::nn::Conv2d classifier_{nullptr};
   torch::nn::Sequential det_head_{nullptr};
+  // FoldForInference's copies of the Sequentials with BatchNorms, by module; null before.
+  std::shared_ptr<const std::map<const torch::nn::Module*, FoldedSequence>> folded_;
   double flops_ = 0;
 };
 TORCH_MODULE(PerceptionNet);

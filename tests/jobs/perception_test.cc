@@ -271,6 +271,59 @@ TEST_F(PerceptionModelFile, RoundTripsToTheSamePredictions) {
   EXPECT_EQ(single[0], loaded[2]);
 }
 
+TEST(PerceptionNet, FoldedForInferenceIsTheSameFunction) {
+  for (const std::string kind : {"standard", "hybrid"}) {
+    SCOPED_TRACE(kind);
+    PerceptionNetConfig c = TinyConfig(kind);
+    c.blocks = {1, 1, 1, 1};  // a block in the stem too
+    torch::manual_seed(9);
+    PerceptionNet net(c);
+    torch::NoGradGuard no_grad;
+    // Statistics and affine maps far from the identity, as after training.
+    for (auto& m : net->modules(/*include_self=*/false)) {
+      if (auto* bn = m->as<torch::nn::BatchNorm2d>()) {
+        bn->running_mean.uniform_(-0.5, 0.5);
+        bn->running_var.uniform_(0.5, 2.0);
+        bn->weight.uniform_(0.5, 1.5);
+        bn->bias.uniform_(-0.2, 0.2);
+      }
+    }
+    ToChannelsLast(*net);
+    net->eval();
+    const auto x = (torch::rand({3, 3, kH, kW}) - 0.5).contiguous(torch::MemoryFormat::ChannelsLast);
+    const auto before = net->forward(x);
+    net->FoldForInference();
+    const auto after = net->forward(x);
+    EXPECT_TRUE(torch::allclose(after.seg, before.seg, 1e-4, 1e-4));
+    if (kind == "hybrid") {
+      EXPECT_TRUE(torch::allclose(after.heat, before.heat, 1e-4, 1e-4));
+      EXPECT_TRUE(torch::allclose(after.size, before.size, 1e-4, 1e-4));
+      EXPECT_TRUE(torch::allclose(after.offset, before.offset, 1e-4, 1e-4));
+    }
+    EXPECT_FALSE(torch::equal(after.seg, before.seg)) << "the folded net did not run";
+    // One image alone gives what it gives in the batch, to the bit.
+    EXPECT_TRUE(torch::equal(net->forward(x.slice(0, 1, 2)).seg, after.seg.slice(0, 1, 2)));
+  }
+}
+
+TEST_F(PerceptionModelFile, LoadForDrivingAgreesWithLoad) {
+  auto model = PerceptionModel::Load(path_);
+  auto driving = PerceptionModel::LoadForDriving(path_);
+  ASSERT_TRUE(model.ok() && driving.ok());
+  std::vector<const uint8_t*> rgb;
+  for (const auto& s : Frames()) rgb.push_back(s.rgb.data());
+  std::vector<std::vector<uint8_t>> a, b;
+  ASSERT_TRUE((*model)->Abstract(rgb, &a).ok());
+  ASSERT_TRUE((*driving)->Abstract(rgb, &b).ok());
+  ASSERT_EQ(a.size(), b.size());
+  size_t same = 0, all = 0;
+  for (size_t i = 0; i < a.size(); ++i) {
+    for (size_t p = 0; p < a[i].size(); ++p) same += a[i][p] == b[i][p];
+    all += a[i].size();
+  }
+  EXPECT_GE(static_cast<double>(same) / all, 0.999) << same << " of " << all << " pixels";
+}
+
 TEST_F(PerceptionModelFile, DamageIsCorruptionNamingThePath) {
   const std::string good = Bytes();
   for (size_t at : {size_t(3), good.size() / 2, good.size() - 1}) {

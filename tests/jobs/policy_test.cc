@@ -148,6 +148,16 @@ TEST(Cilrs, DriveIsForwardOnTheCommandedBranchAndTheSameInAnyBatch) {
   CilrsNet net(c);
   net->eval();
   torch::NoGradGuard no_grad;
+  // BatchNorm statistics and affine maps far from the identity, as after training: folded
+  // into the convolutions (FoldForInference) they must still give forward's function.
+  for (auto& m : net->modules(/*include_self=*/false)) {
+    if (auto* bn = m->as<torch::nn::BatchNorm2d>()) {
+      bn->running_mean.uniform_(-0.5, 0.5);
+      bn->running_var.uniform_(0.5, 2.0);
+      bn->weight.uniform_(0.5, 1.5);
+      bn->bias.uniform_(-0.2, 0.2);
+    }
+  }
   const int n = 17;
   const auto image = torch::rand({n, 6, 44, 100}).contiguous(torch::MemoryFormat::ChannelsLast);
   const auto speed = torch::rand({n, 1});
@@ -155,25 +165,31 @@ TEST(Cilrs, DriveIsForwardOnTheCommandedBranchAndTheSameInAnyBatch) {
   for (int i = 0; i < n; ++i) b.push_back((i * 7) % kBranches);
   const auto branch = torch::tensor(b);
   const auto full = net->forward(image, speed);
-  const auto all = net->Drive(image, speed, branch);
-  EXPECT_EQ(all.controls.sizes(), (std::vector<int64_t>{n, 3}));
-  EXPECT_EQ(all.target_speed.sizes(), (std::vector<int64_t>{n, 1}));
-  EXPECT_TRUE(torch::allclose(all.controls, SelectBranch(full.controls, branch), 1e-4, 1e-5));
-  EXPECT_TRUE(
-      torch::allclose(all.target_speed, SelectTargetSpeed(full.target_speed, branch), 1e-4, 1e-5));
-  // A sample's result does not depend on the batch around it, to the bit: alone, in a pair
-  // and in a batch of five give what the batch of seventeen gave.
-  for (int64_t size : {1, 2, 5}) {
-    for (int64_t from = 0; from + size <= n; from += size) {
-      const auto part = net->Drive(image.slice(0, from, from + size),
-                                   speed.slice(0, from, from + size),
-                                   branch.slice(0, from, from + size));
-      EXPECT_TRUE(torch::equal(part.controls, all.controls.slice(0, from, from + size)))
-          << "batch of " << size << " from " << from;
-      EXPECT_TRUE(torch::equal(part.target_speed, all.target_speed.slice(0, from, from + size)))
-          << "batch of " << size << " from " << from;
+  for (const bool folded : {false, true}) {
+    SCOPED_TRACE(folded ? "folded" : "as trained");
+    if (folded) net->FoldForInference();
+    const auto all = net->Drive(image, speed, branch);
+    EXPECT_EQ(all.controls.sizes(), (std::vector<int64_t>{n, 3}));
+    EXPECT_EQ(all.target_speed.sizes(), (std::vector<int64_t>{n, 1}));
+    EXPECT_TRUE(torch::allclose(all.controls, SelectBranch(full.controls, branch), 1e-4, 1e-5));
+    EXPECT_TRUE(torch::allclose(all.target_speed, SelectTargetSpeed(full.target_speed, branch),
+                                1e-4, 1e-5));
+    // A sample's result does not depend on the batch around it, to the bit: alone, in a pair
+    // and in a batch of five give what the batch of seventeen gave.
+    for (int64_t size : {1, 2, 5}) {
+      for (int64_t from = 0; from + size <= n; from += size) {
+        const auto part = net->Drive(image.slice(0, from, from + size),
+                                     speed.slice(0, from, from + size),
+                                     branch.slice(0, from, from + size));
+        EXPECT_TRUE(torch::equal(part.controls, all.controls.slice(0, from, from + size)))
+            << "batch of " << size << " from " << from;
+        EXPECT_TRUE(torch::equal(part.target_speed, all.target_speed.slice(0, from, from + size)))
+            << "batch of " << size << " from " << from;
+      }
     }
   }
+  EXPECT_TRUE(torch::equal(net->forward(image, speed).controls, full.controls))
+      << "folding changed forward";
   c.speed_control = false;
   CilrsNet plain(c);
   plain->eval();

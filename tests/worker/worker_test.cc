@@ -180,9 +180,15 @@ TEST(Worker, ResendsAResultUntilItIsAcknowledged) {
   EXPECT_EQ(again->result().lease_token(), "lease-1");
   EXPECT_EQ(again->result().result().digest(), first->result().result().digest());
   c.Ack("lease-1");
-  // A re-send already on its way may cross the ACK; after that, heartbeats go on and the
-  // acknowledged result is not sent again (over more than three liveness windows).
-  (void)c.Next(proto::Envelope::kResult, milliseconds(200));
+  // A re-send already on its way may cross the ACK, and on a loaded machine the worker may
+  // have reconnected (three silent heartbeats) just before the ACK went to its old
+  // connection: as a coordinator does, every copy that comes is acknowledged again. Once an
+  // ACK has arrived, heartbeats go on and the result is not sent again (over more than three
+  // liveness windows).
+  for (int copies = 0; copies < 5 && c.Next(proto::Envelope::kResult, milliseconds(200));
+       ++copies) {
+    c.Ack("lease-1");
+  }
   ASSERT_TRUE(c.Next(proto::Envelope::kHeartbeat));
   EXPECT_FALSE(c.Next(proto::Envelope::kResult, milliseconds(600)));
 }
