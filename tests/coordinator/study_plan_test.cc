@@ -41,7 +41,7 @@ TEST(StudyPlan, QuickStudyHasThePapersDagShape) {
 }
 
 TEST(StudyPlan, ShippedStudiesValidateAndPlan) {
-  for (const char* name : {"quick", "smoke", "paper", "slurm_test"}) {
+  for (const char* name : {"quick", "smoke", "paper", "slurm_test", "table2", "quick_all_routes"}) {
     auto spec = LoadStudySpec(std::string(SourceDir()) + "/studies/" + name + ".textproto");
     ASSERT_TRUE(spec.ok()) << name << ": " << spec.status().ToString();
     const auto jobs = PlanStudy(*spec);
@@ -52,6 +52,27 @@ TEST(StudyPlan, ShippedStudiesValidateAndPlan) {
   ASSERT_TRUE(quick.ok());
   EXPECT_FALSE(quick->has_synthetic()) << "the quick study runs the real job kinds";
   EXPECT_EQ(PlanStudy(*quick).size(), 61u);  // 55 + 6 cross-perception cells (3 seeds x 2)
+}
+
+// The presets that build on the quick study's store import its jobs: every job but their own
+// evaluations has a key the quick study has.
+TEST(StudyPlan, PresetsAfterTheQuickStudyReuseItsJobs) {
+  auto quick = LoadStudySpec(std::string(SourceDir()) + "/studies/quick.textproto");
+  ASSERT_TRUE(quick.ok());
+  std::set<std::string> keys;
+  for (const auto& job : PlanStudy(*quick)) keys.insert(job.key());
+  auto all_routes = LoadStudySpec(std::string(SourceDir()) + "/studies/quick_all_routes.textproto");
+  ASSERT_TRUE(all_routes.ok());
+  int evaluations = 0;
+  for (const auto& job : PlanStudy(*all_routes)) {
+    if (job.kind() == proto::EVALUATE) {
+      ++evaluations;
+      EXPECT_FALSE(keys.count(job.key())) << "an evaluation of 25 routes has a key of 8";
+    } else {
+      EXPECT_TRUE(keys.count(job.key())) << job.labels().stage() << " " << job.labels().variant();
+    }
+  }
+  EXPECT_EQ(evaluations, 18);  // 4 variants + 2 cross perceptions, 3 seeds, Empty
 }
 
 TEST(StudyPlan, PlanIsDeterministicAndSeedChangesKeys) {
