@@ -16,6 +16,7 @@
 #include "jobs/models/perception_net.h"
 #include "jobs/models/perception_trainer.h"
 #include "jobs/perception_frames.h"
+#include "tests/jobs/torch_fixture.h"
 
 namespace vabs::jobs {
 namespace {
@@ -279,15 +280,7 @@ TEST(PerceptionNet, FoldedForInferenceIsTheSameFunction) {
     torch::manual_seed(9);
     PerceptionNet net(c);
     torch::NoGradGuard no_grad;
-    // Statistics and affine maps far from the identity, as after training.
-    for (auto& m : net->modules(/*include_self=*/false)) {
-      if (auto* bn = m->as<torch::nn::BatchNorm2d>()) {
-        bn->running_mean.uniform_(-0.5, 0.5);
-        bn->running_var.uniform_(0.5, 2.0);
-        bn->weight.uniform_(0.5, 1.5);
-        bn->bias.uniform_(-0.2, 0.2);
-      }
-    }
+    testing::RandomiseBatchNorms(*net);  // folded, they must still give forward's function
     ToChannelsLast(*net);
     net->eval();
     const auto x = (torch::rand({3, 3, kH, kW}) - 0.5).contiguous(torch::MemoryFormat::ChannelsLast);

@@ -24,6 +24,7 @@
 #include "jobs/models/torch_util.h"
 #include "shared/job_key.h"
 #include "sim/expert.h"
+#include "tests/jobs/torch_fixture.h"
 
 namespace vabs::jobs {
 namespace {
@@ -148,16 +149,7 @@ TEST(Cilrs, DriveIsForwardOnTheCommandedBranchAndTheSameInAnyBatch) {
   CilrsNet net(c);
   net->eval();
   torch::NoGradGuard no_grad;
-  // BatchNorm statistics and affine maps far from the identity, as after training: folded
-  // into the convolutions (FoldForInference) they must still give forward's function.
-  for (auto& m : net->modules(/*include_self=*/false)) {
-    if (auto* bn = m->as<torch::nn::BatchNorm2d>()) {
-      bn->running_mean.uniform_(-0.5, 0.5);
-      bn->running_var.uniform_(0.5, 2.0);
-      bn->weight.uniform_(0.5, 1.5);
-      bn->bias.uniform_(-0.2, 0.2);
-    }
-  }
+  testing::RandomiseBatchNorms(*net);  // folded, they must still give forward's function
   const int n = 17;
   const auto image = torch::rand({n, 6, 44, 100}).contiguous(torch::MemoryFormat::ChannelsLast);
   const auto speed = torch::rand({n, 1});
@@ -463,9 +455,9 @@ TEST_F(PolicyPipeline, CollectRecordsStandingStartsAndThinsTheWaits) {
   std::vector<std::string> args = {"dataset", "stats", dir, "--json"};
   std::vector<char*> argv;
   for (auto& a : args) argv.push_back(a.data());
-  testing::internal::CaptureStdout();
+  ::testing::internal::CaptureStdout();
   const int rc = RunDatasetCommand(static_cast<int>(argv.size()), argv.data());
-  const std::string out = testing::internal::GetCapturedStdout();
+  const std::string out = ::testing::internal::GetCapturedStdout();
   ASSERT_EQ(rc, 0) << out;
   const auto doc = nlohmann::json::parse(out);
   EXPECT_EQ(doc.at("samples").get<int64_t>(), 360);
@@ -475,9 +467,9 @@ TEST_F(PolicyPipeline, CollectRecordsStandingStartsAndThinsTheWaits) {
   std::vector<std::string> bad = {"dataset", "stats", *root_ + "/no_such_dataset"};
   std::vector<char*> bad_argv;
   for (auto& a : bad) bad_argv.push_back(a.data());
-  testing::internal::CaptureStderr();
+  ::testing::internal::CaptureStderr();
   EXPECT_EQ(RunDatasetCommand(static_cast<int>(bad_argv.size()), bad_argv.data()), 2);
-  EXPECT_NE(testing::internal::GetCapturedStderr().find("no_such_dataset"), std::string::npos);
+  EXPECT_NE(::testing::internal::GetCapturedStderr().find("no_such_dataset"), std::string::npos);
 }
 
 // The waits the control set leaves out go to control_waits/ (and their abstraction beside the
