@@ -11,8 +11,9 @@ packages=(
   libcli11-dev nlohmann-json3-dev libcpp-httplib-dev
   libopenblas0-pthread
   # The learning job kinds (jobs/): CPU libtorch; OpenBLAS above keeps it off the reference
-  # BLAS; zstd compresses dataset shards.
-  libtorch-dev libzstd-dev
+  # BLAS; oneDNN's headers for the inference path that calls the library libtorch's
+  # convolutions run on; zstd compresses dataset shards.
+  libtorch-dev libdnnl-dev libzstd-dev
 )
 if [ "$mode" = "test" ]; then
   packages+=(libgtest-dev parallel python3-yaml slurmctld slurmd slurm-client munge)

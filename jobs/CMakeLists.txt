@@ -5,6 +5,13 @@
 # passes it through.
 find_package(Torch REQUIRED)
 find_package(PkgConfig REQUIRED)
+# oneDNN, the library libtorch's CPU convolutions run on (Debian's libtorch links the same
+# libdnnl.so.2): the folded inference path calls it directly (models/dnnl_conv.cc).
+find_path(DNNL_INCLUDE_DIR oneapi/dnnl/dnnl.hpp)
+find_library(DNNL_LIBRARY dnnl)
+if(NOT DNNL_INCLUDE_DIR OR NOT DNNL_LIBRARY)
+  message(FATAL_ERROR "oneDNN not found: install libdnnl-dev (deploy/install_deps.sh does)")
+endif()
 pkg_check_modules(ZSTD REQUIRED IMPORTED_TARGET libzstd)
 
 # vabs_jobs_data: the dataset side without torch (shards, class reductions, coarse labels, the
@@ -42,10 +49,12 @@ add_library(vabs_jobs STATIC
   models/perception.cc
   models/perception_net.cc
   models/perception_trainer.cc
-  models/torch_util.cc)
+  models/torch_util.cc
+  models/dnnl_conv.cc)
 add_library(vabs::jobs ALIAS vabs_jobs)
 target_link_libraries(vabs_jobs
   PUBLIC vabs_shared vabs_sim vabs_jobs_data
-  PRIVATE ${TORCH_LIBRARIES} PkgConfig::ZSTD nlohmann_json::nlohmann_json ${OpenCV_LIBS})
-target_include_directories(vabs_jobs PRIVATE ${OpenCV_INCLUDE_DIRS})
+  PRIVATE ${TORCH_LIBRARIES} ${DNNL_LIBRARY} PkgConfig::ZSTD nlohmann_json::nlohmann_json
+          ${OpenCV_LIBS})
+target_include_directories(vabs_jobs PRIVATE ${OpenCV_INCLUDE_DIRS} ${DNNL_INCLUDE_DIR})
 # Debian's TorchConfig adds -D_GLIBCXX_USE_CXX11_ABI=1 and its include dirs through the target.

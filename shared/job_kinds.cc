@@ -15,7 +15,7 @@ const std::vector<JobKindInfo>& AllJobKinds() {
       {proto::TRAIN_PERCEPTION, "train_perception", 7},  // 7: Standard: two blocks a stage (0-2-2-2); 6: Hybrid: the detector on an encoder of its own; coarse polygons of thin regions keep their area; 5: a wet ground's glaze and a low sun's glint in the augmentation; 2: photometric augmentation spanning the weathers; metrics per weather and camera; 3: saturation and hue; 4: the loss on contiguous seg logits (same arithmetic, other rounding)
       {proto::ABSTRACT, "abstract", 4},  // 4: abstraction_waits/ beside the abstraction; 3: samples carry the expert's target speed (shard version 3); 2: per-class IoU of the abstraction on the control set
       {proto::TRAIN_POLICY, "train_policy", 5},  // 5: rgb_augment draws the glaze and glint too; 4: a speed-control policy's target speed from a conv tower of its own; 3: a speed-control policy's target-speed head also trains on the waits, and is fitted again on the final features; 2: the last feature map flattened, not pooled
-      {proto::EVALUATE, "evaluate", 5},  // 5: BatchNorms folded into the convolutions for driving; 4: the policy's inference the same for a sample in any batch (CilrsNetImpl::Drive); 2: pedestrians never walk into a standing ego; 3: weathers after CARLA's presets, a privileged policy on another variant's perception
+      {proto::EVALUATE, "evaluate", 6},  // 6: the folded convolutions through oneDNN directly, their ReLUs and skips fused; 5: BatchNorms folded into the convolutions for driving; 4: the policy's inference the same for a sample in any batch (CilrsNetImpl::Drive); 2: pedestrians never walk into a standing ego; 3: weathers after CARLA's presets, a privileged policy on another variant's perception
   };
   return kKinds;
 }

@@ -98,26 +98,38 @@ nn::Sequential Stage(const FpnParts& f, int s) {
   return nn::Sequential(std::dynamic_pointer_cast<nn::SequentialImpl>(f.stages->ptr(s)));
 }
 
-// The stem's output (stride 2) and the decoder's stride-4 map; `run` runs a Sequential.
-template <typename RunSequential>
+// The stem's output (stride 2) and the decoder's stride-4 map; `run` runs a Sequential or a
+// convolution.
+template <typename RunModule>
 std::pair<torch::Tensor, torch::Tensor> RunFpn(FpnParts& f, const torch::Tensor& x,
-                                               const RunSequential& run) {
+                                               const RunModule& run) {
+  const auto lateral = [&](int s) {
+    return nn::Conv2d(std::dynamic_pointer_cast<nn::Conv2dImpl>(f.lateral->ptr(s)));
+  };
   const auto c0 = run(f.stem, x);                                     // [B, w0, H/2, W/2]
   const auto c1 = run(Stage(f, 0), c0);                               // [B, w1, H/4, W/4]
   const auto c2 = run(Stage(f, 1), c1);                               // [B, w2, H/8, W/8]
   const auto c3 = run(Stage(f, 2), c2);                               // [B, w3, H/16, W/16]
-  auto p = f.lateral[2]->as<nn::Conv2d>()->forward(c3);               // [B, D, H/16, W/16]
-  p = f.lateral[1]->as<nn::Conv2d>()->forward(c2) + Upsample(p, c2);  // [B, D, H/8, W/8]
-  p = f.lateral[0]->as<nn::Conv2d>()->forward(c1) + Upsample(p, c1);  // [B, D, H/4, W/4]
+  auto p = run(lateral(2), c3);                                       // [B, D, H/16, W/16]
+  p = run(lateral(1), c2) + Upsample(p, c2);                          // [B, D, H/8, W/8]
+  p = run(lateral(0), c1) + Upsample(p, c1);                          // [B, D, H/4, W/4]
   return {c0, run(f.smooth4, p)};                                     // f4: [B, D, H/4, W/4]
 }
 
-// Every Sequential of `f` that RunFpn and Encode run, folded (FoldedSequence) into *out.
-void FoldFpn(const FpnParts& f, std::map<const nn::Module*, FoldedSequence>* out) {
+using Folded = std::function<torch::Tensor(const torch::Tensor&)>;
+
+// Every Sequential and convolution of `f` that RunFpn and Encode run, folded into *out.
+void FoldFpn(const FpnParts& f, std::map<const nn::Module*, Folded>* out) {
   std::vector<nn::Sequential> all = {f.stem, Stage(f, 0), Stage(f, 1), Stage(f, 2), f.smooth4};
   if (f.lateral2) all.push_back(f.lateral2);
   if (f.smooth2) all.push_back(f.smooth2);
   for (const auto& s : all) out->emplace(s.get(), FoldedSequence(s));
+  std::vector<const nn::Conv2dImpl*> convs;
+  for (const auto& l : *f.lateral) convs.push_back(l->as<nn::Conv2d>());
+  if (f.reduce4) convs.push_back(f.reduce4.get());
+  for (const auto* c : convs) {
+    out->emplace(c, [f = FoldedConv(*c, nullptr)](const torch::Tensor& x) { return f(x); });
+  }
 }
 
 }  // namespace
@@ -165,18 +177,27 @@ torch::Tensor PerceptionNetImpl::Run(const nn::Sequential& sequence,
   return s->forward(x);
 }
 
+torch::Tensor PerceptionNetImpl::Run(const nn::Conv2d& conv, const torch::Tensor& x) const {
+  if (folded_) return folded_->at(conv.get())(x);
+  nn::Conv2d c = conv;
+  return c->forward(x);
+}
+
 void PerceptionNetImpl::FoldForInference() {
-  auto folded = std::make_shared<std::map<const nn::Module*, FoldedSequence>>();
+  auto folded = std::make_shared<std::map<const nn::Module*, Folded>>();
   FoldFpn(seg_, folded.get());
   if (det_encoder_) FoldFpn(det_, folded.get());
+  folded->emplace(classifier_.get(), [f = FoldedConv(*classifier_, nullptr)](
+                                         const torch::Tensor& x) { return f(x); });
+  if (det_head_) folded->emplace(det_head_.get(), FoldedSequence(det_head_));
   folded_ = std::move(folded);
 }
 
 PerceptionFeatures PerceptionNetImpl::Encode(const torch::Tensor& x) {
-  const auto run = [this](const nn::Sequential& s, const torch::Tensor& in) { return Run(s, in); };
+  const auto run = [this](const auto& module, const torch::Tensor& in) { return Run(module, in); };
   const auto [c0, f4] = RunFpn(seg_, x, run);
   PerceptionFeatures f;
-  f.f2 = Run(seg_.smooth2, Run(seg_.lateral2, c0) + Upsample(seg_.reduce4(f4), c0));
+  f.f2 = Run(seg_.smooth2, Run(seg_.lateral2, c0) + Upsample(Run(seg_.reduce4, f4), c0));
   if (det_encoder_) {
     f.det4 = RunFpn(det_, x, run).second;
   } else if (det_head_) {
@@ -187,7 +208,7 @@ PerceptionFeatures PerceptionNetImpl::Encode(const torch::Tensor& x) {
 
 torch::Tensor PerceptionNetImpl::Segment(const PerceptionFeatures& features, int64_t height,
                                          int64_t width, bool contiguous) {
-  auto logits = classifier_(features.f2);
+  auto logits = Run(classifier_, features.f2);
   if (contiguous) logits = logits.contiguous();
   return F::interpolate(logits, F::InterpolateFuncOptions()
                                     .size(std::vector<int64_t>{height, width})
@@ -196,7 +217,7 @@ torch::Tensor PerceptionNetImpl::Segment(const PerceptionFeatures& features, int
 }
 
 void PerceptionNetImpl::Detect(const PerceptionFeatures& features, PerceptionNetOutput* out) {
-  const auto det = det_head_->forward(features.det4);  // [B, 4+4, H/4, W/4]
+  const auto det = Run(det_head_, features.det4);  // [B, 4+4, H/4, W/4]
   out->heat = det.slice(1, 0, kDetectorClasses);
   out->size = det.slice(1, kDetectorClasses, kDetectorClasses + 2);
   out->offset = det.slice(1, kDetectorClasses + 2, kDetectorClasses + 4);

@@ -9,6 +9,7 @@
 #include <torch/torch.h>
 
 #include <cstdint>
+#include <functional>
 #include <map>
 #include <memory>
 #include <vector>
@@ -19,7 +20,6 @@
 
 namespace vabs::jobs {
 
-class FoldedSequence;  // jobs/models/basic_block.h
 
 inline constexpr int kDetectorStride = 4;
 
@@ -64,14 +64,17 @@ class PerceptionNetImpl : public torch::nn::Module {
   void Detect(const PerceptionFeatures& features, PerceptionNetOutput* out);
   double ForwardFlops() const { return flops_; }
   const PerceptionNetConfig& config() const { return config_; }
-  // From now on the net runs with its BatchNorms folded into the convolutions before them
-  // (FoldedSequence, jobs/models/basic_block.h), in eval mode: a copy of the weights as they
-  // are now, for a net that no longer trains. The same function up to rounding.
+  // From now on the net runs with its BatchNorms folded into the convolutions before them and
+  // every convolution through oneDNN (FoldedSequence, FoldedConv: jobs/models/basic_block.h),
+  // in eval mode: a copy of the weights as they are now, for a net that no longer trains. The
+  // same function up to rounding.
   void FoldForInference();
 
  private:
-  // The Sequential's forward, or its folded copy after FoldForInference.
+  // The Sequential's (or the convolution's) forward, or its folded copy after
+  // FoldForInference.
   torch::Tensor Run(const torch::nn::Sequential& sequence, const torch::Tensor& x) const;
+  torch::Tensor Run(const torch::nn::Conv2d& conv, const torch::Tensor& x) const;
 
   PerceptionNetConfig config_;
   FpnParts seg_;                                    // registered on this module: stem, stages, ...
@@ -79,8 +82,9 @@ class PerceptionNetImpl : public torch::nn::Module {
   FpnParts det_;                                    // on det_encoder_, without the stride-2 level
   torch::nn::Conv2d classifier_{nullptr};
   torch::nn::Sequential det_head_{nullptr};
-  // FoldForInference's copies of the Sequentials with BatchNorms, by module; null before.
-  std::shared_ptr<const std::map<const torch::nn::Module*, FoldedSequence>> folded_;
+  // FoldForInference's copies of the Sequentials and convolutions, by module; null before.
+  using Folded = std::function<torch::Tensor(const torch::Tensor&)>;
+  std::shared_ptr<const std::map<const torch::nn::Module*, Folded>> folded_;
   double flops_ = 0;
 };
 TORCH_MODULE(PerceptionNet);

@@ -1,6 +1,6 @@
 # jobs_tests: datasets, annotation models, the policy and the closed-loop evaluation.
 find_package(Torch REQUIRED)
-add_executable(jobs_policy_tests policy_test.cc)
+add_executable(jobs_policy_tests policy_test.cc folded_conv_test.cc)
 target_link_libraries(jobs_policy_tests PRIVATE vabs_jobs vabs_sim ${TORCH_LIBRARIES}
                       vabs_pinned_gtest_main)
 # The policy pipeline's tests train for real (seconds to a minute each): label "slow"; the
