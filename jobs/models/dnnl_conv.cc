@@ -41,13 +41,15 @@ std::vector<uint8_t>& ThreadScratchpad() {
 struct DnnlConvPlan {
   dnnl::convolution_forward primitive;
   dnnl::memory::desc src, dst, scratchpad;
-  dnnl::memory weights;
+  dnnl::memory weights, bias;  // bias: none when the convolution has none
 };
 
 struct DnnlConv::Impl {
   std::vector<float> weight, bias;  // oihw; empty bias: none
   mutable std::mutex mutex;
   mutable std::map<std::tuple<int, int, int>, std::shared_ptr<const DnnlConvPlan>> plans;
+  // The weights in each layout a plan has asked for (one, as a rule, whatever the batch).
+  mutable std::vector<dnnl::memory> layouts;
 };
 
 DnnlConv::DnnlConv(const Shape& shape, const float* weight, const float* bias, After after)
@@ -100,12 +102,19 @@ void DnnlConv::Run(const float* x, int n, int height, int width, float* y) const
     const dnnl::convolution_forward::primitive_desc pd(desc, attr, engine);
     made->primitive = dnnl::convolution_forward(pd);
     made->scratchpad = pd.scratchpad_desc();
-    made->weights = dnnl::memory(pd.weights_desc(), engine);
-    dnnl::memory plain({{s.out, s.in, s.kernel_h, s.kernel_w}, dt::f32, tag::oihw}, engine,
-                       impl_->weight.data());
-    dnnl::reorder(plain, made->weights).execute(stream, plain, made->weights);
-    stream.wait();
     std::lock_guard<std::mutex> lock(impl_->mutex);
+    for (const auto& m : impl_->layouts) {
+      if (m.get_desc() == pd.weights_desc()) made->weights = m;
+    }
+    if (!made->weights) {
+      made->weights = dnnl::memory(pd.weights_desc(), engine);
+      dnnl::memory plain({{s.out, s.in, s.kernel_h, s.kernel_w}, dt::f32, tag::oihw}, engine,
+                         impl_->weight.data());
+      dnnl::reorder(plain, made->weights).execute(stream, plain, made->weights);
+      stream.wait();
+      impl_->layouts.push_back(made->weights);
+    }
+    if (!impl_->bias.empty()) made->bias = dnnl::memory(bias, engine, impl_->bias.data());
     plan = impl_->plans.emplace(key, std::move(made)).first->second;
   }
   auto& scratch = ThreadScratchpad();
@@ -115,10 +124,7 @@ void DnnlConv::Run(const float* x, int n, int height, int width, float* y) const
       {DNNL_ARG_WEIGHTS, plan->weights},
       {DNNL_ARG_DST, dnnl::memory(plan->dst, engine, y)},
       {DNNL_ARG_SCRATCHPAD, dnnl::memory(plan->scratchpad, engine, scratch.data())}};
-  if (!impl_->bias.empty()) {
-    args.emplace(DNNL_ARG_BIAS, dnnl::memory({{shape_.out}, dt::f32, tag::a}, engine,
-                                             impl_->bias.data()));
-  }
+  if (plan->bias) args.emplace(DNNL_ARG_BIAS, plan->bias);
   plan->primitive.execute(stream, args);
   stream.wait();
 }
