@@ -196,10 +196,8 @@ class FoldedSequence {
         if (bn != nullptr) ++i;
         const bool relu = next(i + 1) && next(i + 1)->as<torch::nn::ReLU>() != nullptr;
         if (relu) ++i;
-        steps_.push_back([f = FoldedConv(*conv, bn,
-                                         relu ? FoldedConv::After::kRelu
-                                              : FoldedConv::After::kNothing)](
-                             const torch::Tensor& x) { return f(x); });
+        steps_.push_back(
+            FoldedConv(*conv, bn, relu ? FoldedConv::After::kRelu : FoldedConv::After::kNothing));
         fresh = true;
       } else if (const auto* block = module->as<BasicBlock>()) {
         steps_.push_back(block->Folded());

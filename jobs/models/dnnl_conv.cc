@@ -2,11 +2,9 @@
 
 #include <oneapi/dnnl/dnnl.hpp>
 
-#include <algorithm>
 #include <cstdint>
 #include <map>
 #include <mutex>
-#include <stdexcept>
 #include <tuple>
 #include <unordered_map>
 #include <vector>
@@ -14,7 +12,6 @@
 namespace vabs::jobs {
 namespace {
 
-using dims = dnnl::memory::dims;
 using dt = dnnl::memory::data_type;
 using tag = dnnl::memory::format_tag;
 

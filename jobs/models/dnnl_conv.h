@@ -33,8 +33,6 @@ class DnnlConv {
 
   int OutHeight(int height) const;
   int OutWidth(int width) const;
-  const Shape& shape() const { return shape_; }
-  After after() const { return after_; }
 
   // x: [n, height, width, in] → y: [n, OutHeight, OutWidth, out], both NHWC and dense. Each
   // sample's result is the same whatever n. Safe to call from several threads at once.

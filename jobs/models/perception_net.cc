@@ -127,9 +127,7 @@ void FoldFpn(const FpnParts& f, std::map<const nn::Module*, Folded>* out) {
   std::vector<const nn::Conv2dImpl*> convs;
   for (const auto& l : *f.lateral) convs.push_back(l->as<nn::Conv2d>());
   if (f.reduce4) convs.push_back(f.reduce4.get());
-  for (const auto* c : convs) {
-    out->emplace(c, [f = FoldedConv(*c, nullptr)](const torch::Tensor& x) { return f(x); });
-  }
+  for (const auto* c : convs) out->emplace(c, FoldedConv(*c, nullptr));
 }
 
 }  // namespace
@@ -187,8 +185,7 @@ void PerceptionNetImpl::FoldForInference() {
   auto folded = std::make_shared<std::map<const nn::Module*, Folded>>();
   FoldFpn(seg_, folded.get());
   if (det_encoder_) FoldFpn(det_, folded.get());
-  folded->emplace(classifier_.get(), [f = FoldedConv(*classifier_, nullptr)](
-                                         const torch::Tensor& x) { return f(x); });
+  folded->emplace(classifier_.get(), FoldedConv(*classifier_, nullptr));
   if (det_head_) folded->emplace(det_head_.get(), FoldedSequence(det_head_));
   folded_ = std::move(folded);
 }

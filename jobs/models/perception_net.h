@@ -20,7 +20,6 @@
 
 namespace vabs::jobs {
 
-
 inline constexpr int kDetectorStride = 4;
 
 struct PerceptionNetOutput {
